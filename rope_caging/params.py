@@ -1,0 +1,228 @@
+"""Planner parameters: one table of specs that the core, the CLI, config/params.yaml and the ROS
+node all read, so names, defaults, ranges and descriptions cannot drift apart.
+
+Lengths are in metres (the mesh is expected in metres; see ``mesh_units``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import yaml
+
+from .errors import ParameterError
+
+NODE_NAME = "rope_caging_node"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: dotted name, default, allowed range / choices and a description."""
+
+    name: str
+    default: Any
+    description: str
+    min: float | None = None
+    max: float | None = None
+    choices: tuple[str, ...] | None = None
+    length: int | None = None  # for list parameters: exact number of elements
+    section: str = "core"
+
+    @property
+    def kind(self) -> type:
+        d = self.default
+        if isinstance(d, bool):
+            return bool
+        if isinstance(d, int):
+            return int
+        if isinstance(d, float):
+            return float
+        if isinstance(d, str):
+            return str
+        return list
+
+    def validate(self, value: Any) -> Any:
+        """Return the value coerced to this parameter's type, or raise ParameterError naming why."""
+        kind = self.kind
+        n = self.name
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f"parameter '{n}' must be true or false, got {value!r}")
+            return value
+        if kind in (int, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f"parameter '{n}' must be a number, got {value!r}")
+            if kind is int and float(value) != int(value):
+                raise ParameterError(f"parameter '{n}' must be an integer, got {value!r}")
+            value = kind(value)
+            if not math.isfinite(value):
+                raise ParameterError(f"parameter '{n}' must be finite, got {value!r}")
+            self._check_range(value)
+            return value
+        if kind is str:
+            if not isinstance(value, str):
+                raise ParameterError(f"parameter '{n}' must be a string, got {value!r}")
+            if self.choices is not None and value not in self.choices:
+                raise ParameterError(
+                    f"parameter '{n}' must be one of {', '.join(self.choices)}; got {value!r}")
+            return value
+        # list of numbers
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            try:
+                value = list(value)  # numpy arrays, ROS array.array
+            except TypeError:
+                raise ParameterError(f"parameter '{n}' must be a list, got {value!r}") from None
+        out = []
+        for v in value:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                raise ParameterError(f"parameter '{n}' must be a list of finite numbers, got {list(value)!r}")
+            out.append(float(v))
+            self._check_range(float(v))
+        if self.length is not None and len(out) != self.length:
+            raise ParameterError(f"parameter '{n}' must have {self.length} elements, got {len(out)}")
+        return out
+
+    def _check_range(self, v: float) -> None:
+        if self.min is not None and v < self.min:
+            raise ParameterError(f"parameter '{self.name}' = {v} is below its minimum {self.min}")
+        if self.max is not None and v > self.max:
+            raise ParameterError(f"parameter '{self.name}' = {v} is above its maximum {self.max}")
+
+
+SPECS: tuple[ParamSpec, ...] = (
+    # --- prepare -------------------------------------------------------------------------------
+    ParamSpec("mesh_units", "m", "Units of input meshes; they are scaled to metres on load.",
+              choices=("m", "cm", "mm", "in")),
+    ParamSpec("max_object_size", 3.0, "Largest accepted object bounding-box diagonal after unit "
+              "scaling [m]; larger inputs are refused (usually a mesh in millimetres).",
+              min=1e-6, max=1e6),
+    ParamSpec("min_object_size", 1e-3, "Smallest accepted object bounding-box diagonal [m].",
+              min=0.0, max=1e6),
+    ParamSpec("component", "largest", "Which connected component to plan on when the input has "
+              "several: 'largest' (by area) or 'error' (refuse).", choices=("largest", "error")),
+    ParamSpec("fill_holes", False, "Try to close small open boundaries instead of refusing an "
+              "open mesh."),
+    # --- field -------------------------------------------------------------------------------------
+    ParamSpec("up", [0.0, 0.0, 1.0], "Up direction in the input frame; the ground is the lowest "
+              "region along it.", length=3),
+    ParamSpec("ground_tolerance", 0.002, "Vertices within this height of the lowest point along "
+              "'up' are geodesic sources (the ground) [m].", min=0.0, max=10.0),
+    # --- rings ---------------------------------------------------------------------------------
+    ParamSpec("num_isovalues", 50, "k: number of uniform isovalues i/(k+1)*g_max for initial rings.",
+              min=1, max=1000),
+    ParamSpec("stretch_engine", "rope", "Ring stretching engine: 'rope' (our edge/node operators "
+              "with an exact sleeve solve) or 'flipout' (potpourri3d's FlipOut, if installed).",
+              choices=("rope", "flipout")),
+    ParamSpec("max_stretch_rounds", 2000, "Upper bound on node-operator rounds per ring.",
+              min=1, max=1000000),
+    ParamSpec("merge_tolerance", 0.25, "Rings whose points are all within this fraction of the "
+              "mean edge length of each other are merged (support counted).", min=0.0, max=10.0),
+    ParamSpec("max_rings", 0, "Keep at most this many ranked rings (0 = all).", min=0, max=100000),
+    # --- grasps --------------------------------------------------------------------------------
+    ParamSpec("samples_per_ring", 16, "Grasp samples per ring, evenly spaced by arc length.",
+              min=1, max=10000, section="grasps"),
+    ParamSpec("max_grasps", 0, "Return at most this many grasps, best first (0 = all).",
+              min=0, max=1000000, section="grasps"),
+    ParamSpec("tau_g", 0.06, "Hand stand-off: the hand origin is tau_g outside the ring point along "
+              "the inward normal [m].", min=0.0, max=10.0, section="grasps"),
+    ParamSpec("tau_f", 0.03, "Finger-tip depth beyond the ring point along the approach [m]; keep it "
+              "below the finger length.", min=0.0, max=10.0, section="grasps"),
+    ParamSpec("tau_tip", 0.005, "Finger-tip inset from the ring's extent along y [m].",
+              min=0.0, max=10.0, section="grasps"),
+    ParamSpec("tool_frame_rotation", [0.0, 0.0, 0.0, 1.0], "Fixed tool-frame correction applied "
+              "to every published hand orientation, as a quaternion [x, y, z, w].", length=4,
+              section="grasps"),
+    ParamSpec("gripper.palm_size", [0.03, 0.09, 0.04], "Palm box size along the hand x, y, z "
+              "axes [m].", length=3, min=0.0, max=10.0, section="grasps"),
+    ParamSpec("gripper.palm_offset", [-0.015, 0.0, 0.0], "Palm box centre relative to the hand "
+              "position, in hand axes [m].", length=3, min=-10.0, max=10.0, section="grasps"),
+    ParamSpec("gripper.finger_length", 0.09, "Length of each soft finger, from the palm face to "
+              "the tip [m].", min=1e-4, max=10.0, section="grasps"),
+    ParamSpec("gripper.finger_radius", 0.006, "Radius of each finger (capsule) [m].",
+              min=1e-5, max=1.0, section="grasps"),
+    ParamSpec("gripper.max_opening", 0.12, "Largest distance between the two finger roots the "
+              "hand can open to [m].", min=1e-4, max=10.0, section="grasps"),
+    ParamSpec("collision_margin", 0.0, "Extra clearance required between gripper and object [m].",
+              min=0.0, max=1.0, section="grasps"),
+)
+
+SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}
+
+
+@dataclass(frozen=True)
+class Params(Mapping):
+    """Resolved, validated planner parameters (flat dotted names)."""
+
+    values: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        resolved = {s.name: s.default for s in SPECS}
+        for k, v in dict(self.values).items():
+            if k not in SPEC_BY_NAME:
+                raise ParameterError(f"unknown parameter '{k}'")
+            resolved[k] = SPEC_BY_NAME[k].validate(v)
+        object.__setattr__(self, "values", resolved)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.values)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def replace(self, **overrides: Any) -> "Params":
+        """A copy with some values replaced; dotted names may be given with '__' for '.'."""
+        new = dict(self.values)
+        new.update({k.replace("__", "."): v for k, v in overrides.items()})
+        return Params(new)
+
+    def nested(self, section: str | None = None) -> dict[str, Any]:
+        """Values as nested dicts (``gripper.palm_size`` -> ``{"gripper": {"palm_size": ...}}``)."""
+        out: dict[str, Any] = {}
+        for s in SPECS:
+            if section is not None and s.section != section:
+                continue
+            node = out
+            *head, last = s.name.split(".")
+            for h in head:
+                node = node.setdefault(h, {})
+            node[last] = self.values[s.name]
+        return out
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = NODE_NAME) -> "Params":
+        """Read a ROS 2 parameter file (``node: ros__parameters: {...}``) or a plain mapping.
+
+        Keys that belong to other layers (ROS topics, perception) are ignored here."""
+        try:
+            data = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ParameterError(f"cannot read parameter file {path}: {exc}") from None
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ParameterError(f"parameter file {path} must hold a mapping")
+        if node_name in data or "/**" in data:
+            data = data.get(node_name) or data.get("/**") or {}
+            data = data.get("ros__parameters", {}) if isinstance(data, dict) else {}
+        flat = flatten(data)
+        return cls({k: v for k, v in flat.items() if k in SPEC_BY_NAME})
+
+
+def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mapping -> dotted names."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}

@@ -1,0 +1,47 @@
+"""ament_python package rope_caging; also installs with plain pip (no ROS needed)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "rope_caging"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench", "examples"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+    ],
+    package_data={package_name: ["data/*.yaml"]},
+    include_package_data=True,
+    python_requires=">=3.10",
+    install_requires=[
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "trimesh>=4.0",
+        "python-fcl>=0.7",
+        "numba>=0.58",
+        "PyYAML>=6.0",
+        "rosbags>=0.10",
+        "matplotlib>=3.7",
+    ],
+    extras_require={
+        "perception": ["open3d>=0.18"],
+        "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18"],
+    },
+    zip_safe=True,
+    maintainer="rope_caging developers",
+    maintainer_email="rope-caging@example.com",
+    description="Rope caging and grasping planner (Kwok et al., ICRA 2016) for ROS 2 Jazzy",
+    license="BSD-3-Clause",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "rope-caging = rope_caging.cli:main",
+            "rope_caging_node = rope_caging.ros.node:main",
+        ],
+    },
+)

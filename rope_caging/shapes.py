@@ -1,0 +1,329 @@
+"""Test and demo objects built in code: closed, outward-oriented, watertight triangle meshes.
+
+Every shape is in metres, stands on z = 0 with +z up, is one connected component and is returned
+as a welded ``trimesh.Trimesh``. ``faces_hint`` is the approximate number of triangles wanted
+(about 1k to 100k are sensible; the result is within roughly a factor of two of it).
+
+``mesh.metadata`` records what tests compare against:
+
+- ``name``, ``genus``
+- ``ground_regions`` / ``ground_euler``: number of components and Euler characteristic of the set
+  of vertices lying exactly on z = 0 (what the field's ground region G is for a tiny tolerance)
+- shape-specific facts, e.g. the bottle's ``neck_z`` / ``neck_radius``, the mug's handle.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import manifold3d as mf
+import numpy as np
+import trimesh
+
+__all__ = ["bottle", "mug", "torus", "genus2", "genus3", "chair", "sphere", "ellipsoid", "SHAPES"]
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+
+
+def _finish(vertices: np.ndarray, faces: np.ndarray, meta: dict) -> trimesh.Trimesh:
+    """Weld, orient outwards, drop onto z = 0 and check the invariants every shape promises."""
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
+                           process=True, validate=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    mesh.apply_translation([0.0, 0.0, -mesh.vertices[:, 2].min()])
+    # snap round-off from booleans so that the ground really is z == 0
+    z = mesh.vertices[:, 2]
+    ground = z < 1e-9
+    if ground.any():
+        v = mesh.vertices.copy()
+        v[ground, 2] = 0.0
+        mesh.vertices = v
+    if not (mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0):
+        raise RuntimeError(f"shape {meta.get('name')!r} is not a closed oriented solid")
+    if mesh.body_count != 1:
+        raise RuntimeError(f"shape {meta.get('name')!r} has {mesh.body_count} components")
+    mesh.metadata.update(meta)
+    return mesh
+
+
+def _to_manifold(mesh: trimesh.Trimesh) -> mf.Manifold:
+    return mf.Manifold(mf.Mesh64(vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+                                 tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint64)))
+
+
+def _from_manifold(solid: mf.Manifold) -> tuple[np.ndarray, np.ndarray]:
+    m = solid.to_mesh64()
+    return np.asarray(m.vert_properties[:, :3], dtype=np.float64), np.asarray(m.tri_verts, dtype=np.int64)
+
+
+def _edge_for(area: float, faces_hint: int) -> float:
+    """Edge length [m] of equilateral triangles that tile ``area`` [m^2] with ``faces_hint``."""
+    return math.sqrt(4.0 * area / (math.sqrt(3.0) * max(int(faces_hint), 8)))
+
+
+def _refined(solid: mf.Manifold, faces_hint: int) -> mf.Manifold:
+    """Split edges (watertight, consistent across shared edges) until near ``faces_hint``."""
+    # refine_to_length over-counts on skinny boolean triangles, so shrink the length until the
+    # count fits; each pass costs one refinement of the (coarse) solid
+    h = _edge_for(solid.surface_area(), faces_hint)
+    out = solid.refine_to_length(h)
+    for _ in range(8):
+        if out.num_tri() <= 1.3 * faces_hint:
+            break
+        h *= math.sqrt(out.num_tri() / faces_hint)
+        out = solid.refine_to_length(h)
+    return out
+
+
+def _resample(points: np.ndarray, h: float) -> np.ndarray:
+    """Resample a 2-D polyline at spacing about ``h``, keeping its end points (closed interval)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(int(math.ceil(s[-1] / h)), 1)
+    t = np.linspace(0.0, s[-1], n + 1)
+    return np.column_stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])])
+
+
+def _profile(pieces: list[np.ndarray], h: float) -> np.ndarray:
+    """Join polyline pieces (each resampled on its own, so corners between pieces stay sharp)."""
+    out = [_resample(pieces[0], h)]
+    for p in pieces[1:]:
+        out.append(_resample(p, h)[1:])
+    return np.vstack(out)
+
+
+def _revolve(profile: np.ndarray, sections: int) -> tuple[np.ndarray, np.ndarray]:
+    """Revolve an (r, z) profile that starts and ends on the axis about +z."""
+    m = trimesh.creation.revolve(profile, sections=int(sections), process=False)
+    return m.vertices, m.faces
+
+
+def _smooth(u: np.ndarray) -> np.ndarray:
+    """Cosine ease 0 -> 1 on [0, 1] with zero slope at both ends."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(u, 0.0, 1.0))
+
+
+def _profile_area(profile: np.ndarray) -> float:
+    """Surface area [m^2] of the surface of revolution of an (r, z) polyline (Pappus)."""
+    seg = np.linalg.norm(np.diff(profile, axis=0), axis=1)
+    rmid = 0.5 * (profile[1:, 0] + profile[:-1, 0])
+    return float(2.0 * math.pi * np.sum(rmid * seg))
+
+
+def _revolve_to_hint(pieces: list[np.ndarray], faces_hint: int) -> tuple[np.ndarray, np.ndarray]:
+    """Revolve profile pieces with spacing h along the profile and about h around the widest ring."""
+    dense = np.vstack(pieces)
+    rmax = float(dense[:, 0].max())
+    length = float(np.sum(np.linalg.norm(np.diff(dense, axis=0), axis=1)))
+    # faces ~ 2 * (length / h) * (2 pi rmax / h)
+    h = math.sqrt(4.0 * math.pi * rmax * length / max(int(faces_hint), 8))
+    sections = max(int(round(2.0 * math.pi * rmax / h)), 8)
+    return _revolve(_profile(pieces, h), sections)
+
+
+# ---------------------------------------------------------------------------------------------
+# shapes
+
+
+def bottle(faces_hint: int = 5000, height: float = 0.22, radius: float = 0.033,
+           neck_radius: float = 0.0125, cap_radius: float = 0.016) -> trimesh.Trimesh:
+    """A bottle [m]: cylindrical body, smooth shoulder, a neck waist, a cap, flat bottom and top.
+
+    The radius has a strict local (and global) minimum ``neck_radius`` at ``metadata['neck_z']``;
+    the profile has a vertex ring exactly there."""
+    if not 0 < neck_radius < cap_radius < radius:
+        raise ValueError("bottle needs 0 < neck_radius < cap_radius < radius")
+    z_body, z_neck, z_cap = 0.58 * height, 0.84 * height, 0.90 * height
+    n = 200
+
+    def seg(z0: float, z1: float, r0: float, r1: float) -> np.ndarray:
+        z = np.linspace(z0, z1, n)
+        return np.column_stack([r0 + (r1 - r0) * _smooth((z - z0) / (z1 - z0)), z])
+
+    pieces = [
+        np.array([[0.0, 0.0], [radius, 0.0]]),  # bottom disk
+        np.array([[radius, 0.0], [radius, z_body]]),  # body
+        seg(z_body, z_neck, radius, neck_radius),  # shoulder down to the neck
+        seg(z_neck, z_cap, neck_radius, cap_radius),  # flare up to the cap
+        np.array([[cap_radius, z_cap], [cap_radius, height]]),  # cap side
+        np.array([[cap_radius, height], [0.0, height]]),  # cap top
+    ]
+    v, f = _revolve_to_hint(pieces, faces_hint)
+    return _finish(v, f, {"name": "bottle", "genus": 0, "ground_regions": 1, "ground_euler": 1,
+                          "neck_z": float(z_neck), "neck_radius": float(neck_radius),
+                          "height": float(height), "radius": float(radius)})
+
+
+def mug(faces_hint: int = 6000, radius: float = 0.04, height: float = 0.095, wall: float = 0.005,
+        bottom: float = 0.008, handle_radius: float = 0.028, handle_tube: float = 0.0065
+        ) -> trimesh.Trimesh:
+    """A hollow cup [m] with a semicircular handle (a torus half) on its side: genus 1.
+
+    ``metadata``: ``handle_center`` (centre of the handle's torus, on the cup wall),
+    ``handle_radius`` (its major radius), ``handle_tube`` (tube radius), ``handle_normal`` (the
+    torus axis, +y), and ``handle_outer`` (tube centre at the handle's far point)."""
+    zc = 0.5 * height
+    if handle_radius + handle_tube >= zc - bottom or handle_tube >= handle_radius:
+        raise ValueError("mug handle does not fit on the cup")
+    # surface areas decide how to split the face budget between the cup and the handle
+    cup_area = 2 * math.pi * radius * (2 * height + radius) + 2 * math.pi * (radius - wall) * height
+    tube_area = 4 * math.pi ** 2 * handle_radius * handle_tube
+    # revolved quads hold fewer triangles per area than equilateral ones: ask for more
+    h = _edge_for(cup_area + 0.5 * tube_area, int(1.35 * faces_hint))
+
+    outer_pieces = [np.array([[0.0, 0.0], [radius, 0.0]]),
+                    np.array([[radius, 0.0], [radius, height]]),
+                    np.array([[radius, height], [0.0, height]])]
+    inner_r = radius - wall
+    # the cavity pokes out through the top so the rim is an open annulus
+    cavity_pieces = [np.array([[0.0, bottom], [inner_r, bottom]]),
+                     np.array([[inner_r, bottom], [inner_r, height + 0.01]]),
+                     np.array([[inner_r, height + 0.01], [0.0, height + 0.01]])]
+    sections = max(int(round(2 * math.pi * radius / h)), 12)
+    outer = _to_manifold(trimesh.Trimesh(*_revolve(_profile(outer_pieces, h), sections)))
+    cavity = _to_manifold(trimesh.Trimesh(*_revolve(_profile(cavity_pieces, h), sections)))
+
+    major = max(int(round(2 * math.pi * handle_radius / h)), 12)
+    minor = max(int(round(2 * math.pi * handle_tube / h)), 8)
+    handle = trimesh.creation.torus(handle_radius, handle_tube, major_sections=major,
+                                    minor_sections=minor)
+    # torus axis z -> y, so the handle loop lies in the xz-plane, centred on the cup wall
+    handle.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [1, 0, 0]))
+    handle.apply_translation([radius, 0.0, zc])
+    # the inner half of the torus would stick into the cavity: cutting the cavity last removes it
+    solid = (outer + _to_manifold(handle)) - cavity
+    v, f = _from_manifold(solid)
+    return _finish(v, f, {"name": "mug", "genus": 1, "ground_regions": 1, "ground_euler": 1,
+                          "handle_center": [float(radius), 0.0, float(zc)],
+                          "handle_radius": float(handle_radius), "handle_tube": float(handle_tube),
+                          "handle_normal": [0.0, 1.0, 0.0],
+                          "handle_outer": [float(radius + handle_radius), 0.0, float(zc)],
+                          "radius": float(radius), "height": float(height)})
+
+
+def _torus_mesh(R: float, r: float, faces_hint: int) -> trimesh.Trimesh:
+    """Torus about +z centred at the origin with roughly square quads."""
+    # faces = 2 * major * minor with major / minor = R / r
+    minor = max(int(round(math.sqrt(faces_hint * r / (2.0 * R)))), 6)
+    minor += minor % 4  # a multiple of 4 puts a vertex ring exactly at the bottom
+    major = max(int(round(faces_hint / (2.0 * minor))), 8)
+    return trimesh.creation.torus(R, r, major_sections=major, minor_sections=minor)
+
+
+def torus(R: float = 0.05, r: float = 0.015, faces_hint: int = 4000) -> trimesh.Trimesh:
+    """A torus [m] of major radius ``R`` and tube radius ``r`` lying flat on z = 0."""
+    if not 0 < r < R:
+        raise ValueError("torus needs 0 < r < R")
+    m = _torus_mesh(R, r, faces_hint)
+    return _finish(m.vertices, m.faces, {"name": "torus", "genus": 1, "ground_regions": 1,
+                                         "ground_euler": 0, "R": float(R), "r": float(r)})
+
+
+def genus2(faces_hint: int = 8000, R: float = 0.04, r: float = 0.012) -> trimesh.Trimesh:
+    """Two tori [m] lying flat side by side, fused where their tubes overlap: genus 2.
+
+    Core circles are 0.5 r apart, so the tubes merge in one region and the two bottom circles
+    stay separate (two ring-shaped ground patches)."""
+    d = 2.0 * R + 0.5 * r
+    a = _torus_mesh(R, r, faces_hint // 2)
+    b = a.copy()
+    a.apply_translation([-0.5 * d, 0.0, 0.0])
+    b.apply_translation([0.5 * d, 0.0, 0.0])
+    v, f = _from_manifold(_to_manifold(a) + _to_manifold(b))
+    return _finish(v, f, {"name": "genus2", "genus": 2, "ground_regions": 2, "ground_euler": 0,
+                          "hole_centers": [[-0.5 * d, 0.0], [0.5 * d, 0.0]], "R": R, "r": r})
+
+
+def genus3(faces_hint: int = 8000, length: float = 0.18, width: float = 0.07,
+           thickness: float = 0.012, hole_radius: float = 0.014) -> trimesh.Trimesh:
+    """A rounded plate [m] with three round through-holes in a row, lying flat: genus 3.
+
+    The ground is the plate's bottom face: one patch with three holes, Euler characteristic -2."""
+    pitch = length / 3.0
+    if hole_radius >= 0.5 * min(pitch, width) - 0.002:
+        raise ValueError("genus3 holes do not fit in the plate")
+    corner = 0.3 * width
+    seg_len = _edge_for(2 * length * width, faces_hint)
+    n_round = max(int(round(2 * math.pi * corner / seg_len)), 8)
+    n_hole = max(int(round(2 * math.pi * hole_radius / seg_len)), 12)
+    plate = mf.CrossSection.square((length - 2 * corner, width - 2 * corner), center=True)
+    plate = plate.offset(corner, mf.JoinType.Round, circular_segments=n_round)
+    centers = [(-pitch, 0.0), (0.0, 0.0), (pitch, 0.0)]
+    for cx, cy in centers:
+        plate = plate - mf.CrossSection.circle(hole_radius, n_hole).translate((cx, cy))
+    solid = _refined(mf.Manifold.extrude(plate, thickness), faces_hint)
+    v, f = _from_manifold(solid)
+    return _finish(v, f, {"name": "genus3", "genus": 3, "ground_regions": 1, "ground_euler": -2,
+                          "hole_centers": [list(c) for c in centers],
+                          "hole_radius": float(hole_radius), "thickness": float(thickness)})
+
+
+def chair(faces_hint: int = 8000, seat: float = 0.42, seat_height: float = 0.45,
+          seat_thickness: float = 0.04, back_height: float = 0.42, leg_radius: float = 0.018
+          ) -> trimesh.Trimesh:
+    """A chair [m]: square seat, solid back and four round legs on z = 0: genus 0.
+
+    The ground is the four leg bottoms: four disk-shaped patches (Euler characteristic 4)."""
+    half = 0.5 * seat - 2.0 * leg_radius
+    legs_top = seat_height - 0.5 * seat_thickness  # legs end inside the seat: no coplanar faces
+    h = _edge_for(seat * seat * 4, faces_hint)
+    n_leg = max(int(round(2 * math.pi * leg_radius / h)), 12)
+    solid = mf.Manifold.cube((seat, seat, seat_thickness), center=True).translate(
+        (0.0, 0.0, seat_height - 0.5 * seat_thickness))
+    back_t = 0.03
+    back = mf.Manifold.cube((seat, back_t, back_height + 0.5 * seat_thickness), center=True)
+    solid = solid + back.translate((0.0, 0.5 * seat - 0.5 * back_t,
+                                    seat_height + 0.5 * back_height - 0.25 * seat_thickness))
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            leg = mf.Manifold.cylinder(legs_top, leg_radius, circular_segments=n_leg)
+            solid = solid + leg.translate((sx * half, sy * half, 0.0))
+    v, f = _from_manifold(_refined(solid, faces_hint))
+    return _finish(v, f, {"name": "chair", "genus": 0, "ground_regions": 4, "ground_euler": 4,
+                          "leg_radius": float(leg_radius), "seat_height": float(seat_height),
+                          "height": float(seat_height + back_height)})
+
+
+def _icosphere(faces_hint: int) -> trimesh.Trimesh:
+    """Unit icosphere with 20 * 4^s faces nearest to ``faces_hint`` (log scale), a vertex at -z."""
+    s = int(min(max(round(math.log(max(faces_hint, 20) / 20.0, 4)), 1), 7))
+    m = trimesh.creation.icosphere(subdivisions=s)
+    # rotate a vertex onto the south pole so the ground is one vertex (a disk patch)
+    low = m.vertices[np.argmin(m.vertices[:, 2])]
+    rot = trimesh.geometry.align_vectors(low, [0.0, 0.0, -1.0])
+    m.apply_transform(rot)
+    return m
+
+
+def sphere(radius: float = 0.04, faces_hint: int = 5120) -> trimesh.Trimesh:
+    """An icosphere [m] resting on its lowest vertex: genus 0, no waist.
+
+    Subdivision steps give 1280, 5120, 20480, 81920 ... faces; the nearest is chosen."""
+    m = _icosphere(faces_hint)
+    m.apply_scale(radius)
+    return _finish(m.vertices, m.faces, {"name": "sphere", "genus": 0, "ground_regions": 1,
+                                         "ground_euler": 1, "radius": float(radius)})
+
+
+def ellipsoid(axes: tuple[float, float, float] = (0.06, 0.04, 0.03), faces_hint: int = 5120
+              ) -> trimesh.Trimesh:
+    """An ellipsoid [m] with semi-axes ``axes`` along x, y, z: genus 0, convex, no waist."""
+    m = _icosphere(faces_hint)
+    m.apply_scale(np.asarray(axes, dtype=np.float64))
+    return _finish(m.vertices, m.faces, {"name": "ellipsoid", "genus": 0, "ground_regions": 1,
+                                         "ground_euler": 1, "axes": [float(a) for a in axes]})
+
+
+SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {
+    "bottle": bottle,
+    "mug": mug,
+    "torus": torus,
+    "genus2": genus2,
+    "genus3": genus3,
+    "chair": chair,
+    "sphere": sphere,
+    "ellipsoid": ellipsoid,
+}

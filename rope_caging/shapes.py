@@ -30,7 +30,7 @@ __all__ = ["bottle", "mug", "torus", "genus2", "genus3", "chair", "sphere", "ell
 def _finish(vertices: np.ndarray, faces: np.ndarray, meta: dict) -> trimesh.Trimesh:
     """Weld, orient outwards, drop onto z = 0 and check the invariants every shape promises."""
     mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
-                           process=True, validate=True)
+                           process=True)
     if mesh.volume < 0:
         mesh.invert()
     mesh.apply_translation([0.0, 0.0, -mesh.vertices[:, 2].min()])
@@ -237,27 +237,100 @@ def genus2(faces_hint: int = 8000, R: float = 0.04, r: float = 0.012) -> trimesh
                           "hole_centers": [[-0.5 * d, 0.0], [0.5 * d, 0.0]], "R": R, "r": r})
 
 
+def _loop_resample(dense: np.ndarray, h: float) -> np.ndarray:
+    """Points about ``h`` apart along a closed dense 2-D polyline (first point not repeated)."""
+    closed = np.vstack([dense, dense[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    n = max(int(math.ceil(s[-1] / h)), 8)
+    t = np.linspace(0.0, s[-1], n + 1)[:-1]
+    return np.column_stack([np.interp(t, s, closed[:, 0]), np.interp(t, s, closed[:, 1])])
+
+
+def _rounded_rect(length: float, width: float, corner: float) -> np.ndarray:
+    """Dense counter-clockwise outline of a rectangle with rounded corners, centred at 0."""
+    cx, cy = 0.5 * length - corner, 0.5 * width - corner
+    pts = []
+    for k, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
+        a = np.linspace(0.5 * math.pi * k, 0.5 * math.pi * (k + 1), 200)
+        pts.append(np.column_stack([sx * cx + corner * np.cos(a), sy * cy + corner * np.sin(a)]))
+    return np.vstack(pts)
+
+
+def _slab(loops: list[np.ndarray], inside: Callable[[np.ndarray], np.ndarray], thickness: float,
+          h: float) -> tuple[np.ndarray, np.ndarray]:
+    """A flat slab z in [0, thickness] over a 2-D region, meshed with near-equilateral triangles.
+
+    ``loops``: boundary point loops about ``h`` apart, the outer one counter-clockwise and holes
+    clockwise; ``inside(p)`` is the region's signed distance (< 0 inside) for (n, 2) points."""
+    from scipy.spatial import Delaunay
+
+    # hexagonal grid inside, kept half a spacing clear of the boundary
+    lo = np.min(np.vstack(loops), axis=0)
+    hi = np.max(np.vstack(loops), axis=0)
+    ys = np.arange(lo[1], hi[1] + h, h * math.sqrt(3) / 2)
+    grid = np.vstack([np.column_stack([xs, np.full(len(xs), y)]) for i, y in enumerate(ys)
+                      for xs in [np.arange(lo[0] + (0.5 * h if i % 2 else 0.0), hi[0] + h, h)]])
+    grid = grid[inside(grid) < -0.55 * h]
+    boundary = np.vstack(loops)
+    pts = np.vstack([boundary, grid])
+    tri = Delaunay(pts).simplices
+    tri = tri[inside(pts[tri].mean(axis=1)) < 0]
+    # counter-clockwise seen from +z
+    e1, e2 = pts[tri[:, 1]] - pts[tri[:, 0]], pts[tri[:, 2]] - pts[tri[:, 0]]
+    cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    tri[cw] = tri[cw][:, ::-1]
+
+    layers = max(int(round(thickness / h)), 1)
+    n = len(pts)
+    verts = [np.column_stack([pts, np.zeros(n)]), np.column_stack([pts, np.full(n, thickness)])]
+    faces = [tri[:, ::-1], tri + n]  # bottom faces down, top faces up
+    offset = 2 * n
+    for loop in loops:
+        m = len(loop)
+        z = np.linspace(0.0, thickness, layers + 1)
+        ring = np.column_stack([np.tile(loop, (layers + 1, 1)), np.repeat(z, m)])
+        i = np.arange(m)
+        j = (i + 1) % m
+        for k in range(layers):
+            a, b = offset + k * m + i, offset + k * m + j
+            c, d = b + m, a + m
+            faces += [np.column_stack([a, b, c]), np.column_stack([a, c, d])]
+        verts.append(ring)
+        offset += len(ring)
+    return np.vstack(verts), np.vstack(faces)
+
+
 def genus3(faces_hint: int = 8000, length: float = 0.18, width: float = 0.07,
            thickness: float = 0.012, hole_radius: float = 0.014) -> trimesh.Trimesh:
     """A rounded plate [m] with three round through-holes in a row, lying flat: genus 3.
 
     The ground is the plate's bottom face: one patch with three holes, Euler characteristic -2."""
     pitch = length / 3.0
+    corner = 0.3 * width
     if hole_radius >= 0.5 * min(pitch, width) - 0.002:
         raise ValueError("genus3 holes do not fit in the plate")
-    corner = 0.3 * width
-    seg_len = _edge_for(2 * length * width, faces_hint)
-    n_round = max(int(round(2 * math.pi * corner / seg_len)), 8)
-    n_hole = max(int(round(2 * math.pi * hole_radius / seg_len)), 12)
-    plate = mf.CrossSection.square((length - 2 * corner, width - 2 * corner), center=True)
-    plate = plate.offset(corner, mf.JoinType.Round, circular_segments=n_round)
-    centers = [(-pitch, 0.0), (0.0, 0.0), (pitch, 0.0)]
-    for cx, cy in centers:
-        plate = plate - mf.CrossSection.circle(hole_radius, n_hole).translate((cx, cy))
-    solid = _refined(mf.Manifold.extrude(plate, thickness), faces_hint)
-    v, f = _from_manifold(solid)
+    centers = np.array([(-pitch, 0.0), (0.0, 0.0), (pitch, 0.0)])
+    outline = _rounded_rect(length, width, corner)
+    perimeter = float(np.sum(np.linalg.norm(np.diff(np.vstack([outline, outline[:1]]), axis=0),
+                                            axis=1)))
+    area = length * width - (4 - math.pi) * corner ** 2 - 3 * math.pi * hole_radius ** 2
+    side = (perimeter + 3 * 2 * math.pi * hole_radius) * thickness
+    h = _edge_for(2 * area + side, faces_hint)
+
+    def inside(p: np.ndarray) -> np.ndarray:
+        q = np.abs(p) - [0.5 * length - corner, 0.5 * width - corner]
+        rect = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0) - corner
+        holes = np.min(np.linalg.norm(p[:, None, :] - centers[None], axis=2), axis=1) - hole_radius
+        return np.maximum(rect, -holes)
+
+    loops = [_loop_resample(outline, h)]
+    for c in centers:
+        n = max(int(math.ceil(2 * math.pi * hole_radius / h)), 12)
+        a = -np.linspace(0.0, 2 * math.pi, n, endpoint=False)  # clockwise: a hole
+        loops.append(c + hole_radius * np.column_stack([np.cos(a), np.sin(a)]))
+    v, f = _slab(loops, inside, thickness, h)
     return _finish(v, f, {"name": "genus3", "genus": 3, "ground_regions": 1, "ground_euler": -2,
-                          "hole_centers": [list(c) for c in centers],
+                          "hole_centers": centers.tolist(),
                           "hole_radius": float(hole_radius), "thickness": float(thickness)})
 
 

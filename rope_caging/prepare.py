@@ -1,0 +1,169 @@
+"""Stage 'prepare' (paper §II): from a mesh file or arrays to one closed, consistently oriented
+triangle 2-manifold in metres, or a MeshError that says what is wrong."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .errors import MeshError
+from .params import UNIT_SCALE, Params
+from .results import MeshInfo
+from .surface import Surface, build_surface
+
+MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
+
+
+def load_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a PLY/OBJ/STL/OFF file as (vertices (V,3) float64, faces (F,3) int64), unprocessed.
+
+    Materials and textures are skipped, so a textured OBJ loads without an image library."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"mesh file not found: {path}")
+    try:
+        geom = trimesh.load(str(path), force="mesh", process=False, skip_materials=True)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise MeshError(f"cannot read mesh file {path}: {exc}") from None
+    faces = getattr(geom, "faces", None)
+    if faces is None or len(faces) == 0:
+        raise MeshError(f"{path} has no faces (is it a point cloud?)")
+    return np.asarray(geom.vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+
+
+def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None = None
+                 ) -> tuple[Surface, MeshInfo]:
+    """Weld, clean, keep one object, check it is a closed 2-manifold and orient it outward.
+
+    Vertices are scaled by ``mesh_units`` to metres. Raises MeshError naming the problem."""
+    params = params or Params()
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
+        raise MeshError(f"vertices must be a non-empty (N, 3) array, got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise MeshError(f"faces must be a non-empty (M, 3) array of triangles, got shape {F.shape}")
+    if not np.issubdtype(F.dtype, np.integer):
+        if not np.all(np.isfinite(F)) or np.any(F != np.round(F)):
+            raise MeshError("face indices must be integers")
+    F = F.astype(np.int64)
+    if F.min() < 0 or F.max() >= len(V):
+        raise MeshError(f"face indices out of range [0, {len(V) - 1}]: min {F.min()}, max {F.max()}")
+    if not np.all(np.isfinite(V)):
+        raise MeshError(f"{int(np.sum(~np.isfinite(V).all(axis=1)))} vertices are NaN or infinite")
+    V = V * UNIT_SCALE[params["mesh_units"]]
+    repairs: dict[str, int] = {}
+
+    diag = float(np.linalg.norm(V[F.reshape(-1)].max(axis=0) - V[F.reshape(-1)].min(axis=0)))
+    _check_size(diag, params)
+
+    # weld: OBJ files split vertices at texture seams; merge equal positions
+    tol = 1e-9 * diag
+    keys = np.round(V / tol).astype(np.int64) if tol > 0 else V
+    _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    repairs["welded_vertices"] = int(len(V) - len(first))
+    V, F = V[first], inv[F]
+
+    degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    repairs["degenerate_faces"] = int(degenerate.sum())
+    F = F[~degenerate]
+    _, keep = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    repairs["duplicate_faces"] = int(len(F) - len(keep))
+    F = F[np.sort(keep)]
+    if len(F) == 0:
+        raise MeshError("no faces left after removing degenerate ones")
+
+    n_comp, labels = _face_components(F, len(V))
+    if n_comp > 1:
+        if params["component"] == "error":
+            raise MeshError(f"mesh has {n_comp} connected components; plan one object at a time")
+        areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+        best = int(np.argmax(np.bincount(labels, weights=areas)))
+        repairs["dropped_components"] = n_comp - 1
+        F = F[labels == best]
+
+    used = np.unique(F)
+    remap = np.full(len(V), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    V, F = V[used], remap[F]
+
+    F = _close_and_orient(V, F, params, repairs)
+    V, F = V.copy(), F.copy()
+    surf = build_surface(V, F)
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    _check_size(diag, params)
+    info = MeshInfo(vertices=len(V), faces=len(F), components=n_comp, genus=surf.genus,
+                    watertight=True, bbox_diagonal=diag, repairs=repairs)
+    return surf, info
+
+
+def _check_size(diag: float, params: Params) -> None:
+    hi, lo = params["max_object_size"], params["min_object_size"]
+    if diag > hi:
+        raise MeshError(
+            f"object is {diag:.4g} m across (bounding-box diagonal), more than max_object_size = "
+            f"{hi:g} m: is the mesh in millimetres? pass --units mm (or cm, in), or raise "
+            f"max_object_size")
+    if diag < lo:
+        raise MeshError(f"object is {diag:.4g} m across, less than min_object_size = {lo:g} m: "
+                        f"is the mesh in another unit? set --units, or lower min_object_size")
+
+
+def _face_components(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
+    """Connected components of faces joined through shared vertices."""
+    nf = len(F)
+    rows = np.repeat(np.arange(nf), 3)
+    inc = sp.csr_matrix((np.ones(3 * nf), (rows, F.reshape(-1))), shape=(nf, nv))
+    adj = inc @ inc.T
+    return connected_components(adj, directed=False)
+
+
+def _edge_use(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    key = np.minimum(a, b) * nv + np.maximum(a, b)
+    uniq, counts = np.unique(key, return_counts=True)
+    return uniq, counts
+
+
+def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dict[str, int]) -> np.ndarray:
+    import trimesh
+
+    _, counts = _edge_use(F, len(V))
+    if np.any(counts > 2):
+        raise MeshError(f"not a 2-manifold: {int(np.sum(counts > 2))} edges are shared by more than "
+                        f"two faces")
+    n_open = int(np.sum(counts == 1))
+    if n_open:
+        if not params["fill_holes"]:
+            raise MeshError(f"mesh is open: {n_open} boundary edges; it must be closed "
+                            f"(watertight) — pass --fill-holes to try to close small holes")
+        tm = trimesh.Trimesh(V, F, process=False)
+        trimesh.repair.fill_holes(tm)
+        if len(tm.vertices) != len(V):
+            raise MeshError(f"mesh is open ({n_open} boundary edges) and hole filling failed")
+        _, counts = _edge_use(np.asarray(tm.faces), len(V))
+        if np.any(counts != 2):
+            raise MeshError(f"mesh is open ({n_open} boundary edges) and hole filling could not "
+                            f"close it ({int(np.sum(counts == 1))} boundary edges left)")
+        repairs["filled_faces"] = int(len(tm.faces) - len(F))
+        F = np.asarray(tm.faces, dtype=np.int64)
+    tm = trimesh.Trimesh(V, F, process=False)
+    if not tm.is_winding_consistent:
+        trimesh.repair.fix_winding(tm)
+        repairs["reoriented_faces"] = int(np.sum(np.any(np.asarray(tm.faces) != F, axis=1)))
+        if not tm.is_winding_consistent:
+            raise MeshError("faces cannot be oriented consistently (non-orientable surface?)")
+    F = np.asarray(tm.faces, dtype=np.int64)
+    # signed volume: positive when normals point outward
+    p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    vol = np.einsum("ij,ij->i", p0, np.cross(p1, p2)).sum() / 6.0
+    if vol < 0:
+        F = F[:, ::-1].copy()
+        repairs["inverted"] = 1
+    return F

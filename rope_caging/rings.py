@@ -1,0 +1,138 @@
+"""Stage 'initial rings' (paper §III-B): isocurves of the field, linked into closed loops.
+
+An isocurve at value c crosses every edge whose end values lie on both sides of c (linear
+interpolation gives the crossing); inside each such face it is one segment between the face's two
+crossed edges, so linking crossed edges through their faces gives closed loops. Each loop is a
+sleeve (crossed edges in order, crossing parameters, faces between them) ready for stretching.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+from scipy.sparse.csgraph import connected_components
+
+from .results import CriticalPoint
+from .surface import Surface
+
+
+@dataclass
+class Sleeve:
+    """A closed rope as crossings of edges: edge ids, parameters along edges[e,0]->edges[e,1],
+    and sf[i] = the face holding crossings i and i+1."""
+
+    edges: np.ndarray
+    t: np.ndarray
+    faces: np.ndarray
+    isovalue: float = 0.0
+
+    def points(self, surface: Surface) -> np.ndarray:
+        a = surface.vertices[surface.edges[self.edges, 0]]
+        b = surface.vertices[surface.edges[self.edges, 1]]
+        return a + self.t[:, None] * (b - a)
+
+
+def crossing_labels(surface: Surface, below: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Loops of the level set separating ``below`` vertices from the others.
+
+    Returns (crossed edge mask (E,), loop label per edge (E,), meaningful where crossed)."""
+    E = surface.edges
+    crossed = below[E[:, 0]] != below[E[:, 1]]
+    fb = below[surface.faces].sum(axis=1)
+    mixed = (fb == 1) | (fb == 2)
+    fe = surface.face_edges[mixed]
+    c = crossed[fe]  # exactly two crossed edges per mixed face
+    pairs = fe[c].reshape(-1, 2)
+    ne = len(E)
+    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(ne, ne))
+    _, labels = connected_components(g, directed=False)
+    return crossed, labels
+
+
+@njit(cache=True)
+def _link_loops(crossed, edge_faces, face_edges):
+    """Walk the crossed edges through their faces into ordered loops (CSR)."""
+    ne = len(crossed)
+    seen = np.zeros(ne, dtype=np.bool_)
+    total = 0
+    for e in range(ne):
+        if crossed[e]:
+            total += 1
+    out_e = np.empty(total, dtype=np.int64)
+    out_f = np.empty(total, dtype=np.int64)
+    ptr = np.zeros(total + 1, dtype=np.int64)
+    nloops = 0
+    k = 0
+    for e0 in range(ne):
+        if not crossed[e0] or seen[e0]:
+            continue
+        e = e0
+        f = edge_faces[e0, 0]
+        while True:
+            seen[e] = True
+            # the other crossed edge of face f
+            nxt = -1
+            for j in range(3):
+                c = face_edges[f, j]
+                if c != e and crossed[c]:
+                    nxt = c
+            out_e[k] = e
+            out_f[k] = f
+            k += 1
+            if nxt == e0 or nxt < 0:
+                break
+            e = nxt
+            f = edge_faces[e, 1] if edge_faces[e, 0] == f else edge_faces[e, 0]
+        nloops += 1
+        ptr[nloops] = k
+    return out_e, out_f, ptr[: nloops + 1]
+
+
+def isocurve_sleeves(surface: Surface, values: np.ndarray, c: float) -> list[Sleeve]:
+    """Closed loops of the isocurve ``values == c`` as sleeves (crossings strictly inside edges)."""
+    span = float(values.max() - values.min()) or 1.0
+    # keep c off vertex values, so that every crossing lies strictly inside its edge
+    eps = 1e-9 * span
+    for _ in range(8):
+        if not np.any(np.abs(values - c) < eps):
+            break
+        c += 3.1 * eps
+    below = values < c
+    E = surface.edges
+    crossed = below[E[:, 0]] != below[E[:, 1]]
+    if not crossed.any():
+        return []
+    out_e, out_f, ptr = _link_loops(crossed, surface.edge_faces, surface.face_edges)
+    fa, fb = values[E[out_e, 0]], values[E[out_e, 1]]
+    t = (c - fa) / (fb - fa)
+    sleeves = []
+    for i in range(len(ptr) - 1):
+        s = slice(ptr[i], ptr[i + 1])
+        sleeves.append(Sleeve(out_e[s].copy(), t[s].copy(), out_f[s].copy(), float(c)))
+    return sleeves
+
+
+def isovalues(g_max: float, critical_values: np.ndarray, k: int) -> np.ndarray:
+    """Paper eq. (1) and (2): k uniform isovalues plus midpoints of consecutive critical values
+    that no uniform isovalue separates."""
+    uniform = np.arange(1, k + 1) / (k + 1) * g_max
+    if g_max <= 0:
+        return uniform
+    tau = (k + 1) / g_max
+    C = np.unique(np.concatenate([[0.0], np.asarray(critical_values, dtype=float)]))
+    lo, hi = C[:-1], C[1:]
+    same = np.floor(tau * lo) == np.floor(tau * hi)
+    mids = 0.5 * (lo[same] + hi[same])
+    return np.sort(np.concatenate([uniform, mids]))
+
+
+def initial_rings(surface: Surface, values: np.ndarray, critical: list[CriticalPoint], k: int
+                  ) -> list[Sleeve]:
+    """All loops of all isocurves of eq. (1)-(2)."""
+    cv = np.array([c.value for c in critical], dtype=float)
+    out: list[Sleeve] = []
+    for c in isovalues(float(values.max()), cv, k):
+        out.extend(isocurve_sleeves(surface, values, float(c)))
+    return out

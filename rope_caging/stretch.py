@@ -1,0 +1,543 @@
+"""Stage 'stretch' (paper §III-C): shorten each initial ring to a locally shortest loop.
+
+A rope is held as a *sleeve*: the cyclic list of edges it crosses (``se``, with the crossing
+parameter ``st`` in [0, 1] along ``edges[e, 0] -> edges[e, 1]``) and of the faces between
+consecutive crossings (``sf[i]`` holds crossings i and i+1). Every segment therefore lies in one
+triangle, so the rope never leaves the surface.
+
+For a fixed sleeve the rope length is a convex function of the crossing parameters (a sum of norms
+of affine maps), and the paper's *edge operator* (equal-angle condition after unfolding) is exact
+coordinate descent on it. We minimise it exactly with a projected Newton method whose Hessian is
+cyclic tridiagonal (O(n) per step), which reaches the equal-angle condition at every free crossing
+to machine precision. Where crossings are clamped to a vertex v the rope passes through v; the
+*node operator* then compares the surface angles on both sides of the rope at v: if the side the
+sleeve runs on is smaller than pi the rope is released inside that fan, if the other side is smaller
+than pi the sleeve is re-routed around v through the other fan (both strictly shorten the rope).
+A sleeve that enters and leaves a face through the same edge is cut back. The loop ends when every
+vertex the rope touches has both surface angles >= pi (up to ``ANGLE_EPS``) and Newton has converged:
+this is the geodesic certificate of DESIGN.md.
+
+The hot loops are compiled with numba (``cache=True``); with NUMBA_DISABLE_JIT=1 the same code runs
+as plain Python, which is how bench/ measures what compiling buys.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+ANGLE_EPS = 1e-7  # [rad] node-operator threshold; well inside the 1e-4 certificate tolerance
+
+# status codes of stretch_sleeve
+CONVERGED = 0
+COLLAPSED = 1
+MAX_ROUNDS = 2
+
+
+@njit(cache=True)
+def _vangle(ax, ay, az, bx, by, bz):
+    cx = ay * bz - az * by
+    cy = az * bx - ax * bz
+    cz = ax * by - ay * bx
+    return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ax * bx + ay * by + az * bz)
+
+
+@njit(cache=True)
+def _corner(faces, corner, f, v):
+    for k in range(3):
+        if faces[f, k] == v:
+            return corner[f, k]
+    return -1.0
+
+
+@njit(cache=True)
+def _shared_edge(face_edges, f, g):
+    for i in range(3):
+        for j in range(3):
+            if face_edges[f, i] == face_edges[g, j]:
+                return face_edges[f, i]
+    return -1
+
+
+@njit(cache=True)
+def _point(V, edges, e, t, out):
+    a = edges[e, 0]
+    b = edges[e, 1]
+    for k in range(3):
+        out[k] = (1.0 - t) * V[a, k] + t * V[b, k]
+
+
+@njit(cache=True)
+def _positions(V, edges, se, st, n):
+    X = np.empty((n, 3))
+    for i in range(n):
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        t = st[i]
+        for k in range(3):
+            X[i, k] = (1.0 - t) * V[a, k] + t * V[b, k]
+    return X
+
+
+@njit(cache=True)
+def _length(V, edges, se, st, n):
+    X = _positions(V, edges, se, st, n)
+    L = 0.0
+    for i in range(n):
+        j = (i + 1) % n
+        dx = X[j, 0] - X[i, 0]
+        dy = X[j, 1] - X[i, 1]
+        dz = X[j, 2] - X[i, 2]
+        L += math.sqrt(dx * dx + dy * dy + dz * dz)
+    return L
+
+
+@njit(cache=True)
+def _solve_cyclic(a, b, rhs, n):
+    """Solve the symmetric cyclic tridiagonal system diag a, off-diagonal b[i] = H[i, i+1 mod n]."""
+    x = np.empty(n)
+    if n == 1:
+        x[0] = rhs[0] / a[0]
+        return x
+    if n == 2:
+        h01 = b[0] + b[1]
+        det = a[0] * a[1] - h01 * h01
+        x[0] = (a[1] * rhs[0] - h01 * rhs[1]) / det
+        x[1] = (a[0] * rhs[1] - h01 * rhs[0]) / det
+        return x
+    c = b[n - 1]
+    gamma = -a[0]
+    d = a.copy()
+    d[0] -= gamma
+    d[n - 1] -= c * c / gamma
+    u = np.zeros(n)
+    u[0] = gamma
+    u[n - 1] = c
+    # Thomas algorithm on two right-hand sides at once
+    cp = np.empty(n)
+    y = rhs.copy()
+    z = u
+    cp[0] = b[0] / d[0]
+    y[0] = y[0] / d[0]
+    z[0] = z[0] / d[0]
+    for i in range(1, n):
+        off = b[i - 1]
+        m = d[i] - off * cp[i - 1]
+        cp[i] = b[i] / m if i < n - 1 else 0.0
+        y[i] = (y[i] - off * y[i - 1]) / m
+        z[i] = (z[i] - off * z[i - 1]) / m
+    for i in range(n - 2, -1, -1):
+        y[i] -= cp[i] * y[i + 1]
+        z[i] -= cp[i] * z[i + 1]
+    fac = (y[0] + c * y[n - 1] / gamma) / (1.0 + z[0] + c * z[n - 1] / gamma)
+    for i in range(n):
+        x[i] = y[i] - fac * z[i]
+    return x
+
+
+@njit(cache=True)
+def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
+    """Minimise the rope length over the crossing parameters of a fixed sleeve (in place).
+
+    Returns (length, converged). Crossings whose neighbouring segment has zero length (several
+    crossings clamped at one vertex) are held fixed: the node operator decides about them."""
+    A = np.empty((n, 3))
+    D = np.empty((n, 3))
+    for i in range(n):
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        for k in range(3):
+            A[i, k] = V[a, k]
+            D[i, k] = V[b, k] - V[a, k]
+    X = np.empty((n, 3))
+    U = np.empty((n, 3))
+    ln = np.empty(n)
+    g = np.empty(n)
+    diag = np.empty(n)
+    off = np.empty(n)
+    free = np.zeros(n, dtype=np.bool_)
+    tnew = np.empty(n)
+    tiny = 1e-14
+    L = 0.0
+    converged = False
+    for it in range(max_iter):
+        for i in range(n):
+            for k in range(3):
+                X[i, k] = A[i, k] + st[i] * D[i, k]
+        L = 0.0
+        for i in range(n):
+            j = (i + 1) % n
+            s = 0.0
+            for k in range(3):
+                U[i, k] = X[j, k] - X[i, k]
+                s += U[i, k] * U[i, k]
+            s = math.sqrt(s)
+            ln[i] = s
+            L += s
+            if s > 0:
+                for k in range(3):
+                    U[i, k] /= s
+        scale = L / n + tiny
+        gmax = 0.0
+        for i in range(n):
+            p = (i - 1) % n
+            free[i] = False
+            g[i] = 0.0
+            if ln[p] <= tiny * scale or ln[i] <= tiny * scale:
+                continue
+            gi = 0.0
+            for k in range(3):
+                gi += (U[p, k] - U[i, k]) * D[i, k]
+            g[i] = gi
+            if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
+                free[i] = True
+                if abs(gi) > gmax:
+                    gmax = abs(gi)
+        if gmax <= gtol:
+            converged = True
+            break
+        # Hessian: segment i couples crossings i and i+1 through P_i = (I - u u^T) / l_i
+        for i in range(n):
+            diag[i] = 0.0
+            off[i] = 0.0
+        for i in range(n):
+            j = (i + 1) % n
+            if ln[i] <= tiny * scale:
+                continue
+            inv = 1.0 / ln[i]
+            ud_i = U[i, 0] * D[i, 0] + U[i, 1] * D[i, 1] + U[i, 2] * D[i, 2]
+            ud_j = U[i, 0] * D[j, 0] + U[i, 1] * D[j, 1] + U[i, 2] * D[j, 2]
+            dd_ii = D[i, 0] * D[i, 0] + D[i, 1] * D[i, 1] + D[i, 2] * D[i, 2]
+            dd_jj = D[j, 0] * D[j, 0] + D[j, 1] * D[j, 1] + D[j, 2] * D[j, 2]
+            dd_ij = D[i, 0] * D[j, 0] + D[i, 1] * D[j, 1] + D[i, 2] * D[j, 2]
+            diag[i] += (dd_ii - ud_i * ud_i) * inv
+            diag[j] += (dd_jj - ud_j * ud_j) * inv
+            off[i] = -(dd_ij - ud_i * ud_j) * inv
+        dmean = 0.0
+        for i in range(n):
+            dmean += diag[i]
+        lam = 1e-10 * dmean / n + 1e-300
+        rhs = np.empty(n)
+        for i in range(n):
+            if free[i]:
+                diag[i] += lam
+                rhs[i] = -g[i]
+            else:
+                diag[i] = 1.0
+                rhs[i] = 0.0
+                off[i] = 0.0
+                off[(i - 1) % n] = 0.0
+        step = _solve_cyclic(diag, off, rhs, n)
+        slope = 0.0
+        for i in range(n):
+            slope += g[i] * step[i]
+        if slope >= 0.0:  # not a descent direction (ill-conditioned): fall back to gradient
+            for i in range(n):
+                step[i] = rhs[i] / diag[i]
+        alpha = 1.0
+        accepted = False
+        for ls in range(40):
+            for i in range(n):
+                v = st[i] + alpha * step[i] if free[i] else st[i]
+                tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+            Lnew = _length(V, edges, se, tnew, n)
+            if Lnew < L:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            converged = True  # no decrease possible at working precision
+            break
+        for i in range(n):
+            st[i] = tnew[i]
+    return _length(V, edges, se, st, n), converged
+
+
+@njit(cache=True)
+def _clamped_vertex(edges, se, st, i):
+    if st[i] <= 0.0:
+        return edges[se[i], 0]
+    if st[i] >= 1.0:
+        return edges[se[i], 1]
+    return -1
+
+
+@njit(cache=True)
+def _fan_pos(fan_ptr, fan_faces, v, f):
+    for i in range(fan_ptr[v], fan_ptr[v + 1]):
+        if fan_faces[i] == f:
+            return i - fan_ptr[v]
+    return -1
+
+
+@njit(cache=True)
+def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m):
+    """Unfolded angles of a fan wedge at v from direction p to direction q.
+
+    wfaces[0..m] are the faces, spokes[0..m-1] the edges between consecutive faces (from v).
+    Returns (theta (m,) angle of each spoke, total angle at q)."""
+    theta = np.empty(m)
+    px, py, pz = p[0] - V[v, 0], p[1] - V[v, 1], p[2] - V[v, 2]
+    qx, qy, qz = q[0] - V[v, 0], q[1] - V[v, 1], q[2] - V[v, 2]
+    if m == 0:
+        return theta, _vangle(px, py, pz, qx, qy, qz)
+    acc = 0.0
+    for i in range(m):
+        e = spokes[i]
+        w = edges[e, 1] if edges[e, 0] == v else edges[e, 0]
+        sx, sy, sz = V[w, 0] - V[v, 0], V[w, 1] - V[v, 1], V[w, 2] - V[v, 2]
+        if i == 0:
+            acc = _vangle(px, py, pz, sx, sy, sz)
+        else:
+            acc += _corner(faces, corner, wfaces[i], v)
+        theta[i] = acc
+    e = spokes[m - 1]
+    w = edges[e, 1] if edges[e, 0] == v else edges[e, 0]
+    sx, sy, sz = V[w, 0] - V[v, 0], V[w, 1] - V[v, 1], V[w, 2] - V[v, 2]
+    total = acc + _vangle(sx, sy, sz, qx, qy, qz)
+    return theta, total
+
+
+@njit(cache=True)
+def _straight_in_wedge(V, edges, v, p, q, spokes, theta, total, m, out_t):
+    """Crossing parameters of the straight segment p-q in the unfolded wedge (total < pi)."""
+    rp = math.sqrt((p[0] - V[v, 0]) ** 2 + (p[1] - V[v, 1]) ** 2 + (p[2] - V[v, 2]) ** 2)
+    rq = math.sqrt((q[0] - V[v, 0]) ** 2 + (q[1] - V[v, 1]) ** 2 + (q[2] - V[v, 2]) ** 2)
+    Px, Py = rp, 0.0
+    Qx, Qy = rq * math.cos(total), rq * math.sin(total)
+    dx, dy = Qx - Px, Qy - Py
+    for i in range(m):
+        wx, wy = math.cos(theta[i]), math.sin(theta[i])
+        den = wx * dy - wy * dx
+        num = Px * dy - Py * dx
+        r = num / den if den != 0.0 else 0.0
+        e = spokes[i]
+        a = edges[e, 0]
+        b = edges[e, 1]
+        elen = math.sqrt((V[b, 0] - V[a, 0]) ** 2 + (V[b, 1] - V[a, 1]) ** 2 + (V[b, 2] - V[a, 2]) ** 2)
+        s = r / elen
+        if s < 1e-12:
+            s = 1e-12
+        if s > 1.0:
+            s = 1.0
+        out_t[i] = s if a == v else 1.0 - s
+
+
+@njit(cache=True)
+def _cut_backtracks(se, st, sf):
+    """Remove pairs of consecutive crossings of the same edge (the rope entered a face and left it
+    through that edge again). Returns the shortened sleeve."""
+    n = len(se)
+    while n >= 2:
+        hit = -1
+        for i in range(n):
+            if se[i] == se[(i + 1) % n]:
+                hit = i
+                break
+        if hit < 0:
+            break
+        i = hit
+        j = (i + 1) % n
+        keep_face = sf[(i - 1) % n]  # other face of the edge: now holds crossings i-1 and j+1
+        m = n - 2
+        nse = np.empty(m, dtype=np.int64)
+        nst = np.empty(m)
+        nsf = np.empty(m, dtype=np.int64)
+        for r in range(m):
+            idx = (j + 1 + r) % n
+            nse[r] = se[idx]
+            nst[r] = st[idx]
+            nsf[r] = sf[idx]
+        if m > 0:
+            nsf[m - 1] = keep_face
+        se, st, sf, n = nse, nst, nsf, m
+    return se, st, sf
+
+
+@njit(cache=True)
+def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                   se, st, sf, max_rounds, gtol):
+    """Stretch one ring to a locally shortest loop. Returns (status, se, st, sf, rounds)."""
+    se = se.copy()
+    st = st.copy()
+    sf = sf.copy()
+    pa = np.empty(3)
+    pb = np.empty(3)
+    status = MAX_ROUNDS
+    rounds = 0
+    for rnd in range(max_rounds):
+        rounds = rnd + 1
+        se, st, sf = _cut_backtracks(se, st, sf)
+        n = len(se)
+        if n < 3:
+            status = COLLAPSED
+            break
+        L, conv = newton_sleeve(V, edges, se, st, n, gtol, 100)
+        cv = np.empty(n, dtype=np.int64)
+        bound = n
+        for i in range(n):
+            cv[i] = _clamped_vertex(edges, se, st, i)
+            if cv[i] >= 0:
+                bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
+        allsame = cv[0] >= 0
+        for i in range(n):
+            if cv[i] != cv[0]:
+                allsame = False
+                break
+        if allsame:  # the rope shrank onto one vertex
+            status = COLLAPSED
+            break
+        start = 0  # scan from a break in the run structure, so that no run wraps around
+        for i in range(n):
+            if cv[i] != cv[(i - 1) % n]:
+                start = i
+                break
+        nse = np.empty(bound, dtype=np.int64)
+        nst = np.empty(bound)
+        nsf = np.empty(bound, dtype=np.int64)
+        k = 0
+        changed = False
+        touched_prev = False
+        i = 0
+        while i < n:
+            idx = (start + i) % n
+            v = cv[idx]
+            if v < 0:
+                nse[k] = se[idx]
+                nst[k] = st[idx]
+                nsf[k] = sf[idx]
+                k += 1
+                i += 1
+                touched_prev = False
+                continue
+            j = i
+            while j < n and cv[(start + j) % n] == v:
+                j += 1
+            m = j - i
+            r0 = (start + i) % n
+            r1 = (start + j - 1) % n
+            ip = (r0 - 1) % n
+            iq = (r1 + 1) % n
+            _point(V, edges, se[ip], st[ip], pa)
+            _point(V, edges, se[iq], st[iq], pb)
+            wf = np.empty(m + 1, dtype=np.int64)
+            spk = np.empty(m, dtype=np.int64)
+            wf[0] = sf[ip]
+            for r in range(m):
+                spk[r] = se[(r0 + r) % n]
+                wf[r + 1] = sf[(r0 + r) % n]
+            theta, side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m)
+            other = angle_sum[v] - side
+            act = not touched_prev
+            done = False
+            if act and side < math.pi - ANGLE_EPS:
+                # the rope can leave v inside its own fan: straight segment in the unfolding
+                tt = np.empty(m)
+                _straight_in_wedge(V, edges, v, pa, pb, spk, theta, side, m, tt)
+                for r in range(m):
+                    nse[k] = spk[r]
+                    nst[k] = tt[r]
+                    nsf[k] = wf[r + 1]
+                    k += 1
+                done = True
+            elif act and other < math.pi - ANGLE_EPS:
+                # node operator: route the sleeve around v through the other fan
+                deg = fan_ptr[v + 1] - fan_ptr[v]
+                pos_a = _fan_pos(fan_ptr, fan_faces, v, wf[0])
+                pos_b = _fan_pos(fan_ptr, fan_faces, v, wf[m])
+                if pos_a >= 0 and pos_b >= 0:
+                    nxt = fan_faces[fan_ptr[v] + (pos_a + 1) % deg]
+                    direction = -1 if nxt == wf[1] else 1
+                    mm = 0
+                    pcur = pos_a
+                    while pcur != pos_b:
+                        pcur = (pcur + direction) % deg
+                        mm += 1
+                    owf = np.empty(mm + 1, dtype=np.int64)
+                    osp = np.empty(mm, dtype=np.int64)
+                    owf[0] = wf[0]
+                    pcur = pos_a
+                    for r in range(mm):
+                        pn = (pcur + direction) % deg
+                        fa = fan_faces[fan_ptr[v] + pcur]
+                        fb = fan_faces[fan_ptr[v] + pn]
+                        osp[r] = _shared_edge(face_edges, fa, fb)
+                        owf[r + 1] = fb
+                        pcur = pn
+                    tt = np.empty(mm)
+                    if mm > 0:
+                        otheta, oside = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm)
+                        _straight_in_wedge(V, edges, v, pa, pb, osp, otheta, oside, mm, tt)
+                    for r in range(mm):
+                        nse[k] = osp[r]
+                        nst[k] = tt[r]
+                        nsf[k] = owf[r + 1]
+                        k += 1
+                    done = True
+            if not done:
+                for r in range(m):
+                    nse[k] = spk[r]
+                    nst[k] = st[(r0 + r) % n]
+                    nsf[k] = wf[r + 1]
+                    k += 1
+            changed = changed or done
+            touched_prev = done
+            i = j
+        if changed:
+            if k < 3:
+                status = COLLAPSED
+                break
+            se = nse[:k].copy()
+            st = nst[:k].copy()
+            sf = nsf[:k].copy()
+            continue
+        if conv:
+            status = CONVERGED
+            break
+    return status, se, st, sf, rounds
+
+
+# ---------------------------------------------------------------------------------------------
+# Python layer: sleeves in, Ring objects out
+
+
+def _numba_surface_args(surface):
+    return (surface.vertices, surface.edges, surface.faces, surface.face_edges,
+            surface.corner_angles, surface.angle_sum, surface.fan_ptr, surface.fan_faces)
+
+
+def stretch(surface, sleeve, max_rounds: int = 2000):
+    """Stretch one Sleeve; returns (status, Sleeve) with status CONVERGED, COLLAPSED or MAX_ROUNDS."""
+    from .rings import Sleeve
+
+    gtol = 1e-11 * surface.mean_edge_length
+    status, se, st, sf, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
+                                           sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
+                                           int(max_rounds), gtol)
+    return int(status), Sleeve(se, st, sf, sleeve.isovalue)
+
+
+def sleeve_polyline(surface, sleeve):
+    """Points of a stretched sleeve with crossings clamped at one vertex merged into a vertex point.
+
+    Returns (points (n,3), a (n,), b (n,) with -1 for vertex points, t (n,))."""
+    E = surface.edges
+    e, t = sleeve.edges, sleeve.t
+    cv = np.where(t <= 0.0, E[e, 0], np.where(t >= 1.0, E[e, 1], -1))
+    n = len(e)
+    keep = np.ones(n, dtype=bool)
+    prev = np.roll(cv, 1)
+    keep &= ~((cv >= 0) & (cv == prev))
+    if not keep.any():  # all on one vertex
+        keep[0] = True
+    a = np.where(cv >= 0, cv, E[e, 0])[keep]
+    b = np.where(cv >= 0, -1, E[e, 1])[keep]
+    tt = np.where(cv >= 0, 0.0, t)[keep]
+    V = surface.vertices
+    pts = np.where((b < 0)[:, None], V[a], V[a] * (1 - tt)[:, None] + V[np.maximum(b, 0)] * tt[:, None])
+    return pts, a, b, tt
+
+
+def polyline_length(points: np.ndarray) -> float:
+    return float(np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1).sum())

@@ -1,0 +1,147 @@
+"""Connectivity and differential quantities of a closed, oriented triangle mesh.
+
+Everything the later stages need in constant time per element, as flat numpy arrays:
+edges, face-edge and edge-face incidence, corner angles, the cyclic fan of faces around each
+vertex, and area-weighted vertex normals. Lengths are in the mesh's units (metres).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import MeshError
+
+
+@dataclass(frozen=True)
+class Surface:
+    vertices: np.ndarray  # (V, 3) float64
+    faces: np.ndarray  # (F, 3) int64, counter-clockwise seen from outside
+    edges: np.ndarray  # (E, 2) int64, edges[e, 0] < edges[e, 1]
+    face_edges: np.ndarray  # (F, 3): face_edges[f, k] joins faces[f, k] and faces[f, (k+1)%3]
+    edge_faces: np.ndarray  # (E, 2) the two faces on each edge
+    corner_angles: np.ndarray  # (F, 3) interior angle at faces[f, k] [rad]
+    face_normals: np.ndarray  # (F, 3) outward unit normals
+    face_areas: np.ndarray  # (F,)
+    vertex_normals: np.ndarray  # (V, 3) outward, area weighted, unit
+    fan_ptr: np.ndarray  # (V+1,) CSR offsets into fan_faces
+    fan_faces: np.ndarray  # faces around each vertex in counter-clockwise order
+    angle_sum: np.ndarray  # (V,) total surface angle at each vertex [rad]
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    @property
+    def mean_edge_length(self) -> float:
+        d = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
+        return float(np.linalg.norm(d, axis=1).mean())
+
+    @property
+    def euler(self) -> int:
+        return len(self.vertices) - len(self.edges) + len(self.faces)
+
+    @property
+    def genus(self) -> int:
+        return (2 - self.euler) // 2
+
+    def neighbours_csr(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ptr, idx): each vertex's neighbours, as a CSR adjacency."""
+        e = self.edges
+        src = np.concatenate([e[:, 0], e[:, 1]])
+        dst = np.concatenate([e[:, 1], e[:, 0]])
+        order = np.argsort(src, kind="stable")
+        ptr = np.zeros(len(self.vertices) + 1, dtype=np.int64)
+        np.add.at(ptr, src + 1, 1)
+        return np.cumsum(ptr), dst[order]
+
+
+def build_surface(vertices: np.ndarray, faces: np.ndarray) -> Surface:
+    """Build the connectivity of a closed 2-manifold; raise MeshError if it is not one."""
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    nv, nf = len(V), len(F)
+    # half-edges (F*3): from faces[f,k] to faces[f,k+1]
+    hs = F.reshape(-1)
+    ht = F[:, [1, 2, 0]].reshape(-1)
+    lo = np.minimum(hs, ht)
+    hi = np.maximum(hs, ht)
+    key = lo * nv + hi
+    uniq, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    if np.any(counts != 2):
+        bad = int(np.sum(counts == 1)), int(np.sum(counts > 2))
+        raise MeshError(f"not a closed 2-manifold: {bad[0]} boundary edges, {bad[1]} non-manifold edges")
+    edges = np.stack([uniq // nv, uniq % nv], axis=1)
+    face_edges = inv.reshape(nf, 3)
+    # orientation: each edge must be used once in each direction
+    fwd = hs < ht
+    n_fwd = np.bincount(inv, weights=fwd, minlength=len(uniq))
+    if np.any(n_fwd != 1):
+        raise MeshError("faces are not consistently oriented")
+    order = np.argsort(inv, kind="stable")
+    edge_faces = (order // 3).reshape(-1, 2)
+
+    p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    cross = np.cross(p1 - p0, p2 - p0)
+    dbl = np.linalg.norm(cross, axis=1)
+    if np.any(dbl <= 0):
+        raise MeshError(f"{int(np.sum(dbl <= 0))} degenerate (zero-area) faces")
+    face_normals = cross / dbl[:, None]
+    corner = np.empty((nf, 3))
+    for k in range(3):
+        a = V[F[:, (k + 1) % 3]] - V[F[:, k]]
+        b = V[F[:, (k + 2) % 3]] - V[F[:, k]]
+        corner[:, k] = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+    vn = np.zeros((nv, 3))
+    for k in range(3):
+        np.add.at(vn, F[:, k], cross)  # area weighted (|cross| = 2 area)
+    ln = np.linalg.norm(vn, axis=1)
+    ln[ln == 0] = 1.0
+    vn /= ln[:, None]
+    angle_sum = np.bincount(F.reshape(-1), weights=corner.reshape(-1), minlength=nv)
+
+    fan_ptr, fan_faces = _fans(F, nv)
+    return Surface(V, F, edges, face_edges, edge_faces, corner, face_normals, dbl / 2.0, vn,
+                   fan_ptr, fan_faces, angle_sum)
+
+
+def _fans(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """Faces around each vertex in counter-clockwise order (CSR), for a closed oriented mesh.
+
+    At corner (f, k) with vertex v, the face turns v's link from faces[f,k+1] to faces[f,k+2];
+    the next face counter-clockwise is the one whose link starts at faces[f,k+2]."""
+    nf = len(F)
+    v = F.reshape(-1)
+    u = F[:, [1, 2, 0]].reshape(-1)  # link start
+    w = F[:, [2, 0, 1]].reshape(-1)  # link end
+    corner_face = np.repeat(np.arange(nf), 3)
+    # map (v, link start) -> corner id
+    key_start = v * nv + u
+    order = np.argsort(key_start)
+    sorted_keys = key_start[order]
+    nxt_key = v * nv + w
+    pos = np.searchsorted(sorted_keys, nxt_key)
+    if np.any(pos >= len(sorted_keys)) or np.any(sorted_keys[np.minimum(pos, len(pos) - 1)] != nxt_key):
+        raise MeshError("a vertex is not manifold (its faces do not form one fan)")
+    nxt = order[pos]  # corner -> next corner around the same vertex
+    deg = np.bincount(v, minlength=nv)
+    ptr = np.zeros(nv + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum(deg)
+    # walk each vertex's cycle; vectorised over vertices, deg steps at most
+    first = np.full(nv, -1, dtype=np.int64)
+    first[v[::-1]] = np.arange(len(v))[::-1]  # the lowest corner id of each vertex
+    out = np.empty(len(v), dtype=np.int64)
+    cur = first.copy()
+    maxdeg = int(deg.max())
+    alive = np.arange(nv)
+    visits = np.zeros(len(v), dtype=np.int64)
+    for step in range(maxdeg):
+        alive = alive[deg[alive] > step]
+        visits[cur[alive]] += 1
+        out[ptr[alive] + step] = corner_face[cur[alive]]
+        cur[alive] = nxt[cur[alive]]
+    # one walk of deg steps must visit every corner of the vertex once: one fan per vertex
+    if np.any(visits != 1):
+        bad = len(np.unique(v[visits != 1]))
+        raise MeshError(f"{bad} non-manifold vertices (their faces form several fans)")
+    return ptr, out

@@ -146,6 +146,23 @@ SPECS: tuple[ParamSpec, ...] = (
               "hand can open to [m].", min=1e-4, max=10.0, section="grasps"),
     ParamSpec("collision_margin", 0.0, "Extra clearance required between gripper and object [m].",
               min=0.0, max=1.0, section="grasps"),
+    # --- ROS node (rope_caging.ros.node; topics are remapped, not parameters) -------------------
+    ParamSpec("mesh_frame_id", "world", "Frame of plain shape_msgs/Mesh input on 'mesh_plain' "
+              "(it has no header); StampedMesh and PointCloud2 inputs carry their own frame.",
+              section="node"),
+    ParamSpec("publish_markers", True, "Publish the visualization_msgs/MarkerArray on 'markers'.",
+              section="node"),
+    ParamSpec("marker_object", True, "Include the planned object mesh (TRIANGLE_LIST) in the "
+              "markers.", section="node"),
+    ParamSpec("marker_line_width", 0.002, "Line width of ring and axis markers [m].",
+              min=1e-5, max=1.0, section="node"),
+    ParamSpec("marker_axis_length", 0.03, "Length of each grasp's axis markers [m].",
+              min=1e-4, max=10.0, section="node"),
+    ParamSpec("publish_service_results", True, "Also publish the results of service calls on the "
+              "output topics (as for topic input).", section="node"),
+    ParamSpec("max_input_age", 0.0, "Skip a queued topic input whose stamp is older than this "
+              "when planning would start, measured on the node's clock (0 = never skip) [s].",
+              min=0.0, max=1e6, section="node"),
 )
 
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SPECS}

@@ -1,0 +1,533 @@
+"""Conversions between ROS messages and the planner's arrays / results. No rclpy import.
+
+Reading is duck-typed on ROS field names, so it works on rclpy messages and on rosbags message
+classes alike. Building goes through a ``types`` mapping (ROS 2 type name such as
+``"geometry_msgs/msg/Pose"`` -> message class): :class:`RclpyTypes` in the node,
+``rope_caging.ros.interfaces.message_types()`` (a rosbags typestore) for bags and tests. Every
+field is passed explicitly (rosbags dataclasses need them) and with the exact Python type rclpy's
+C conversion expects (``float``/``int``/``bool``, never numpy scalars).
+
+Conventions (DESIGN.md §2): poses are in the input frame; a hand pose's rotation has columns
+x = approach (inward normal), y = ring tangent, z = x × y; quaternions are [x, y, z, w], unit.
+"""
+from __future__ import annotations
+
+import array
+import dataclasses
+import importlib
+from collections.abc import Mapping
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from ..errors import InputError
+
+# ROS 2 type names used by the builders ------------------------------------------------------------
+TIME = "builtin_interfaces/msg/Time"
+DURATION = "builtin_interfaces/msg/Duration"
+HEADER = "std_msgs/msg/Header"
+COLOR = "std_msgs/msg/ColorRGBA"
+POINT = "geometry_msgs/msg/Point"
+VECTOR3 = "geometry_msgs/msg/Vector3"
+QUATERNION = "geometry_msgs/msg/Quaternion"
+POSE = "geometry_msgs/msg/Pose"
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
+POINT_FIELD = "sensor_msgs/msg/PointField"
+POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+MESH = "shape_msgs/msg/Mesh"
+MESH_TRIANGLE = "shape_msgs/msg/MeshTriangle"
+MARKER = "visualization_msgs/msg/Marker"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+MESH_FILE = "visualization_msgs/msg/MeshFile"
+RING = "rope_caging_interfaces/msg/Ring"
+GRASP = "rope_caging_interfaces/msg/Grasp"
+CAGING_PLAN = "rope_caging_interfaces/msg/CagingPlan"
+STAMPED_MESH = "rope_caging_interfaces/msg/StampedMesh"
+
+# sensor_msgs/PointField datatypes -> numpy type codes
+POINT_FIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+FLOAT32 = 7
+FLOAT64 = 8
+
+# visualization_msgs/Marker constants
+ARROW, LINE_STRIP, LINE_LIST, SPHERE_LIST, TRIANGLE_LIST = 0, 4, 5, 7, 11
+ADD, DELETEALL = 0, 3
+
+
+class RclpyTypes(Mapping):
+    """Type name -> rclpy message class, imported lazily (``geometry_msgs/msg/Pose`` ->
+    ``geometry_msgs.msg.Pose``; ``pkg/srv/Name_Request`` -> ``pkg.srv.Name.Request``).
+    Importing this module does not import any ROS package."""
+
+    def __init__(self) -> None:
+        self._cache: dict[str, Any] = {}
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._cache:
+            parts = name.split("/")
+            if len(parts) == 2:
+                parts = [parts[0], "msg", parts[1]]
+            if len(parts) != 3:
+                raise KeyError(name)
+            pkg, kind, typ = parts
+            try:
+                module = importlib.import_module(f"{pkg}.{kind}")
+                if kind == "srv" and typ.rsplit("_", 1)[-1] in ("Request", "Response", "Event"):
+                    base, part = typ.rsplit("_", 1)
+                    cls = getattr(getattr(module, base), part)
+                else:
+                    cls = getattr(module, typ)
+            except (ImportError, AttributeError) as exc:
+                raise KeyError(f"{name}: {exc}") from None
+            self._cache[name] = cls
+        return self._cache[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._cache)
+
+    def __len__(self) -> int:
+        return len(self._cache)
+
+
+# --- small builders ------------------------------------------------------------------------------
+
+def _is_rosbags(cls: Any) -> bool:
+    """rosbags message classes are dataclasses and want numpy arrays for primitive sequences;
+    rclpy's want ``array.array`` (or a list / bytes)."""
+    return dataclasses.is_dataclass(cls)
+
+
+def _u8_seq(owner: Any, data: bytes | np.ndarray) -> Any:
+    """A ``uint8[]`` field value for a message of class ``owner``."""
+    if _is_rosbags(owner):
+        return np.frombuffer(bytes(data), dtype=np.uint8).copy()
+    return array.array("B", bytes(data))
+
+
+def make_time(types: Mapping[str, Any], sec: int = 0, nanosec: int = 0) -> Any:
+    return types[TIME](sec=int(sec), nanosec=int(nanosec))
+
+
+def make_header(types: Mapping[str, Any], frame_id: str = "", stamp: tuple[int, int] = (0, 0)) -> Any:
+    """``std_msgs/Header`` from a frame id and a ``(sec, nanosec)`` stamp."""
+    return types[HEADER](stamp=make_time(types, *stamp), frame_id=str(frame_id))
+
+
+def header_fields(header: Any) -> tuple[str, tuple[int, int]]:
+    """``(frame_id, (sec, nanosec))`` of any Header-like object."""
+    return str(header.frame_id), (int(header.stamp.sec), int(header.stamp.nanosec))
+
+
+def copy_header(types: Mapping[str, Any], header: Any) -> Any:
+    """A Header of ``types``' backend with the frame and stamp of ``header`` (any backend)."""
+    frame, stamp = header_fields(header)
+    return make_header(types, frame, stamp)
+
+
+def make_point(types: Mapping[str, Any], p: Sequence[float]) -> Any:
+    return types[POINT](x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def make_vector3(types: Mapping[str, Any], v: Sequence[float]) -> Any:
+    return types[VECTOR3](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def unit_quaternion(q: Sequence[float]) -> np.ndarray:
+    """``q`` ([x, y, z, w]) scaled to unit length; ValueError if it is zero or not finite."""
+    q = np.asarray(q, dtype=np.float64).reshape(4)
+    n = float(np.linalg.norm(q))
+    if not np.isfinite(n) or n < 1e-12:
+        raise ValueError(f"quaternion {q.tolist()} cannot be normalised")
+    return q / n
+
+
+def make_quaternion(types: Mapping[str, Any], q: Sequence[float]) -> Any:
+    x, y, z, w = unit_quaternion(q)
+    return types[QUATERNION](x=float(x), y=float(y), z=float(z), w=float(w))
+
+
+def make_pose(types: Mapping[str, Any], position: Sequence[float],
+              orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Any:
+    return types[POSE](position=make_point(types, position),
+                       orientation=make_quaternion(types, orientation))
+
+
+def make_pose_array(types: Mapping[str, Any], header: Any, poses: list[Any]) -> Any:
+    return types[POSE_ARRAY](header=copy_header(types, header), poses=list(poses))
+
+
+def make_color(types: Mapping[str, Any], rgba: Sequence[float]) -> Any:
+    r, g, b, a = rgba
+    return types[COLOR](r=float(r), g=float(g), b=float(b), a=float(a))
+
+
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion [x, y, z, w] of a rotation matrix (columns = rotated axes)."""
+    R = np.asarray(R, dtype=np.float64)
+    m00, m01, m02 = R[0]
+    m10, m11, m12 = R[1]
+    m20, m21, m22 = R[2]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s]
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * np.sqrt(1.0 + m00 - m11 - m22)
+        q = [0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s]
+    elif m11 > m22:
+        s = 2.0 * np.sqrt(1.0 + m11 - m00 - m22)
+        q = [(m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m22 - m00 - m11)
+        q = [(m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s]
+    q = unit_quaternion(q)
+    return q if q[3] >= 0 else -q
+
+
+def matrix_from_quaternion(q: Sequence[float]) -> np.ndarray:
+    """Rotation matrix of a quaternion [x, y, z, w] (normalised first)."""
+    x, y, z, w = unit_quaternion(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+# --- PointCloud2 ---------------------------------------------------------------------------------
+
+def _buffer(data: Any) -> memoryview | bytes:
+    """The bytes of a ``uint8[]`` field (rclpy array.array, rosbags ndarray, bytes, list)."""
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return data
+    if isinstance(data, np.ndarray):
+        return np.ascontiguousarray(data, dtype=np.uint8).data
+    if isinstance(data, array.array):
+        return memoryview(data).cast("B")
+    return np.asarray(list(data), dtype=np.uint8).tobytes()
+
+
+def cloud_to_points(cloud: Any, *, return_index: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """``sensor_msgs/PointCloud2`` -> (N, 3) float64 array of its finite x, y, z.
+
+    Any field order and offsets, any PointField datatype (FLOAT32 and FLOAT64 in practice),
+    big- or little-endian, padded ``point_step`` and ``row_step``, organised (height > 1) or not.
+    Points with a NaN or infinite coordinate are dropped; with ``return_index`` the row-major
+    indices (``row * width + column``) of the kept points are returned too.
+    Raises InputError for a cloud without x/y/z, an empty or all-NaN cloud, or sizes that do
+    not match the data."""
+    fields: dict[str, Any] = {}
+    for f in cloud.fields:
+        fields.setdefault(str(f.name), f)
+    missing = [n for n in ("x", "y", "z") if n not in fields]
+    if missing:
+        have = ", ".join(fields) or "none"
+        raise InputError(f"point cloud has no {'/'.join(missing)} field (fields: {have})")
+    width, height = int(cloud.width), int(cloud.height)
+    point_step, row_step = int(cloud.point_step), int(cloud.row_step)
+    if width * height == 0:
+        raise InputError(f"point cloud is empty (width {width} x height {height})")
+    if point_step <= 0:
+        raise InputError(f"point cloud has point_step {point_step}")
+    endian = ">" if bool(cloud.is_bigendian) else "<"
+    formats, offsets = [], []
+    for name in ("x", "y", "z"):
+        f = fields[name]
+        code = POINT_FIELD_DTYPES.get(int(f.datatype))
+        if code is None:
+            raise InputError(f"point cloud field '{name}' has unknown datatype {int(f.datatype)}")
+        dt = np.dtype(endian + code)
+        off = int(f.offset)
+        if off < 0 or off + dt.itemsize > point_step:
+            raise InputError(f"point cloud field '{name}' (offset {off}, {dt.itemsize} bytes) "
+                             f"does not fit in point_step {point_step}")
+        formats.append(dt)
+        offsets.append(off)
+    if height > 1 and row_step < width * point_step:
+        raise InputError(f"point cloud row_step {row_step} is smaller than width * point_step "
+                         f"= {width * point_step}")
+    if height == 1:
+        row_step = max(row_step, width * point_step)
+    buf = _buffer(cloud.data)
+    need = (height - 1) * row_step + width * point_step
+    if len(buf) < need:
+        raise InputError(f"point cloud data has {len(buf)} bytes but width {width}, height "
+                         f"{height}, point_step {point_step}, row_step {row_step} need {need}")
+    dtype = np.dtype({"names": ["x", "y", "z"], "formats": formats, "offsets": offsets,
+                      "itemsize": point_step})
+    grid = np.ndarray(shape=(height, width), dtype=dtype, buffer=buf, offset=0,
+                      strides=(row_step, point_step))
+    xyz = np.empty((height * width, 3), dtype=np.float64)
+    for i, name in enumerate(("x", "y", "z")):
+        xyz[:, i] = grid[name].reshape(-1)
+    keep = np.isfinite(xyz).all(axis=1)
+    if not keep.any():
+        raise InputError(f"point cloud has no finite point (all {len(xyz)} are NaN or inf)")
+    points = np.ascontiguousarray(xyz[keep])
+    if return_index:
+        return points, np.flatnonzero(keep)
+    return points
+
+
+def points_to_cloud(types: Mapping[str, Any], points: np.ndarray, header: Any,
+                    *, float64: bool = False) -> Any:
+    """(N, 3) array -> unorganised, little-endian, dense ``sensor_msgs/PointCloud2`` (x, y, z)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    dt = np.dtype("<f8" if float64 else "<f4")
+    size = dt.itemsize
+    cls = types[POINT_CLOUD2]
+    fields = [types[POINT_FIELD](name=n, offset=i * size, datatype=FLOAT64 if float64 else FLOAT32,
+                                 count=1) for i, n in enumerate("xyz")]
+    return cls(header=copy_header(types, header), height=1, width=int(len(pts)), fields=fields,
+               is_bigendian=False, point_step=3 * size, row_step=3 * size * int(len(pts)),
+               data=_u8_seq(cls, pts.astype(dt).tobytes()),
+               is_dense=bool(np.isfinite(pts).all()))
+
+
+# --- shape_msgs/Mesh -----------------------------------------------------------------------------
+
+def mesh_to_arrays(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``shape_msgs/Mesh`` -> (vertices (V, 3) float64, faces (F, 3) int64).
+
+    InputError for a mesh without vertices or triangles, non-finite vertices or triangle
+    indices outside 0..V-1."""
+    verts = np.array([(p.x, p.y, p.z) for p in mesh.vertices], dtype=np.float64).reshape(-1, 3)
+    faces = np.array([[int(i) for i in t.vertex_indices] for t in mesh.triangles],
+                     dtype=np.int64).reshape(-1, 3)
+    if len(verts) == 0:
+        raise InputError("mesh has no vertices")
+    if len(faces) == 0:
+        raise InputError("mesh has no triangles")
+    bad_v = ~np.isfinite(verts).all(axis=1)
+    if bad_v.any():
+        raise InputError(f"mesh has {int(bad_v.sum())} non-finite vertices "
+                         f"(first: {int(np.flatnonzero(bad_v)[0])})")
+    bad = (faces < 0) | (faces >= len(verts))
+    if bad.any():
+        t, k = np.argwhere(bad)[0]
+        raise InputError(f"mesh triangle {int(t)} refers to vertex {int(faces[t, k])}, but the mesh "
+                         f"has {len(verts)} vertices (valid indices 0..{len(verts) - 1}); "
+                         f"{int(bad.any(axis=1).sum())} triangles are out of range")
+    return verts, faces
+
+
+def arrays_to_mesh(types: Mapping[str, Any], vertices: np.ndarray, faces: np.ndarray) -> Any:
+    """(vertices, faces) -> ``shape_msgs/Mesh``."""
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise InputError(f"face indices must be in 0..{len(v) - 1}")
+    tri = types[MESH_TRIANGLE]
+    return types[MESH](
+        triangles=[tri(vertex_indices=np.array(t, dtype=np.uint32)) for t in f.tolist()],
+        vertices=[make_point(types, p) for p in v.tolist()])
+
+
+def make_stamped_mesh(types: Mapping[str, Any], header: Any, vertices: np.ndarray,
+                      faces: np.ndarray) -> Any:
+    """``rope_caging_interfaces/StampedMesh``."""
+    return types[STAMPED_MESH](header=copy_header(types, header),
+                               mesh=arrays_to_mesh(types, vertices, faces))
+
+
+# --- plan -> messages ----------------------------------------------------------------------------
+
+def hand_poses(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
+    """PoseArray of the plan's hand poses, in grasp order (best first)."""
+    return make_pose_array(types, header, [
+        make_pose(types, g.position, g.orientation) for g in plan.grasps])
+
+
+def finger_tips(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
+    """PoseArray of finger tips: two per grasp in grasp order, orientation = hand orientation."""
+    poses = []
+    for g in plan.grasps:
+        tips = np.asarray(g.fingertips, dtype=np.float64).reshape(2, 3)
+        poses.extend(make_pose(types, tip, g.orientation) for tip in tips)
+    return make_pose_array(types, header, poses)
+
+
+def _sample_ring(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fallback for rope_caging.grasps.sample_ring: n samples evenly by arc length along the
+    closed polyline, normals interpolated linearly and renormalised."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    closed = np.vstack([pts, pts[:1]])
+    closed_n = np.vstack([nrm, nrm[:1]])
+    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    total = cum[-1]
+    if total <= 0.0 or len(pts) < 2:
+        idx = np.zeros(n, dtype=int)
+        return pts[idx].copy(), nrm[idx].copy()
+    s = np.arange(n) * total / n
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    t = np.where(seg[i] > 0, (s - cum[i]) / np.where(seg[i] > 0, seg[i], 1.0), 0.0)[:, None]
+    out_p = (1 - t) * closed[i] + t * closed[i + 1]
+    out_n = (1 - t) * closed_n[i] + t * closed_n[i + 1]
+    out_n /= np.maximum(np.linalg.norm(out_n, axis=1, keepdims=True), 1e-300)
+    return out_p, out_n
+
+
+def _ring_sampler() -> Any:
+    try:
+        from ..grasps import sample_ring  # written by the grasp engineer
+    except ImportError:
+        return _sample_ring
+    return sample_ring
+
+
+def _frame(x: np.ndarray, tangent: np.ndarray) -> np.ndarray:
+    """Right-handed rotation with columns x, y = tangent made orthogonal to x, z = x × y."""
+    x = x / np.linalg.norm(x)
+    y = tangent - np.dot(tangent, x) * x
+    if np.linalg.norm(y) < 1e-9:  # tangent along the normal: any perpendicular will do
+        helper = np.eye(3)[int(np.argmin(np.abs(x)))]
+        y = helper - np.dot(helper, x) * x
+    y /= np.linalg.norm(y)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+def ring_sample_poses(types: Mapping[str, Any], plan: Any, header: Any, samples_per_ring: int) -> Any:
+    """PoseArray of ring samples for a rope end-effector: ``samples_per_ring`` per ring (ring
+    order, then along the ring), x axis along the inward normal, y along the ring."""
+    sampler = _ring_sampler()
+    poses = []
+    for ring in plan.rings:
+        if len(ring.points) == 0:
+            continue
+        pts, nrm = sampler(np.asarray(ring.points), np.asarray(ring.normals), int(samples_per_ring))
+        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+        nrm = np.asarray(nrm, dtype=np.float64).reshape(-1, 3)
+        tangents = np.roll(pts, -1, axis=0) - np.roll(pts, 1, axis=0)
+        if len(pts) < 3:  # too few samples for central differences: use the ring itself
+            ring_pts = np.asarray(ring.points, dtype=np.float64)
+            tangents = np.repeat((np.roll(ring_pts, -1, 0) - ring_pts)[:1], len(pts), axis=0)
+        for p, n, t in zip(pts, nrm, tangents):
+            if not np.isfinite(n).all() or np.linalg.norm(n) < 1e-12:
+                continue
+            poses.append(make_pose(types, p, quaternion_from_matrix(_frame(n, t))))
+    return make_pose_array(types, header, poses)
+
+
+def planning_time(plan: Any) -> float:
+    """Total planning time [s] from ``plan.timing_s`` (its 'total' entry, else the sum)."""
+    timing = dict(getattr(plan, "timing_s", {}) or {})
+    if "total" in timing:
+        return float(timing["total"])
+    return float(sum(float(v) for v in timing.values()))
+
+
+def ring_message(types: Mapping[str, Any], ring: Any) -> Any:
+    return types[RING](
+        id=int(ring.id),
+        points=[make_point(types, p) for p in np.asarray(ring.points, dtype=float).reshape(-1, 3)],
+        normals=[make_vector3(types, n) for n in np.asarray(ring.normals, dtype=float).reshape(-1, 3)],
+        length=float(ring.length), initial_length=float(ring.initial_length),
+        support=int(ring.support), score=float(ring.score), separating=bool(ring.separating))
+
+
+def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
+    tips = np.asarray(grasp.fingertips, dtype=np.float64).reshape(2, 3)
+    return types[GRASP](
+        hand_pose=make_pose(types, grasp.position, grasp.orientation),
+        finger_tips=[make_point(types, tips[0]), make_point(types, tips[1])],
+        ring_point=make_point(types, grasp.sample), ring_id=int(grasp.ring_id),
+        score=float(grasp.score), width=float(getattr(grasp, "width", 0.0)))
+
+
+def caging_plan(types: Mapping[str, Any], plan: Any, header: Any,
+                planning_time_s: float | None = None) -> Any:
+    """``rope_caging_interfaces/CagingPlan`` of a Plan (``plan=None`` gives an empty one)."""
+    if plan is None:
+        return types[CAGING_PLAN](header=copy_header(types, header), rings=[], grasps=[],
+                                  rejected_grasps=0, planning_time=float(planning_time_s or 0.0))
+    t = planning_time(plan) if planning_time_s is None else planning_time_s
+    return types[CAGING_PLAN](
+        header=copy_header(types, header),
+        rings=[ring_message(types, r) for r in plan.rings],
+        grasps=[grasp_message(types, g) for g in plan.grasps],
+        rejected_grasps=int(plan.rejected_grasps), planning_time=float(t))
+
+
+# --- markers -------------------------------------------------------------------------------------
+
+RING_COLOR_SEPARATING = (1.0, 0.55, 0.0, 1.0)
+RING_COLOR_HANDLE = (0.0, 0.75, 1.0, 1.0)
+AXIS_COLORS = ((1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 0.0, 1.0), (0.0, 0.0, 1.0, 1.0))
+TIP_COLOR = (1.0, 0.0, 1.0, 1.0)
+FINGER_COLOR = (0.9, 0.9, 0.2, 1.0)
+BEST_COLOR = (1.0, 1.0, 1.0, 1.0)
+OBJECT_COLOR = (0.6, 0.6, 0.6, 0.5)
+
+
+def make_marker(types: Mapping[str, Any], header: Any, ns: str, id: int, type: int, *,
+                action: int = ADD, points: Sequence[Sequence[float]] = (),
+                colors: Sequence[Sequence[float]] = (), color: Sequence[float] = (1, 1, 1, 1),
+                scale: Sequence[float] = (1.0, 1.0, 1.0),
+                pose: Any = None) -> Any:
+    """A ``visualization_msgs/Marker`` with every field given."""
+    cls = types[MARKER]
+    image = types[COMPRESSED_IMAGE]
+    return cls(
+        header=copy_header(types, header), ns=str(ns), id=int(id), type=int(type),
+        action=int(action),
+        pose=pose if pose is not None else make_pose(types, (0.0, 0.0, 0.0)),
+        scale=make_vector3(types, scale), color=make_color(types, color),
+        lifetime=types[DURATION](sec=0, nanosec=0), frame_locked=False,
+        points=[make_point(types, p) for p in points],
+        colors=[make_color(types, c) for c in colors],
+        texture_resource="",
+        texture=image(header=make_header(types), format="", data=_u8_seq(image, b"")),
+        uv_coordinates=[], text="", mesh_resource="",
+        mesh_file=types[MESH_FILE](filename="", data=_u8_seq(types[MESH_FILE], b"")),
+        mesh_use_embedded_materials=False)
+
+
+def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: float = 0.002,
+            axis_length: float = 0.03, tip_diameter: float = 0.008,
+            include_mesh: bool = True) -> Any:
+    """MarkerArray for RViz: DELETEALL first, then the object (``object``, TRIANGLE_LIST), rings
+    (``rings``, LINE_STRIP, id = ring id; orange separating, blue around a handle), each grasp's
+    axes (``grasp_axes``, LINE_LIST x red / y green / z blue, id = grasp index), fingers
+    (``fingers``, LINE_LIST hand -> tips), finger tips (``finger_tips``, SPHERE_LIST) and the
+    best grasp's approach (``best_grasp``, ARROW from the hand to the ring point)."""
+    out = [make_marker(types, header, "", 0, ARROW, action=DELETEALL)]
+    if plan is None:
+        return types[MARKER_ARRAY](markers=out)
+    if include_mesh and getattr(plan, "faces", None) is not None and len(plan.faces):
+        tri = np.asarray(plan.vertices, dtype=float)[np.asarray(plan.faces)].reshape(-1, 3)
+        out.append(make_marker(types, header, "object", 0, TRIANGLE_LIST, points=tri,
+                               color=OBJECT_COLOR))
+    for ring in plan.rings:
+        pts = np.asarray(ring.points, dtype=float).reshape(-1, 3)
+        if len(pts) == 0:
+            continue
+        out.append(make_marker(
+            types, header, "rings", int(ring.id), LINE_STRIP, points=np.vstack([pts, pts[:1]]),
+            color=RING_COLOR_SEPARATING if ring.separating else RING_COLOR_HANDLE,
+            scale=(line_width, 0.0, 0.0)))
+    tips_all, fingers = [], []
+    for i, g in enumerate(plan.grasps):
+        p = np.asarray(g.position, dtype=float)
+        R = matrix_from_quaternion(g.orientation)
+        axes = []
+        for k in range(3):
+            axes.extend([p, p + axis_length * R[:, k]])
+        out.append(make_marker(types, header, "grasp_axes", i, LINE_LIST, points=axes,
+                               colors=[c for c in AXIS_COLORS for _ in range(2)],
+                               scale=(line_width, 0.0, 0.0)))
+        tips = np.asarray(g.fingertips, dtype=float).reshape(2, 3)
+        tips_all.extend(tips)
+        fingers.extend([p, tips[0], p, tips[1]])
+    if plan.grasps:
+        out.append(make_marker(types, header, "fingers", 0, LINE_LIST, points=fingers,
+                               color=FINGER_COLOR, scale=(0.5 * line_width, 0.0, 0.0)))
+        out.append(make_marker(types, header, "finger_tips", 0, SPHERE_LIST, points=tips_all,
+                               color=TIP_COLOR, scale=(tip_diameter,) * 3))
+        best = plan.grasps[0]
+        out.append(make_marker(types, header, "best_grasp", 0, ARROW,
+                               points=[best.position, best.sample], color=BEST_COLOR,
+                               scale=(2 * line_width, 4 * line_width, 6 * line_width)))
+    return types[MARKER_ARRAY](markers=out)

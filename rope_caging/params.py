@@ -138,8 +138,10 @@ SPECS: tuple[ParamSpec, ...] = (
               "axes [m].", length=3, min=0.0, max=10.0, section="grasps"),
     ParamSpec("gripper.palm_offset", [-0.015, 0.0, 0.0], "Palm box centre relative to the hand "
               "position, in hand axes [m].", length=3, min=-10.0, max=10.0, section="grasps"),
-    ParamSpec("gripper.finger_length", 0.09, "Length of each soft finger, from the palm face to "
-              "the tip [m].", min=1e-4, max=10.0, section="grasps"),
+    ParamSpec("gripper.finger_length", 0.12, "Centre-line length of each soft finger, from its "
+              "root on the palm face to the tip [m]; a bent (hook) finger needs about tau_g + "
+              "tau_f + 2*tau_tip + finger_radius (palm face at the hand position), more on rings "
+              "that are lopsided about the sample.", min=1e-4, max=10.0, section="grasps"),
     ParamSpec("gripper.finger_radius", 0.006, "Radius of each finger (capsule) [m].",
               min=1e-5, max=1.0, section="grasps"),
     ParamSpec("gripper.max_opening", 0.12, "Largest distance between the two finger roots the "

@@ -1,0 +1,216 @@
+"""Collision checking of hand configurations against the prepared mesh (lengths in metres).
+
+Two tests, because FCL meshes are surfaces only:
+
+- surface: python-fcl, the mesh's BVH (built once) against the palm box and the finger capsules;
+- containment: whether query points (palm centre and corners, points along each finger) lie inside
+  the closed mesh, by ray parity. A configuration that does not touch the surface is either wholly
+  outside or wholly inside the solid (the hand is one connected body), so the containment test
+  catches a hand that sits entirely inside the object.
+
+Containment casts axis-aligned rays in a few fixed, generic rotated frames (so rays through the
+symmetric points of test meshes do not graze edges); a uniform grid over the triangles' projections
+gives the candidates, and points whose ray passes within round-off of an edge are re-cast in the
+next frame. Vectorised over all query points.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .errors import MeshError
+from .gripper import GripperGeometry, GripperShapes, Hands
+
+# generic fixed frames for the containment rays (rotation vectors, radians)
+_RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))
+_BARY_TOL = 1e-9  # barycentric round-off band treated as "on an edge": re-cast
+
+
+@dataclass
+class _RayGrid:
+    """Triangles projected along the x axis of one rotated frame, bucketed in a (u, v) grid."""
+
+    rot: np.ndarray  # (3, 3) rows: world -> frame
+    tri_x: np.ndarray  # (F, 3) x coordinate of each triangle corner in the frame
+    tri_uv: np.ndarray  # (F, 3, 2)
+    area2: np.ndarray  # (F,) twice the signed projected area
+    lo: np.ndarray  # (2,) grid origin
+    cell: np.ndarray  # (2,) cell size
+    shape: tuple[int, int]
+    ptr: np.ndarray  # (cells + 1,) CSR offsets into tri
+    tri: np.ndarray  # triangle indices per cell
+
+
+def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float]) -> _RayGrid:
+    rot = Rotation.from_rotvec(rotvec).as_matrix()
+    v = vertices @ rot.T
+    t = v[faces]  # (F, 3, 3)
+    uv = t[:, :, 1:]
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    keep = np.flatnonzero(area2 != 0.0)  # edge-on triangles: neighbours decide (and flag) the ray
+    lo, hi = v[:, 1:].min(axis=0), v[:, 1:].max(axis=0)
+    n = max(1, int(np.sqrt(max(len(keep), 1) / 2.0)))
+    shape = (min(n, 1024), min(n, 1024))
+    cell = np.maximum((hi - lo) / np.array(shape), 1e-12)
+    tri, cells = _raster(uv[keep], lo, cell, shape)
+    order = np.argsort(cells, kind="stable")
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(cells, minlength=shape[0] * shape[1]))])
+    return _RayGrid(rot=rot, tri_x=t[:, :, 0], tri_uv=uv, area2=area2, lo=lo, cell=cell,
+                    shape=shape, ptr=ptr, tri=keep[tri[order]])
+
+
+def _raster(uv: np.ndarray, lo: np.ndarray, cell: np.ndarray, shape: tuple[int, int]
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(triangle, cell) pairs for the grid cells each 2-D triangle (F, 3, 2) overlaps.
+
+    Strip by strip along u: the triangle's v range inside a strip comes from its corners in the
+    strip and its edges' crossings of the strip's sides (slightly widened: conservative)."""
+    top = np.array(shape) - 1
+    i0 = np.clip(np.floor((uv[:, :, 0].min(axis=1) - lo[0]) / cell[0]).astype(np.int64), 0, top[0])
+    i1 = np.clip(np.floor((uv[:, :, 0].max(axis=1) - lo[0]) / cell[0]).astype(np.int64), 0, top[0])
+    ns = i1 - i0 + 1
+    k = np.repeat(np.arange(len(uv)), ns)
+    strip = i0[k] + np.arange(ns.sum()) - np.repeat(np.cumsum(ns) - ns, ns)
+    eps = 1e-9 * cell[0]
+    ua = lo[0] + strip * cell[0] - eps
+    ub = lo[0] + (strip + 1) * cell[0] + eps
+    t = uv[k]  # (P, 3, 2)
+    u, v = t[:, :, 0], t[:, :, 1]
+    vmin = np.full(len(k), np.inf)
+    vmax = np.full(len(k), -np.inf)
+    inside = (u >= ua[:, None]) & (u <= ub[:, None])
+    vmin = np.minimum(vmin, np.where(inside, v, np.inf).min(axis=1))
+    vmax = np.maximum(vmax, np.where(inside, v, -np.inf).max(axis=1))
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        du = u[:, b] - u[:, a]
+        for c in (ua, ub):
+            cross = ((u[:, a] - c) * (u[:, b] - c) <= 0.0) & (du != 0.0)
+            s = np.clip((c - u[:, a]) / np.where(du != 0.0, du, 1.0), 0.0, 1.0)
+            vc = v[:, a] + s * (v[:, b] - v[:, a])
+            vmin = np.where(cross, np.minimum(vmin, vc), vmin)
+            vmax = np.where(cross, np.maximum(vmax, vc), vmax)
+    ok = vmin <= vmax
+    k, strip, vmin, vmax = k[ok], strip[ok], vmin[ok], vmax[ok]
+    veps = 1e-9 * cell[1]
+    j0 = np.clip(np.floor((vmin - veps - lo[1]) / cell[1]).astype(np.int64), 0, top[1])
+    j1 = np.clip(np.floor((vmax + veps - lo[1]) / cell[1]).astype(np.int64), 0, top[1])
+    nj = j1 - j0 + 1
+    r = np.repeat(np.arange(len(k)), nj)
+    j = j0[r] + np.arange(nj.sum()) - np.repeat(np.cumsum(nj) - nj, nj)
+    return k[r], strip[r] * shape[1] + j
+
+
+def _cast(grid: _RayGrid, points: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ray parity along +x of the grid's frame: (inside (m,) bool, ambiguous (m,) bool).
+
+    A point within ``tol`` of the surface along its ray counts as inside."""
+    p = points @ grid.rot.T
+    m = len(p)
+    ij = np.floor((p[:, 1:] - grid.lo) / grid.cell).astype(np.int64)
+    ok = np.all((ij >= 0) & (ij < np.array(grid.shape)), axis=1)
+    cell = np.where(ok, ij[:, 0] * grid.shape[1] + ij[:, 1], 0)
+    start, stop = grid.ptr[cell], grid.ptr[cell + 1]
+    cnt = np.where(ok, stop - start, 0)
+    q = np.repeat(np.arange(m), cnt)
+    idx = np.repeat(start - (np.cumsum(cnt) - cnt), cnt) + np.arange(cnt.sum())
+    t = grid.tri[idx]
+    uv, a2 = grid.tri_uv[t], grid.area2[t]
+    pu = p[q, 1:]
+
+    def edge(i: int, j: int) -> np.ndarray:
+        a, b = uv[:, i], uv[:, j]
+        return ((b[:, 0] - a[:, 0]) * (pu[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (pu[:, 0] - a[:, 0])) / a2
+
+    lam = np.stack([edge(1, 2), edge(2, 0), edge(0, 1)], axis=1)  # barycentric of corners 0, 1, 2
+    lmin = lam.min(axis=1)
+    covered = lmin > _BARY_TOL
+    edgy = (lmin >= -_BARY_TOL) & ~covered
+    xh = np.einsum("ij,ij->i", lam, grid.tri_x[t])
+    px = p[q, 0]
+    on_surface = (covered | edgy) & (np.abs(xh - px) <= tol)
+    hit = covered & (xh > px + tol)
+    ambiguous = edgy & (xh > px - tol)
+    inside = (np.bincount(q[hit], minlength=m) % 2).astype(bool)
+    inside |= np.bincount(q[on_surface], minlength=m).astype(bool)
+    amb = np.bincount(q[ambiguous & ~on_surface], minlength=m).astype(bool)
+    return inside, amb & ~np.bincount(q[on_surface], minlength=m).astype(bool)
+
+
+class MeshCollider:
+    """The prepared mesh as an fcl BVH plus a containment index; built once, queried many times."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise MeshError("collision mesh needs (V, 3) vertices and (F, 3) faces")
+        if f.min() < 0 or f.max() >= len(v):
+            raise MeshError("collision mesh faces index missing vertices")
+        self.vertices, self.faces = v, f
+        self.bvh = fcl.BVHModel()
+        self.bvh.beginModel(len(v), len(f))
+        self.bvh.addSubModel(v, f)
+        self.bvh.endModel()
+        self.object = fcl.CollisionObject(self.bvh, fcl.Transform())
+        self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
+        self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+        self._grids: list[_RayGrid] = []
+
+    def collides(self, obj: fcl.CollisionObject) -> bool:
+        """Whether one fcl object touches the mesh surface."""
+        return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(m,) bool: points inside the closed mesh (points on the surface count as inside)."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        inside = np.zeros(len(pts), bool)
+        todo = np.arange(len(pts))
+        for i, rv in enumerate(_RAY_FRAMES):
+            if len(todo) == 0:
+                break
+            if i == len(self._grids):
+                self._grids.append(_build_grid(self.vertices, self.faces, rv))
+            ins, amb = _cast(self._grids[i], pts[todo], self._tol)
+            inside[todo] = ins
+            todo = todo[amb]
+        inside[todo] = True  # still ambiguous after every frame: on an edge, count as touching
+        return inside
+
+
+def query_points(hands: Hands, geom: GripperGeometry, per_segment: int = 2) -> np.ndarray:
+    """(n, k, 3) points whose containment is tested: palm centre and 8 corners, and along each
+    finger polyline its root, knuckle, tip and ``per_segment`` interior points per segment."""
+    palm = np.concatenate([hands.palm_centre(geom)[:, None], hands.palm_corners(geom)], axis=1)
+    poly = hands.fingers()  # (n, 2, 3, 3)
+    s = np.linspace(0.0, 1.0, per_segment + 2)
+    a, b = poly[:, :, :-1, None, :], poly[:, :, 1:, None, :]
+    seg = a + (b - a) * s[None, None, None, :, None]  # (n, 2, 2, per+2, 3)
+    fingers = seg.reshape(len(hands), -1, 3)
+    return np.concatenate([palm, fingers], axis=1)
+
+
+def check_hands(collider: MeshCollider, geom: GripperGeometry, hands: Hands,
+                shapes: GripperShapes | None = None) -> list[str | None]:
+    """Collision verdict per configuration: None (free), ``"palm_collision"``,
+    ``"finger_collision"`` (fcl surface contact) or ``"inside"`` (hand inside the solid)."""
+    shapes = shapes or GripperShapes(geom)
+    out: list[str | None] = []
+    for palm, fingers in shapes.posed(hands):
+        if collider.collides(palm):
+            out.append("palm_collision")
+        elif any(collider.collides(c) for c in fingers):
+            out.append("finger_collision")
+        else:
+            out.append(None)
+    free = np.array([r is None for r in out], bool)
+    if free.any():
+        pts = query_points(hands, geom)[free]
+        inside = collider.contains(pts.reshape(-1, 3)).reshape(pts.shape[:2]).any(axis=1)
+        for i, bad in zip(np.flatnonzero(free), inside):
+            if bad:
+                out[i] = "inside"
+    return out

@@ -1,0 +1,170 @@
+"""Collision checking: fcl surface contact, ray-parity containment, and whole-hand verdicts.
+
+Containment is checked against an independent generalised winding number computed here."""
+from __future__ import annotations
+
+import time
+
+import fcl
+import numpy as np
+import pytest
+import trimesh
+
+from rope_caging.collision import MeshCollider, check_hands, query_points
+from rope_caging.gripper import GripperGeometry, GripperShapes, capsule_object, hands
+from rope_caging.params import Params
+
+
+def winding(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Generalised winding number (Van Oosterom-Strackee solid angles), brute force."""
+    tri = vertices[faces]
+    out = np.zeros(len(points))
+    for s in range(0, len(points), 100):
+        q = points[s:s + 100]
+        a, b, c = (tri[None, :, k] - q[:, None] for k in range(3))
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        dot = lambda u, v: np.einsum("ijk,ijk->ij", u, v)  # noqa: E731
+        den = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb
+        out[s:s + 100] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+    return out
+
+
+def neck_mesh(sections: int = 32) -> trimesh.Trimesh:
+    profile = np.array([[0, 0], [0.03, 0], [0.03, 0.08], [0.0125, 0.15], [0.016, 0.175],
+                        [0.016, 0.2], [0, 0.2]], float)
+    return trimesh.creation.revolve(profile, sections=sections)
+
+
+MESHES = {
+    "torus": lambda: trimesh.creation.torus(0.05, 0.015, major_sections=24, minor_sections=12),
+    "sphere": lambda: trimesh.creation.icosphere(2, 0.05),
+    "box": lambda: trimesh.creation.box((0.1, 0.06, 0.04)),
+    "neck": neck_mesh,
+}
+
+
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_contains_matches_winding_number(name: str) -> None:
+    mesh = MESHES[name]()
+    mc = MeshCollider(mesh.vertices, mesh.faces)
+    lo, hi = mesh.bounds
+    rng = np.random.default_rng(3)
+    random = rng.uniform(lo - 0.01, hi + 0.01, (800, 3))
+    # structured points: rays through them hit vertices and edges of the symmetric meshes
+    axes = [np.linspace(a - 0.01, b + 0.01, 8) for a, b in zip(lo, hi)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = np.vstack([random, grid, [[0.0, 0.0, 0.1], [0.0, 0.0, 0.0]]])
+    w = winding(mesh.vertices, mesh.faces, pts) > 0.5
+    # points on (or within 0.1 mm of) the surface are ambiguous: keep those whose neighbours agree
+    clear = np.ones(len(pts), bool)
+    for step in np.vstack([np.eye(3), -np.eye(3)]) * 1e-4:
+        clear &= (winding(mesh.vertices, mesh.faces, pts + step) > 0.5) == w
+    assert clear.sum() > 0.9 * len(pts)
+    got = mc.contains(pts)
+    assert np.array_equal(got[clear], w[clear])
+    assert got[clear].any() and not got[clear].all()
+
+
+def test_contains_ignores_face_orientation_and_reports_surface_points() -> None:
+    mesh = trimesh.creation.icosphere(2, 0.05)
+    flipped = MeshCollider(mesh.vertices, mesh.faces[:, ::-1])
+    pts = np.array([[0, 0, 0], [0, 0, 0.049], [0, 0, 0.06], mesh.vertices[0]])
+    assert flipped.contains(pts).tolist() == [True, True, False, True]
+
+
+def test_fcl_surface_contact_versus_containment() -> None:
+    mesh = trimesh.creation.icosphere(3, 0.05)
+    mc = MeshCollider(mesh.vertices, mesh.faces)
+    far = fcl.CollisionObject(fcl.Box(0.01, 0.01, 0.01), fcl.Transform(np.array([0.2, 0, 0])))
+    crossing = capsule_object(np.array([0.0, 0, 0]), np.array([0.1, 0, 0]), 0.005)
+    buried = fcl.CollisionObject(fcl.Box(0.01, 0.01, 0.01), fcl.Transform())
+    enclosing = fcl.CollisionObject(fcl.Box(0.3, 0.3, 0.3), fcl.Transform())
+    assert not mc.collides(far)
+    assert mc.collides(crossing)
+    assert mc.collides(enclosing)  # a box around the whole object is a solid: contact
+    # FCL meshes are surfaces: a box buried inside the solid does not touch the surface ...
+    assert not mc.collides(buried)
+    # ... which is why the containment test exists
+    assert mc.contains(np.zeros((1, 3)))[0]
+
+
+def _hand_at(geom: GripperGeometry, origin: np.ndarray, half_width: float) -> tuple:
+    """A hand with identity frame at ``origin`` caging a ring of half width ``half_width``
+    whose sample point lies tau_g ahead of the hand."""
+    pr = origin + np.array([geom.tau_g, 0, 0])
+    tips = np.array([pr + [geom.tau_f, half_width - geom.tau_tip, 0],
+                     pr + [geom.tau_f, -half_width + geom.tau_tip, 0]])
+    return hands(geom, origin[None], np.eye(3)[None], tips[None])
+
+
+def test_check_hands_verdicts() -> None:
+    geom = GripperGeometry.from_params(Params())
+    big = trimesh.creation.icosphere(3, 0.5)
+    mc = MeshCollider(big.vertices, big.faces)
+    inside = _hand_at(geom, np.array([-0.05, 0, 0]), 0.01)
+    outside = _hand_at(geom, np.array([-0.8, 0, 0]), 0.01)
+    palm_hits = _hand_at(geom, np.array([-0.5, 0, 0]), 0.01)  # palm straddles the surface
+    fingers_hit = _hand_at(geom, np.array([-0.58, 0, 0]), 0.01)  # only the tips reach in
+    verdicts = [check_hands(mc, geom, h)[0] for h in (inside, outside, palm_hits, fingers_hit)]
+    assert verdicts == ["inside", None, "palm_collision", "finger_collision"]
+
+
+def test_query_points_cover_palm_and_fingers() -> None:
+    geom = GripperGeometry.from_params(Params())
+    h = _hand_at(geom, np.zeros(3), 0.01)
+    q = query_points(h, geom)[0]
+    assert np.allclose(q[0], geom.palm_offset)  # palm centre first
+    for p in list(h.tips[0]) + list(h.roots[0]) + list(h.knuckles[0]):
+        assert np.min(np.linalg.norm(q - p, axis=1)) < 1e-12
+
+
+def test_shapes_pose_palm_and_capsules_where_the_model_says() -> None:
+    """The posed fcl objects must sit where Hands says: probe them with tiny spheres."""
+    geom = GripperGeometry.from_params(Params())
+    h = _hand_at(geom, np.array([0.01, 0.02, 0.03]), 0.015)
+    palm, fingers = next(GripperShapes(geom).posed(h))
+    probe = lambda p: fcl.CollisionObject(fcl.Sphere(1e-5), fcl.Transform(np.asarray(p, float)))  # noqa: E731
+    hit = lambda a, b: fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) > 0  # noqa: E731
+    centre = h.palm_centre(geom)[0]
+    assert hit(palm, probe(centre))
+    assert not hit(palm, probe(centre + [0, 0, geom.palm_size[2] / 2 + 1e-3]))
+    for f in range(2):
+        for a, b, k in ((h.roots[0, f], h.knuckles[0, f], 2 * f), (h.knuckles[0, f], h.tips[0, f], 2 * f + 1)):
+            mid = 0.5 * (a + b)
+            assert hit(fingers[k], probe(mid))
+            off = np.cross(b - a, [0, 0, 1.0])
+            off /= np.linalg.norm(off)
+            assert hit(fingers[k], probe(mid + 0.9 * geom.finger_radius * off))
+            assert not hit(fingers[k], probe(mid + 1.1 * geom.finger_radius * off))
+
+
+def test_check_throughput_on_20k_faces() -> None:
+    mesh = trimesh.creation.icosphere(5, 0.05)  # 20480 faces
+    assert len(mesh.faces) > 20000
+    geom = GripperGeometry.from_params(Params())
+    t0 = time.perf_counter()
+    mc = MeshCollider(mesh.vertices, mesh.faces)
+    build = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    n = 1000
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    # frames approaching the sphere centre from a random direction
+    x = -d
+    a = np.where(np.abs(x[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    y = np.cross(x, a)
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    R = np.stack([x, y, np.cross(x, y)], axis=2)
+    pr = d * rng.uniform(0.03, 0.12, n)[:, None]  # some hands buried, some touching, some free
+    pg = pr + d * geom.tau_g
+    tips = np.stack([pr + geom.tau_f * x + 0.04 * y, pr + geom.tau_f * x - 0.04 * y], axis=1)
+    h = hands(geom, pg, R, tips)
+    t0 = time.perf_counter()
+    verdicts = check_hands(mc, geom, h)
+    dt = time.perf_counter() - t0
+    rate = n / dt
+    print(f"\nMeshCollider build {build * 1e3:.1f} ms; {rate:.0f} hand checks/s "
+          f"({sum(v is None for v in verdicts)} free of {n})")
+    assert len(set(verdicts)) >= 2
+    assert rate > 1000

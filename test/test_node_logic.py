@@ -73,13 +73,10 @@ def header(frame="obj", stamp=(100, 5)):
 
 
 def request(mesh=None, cloud=None, frame="obj", stamp=(100, 5), up=(0, 0, 0), max_grasps=0):
-    empty_cloud = T[C.POINT_CLOUD2](header=header("", (0, 0)), height=0, width=0, fields=[],
-                                    is_bigendian=False, point_step=0, row_step=0,
-                                    data=np.zeros(0, np.uint8), is_dense=True)
     return T[I.PLAN_GRASPS_REQUEST](
         header=header(frame, stamp),
         mesh=mesh if mesh is not None else T[C.MESH](triangles=[], vertices=[]),
-        cloud=cloud if cloud is not None else empty_cloud,
+        cloud=cloud if cloud is not None else C.empty_cloud(T),
         up=C.make_vector3(T, up), max_grasps=max_grasps)
 
 
@@ -256,6 +253,21 @@ def test_service_cloud_input_plans_the_first_object():
     core0, _, _ = _core(fake0)
     resp = core0.handle_request(request(cloud=cloud_msg()))
     assert not resp.success and "no object found" in resp.message
+
+
+def test_plan_grasps_request_builder():
+    v, f = torus_mesh(nu=6, nv=3)
+    req = roundtrip(C.plan_grasps_request(T, header("o", (1, 2)), vertices=v, faces=f, up=(0, 1, 0),
+                                          max_grasps=2), I.PLAN_GRASPS_REQUEST)
+    inp = L.input_from_request(req)
+    assert inp.kind == "mesh" and np.allclose(inp.vertices, v) and inp.max_grasps == 2
+    assert np.allclose(inp.up, [0, 1, 0]) and inp.frame_id == "o"
+    pts = np.random.default_rng(1).normal(size=(20, 3))
+    req = roundtrip(C.plan_grasps_request(T, header("cam"), points=pts), I.PLAN_GRASPS_REQUEST)
+    inp = L.input_from_request(req)
+    assert inp.kind == "cloud" and np.allclose(inp.points, pts, atol=1e-6) and inp.up is None
+    with pytest.raises(ValueError):
+        C.plan_grasps_request(T, header(), points=pts, vertices=v, faces=f)
 
 
 def test_service_results_are_not_published_when_disabled():

@@ -402,7 +402,10 @@ def test_builders_give_rclpy_exact_python_types():
     msgs = [C.hand_poses(types, plan, header()), C.finger_tips(types, plan, header()),
             C.ring_sample_poses(types, plan, header(), 4), C.caging_plan(types, plan, header()),
             C.markers(types, plan, header()), C.points_to_cloud(types, PTS, header()),
-            C.make_stamped_mesh(types, header(), *torus_mesh(nu=4, nv=3))]
+            C.make_stamped_mesh(types, header(), *torus_mesh(nu=4, nv=3)),
+            C.plan_grasps_request(types, header(), vertices=PTS[:3], faces=[[0, 1, 2]],
+                                  up=(0, 0, 1), max_grasps=2),
+            C.plan_grasps_request(types, header(), points=PTS)]
     for msg in msgs:
         for path, v in _walk(msg):
             ok = type(v) in (float, int, bool, str, array.array) or (

@@ -531,3 +531,35 @@ def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: flo
                                points=[best.position, best.sample], color=BEST_COLOR,
                                scale=(2 * line_width, 4 * line_width, 6 * line_width)))
     return types[MARKER_ARRAY](markers=out)
+
+
+# --- service request -----------------------------------------------------------------------------
+
+PLAN_GRASPS_REQUEST = "rope_caging_interfaces/srv/PlanGrasps_Request"
+
+
+def empty_cloud(types: Mapping[str, Any], header: Any = None) -> Any:
+    """A PointCloud2 with no points (the unused input of a PlanGrasps request)."""
+    cls = types[POINT_CLOUD2]
+    return cls(header=copy_header(types, header) if header is not None else make_header(types),
+               height=0, width=0, fields=[], is_bigendian=False, point_step=0, row_step=0,
+               data=_u8_seq(cls, b""), is_dense=True)
+
+
+def plan_grasps_request(types: Mapping[str, Any], header: Any, *,
+                        vertices: np.ndarray | None = None, faces: np.ndarray | None = None,
+                        points: np.ndarray | None = None,
+                        up: Sequence[float] | None = None, max_grasps: int = 0) -> Any:
+    """A ``PlanGrasps`` request for a mesh (vertices + faces) or a cloud (points)."""
+    if (vertices is None) == (points is None):
+        raise ValueError("give either vertices and faces or points")
+    if vertices is not None:
+        mesh = arrays_to_mesh(types, vertices, faces)
+        cloud = empty_cloud(types)
+    else:
+        mesh = types[MESH](triangles=[], vertices=[])
+        cloud = points_to_cloud(types, points, header)
+    return types[PLAN_GRASPS_REQUEST](
+        header=copy_header(types, header), mesh=mesh, cloud=cloud,
+        up=make_vector3(types, up if up is not None else (0.0, 0.0, 0.0)),
+        max_grasps=int(max_grasps))

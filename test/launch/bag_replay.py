@@ -1,0 +1,102 @@
+"""Write a small rosbag2 of planner inputs with rosbags, read it back and replay it at the
+recorded pace. Shared by test/test_ros_bag.py (no ROS) and the launch test (real rclpy)."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from rope_caging.ros import conversions as conv
+from rope_caging.ros import interfaces
+
+STAMPED_MESH = interfaces.STAMPED_MESH
+GOOD_STAMPS = ((10, 0), (11, 0))
+BAD_STAMP = (10, 500_000_000)
+
+
+def torus(nu: int = 32, nv: int = 16, R: float = 0.05, r: float = 0.015
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """A closed torus standing on z = 0 with a horizontal axis (a handle to cage)."""
+    try:
+        from rope_caging.shapes import torus as shaped
+
+        m = shaped(R=R, r=r, faces_hint=2 * nu * nv)
+        return np.asarray(m.vertices, dtype=float), np.asarray(m.faces)
+    except Exception:  # noqa: BLE001 - the project's shape module is optional here
+        pass
+    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
+                       indexing="ij")
+    verts = np.column_stack([((R + r * np.cos(v)) * np.cos(u)).ravel(), (r * np.sin(v)).ravel(),
+                             ((R + r * np.cos(v)) * np.sin(u) + R + r).ravel()])
+    faces = []
+    for i in range(nu):
+        for j in range(nv):
+            a, b = i * nv + j, ((i + 1) % nu) * nv + j
+            c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+            faces += [[a, b, c], [a, c, d]]
+    return verts, np.array(faces)
+
+
+def scenario(topic: str, frame: str = "object") -> list[tuple[str, str, Any, int]]:
+    """(topic, type, rosbags message, bag time [ns]): a torus, a broken mesh (index out of
+    range) half a second later, and the torus again with a newer stamp after one second."""
+    types = interfaces.message_types()
+    v, f = torus()
+    bad_f = f.copy()
+    bad_f[0, 2] = len(v) + 7
+    good = [conv.make_stamped_mesh(types, conv.make_header(types, frame, s), v, f)
+            for s in GOOD_STAMPS]
+    bad = conv.make_stamped_mesh(types, conv.make_header(types, frame, BAD_STAMP), v, f)
+    bad.mesh.triangles[0].vertex_indices = np.array(bad_f[0], dtype=np.uint32)
+    t0 = 1_700_000_000 * 10 ** 9
+    return [(topic, STAMPED_MESH, good[0], t0), (topic, STAMPED_MESH, bad, t0 + 500_000_000),
+            (topic, STAMPED_MESH, good[1], t0 + 1_000_000_000)]
+
+
+def write_bag(path: str | Path, messages: list[tuple[str, str, Any, int]],
+              storage: str = "mcap") -> Path:
+    """Write messages (topic, type, message, time [ns]) to a new rosbag2 (mcap or sqlite3)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    ts = interfaces.get_typestore()
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
+    path = Path(path)
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        conns: dict[tuple[str, str], Any] = {}
+        for topic, msgtype, msg, t in messages:
+            key = (topic, msgtype)
+            if key not in conns:
+                conns[key] = writer.add_connection(topic, msgtype, typestore=ts)
+            writer.write(conns[key], int(t), bytes(ts.serialize_cdr(msg, msgtype)))
+    return path
+
+
+def read_bag(path: str | Path) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, type, time [ns], CDR bytes) in time order."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(path) as reader:
+        for conn, t, raw in reader.messages():
+            yield conn.topic, conn.msgtype, int(t), bytes(raw)
+
+
+def replay(path: str | Path, publish: Callable[[str, str, bytes], Any], *,
+           rate: float = 1.0, clock: Callable[[], float] = time.monotonic,
+           sleep: Callable[[float], Any] = time.sleep) -> int:
+    """Hand every message to ``publish(topic, type, cdr)`` at the recorded pace (scaled by
+    ``rate``); returns the number published."""
+    start = None
+    t_first = None
+    n = 0
+    for topic, msgtype, t, raw in read_bag(path):
+        if start is None:
+            start, t_first = clock(), t
+        due = start + (t - t_first) * 1e-9 / rate
+        wait = due - clock()
+        if wait > 0:
+            sleep(wait)
+        publish(topic, msgtype, raw)
+        n += 1
+    return n

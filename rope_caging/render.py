@@ -23,6 +23,8 @@ KIND_STYLE = {  # critical point kind -> (marker, colour, label)
     "tail": ("*", "#ffffff", "tail (T-critical)"),
 }
 FIELD_CMAP = "coolwarm"  # blue (ground) -> red (far)
+TOP_RINGS = 5  # drawn bold
+LABELLED_RINGS = 12  # rank printed next to the ring
 
 # view directions (azimuth, elevation) in degrees about the up axis; azimuth 0 looks along +y
 VIEWS = [("front", 0.0, 10.0), ("side", 90.0, 10.0), ("top", 35.0, 55.0), ("back", 180.0, 10.0),
@@ -282,8 +284,11 @@ def _scene_points(plan: Plan) -> np.ndarray:
 def _title(plan: Plan) -> str:
     c = plan.critical_counts()
     name = plan.input.get("name") or plan.input.get("path") or "object"
+    ground = ""
+    if plan.field is not None:
+        ground = f", ground: {plan.field.ground_regions} patch(es), \u03c7 {plan.field.ground_euler}"
     return (f"{Path(str(name)).name}: {len(plan.vertices)} vertices, {len(plan.faces)} faces, "
-            f"genus {plan.mesh.genus} | critical: {c['split']} split, {c['merge']} merge, "
+            f"genus {plan.mesh.genus}{ground} | critical: {c['split']} split, {c['merge']} merge, "
             f"{c['tail']} tail | rings: {len(plan.rings)} (from {plan.initial_rings} initial) | "
             f"grasps: {len(plan.grasps)} ({plan.rejected_grasps} rejected)")
 
@@ -368,12 +373,16 @@ def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None
         if nrm.shape == pts.shape:
             pts = pts - lift * nrm  # normals point inwards
         poly = _subdivide(pts, True, step)
-        _draw_polyline(ax, view, poly, bias, RING_COLOR, 3.0, zorder=4)
-        # label the ring by its rank at its visible point nearest the viewer
-        xy, d = view.camera.project(pts)
-        j = int(np.argmin(d))
-        ax.text(xy[j, 0] + 5, xy[j, 1] - 5, str(rank), fontsize=7, color="black", zorder=6,
-                bbox=dict(boxstyle="round,pad=0.1", fc=RING_COLOR, ec="none", alpha=0.8))
+        # rings come ranked: the top ones drawn boldest, labels only for the first few
+        top = rank < TOP_RINGS
+        _draw_polyline(ax, view, poly, bias, RING_COLOR, 3.0 if top else 1.6, zorder=4 if top else 3.5)
+        if rank < LABELLED_RINGS:
+            vis = visible(view, pts, bias)
+            if vis.any():
+                xy, d = view.camera.project(pts)
+                j = int(np.flatnonzero(vis)[np.argmin(d[vis])])
+                ax.text(xy[j, 0] + 5, xy[j, 1] - 5, str(rank), fontsize=7, color="black", zorder=6,
+                        bbox=dict(boxstyle="round,pad=0.1", fc=RING_COLOR, ec="none", alpha=0.8))
 
     axis_len = 0.07 * diag
     for g in plan.grasps:

@@ -207,34 +207,52 @@ def mug(faces_hint: int = 6000, radius: float = 0.04, height: float = 0.095, wal
 def _torus_mesh(R: float, r: float, faces_hint: int) -> trimesh.Trimesh:
     """Torus about +z centred at the origin with roughly square quads."""
     # faces = 2 * major * minor with major / minor = R / r
-    minor = max(int(round(math.sqrt(faces_hint * r / (2.0 * R)))), 6)
-    minor += minor % 4  # a multiple of 4 puts a vertex ring exactly at the bottom
-    major = max(int(round(faces_hint / (2.0 * minor))), 8)
+    # multiples of 4 put vertices exactly at the lowest points, lying flat or upright
+    minor = 4 * max(int(math.ceil(math.sqrt(faces_hint * r / (2.0 * R)) / 4)), 2)
+    major = 4 * max(int(round(faces_hint / (8.0 * minor))), 2)
     return trimesh.creation.torus(R, r, major_sections=major, minor_sections=minor)
 
 
-def torus(R: float = 0.05, r: float = 0.015, faces_hint: int = 4000) -> trimesh.Trimesh:
-    """A torus [m] of major radius ``R`` and tube radius ``r`` lying flat on z = 0."""
+def _stand(points: list[np.ndarray], upright: bool) -> list[np.ndarray]:
+    """Turn (n, 3) point sets [m] together about +x by 90 degrees if ``upright`` (the xy-plane
+    becomes the xz-plane), then lift them so that the first set's lowest point is at z = 0."""
+    out = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in points]
+    if upright:
+        out = [np.column_stack([p[:, 0], -p[:, 2], p[:, 1]]) for p in out]
+    z0 = out[0][:, 2].min()
+    return [p - [0.0, 0.0, z0] for p in out]
+
+
+def torus(R: float = 0.05, r: float = 0.015, faces_hint: int = 4000, upright: bool = False
+          ) -> trimesh.Trimesh:
+    """A torus [m] of major radius ``R`` and tube radius ``r`` lying flat on z = 0 (ground: the
+    bottom circle, a ring-shaped patch), or ``upright`` standing on one vertex in the xz-plane."""
     if not 0 < r < R:
         raise ValueError("torus needs 0 < r < R")
     m = _torus_mesh(R, r, faces_hint)
-    return _finish(m.vertices, m.faces, {"name": "torus", "genus": 1, "ground_regions": 1,
-                                         "ground_euler": 0, "R": float(R), "r": float(r)})
+    v, center = _stand([m.vertices, np.zeros(3)], upright)
+    return _finish(v, m.faces, {"name": "torus", "genus": 1, "ground_regions": 1,
+                                "ground_euler": 1 if upright else 0, "R": float(R), "r": float(r),
+                                "center": center[0].tolist(), "upright": upright})
 
 
-def genus2(faces_hint: int = 8000, R: float = 0.04, r: float = 0.012) -> trimesh.Trimesh:
-    """Two tori [m] lying flat side by side, fused where their tubes overlap: genus 2.
+def genus2(faces_hint: int = 8000, R: float = 0.04, r: float = 0.012, upright: bool = True
+           ) -> trimesh.Trimesh:
+    """Two tori [m] side by side along x, fused where their tubes overlap: genus 2.
 
-    Core circles are 0.5 r apart, so the tubes merge in one region and the two bottom circles
-    stay separate (two ring-shaped ground patches)."""
+    Core circles are 0.5 r apart, so the tubes merge in one region. ``upright`` (default): the
+    tori stand in the xz-plane, each on one vertex (two point-like ground patches); otherwise
+    they lie flat and the two bottom circles are the (ring-shaped) ground patches."""
     d = 2.0 * R + 0.5 * r
     a = _torus_mesh(R, r, faces_hint // 2)
     b = a.copy()
     a.apply_translation([-0.5 * d, 0.0, 0.0])
     b.apply_translation([0.5 * d, 0.0, 0.0])
     v, f = _from_manifold(_to_manifold(a) + _to_manifold(b))
-    return _finish(v, f, {"name": "genus2", "genus": 2, "ground_regions": 2, "ground_euler": 0,
-                          "hole_centers": [[-0.5 * d, 0.0], [0.5 * d, 0.0]], "R": R, "r": r})
+    v, centers = _stand([v, np.array([[-0.5 * d, 0.0, 0.0], [0.5 * d, 0.0, 0.0]])], upright)
+    return _finish(v, f, {"name": "genus2", "genus": 2, "ground_regions": 2,
+                          "ground_euler": 2 if upright else 0, "hole_centers": centers.tolist(),
+                          "R": R, "r": r, "upright": upright})
 
 
 def _loop_resample(dense: np.ndarray, h: float) -> np.ndarray:
@@ -301,10 +319,13 @@ def _slab(loops: list[np.ndarray], inside: Callable[[np.ndarray], np.ndarray], t
 
 
 def genus3(faces_hint: int = 8000, length: float = 0.18, width: float = 0.07,
-           thickness: float = 0.012, hole_radius: float = 0.014) -> trimesh.Trimesh:
-    """A rounded plate [m] with three round through-holes in a row, lying flat: genus 3.
+           thickness: float = 0.012, hole_radius: float = 0.014, upright: bool = True
+           ) -> trimesh.Trimesh:
+    """A rounded plate [m] with three round through-holes in a row along x: genus 3.
 
-    The ground is the plate's bottom face: one patch with three holes, Euler characteristic -2."""
+    ``upright`` (default): the plate stands in the xz-plane on its long straight side (ground:
+    that strip, one disk). Otherwise it lies flat and the ground is its bottom face: one patch
+    with three holes (Euler characteristic -2), and the field has a ridge over the top face."""
     pitch = length / 3.0
     corner = 0.3 * width
     if hole_radius >= 0.5 * min(pitch, width) - 0.002:
@@ -329,8 +350,12 @@ def genus3(faces_hint: int = 8000, length: float = 0.18, width: float = 0.07,
         a = -np.linspace(0.0, 2 * math.pi, n, endpoint=False)  # clockwise: a hole
         loops.append(c + hole_radius * np.column_stack([np.cos(a), np.sin(a)]))
     v, f = _slab(loops, inside, thickness, h)
-    return _finish(v, f, {"name": "genus3", "genus": 3, "ground_regions": 1, "ground_euler": -2,
-                          "hole_centers": centers.tolist(),
+    # the slab spans z in [0, thickness]: centre it so that upright it stands in the xz-plane
+    v, c3 = _stand([v - [0.0, 0.0, 0.5 * thickness], np.column_stack([centers, np.zeros(3)])],
+                   upright)
+    return _finish(v, f, {"name": "genus3", "genus": 3, "ground_regions": 1,
+                          "ground_euler": 1 if upright else -2, "hole_centers": c3.tolist(),
+                          "upright": upright,
                           "hole_radius": float(hole_radius), "thickness": float(thickness)})
 
 

@@ -12,9 +12,14 @@ GENUS = {"bottle": 0, "mug": 1, "torus": 1, "genus2": 2, "genus3": 3, "chair": 0
          "ellipsoid": 0}
 
 
-@pytest.fixture(scope="module", params=sorted(SHAPES))
+VARIANTS = [(name, {}) for name in sorted(SHAPES)] + [
+    ("torus", {"upright": True}), ("genus2", {"upright": False}), ("genus3", {"upright": False})]
+
+
+@pytest.fixture(scope="module", params=VARIANTS, ids=lambda p: p[0] + "".join(f"-{k}={v}" for k, v in p[1].items()))
 def built(request) -> tuple[str, trimesh.Trimesh]:
-    return request.param, SHAPES[request.param](faces_hint=3000)
+    name, kwargs = request.param
+    return name, SHAPES[name](faces_hint=3000, **kwargs)
 
 
 def test_every_shape_listed():
@@ -122,10 +127,33 @@ def test_mug_handle_metadata_is_on_the_handle():
         pytest.approx(0.0, abs=1e-6)
 
 
-def test_torus_dimensions():
-    m = shapes.torus(R=0.05, r=0.01, faces_hint=4000)
-    assert m.extents[2] == pytest.approx(0.02, rel=1e-6)
-    assert m.extents[0] == pytest.approx(0.12, rel=1e-3)
+@pytest.mark.parametrize("upright", [False, True])
+def test_torus_dimensions(upright):
+    m = shapes.torus(R=0.05, r=0.01, faces_hint=4000, upright=upright)
+    thin, wide = (1, 2) if upright else (2, 1)
+    assert m.extents[thin] == pytest.approx(0.02, rel=1e-9)
+    assert m.extents[wide] == pytest.approx(0.12, rel=1e-9)
+    center = np.array(m.metadata["center"])
+    # every vertex lies on the tube: distance r from the core circle around the centre
+    p = m.vertices - center
+    axis = np.array([0.0, 1.0, 0.0]) if upright else np.array([0.0, 0.0, 1.0])
+    along = p @ axis
+    radial = np.linalg.norm(p - np.outer(along, axis), axis=1)
+    assert np.allclose(np.hypot(radial - 0.05, along), 0.01, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["genus2", "genus3"])
+@pytest.mark.parametrize("upright", [False, True])
+def test_hole_centres_are_outside_the_solid(name, upright):
+    m = SHAPES[name](faces_hint=3000, upright=upright)
+    centres = np.array(m.metadata["hole_centers"])
+    assert len(centres) == m.metadata["genus"]
+    for c in centres:
+        assert _winding_number(m, c) == pytest.approx(0.0, abs=1e-6)
+    # the bar (or fused tubes) between neighbouring holes is solid
+    for a, b in zip(centres[:-1], centres[1:]):
+        assert _winding_number(m, 0.5 * (a + b)) == pytest.approx(1.0, abs=1e-6)
+    assert m.metadata["upright"] == upright
 
 
 def test_bad_dimensions_rejected():

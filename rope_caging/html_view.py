@@ -134,18 +134,18 @@ def _decorations(plan: Plan, diag: float) -> _Parts:
         p = np.asarray(g.position, dtype=np.float64)
         rot = np.asarray(g.rotation, dtype=np.float64)
         for k in range(3):
-            parts.tube(np.vstack([p, p + axis_len * rot[:, k]]), 0.4 * tube, _rgb(AXIS_COLORS[k]),
+            parts.tube(np.vstack([p, p + axis_len * rot[:, k]]), 0.6 * tube, _rgb(AXIS_COLORS[k]),
                        closed=False, sides=6)
-        parts.ball(p, 0.9 * tube, np.array([0.1, 0.1, 0.1]))
+        parts.ball(p, 1.3 * tube, np.array([0.1, 0.1, 0.1]))
         for tip in np.asarray(g.fingertips, dtype=np.float64).reshape(-1, 3):
-            parts.tube(np.vstack([p, tip]), 0.25 * tube, np.array([0.3, 0.3, 0.3]), closed=False,
+            parts.tube(np.vstack([p, tip]), 0.35 * tube, np.array([0.3, 0.3, 0.3]), closed=False,
                        sides=5)
-            parts.ball(tip, 1.4 * tube, _rgb(TIP_COLOR))
+            parts.ball(tip, 2.0 * tube, _rgb(TIP_COLOR))
     v = np.asarray(plan.vertices, dtype=np.float64)
     for c in plan.critical_points:
         style = KIND_STYLE.get(c.kind)
         if style is not None and 0 <= c.vertex < len(v):
-            parts.ball(v[c.vertex], 2.2 * tube, _rgb(style[1]))
+            parts.ball(v[c.vertex], 3.0 * tube, _rgb(style[1]))
     return parts
 
 

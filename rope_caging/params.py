@@ -148,6 +148,64 @@ SPECS: tuple[ParamSpec, ...] = (
               "hand can open to [m].", min=1e-4, max=10.0, section="grasps"),
     ParamSpec("collision_margin", 0.0, "Extra clearance required between gripper and object [m].",
               min=0.0, max=1.0, section="grasps"),
+    # --- perception (point cloud -> mesh; rope_caging.perception) ---------------------------------
+    ParamSpec("perception.crop_min", [-5.0, -5.0, -5.0], "Workspace box lower corner in the cloud "
+              "frame; points outside the box are dropped [m].", length=3, min=-1e6, max=1e6,
+              section="perception"),
+    ParamSpec("perception.crop_max", [5.0, 5.0, 5.0], "Workspace box upper corner in the cloud "
+              "frame [m].", length=3, min=-1e6, max=1e6, section="perception"),
+    ParamSpec("perception.voxel_size", 0.002, "Voxel down-sampling edge (0 = off); also the "
+              "spacing of the points that close the bottom [m].", min=0.0, max=1.0,
+              section="perception"),
+    ParamSpec("perception.outlier_neighbors", 20, "Statistical outlier removal: neighbours "
+              "compared (0 = off).", min=0, max=1000, section="perception"),
+    ParamSpec("perception.outlier_std", 2.0, "Statistical outlier removal: a point is dropped "
+              "when its mean neighbour distance is this many standard deviations above the "
+              "average.", min=0.01, max=100.0, section="perception"),
+    ParamSpec("perception.remove_plane", True, "Find the support plane (RANSAC), remove it and "
+              "take 'up' from its normal; false: the cloud holds objects only and 'up' is used.",
+              section="perception"),
+    ParamSpec("perception.plane_distance", 0.005, "RANSAC inlier distance for the support plane; "
+              "points this close to the plane or under it are removed [m].", min=1e-5, max=1.0,
+              section="perception"),
+    ParamSpec("perception.plane_iterations", 1000, "RANSAC iterations for the support plane.",
+              min=10, max=1000000, section="perception"),
+    ParamSpec("perception.cluster_eps", 0.01, "DBSCAN neighbourhood radius that splits the "
+              "points left into objects [m].", min=1e-5, max=1.0, section="perception"),
+    ParamSpec("perception.cluster_min_points", 10, "DBSCAN core-point neighbour count.",
+              min=1, max=100000, section="perception"),
+    ParamSpec("perception.min_object_points", 200, "Clusters with fewer points are not objects.",
+              min=1, max=10000000, section="perception"),
+    ParamSpec("perception.normal_radius", 0.01, "Normal estimation neighbourhood radius [m].",
+              min=1e-5, max=1.0, section="perception"),
+    ParamSpec("perception.normal_neighbors", 30, "Normal estimation: at most this many neighbours.",
+              min=3, max=1000, section="perception"),
+    ParamSpec("perception.method", "poisson", "Surface reconstruction: 'poisson' (screened "
+              "Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and "
+              "complete; holes are refused).", choices=("poisson", "ball_pivoting"),
+              section="perception"),
+    ParamSpec("perception.smooth_neighbors", 20, "Smoothing: each point is moved onto the plane "
+              "of this many neighbours whose normals agree (0 = off).", min=0, max=1000,
+              section="perception"),
+    ParamSpec("perception.resolution", 0.002, "Screened Poisson target cell size: the octree "
+              "depth is the smallest whose cells are this fine over the object [m].",
+              min=1e-5, max=1.0, section="perception"),
+    ParamSpec("perception.poisson_depth", 9, "Largest screened Poisson octree depth.", min=5,
+              max=12, section="perception"),
+    ParamSpec("perception.density_quantile", 0.0, "Trim Poisson vertices whose density is below "
+              "this quantile (0 = off; trimming opens the surface, which is then refused if it "
+              "cannot be closed).", min=0.0, max=0.5, section="perception"),
+    ParamSpec("perception.bottom_band", 0.01, "Points up to this height above the support plane "
+              "outline the object's footprint, which is filled to close the bottom [m].",
+              min=0.0, max=1.0, section="perception"),
+    ParamSpec("perception.max_faces", 8000, "Decimate each object mesh to at most this many faces "
+              "(0 = no limit).", min=0, max=10000000, section="perception"),
+    ParamSpec("perception.seed", 0, "Random seed of the RANSAC plane fit.", min=0,
+              max=2147483647, section="perception"),
+    ParamSpec("perception.viewpoint", "none", "Where the sensor is when a cloud comes without "
+              "one: 'origin' if clouds are in the sensor's own (optical) frame, so normals and "
+              "the table's up face (0, 0, 0); 'none' orients normals along a spanning tree (thin "
+              "walls may then fuse).", choices=("none", "origin"), section="perception"),
     # --- ROS node (rope_caging.ros.node; topics are remapped, not parameters) -------------------
     ParamSpec("mesh_frame_id", "world", "Frame of plain shape_msgs/Mesh input on 'mesh_plain' "
               "(it has no header); StampedMesh and PointCloud2 inputs carry their own frame.",

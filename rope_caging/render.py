@@ -25,6 +25,7 @@ KIND_STYLE = {  # critical point kind -> (marker, colour, label)
 FIELD_CMAP = "coolwarm"  # blue (ground) -> red (far)
 TOP_RINGS = 5  # drawn bold
 LABELLED_RINGS = 12  # rank printed next to the ring
+MAX_GRASPS_DRAWN = 40  # the best ones; the title says how many there are
 
 # view directions (azimuth, elevation) in degrees about the up axis; azimuth 0 looks along +y
 VIEWS = [("front", 0.0, 10.0), ("side", 90.0, 10.0), ("top", 35.0, 55.0), ("back", 180.0, 10.0),
@@ -107,18 +108,11 @@ def rasterize(tri_xy: np.ndarray, tri_depth: np.ndarray, width: int, height: int
         f, w0, w1, w2 = f[inside], w0[inside], w1[inside], w2[inside]
         pix = (py * width + px)[inside]
         d = w0 * tri_depth[f, 0] + w1 * tri_depth[f, 1] + w2 * tri_depth[f, 2]
-        # nearest candidate per pixel in this batch, then against the buffer
-        order = np.lexsort((d, pix))
-        pix, d = pix[order], d[order]
-        first = np.ones(len(pix), dtype=bool)
-        first[1:] = pix[1:] != pix[:-1]
-        sel = order[first]
-        pix, d = pix[first], d[first]
-        nearer = d < zbuf[pix]
-        pix, sel, d = pix[nearer], sel[nearer], d[nearer]
-        zbuf[pix] = d
-        fbuf[pix] = f[sel]
-        bbuf[pix] = np.column_stack([w0[sel], w1[sel], w2[sel]])
+        # z-test: the buffer keeps the minimum depth; candidates equal to it win
+        np.minimum.at(zbuf, pix, d)
+        win = d == zbuf[pix]
+        fbuf[pix[win]] = f[win]
+        bbuf[pix[win]] = np.column_stack([w0[win], w1[win], w2[win]])
     return (fbuf.reshape(height, width), bbuf.reshape(height, width, 3),
             zbuf.reshape(height, width))
 
@@ -251,27 +245,43 @@ def _subdivide(poly: np.ndarray, closed: bool, step: float) -> np.ndarray:
     return np.vstack(out)
 
 
-def _draw_polyline(ax, view: View, pts: np.ndarray, bias: float, color: str, lw: float,
-                   outline: bool = True, zorder: float = 3.0) -> None:
-    """Draw a 3-D polyline: visible runs solid (with a dark outline), hidden runs faint."""
+def _draw_polylines(ax, view: View, polys: list[np.ndarray], bias: float, color: str, lw: float,
+                    outline: bool = True, zorder: float = 3.0) -> None:
+    """Draw 3-D polylines (already subdivided) as two collections: the visible segments solid
+    (with a dark outline), the segments hidden behind the surface faint."""
     from matplotlib import patheffects
     from matplotlib.collections import LineCollection
 
-    if len(pts) < 2:
+    polys = [p for p in polys if len(p) >= 2]
+    if not polys:
         return
+    pts = np.vstack(polys)
+    # segment k joins points k and k+1 unless k is the last point of a polyline
+    ends = np.cumsum([len(p) for p in polys]) - 1
+    starts = np.setdiff1d(np.arange(len(pts) - 1), ends)
     vis = visible(view, pts, bias)
     xy, _ = view.camera.project(pts)
-    seg = np.stack([xy[:-1], xy[1:]], axis=1)
-    seg_vis = vis[:-1] & vis[1:]
-    hidden = LineCollection(seg[~seg_vis], colors=color, linewidths=0.6 * lw, alpha=0.3,
-                            zorder=zorder - 1, capstyle="round")
-    ax.add_collection(hidden)
+    seg = np.stack([xy[starts], xy[starts + 1]], axis=1)
+    seg_vis = vis[starts] & vis[starts + 1]
+    ax.add_collection(LineCollection(seg[~seg_vis], colors=color, linewidths=0.6 * lw, alpha=0.3,
+                                     zorder=zorder - 1, capstyle="round"))
     shown = LineCollection(seg[seg_vis], colors=color, linewidths=lw, zorder=zorder,
                            capstyle="round", joinstyle="round")
     if outline:
         shown.set_path_effects([patheffects.Stroke(linewidth=lw + 2.0, foreground="black"),
                                 patheffects.Normal()])
     ax.add_collection(shown)
+
+
+def _draw_points(ax, view: View, pts: np.ndarray, bias: float, **style) -> None:
+    """Scatter 3-D points, those hidden behind the surface faint."""
+    if len(pts) == 0:
+        return
+    vis = visible(view, pts, bias)
+    xy, _ = view.camera.project(pts)
+    for show, alpha in ((vis, 1.0), (~vis, 0.25)):
+        if show.any():
+            ax.scatter(xy[show, 0], xy[show, 1], alpha=alpha, **style)
 
 
 def _scene_points(plan: Plan) -> np.ndarray:
@@ -285,22 +295,24 @@ def _title(plan: Plan) -> str:
     c = plan.critical_counts()
     name = plan.input.get("name") or plan.input.get("path") or "object"
     ground = ""
+    shown = f", best {MAX_GRASPS_DRAWN} drawn" if len(plan.grasps) > MAX_GRASPS_DRAWN else ""
     if plan.field is not None:
         ground = f", ground: {plan.field.ground_regions} patch(es), \u03c7 {plan.field.ground_euler}"
     return (f"{Path(str(name)).name}: {len(plan.vertices)} vertices, {len(plan.faces)} faces, "
             f"genus {plan.mesh.genus}{ground} | critical: {c['split']} split, {c['merge']} merge, "
             f"{c['tail']} tail | rings: {len(plan.rings)} (from {plan.initial_rings} initial) | "
-            f"grasps: {len(plan.grasps)} ({plan.rejected_grasps} rejected)")
+            f"grasps: {len(plan.grasps)}{shown} ({plan.rejected_grasps} rejected)")
 
 
 def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, int] = (1600, 600)
                ) -> None:
     """Write a PNG of ``size`` (width, height) pixels with ``views`` panels side by side (front,
     side, top, ...): the object shaded by the field, critical points, rings and grasps."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    # no pyplot: no global backend state, safe off the main thread and without a display
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
     views = int(min(max(views, 1), len(VIEWS)))
@@ -320,7 +332,8 @@ def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, in
     up = np.asarray(plan.up, dtype=np.float64) if plan.up is not None else np.array([0, 0, 1.0])
     values = plan.field.values if plan.field is not None else None
 
-    fig = plt.figure(figsize=(width / 100.0, height / 100.0), dpi=100)
+    fig = Figure(figsize=(width / 100.0, height / 100.0), dpi=100)
+    FigureCanvasAgg(fig)
     fig.patch.set_facecolor("white")
     fig.text(0.5, 1.0 - 0.5 * top_px / height, _title(plan), ha="center", va="center", fontsize=10)
     for i in range(views):
@@ -340,8 +353,8 @@ def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, in
     if values is not None and len(values):
         cax = fig.add_axes([(width - bar_px + 8) / width, (bottom_px + 0.15 * panel_h) / height,
                             12 / width, 0.7 * panel_h / height])
-        sm = plt.cm.ScalarMappable(cmap=FIELD_CMAP,
-                                   norm=plt.Normalize(float(np.min(values)), float(np.max(values))))
+        sm = ScalarMappable(cmap=FIELD_CMAP,
+                            norm=Normalize(float(np.min(values)), float(np.max(values))))
         cb = fig.colorbar(sm, cax=cax)
         cb.ax.tick_params(labelsize=7)
         cb.set_label("AGD [m]", fontsize=8)
@@ -358,13 +371,14 @@ def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, in
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False,
                bbox_to_anchor=(0.5, 0.0))
     fig.savefig(str(path), dpi=100, facecolor="white")
-    plt.close(fig)
 
 
 def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None:
     """Rings, grasps and critical points of one panel."""
     step = 2.0 / view.camera.scale  # about two pixels
     lift = 0.004 * diag  # rings sit this far outside the surface
+    bold: list[np.ndarray] = []
+    thin: list[np.ndarray] = []
     for rank, ring in enumerate(plan.rings):
         pts = np.asarray(ring.points, dtype=np.float64)
         if len(pts) < 2:
@@ -372,10 +386,8 @@ def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None
         nrm = np.asarray(ring.normals, dtype=np.float64)
         if nrm.shape == pts.shape:
             pts = pts - lift * nrm  # normals point inwards
-        poly = _subdivide(pts, True, step)
         # rings come ranked: the top ones drawn boldest, labels only for the first few
-        top = rank < TOP_RINGS
-        _draw_polyline(ax, view, poly, bias, RING_COLOR, 3.0 if top else 1.6, zorder=4 if top else 3.5)
+        (bold if rank < TOP_RINGS else thin).append(_subdivide(pts, True, step))
         if rank < LABELLED_RINGS:
             vis = visible(view, pts, bias)
             if vis.any():
@@ -383,25 +395,25 @@ def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None
                 j = int(np.flatnonzero(vis)[np.argmin(d[vis])])
                 ax.text(xy[j, 0] + 5, xy[j, 1] - 5, str(rank), fontsize=7, color="black", zorder=6,
                         bbox=dict(boxstyle="round,pad=0.1", fc=RING_COLOR, ec="none", alpha=0.8))
+    _draw_polylines(ax, view, thin, bias, RING_COLOR, 1.6, zorder=3.5)
+    _draw_polylines(ax, view, bold, bias, RING_COLOR, 3.0, zorder=4)
 
-    axis_len = 0.07 * diag
-    for g in plan.grasps:
-        p = np.asarray(g.position, dtype=np.float64)
-        rot = np.asarray(g.rotation, dtype=np.float64)
+    grasps = plan.grasps[:MAX_GRASPS_DRAWN]
+    if grasps:
+        axis_len = 0.07 * diag
+        hands = np.array([np.asarray(g.position, dtype=np.float64) for g in grasps])
+        rots = np.array([np.asarray(g.rotation, dtype=np.float64) for g in grasps])
+        tips = [np.asarray(g.fingertips, dtype=np.float64).reshape(-1, 3) for g in grasps]
+        fingers = [_subdivide(np.vstack([p, t]), False, step)
+                   for p, ts in zip(hands, tips) for t in ts]
+        _draw_polylines(ax, view, fingers, bias, "0.35", 0.9, outline=False, zorder=3.8)
         for k in range(3):
-            seg = _subdivide(np.vstack([p, p + axis_len * rot[:, k]]), False, step)
-            _draw_polyline(ax, view, seg, bias, AXIS_COLORS[k], 1.8, outline=False, zorder=5)
-        tips = np.asarray(g.fingertips, dtype=np.float64).reshape(-1, 3)
-        for tip in tips:
-            seg = _subdivide(np.vstack([p, tip]), False, step)
-            _draw_polyline(ax, view, seg, bias, "0.25", 1.0, outline=False, zorder=4.5)
-        pts = np.vstack([p[None], tips])
-        vis = visible(view, pts, bias)
-        xy, _ = view.camera.project(pts)
-        alpha = np.where(vis, 1.0, 0.3)
-        ax.scatter(xy[:1, 0], xy[:1, 1], s=10, c="black", zorder=6, alpha=alpha[:1])
-        ax.scatter(xy[1:, 0], xy[1:, 1], s=22, c=TIP_COLOR, edgecolors="black", linewidths=0.6,
-                   zorder=6, alpha=alpha[1:])
+            axes = [_subdivide(np.vstack([p, p + axis_len * r[:, k]]), False, step)
+                    for p, r in zip(hands, rots)]
+            _draw_polylines(ax, view, axes, bias, AXIS_COLORS[k], 1.8, outline=False, zorder=5)
+        _draw_points(ax, view, hands, bias, s=10, c="black", zorder=6)
+        _draw_points(ax, view, np.vstack(tips), bias, s=22, c=TIP_COLOR, edgecolors="black",
+                     linewidths=0.6, zorder=6)
 
     if plan.critical_points:
         v = np.asarray(plan.vertices, dtype=np.float64)
@@ -409,10 +421,5 @@ def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None
             ids = [c.vertex for c in plan.critical_points if c.kind == kind]
             if not ids:
                 continue
-            pts = v[np.asarray(ids, dtype=np.int64)]
-            vis = visible(view, pts, bias)
-            xy, _ = view.camera.project(pts)
-            for show, alpha in ((vis, 1.0), (~vis, 0.25)):
-                if show.any():
-                    ax.scatter(xy[show, 0], xy[show, 1], marker=marker, s=70, c=color,
-                               edgecolors="black", linewidths=0.8, zorder=7, alpha=alpha)
+            _draw_points(ax, view, v[np.asarray(ids, dtype=np.int64)], bias, marker=marker, s=70,
+                         c=color, edgecolors="black", linewidths=0.8, zorder=7)

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .render import AXIS_COLORS, FIELD_CMAP, KIND_STYLE, RING_COLOR, TIP_COLOR, _title, \
-    _vertex_normals, view_basis
+from .render import AXIS_COLORS, FIELD_CMAP, KIND_STYLE, RING_COLOR, TIP_COLOR, _scene_points, \
+    _title, _vertex_normals, view_basis
 from .results import Plan
 
 
@@ -170,11 +170,14 @@ def _payload(plan: Plan) -> dict:
     dv, dn, dc, df = _decorations(plan, diag).arrays()
     up = np.asarray(plan.up if plan.up is not None else [0, 0, 1], dtype=np.float64)
     basis = view_basis(up, 0.0, 0.0)  # rows: right, up, back at azimuth 0
-    center = 0.5 * (lo_b + hi_b)
+    # frame the whole scene: hands stand off the object
+    scene = _scene_points(plan)
+    center = 0.5 * (scene.min(axis=0) + scene.max(axis=0))
+    radius = float(np.linalg.norm(scene - center, axis=1).max())
     # float32 positions relative to the centre keep precision for far-away frames
     return {
         "vertices": int(len(v)), "faces": int(len(f)),
-        "center": center.tolist(), "radius": float(0.5 * diag),
+        "center": center.tolist(), "radius": radius,
         "up": (up / np.linalg.norm(up)).tolist(), "fwd": (-basis[2]).tolist(),
         "side": np.cross(-basis[2], up / np.linalg.norm(up)).tolist(),
         "mesh": {"pos": _b64(v - center, "<f4"), "nrm": _b64(vn, "<f4"),
@@ -240,7 +243,7 @@ const mesh = upload(D.mesh), deco = upload(D.deco);
 // camera: orbit about the object's up axis
 const up = D.up, fwd = D.fwd, side = D.side;
 let az, el, dist, pan, showMesh = true;
-function reset() { az = 0.35; el = 0.3; dist = 3.2 * D.radius; pan = [0, 0]; }
+function reset() { az = 0.35; el = 0.3; dist = 3.0 * D.radius; pan = [0, 0]; }
 reset();
 const sub = (a, b) => [a[0]-b[0], a[1]-b[1], a[2]-b[2]], dot = (a, b) => a[0]*b[0]+a[1]*b[1]+a[2]*b[2];
 const cross = (a, b) => [a[1]*b[2]-a[2]*b[1], a[2]*b[0]-a[0]*b[2], a[0]*b[1]-a[1]*b[0]];

@@ -130,7 +130,7 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 @dataclass
 class Camera:
-    """Orthographic camera: rows of ``basis`` (right, up, back), ``center`` [m], ``scale`` [px/m]."""
+    """Orthographic camera: ``basis`` rows (right, up, back), ``center`` [m], ``scale`` [px/m]."""
 
     basis: np.ndarray
     center: np.ndarray
@@ -297,7 +297,8 @@ def _title(plan: Plan) -> str:
     ground = ""
     shown = f", best {MAX_GRASPS_DRAWN} drawn" if len(plan.grasps) > MAX_GRASPS_DRAWN else ""
     if plan.field is not None:
-        ground = f", ground: {plan.field.ground_regions} patch(es), \u03c7 {plan.field.ground_euler}"
+        fld = plan.field
+        ground = f", ground: {fld.ground_regions} patch(es), \u03c7 {fld.ground_euler}"
     return (f"{Path(str(name)).name}: {len(plan.vertices)} vertices, {len(plan.faces)} faces, "
             f"genus {plan.mesh.genus}{ground} | critical: {c['split']} split, {c['merge']} merge, "
             f"{c['tail']} tail | rings: {len(plan.rings)} (from {plan.initial_rings} initial) | "

@@ -29,8 +29,8 @@ __all__ = ["bottle", "mug", "torus", "genus2", "genus3", "chair", "sphere", "ell
 
 def _finish(vertices: np.ndarray, faces: np.ndarray, meta: dict) -> trimesh.Trimesh:
     """Weld, orient outwards, drop onto z = 0 and check the invariants every shape promises."""
-    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
-                           process=True)
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64),
+                           np.asarray(faces, dtype=np.int64), process=True)
     if mesh.volume < 0:
         mesh.invert()
     mesh.apply_translation([0.0, 0.0, -mesh.vertices[:, 2].min()])
@@ -50,13 +50,15 @@ def _finish(vertices: np.ndarray, faces: np.ndarray, meta: dict) -> trimesh.Trim
 
 
 def _to_manifold(mesh: trimesh.Trimesh) -> mf.Manifold:
-    return mf.Manifold(mf.Mesh64(vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    return mf.Manifold(mf.Mesh64(vert_properties=v,
                                  tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint64)))
 
 
 def _from_manifold(solid: mf.Manifold) -> tuple[np.ndarray, np.ndarray]:
     m = solid.to_mesh64()
-    return np.asarray(m.vert_properties[:, :3], dtype=np.float64), np.asarray(m.tri_verts, dtype=np.int64)
+    return (np.asarray(m.vert_properties[:, :3], dtype=np.float64),
+            np.asarray(m.tri_verts, dtype=np.int64))
 
 
 def _edge_for(area: float, faces_hint: int) -> float:
@@ -114,7 +116,7 @@ def _profile_area(profile: np.ndarray) -> float:
 
 
 def _revolve_to_hint(pieces: list[np.ndarray], faces_hint: int) -> tuple[np.ndarray, np.ndarray]:
-    """Revolve profile pieces with spacing h along the profile and about h around the widest ring."""
+    """Revolve profile pieces: spacing h along the profile and about h around the widest ring."""
     dense = np.vstack(pieces)
     rmax = float(dense[:, 0].max())
     length = float(np.sum(np.linalg.norm(np.diff(dense, axis=0), axis=1)))

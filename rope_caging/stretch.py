@@ -27,6 +27,9 @@ import math
 import numpy as np
 from numba import njit
 
+SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
+DEBUG = False
+VTOL = 1e-9  # crossings this close to an edge end count as at the vertex
 ANGLE_EPS = 1e-7  # [rad] node-operator threshold; well inside the 1e-4 certificate tolerance
 
 # status codes of stretch_sleeve
@@ -157,6 +160,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
     diag = np.empty(n)
     off = np.empty(n)
     free = np.zeros(n, dtype=np.bool_)
+    push = np.zeros(n)
     tnew = np.empty(n)
     tiny = 1e-14
     L = 0.0
@@ -184,12 +188,21 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
             p = (i - 1) % n
             free[i] = False
             g[i] = 0.0
+            push[i] = 0.0
             if ln[p] <= tiny * scale or ln[i] <= tiny * scale:
                 continue
             gi = 0.0
             for k in range(3):
                 gi += (U[p, k] - U[i, k]) * D[i, k]
             g[i] = gi
+            # epsilon-active set (Bertsekas): a crossing next to a vertex that the gradient pushes
+            # onto it goes straight to the vertex (Newton alone crawls there: its Hessian ~ 1/l)
+            if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
+                push[i] = -1.0 if gi > 0.0 else 1.0
+                if abs(gi) > gmax:
+                    gmax = abs(gi)
+                continue
+            push[i] = 0.0
             if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
                 free[i] = True
                 if abs(gi) > gmax:
@@ -237,9 +250,13 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
                 step[i] = rhs[i] / diag[i]
         alpha = 1.0
         accepted = False
+        for i in range(n):
+            if push[i] != 0.0:
+                step[i] = push[i]
+                slope += g[i] * push[i]
         for ls in range(40):
             for i in range(n):
-                v = st[i] + alpha * step[i] if free[i] else st[i]
+                v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
                 tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
             Lnew = _length(V, edges, se, tnew, n)
             if Lnew < L:
@@ -356,6 +373,98 @@ def _cut_backtracks(se, st, sf):
 
 
 @njit(cache=True)
+def _fan_path(fan_ptr, fan_faces, face_edges, v, fx, fy):
+    """Spokes and faces walking around v from face fx to face fy the shorter way."""
+    deg = fan_ptr[v + 1] - fan_ptr[v]
+    a = _fan_pos(fan_ptr, fan_faces, v, fx)
+    b = _fan_pos(fan_ptr, fan_faces, v, fy)
+    fwd = (b - a) % deg
+    direction = 1 if fwd <= deg - fwd else -1
+    m = fwd if direction == 1 else deg - fwd
+    spokes = np.empty(m, dtype=np.int64)
+    wf = np.empty(m, dtype=np.int64)
+    cur = a
+    for r in range(m):
+        nx = (cur + direction) % deg
+        spokes[r] = _shared_edge(face_edges, fan_faces[fan_ptr[v] + cur], fan_faces[fan_ptr[v] + nx])
+        wf[r] = fan_faces[fan_ptr[v] + nx]
+        cur = nx
+    return spokes, wf
+
+
+@njit(cache=True)
+def _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv):
+    """If the rope passes through one vertex twice (a spike or a figure eight), keep the larger
+    of its two loops, closed through that vertex. Returns (changed, se, st, sf)."""
+    n = len(se)
+    for i in range(n):
+        v = cv[i]
+        if v < 0 or cv[(i + 1) % n] == v:
+            continue
+        # i ends a run at v; look for the next run at v after a gap
+        j = (i + 1) % n
+        gap = 0
+        while cv[j] != v and gap < n:
+            j = (j + 1) % n
+            gap += 1
+        a0 = i
+        while cv[(a0 - 1) % n] == v and (a0 - 1) % n != i:
+            a0 = (a0 - 1) % n
+        if gap == 0 or j == a0:  # came back to the same run: v is visited once
+            continue
+        # loop 1: crossings i+1 .. j-1 (gap of them); loop 2: the rest minus the runs
+        k = j
+        while cv[(k + 1) % n] == v and (k + 1) % n != i:
+            k = (k + 1) % n
+        rest = n - gap - ((k - i) % n + 1)
+        if gap >= rest:
+            first, count, fx, fy = (i + 1) % n, gap, sf[(j - 1) % n], sf[i]
+        else:
+            first, count, fx, fy = (k + 1) % n, rest, sf[(i - 1) % n], sf[k]
+            # loop 2 runs from after the second visit to before the first
+            j2 = i
+            while cv[(j2 - 1) % n] == v:
+                j2 = (j2 - 1) % n
+            fx = sf[(j2 - 1) % n]
+            count = (j2 - first) % n
+        if count < 2:
+            return True, se[:0].copy(), st[:0].copy(), sf[:0].copy()
+        spokes, wf = _fan_path(fan_ptr, fan_faces, face_edges, v, fx, fy)
+        m = len(spokes)
+        nse = np.empty(count + m, dtype=np.int64)
+        nst = np.empty(count + m)
+        nsf = np.empty(count + m, dtype=np.int64)
+        for r in range(count):
+            idx = (first + r) % n
+            nse[r] = se[idx]
+            nst[r] = st[idx]
+            nsf[r] = sf[idx]
+        nsf[count - 1] = fx
+        for r in range(m):
+            e = spokes[r]
+            nse[count + r] = e
+            nst[count + r] = 0.0 if edges[e, 0] == v else 1.0
+            nsf[count + r] = wf[r]
+        return True, nse, nst, nsf
+    return False, se, st, sf
+
+
+@njit(cache=True)
+def _common_vertex(faces, sf, n):
+    for k in range(3):
+        v = faces[sf[0], k]
+        common = True
+        for i in range(1, n):
+            f = sf[i]
+            if faces[f, 0] != v and faces[f, 1] != v and faces[f, 2] != v:
+                common = False
+                break
+        if common:
+            return v
+    return -1
+
+
+@njit(cache=True)
 def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
                    se, st, sf, max_rounds, gtol):
     """Stretch one ring to a locally shortest loop. Returns (status, se, st, sf, rounds)."""
@@ -366,6 +475,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     pb = np.empty(3)
     status = MAX_ROUNDS
     rounds = 0
+    prev_L = -1.0
     for rnd in range(max_rounds):
         rounds = rnd + 1
         se, st, sf = _cut_backtracks(se, st, sf)
@@ -373,10 +483,21 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         if n < 3:
             status = COLLAPSED
             break
+        if _common_vertex(faces, sf, n) >= 0:  # the rope only encircles one vertex: shrinks onto it
+            status = COLLAPSED
+            break
         L, conv = newton_sleeve(V, edges, se, st, n, gtol, 100)
+        if DEBUG:
+            print('round', rnd, 'n', n, 'L', L, 'conv', conv)
         cv = np.empty(n, dtype=np.int64)
         bound = n
         for i in range(n):
+            # a crossing within VTOL of a vertex is at the vertex (run analysis needs a clean
+            # picture of where the rope touches vertices; moving it changes length by <= VTOL*l)
+            if st[i] < VTOL:
+                st[i] = 0.0
+            elif st[i] > 1.0 - VTOL:
+                st[i] = 1.0
             cv[i] = _clamped_vertex(edges, se, st, i)
             if cv[i] >= 0:
                 bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
@@ -388,6 +509,11 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         if allsame:  # the rope shrank onto one vertex
             status = COLLAPSED
             break
+        pinched, se, st, sf = _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv)
+        if pinched:
+            if DEBUG:
+                print('pinch', len(se))
+            continue
         start = 0  # scan from a break in the run structure, so that no run wraps around
         for i in range(n):
             if cv[i] != cv[(i - 1) % n]:
@@ -429,7 +555,9 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                 wf[r + 1] = sf[(r0 + r) % n]
             theta, side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m)
             other = angle_sum[v] - side
-            act = not touched_prev
+            if DEBUG:
+                print('  run v', v, 'm', m, 'side', side, 'other', other, 'skip', touched_prev)
+            act = True
             done = False
             if act and side < math.pi - ANGLE_EPS:
                 # the rope can leave v inside its own fan: straight segment in the unfolding
@@ -492,9 +620,10 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             st = nst[:k].copy()
             sf = nsf[:k].copy()
             continue
-        if conv:
+        if conv or abs(prev_L - L) <= 1e-14 * L:  # converged, or no progress at working precision
             status = CONVERGED
             break
+        prev_L = L
     return status, se, st, sf, rounds
 
 

@@ -129,6 +129,7 @@ class Plan:
     rejections: dict[str, int] = field(default_factory=dict)
     input: dict[str, Any] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
+    stats: dict[str, int] = field(default_factory=dict)  # what became of the initial rings
 
     def critical_counts(self) -> dict[str, int]:
         counts = {"split": 0, "merge": 0, "tail": 0}
@@ -153,6 +154,8 @@ class Plan:
             "rejections": dict(self.rejections),
             "timing_s": dict(self.timing_s),
         }
+        if self.stats:
+            out["stretch"] = dict(self.stats)
         if self.input:
             out["input"] = self.input
         if self.messages:

@@ -165,7 +165,9 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
     tiny = 1e-14
     L = 0.0
     converged = False
+    iters = 0
     for it in range(max_iter):
+        iters += 1
         for i in range(n):
             for k in range(3):
                 X[i, k] = A[i, k] + st[i] * D[i, k]
@@ -268,7 +270,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
             break
         for i in range(n):
             st[i] = tnew[i]
-    return _length(V, edges, se, st, n), converged
+    return _length(V, edges, se, st, n), converged, iters
 
 
 @njit(cache=True)
@@ -317,28 +319,50 @@ def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m):
 
 
 @njit(cache=True)
-def _straight_in_wedge(V, edges, v, p, q, spokes, theta, total, m, out_t):
-    """Crossing parameters of the straight segment p-q in the unfolded wedge (total < pi)."""
+def _straight_in_wedge(V, edges, faces, v, p, q, wfaces, spokes, theta, total, m, out_t):
+    """Pull the rope off vertex v inside a wedge whose unfolded angle ``total`` is below pi.
+
+    The corner p' - v - q' (p', q' on the rope's segments at distance rho from v) is replaced by
+    the straight segment p'-q' of the unfolding; rho stays inside every wedge face, so the new
+    crossings lie strictly inside their spokes and the rope gets strictly shorter."""
     rp = math.sqrt((p[0] - V[v, 0]) ** 2 + (p[1] - V[v, 1]) ** 2 + (p[2] - V[v, 2]) ** 2)
     rq = math.sqrt((q[0] - V[v, 0]) ** 2 + (q[1] - V[v, 1]) ** 2 + (q[2] - V[v, 2]) ** 2)
-    Px, Py = rp, 0.0
-    Qx, Qy = rq * math.cos(total), rq * math.sin(total)
+    rho = min(rp, rq)
+    for i in range(m + 1):
+        f = wfaces[i]
+        a = -1
+        b = -1
+        for k in range(3):
+            if faces[f, k] != v:
+                if a < 0:
+                    a = faces[f, k]
+                else:
+                    b = faces[f, k]
+        ex, ey, ez = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
+        wx, wy, wz = V[v, 0] - V[a, 0], V[v, 1] - V[a, 1], V[v, 2] - V[a, 2]
+        cx, cy, cz = ey * wz - ez * wy, ez * wx - ex * wz, ex * wy - ey * wx
+        height = math.sqrt(cx * cx + cy * cy + cz * cz) / math.sqrt(ex * ex + ey * ey + ez * ez)
+        if height < rho:
+            rho = height
+    rho *= 0.5
+    Px, Py = rho, 0.0
+    Qx, Qy = rho * math.cos(total), rho * math.sin(total)
     dx, dy = Qx - Px, Qy - Py
     for i in range(m):
-        wx, wy = math.cos(theta[i]), math.sin(theta[i])
-        den = wx * dy - wy * dx
+        wx2, wy2 = math.cos(theta[i]), math.sin(theta[i])
+        den = wx2 * dy - wy2 * dx
         num = Px * dy - Py * dx
         r = num / den if den != 0.0 else 0.0
         e = spokes[i]
         a = edges[e, 0]
         b = edges[e, 1]
         elen = math.sqrt((V[b, 0] - V[a, 0]) ** 2 + (V[b, 1] - V[a, 1]) ** 2 + (V[b, 2] - V[a, 2]) ** 2)
-        s = r / elen
-        if s < 1e-12:
-            s = 1e-12
-        if s > 1.0:
-            s = 1.0
-        out_t[i] = s if a == v else 1.0 - s
+        s_ = r / elen
+        if s_ < 1e-12:
+            s_ = 1e-12
+        if s_ > 1.0 - 1e-12:
+            s_ = 1.0 - 1e-12
+        out_t[i] = s_ if a == v else 1.0 - s_
 
 
 @njit(cache=True)
@@ -467,7 +491,9 @@ def _common_vertex(faces, sf, n):
 @njit(cache=True)
 def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
                    se, st, sf, max_rounds, gtol):
-    """Stretch one ring to a locally shortest loop. Returns (status, se, st, sf, rounds)."""
+    """Stretch one ring to a locally shortest loop.
+
+    Returns (status, se, st, sf, rounds, Newton iterations, Newton work = sum of iterations * n)."""
     se = se.copy()
     st = st.copy()
     sf = sf.copy()
@@ -476,6 +502,8 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     status = MAX_ROUNDS
     rounds = 0
     prev_L = -1.0
+    iters = 0
+    work = 0
     for rnd in range(max_rounds):
         rounds = rnd + 1
         se, st, sf = _cut_backtracks(se, st, sf)
@@ -486,7 +514,9 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         if _common_vertex(faces, sf, n) >= 0:  # the rope only encircles one vertex: shrinks onto it
             status = COLLAPSED
             break
-        L, conv = newton_sleeve(V, edges, se, st, n, gtol, 100)
+        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 100)
+        iters += it
+        work += it * n
         if DEBUG:
             print('round', rnd, 'n', n, 'L', L, 'conv', conv)
         cv = np.empty(n, dtype=np.int64)
@@ -562,7 +592,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             if act and side < math.pi - ANGLE_EPS:
                 # the rope can leave v inside its own fan: straight segment in the unfolding
                 tt = np.empty(m)
-                _straight_in_wedge(V, edges, v, pa, pb, spk, theta, side, m, tt)
+                _straight_in_wedge(V, edges, faces, v, pa, pb, wf, spk, theta, side, m, tt)
                 for r in range(m):
                     nse[k] = spk[r]
                     nst[k] = tt[r]
@@ -596,7 +626,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                     tt = np.empty(mm)
                     if mm > 0:
                         otheta, oside = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm)
-                        _straight_in_wedge(V, edges, v, pa, pb, osp, otheta, oside, mm, tt)
+                        _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, otheta, oside, mm, tt)
                     for r in range(mm):
                         nse[k] = osp[r]
                         nst[k] = tt[r]
@@ -624,7 +654,66 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             status = CONVERGED
             break
         prev_L = L
-    return status, se, st, sf, rounds
+    return status, se, st, sf, rounds, iters, work
+
+
+@njit(cache=True)
+def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
+    """Largest violation [rad] of the locally-shortest conditions on a stretched sleeve: the
+    equal-angle condition at every crossing strictly inside its edge, and both surface angles
+    >= pi wherever the rope runs through a vertex."""
+    n = len(se)
+    pa = np.empty(3)
+    pb = np.empty(3)
+    x = np.empty(3)
+    err = 0.0
+    cv = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cv[i] = _clamped_vertex(edges, se, st, i)
+    start = 0
+    for i in range(n):
+        if cv[i] != cv[(i - 1) % n]:
+            start = i
+            break
+    i = 0
+    while i < n:
+        idx = (start + i) % n
+        v = cv[idx]
+        if v < 0:
+            _point(V, edges, se[(idx - 1) % n], st[(idx - 1) % n], pa)
+            _point(V, edges, se[(idx + 1) % n], st[(idx + 1) % n], pb)
+            _point(V, edges, se[idx], st[idx], x)
+            a = edges[se[idx], 0]
+            b = edges[se[idx], 1]
+            dx, dy, dz = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
+            s1 = _vangle(pa[0] - x[0], pa[1] - x[1], pa[2] - x[2], dx, dy, dz)
+            s2 = _vangle(pb[0] - x[0], pb[1] - x[1], pb[2] - x[2], dx, dy, dz)
+            e = abs(s1 + s2 - math.pi)
+            if e > err:
+                err = e
+            i += 1
+            continue
+        j = i
+        while j < n and cv[(start + j) % n] == v:
+            j += 1
+        m = j - i
+        r0 = (start + i) % n
+        ip = (r0 - 1) % n
+        iq = (r0 + m) % n
+        _point(V, edges, se[ip], st[ip], pa)
+        _point(V, edges, se[iq], st[iq], pb)
+        wf = np.empty(m + 1, dtype=np.int64)
+        spk = np.empty(m, dtype=np.int64)
+        wf[0] = sf[ip]
+        for r in range(m):
+            spk[r] = se[(r0 + r) % n]
+            wf[r + 1] = sf[(r0 + r) % n]
+        theta, side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m)
+        worst = min(side, angle_sum[v] - side)
+        if math.pi - worst > err:
+            err = math.pi - worst
+        i = j
+    return err
 
 
 # ---------------------------------------------------------------------------------------------
@@ -636,12 +725,19 @@ def _numba_surface_args(surface):
             surface.corner_angles, surface.angle_sum, surface.fan_ptr, surface.fan_faces)
 
 
+def certificate(surface, sleeve) -> float:
+    """Geodesic certificate error [rad] of a stretched Sleeve (0 for an exact locally shortest loop)."""
+    return float(sleeve_certificate(surface.vertices, surface.edges, surface.faces,
+                                    surface.corner_angles, surface.angle_sum,
+                                    sleeve.edges, sleeve.t, sleeve.faces))
+
+
 def stretch(surface, sleeve, max_rounds: int = 2000):
     """Stretch one Sleeve; returns (status, Sleeve) with status CONVERGED, COLLAPSED or MAX_ROUNDS."""
     from .rings import Sleeve
 
     gtol = 1e-11 * surface.mean_edge_length
-    status, se, st, sf, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
+    status, se, st, sf, _, _, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
                                            sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
                                            int(max_rounds), gtol)
     return int(status), Sleeve(se, st, sf, sleeve.isovalue)

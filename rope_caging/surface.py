@@ -27,15 +27,11 @@ class Surface:
     fan_ptr: np.ndarray  # (V+1,) CSR offsets into fan_faces
     fan_faces: np.ndarray  # faces around each vertex in counter-clockwise order
     angle_sum: np.ndarray  # (V,) total surface angle at each vertex [rad]
+    mean_edge_length: float
 
     @property
     def n_vertices(self) -> int:
         return len(self.vertices)
-
-    @property
-    def mean_edge_length(self) -> float:
-        d = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
-        return float(np.linalg.norm(d, axis=1).mean())
 
     @property
     def euler(self) -> int:
@@ -101,8 +97,9 @@ def build_surface(vertices: np.ndarray, faces: np.ndarray) -> Surface:
     angle_sum = np.bincount(F.reshape(-1), weights=corner.reshape(-1), minlength=nv)
 
     fan_ptr, fan_faces = _fans(F, nv)
+    mean_edge = float(np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1).mean())
     return Surface(V, F, edges, face_edges, edge_faces, corner, face_normals, dbl / 2.0, vn,
-                   fan_ptr, fan_faces, angle_sum)
+                   fan_ptr, fan_faces, angle_sum, mean_edge)
 
 
 def _fans(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,135 @@
+"""The planning pipeline: prepare -> field -> topology -> initial rings -> stretch -> rank -> grasps.
+
+``plan_mesh`` is the one entry point the CLI, the bag replay, perception and the ROS node call.
+Coordinates stay in the input frame; lengths are metres after ``mesh_units`` scaling.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ParameterError
+from .field import compute_field, unit
+from .params import Params
+from .prepare import load_mesh, prepare_mesh
+from .rank import finish_rings
+from .results import Plan
+from .rings import initial_rings
+from .stretch import CONVERGED, COLLAPSED, stretch
+from .surface import Surface
+from .topology import critical_points
+
+
+def resolve_params(params: Params | Mapping[str, Any] | None) -> Params:
+    if params is None:
+        return Params()
+    if isinstance(params, Params):
+        return params
+    return Params(dict(params))
+
+
+def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
+              up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None) -> Plan:
+    """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
+
+    ``up`` overrides ``params['up']``. Raises a RopeCagingError subclass on bad input."""
+    params = resolve_params(params)
+    if up is not None:
+        params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
+    up_v = unit(np.asarray(params["up"]))
+    timing: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    t = time.perf_counter()
+    surface, info = prepare_mesh(vertices, faces, params)
+    timing["prepare"] = time.perf_counter() - t
+
+    plan = plan_surface(surface, params, up_v, timing, grasps=grasps)
+    plan.mesh = info
+    plan.input = dict(input_info or {"type": "mesh"})
+    timing["total"] = time.perf_counter() - t_all
+    return plan
+
+
+def plan_surface(surface: Surface, params: Params, up: np.ndarray, timing: dict[str, float],
+                 *, grasps: bool = True) -> Plan:
+    """The stages after 'prepare', on a prepared Surface."""
+    from .results import MeshInfo
+
+    t = time.perf_counter()
+    field = compute_field(surface, up, params["ground_tolerance"])
+    timing["field"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    critical = critical_points(surface, field)
+    timing["topology"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    sleeves = initial_rings(surface, field.values, critical, params["num_isovalues"])
+    timing["rings"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
+    for s in sleeves:
+        status, out = stretch(surface, s, params["max_stretch_rounds"])
+        if status == CONVERGED:
+            stats["converged"] += 1
+            stretched.append((s, out))
+        elif status == COLLAPSED:
+            stats["collapsed"] += 1
+        else:
+            stats["unconverged"] += 1
+    rings, dropped = finish_rings(surface, stretched, params)
+    stats["failed_certificate"] = dropped
+    timing["stretch"] = time.perf_counter() - t
+
+    diag = float(np.linalg.norm(surface.vertices.max(axis=0) - surface.vertices.min(axis=0)))
+    plan = Plan(
+        mesh=MeshInfo(len(surface.vertices), len(surface.faces), 1, surface.genus, True, diag),
+        up=up, params=params.nested(), field=field, critical_points=critical,
+        initial_rings=len(sleeves), rings=rings, timing_s=timing,
+        vertices=surface.vertices, faces=surface.faces)
+    plan.input = {}
+    plan.messages.append(
+        f"stretched {len(sleeves)} initial rings: {stats['converged']} converged, "
+        f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "
+        f"{dropped} failed the geodesic certificate; {len(rings)} distinct rings kept")
+    plan.stats = stats
+
+    if grasps:
+        from .grasps import plan_grasps
+
+        t = time.perf_counter()
+        res = plan_grasps(surface.vertices, surface.faces, rings, params)
+        plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
+        timing["grasps"] = time.perf_counter() - t
+        if not res.grasps:
+            plan.messages.append(_no_grasp_reason(rings, res.rejections))
+    return plan
+
+
+def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:
+    if not rings:
+        return "no grasps: no caging ring (the object has no waist, handle or hole to cage)"
+    if not rejections:
+        return "no grasps"
+    parts = ", ".join(f"{k}: {v}" for k, v in sorted(rejections.items(), key=lambda kv: -kv[1]))
+    return f"no collision-free caging grasp: every candidate was rejected ({parts})"
+
+
+def plan_file(path: str | Path, params: Params | Mapping[str, Any] | None = None, up: Any = None,
+              *, grasps: bool = True) -> Plan:
+    """Load a mesh file and plan on it."""
+    V, F = load_mesh(path)
+    return plan_mesh(V, F, params, up, grasps=grasps,
+                     input_info={"type": "mesh", "path": str(path)})
+
+
+def check_up(up: Any) -> np.ndarray:
+    try:
+        return unit(np.asarray(up, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"up must be three numbers: {exc}") from None

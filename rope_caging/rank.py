@@ -1,0 +1,171 @@
+"""Stage 'rank': from stretched sleeves to certified, merged, ranked Ring results.
+
+Each stretched ring is checked against the geodesic certificate (equal-angle condition at edge
+points, both surface angles >= pi at vertex points), rings that converged onto the same loop are
+merged (``support`` counts them), and the rest are ranked by how far they moved from their
+initial isocurve (symmetric Hausdorff distance, metres; the paper ranks by the largest difference),
+ties by support.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .params import Params
+from .results import Ring
+from .rings import Sleeve
+from .stretch import certificate, polyline_length, sleeve_polyline
+from .surface import Surface
+
+CERTIFICATE_TOL = 1e-4  # [rad], DESIGN.md
+
+
+def inward_normals(surface: Surface, a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Inward unit normals at ring points: vertex normals interpolated along edges."""
+    N = surface.vertex_normals
+    n = np.where((b < 0)[:, None], N[a], (1 - t)[:, None] * N[a] + t[:, None] * N[np.maximum(b, 0)])
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    ln[ln == 0] = 1.0
+    return -n / ln
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    c = np.cross(u, v)
+    return np.arctan2(np.linalg.norm(c, axis=-1), np.einsum("...i,...i->...", u, v))
+
+
+def certificate_error(surface: Surface, points: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Largest violation [rad] of the locally-shortest conditions along a ring (0 = geodesic)."""
+    V = surface.vertices
+    p = np.roll(points, 1, axis=0)
+    q = np.roll(points, -1, axis=0)
+    err = 0.0
+    on_edge = b >= 0
+    if on_edge.any():
+        D = V[b[on_edge]] - V[a[on_edge]]
+        x = points[on_edge]
+        s = _angle(p[on_edge] - x, D) + _angle(q[on_edge] - x, D)
+        err = max(err, float(np.max(np.abs(s - math.pi))))
+    for i in np.flatnonzero(~on_edge):
+        side = _side_angle(surface, int(a[i]), p[i], q[i])
+        if side is None:
+            return math.inf
+        other = surface.angle_sum[a[i]] - side
+        err = max(err, math.pi - min(side, other))
+    return err
+
+
+def _direction_angle(surface: Surface, v: int, d: np.ndarray) -> float | None:
+    """Angle of direction d around v, measured counter-clockwise through v's fan from its first
+    spoke; None if d lies in none of v's faces."""
+    F, V = surface.faces, surface.vertices
+    fan = surface.fan_faces[surface.fan_ptr[v]:surface.fan_ptr[v + 1]]
+    acc = 0.0
+    for f in fan:
+        k = int(np.flatnonzero(F[f] == v)[0])
+        s1 = V[F[f, (k + 1) % 3]] - V[v]
+        s2 = V[F[f, (k + 2) % 3]] - V[v]
+        corner = surface.corner_angles[f, k]
+        a1 = float(_angle(s1, d))
+        a2 = float(_angle(d, s2))
+        n = surface.face_normals[f]
+        inplane = abs(float(np.dot(d, n))) <= 1e-6 * float(np.linalg.norm(d)) + 1e-300
+        if inplane and abs(a1 + a2 - corner) <= 1e-7:
+            return acc + a1
+        acc += corner
+    return None
+
+
+def _side_angle(surface: Surface, v: int, p: np.ndarray, q: np.ndarray) -> float | None:
+    V = surface.vertices
+    ap = _direction_angle(surface, v, p - V[v])
+    aq = _direction_angle(surface, v, q - V[v])
+    if ap is None or aq is None:
+        return None
+    return float((aq - ap) % surface.angle_sum[v])
+
+
+def separating(surface: Surface, sleeve: Sleeve) -> bool:
+    """Whether cutting the surface along the ring disconnects it.
+
+    The rope, pushed infinitesimally into its sleeve, crosses exactly the sleeve's edges; removing
+    the edges it crosses an odd number of times from the vertex graph leaves two components
+    exactly when the ring separates."""
+    ne = len(surface.edges)
+    odd = np.bincount(sleeve.edges, minlength=ne) % 2 == 1
+    e = surface.edges[~odd]
+    n = surface.n_vertices
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    k, _ = connected_components(g, directed=False)
+    return k > 1
+
+
+def dense(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Points along the closed polyline at most ``spacing`` apart."""
+    q = np.roll(points, -1, axis=0)
+    seg = np.linalg.norm(q - points, axis=1)
+    k = np.maximum(1, np.ceil(seg / spacing).astype(int))
+    idx = np.repeat(np.arange(len(points)), k)
+    frac = np.concatenate([np.arange(m) / m for m in k])
+    return points[idx] + frac[:, None] * (q - points)[idx]
+
+
+def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return float(max(da.max(), db.max()))
+
+
+def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], params: Params
+                 ) -> tuple[list[Ring], int]:
+    """Certify, merge, score and rank converged rings. Returns (rings, number failing the certificate)."""
+    h = surface.mean_edge_length
+    spacing = h / 4
+    tol = params["merge_tolerance"] * h
+    groups: list[dict] = []
+    by_key: dict = {}
+    dropped = 0
+    for init, final in stretched:
+        pts, a, b, t = sleeve_polyline(surface, final)
+        if len(pts) < 3 or certificate(surface, final) > CERTIFICATE_TOL:
+            dropped += 1
+            continue
+        length = polyline_length(pts)
+        init_pts = init.points(surface)
+        d_final = dense(pts, spacing)
+        score = hausdorff(dense(init_pts, spacing), d_final)
+        key = (frozenset(a[b < 0].tolist()), frozenset((a[b >= 0] * surface.n_vertices + b[b >= 0]).tolist()))
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        match = by_key.get(key)
+        if match is None:
+            for g in groups:  # same loop up to the tolerance: cheap bounds first
+                if (abs(g["length"] - length) <= 0.01 * length + 2 * tol
+                        and np.all(np.abs(g["lo"] - lo) <= tol) and np.all(np.abs(g["hi"] - hi) <= tol)
+                        and hausdorff(g["dense"], d_final) <= tol):
+                    match = g
+                    break
+        if match is not None:
+            match["support"] += 1
+            if score > match["score"]:
+                match.update(score=score, init=init_pts, initial_length=polyline_length(init_pts))
+            continue
+        g = dict(pts=pts, a=a, b=b, t=t, length=length, dense=d_final, score=score, lo=lo, hi=hi,
+                 support=1, init=init_pts, initial_length=polyline_length(init_pts), sleeve=final)
+        groups.append(g)
+        by_key[key] = g
+    groups.sort(key=lambda g: (-g["score"], -g["support"], g["length"]))
+    if params["max_rings"]:
+        groups = groups[: params["max_rings"]]
+    rings = []
+    for i, g in enumerate(groups):
+        rings.append(Ring(
+            id=i, points=g["pts"], normals=inward_normals(surface, g["a"], g["b"], g["t"]),
+            edge_a=g["a"], edge_b=g["b"], edge_t=g["t"], length=g["length"],
+            initial_length=g["initial_length"], support=g["support"], score=g["score"],
+            separating=separating(surface, g["sleeve"]), isovalue=g["sleeve"].isovalue,
+            initial_points=g["init"]))
+    return rings, dropped

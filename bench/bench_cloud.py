@@ -50,8 +50,8 @@ def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool
     if plan:
         (p,) = P.plan_cloud(points, params, camera=views)
         stages = {k: float(v) for k, v in p.timing_s.items()}
-        stages["rings"] = len(p.rings)
-        stages["grasps"] = len(p.grasps)
+        stages["count.rings"] = len(p.rings)
+        stages["count.grasps"] = len(p.grasps)
     else:
         res = P.cloud_to_meshes(points, params, camera=views, all_objects=False)
         stages = {f"perception.{k}": v for k, v in {**res.steps, **res.objects[0].steps}.items()}
@@ -108,7 +108,7 @@ def main() -> int:
         print(f"{args.shape}, {n} points, median of {args.runs} runs:")
         for k in keys:
             med = statistics.median(r[k] for r in runs)
-            unit = "" if k in ("rings", "grasps") else " s"
+            unit = "" if k.startswith("count.") else " s"
             print(f"  {k:28s} {med:8.3f}{unit}")
         if args.methods:
             compare_methods(points, views, params)

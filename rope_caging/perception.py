@@ -368,6 +368,21 @@ def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
     if density_quantile > 0:
         dens = np.asarray(dens)
         mesh.remove_vertices_by_mask(dens < np.quantile(dens, density_quantile))
+    return _largest_manifold_part(mesh)
+
+
+def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The largest connected part of an open3d mesh, welded, with the faces of edges shared by
+    more than two faces removed (the holes this leaves are capped later)."""
+    mesh.remove_duplicated_vertices()
+    mesh.remove_degenerate_triangles()
+    mesh.remove_duplicated_triangles()
+    labels, sizes, _ = mesh.cluster_connected_triangles()
+    labels, sizes = np.asarray(labels), np.asarray(sizes)
+    if len(sizes) > 1:
+        mesh.remove_triangles_by_mask(labels != int(np.argmax(sizes)))
+    mesh.remove_non_manifold_edges()
+    mesh.remove_unreferenced_vertices()
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
 
 
@@ -379,17 +394,33 @@ def ball_pivoting(points: np.ndarray, normals: np.ndarray,
     radii = o3d.utility.DoubleVector([1.5 * spacing, 3.0 * spacing, 6.0 * spacing])
     mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(
         _pcd(points, normals), radii)
-    return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
+    return _largest_manifold_part(mesh)
+
+
+def open_half_edges(faces: np.ndarray) -> np.ndarray:
+    """(K, 2) half-edges a->b of ``faces`` without a twin b->a (the boundary)."""
+    he = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    n = int(faces.max()) + 1 if len(faces) else 0
+    return he[~np.isin(he[:, 0] * n + he[:, 1], he[:, 1] * n + he[:, 0])]
+
+
+def simple_boundary(faces: np.ndarray, rounds: int = 10) -> np.ndarray:
+    """Faces without those around boundary vertices where holes touch (two open edges leave
+    the vertex), repeated until every hole has a simple outline."""
+    for _ in range(rounds):
+        start = open_half_edges(faces)[:, 0]
+        uniq, count = np.unique(start, return_counts=True)
+        bad = uniq[count > 1]
+        if len(bad) == 0:
+            break
+        faces = faces[~np.isin(faces, bad).any(axis=1)]
+    return faces
 
 
 def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     """Loops of boundary half-edges (a->b without a twin b->a), each in its faces' direction.
     InputError if boundary loops touch (a vertex with two outgoing boundary edges)."""
-    he = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = int(faces.max()) + 1 if len(faces) else 0
-    key = he[:, 0] * n + he[:, 1]
-    twin = he[:, 1] * n + he[:, 0]
-    open_he = he[~np.isin(key, twin)]
+    open_he = open_half_edges(faces)
     if len(open_he) == 0:
         return []
     if len(np.unique(open_he[:, 0])) != len(open_he):
@@ -478,7 +509,7 @@ def cut_at_plane(vertices: np.ndarray, faces: np.ndarray,
     if len(f) == 0:
         raise InputError("the reconstructed object lies entirely below the support plane")
     m = trimesh.Trimesh(v, f, process=True)  # welds the cut points shared by two faces
-    v, f = np.asarray(m.vertices), np.asarray(m.faces, np.int64)
+    v, f = np.asarray(m.vertices), simple_boundary(np.asarray(m.faces, np.int64))
     tol = 1e-7 * max(float(np.max(np.ptp(v, axis=0))), 1e-9)
     on_plane = [lp for lp in boundary_loops(f) if np.all(np.abs(plane.height(v[lp])) < tol)]
     return v, cap_loops(v, f, on_plane, plane.normal)
@@ -514,14 +545,17 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
     if len(parts) > 1:
         m = max(parts, key=lambda q: q.area)
         notes.append(f"reconstruction had {len(parts)} components; kept the largest")
-    edges_used = np.unique(m.edges_sorted, axis=0, return_counts=True)[1]
-    if np.any(edges_used > 2):
-        raise InputError(f"reconstructed mesh is not a 2-manifold: {int(np.sum(edges_used > 2))} "
-                         "edges are shared by more than two faces")
+    edges, edge_of_face, used = np.unique(m.edges_sorted, axis=0, return_inverse=True,
+                                          return_counts=True)
+    if np.any(used > 2):  # drop the faces on such edges; the holes left are capped below
+        bad_face = (used[edge_of_face.reshape(-1)] > 2).reshape(-1, 3).any(axis=1)
+        m = trimesh.Trimesh(m.vertices, np.asarray(m.faces)[~bad_face], process=True)
+        notes.append(f"removed {int(bad_face.sum())} faces on edges shared by more than two")
     if not m.is_watertight:
-        loops = boundary_loops(np.asarray(m.faces))
-        m = trimesh.Trimesh(m.vertices, cap_loops(np.asarray(m.vertices), np.asarray(m.faces),
-                                                  loops), process=True)
+        faces = simple_boundary(np.asarray(m.faces, np.int64))
+        loops = boundary_loops(faces)
+        m = trimesh.Trimesh(m.vertices, cap_loops(np.asarray(m.vertices), faces, loops),
+                            process=True)
         notes.append(f"closed {len(loops)} holes with flat caps")
     trimesh.repair.fix_normals(m)
     problems = []

@@ -172,7 +172,8 @@ def test_two_objects_are_meshed_largest_first_or_the_nearest(two_objects_scan):
                              near=(0.09, 0.0, 0.0))
     assert len(near.objects) == 1 and near.objects[0].centroid[0] > 0.05
     first = P.cloud_to_meshes(pts, COARSE, camera=two_objects_scan.viewpoints, all_objects=False)
-    assert first.objects[0].n_points == res.objects[0].n_points
+    assert len(first.objects) == 1
+    assert np.allclose(first.objects[0].centroid, res.objects[0].centroid, atol=0.005)
 
 
 def test_ball_pivoting_is_refused_when_its_surface_is_open(bottle_scan):

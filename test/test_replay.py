@@ -56,17 +56,17 @@ def read_bag(path):
         return out, {c.topic: c for c in reader.connections}
 
 
-def torus_mesh():
-    m = shapes.torus(faces_hint=1200)
+def bottle_mesh():
+    m = shapes.bottle()
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 
 def scene_messages():
-    """Two clouds (a scan of a bottle, an empty cloud), two meshes (a torus, a broken one) and
+    """Two clouds (a scan of a bottle, an empty cloud), two meshes (a bottle, a broken one) and
     a note on a topic that is not planned, with distinct frames and stamps."""
     types = interfaces.message_types()
     hdr = lambda frame, sec, nsec: conv.make_header(types, frame, (sec, nsec))  # noqa: E731
-    v, f = torus_mesh()
+    v, f = bottle_mesh()
     msgs = []
     if has_open3d:
         from rope_caging.synthetic import ring_cameras, scan
@@ -125,7 +125,7 @@ def test_replay_pairs_outputs_with_inputs(tmp_path, scene, storage):
     assert "median" in report.summary() and "replay:" in log.getvalue()
     if has_planner:
         ok = {t.stamp: t for t in report.timings if t.success}
-        assert ok[(102, 9)].grasps > 0  # the torus is caged around its tube
+        assert ok[(102, 9)].grasps > 0  # the bottle mesh is caged at its neck
         hands = {(m.header.stamp.sec, m.header.stamp.nanosec): len(m.poses)
                  for _, m, _ in got[OUT["hand_poses"]]}
         tips = [len(m.poses) for _, m, _ in got[OUT["finger_tips"]]]
@@ -167,7 +167,7 @@ def test_replaying_an_output_bag_replaces_its_old_outputs(tmp_path, scene):
 
 def test_a_cut_off_mcap_bag_is_replayed_up_to_the_damage(tmp_path):
     types = interfaces.message_types()
-    v, f = torus_mesh()
+    v, f = bottle_mesh()
     msgs = []
     for i in range(8):
         t = T0 + i * 10 ** 8

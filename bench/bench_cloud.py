@@ -80,8 +80,9 @@ def compare_methods(points: np.ndarray, views: np.ndarray, params: Params) -> No
         dt = time.perf_counter() - t0
         m = trimesh.Trimesh(vv, ff, process=True)
         edges = np.unique(m.edges_sorted, axis=0, return_counts=True)[1]
-        print(f"    {name:14s} {dt:6.3f} s  {len(ff):7d} faces  open edges {int(np.sum(edges == 1)):6d}"
-              f"  non-manifold edges {int(np.sum(edges > 2)):4d}  components {m.body_count}"
+        print(f"    {name:14s} {dt:6.3f} s  {len(ff):7d} faces  "
+              f"open edges {int(np.sum(edges == 1)):6d}  "
+              f"non-manifold edges {int(np.sum(edges > 2)):4d}  components {m.body_count}"
               f"  (object: {len(obj.points)} points)")
 
 

@@ -603,15 +603,15 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     nrm = normals
     if plane is not None:
         with _timed(steps, "bottom"):
-            depth = 2.0 * max(spacing, p["perception.plane_distance"])
+            below = 2.0 * max(spacing, p["perception.plane_distance"])
             extra_p, extra_n = bottom_closure(pts, normals, plane, p["perception.bottom_band"],
-                                              depth, spacing)
+                                              below, spacing)
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
     method = p["perception.method"]
     with _timed(steps, "reconstruct"):
         if method == "poisson":
-            depth_used = poisson_depth(pts, p["perception.resolution"], p["perception.poisson_depth"])
-            v, f = poisson(pts, nrm, depth_used, p["perception.density_quantile"])
+            depth = poisson_depth(pts, p["perception.resolution"], p["perception.poisson_depth"])
+            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
     if plane is not None:
@@ -717,9 +717,15 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     res = cloud_to_meshes(points, p, camera=camera, all_objects=all_objects, near=near)
     mesh_params = p.replace(mesh_units="m")  # the object meshes are in metres already
     described = [o.to_dict() for o in res.objects]
-    plans = []
+    plans, failures = [], []
     for i, obj in enumerate(res.objects):
-        plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up)
+        try:
+            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up)
+        except RopeCagingError as exc:
+            if len(res.objects) == 1:
+                raise
+            failures.append(f"object {i} ({obj.n_points} points) was not planned: {exc}")
+            continue
         meshing = res.meshing(obj)
         plan.input = {"type": "cloud", "points": res.n_input, "points_used": res.n_used,
                       "plane": res.plane.to_dict() if res.plane is not None else None,
@@ -731,6 +737,10 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
         plan.timing_s = timing
         plan.messages = res.messages + obj.messages + list(plan.messages)
         plans.append(plan)
+    if not plans:
+        raise InputError("no object could be planned: " + "; ".join(failures))
+    for plan in plans:
+        plan.messages += failures
     return plans
 
 

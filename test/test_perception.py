@@ -196,9 +196,11 @@ def test_ear_clip_triangulates_a_non_convex_polygon_either_way_round():
         tri = P.ear_clip(poly)
         assert len(tri) == 4
         a, b, c = poly[tri[:, 0]], poly[tri[:, 1]], poly[tri[:, 2]]
-        cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        cross = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
         assert np.allclose(np.sum(np.abs(cross)) / 2, 3.0)
-        assert np.all(np.sign(cross) == np.sign(cross[0]))  # wound like the polygon
+        nxt = np.roll(poly, -1, axis=0)
+        turn = np.sign(np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1]))
+        assert np.all(np.sign(cross) == turn)  # wound like the polygon
     with pytest.raises(InputError, match="degenerate"):
         P.ear_clip(np.array([[0, 0], [1, 0], [2, 0], [3, 0]], float))
 

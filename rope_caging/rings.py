@@ -115,16 +115,21 @@ def isocurve_sleeves(surface: Surface, values: np.ndarray, c: float) -> list[Sle
 
 
 def isovalues(g_max: float, critical_values: np.ndarray, k: int) -> np.ndarray:
-    """Paper eq. (1) and (2): k uniform isovalues plus midpoints of consecutive critical values
-    that no uniform isovalue separates."""
+    """Paper eq. (1) and (2): k uniform isovalues plus the midpoint of every pair of consecutive
+    critical values that no uniform isovalue separates.
+
+    The paper tests floor(tau c_i) == floor(tau c_i+1); we test for a uniform isovalue strictly
+    between them, which is the same except above k/(k+1) g_max, where the paper's test misses the
+    arc below the last tail. Critical values closer than 1e-9 g_max are one level (no value lies
+    between them)."""
     uniform = np.arange(1, k + 1) / (k + 1) * g_max
     if g_max <= 0:
         return uniform
-    tau = (k + 1) / g_max
     C = np.unique(np.concatenate([[0.0], np.asarray(critical_values, dtype=float)]))
+    C = C[np.concatenate([[True], np.diff(C) > 1e-9 * g_max])]
     lo, hi = C[:-1], C[1:]
-    same = np.floor(tau * lo) == np.floor(tau * hi)
-    mids = 0.5 * (lo[same] + hi[same])
+    between = np.searchsorted(uniform, hi, side="left") - np.searchsorted(uniform, lo, side="right")
+    mids = 0.5 * (lo[between == 0] + hi[between == 0])
     return np.sort(np.concatenate([uniform, mids]))
 
 
@@ -136,3 +141,42 @@ def initial_rings(surface: Surface, values: np.ndarray, critical: list[CriticalP
     for c in isovalues(float(values.max()), cv, k):
         out.extend(isocurve_sleeves(surface, values, float(c)))
     return out
+
+
+def sleeve_from_vertex_loop(surface: Surface, loop: list[int]) -> Sleeve:
+    """A sleeve for a closed edge path v0 -> v1 -> ... (consecutive vertices adjacent): the rope
+    on the path, pushed infinitesimally to one side, crosses the spokes swept counter-clockwise at
+    each vertex from the incoming to the outgoing edge; those crossings sit at the vertex."""
+    F, E = surface.faces, surface.edges
+    nv = surface.n_vertices
+    key = E[:, 0] * nv + E[:, 1]
+    order = np.argsort(key)
+
+    def edge_id(a: int, b: int) -> int:
+        k = min(a, b) * nv + max(a, b)
+        i = order[np.searchsorted(key[order], k)]
+        if key[i] != k:
+            raise ValueError(f"vertices {a} and {b} are not adjacent")
+        return int(i)
+
+    es: list[int] = []
+    ts: list[float] = []
+    fs: list[int] = []
+    m = len(loop)
+    for i in range(m):
+        u, v, x = loop[i - 1], loop[i], loop[(i + 1) % m]
+        edge_id(u, v)
+        nxt, face_of = {}, {}
+        for f in surface.fan_faces[surface.fan_ptr[v]:surface.fan_ptr[v + 1]]:
+            k = int(np.flatnonzero(F[f] == v)[0])
+            a = int(F[f, (k + 1) % 3])
+            nxt[a] = int(F[f, (k + 2) % 3])
+            face_of[a] = int(f)
+        s = nxt[u]  # first spoke after u, counter-clockwise
+        while s != x:
+            e = edge_id(v, s)
+            es.append(e)
+            ts.append(0.0 if E[e, 0] == v else 1.0)
+            fs.append(face_of[s])  # the face after this crossing
+            s = nxt[s]
+    return Sleeve(np.array(es, dtype=np.int64), np.array(ts), np.array(fs, dtype=np.int64))

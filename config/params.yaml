@@ -1,0 +1,110 @@
+# rope_caging parameters: a ROS 2 parameter file, also read by `rope-caging --config`.
+# Generated from rope_caging/params.py (SPECS); lengths in metres, angles in radians.
+rope_caging_node:
+  ros__parameters:
+    # Units of input meshes; they are scaled to metres on load. (one of m, cm, mm, in)
+    mesh_units: m
+    # Largest accepted object bounding-box diagonal after unit scaling [m]; larger inputs are refused (usually a mesh in millimetres). (range [1e-06, 1000000.0])
+    max_object_size: 10.0
+    # Smallest accepted object bounding-box diagonal [m]. (range [0.0, 1000000.0])
+    min_object_size: 0.001
+    # Which connected component to plan on when the input has several: 'largest' (by area) or 'error' (refuse). (one of largest, error)
+    component: largest
+    # Try to close small open boundaries instead of refusing an open mesh.
+    fill_holes: false
+    # Up direction in the input frame; the ground is the lowest region along it.
+    up: [0.0, 0.0, 1.0]
+    # Vertices within this height of the lowest point along 'up' are geodesic sources (the ground) [m]. (range [0.0, 10.0])
+    ground_tolerance: 0.002
+    # k: number of uniform isovalues i/(k+1)*g_max for initial rings. (range [1, 1000])
+    num_isovalues: 50
+    # Upper bound on node-operator rounds per ring. (range [1, 1000000])
+    max_stretch_rounds: 2000
+    # Rings whose points are all within this fraction of the mean edge length of each other are merged (support counted). (range [0.0, 10.0])
+    merge_tolerance: 0.25
+    # Keep at most this many ranked rings (0 = all). (range [0, 100000])
+    max_rings: 0
+    # Grasp samples per ring, evenly spaced by arc length. (range [1, 10000])
+    samples_per_ring: 16
+    # Return at most this many grasps, best first (0 = all). (range [0, 1000000])
+    max_grasps: 0
+    # Hand stand-off: the hand origin is tau_g outside the ring point along the inward normal [m]. (range [0.0, 10.0])
+    tau_g: 0.06
+    # Finger-tip depth beyond the ring point along the approach [m]; keep it below the finger length. (range [0.0, 10.0])
+    tau_f: 0.03
+    # Finger-tip inset from the ring's extent along y [m]. (range [0.0, 10.0])
+    tau_tip: 0.005
+    # Fixed tool-frame correction applied to every published hand orientation, as a quaternion [x, y, z, w].
+    tool_frame_rotation: [0.0, 0.0, 0.0, 1.0]
+    gripper:
+      # Palm box size along the hand x, y, z axes [m]. (range [0.0, 10.0])
+      palm_size: [0.03, 0.09, 0.04]
+      # Palm box centre relative to the hand position, in hand axes [m]. (range [-10.0, 10.0])
+      palm_offset: [-0.015, 0.0, 0.0]
+      # Centre-line length of each soft finger, from its root on the palm face to the tip [m]; a bent (hook) finger needs about tau_g + tau_f + 2*tau_tip + finger_radius (palm face at the hand position), more on rings that are lopsided about the sample. (range [0.0001, 10.0])
+      finger_length: 0.12
+      # Radius of each finger (capsule) [m]. (range [1e-05, 1.0])
+      finger_radius: 0.006
+      # Largest distance between the two finger roots the hand can open to [m]. (range [0.0001, 10.0])
+      max_opening: 0.12
+    # Extra clearance required between gripper and object [m]. (range [0.0, 1.0])
+    collision_margin: 0.0
+    perception:
+      # Workspace box lower corner in the cloud frame; points outside the box are dropped [m]. (range [-1000000.0, 1000000.0])
+      crop_min: [-5.0, -5.0, -5.0]
+      # Workspace box upper corner in the cloud frame [m]. (range [-1000000.0, 1000000.0])
+      crop_max: [5.0, 5.0, 5.0]
+      # Voxel down-sampling edge (0 = off); also the spacing of the points that close the bottom [m]. (range [0.0, 1.0])
+      voxel_size: 0.002
+      # Statistical outlier removal: neighbours compared (0 = off). (range [0, 1000])
+      outlier_neighbors: 20
+      # Statistical outlier removal: a point is dropped when its mean neighbour distance is this many standard deviations above the average. (range [0.01, 100.0])
+      outlier_std: 2.0
+      # Find the support plane (RANSAC), remove it and take 'up' from its normal; false: the cloud holds objects only and 'up' is used.
+      remove_plane: true
+      # RANSAC inlier distance for the support plane; points this close to the plane or under it are removed [m]. (range [1e-05, 1.0])
+      plane_distance: 0.005
+      # RANSAC iterations for the support plane. (range [10, 1000000])
+      plane_iterations: 1000
+      # DBSCAN neighbourhood radius that splits the points left into objects [m]. (range [1e-05, 1.0])
+      cluster_eps: 0.01
+      # DBSCAN core-point neighbour count. (range [1, 100000])
+      cluster_min_points: 10
+      # Clusters with fewer points are not objects. (range [1, 10000000])
+      min_object_points: 200
+      # Normal estimation neighbourhood radius [m]. (range [1e-05, 1.0])
+      normal_radius: 0.01
+      # Normal estimation: at most this many neighbours. (range [3, 1000])
+      normal_neighbors: 30
+      # Surface reconstruction: 'poisson' (screened Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and complete; holes are refused). (one of poisson, ball_pivoting)
+      method: poisson
+      # Smoothing: each point is moved onto the plane of this many neighbours whose normals agree (0 = off). (range [0, 1000])
+      smooth_neighbors: 20
+      # Screened Poisson target cell size: the octree depth is the smallest whose cells are this fine over the object [m]. (range [1e-05, 1.0])
+      resolution: 0.002
+      # Largest screened Poisson octree depth. (range [5, 12])
+      poisson_depth: 9
+      # Trim Poisson vertices whose density is below this quantile (0 = off; trimming opens the surface, which is then refused if it cannot be closed). (range [0.0, 0.5])
+      density_quantile: 0.0
+      # Points up to this height above the support plane outline the object's footprint, which is filled to close the bottom [m]. (range [0.0, 1.0])
+      bottom_band: 0.01
+      # Decimate each object mesh to at most this many faces (0 = no limit). (range [0, 10000000])
+      max_faces: 8000
+      # Random seed of the RANSAC plane fit. (range [0, 2147483647])
+      seed: 0
+      # Where the sensor is when a cloud comes without one: 'origin' if clouds are in the sensor's own (optical) frame, so normals and the table's up face (0, 0, 0); 'none' orients normals along a spanning tree (thin walls may then fuse). (one of none, origin)
+      viewpoint: none
+    # Frame of plain shape_msgs/Mesh input on 'mesh_plain' (it has no header); StampedMesh and PointCloud2 inputs carry their own frame.
+    mesh_frame_id: world
+    # Publish the visualization_msgs/MarkerArray on 'markers'.
+    publish_markers: true
+    # Include the planned object mesh (TRIANGLE_LIST) in the markers.
+    marker_object: true
+    # Line width of ring and axis markers [m]. (range [1e-05, 1.0])
+    marker_line_width: 0.002
+    # Length of each grasp's axis markers [m]. (range [0.0001, 10.0])
+    marker_axis_length: 0.03
+    # Also publish the results of service calls on the output topics (as for topic input).
+    publish_service_results: true
+    # Skip a queued topic input whose stamp is older than this when planning would start, measured on the node's clock (0 = never skip) [s]. (range [0.0, 1000000.0])
+    max_input_age: 0.0

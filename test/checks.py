@@ -1,0 +1,143 @@
+"""Independent checks for the tests: written from the definitions in DESIGN.md with trimesh's
+adjacency and plain numpy, sharing no code with the planner they check."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import trimesh
+
+
+def ring_location_points(V: np.ndarray, where: list[dict]) -> np.ndarray:
+    """Points from a ring's ``where`` list on the prepared mesh vertices V."""
+    out = []
+    for w in where:
+        if "vertex" in w:
+            out.append(V[w["vertex"]])
+        else:
+            a, b = w["edge"]
+            out.append((1 - w["t"]) * V[a] + w["t"] * V[b])
+    return np.array(out)
+
+
+def _support(w: dict) -> set[int]:
+    return {w["vertex"]} if "vertex" in w else set(w["edge"])
+
+
+def consecutive_share_a_face(F: np.ndarray, where: list[dict]) -> bool:
+    """Every pair of consecutive ring points lies in one triangle of F."""
+    faces = [set(f) for f in F.tolist()]
+    by_vertex: dict[int, list[set[int]]] = {}
+    for f in faces:
+        for v in f:
+            by_vertex.setdefault(v, []).append(f)
+    n = len(where)
+    for i in range(n):
+        s = _support(where[i]) | _support(where[(i + 1) % n])
+        v0 = next(iter(s))
+        if not any(s <= f for f in by_vertex[v0]):
+            return False
+    return True
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> float:
+    return math.atan2(float(np.linalg.norm(np.cross(u, v))), float(np.dot(u, v)))
+
+
+def vertex_side_angles(mesh: trimesh.Trimesh, v: int, p: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """Surface angles at vertex v on both sides of the path p -> v -> q: angular coordinates of
+    the two directions in the unfolded one-ring (faces walked counter-clockwise: face (v, a, b)
+    is followed by the face (v, b, c))."""
+    V, F = mesh.vertices, mesh.faces
+    corners = {}
+    for f in mesh.vertex_faces[v]:
+        if f < 0:
+            continue
+        fl = F[f].tolist()
+        k = fl.index(v)
+        corners[fl[(k + 1) % 3]] = fl[(k + 2) % 3]  # spoke a -> spoke b, counter-clockwise
+    start = next(iter(corners))
+    walk = [start]
+    while len(walk) < len(corners):
+        walk.append(corners[walk[-1]])
+    coords = []  # (a, b, angle of a)
+    acc = 0.0
+    for a in walk:
+        b = corners[a]
+        coords.append((a, b, acc))
+        acc += _angle(V[a] - V[v], V[b] - V[v])
+    total = acc
+
+    def coord(x: np.ndarray) -> float:
+        d = x - V[v]
+        best = None
+        for a, b, ta in coords:
+            ua, ub = V[a] - V[v], V[b] - V[v]
+            da, db, corner = _angle(ua, d), _angle(d, ub), _angle(ua, ub)
+            off = abs(np.dot(np.cross(ua, ub), d)) / (np.linalg.norm(np.cross(ua, ub)) * np.linalg.norm(d))
+            gap = abs(da + db - corner) + off
+            if best is None or gap < best[0]:
+                best = (gap, ta + da)
+        assert best[0] < 1e-6, "direction not in the one-ring"
+        return best[1]
+
+    side = (coord(q) - coord(p)) % total
+    return side, total - side
+
+
+def certificate_error(mesh: trimesh.Trimesh, where: list[dict]) -> float:
+    """Largest violation [rad] of: straightness after unfolding at edge points; both surface
+    angles >= pi at vertex points."""
+    V = mesh.vertices
+    P = ring_location_points(V, where)
+    n = len(P)
+    worst = 0.0
+    for i, w in enumerate(where):
+        p, x, q = P[i - 1], P[i], P[(i + 1) % n]
+        if "edge" in w:
+            a, b = w["edge"]
+            D = V[b] - V[a]
+            worst = max(worst, abs(_angle(p - x, D) + _angle(q - x, D) - math.pi))
+        else:
+            s1, s2 = vertex_side_angles(mesh, w["vertex"], p, q)
+            worst = max(worst, math.pi - min(s1, s2))
+    return worst
+
+
+def separates(mesh: trimesh.Trimesh, points: np.ndarray, eps_frac: float = 1e-3) -> bool:
+    """Whether removing a thin tube around the ring disconnects the mesh surface (sampled)."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    mesh2 = mesh.subdivide().subdivide() if len(mesh.faces) < 20000 else mesh
+    seg_pts = []
+    m = len(points)
+    for i in range(m):
+        a, b = points[i], points[(i + 1) % m]
+        k = max(2, int(np.linalg.norm(b - a) / (mesh2.edges_unique_length.mean() / 4)) + 1)
+        seg_pts.append(a + np.linspace(0, 1, k)[:, None] * (b - a))
+    tree = cKDTree(np.vstack(seg_pts))
+    d, _ = tree.query(mesh2.vertices)
+    keep = d > 1.5 * mesh2.edges_unique_length.max()
+    e = mesh2.edges_unique
+    e = e[keep[e[:, 0]] & keep[e[:, 1]]]
+    import scipy.sparse as sp
+
+    nv = len(mesh2.vertices)
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv, nv))
+    _, lab = connected_components(g, directed=False)
+    return len(np.unique(lab[keep])) > 1
+
+
+def winding_number(V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Generalised winding number of a closed mesh at points (1 inside, 0 outside)."""
+    out = np.empty(len(points))
+    for s in range(0, len(points), 256):
+        p = points[s:s + 256, None, :]
+        a, b, c = V[F[:, 0]] - p, V[F[:, 1]] - p, V[F[:, 2]] - p
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc
+               + np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb)
+        out[s:s + 256] = 2 * np.arctan2(det, den).sum(axis=1) / (4 * np.pi)
+    return out

@@ -1,0 +1,90 @@
+"""The ring pipeline end to end on objects built in code: necks, handles, holes, blobs."""
+import numpy as np
+import pytest
+import trimesh
+
+from checks import certificate_error, consecutive_share_a_face, separates, winding_number
+from conftest import planned
+
+
+def test_bottle_gets_a_separating_ring_at_its_neck():
+    mesh, plan = planned("bottle", 4000)
+    top = plan.rings[0]
+    assert top.separating
+    # the narrowest cross-section by slicing
+    zs = np.linspace(0.02 * mesh.bounds[1, 2], 0.98 * mesh.bounds[1, 2], 300)
+    lengths = []
+    for z in zs:
+        s = mesh.section(plane_origin=[0, 0, z], plane_normal=[0, 0, 1])
+        lengths.append(np.inf if s is None else
+                       float(sum(np.linalg.norm(np.diff(d, axis=0), axis=1).sum() for d in s.discrete)))
+    i = int(np.argmin(lengths))
+    assert top.length == pytest.approx(lengths[i], rel=0.05)
+    assert top.points[:, 2].mean() == pytest.approx(zs[i], rel=0.05)
+    assert top.points[:, 2].mean() == pytest.approx(mesh.metadata["neck_z"], rel=0.05)
+
+
+def test_mug_gets_a_non_separating_ring_on_its_handle():
+    mesh, plan = planned("mug", 5000)
+    md = mesh.metadata
+    c = np.asarray(md["handle_center"])
+    handle = [r for r in plan.rings if not r.separating
+              and np.linalg.norm(r.points.mean(axis=0) - c) < md["handle_radius"] + 2 * md["handle_tube"]]
+    assert handle
+    best = min(handle, key=lambda r: r.length)
+    # around the tube: about 2*pi*tube
+    assert best.length == pytest.approx(2 * np.pi * md["handle_tube"], rel=0.1)
+    tm = trimesh.Trimesh(plan.vertices, plan.faces, process=False)
+    assert not separates(tm, best.points)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "ellipsoid"])
+def test_blobs_without_a_waist_get_no_ring(shape):
+    _, plan = planned(shape, 1280)
+    assert plan.rings == []
+
+
+@pytest.mark.parametrize("shape,genus,kw", [("torus", 1, ()), ("genus2", 2, ()), ("genus3", 3, ()),
+                                            ("torus", 1, (("upright", True),))])
+def test_genus_g_gets_g_non_separating_rings(shape, genus, kw):
+    _, plan = planned(shape, 3000, **dict(kw))
+    assert plan.mesh.genus == genus
+    non_sep = [r for r in plan.rings if not r.separating]
+    assert len(non_sep) >= genus
+
+
+@pytest.mark.parametrize("shape", ["bottle", "mug", "genus2", "chair"])
+def test_every_ring_is_certified_on_surface_with_inward_normals(shape):
+    _, plan = planned(shape, 3000)
+    tm = trimesh.Trimesh(plan.vertices, plan.faces, process=False)
+    assert plan.rings
+    for r in plan.rings:
+        w = r.where()
+        assert certificate_error(tm, w) < 1e-4
+        assert consecutive_share_a_face(plan.faces, w)
+        assert np.allclose(np.linalg.norm(r.normals, axis=1), 1)
+        # inward: stepping along the normal from the surface goes inside the solid
+        probe = r.points + 1e-3 * tm.scale * r.normals
+        assert np.mean(winding_number(plan.vertices, plan.faces, probe) > 0.5) > 0.9
+        assert r.length <= r.initial_length * (1 + 1e-12)
+        assert separates(tm, r.points) == r.separating
+
+
+def test_rings_are_ranked_by_how_far_they_moved():
+    _, plan = planned("bottle", 4000)
+    scores = [(r.score, r.support) for r in plan.rings]
+    assert scores == sorted(scores, key=lambda s: (-s[0], -s[1]))
+    assert [r.id for r in plan.rings] == list(range(len(plan.rings)))
+
+
+def test_merged_rings_count_their_support():
+    _, plan = planned("torus", 3000)
+    assert sum(r.support for r in plan.rings) == plan.stats["converged"] - plan.stats["failed_certificate"]
+    assert max(r.support for r in plan.rings) > 1
+
+
+def test_chair_morse_relation_and_ground():
+    _, plan = planned("chair", 4000)
+    c = plan.critical_counts()
+    assert plan.field.ground_regions == 4 and plan.field.ground_euler == 4
+    assert 4 - (c["split"] + c["merge"]) + c["tail"] == 2

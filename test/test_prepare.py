@@ -1,0 +1,120 @@
+"""Stage 'prepare': welding, cleaning, one object, closed oriented 2-manifold, clear errors."""
+import numpy as np
+import pytest
+import trimesh
+
+from rope_caging.errors import MeshError
+from rope_caging.params import Params
+from rope_caging.prepare import load_mesh, prepare_mesh
+
+
+def box(size=0.1):
+    return trimesh.creation.box(extents=[size] * 3)
+
+
+def test_weld_split_vertices():
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    V = m.vertices[m.faces.reshape(-1)]  # every face has its own three vertices (OBJ seams)
+    F = np.arange(len(V)).reshape(-1, 3)
+    surf, info = prepare_mesh(V, F)
+    assert info.vertices == len(m.vertices)
+    assert info.repairs["welded_vertices"] == len(V) - len(m.vertices)
+    assert surf.genus == 0
+
+
+def test_degenerate_and_duplicate_faces_dropped():
+    m = box()
+    F = np.vstack([m.faces, m.faces[:2], [[0, 0, 1]]])
+    surf, info = prepare_mesh(m.vertices, F)
+    assert info.faces == len(m.faces)
+    assert info.repairs["degenerate_faces"] == 1 and info.repairs["duplicate_faces"] == 2
+
+
+def test_inverted_orientation_fixed():
+    m = box()
+    surf, info = prepare_mesh(m.vertices, m.faces[:, ::-1])
+    # outward: signed volume positive
+    V, F = surf.vertices, surf.faces
+    vol = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6
+    assert vol > 0
+
+
+def test_inconsistent_winding_fixed():
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    F = m.faces.copy()
+    F[::7] = F[::7, ::-1]
+    surf, _ = prepare_mesh(m.vertices, F)
+    assert trimesh.Trimesh(surf.vertices, surf.faces, process=False).is_winding_consistent
+
+
+def test_open_mesh_error_names_boundary():
+    m = box()
+    with pytest.raises(MeshError, match="open.*boundary edges"):
+        prepare_mesh(m.vertices, m.faces[:-1])
+
+
+def test_open_mesh_filled_on_request():
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    surf, info = prepare_mesh(m.vertices, m.faces[1:], Params({"fill_holes": True}))
+    assert info.faces == len(m.faces) and info.repairs["filled_faces"] == 1
+
+
+def test_non_manifold_edge_error():
+    m = box()
+    V = np.vstack([m.vertices, [[0.3, 0.3, 0.3]]])
+    e = m.faces[0][:2]
+    F = np.vstack([m.faces, [[e[0], e[1], len(V) - 1]]])
+    with pytest.raises(MeshError, match="more than\\s+two faces|2-manifold"):
+        prepare_mesh(V, F)
+
+
+def test_several_components_largest_kept_or_refused():
+    a = trimesh.creation.icosphere(radius=0.05)
+    b = trimesh.creation.icosphere(radius=0.02)
+    b.apply_translation([0.2, 0, 0])
+    both = trimesh.util.concatenate([a, b])
+    surf, info = prepare_mesh(both.vertices, both.faces)
+    assert info.components == 2 and info.vertices == len(a.vertices)
+    assert np.allclose(surf.vertices.mean(axis=0), 0, atol=1e-9)
+    with pytest.raises(MeshError, match="2 connected components"):
+        prepare_mesh(both.vertices, both.faces, Params({"component": "error"}))
+
+
+def test_millimetres_refused_with_hint_and_accepted_with_units():
+    m = box(100.0)  # a 10 cm box written in millimetres
+    with pytest.raises(MeshError, match="millimetres.*--units mm"):
+        prepare_mesh(m.vertices, m.faces)
+    surf, info = prepare_mesh(m.vertices, m.faces, Params({"mesh_units": "mm"}))
+    assert info.bbox_diagonal == pytest.approx(0.1 * np.sqrt(3))
+
+
+@pytest.mark.parametrize("V,F,msg", [
+    (np.zeros((0, 3)), np.zeros((0, 3), int), "non-empty"),
+    (np.array([[0, 0, 0], [1, 0, 0], [np.nan, 0, 0]]) * 0.1, np.array([[0, 1, 2]]), "NaN"),
+    (np.eye(3) * 0.1, np.array([[0, 1, 5]]), "out of range"),
+])
+def test_bad_arrays(V, F, msg):
+    with pytest.raises(MeshError, match=msg):
+        prepare_mesh(V, F)
+
+
+def test_textured_obj_loads_without_image(tmp_path):
+    m = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    lines = ["mtllib mat.mtl", "usemtl skin"]
+    lines += [f"v {x} {y} {z}" for x, y, z in m.vertices[m.faces.reshape(-1)]]
+    lines += [f"vt {u} {u}" for u in np.linspace(0, 1, 3 * len(m.faces))]
+    lines += [f"f {3*i+1}/{3*i+1} {3*i+2}/{3*i+2} {3*i+3}/{3*i+3}" for i in range(len(m.faces))]
+    (tmp_path / "obj.obj").write_text("\n".join(lines) + "\n")
+    (tmp_path / "mat.mtl").write_text("newmtl skin\nmap_Kd missing_texture.png\n")
+    V, F = load_mesh(tmp_path / "obj.obj")
+    surf, info = prepare_mesh(V, F)
+    assert info.vertices == len(m.vertices) and surf.genus == 0
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(MeshError, match="not found"):
+        load_mesh(tmp_path / "nope.ply")
+    bad = tmp_path / "bad.stl"
+    bad.write_bytes(b"\x00\x01garbage")
+    with pytest.raises(MeshError):
+        load_mesh(bad)

@@ -84,7 +84,7 @@ rope_caging_node:
       resolution: 0.002
       # Largest screened Poisson octree depth. (range [5, 12])
       poisson_depth: 9
-      # Trim Poisson vertices whose density is below this quantile (0 = off; trimming opens the surface, which is then refused if it cannot be closed). (range [0.0, 0.5])
+      # Trim Poisson vertices whose density is below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks the surface guessed behind a single-view scan. (range [0.0, 0.5])
       density_quantile: 0.0
       # Points up to this height above the support plane outline the object's footprint, which is filled to close the bottom [m]. (range [0.0, 1.0])
       bottom_band: 0.01

@@ -95,7 +95,7 @@ SPECS: tuple[ParamSpec, ...] = (
     # --- prepare -------------------------------------------------------------------------------
     ParamSpec("mesh_units", "m", "Units of input meshes; they are scaled to metres on load.",
               choices=("m", "cm", "mm", "in")),
-    ParamSpec("max_object_size", 3.0, "Largest accepted object bounding-box diagonal after unit "
+    ParamSpec("max_object_size", 10.0, "Largest accepted object bounding-box diagonal after unit "
               "scaling [m]; larger inputs are refused (usually a mesh in millimetres).",
               min=1e-6, max=1e6),
     ParamSpec("min_object_size", 1e-3, "Smallest accepted object bounding-box diagonal [m].",
@@ -112,9 +112,6 @@ SPECS: tuple[ParamSpec, ...] = (
     # --- rings ---------------------------------------------------------------------------------
     ParamSpec("num_isovalues", 50, "k: number of uniform isovalues i/(k+1)*g_max for initial rings.",
               min=1, max=1000),
-    ParamSpec("stretch_engine", "rope", "Ring stretching engine: 'rope' (our edge/node operators "
-              "with an exact sleeve solve) or 'flipout' (potpourri3d's FlipOut, if installed).",
-              choices=("rope", "flipout")),
     ParamSpec("max_stretch_rounds", 2000, "Upper bound on node-operator rounds per ring.",
               min=1, max=1000000),
     ParamSpec("merge_tolerance", 0.25, "Rings whose points are all within this fraction of the "
@@ -192,9 +189,10 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-5, max=1.0, section="perception"),
     ParamSpec("perception.poisson_depth", 9, "Largest screened Poisson octree depth.", min=5,
               max=12, section="perception"),
-    ParamSpec("perception.density_quantile", 0.0, "Trim Poisson vertices whose density is below "
-              "this quantile (0 = off; trimming opens the surface, which is then refused if it "
-              "cannot be closed).", min=0.0, max=0.5, section="perception"),
+    ParamSpec("perception.density_quantile", 0.0, "Trim Poisson vertices whose density is "
+              "below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks "
+              "the surface guessed behind a single-view scan.", min=0.0, max=0.5,
+              section="perception"),
     ParamSpec("perception.bottom_band", 0.01, "Points up to this height above the support plane "
               "outline the object's footprint, which is filled to close the bottom [m].",
               min=0.0, max=1.0, section="perception"),
@@ -303,3 +301,34 @@ def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+
+def _yaml_value(v: Any) -> str:
+    return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+def params_yaml(node_name: str = NODE_NAME) -> str:
+    """config/params.yaml text: every parameter with its default, description and range."""
+    lines = ["# rope_caging parameters: a ROS 2 parameter file, also read by `rope-caging --config`.",
+             "# Generated from rope_caging/params.py (SPECS); lengths in metres, angles in radians.",
+             f"{node_name}:", "  ros__parameters:"]
+    opened: list[str] = []
+    for s in SPECS:
+        *head, last = s.name.split(".")
+        common = 0
+        while common < min(len(head), len(opened)) and head[common] == opened[common]:
+            common += 1
+        opened = opened[:common]
+        for h in head[common:]:
+            lines.append("    " + "  " * len(opened) + f"{h}:")
+            opened.append(h)
+        indent = "    " + "  " * len(opened)
+        rng = []
+        if s.min is not None or s.max is not None:
+            rng.append(f"range [{s.min if s.min is not None else '-inf'}, "
+                       f"{s.max if s.max is not None else 'inf'}]")
+        if s.choices:
+            rng.append("one of " + ", ".join(s.choices))
+        lines.append(f"{indent}# {s.description}" + (f" ({'; '.join(rng)})" if rng else ""))
+        lines.append(f"{indent}{last}: {_yaml_value(s.default)}")
+    return "\n".join(lines) + "\n"

@@ -481,19 +481,29 @@ def ear_clip(uv: np.ndarray) -> np.ndarray:
 
 
 def cap_loops(vertices: np.ndarray, faces: np.ndarray, loops: Sequence[np.ndarray],
-              normal: np.ndarray | None = None) -> np.ndarray:
-    """Faces plus flat caps over ``loops`` (projected along ``normal``, else each loop's
-    least-squares plane); cap faces run against the loop so every open edge gets its twin."""
+              normal: np.ndarray) -> np.ndarray:
+    """Faces plus flat caps over ``loops`` that lie in a plane of the given ``normal``; cap
+    faces run against the loop so every open edge gets its twin."""
+    u, v = _plane_basis(np.asarray(normal, float))
     caps = [faces]
     for loop in loops:
         pts = vertices[loop]
-        nrm = normal
-        if nrm is None:
-            nrm = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)[2][2]
-        u, v = _plane_basis(np.asarray(nrm, float))
-        tri = ear_clip(np.stack([pts @ u, pts @ v], axis=1))
-        caps.append(loop[tri][:, ::-1])
+        caps.append(loop[ear_clip(np.stack([pts @ u, pts @ v], axis=1))][:, ::-1])
     return np.vstack(caps)
+
+
+def fan_caps(vertices: np.ndarray, faces: np.ndarray,
+             loops: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Close each loop with a fan around a new vertex at its centroid (any outline, planar or
+    not); returns the new vertices and faces."""
+    new_v, new_f = [vertices], [faces]
+    n = len(vertices)
+    for loop in loops:
+        centre = n + len(new_v) - 1
+        new_v.append(vertices[loop].mean(axis=0)[None, :])
+        nxt = np.roll(loop, -1)
+        new_f.append(np.stack([nxt, loop, np.full(len(loop), centre)], axis=1))
+    return np.vstack(new_v), np.vstack(new_f)
 
 
 def cut_at_plane(vertices: np.ndarray, faces: np.ndarray,
@@ -554,9 +564,11 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
     if not m.is_watertight:
         faces = simple_boundary(np.asarray(m.faces, np.int64))
         loops = boundary_loops(faces)
-        m = trimesh.Trimesh(m.vertices, cap_loops(np.asarray(m.vertices), faces, loops),
-                            process=True)
-        notes.append(f"closed {len(loops)} holes with flat caps")
+        m = trimesh.Trimesh(*fan_caps(np.asarray(m.vertices), faces, loops), process=True)
+        notes.append(f"closed {len(loops)} holes (unseen or trimmed surface) with fans")
+        parts = m.split(only_watertight=False)  # trimming touching holes may cut pieces off
+        if len(parts) > 1:
+            m = max(parts, key=lambda q: q.area)
     trimesh.repair.fix_normals(m)
     problems = []
     if not m.is_watertight:

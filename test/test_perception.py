@@ -139,8 +139,9 @@ def test_mug_from_three_views_keeps_its_handle(mug, mug_scan):
     assert genus(m) == 1
 
 
-def test_single_view_still_gives_a_closed_mesh(bottle):
-    r = scan_full(bottle, ring_cameras(1), noise=0.002, seed=4)
+@pytest.mark.parametrize("name", ["bottle", "mug"])
+def test_single_view_still_gives_a_closed_mesh(name):
+    r = scan_full(getattr(shapes, name)(), ring_cameras(1), noise=0.002, seed=4)
     res = P.cloud_to_meshes(r.points, camera=r.cameras[0].eye)
     check_closed_manifold(res.objects[0])
 
@@ -176,7 +177,7 @@ def test_two_objects_are_meshed_largest_first_or_the_nearest(two_objects_scan):
     assert np.allclose(first.objects[0].centroid, res.objects[0].centroid, atol=0.005)
 
 
-def test_ball_pivoting_is_refused_when_its_surface_is_open(bottle_scan):
+def test_ball_pivoting_gives_a_closed_manifold_or_a_clear_error(bottle_scan):
     params = {"perception.method": "ball_pivoting"}
     try:
         res = P.cloud_to_meshes(bottle_scan.points, params, camera=bottle_scan.viewpoints)
@@ -302,8 +303,9 @@ def test_two_objects_give_two_plans(two_objects_scan):
 
 
 @needs_planner
-def test_single_view_gives_a_plan_or_says_why_not(bottle):
-    r = scan_full(bottle, ring_cameras(1), noise=0.002, seed=5)
+@pytest.mark.parametrize("name", ["bottle", "mug"])
+def test_single_view_gives_a_plan_or_says_why_not(name):
+    r = scan_full(getattr(shapes, name)(), ring_cameras(1), noise=0.002, seed=5)
     try:
         plans = P.plan_cloud(r.points, camera=r.cameras[0].eye)
     except RopeCagingError as exc:

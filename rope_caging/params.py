@@ -178,9 +178,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("perception.normal_neighbors", 30, "Normal estimation: at most this many neighbours.",
               min=3, max=1000, section="perception"),
     ParamSpec("perception.method", "poisson", "Surface reconstruction: 'poisson' (screened "
-              "Poisson: closed, closes unseen sides) or 'ball_pivoting' (faster, but leaves many "
-              "holes, closed here with fans: bumpier, more spurious rings).",
-              choices=("poisson", "ball_pivoting"), section="perception"),
+              "Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and "
+              "complete; holes are refused).", choices=("poisson", "ball_pivoting"),
+              section="perception"),
     ParamSpec("perception.smooth_neighbors", 20, "Smoothing: each point is moved onto the plane "
               "of this many neighbours whose normals agree (0 = off).", min=0, max=1000,
               section="perception"),

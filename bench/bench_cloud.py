@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rope_caging import perception as P  # noqa: E402
 from rope_caging import shapes  # noqa: E402
 from rope_caging.params import Params  # noqa: E402
-from rope_caging.synthetic import ring_cameras, scan_full  # noqa: E402
+from rope_caging.synthetic import ring_cameras, scan_full, subsample  # noqa: E402
 
 
 def make_cloud(shape: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -40,8 +40,8 @@ def make_cloud(shape: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarra
         if len(r.points) >= n:
             break
         scale *= 1.1 * np.sqrt(n / len(r.points))
-    idx = np.sort(np.random.default_rng(seed).choice(len(r.points), n, replace=False))
-    return r.points[idx], r.viewpoints[idx]
+    both = subsample(np.hstack([r.points, r.viewpoints]), n, seed)
+    return both[:, :3], both[:, 3:]
 
 
 def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool

@@ -21,7 +21,6 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass, field
-from io import BytesIO
 from pathlib import Path
 from struct import unpack_from
 from typing import Any, Iterator, Mapping, Sequence, TextIO
@@ -291,12 +290,10 @@ class _McapScan:
         topic, pos = self._string(b, 4)
         encoding, pos = self._string(b, pos)
         (n,) = unpack_from("<I", b, pos)
-        meta, pos = BytesIO(bytes(b[pos + 4:pos + 4 + n])), pos + 4 + n
-        qos = []
-        try:
+        try:  # the offered QoS profiles sit in the channel's metadata map
             from rosbags.rosbag2.storage_mcap import get_qos  # noqa: PLC0415
 
-            qos = get_qos(meta.getvalue())
+            qos = get_qos(bytes(b[pos + 4:pos + 4 + n]))
         except Exception:  # noqa: BLE001 - QoS is optional
             qos = []
         name, _, data = self.schemas.get(sid, ("", "", ""))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -174,5 +174,5 @@ def subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     return points[np.sort(idx)]
 
 
-__all__: Iterable[str] = ("Camera", "ring_cameras", "scan", "scan_full", "ScanResult",
-                          "table_quad", "place", "subsample", "TABLE_LABEL", "OUTLIER_LABEL")
+__all__ = ["Camera", "ring_cameras", "scan", "scan_full", "ScanResult", "table_quad", "place",
+           "subsample", "TABLE_LABEL", "OUTLIER_LABEL"]

@@ -85,14 +85,23 @@ def _positions(V, edges, se, st, n):
 
 @njit(cache=True)
 def _length(V, edges, se, st, n):
-    X = _positions(V, edges, se, st, n)
+    """Rope length of a sleeve (no allocation: called in every line-search step)."""
+    a = edges[se[n - 1], 0]
+    b = edges[se[n - 1], 1]
+    t = st[n - 1]
+    px = (1.0 - t) * V[a, 0] + t * V[b, 0]
+    py = (1.0 - t) * V[a, 1] + t * V[b, 1]
+    pz = (1.0 - t) * V[a, 2] + t * V[b, 2]
     L = 0.0
     for i in range(n):
-        j = (i + 1) % n
-        dx = X[j, 0] - X[i, 0]
-        dy = X[j, 1] - X[i, 1]
-        dz = X[j, 2] - X[i, 2]
-        L += math.sqrt(dx * dx + dy * dy + dz * dz)
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        t = st[i]
+        x = (1.0 - t) * V[a, 0] + t * V[b, 0]
+        y = (1.0 - t) * V[a, 1] + t * V[b, 1]
+        z = (1.0 - t) * V[a, 2] + t * V[b, 2]
+        L += math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+        px, py, pz = x, y, z
     return L
 
 
@@ -421,6 +430,23 @@ def _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv):
     """If the rope passes through one vertex twice (a spike or a figure eight), keep the larger
     of its two loops, closed through that vertex. Returns (changed, se, st, sf)."""
     n = len(se)
+    # fast exit: no vertex starts two runs
+    starts = np.empty(n, dtype=np.int64)
+    ns = 0
+    for i in range(n):
+        if cv[i] >= 0 and cv[i] != cv[(i - 1) % n]:
+            starts[ns] = cv[i]
+            ns += 1
+    if ns < 2:
+        return False, se, st, sf
+    srt = np.sort(starts[:ns])
+    dup = False
+    for i in range(1, ns):
+        if srt[i] == srt[i - 1]:
+            dup = True
+            break
+    if not dup:
+        return False, se, st, sf
     for i in range(n):
         v = cv[i]
         if v < 0 or cv[(i + 1) % n] == v:
@@ -504,6 +530,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     prev_L = -1.0
     iters = 0
     work = 0
+    rerouting = False
     for rnd in range(max_rounds):
         rounds = rnd + 1
         se, st, sf = _cut_backtracks(se, st, sf)
@@ -514,7 +541,10 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         if _common_vertex(faces, sf, n) >= 0:  # the rope only encircles one vertex: shrinks onto it
             status = COLLAPSED
             break
-        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 100)
+        # while the node operator is still re-routing, a few Newton steps per round suffice;
+        # convergence is only demanded once the sleeve has settled
+        was_rerouting = rerouting
+        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100)
         iters += it
         work += it * n
         if DEBUG:
@@ -541,8 +571,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             break
         pinched, se, st, sf = _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv)
         if pinched:
-            if DEBUG:
-                print('pinch', len(se))
+            rerouting = True
             continue
         start = 0  # scan from a break in the run structure, so that no run wraps around
         for i in range(n):
@@ -642,6 +671,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             changed = changed or done
             touched_prev = done
             i = j
+        rerouting = changed
         if changed:
             if k < 3:
                 status = COLLAPSED
@@ -650,7 +680,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             st = nst[:k].copy()
             sf = nsf[:k].copy()
             continue
-        if conv or abs(prev_L - L) <= 1e-14 * L:  # converged, or no progress at working precision
+        if conv or (not was_rerouting and abs(prev_L - L) <= 1e-14 * L):  # or no progress at all
             status = CONVERGED
             break
         prev_L = L

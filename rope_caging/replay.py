@@ -359,8 +359,8 @@ def replay(in_bag: str | Path, out_bag: str | Path, topics: Sequence[str] | None
     """Plan for every cloud / mesh message of ``in_bag`` on ``topics`` (default: every topic of a
     plannable type) and write ``out_bag`` (``storage`` 'mcap' or 'sqlite3', default: the
     input's) with the inputs and the node's outputs under ``namespace``. Progress lines go to
-    ``stream`` (stderr) when ``progress``. Raises BagError (with ``.report``) for an unreadable
-    input, after closing what was written."""
+    ``stream`` (stderr) when ``progress``; ``report.summary()`` is the caller's to print. Raises
+    BagError (with ``.report``) for an unreadable input, after closing what was written."""
     from .ros import interfaces  # noqa: PLC0415
     from .ros import node_logic as logic  # noqa: PLC0415
 
@@ -391,8 +391,6 @@ def replay(in_bag: str | Path, out_bag: str | Path, topics: Sequence[str] | None
     finally:
         source.close()
     report.seconds = time.perf_counter() - t_start
-    if progress:
-        print(report.summary(), file=stream)
     if report.error:
         raise BagError(f"{report.error}; the output bag {out_path} holds the "
                        f"{len(report.timings)} inputs planned before it", report)

@@ -29,8 +29,12 @@ from numba import njit
 
 SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
 DEBUG = False
+STALL = 30  # rounds without any shortening after which a rope counts as converged
 VTOL = 1e-9  # crossings this close to an edge end count as at the vertex
-ANGLE_EPS = 1e-7  # [rad] node-operator threshold; well inside the 1e-4 certificate tolerance
+# [rad] node-operator threshold, inside the 1e-4 certificate tolerance. Releasing a rope from a
+# vertex whose angle is pi - d shortens it by about rho * d^2 / 8: below ~1e-6 rad that is under
+# the round-off of the length and Newton would put the rope straight back.
+ANGLE_EPS = 1e-5
 
 # status codes of stretch_sleeve
 CONVERGED = 0
@@ -531,6 +535,8 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     iters = 0
     work = 0
     rerouting = False
+    best_L = np.inf
+    stall = 0
     for rnd in range(max_rounds):
         rounds = rnd + 1
         se, st, sf = _cut_backtracks(se, st, sf)
@@ -547,6 +553,16 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100)
         iters += it
         work += it * n
+        # the node operator only acts where it shortens the rope; if nothing got shorter for
+        # STALL rounds the changes are below round-off: the rope is as short as it can be made
+        if L < best_L - 1e-13 * L:
+            best_L = L
+            stall = 0
+        else:
+            stall += 1
+            if stall > STALL:
+                status = CONVERGED
+                break
         if DEBUG:
             print('round', rnd, 'n', n, 'L', L, 'conv', conv)
         cv = np.empty(n, dtype=np.int64)

@@ -386,18 +386,65 @@ def test_markers_can_be_switched_off():
     assert not [m for m in msgs["markers"].markers if m.ns == "object"]
 
 
+def test_warm_up_plans_a_torus_before_any_input():
+    fake = FakePlanners()
+    core, log, published = _core(fake)
+    core.start(warm_up=True)
+    try:
+        assert core.worker.wait_idle(5)
+        assert [c[:3] for c in fake.calls] == [("mesh", 288, 576)]
+        assert published == [] and "warm-up plan (576 faces)" in log.text("info")
+        assert core.stats.planned == 0  # not counted as a plan
+    finally:
+        core.stop()
+    broken = FakePlanners(raise_exc=RuntimeError("no numba"))
+    core, log, _ = _core(broken)
+    core.start(warm_up=True)
+    try:
+        assert core.worker.wait_idle(5)
+        assert "warm-up plan failed (RuntimeError: no numba)" in log.text("warning")
+        core.submit("cloud", cloud_msg())  # still serves inputs
+        assert core.worker.wait_idle(5)
+        assert core.stats.failed == 1
+    finally:
+        core.stop()
+
+
+def test_stats_line_only_when_something_changed():
+    core, _, _ = _core(FakePlanners())
+    assert core.stats_line_if_changed() is None  # nothing happened yet
+    core.handle_request(request(mesh=mesh_msg()))
+    line = core.stats_line_if_changed()
+    assert line is not None and line.startswith("planned 1, failed 0")
+    assert core.stats_line_if_changed() is None
+    core.handle_request(request())
+    assert "failed 1" in core.stats_line_if_changed()
+
+
 def test_submit_rejects_unknown_kinds():
     core, _, _ = _core(FakePlanners())
     with pytest.raises(ValueError):
         core.submit("pointcloud", None)
 
 
-def test_python_logging_logger_works_too(caplog):
-    core = L.PlannerCore(T, Params, lambda m: None, logging.getLogger("rc"),
-                         FakePlanners(raise_exc=KeyError("x")).planners())
-    with caplog.at_level(logging.INFO):
+def test_python_logging_logger_works_too():
+    records = []
+
+    class Collect(logging.Handler):
+        def emit(self, record):
+            records.append(record.getMessage())
+
+    logger = logging.getLogger("rope_caging_test_node_logic")
+    handler = Collect()
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        core = L.PlannerCore(T, Params, lambda m: None, logger,
+                             FakePlanners(raise_exc=KeyError("x")).planners())
         resp = core.handle_request(request(mesh=mesh_msg()))
-    assert not resp.success and "KeyError" in caplog.text
+    finally:
+        logger.removeHandler(handler)
+    assert not resp.success and any("KeyError" in r for r in records)
 
 
 # --- parameters ----------------------------------------------------------------------------------
@@ -413,7 +460,7 @@ def test_defaults_pass_and_every_spec_is_declared():
 @pytest.mark.parametrize("changes, match", [
     ({"tau_g": -0.1}, "tau_g.*below its minimum"),
     ({"num_isovalues": 2.5}, "num_isovalues.*integer"),
-    ({"stretch_engine": "spring"}, "stretch_engine.*one of"),
+    ({"mesh_units": "furlong"}, "mesh_units.*one of"),
     ({"up": [0.0, 1.0]}, "up.*3 elements"),
     ({"publish_markers": 1}, "publish_markers.*true or false"),
     ({"min_object_size": 5.0, "max_object_size": 1.0}, "min_object_size.*max_object_size"),
@@ -442,7 +489,7 @@ def test_descriptor_info():
     assert by["tau_g"].type == "double" and by["tau_g"].float_range == (0.0, 10.0)
     assert by["num_isovalues"].type == "integer" and by["num_isovalues"].integer_range == (1, 1000)
     assert isinstance(by["num_isovalues"].integer_range[0], int)
-    assert by["stretch_engine"].type == "string" and "rope, flipout" in by["stretch_engine"].additional_constraints
+    assert by["mesh_units"].type == "string" and "m, cm, mm, in" in by["mesh_units"].additional_constraints
     assert by["gripper.palm_size"].type == "double_array"
     assert "exactly 3" in by["gripper.palm_size"].additional_constraints
     assert by["publish_markers"].type == "bool" and by["publish_markers"].float_range is None

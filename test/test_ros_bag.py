@@ -41,11 +41,20 @@ def test_bag_roundtrip_and_paced_replay(tmp_path, storage):
     decoded = [ts.deserialize_cdr(raw, ty) for _, _, ty, raw in sent]
     good = L.input_from_stamped_mesh(decoded[0])
     assert good.frame_id == "object" and good.stamp == bag_replay.GOOD_STAMPS[0]
-    v, f = bag_replay.torus()
+    v, f = bag_replay.object_mesh()
     assert np.allclose(good.vertices, v) and np.array_equal(good.faces, f)
     with pytest.raises(InputError, match="refers to vertex"):
         L.input_from_stamped_mesh(decoded[1])
     assert L.input_from_stamped_mesh(decoded[2]).stamp == bag_replay.GOOD_STAMPS[1]
+
+
+def test_replayed_object_has_a_caging_grasp():
+    """What the launch test expects of the real planner, checked here without ROS."""
+    pytest.importorskip("rope_caging.pipeline")
+    from rope_caging.pipeline import plan_mesh
+
+    plan = plan_mesh(*bag_replay.object_mesh())
+    assert plan.rings and plan.grasps
 
 
 def test_torus_is_closed():

@@ -207,7 +207,7 @@ def test_declares_every_parameter_with_descriptors(node_module):
         assert (r.from_value, r.to_value, r.step) == (0.0, 10.0, 0.0)
         r = node.descriptors["num_isovalues"].integer_range[0]
         assert (r.from_value, r.to_value, r.step) == (1, 1000, 1)
-        assert "one of" in node.descriptors["stretch_engine"].additional_constraints
+        assert "one of" in node.descriptors["mesh_units"].additional_constraints
     finally:
         node.destroy_node()
 
@@ -231,9 +231,25 @@ def test_topics_qos_and_service(node_module):
     assert node.destroyed
 
 
-def test_topic_input_is_planned_off_the_callback_and_published(node_module):
+def test_warm_up_at_start(node_module):
     calls = []
     node = node_module.RopeCagingNode(planners=fake_planners(calls))
+    try:
+        assert node.core.worker.wait_idle(5)
+        assert calls == [288]  # the warm-up torus
+        assert any("warm-up plan" in m for lv, m in node.logger.lines if lv == "info")
+    finally:
+        node.destroy_node()
+    calls.clear()
+    node = node_module.RopeCagingNode(planners=fake_planners(calls), warm_up=False)
+    node.core.worker.wait_idle(5)
+    node.destroy_node()
+    assert calls == []
+
+
+def test_topic_input_is_planned_off_the_callback_and_published(node_module):
+    calls = []
+    node = node_module.RopeCagingNode(planners=fake_planners(calls), warm_up=False)
     try:
         msg = C.make_stamped_mesh(T, C.make_header(T, "table", (8, 9)), *torus_mesh(nu=6, nv=3))
         node.subs["mesh"].cb(msg)
@@ -254,7 +270,9 @@ def test_topic_input_is_planned_off_the_callback_and_published(node_module):
         assert node.core.worker.wait_idle(5)
         assert any("no finite point" in m for lv, m in node.logger.lines if lv == "warning")
         node._log_stats()
-        assert any("planned 2, failed 1" in m for _, m in node.logger.lines)
+        assert sum("planned 2, failed 1" in m for _, m in node.logger.lines) == 1
+        node._log_stats()  # nothing new: no repeated line
+        assert sum("planned 2, failed 1" in m for _, m in node.logger.lines) == 1
     finally:
         node.destroy_node()
 
@@ -303,5 +321,5 @@ def test_start_up_validation(node_module):
 def test_main_exit_codes(node_module):
     assert node_module.main([]) == 0  # Ctrl-C while spinning
     assert RUN.inits == 1 and RUN.shutdowns == 1
-    OVERRIDES["stretch_engine"] = "spring"
+    OVERRIDES["mesh_units"] = "furlong"
     assert node_module.main([]) == 2

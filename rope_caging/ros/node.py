@@ -68,7 +68,10 @@ def _descriptor(info: logic.DescriptorInfo) -> ParameterDescriptor:
 class RopeCagingNode(Node):
     """Plans caging grasps for clouds / meshes on topics and for PlanGrasps service calls."""
 
-    def __init__(self, planners: logic.Planners | None = None, **kwargs: Any) -> None:
+    def __init__(self, planners: logic.Planners | None = None, warm_up: bool = True,
+                 **kwargs: Any) -> None:
+        """``warm_up``: plan a small torus in the worker at start-up (numba compiles then, not
+        on the first real input)."""
         super().__init__(NODE_NAME, **kwargs)
         self._names = [s.name for s in logic.node_specs()]
         for spec in logic.node_specs():
@@ -91,7 +94,8 @@ class RopeCagingNode(Node):
         }
         self.core = logic.PlannerCore(
             RclpyTypes(), self.current_params, self._publish, self.get_logger(), planners,
-            clock=lambda: self.get_clock().now().nanoseconds * 1e-9).start()
+            clock=lambda: self.get_clock().now().nanoseconds * 1e-9,
+        ).start(warm_up=warm_up)
 
         inputs = MutuallyExclusiveCallbackGroup()
         service = MutuallyExclusiveCallbackGroup()
@@ -131,8 +135,9 @@ class RopeCagingNode(Node):
             self._pubs[key].publish(msg)
 
     def _log_stats(self) -> None:
-        if self.core.stats.planned or self.core.stats.failed or self.core.queue.dropped:
-            self.get_logger().info(self.core.stats_line())
+        line = self.core.stats_line_if_changed()
+        if line is not None:
+            self.get_logger().info(line)
 
     def destroy_node(self) -> None:
         self.core.stop()

@@ -462,6 +462,21 @@ def descriptor_info(spec: ParamSpec) -> DescriptorInfo:
 
 # --- the node's behaviour ------------------------------------------------------------------------
 
+def warmup_mesh(nu: int = 24, nv: int = 12, R: float = 0.05, r: float = 0.015
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """A small closed torus standing on z = 0 (numpy only) for the start-up warm-up plan."""
+    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
+                       indexing="ij")
+    verts = np.column_stack([((R + r * np.cos(v)) * np.cos(u)).ravel(), (r * np.sin(v)).ravel(),
+                             ((R + r * np.cos(v)) * np.sin(u) + R + r).ravel()])
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                            np.stack([a, c, d], -1).reshape(-1, 3)])
+    return verts, faces
+
+
 @dataclass
 class Stats:
     planned: int = 0
@@ -492,10 +507,26 @@ class PlannerCore:
         self.worker = Worker(self.queue, self._process, logger)
         self.stats = Stats()
         self._lock = threading.Lock()
+        self._last_stats: str | None = None
 
-    def start(self) -> "PlannerCore":
+    def start(self, warm_up: bool = False) -> "PlannerCore":
+        """Start the worker; with ``warm_up`` it first plans a small torus so that the first
+        real input does not pay for numba's compilation (a real input arriving meanwhile
+        replaces the warm-up, latest wins)."""
         self.worker.start()
+        if warm_up:
+            self.queue.put(("warmup", None, (0, 0)))
         return self
+
+    def _warm_up(self, params: Params) -> None:
+        v, f = warmup_mesh()
+        t0 = time.perf_counter()
+        try:
+            self.planners.mesh(v, f, params=params, up=None)
+        except Exception as exc:  # noqa: BLE001 - a warm-up failure must not stop the node
+            self.logger.warning(f"warm-up plan failed ({type(exc).__name__}: {exc})")
+            return
+        self.logger.info(f"warm-up plan ({len(f)} faces) in {time.perf_counter() - t0:.2f} s")
 
     def stop(self) -> None:
         self.worker.stop()
@@ -533,6 +564,9 @@ class PlannerCore:
     def _process(self, item: tuple[str, Any, tuple[int, int]]) -> Outcome | None:
         kind, msg, stamp = item
         params = self.params()
+        if kind == "warmup":
+            self._warm_up(params)
+            return None
         age = self._too_old(stamp, params)
         if age is not None:
             self._count(stale=True)
@@ -572,6 +606,17 @@ class PlannerCore:
             bad = Outcome(False, f"internal error: {type(exc).__name__}: {exc}", out.frame_id,
                           out.stamp)
             return make_response(self.types, bad)
+
+    def stats_line_if_changed(self) -> str | None:
+        """The stats line if anything happened since the last call that returned one."""
+        line = self.stats_line()
+        with self._lock:
+            s = self.stats
+            idle = s.planned + s.failed + s.stale + self.queue.dropped == 0
+            if idle or line == self._last_stats:
+                return None
+            self._last_stats = line
+        return line
 
     def stats_line(self) -> str:
         """Counters since start-up, for a periodic log line."""

@@ -16,16 +16,21 @@ GOOD_STAMPS = ((10, 0), (11, 0))
 BAD_STAMP = (10, 500_000_000)
 
 
+def object_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """The object the launch test plans for: the project's bottle (caged at its neck with the
+    default gripper), or a torus if rope_caging.shapes cannot build it."""
+    try:
+        from rope_caging.shapes import bottle
+
+        m = bottle()
+        return np.asarray(m.vertices, dtype=float), np.asarray(m.faces)
+    except Exception:  # noqa: BLE001 - e.g. manifold3d missing: fall back to a plain torus
+        return torus()
+
+
 def torus(nu: int = 32, nv: int = 16, R: float = 0.05, r: float = 0.015
           ) -> tuple[np.ndarray, np.ndarray]:
-    """A closed torus standing on z = 0 with a horizontal axis (a handle to cage)."""
-    try:
-        from rope_caging.shapes import torus as shaped
-
-        m = shaped(R=R, r=r, faces_hint=2 * nu * nv)
-        return np.asarray(m.vertices, dtype=float), np.asarray(m.faces)
-    except Exception:  # noqa: BLE001 - the project's shape module is optional here
-        pass
+    """A closed torus standing on z = 0 with a horizontal axis, built with numpy only."""
     u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
                        indexing="ij")
     verts = np.column_stack([((R + r * np.cos(v)) * np.cos(u)).ravel(), (r * np.sin(v)).ravel(),
@@ -40,10 +45,10 @@ def torus(nu: int = 32, nv: int = 16, R: float = 0.05, r: float = 0.015
 
 
 def scenario(topic: str, frame: str = "object") -> list[tuple[str, str, Any, int]]:
-    """(topic, type, rosbags message, bag time [ns]): a torus, a broken mesh (index out of
-    range) half a second later, and the torus again with a newer stamp after one second."""
+    """(topic, type, rosbags message, bag time [ns]): the object, a broken mesh (index out of
+    range) half a second later, and the object again with a newer stamp after one second."""
     types = interfaces.message_types()
-    v, f = torus()
+    v, f = object_mesh()
     bad_f = f.copy()
     bad_f[0, 2] = len(v) + 7
     good = [conv.make_stamped_mesh(types, conv.make_header(types, frame, s), v, f)

@@ -46,7 +46,7 @@ from rope_caging.ros import conversions as conv  # noqa: E402
 NS = "rc_test"
 LAUNCH_FILE = Path(__file__).resolve().parents[2] / "launch" / "rope_caging.launch.py"
 MESH_TOPIC = f"/{NS}/object_mesh"
-TIMEOUT = 120.0  # planning a torus takes seconds; leave room for slow CI machines
+TIMEOUT = 120.0  # planning takes about a second; leave room for slow CI machines
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -131,7 +131,7 @@ class TestRopeCagingNode(unittest.TestCase):
         hands = [m for m in got["hand_poses"] if _stamp(m.header) == last][-1]
         tips = [m for m in got["finger_tips"] if _stamp(m.header) == last][-1]
         self.assertEqual(hands.header.frame_id, "object")
-        self.assertGreater(len(hands.poses), 0, "a torus must have a caging grasp")
+        self.assertGreater(len(hands.poses), 0, "the bottle must have a caging grasp")
         self.assertEqual(len(tips.poses), 2 * len(hands.poses))
         for p in hands.poses:
             q = p.orientation
@@ -149,7 +149,7 @@ class TestRopeCagingNode(unittest.TestCase):
         client = self.node.create_client(PlanGrasps, f"/{NS}/plan_grasps")
         self.assertTrue(client.wait_for_service(timeout_sec=30.0))
         types = conv.RclpyTypes()
-        v, f = bag_replay.torus()
+        v, f = bag_replay.object_mesh()
         header = conv.make_header(types, "object", (42, 0))
 
         good = conv.plan_grasps_request(types, header, vertices=v, faces=f, max_grasps=3)

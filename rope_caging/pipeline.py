@@ -18,7 +18,7 @@ from .prepare import load_mesh, prepare_mesh
 from .rank import finish_rings
 from .results import Plan
 from .rings import initial_rings
-from .stretch import CONVERGED, COLLAPSED, stretch
+from .stretch import COLLAPSED, CONVERGED, stretch_all
 from .surface import Surface
 from .topology import critical_points
 
@@ -73,8 +73,8 @@ def plan_surface(surface: Surface, params: Params, up: np.ndarray, timing: dict[
 
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
-    for s in sleeves:
-        status, out = stretch(surface, s, params["max_stretch_rounds"])
+    results, work = stretch_all(surface, sleeves, params["max_stretch_rounds"])
+    for s, (status, out) in zip(sleeves, results):
         if status == CONVERGED:
             stats["converged"] += 1
             stretched.append((s, out))
@@ -97,6 +97,7 @@ def plan_surface(surface: Surface, params: Params, up: np.ndarray, timing: dict[
         f"stretched {len(sleeves)} initial rings: {stats['converged']} converged, "
         f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "
         f"{dropped} failed the geodesic certificate; {len(rings)} distinct rings kept")
+    stats["rounds"], stats["newton_iterations"] = int(work[0]), int(work[1])
     plan.stats = stats
 
     if grasps:

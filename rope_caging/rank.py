@@ -11,8 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from numba import njit
 from scipy.spatial import cKDTree
 
 from .params import Params
@@ -92,25 +91,83 @@ def _side_angle(surface: Surface, v: int, p: np.ndarray, q: np.ndarray) -> float
 def separating(surface: Surface, sleeve: Sleeve) -> bool:
     """Whether cutting the surface along the ring disconnects it.
 
-    The rope, pushed infinitesimally into its sleeve, crosses exactly the sleeve's edges; removing
-    the edges it crosses an odd number of times from the vertex graph leaves two components
-    exactly when the ring separates."""
-    ne = len(surface.edges)
-    odd = np.bincount(sleeve.edges, minlength=ne) % 2 == 1
-    e = surface.edges[~odd]
-    n = surface.n_vertices
-    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    k, _ = connected_components(g, directed=False)
-    return k > 1
+    The rope, pushed infinitesimally into its sleeve, crosses exactly the sleeve's edges; it
+    separates the surface exactly when the two ends of a crossed edge cannot be joined through
+    edges it does not cross (an odd number of times)."""
+    ptr, idx, eid = _adjacency(surface)
+    odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
+    if not odd.any():
+        return False
+    a, b = surface.edges[np.flatnonzero(odd)[0]]
+    return not _joined(ptr, idx, eid, odd, int(a), int(b))
+
+
+def _adjacency(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    cached = getattr(surface, "_adjacency_cache", None)
+    if cached is None:
+        e = surface.edges
+        src = np.concatenate([e[:, 0], e[:, 1]])
+        dst = np.concatenate([e[:, 1], e[:, 0]])
+        eid = np.concatenate([np.arange(len(e)), np.arange(len(e))])
+        order = np.argsort(src, kind="stable")
+        ptr = np.zeros(surface.n_vertices + 1, dtype=np.int64)
+        np.add.at(ptr, src + 1, 1)
+        cached = (np.cumsum(ptr), dst[order].astype(np.int64), eid[order].astype(np.int64))
+        object.__setattr__(surface, "_adjacency_cache", cached)
+    return cached
+
+
+@njit(cache=True)
+def _joined(ptr, idx, eid, blocked, a, b):
+    """Breadth-first search from a and b at once over unblocked edges: True when they meet.
+    Stops as soon as either side is exhausted, so a small separated cap costs only its size."""
+    nv = len(ptr) - 1
+    side = np.zeros(nv, dtype=np.int8)
+    qa = np.empty(nv, dtype=np.int64)
+    qb = np.empty(nv, dtype=np.int64)
+    side[a] = 1
+    side[b] = 2
+    qa[0] = a
+    qb[0] = b
+    ha, ta, hb, tb = 0, 1, 0, 1
+    while ha < ta and hb < tb:
+        # expand one vertex of each side
+        for which in range(2):
+            if which == 0:
+                v = qa[ha]
+                ha += 1
+                mine, theirs = 1, 2
+            else:
+                v = qb[hb]
+                hb += 1
+                mine, theirs = 2, 1
+            for p in range(ptr[v], ptr[v + 1]):
+                if blocked[eid[p]]:
+                    continue
+                u = idx[p]
+                if side[u] == theirs:
+                    return True
+                if side[u] == 0:
+                    side[u] = mine
+                    if which == 0:
+                        qa[ta] = u
+                        ta += 1
+                    else:
+                        qb[tb] = u
+                        tb += 1
+            if ha >= ta or hb >= tb:
+                break
+    return False
 
 
 def dense(points: np.ndarray, spacing: float) -> np.ndarray:
     """Points along the closed polyline at most ``spacing`` apart."""
     q = np.roll(points, -1, axis=0)
     seg = np.linalg.norm(q - points, axis=1)
-    k = np.maximum(1, np.ceil(seg / spacing).astype(int))
+    k = np.maximum(1, np.ceil(seg / spacing).astype(np.int64))
     idx = np.repeat(np.arange(len(points)), k)
-    frac = np.concatenate([np.arange(m) / m for m in k])
+    start = np.repeat(np.cumsum(k) - k, k)
+    frac = (np.arange(len(idx)) - start) / k[idx]
     return points[idx] + frac[:, None] * (q - points)[idx]
 
 
@@ -137,7 +194,7 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
         length = polyline_length(pts)
         init_pts = init.points(surface)
         d_final = dense(pts, spacing)
-        score = hausdorff(dense(init_pts, spacing), d_final)
+        score = hausdorff(dense(init_pts, 2 * spacing), dense(pts, 2 * spacing))
         key = (frozenset(a[b < 0].tolist()), frozenset((a[b >= 0] * surface.n_vertices + b[b >= 0]).tolist()))
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         match = by_key.get(key)

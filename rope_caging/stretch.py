@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
 DEBUG = False
@@ -40,6 +40,7 @@ ANGLE_EPS = 1e-5
 CONVERGED = 0
 COLLAPSED = 1
 MAX_ROUNDS = 2
+OVERFLOW = 3  # stretch_many only: the result did not fit its slot
 
 
 @njit(cache=True)
@@ -304,16 +305,15 @@ def _fan_pos(fan_ptr, fan_faces, v, f):
 
 
 @njit(cache=True)
-def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m):
+def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m, theta):
     """Unfolded angles of a fan wedge at v from direction p to direction q.
 
     wfaces[0..m] are the faces, spokes[0..m-1] the edges between consecutive faces (from v).
-    Returns (theta (m,) angle of each spoke, total angle at q)."""
-    theta = np.empty(m)
+    Fills theta[:m] with the angle of each spoke and returns the total angle at q."""
     px, py, pz = p[0] - V[v, 0], p[1] - V[v, 1], p[2] - V[v, 2]
     qx, qy, qz = q[0] - V[v, 0], q[1] - V[v, 1], q[2] - V[v, 2]
     if m == 0:
-        return theta, _vangle(px, py, pz, qx, qy, qz)
+        return _vangle(px, py, pz, qx, qy, qz)
     acc = 0.0
     for i in range(m):
         e = spokes[i]
@@ -327,8 +327,7 @@ def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m):
     e = spokes[m - 1]
     w = edges[e, 1] if edges[e, 0] == v else edges[e, 0]
     sx, sy, sz = V[w, 0] - V[v, 0], V[w, 1] - V[v, 1], V[w, 2] - V[v, 2]
-    total = acc + _vangle(sx, sy, sz, qx, qy, qz)
-    return theta, total
+    return acc + _vangle(sx, sy, sz, qx, qy, qz)
 
 
 @njit(cache=True)
@@ -597,6 +596,18 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         nse = np.empty(bound, dtype=np.int64)
         nst = np.empty(bound)
         nsf = np.empty(bound, dtype=np.int64)
+        scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
+        for i in range(n):
+            if cv[i] >= 0:
+                d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
+                if n + d > scratch:
+                    scratch = n + d
+        wf_buf = np.empty(scratch, dtype=np.int64)
+        spk_buf = np.empty(scratch, dtype=np.int64)
+        owf_buf = np.empty(scratch, dtype=np.int64)
+        osp_buf = np.empty(scratch, dtype=np.int64)
+        th_buf = np.empty(scratch)
+        tt_buf = np.empty(scratch)
         k = 0
         changed = False
         touched_prev = False
@@ -622,13 +633,14 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             iq = (r1 + 1) % n
             _point(V, edges, se[ip], st[ip], pa)
             _point(V, edges, se[iq], st[iq], pb)
-            wf = np.empty(m + 1, dtype=np.int64)
-            spk = np.empty(m, dtype=np.int64)
+            wf = wf_buf[: m + 1]
+            spk = spk_buf[:m]
+            theta = th_buf[:m]
             wf[0] = sf[ip]
             for r in range(m):
                 spk[r] = se[(r0 + r) % n]
                 wf[r + 1] = sf[(r0 + r) % n]
-            theta, side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m)
+            side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
             other = angle_sum[v] - side
             if DEBUG:
                 print('  run v', v, 'm', m, 'side', side, 'other', other, 'skip', touched_prev)
@@ -636,7 +648,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             done = False
             if act and side < math.pi - ANGLE_EPS:
                 # the rope can leave v inside its own fan: straight segment in the unfolding
-                tt = np.empty(m)
+                tt = tt_buf[:m]
                 _straight_in_wedge(V, edges, faces, v, pa, pb, wf, spk, theta, side, m, tt)
                 for r in range(m):
                     nse[k] = spk[r]
@@ -657,8 +669,8 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                     while pcur != pos_b:
                         pcur = (pcur + direction) % deg
                         mm += 1
-                    owf = np.empty(mm + 1, dtype=np.int64)
-                    osp = np.empty(mm, dtype=np.int64)
+                    owf = owf_buf[: mm + 1]
+                    osp = osp_buf[:mm]
                     owf[0] = wf[0]
                     pcur = pos_a
                     for r in range(mm):
@@ -668,9 +680,10 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                         osp[r] = _shared_edge(face_edges, fa, fb)
                         owf[r + 1] = fb
                         pcur = pn
-                    tt = np.empty(mm)
+                    tt = tt_buf[:mm]
                     if mm > 0:
-                        otheta, oside = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm)
+                        otheta = th_buf[:mm]
+                        oside = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, otheta)
                         _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, otheta, oside, mm, tt)
                     for r in range(mm):
                         nse[k] = osp[r]
@@ -754,12 +767,50 @@ def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
         for r in range(m):
             spk[r] = se[(r0 + r) % n]
             wf[r + 1] = sf[(r0 + r) % n]
-        theta, side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m)
+        theta = np.empty(m)
+        side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
         worst = min(side, angle_sum[v] - side)
         if math.pi - worst > err:
             err = math.pi - worst
         i = j
     return err
+
+
+@njit(cache=True, parallel=True)
+def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                 ptr, se_all, st_all, sf_all, max_rounds, gtol):
+    """stretch_sleeve for many rings at once, in parallel threads (rings are independent).
+
+    Ring i comes as se_all[ptr[i]:ptr[i+1]] etc. Results go to arrays with room for 4 n + 64
+    crossings per ring; a ring needing more is marked OVERFLOW and stretched again alone."""
+    m = len(ptr) - 1
+    cap = np.empty(m + 1, dtype=np.int64)
+    cap[0] = 0
+    for i in range(m):
+        cap[i + 1] = cap[i] + 4 * (ptr[i + 1] - ptr[i]) + 64
+    out_e = np.empty(cap[m], dtype=np.int64)
+    out_t = np.empty(cap[m])
+    out_f = np.empty(cap[m], dtype=np.int64)
+    out_n = np.zeros(m, dtype=np.int64)
+    status = np.empty(m, dtype=np.int64)
+    stats = np.zeros((m, 3), dtype=np.int64)
+    for i in prange(m):
+        a, b = ptr[i], ptr[i + 1]
+        st_, e, t, f, rounds, iters, work = stretch_sleeve(
+            V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+            se_all[a:b], st_all[a:b], sf_all[a:b], max_rounds, gtol)
+        stats[i, 0] = rounds
+        stats[i, 1] = iters
+        stats[i, 2] = work
+        if len(e) > cap[i + 1] - cap[i]:
+            status[i] = OVERFLOW
+            continue
+        status[i] = st_
+        out_n[i] = len(e)
+        out_e[cap[i]:cap[i] + len(e)] = e
+        out_t[cap[i]:cap[i] + len(e)] = t
+        out_f[cap[i]:cap[i] + len(e)] = f
+    return status, cap, out_n, out_e, out_t, out_f, stats
 
 
 # ---------------------------------------------------------------------------------------------
@@ -787,6 +838,32 @@ def stretch(surface, sleeve, max_rounds: int = 2000):
                                            sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
                                            int(max_rounds), gtol)
     return int(status), Sleeve(se, st, sf, sleeve.isovalue)
+
+
+def stretch_all(surface, sleeves, max_rounds: int = 2000):
+    """Stretch many Sleeves in parallel; returns [(status, Sleeve)] in the same order, and the
+    summed (rounds, Newton iterations, Newton work)."""
+    from .rings import Sleeve
+
+    if not sleeves:
+        return [], np.zeros(3, dtype=np.int64)
+    gtol = 1e-11 * surface.mean_edge_length
+    lens = np.array([len(s.edges) for s in sleeves], dtype=np.int64)
+    ptr = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+    se = np.concatenate([s.edges for s in sleeves]).astype(np.int64)
+    st = np.concatenate([s.t for s in sleeves]).astype(np.float64)
+    sf = np.concatenate([s.faces for s in sleeves]).astype(np.int64)
+    status, cap, out_n, oe, ot, of, stats = stretch_many(
+        *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
+    out = []
+    for i, s in enumerate(sleeves):
+        if status[i] == OVERFLOW:
+            out.append(stretch(surface, s, max_rounds))
+            continue
+        a = cap[i]
+        b = a + out_n[i]
+        out.append((int(status[i]), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(), s.isovalue)))
+    return out, stats.sum(axis=0)
 
 
 def sleeve_polyline(surface, sleeve):

@@ -14,6 +14,9 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+        # the interface definitions, for the rosbags typestore of a non-editable install
+        ("share/" + package_name + "/msg_defs/msg", glob("msg_defs/msg/*.msg")),
+        ("share/" + package_name + "/msg_defs/srv", glob("msg_defs/srv/*.srv")),
     ],
     package_data={package_name: ["data/*.yaml"]},
     include_package_data=True,
@@ -27,6 +30,7 @@ setup(
         "PyYAML>=6.0",
         "rosbags>=0.10",
         "matplotlib>=3.7",
+        "manifold3d>=2.3",
     ],
     extras_require={
         "perception": ["open3d>=0.18"],

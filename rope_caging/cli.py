@@ -46,6 +46,10 @@ def _parser() -> argparse.ArgumentParser:
                    "(JSON: a list of plans, files get a _<i> suffix)")
     p.add_argument("--near", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="point clouds: plan the object nearest this point")
+    p.add_argument("--camera", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                   help="point clouds: sensor position in the cloud's frame (orients normals)")
+    p.add_argument("--crop", nargs=6, type=float, metavar=("XMIN", "YMIN", "ZMIN", "XMAX", "YMAX", "ZMAX"),
+                   help="point clouds: workspace box (sets perception.crop_min / crop_max)")
 
     d = sub.add_parser("demo", help="plan on a generated object: " + ", ".join(_shape_names()))
     d.add_argument("shape", choices=_shape_names())
@@ -59,7 +63,15 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--config", type=Path)
     r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     r.add_argument("--storage", choices=("mcap", "sqlite3"), help="output storage (default: input's)")
+    r.add_argument("--namespace", default="/rope_caging", help="namespace of the output topics")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    e = sub.add_parser("example-bag", help="write a small rosbag2 (meshes and synthetic scans of a "
+                       "generated object) to try replay on")
+    e.add_argument("out_bag", type=Path)
+    e.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    e.add_argument("--shape", choices=_shape_names(), default="bottle")
+    e.add_argument("--count", type=int, default=3)
 
     b = sub.add_parser("bench", help="time the stages on generated meshes (and ../shared/meshes)")
     b.add_argument("--sizes", nargs="+", type=int, default=[5000, 20000, 100000])
@@ -90,6 +102,9 @@ def _params(args: argparse.Namespace) -> Params:
         over["mesh_units"] = args.units
     if getattr(args, "fill_holes", False):
         over["fill_holes"] = True
+    if getattr(args, "crop", None):
+        over["perception.crop_min"] = list(args.crop[:3])
+        over["perception.crop_max"] = list(args.crop[3:])
     return Params({**dict(params), **over}) if over else params
 
 
@@ -168,7 +183,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     params = _params(args)
     grasps = not args.no_grasps
     if is_cloud_file(args.path):
-        plans = plan_cloud(load_cloud(args.path), params, all_objects=args.all_objects, near=args.near)
+        plans = plan_cloud(load_cloud(args.path), params, all_objects=args.all_objects,
+                           near=args.near, camera=args.camera)
         for p in plans:
             p.input["path"] = str(args.path)
     else:
@@ -193,11 +209,27 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .replay import replay
+    from .replay import BagError, replay
 
-    report = replay(args.in_bag, args.out_bag, topics=args.topics, params=_params(args),
-                    progress=not args.quiet, storage=args.storage)
-    print(report.summary() if hasattr(report, "summary") else report)
+    try:
+        report = replay(args.in_bag, args.out_bag, topics=args.topics, params=_params(args),
+                        progress=not args.quiet, storage=args.storage, namespace=args.namespace)
+    except BagError as exc:
+        print(f"rope-caging: error: {exc}", file=sys.stderr)
+        done = getattr(exc, "report", None)
+        if done is not None:
+            print(done.summary(), file=sys.stderr)
+        return 2
+    print(report.summary())
+    return 0
+
+
+def cmd_example_bag(args: argparse.Namespace) -> int:
+    from .replay import write_example_bag
+
+    path = write_example_bag(args.out_bag, args.storage, args.shape, args.count)
+    print(f"wrote {path} ({args.storage}): /object/mesh (StampedMesh) and, with open3d, "
+          f"/camera/points (PointCloud2)")
     return 0
 
 
@@ -211,8 +243,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return {"plan": cmd_plan, "demo": cmd_demo, "replay": cmd_replay, "bench": cmd_bench}[
-            args.command](args)
+        commands = {"plan": cmd_plan, "demo": cmd_demo, "replay": cmd_replay,
+                    "example-bag": cmd_example_bag, "bench": cmd_bench}
+        return commands[args.command](args)
     except RopeCagingError as exc:
         print(f"rope-caging: error: {exc}", file=sys.stderr)
         return 2

@@ -23,6 +23,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from struct import unpack_from
+
+import numpy as np
 from typing import Any, Iterator, Mapping, Sequence, TextIO
 
 from .errors import InputError, RopeCagingError
@@ -526,3 +528,47 @@ def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: 
                 "markers": conv.markers(types, None, header)}
         timing = MessageTiming(conn.topic, kind, t, stamp, seconds, False, out.message)
     return timing, msgs
+
+
+def write_example_bag(path: str | Path, storage: str = "mcap", shape: str = "bottle",
+                      count: int = 3) -> Path:
+    """A small rosbag2 to try ``replay`` on: ``count`` StampedMesh messages of a generated shape on
+    /object/mesh and, when open3d is importable, as many synthetic 3-view scans of it standing on a
+    table on /camera/points (frames 'object' and 'table', 1 s apart)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
+
+    from . import shapes  # noqa: PLC0415
+    from .ros import conversions as conv  # noqa: PLC0415
+    from .ros import interfaces  # noqa: PLC0415
+
+    path = Path(path)
+    if path.exists():
+        raise BagError(f"{path} exists already; give a new path")
+    ts = interfaces.get_typestore()
+    types = interfaces.message_types()
+    mesh = shapes.SHAPES[shape]()
+    clouds = []
+    try:
+        from .synthetic import ring_cameras, scan  # noqa: PLC0415
+
+        clouds = [scan(mesh, ring_cameras(3), noise=0.002, seed=i) for i in range(count)]
+    except ImportError:
+        pass
+    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
+    t0 = 1_700_000_000
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        mconn = writer.add_connection("/object/mesh", "rope_caging_interfaces/msg/StampedMesh",
+                                      typestore=ts)
+        cconn = (writer.add_connection("/camera/points", "sensor_msgs/msg/PointCloud2", typestore=ts)
+                 if clouds else None)
+        for i in range(count):
+            stamp = (t0 + i, 0)
+            msg = conv.make_stamped_mesh(types, conv.make_header(types, "object", stamp),
+                                         np.asarray(mesh.vertices), np.asarray(mesh.faces))
+            writer.write(mconn, (t0 + i) * 10**9,
+                         bytes(ts.serialize_cdr(msg, "rope_caging_interfaces/msg/StampedMesh")))
+            if cconn is not None:
+                cmsg = conv.points_to_cloud(types, clouds[i], conv.make_header(types, "table", stamp))
+                writer.write(cconn, (t0 + i) * 10**9 + 5 * 10**8,
+                             bytes(ts.serialize_cdr(cmsg, "sensor_msgs/msg/PointCloud2")))
+    return path

@@ -93,3 +93,17 @@ def test_bad_parameters_are_named(bottle_file, capsys):
     assert "num_isovalues" in capsys.readouterr().err
     assert main(["plan", str(bottle_file), "--set", "no_such_param=1"]) == 2
     assert "no_such_param" in capsys.readouterr().err
+
+
+def test_example_bag_replays_through_the_cli(tmp_path, capsys):
+    bag, out = tmp_path / "in.mcap", tmp_path / "out.mcap"
+    assert main(["example-bag", str(bag), "--count", "1", "--shape", "mug"]) == 0
+    assert main(["replay", str(bag), str(out), "--topics", "/object/mesh", "--quiet"]) == 0
+    assert "/object/mesh" in capsys.readouterr().out
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out) as r:
+        topics = {c.topic for c in r.connections}
+    assert {"/rope_caging/hand_poses", "/rope_caging/finger_tips", "/rope_caging/plan"} <= topics
+    assert main(["replay", str(tmp_path / "missing.mcap"), str(tmp_path / "o2.mcap")]) == 2
+    assert "error" in capsys.readouterr().err

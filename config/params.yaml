@@ -76,7 +76,7 @@ rope_caging_node:
       normal_radius: 0.01
       # Normal estimation: at most this many neighbours. (range [3, 1000])
       normal_neighbors: 30
-      # Surface reconstruction: 'poisson' (screened Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and complete; holes are refused). (one of poisson, ball_pivoting)
+      # Surface reconstruction: 'poisson' (screened Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and complete; the holes it leaves are closed with fans). (one of poisson, ball_pivoting)
       method: poisson
       # Smoothing: each point is moved onto the plane of this many neighbours whose normals agree (0 = off). (range [0, 1000])
       smooth_neighbors: 20

@@ -179,7 +179,7 @@ SPECS: tuple[ParamSpec, ...] = (
               min=3, max=1000, section="perception"),
     ParamSpec("perception.method", "poisson", "Surface reconstruction: 'poisson' (screened "
               "Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and "
-              "complete; holes are refused).", choices=("poisson", "ball_pivoting"),
+              "complete; the holes it leaves are closed with fans).", choices=("poisson", "ball_pivoting"),
               section="perception"),
     ParamSpec("perception.smooth_neighbors", 20, "Smoothing: each point is moved onto the plane "
               "of this many neighbours whose normals agree (0 = off).", min=0, max=1000,
@@ -272,7 +272,7 @@ class Params(Mapping):
     def from_yaml(cls, path: str | Path, node_name: str = NODE_NAME) -> "Params":
         """Read a ROS 2 parameter file (``node: ros__parameters: {...}``) or a plain mapping.
 
-        Keys that belong to other layers (ROS topics, perception) are ignored here."""
+        Keys that are not parameters of ours (e.g. ROS's own ``use_sim_time``) are ignored."""
         try:
             data = yaml.safe_load(Path(path).read_text())
         except (OSError, yaml.YAMLError) as exc:

@@ -31,6 +31,7 @@ setup(
         "rosbags>=0.10",
         "matplotlib>=3.7",
         "manifold3d>=2.3",
+        "networkx>=3.0",  # trimesh needs it for winding repair, hole filling and sections
     ],
     extras_require={
         "perception": ["open3d>=0.18"],

@@ -139,7 +139,8 @@ def test_shapes_pose_palm_and_capsules_where_the_model_says() -> None:
             assert not hit(fingers[k], probe(mid + 1.1 * geom.finger_radius * off))
 
 
-def test_check_throughput_on_20k_faces() -> None:
+def test_checks_many_hands_on_20k_faces() -> None:
+    """Verdicts for a thousand random hands (throughput is measured in bench/, not asserted)."""
     mesh = trimesh.creation.icosphere(5, 0.05)  # 20480 faces
     assert len(mesh.faces) > 20000
     geom = GripperGeometry.from_params(Params())
@@ -166,5 +167,4 @@ def test_check_throughput_on_20k_faces() -> None:
     rate = n / dt
     print(f"\nMeshCollider build {build * 1e3:.1f} ms; {rate:.0f} hand checks/s "
           f"({sum(v is None for v in verdicts)} free of {n})")
-    assert len(set(verdicts)) >= 2
-    assert rate > 1000
+    assert len(verdicts) == n and len(set(verdicts)) >= 2

@@ -88,3 +88,48 @@ def test_chair_morse_relation_and_ground():
     c = plan.critical_counts()
     assert plan.field.ground_regions == 4 and plan.field.ground_euler == 4
     assert 4 - (c["split"] + c["merge"]) + c["tail"] == 2
+
+
+def _violations(plan, grasps, p):
+    from test_grasps import hand_violations, surface_samples
+
+    tm = trimesh.Trimesh(plan.vertices, plan.faces, process=False)
+    surface = surface_samples(tm, 30000)
+    return [v for g in grasps for v in hand_violations(tm, surface, g, p)]
+
+
+def test_bottle_plan_has_collision_free_grasps_at_its_neck():
+    from rope_caging.params import Params
+
+    mesh, plan = planned("bottle", 4000, grasps=True)
+    neck = plan.rings[0]
+    at_neck = [g for g in plan.grasps if g.ring_id == neck.id]
+    assert len(at_neck) >= 4, plan.rejections
+    assert _violations(plan, at_neck, Params()) == []
+    for g in at_neck:
+        assert abs(g.sample[2] - mesh.metadata["neck_z"]) < 0.05 * mesh.metadata["neck_z"]
+
+
+def test_mug_plan_has_collision_free_grasps_on_its_handle():
+    from rope_caging.params import Params
+
+    mesh, plan = planned("mug", 5000, grasps=True)
+    md = mesh.metadata
+    c = np.asarray(md["handle_center"])
+    handle_ids = {r.id for r in plan.rings if not r.separating
+                  and np.linalg.norm(r.points.mean(axis=0) - c) < md["handle_radius"] + 2 * md["handle_tube"]}
+    on_handle = [g for g in plan.grasps if g.ring_id in handle_ids]
+    assert on_handle, plan.rejections
+    assert _violations(plan, on_handle, Params()) == []
+
+
+def test_a_gripper_too_large_gets_no_grasp_and_says_why():
+    from rope_caging.pipeline import plan_mesh
+    from rope_caging.shapes import bottle
+
+    m = bottle(faces_hint=3000)
+    plan = plan_mesh(m.vertices, m.faces, {"gripper.palm_size": [0.03, 0.5, 0.5],
+                                          "gripper.palm_offset": [-0.015, 0.0, 0.0], "tau_g": 0.01})
+    assert plan.grasps == [] and plan.rejected_grasps > 0
+    assert any("no collision-free caging grasp" in m for m in plan.messages)
+    assert "palm_collision" in plan.rejections

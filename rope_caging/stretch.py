@@ -28,7 +28,6 @@ import numpy as np
 from numba import njit, prange
 
 SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
-DEBUG = False
 STALL = 30  # rounds without any shortening after which a rope counts as converged
 VTOL = 1e-9  # crossings this close to an edge end count as at the vertex
 # [rad] node-operator threshold, inside the 1e-4 certificate tolerance. Releasing a rope from a
@@ -74,18 +73,6 @@ def _point(V, edges, e, t, out):
     b = edges[e, 1]
     for k in range(3):
         out[k] = (1.0 - t) * V[a, k] + t * V[b, k]
-
-
-@njit(cache=True)
-def _positions(V, edges, se, st, n):
-    X = np.empty((n, 3))
-    for i in range(n):
-        a = edges[se[i], 0]
-        b = edges[se[i], 1]
-        t = st[i]
-        for k in range(3):
-            X[i, k] = (1.0 - t) * V[a, k] + t * V[b, k]
-    return X
 
 
 @njit(cache=True)
@@ -409,23 +396,32 @@ def _cut_backtracks(se, st, sf):
 
 
 @njit(cache=True)
-def _fan_path(fan_ptr, fan_faces, face_edges, v, fx, fy):
-    """Spokes and faces walking around v from face fx to face fy the shorter way."""
+def _fan_walk(fan_ptr, fan_faces, face_edges, v, fx, fy, direction, wf, spokes):
+    """Walk around v from face fx to face fy in ``direction`` (+1 counter-clockwise): fills
+    wf[0..m] with the faces (wf[0] = fx) and spokes[0..m-1] with the edges crossed; returns m."""
     deg = fan_ptr[v + 1] - fan_ptr[v]
-    a = _fan_pos(fan_ptr, fan_faces, v, fx)
-    b = _fan_pos(fan_ptr, fan_faces, v, fy)
-    fwd = (b - a) % deg
-    direction = 1 if fwd <= deg - fwd else -1
-    m = fwd if direction == 1 else deg - fwd
-    spokes = np.empty(m, dtype=np.int64)
-    wf = np.empty(m, dtype=np.int64)
-    cur = a
-    for r in range(m):
+    cur = _fan_pos(fan_ptr, fan_faces, v, fx)
+    end = _fan_pos(fan_ptr, fan_faces, v, fy)
+    wf[0] = fx
+    m = 0
+    while cur != end:
         nx = (cur + direction) % deg
-        spokes[r] = _shared_edge(face_edges, fan_faces[fan_ptr[v] + cur], fan_faces[fan_ptr[v] + nx])
-        wf[r] = fan_faces[fan_ptr[v] + nx]
+        spokes[m] = _shared_edge(face_edges, fan_faces[fan_ptr[v] + cur], fan_faces[fan_ptr[v] + nx])
+        wf[m + 1] = fan_faces[fan_ptr[v] + nx]
         cur = nx
-    return spokes, wf
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def _fan_path(fan_ptr, fan_faces, face_edges, v, fx, fy):
+    """Spokes and faces (after each spoke) around v from face fx to face fy, the shorter way."""
+    deg = fan_ptr[v + 1] - fan_ptr[v]
+    fwd = (_fan_pos(fan_ptr, fan_faces, v, fy) - _fan_pos(fan_ptr, fan_faces, v, fx)) % deg
+    wf = np.empty(deg + 1, dtype=np.int64)
+    spokes = np.empty(deg, dtype=np.int64)
+    m = _fan_walk(fan_ptr, fan_faces, face_edges, v, fx, fy, 1 if fwd <= deg - fwd else -1, wf, spokes)
+    return spokes[:m].copy(), wf[1:m + 1].copy()
 
 
 @njit(cache=True)
@@ -562,8 +558,6 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             if stall > STALL:
                 status = CONVERGED
                 break
-        if DEBUG:
-            print('round', rnd, 'n', n, 'L', L, 'conv', conv)
         cv = np.empty(n, dtype=np.int64)
         bound = n
         for i in range(n):
@@ -610,7 +604,6 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         tt_buf = np.empty(scratch)
         k = 0
         changed = False
-        touched_prev = False
         i = 0
         while i < n:
             idx = (start + i) % n
@@ -621,7 +614,6 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                 nsf[k] = sf[idx]
                 k += 1
                 i += 1
-                touched_prev = False
                 continue
             j = i
             while j < n and cv[(start + j) % n] == v:
@@ -642,63 +634,38 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                 wf[r + 1] = sf[(r0 + r) % n]
             side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
             other = angle_sum[v] - side
-            if DEBUG:
-                print('  run v', v, 'm', m, 'side', side, 'other', other, 'skip', touched_prev)
-            act = True
-            done = False
-            if act and side < math.pi - ANGLE_EPS:
+            if side < math.pi - ANGLE_EPS:
                 # the rope can leave v inside its own fan: straight segment in the unfolding
-                tt = tt_buf[:m]
-                _straight_in_wedge(V, edges, faces, v, pa, pb, wf, spk, theta, side, m, tt)
-                for r in range(m):
-                    nse[k] = spk[r]
-                    nst[k] = tt[r]
-                    nsf[k] = wf[r + 1]
-                    k += 1
                 done = True
-            elif act and other < math.pi - ANGLE_EPS:
+                mm = m
+                owf, osp = wf, spk
+            elif other < math.pi - ANGLE_EPS:
                 # node operator: route the sleeve around v through the other fan
-                deg = fan_ptr[v + 1] - fan_ptr[v]
-                pos_a = _fan_pos(fan_ptr, fan_faces, v, wf[0])
-                pos_b = _fan_pos(fan_ptr, fan_faces, v, wf[m])
-                if pos_a >= 0 and pos_b >= 0:
-                    nxt = fan_faces[fan_ptr[v] + (pos_a + 1) % deg]
-                    direction = -1 if nxt == wf[1] else 1
-                    mm = 0
-                    pcur = pos_a
-                    while pcur != pos_b:
-                        pcur = (pcur + direction) % deg
-                        mm += 1
-                    owf = owf_buf[: mm + 1]
-                    osp = osp_buf[:mm]
-                    owf[0] = wf[0]
-                    pcur = pos_a
-                    for r in range(mm):
-                        pn = (pcur + direction) % deg
-                        fa = fan_faces[fan_ptr[v] + pcur]
-                        fb = fan_faces[fan_ptr[v] + pn]
-                        osp[r] = _shared_edge(face_edges, fa, fb)
-                        owf[r + 1] = fb
-                        pcur = pn
-                    tt = tt_buf[:mm]
-                    if mm > 0:
-                        otheta = th_buf[:mm]
-                        oside = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, otheta)
-                        _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, otheta, oside, mm, tt)
-                    for r in range(mm):
-                        nse[k] = osp[r]
-                        nst[k] = tt[r]
-                        nsf[k] = owf[r + 1]
-                        k += 1
-                    done = True
-            if not done:
+                done = True
+                direction = -1 if fan_faces[fan_ptr[v] + (_fan_pos(fan_ptr, fan_faces, v, wf[0]) + 1)
+                                            % (fan_ptr[v + 1] - fan_ptr[v])] == wf[1] else 1
+                mm = _fan_walk(fan_ptr, fan_faces, face_edges, v, wf[0], wf[m], direction,
+                               owf_buf, osp_buf)
+                owf, osp = owf_buf[: mm + 1], osp_buf[:mm]
+                if mm > 0:
+                    side = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, th_buf)
+            else:
+                done = False
+                mm = m
+                owf, osp = wf, spk
+            tt = tt_buf[:mm]
+            if done:
+                if mm > 0:
+                    _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, th_buf, side, mm, tt)
+            else:
                 for r in range(m):
-                    nse[k] = spk[r]
-                    nst[k] = st[(r0 + r) % n]
-                    nsf[k] = wf[r + 1]
-                    k += 1
+                    tt[r] = st[(r0 + r) % n]
+            for r in range(mm):
+                nse[k] = osp[r]
+                nst[k] = tt[r]
+                nsf[k] = owf[r + 1]
+                k += 1
             changed = changed or done
-            touched_prev = done
             i = j
         rerouting = changed
         if changed:

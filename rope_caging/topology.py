@@ -42,52 +42,51 @@ def link_classes(surface: Surface, order: np.ndarray, is_source: np.ndarray
 
 
 @njit(cache=True)
+def _find(parent, x):
+    """Root of x, halving the path on the way."""
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@njit(cache=True)
 def _sweep(sorted_vertices, rank, nbr_ptr, nbr_idx, query):
     """Union-find sweep in increasing rank; for query vertices count the distinct components of
     the already-swept region among their earlier neighbours."""
     nv = len(rank)
     parent = np.arange(nv)
     out = np.zeros(nv, dtype=np.int64)
-    roots = np.empty(64, dtype=np.int64)
+    roots = np.empty(nv if nv < 64 else 64, dtype=np.int64)
     for v in sorted_vertices:
+        nr = 0
+        for p in range(nbr_ptr[v], nbr_ptr[v + 1]):
+            u = nbr_idx[p]
+            if rank[u] >= rank[v]:
+                continue
+            ru = _find(parent, u)
+            if query[v]:
+                new = True
+                for q in range(nr):
+                    if roots[q] == ru:
+                        new = False
+                        break
+                if new:
+                    if nr == len(roots):
+                        bigger = np.empty(2 * nr, dtype=np.int64)
+                        bigger[:nr] = roots
+                        roots = bigger
+                    roots[nr] = ru
+                    nr += 1
         if query[v]:
-            nr = 0
-            for p in range(nbr_ptr[v], nbr_ptr[v + 1]):
-                u = nbr_idx[p]
-                if rank[u] < rank[v]:
-                    r = u
-                    while parent[r] != r:
-                        r = parent[r]
-                    dup = False
-                    for q in range(nr):
-                        if roots[q] == r:
-                            dup = True
-                            break
-                    if not dup:
-                        if nr == len(roots):
-                            bigger = np.empty(2 * nr, dtype=np.int64)
-                            bigger[:nr] = roots
-                            roots = bigger
-                        roots[nr] = r
-                        nr += 1
             out[v] = nr
         for p in range(nbr_ptr[v], nbr_ptr[v + 1]):
             u = nbr_idx[p]
             if rank[u] < rank[v]:
-                ru = u
-                while parent[ru] != ru:
-                    ru = parent[ru]
-                rv = v
-                while parent[rv] != rv:
-                    rv = parent[rv]
+                ru = _find(parent, u)
+                rv = _find(parent, v)
                 if ru != rv:
                     parent[ru] = rv
-                # path compression for u
-                x = u
-                while parent[x] != rv and parent[x] != x:
-                    nxt = parent[x]
-                    parent[x] = rv
-                    x = nxt
     return out
 
 

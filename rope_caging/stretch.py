@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numba
 from numba import njit, prange
 
 SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
@@ -815,21 +816,27 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000):
     if not sleeves:
         return [], np.zeros(3, dtype=np.int64)
     gtol = 1e-11 * surface.mean_edge_length
-    lens = np.array([len(s.edges) for s in sleeves], dtype=np.int64)
+    # neighbouring rings cost alike (a limb's rings all travel far); prange hands each thread a
+    # contiguous block, so deal the rings out cyclically to balance the threads
+    threads = numba.get_num_threads()
+    order = np.argsort(np.arange(len(sleeves)) % threads, kind="stable")
+    todo = [sleeves[i] for i in order]
+    lens = np.array([len(s.edges) for s in todo], dtype=np.int64)
     ptr = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
-    se = np.concatenate([s.edges for s in sleeves]).astype(np.int64)
-    st = np.concatenate([s.t for s in sleeves]).astype(np.float64)
-    sf = np.concatenate([s.faces for s in sleeves]).astype(np.int64)
+    se = np.concatenate([s.edges for s in todo]).astype(np.int64)
+    st = np.concatenate([s.t for s in todo]).astype(np.float64)
+    sf = np.concatenate([s.faces for s in todo]).astype(np.int64)
     status, cap, out_n, oe, ot, of, stats = stretch_many(
         *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
-    out = []
-    for i, s in enumerate(sleeves):
-        if status[i] == OVERFLOW:
-            out.append(stretch(surface, s, max_rounds))
+    out: list = [None] * len(sleeves)
+    for j, i in enumerate(order):
+        s = sleeves[i]
+        if status[j] == OVERFLOW:
+            out[i] = stretch(surface, s, max_rounds)
             continue
-        a = cap[i]
-        b = a + out_n[i]
-        out.append((int(status[i]), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(), s.isovalue)))
+        a = cap[j]
+        b = a + out_n[j]
+        out[i] = (int(status[j]), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(), s.isovalue))
     return out, stats.sum(axis=0)
 
 

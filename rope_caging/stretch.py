@@ -319,6 +319,22 @@ def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m, theta):
 
 
 @njit(cache=True)
+def _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, theta):
+    """The wedge at vertex v of the run of m crossings starting at r0: neighbours p, q of the run
+    into pa, pb, its faces and spokes into wf, spk, spoke angles into theta; returns its angle."""
+    n = len(se)
+    ip = (r0 - 1) % n
+    iq = (r0 + m) % n
+    _point(V, edges, se[ip], st[ip], pa)
+    _point(V, edges, se[iq], st[iq], pb)
+    wf[0] = sf[ip]
+    for r in range(m):
+        spk[r] = se[(r0 + r) % n]
+        wf[r + 1] = sf[(r0 + r) % n]
+    return _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
+
+
+@njit(cache=True)
 def _straight_in_wedge(V, edges, faces, v, p, q, wfaces, spokes, theta, total, m, out_t):
     """Pull the rope off vertex v inside a wedge whose unfolded angle ``total`` is below pi.
 
@@ -621,19 +637,9 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                 j += 1
             m = j - i
             r0 = (start + i) % n
-            r1 = (start + j - 1) % n
-            ip = (r0 - 1) % n
-            iq = (r1 + 1) % n
-            _point(V, edges, se[ip], st[ip], pa)
-            _point(V, edges, se[iq], st[iq], pb)
             wf = wf_buf[: m + 1]
             spk = spk_buf[:m]
-            theta = th_buf[:m]
-            wf[0] = sf[ip]
-            for r in range(m):
-                spk[r] = se[(r0 + r) % n]
-                wf[r + 1] = sf[(r0 + r) % n]
-            side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
+            side = _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, th_buf)
             other = angle_sum[v] - side
             if side < math.pi - ANGLE_EPS:
                 # the rope can leave v inside its own fan: straight segment in the unfolding
@@ -724,19 +730,8 @@ def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
         while j < n and cv[(start + j) % n] == v:
             j += 1
         m = j - i
-        r0 = (start + i) % n
-        ip = (r0 - 1) % n
-        iq = (r0 + m) % n
-        _point(V, edges, se[ip], st[ip], pa)
-        _point(V, edges, se[iq], st[iq], pb)
-        wf = np.empty(m + 1, dtype=np.int64)
-        spk = np.empty(m, dtype=np.int64)
-        wf[0] = sf[ip]
-        for r in range(m):
-            spk[r] = se[(r0 + r) % n]
-            wf[r + 1] = sf[(r0 + r) % n]
-        theta = np.empty(m)
-        side = _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
+        side = _run_wedge(V, edges, faces, corner, se, st, sf, (start + i) % n, m, v, pa, pb,
+                          np.empty(m + 1, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m))
         worst = min(side, angle_sum[v] - side)
         if math.pi - worst > err:
             err = math.pi - worst

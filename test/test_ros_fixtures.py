@@ -63,16 +63,6 @@ def make_plan(n_rings: int = 2, grasps_per_ring: int = 2, rejected: int = 5) -> 
 def torus_mesh(R: float = 0.05, r: float = 0.015, nu: int = 24, nv: int = 12
                ) -> tuple[np.ndarray, np.ndarray]:
     """A closed torus standing on z = 0 (axis horizontal), built without trimesh."""
-    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
-                       indexing="ij")
-    x = (R + r * np.cos(v)) * np.cos(u)
-    y = r * np.sin(v)
-    z = (R + r * np.cos(v)) * np.sin(u) + R + r
-    verts = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
-    faces = []
-    for i in range(nu):
-        for j in range(nv):
-            a, b = i * nv + j, ((i + 1) % nu) * nv + j
-            c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-            faces += [[a, b, c], [a, c, d]]
-    return verts, np.array(faces)
+    from rope_caging.ros.node_logic import warmup_mesh
+
+    return warmup_mesh(nu=nu, nv=nv, R=R, r=r)

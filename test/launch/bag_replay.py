@@ -31,17 +31,9 @@ def object_mesh() -> tuple[np.ndarray, np.ndarray]:
 def torus(nu: int = 32, nv: int = 16, R: float = 0.05, r: float = 0.015
           ) -> tuple[np.ndarray, np.ndarray]:
     """A closed torus standing on z = 0 with a horizontal axis, built with numpy only."""
-    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
-                       indexing="ij")
-    verts = np.column_stack([((R + r * np.cos(v)) * np.cos(u)).ravel(), (r * np.sin(v)).ravel(),
-                             ((R + r * np.cos(v)) * np.sin(u) + R + r).ravel()])
-    faces = []
-    for i in range(nu):
-        for j in range(nv):
-            a, b = i * nv + j, ((i + 1) % nu) * nv + j
-            c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-            faces += [[a, b, c], [a, c, d]]
-    return verts, np.array(faces)
+    from rope_caging.ros.node_logic import warmup_mesh
+
+    return warmup_mesh(nu=nu, nv=nv, R=R, r=r)
 
 
 def scenario(topic: str, frame: str = "object") -> list[tuple[str, str, Any, int]]:

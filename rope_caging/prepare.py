@@ -82,24 +82,76 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
     if n_comp > 1:
         if params["component"] == "error":
             raise MeshError(f"mesh has {n_comp} connected components; plan one object at a time")
-        areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-        best = int(np.argmax(np.bincount(labels, weights=areas)))
         repairs["dropped_components"] = n_comp - 1
-        F = F[labels == best]
-
-    used = np.unique(F)
-    remap = np.full(len(V), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    V, F = V[used], remap[F]
+    V, F = _largest(V, F, labels)
 
     F = _close_and_orient(V, F, params, repairs)
-    V, F = V.copy(), F.copy()
+    V, F = _split_pinched_vertices(V, F, repairs)
+    if repairs.get("split_vertices"):  # parts that only touched at a vertex are apart now
+        n_split, labels = _face_components(F, len(V))
+        if n_split > 1:
+            if params["component"] == "error":
+                raise MeshError(f"mesh has {n_split} parts touching at single vertices; plan one "
+                                f"object at a time")
+            V, F = _largest(V, F, labels)
+            n_comp += n_split - 1
+            repairs["dropped_components"] = repairs.get("dropped_components", 0) + n_split - 1
     surf = build_surface(V, F)
     diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     _check_size(diag, params)
     info = MeshInfo(vertices=len(V), faces=len(F), components=n_comp, genus=surf.genus,
                     watertight=True, bbox_diagonal=diag, repairs=repairs)
     return surf, info
+
+
+def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The component with the largest area, with its vertices renumbered."""
+    areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    F = F[labels == int(np.argmax(np.bincount(labels, weights=areas)))]
+    used = np.unique(F)
+    remap = np.full(len(V), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return V[used], remap[F]
+
+
+def _split_pinched_vertices(V: np.ndarray, F: np.ndarray, repairs: dict[str, int]
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Give each fan of faces around a vertex its own vertex (a pinch point, e.g. two parts
+    welded where they touch, becomes two coincident vertices): the surface is then a 2-manifold."""
+    nf = len(F)
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    corner_a = np.arange(3 * nf)
+    corner_b = (np.arange(3 * nf) // 3) * 3 + (np.arange(3 * nf) % 3 + 1) % 3
+    key = np.minimum(a, b) * len(V) + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    h1, h2 = order[0::2], order[1::2]  # the two half-edges of each edge (closed manifold edges)
+    # corners at the same vertex across an edge are in the same fan
+    same_a = np.where(a[h1] == a[h2], corner_a[h2], corner_b[h2])
+    same_b = np.where(a[h1] == a[h2], corner_b[h2], corner_a[h2])
+    rows = np.concatenate([corner_a[h1], corner_b[h1]])
+    cols = np.concatenate([same_a, same_b])
+    g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * nf, 3 * nf))
+    n_fans, fan = connected_components(g, directed=False)
+    if n_fans == len(np.unique(a)):
+        return V.copy(), F.copy()
+    # one vertex per fan; the first fan of each vertex keeps its index
+    fan_vertex = np.empty(n_fans, dtype=np.int64)
+    fan_vertex[fan] = a
+    first = np.full(len(V), -1, dtype=np.int64)
+    new_index = np.empty(n_fans, dtype=np.int64)
+    extra = []
+    for k in np.argsort(fan_vertex, kind="stable"):
+        v = fan_vertex[k]
+        if first[v] < 0:
+            first[v] = k
+            new_index[k] = v
+        else:
+            new_index[k] = len(V) + len(extra)
+            extra.append(v)
+    repairs["split_vertices"] = len(extra)
+    V2 = np.vstack([V, V[np.array(extra, dtype=np.int64)]])
+    return V2, new_index[fan].reshape(-1, 3)
 
 
 def _check_size(diag: float, params: Params) -> None:

@@ -80,9 +80,14 @@ def build_surface(vertices: np.ndarray, faces: np.ndarray) -> Surface:
     p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     cross = np.cross(p1 - p0, p2 - p0)
     dbl = np.linalg.norm(cross, axis=1)
-    if np.any(dbl <= 0):
-        raise MeshError(f"{int(np.sum(dbl <= 0))} degenerate (zero-area) faces")
-    face_normals = cross / dbl[:, None]
+    flat = dbl <= 0
+    face_normals = cross / np.where(flat, 1.0, dbl)[:, None]
+    if flat.any():
+        # a face with three collinear corners has no normal of its own: borrow its neighbours'
+        nb = edge_faces[face_edges[flat]]  # (k, 3, 2)
+        s = face_normals[nb.reshape(len(nb), -1)].sum(axis=1)
+        ln = np.linalg.norm(s, axis=1, keepdims=True)
+        face_normals[flat] = np.where(ln > 0, s / np.where(ln > 0, ln, 1.0), [0.0, 0.0, 1.0])
     corner = np.empty((nf, 3))
     for k in range(3):
         a = V[F[:, (k + 1) % 3]] - V[F[:, k]]

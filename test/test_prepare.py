@@ -118,3 +118,35 @@ def test_unreadable_files(tmp_path):
     bad.write_bytes(b"\x00\x01garbage")
     with pytest.raises(MeshError):
         load_mesh(bad)
+
+
+def test_pinched_vertex_is_split():
+    # two spheres welded where they touch: a non-manifold vertex; each part gets its own copy
+    a = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    b = trimesh.creation.icosphere(subdivisions=1, radius=0.03)
+    top = int(np.argmax(a.vertices[:, 2]))
+    b.apply_translation(a.vertices[top] - b.vertices[int(np.argmin(b.vertices[:, 2]))])
+    both = trimesh.util.concatenate([a, b])
+    surf, info = prepare_mesh(both.vertices, both.faces)
+    assert info.repairs["split_vertices"] == 1 and info.repairs["dropped_components"] == 1
+    assert surf.genus == 0 and info.vertices == len(a.vertices)
+    with pytest.raises(MeshError, match="touching at single vertices"):
+        prepare_mesh(both.vertices, both.faces, Params({"component": "error"}))
+
+
+def test_collinear_face_is_kept_with_a_borrowed_normal():
+    m = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    F = m.faces.tolist()
+    a, b, c = F[0]
+    nb = next(i for i, f in enumerate(F) if i != 0 and {a, b} <= set(f))
+    d = next(x for x in F[nb] if x not in (a, b))
+    V = np.vstack([m.vertices, (m.vertices[a] + m.vertices[b]) / 2])
+    mid = len(V) - 1
+    # (a, mid, b) has three collinear corners; the neighbour (b, a, d) is split at mid
+    F = [f for i, f in enumerate(F) if i != nb] + [[a, mid, b], [b, mid, d], [mid, a, d]]
+    surf, info = prepare_mesh(V, np.array(F))
+    assert info.faces == 14 and surf.genus == 0
+    flat = surf.face_areas == 0
+    assert flat.sum() == 1
+    assert np.all(np.isfinite(surf.face_normals))
+    assert np.allclose(np.linalg.norm(surf.face_normals, axis=1), 1)

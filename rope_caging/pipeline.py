@@ -11,7 +11,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import ParameterError
 from .field import compute_field, unit
 from .params import Params
 from .prepare import load_mesh, prepare_mesh
@@ -127,10 +126,3 @@ def plan_file(path: str | Path, params: Params | Mapping[str, Any] | None = None
     V, F = load_mesh(path)
     return plan_mesh(V, F, params, up, grasps=grasps,
                      input_info={"type": "mesh", "path": str(path)})
-
-
-def check_up(up: Any) -> np.ndarray:
-    try:
-        return unit(np.asarray(up, dtype=float))
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"up must be three numbers: {exc}") from None

@@ -8,8 +8,6 @@ ties by support.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
@@ -30,62 +28,6 @@ def inward_normals(surface: Surface, a: np.ndarray, b: np.ndarray, t: np.ndarray
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     ln[ln == 0] = 1.0
     return -n / ln
-
-
-def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    c = np.cross(u, v)
-    return np.arctan2(np.linalg.norm(c, axis=-1), np.einsum("...i,...i->...", u, v))
-
-
-def certificate_error(surface: Surface, points: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """Largest violation [rad] of the locally-shortest conditions along a ring (0 = geodesic)."""
-    V = surface.vertices
-    p = np.roll(points, 1, axis=0)
-    q = np.roll(points, -1, axis=0)
-    err = 0.0
-    on_edge = b >= 0
-    if on_edge.any():
-        D = V[b[on_edge]] - V[a[on_edge]]
-        x = points[on_edge]
-        s = _angle(p[on_edge] - x, D) + _angle(q[on_edge] - x, D)
-        err = max(err, float(np.max(np.abs(s - math.pi))))
-    for i in np.flatnonzero(~on_edge):
-        side = _side_angle(surface, int(a[i]), p[i], q[i])
-        if side is None:
-            return math.inf
-        other = surface.angle_sum[a[i]] - side
-        err = max(err, math.pi - min(side, other))
-    return err
-
-
-def _direction_angle(surface: Surface, v: int, d: np.ndarray) -> float | None:
-    """Angle of direction d around v, measured counter-clockwise through v's fan from its first
-    spoke; None if d lies in none of v's faces."""
-    F, V = surface.faces, surface.vertices
-    fan = surface.fan_faces[surface.fan_ptr[v]:surface.fan_ptr[v + 1]]
-    acc = 0.0
-    for f in fan:
-        k = int(np.flatnonzero(F[f] == v)[0])
-        s1 = V[F[f, (k + 1) % 3]] - V[v]
-        s2 = V[F[f, (k + 2) % 3]] - V[v]
-        corner = surface.corner_angles[f, k]
-        a1 = float(_angle(s1, d))
-        a2 = float(_angle(d, s2))
-        n = surface.face_normals[f]
-        inplane = abs(float(np.dot(d, n))) <= 1e-6 * float(np.linalg.norm(d)) + 1e-300
-        if inplane and abs(a1 + a2 - corner) <= 1e-7:
-            return acc + a1
-        acc += corner
-    return None
-
-
-def _side_angle(surface: Surface, v: int, p: np.ndarray, q: np.ndarray) -> float | None:
-    V = surface.vertices
-    ap = _direction_angle(surface, v, p - V[v])
-    aq = _direction_angle(surface, v, q - V[v])
-    if ap is None or aq is None:
-        return None
-    return float((aq - ap) % surface.angle_sum[v])
 
 
 def separating(surface: Surface, sleeve: Sleeve) -> bool:

@@ -58,7 +58,6 @@ def loops_after(mesh_faces, edges_unique, order, k):
     """Number of loops of the level set separating ranks <= k from the rest (independent code)."""
     below = order <= k
     F = mesh_faces
-    nv = len(order)
     crossed = below[edges_unique[:, 0]] != below[edges_unique[:, 1]]
     fe = _face_edge_ids(F, edges_unique)
     c = crossed[fe]

@@ -5,11 +5,10 @@ parameter API; here it runs with fake planners, a rosbags typestore and a Python
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np

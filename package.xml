@@ -25,6 +25,8 @@
   <exec_depend>python-fcl-pip</exec_depend>
   <exec_depend>python3-open3d-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-networkx</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>launch_testing</test_depend>

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import yaml
 
 from .errors import RopeCagingError
 from .params import Params
@@ -93,8 +94,6 @@ def _params(args: argparse.Namespace) -> Params:
         if "=" not in item:
             raise RopeCagingError(f"--set expects NAME=VALUE, got {item!r}")
         k, v = item.split("=", 1)
-        import yaml
-
         over[k.strip()] = yaml.safe_load(v)
     if getattr(args, "up", None):
         over["up"] = list(args.up)
@@ -184,7 +183,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     grasps = not args.no_grasps
     if is_cloud_file(args.path):
         plans = plan_cloud(load_cloud(args.path), params, all_objects=args.all_objects,
-                           near=args.near, camera=args.camera)
+                           near=args.near, camera=args.camera, grasps=grasps)
         for p in plans:
             p.input["path"] = str(args.path)
     else:

@@ -715,7 +715,7 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
 
 def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
                all_objects: bool = False, near: Sequence[float] | None = None,
-               camera: Any = None) -> list[Any]:
+               camera: Any = None, grasps: bool = True) -> list[Any]:
     """Plans for the objects in a cloud: the largest object (or the one nearest ``near``), or
     every object, largest first, with ``all_objects``. Each plan's ``up`` is the table normal;
     ``plan.input`` describes the cloud and the meshing; ``plan.timing_s`` gains the perception
@@ -732,7 +732,7 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     plans, failures = [], []
     for i, obj in enumerate(res.objects):
         try:
-            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up)
+            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps)
         except RopeCagingError as exc:
             if len(res.objects) == 1:
                 raise

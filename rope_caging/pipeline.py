@@ -15,7 +15,7 @@ from .field import compute_field, unit
 from .params import Params
 from .prepare import load_mesh, prepare_mesh
 from .rank import finish_rings
-from .results import Plan
+from .results import MeshInfo, Plan
 from .rings import initial_rings
 from .stretch import COLLAPSED, CONVERGED, stretch_all
 from .surface import Surface
@@ -46,18 +46,15 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
     surface, info = prepare_mesh(vertices, faces, params)
     timing["prepare"] = time.perf_counter() - t
 
-    plan = plan_surface(surface, params, up_v, timing, grasps=grasps)
-    plan.mesh = info
+    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps)
     plan.input = dict(input_info or {"type": "mesh"})
     timing["total"] = time.perf_counter() - t_all
     return plan
 
 
-def plan_surface(surface: Surface, params: Params, up: np.ndarray, timing: dict[str, float],
-                 *, grasps: bool = True) -> Plan:
+def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarray,
+                 timing: dict[str, float], *, grasps: bool = True) -> Plan:
     """The stages after 'prepare', on a prepared Surface."""
-    from .results import MeshInfo
-
     t = time.perf_counter()
     field = compute_field(surface, up, params["ground_tolerance"])
     timing["field"] = time.perf_counter() - t
@@ -85,13 +82,10 @@ def plan_surface(surface: Surface, params: Params, up: np.ndarray, timing: dict[
     stats["failed_certificate"] = dropped
     timing["stretch"] = time.perf_counter() - t
 
-    diag = float(np.linalg.norm(surface.vertices.max(axis=0) - surface.vertices.min(axis=0)))
     plan = Plan(
-        mesh=MeshInfo(len(surface.vertices), len(surface.faces), 1, surface.genus, True, diag),
-        up=up, params=params.nested(), field=field, critical_points=critical,
+        mesh=info, up=up, params=params.nested(), field=field, critical_points=critical,
         initial_rings=len(sleeves), rings=rings, timing_s=timing,
         vertices=surface.vertices, faces=surface.faces)
-    plan.input = {}
     plan.messages.append(
         f"stretched {len(sleeves)} initial rings: {stats['converged']} converged, "
         f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "

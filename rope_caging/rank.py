@@ -135,12 +135,13 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
             continue
         length = polyline_length(pts)
         init_pts = init.points(surface)
-        d_final = dense(pts, spacing)
         score = hausdorff(dense(init_pts, 2 * spacing), dense(pts, 2 * spacing))
         key = (frozenset(a[b < 0].tolist()), frozenset((a[b >= 0] * surface.n_vertices + b[b >= 0]).tolist()))
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         match = by_key.get(key)
+        d_final = None
         if match is None:
+            d_final = dense(pts, spacing)
             for g in groups:  # same loop up to the tolerance: cheap bounds first
                 if (abs(g["length"] - length) <= 0.01 * length + 2 * tol
                         and np.all(np.abs(g["lo"] - lo) <= tol) and np.all(np.abs(g["hi"] - hi) <= tol)

@@ -319,6 +319,28 @@ def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m, theta):
 
 
 @njit(cache=True)
+def _run_start(cv):
+    """Index where a run of crossings at one vertex begins (cv: vertex per crossing, -1 inside an
+    edge), so that scanning from it no run wraps around the end."""
+    n = len(cv)
+    for i in range(n):
+        if cv[i] != cv[(i - 1) % n]:
+            return i
+    return 0
+
+
+@njit(cache=True)
+def _run_end(cv, start, i):
+    """One past the last scan position of the run that starts at scan position i."""
+    n = len(cv)
+    v = cv[(start + i) % n]
+    j = i
+    while j < n and cv[(start + j) % n] == v:
+        j += 1
+    return j
+
+
+@njit(cache=True)
 def _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, theta):
     """The wedge at vertex v of the run of m crossings starting at r0: neighbours p, q of the run
     into pa, pb, its faces and spokes into wf, spk, spoke angles into theta; returns its angle."""
@@ -599,11 +621,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         if pinched:
             rerouting = True
             continue
-        start = 0  # scan from a break in the run structure, so that no run wraps around
-        for i in range(n):
-            if cv[i] != cv[(i - 1) % n]:
-                start = i
-                break
+        start = _run_start(cv)
         nse = np.empty(bound, dtype=np.int64)
         nst = np.empty(bound)
         nsf = np.empty(bound, dtype=np.int64)
@@ -632,9 +650,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                 k += 1
                 i += 1
                 continue
-            j = i
-            while j < n and cv[(start + j) % n] == v:
-                j += 1
+            j = _run_end(cv, start, i)
             m = j - i
             r0 = (start + i) % n
             wf = wf_buf[: m + 1]
@@ -703,11 +719,7 @@ def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
     cv = np.empty(n, dtype=np.int64)
     for i in range(n):
         cv[i] = _clamped_vertex(edges, se, st, i)
-    start = 0
-    for i in range(n):
-        if cv[i] != cv[(i - 1) % n]:
-            start = i
-            break
+    start = _run_start(cv)
     i = 0
     while i < n:
         idx = (start + i) % n
@@ -726,9 +738,7 @@ def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
                 err = e
             i += 1
             continue
-        j = i
-        while j < n and cv[(start + j) % n] == v:
-            j += 1
+        j = _run_end(cv, start, i)
         m = j - i
         side = _run_wedge(V, edges, faces, corner, se, st, sf, (start + i) % n, m, v, pa, pb,
                           np.empty(m + 1, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m))

@@ -107,3 +107,17 @@ def test_example_bag_replays_through_the_cli(tmp_path, capsys):
     assert {"/rope_caging/hand_poses", "/rope_caging/finger_tips", "/rope_caging/plan"} <= topics
     assert main(["replay", str(tmp_path / "missing.mcap"), str(tmp_path / "o2.mcap")]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_cloud_file_plans_like_a_mesh_and_honours_no_grasps(tmp_path, capsys):
+    pytest.importorskip("open3d", reason="the point-cloud path needs open3d (and libusb-1.0)")
+    from rope_caging.perception import save_cloud
+    from rope_caging.synthetic import ring_cameras, scan
+
+    cloud = tmp_path / "scan.ply"
+    save_cloud(cloud, scan(bottle(), ring_cameras(3), noise=0.002, seed=1))
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(cloud), "--no-grasps", "--json", str(out)]) == 0
+    plan = json.loads(out.read_text())
+    assert plan["input"]["type"] == "cloud" and plan["rings"]
+    assert "grasps" not in plan["timing_s"] and plan["grasps"] == []

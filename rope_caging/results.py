@@ -58,6 +58,32 @@ class CriticalPoint:
 
 
 @dataclass
+class Cage:
+    """What a ring certifies (DESIGN §6): how it cages the object and by how much.
+
+    ``kind`` is "topological" (linked with the solid: no rope length lets it off), "geometric"
+    (a waist: escaping needs a loop longer than ``escape_length``) or "none" (returned only with
+    ``cage.keep_all``; ``reason`` says why: unstable, neutral, no_margin, duplicate_family).
+    Lengths in metres; ``escape_length`` and ``margin`` are None for a topological cage."""
+
+    kind: str
+    length: float
+    escape_length: float | None = None
+    margin: float | None = None  # escape_length - length [m]
+    escape_route: dict[str, Any] = field(default_factory=dict)  # how and past which side
+    stable: bool = True
+    linking: list[int] = field(default_factory=list)  # with the solid's H1 basis
+    family_extent: float = 0.0  # [m] extent of the neutral family this ring represents
+    reason: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "length": self.length, "escape_length": self.escape_length,
+                "margin": self.margin, "escape_route": dict(self.escape_route),
+                "stable": self.stable, "linking": [int(x) for x in self.linking],
+                "family_extent": self.family_extent, "reason": self.reason}
+
+
+@dataclass
 class Ring:
     """A closed rope on the surface: points on edges or at vertices, consecutive ones sharing a face.
 
@@ -77,6 +103,7 @@ class Ring:
     separating: bool = False
     isovalue: float = 0.0
     initial_points: np.ndarray | None = None  # (m, 3) the isocurve it was stretched from
+    cage: Cage | None = None  # filled by the cage stage
 
     def where(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []

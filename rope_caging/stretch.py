@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import threading
+
 import numba
 from numba import njit, prange
 
@@ -789,6 +791,11 @@ def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_fa
 # ---------------------------------------------------------------------------------------------
 # Python layer: sleeves in, Ring objects out
 
+# numba's workqueue threading layer aborts the process ("Concurrent access has been detected")
+# when two threads enter a parallel kernel at once (a service plan beside a topic plan); the
+# parallel kernel is entered by one thread at a time.
+_PARALLEL_LOCK = threading.Lock()
+
 
 def _numba_surface_args(surface):
     return (surface.vertices, surface.edges, surface.faces, surface.face_edges,
@@ -831,8 +838,9 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000):
     se = np.concatenate([s.edges for s in todo]).astype(np.int64)
     st = np.concatenate([s.t for s in todo]).astype(np.float64)
     sf = np.concatenate([s.faces for s in todo]).astype(np.int64)
-    status, cap, out_n, oe, ot, of, stats = stretch_many(
-        *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
+    with _PARALLEL_LOCK:
+        status, cap, out_n, oe, ot, of, stats = stretch_many(
+            *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
     out: list = [None] * len(sleeves)
     for j, i in enumerate(order):
         s = sleeves[i]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from rope_caging import shapes
 from rope_caging.grasps import GraspResult, grasp_candidates, plan_grasps, ring_frames, sample_ring
 from rope_caging.gripper import GripperGeometry
 from rope_caging.params import Params
@@ -261,7 +262,6 @@ def test_bottle_body_is_too_thick_to_cage(bottle) -> None:
 
 
 def test_library_bottle_gets_neck_grasps() -> None:
-    shapes = pytest.importorskip("rope_caging.shapes")
     mesh = shapes.bottle(faces_hint=4000)
     z = mesh.metadata["neck_z"]
     ring = neck_ring(mesh, z=z)

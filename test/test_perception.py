@@ -4,8 +4,6 @@ The expected values come from the shapes' own metadata (neck height, handle geom
 open3d's ray casting against the true meshes, never from the planner's code."""
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 import trimesh
@@ -21,10 +19,6 @@ from rope_caging import shapes
 from rope_caging.errors import InputError, RopeCagingError
 from rope_caging.params import Params
 from rope_caging.synthetic import place, ring_cameras, scan_full
-
-needs_planner = pytest.mark.skipif(importlib.util.find_spec("rope_caging.pipeline") is None,
-                                   reason="rope_caging.pipeline (the planner) is not there yet")
-
 
 COARSE = {"perception.resolution": 0.005, "perception.max_faces": 3000}  # quicker meshing
 
@@ -255,7 +249,6 @@ def outside_true_mesh(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     return scene.compute_signed_distance(q).numpy()
 
 
-@needs_planner
 def test_bottle_cloud_gives_a_neck_ring_and_collision_free_grasps(bottle, bottle_scan):
     (plan,) = P.plan_cloud(bottle_scan.points, camera=bottle_scan.viewpoints)
     md = bottle.metadata
@@ -274,7 +267,6 @@ def test_bottle_cloud_gives_a_neck_ring_and_collision_free_grasps(bottle, bottle
     assert np.allclose(plan.up, [0, 0, 1], atol=0.01)
 
 
-@needs_planner
 def test_mug_cloud_gives_a_ring_around_the_handle(mug, mug_scan):
     (plan,) = P.plan_cloud(mug_scan.points, camera=mug_scan.viewpoints)
     md = mug.metadata
@@ -292,7 +284,6 @@ def test_mug_cloud_gives_a_ring_around_the_handle(mug, mug_scan):
     assert handle, [(r.separating, np.round(r.points.mean(axis=0), 3).tolist()) for r in plan.rings]
 
 
-@needs_planner
 def test_two_objects_give_two_plans(two_objects_scan):
     plans = P.plan_cloud(two_objects_scan.points, camera=two_objects_scan.viewpoints,
                          all_objects=True)
@@ -302,7 +293,6 @@ def test_two_objects_give_two_plans(two_objects_scan):
     assert xs[0] < -0.05 and xs[1] > 0.05
 
 
-@needs_planner
 @pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_single_view_gives_a_plan_or_says_why_not(name):
     r = scan_full(getattr(shapes, name)(), ring_cameras(1), noise=0.002, seed=5)

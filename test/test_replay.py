@@ -3,7 +3,6 @@ count), copies of the other topics, message definitions, storage formats, topic 
 what happens with damaged or missing bags. The bags are written here with rosbags."""
 from __future__ import annotations
 
-import importlib.util
 import io
 import os
 
@@ -16,12 +15,6 @@ from rope_caging.replay import BagError, output_topics, replay
 from rope_caging.ros import conversions as conv
 from rope_caging.ros import interfaces
 
-has_planner = importlib.util.find_spec("rope_caging.pipeline") is not None
-try:
-    import open3d  # noqa: F401
-    has_open3d = True
-except ImportError:  # also when the system library libusb-1.0 is missing
-    has_open3d = False
 
 CLOUD, MESH, NOTE = "/camera/points", "/object/mesh", "/note"
 PC2, STAMPED, STRING = ("sensor_msgs/msg/PointCloud2", "rope_caging_interfaces/msg/StampedMesh",
@@ -62,17 +55,13 @@ def bottle_mesh():
 
 
 def scene_messages():
-    """Two clouds (a scan of a bottle, an empty cloud), two meshes (a bottle, a broken one) and
-    a note on a topic that is not planned, with distinct frames and stamps."""
+    """A cloud (empty), two meshes (a bottle, a broken one) and a note on a topic that is not
+    planned, with distinct frames and stamps (no open3d needed: the scanned cloud has its own
+    test)."""
     types = interfaces.message_types()
     hdr = lambda frame, sec, nsec: conv.make_header(types, frame, (sec, nsec))  # noqa: E731
     v, f = bottle_mesh()
     msgs = []
-    if has_open3d:
-        from rope_caging.synthetic import ring_cameras, scan
-
-        pts = scan(shapes.bottle(), ring_cameras(3), noise=0.002, seed=1)
-        msgs.append((CLOUD, PC2, conv.points_to_cloud(types, pts, hdr("table", 100, 5)), T0))
     msgs.append((CLOUD, PC2, conv.points_to_cloud(types, np.zeros((0, 3)), hdr("table", 101, 7)),
                  T0 + 10 ** 8))
     msgs.append((MESH, STAMPED, conv.make_stamped_mesh(types, hdr("object", 102, 9), v, f),
@@ -123,16 +112,29 @@ def test_replay_pairs_outputs_with_inputs(tmp_path, scene, storage):
     assert "empty" in fails[(101, 7)].message
     assert "refers to vertex" in fails[(103, 11)].message
     assert "median" in report.summary() and "replay:" in log.getvalue()
-    if has_planner:
-        ok = {t.stamp: t for t in report.timings if t.success}
-        assert ok[(102, 9)].grasps > 0  # the bottle mesh is caged at its neck
-        hands = {(m.header.stamp.sec, m.header.stamp.nanosec): len(m.poses)
-                 for _, m, _ in got[OUT["hand_poses"]]}
-        tips = [len(m.poses) for _, m, _ in got[OUT["finger_tips"]]]
-        assert tips == [2 * n for n in hands.values()]
-        assert hands[(102, 9)] == ok[(102, 9)].grasps
-        if has_open3d:
-            assert (100, 5) in ok
+    ok = {t.stamp: t for t in report.timings if t.success}
+    assert ok[(102, 9)].grasps > 0  # the bottle mesh is caged at its neck
+    hands = {(m.header.stamp.sec, m.header.stamp.nanosec): len(m.poses)
+             for _, m, _ in got[OUT["hand_poses"]]}
+    tips = [len(m.poses) for _, m, _ in got[OUT["finger_tips"]]]
+    assert tips == [2 * n for n in hands.values()]
+    assert hands[(102, 9)] == ok[(102, 9)].grasps
+
+
+def test_replay_plans_a_scanned_cloud(tmp_path):
+    pytest.importorskip("open3d", reason="scanning and meshing a cloud needs open3d (optional, "
+                        "with the system library libusb-1.0)")
+    from rope_caging.synthetic import ring_cameras, scan
+
+    types = interfaces.message_types()
+    pts = scan(shapes.bottle(), ring_cameras(3), noise=0.002, seed=1)
+    cloud = conv.points_to_cloud(types, pts, conv.make_header(types, "table", (100, 5)))
+    src = write_bag(tmp_path / "in", [(CLOUD, PC2, cloud, T0)], "mcap")
+    report = replay(src, tmp_path / "out", params=FAST, progress=False)
+    assert [t.stamp for t in report.timings if t.success] == [(100, 5)]
+    got, _ = read_bag(tmp_path / "out")
+    (row,) = got[OUT["plan"]]
+    assert row[1].header.frame_id == "table" and len(row[1].rings) > 0
 
 
 def test_replay_chooses_topics_and_converts_storage(tmp_path, scene):

@@ -12,6 +12,7 @@ sys.path.insert(0, str(Path(__file__).parent / "launch"))
 import bag_replay  # noqa: E402
 
 from rope_caging.errors import InputError  # noqa: E402
+from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.ros import interfaces  # noqa: E402
 from rope_caging.ros import node_logic as L  # noqa: E402
 
@@ -50,9 +51,6 @@ def test_bag_roundtrip_and_paced_replay(tmp_path, storage):
 
 def test_replayed_object_has_a_caging_grasp():
     """What the launch test expects of the real planner, checked here without ROS."""
-    pytest.importorskip("rope_caging.pipeline")
-    from rope_caging.pipeline import plan_mesh
-
     plan = plan_mesh(*bag_replay.object_mesh())
     assert plan.rings and plan.grasps
 

@@ -12,7 +12,9 @@ rope_caging_node:
     component: largest
     # Try to close small open boundaries instead of refusing an open mesh.
     fill_holes: false
-    # Up direction in the input frame; the ground is the lowest region along it.
+    # Face budget of a mesh input: a larger object is decimated (quadric error) to this many faces before planning, and the plan says so; bounds time and memory per input (0 = no limit). (range [0, 100000000])
+    max_faces: 100000
+    # Up direction in the input frame; the ground is the lowest region along it. For clouds it wins over the support plane's normal unless it is [0, 0, 0] (then the table's normal is up; a mesh then uses +z).
     up: [0.0, 0.0, 1.0]
     # Vertices within this height of the lowest point along 'up' are geodesic sources (the ground) [m]. (range [0.0, 10.0])
     ground_tolerance: 0.002
@@ -90,6 +92,8 @@ rope_caging_node:
       bottom_band: 0.01
       # Decimate each object mesh to at most this many faces (0 = no limit). (range [0, 10000000])
       max_faces: 8000
+      # Point budget: after voxel down-sampling, a cloud with more points is thinned to this many (a seeded random subset), and the plan says so (0 = no limit). (range [0, 100000000])
+      max_points: 300000
       # Random seed of the RANSAC plane fit. (range [0, 2147483647])
       seed: 0
       # Where the sensor is when a cloud comes without one: 'origin' if clouds are in the sensor's own (optical) frame, so normals and the table's up face (0, 0, 0); 'none' orients normals along a spanning tree (thin walls may then fuse). (one of none, origin)
@@ -106,5 +110,7 @@ rope_caging_node:
     marker_axis_length: 0.03
     # Also publish the results of service calls on the output topics (as for topic input).
     publish_service_results: true
+    # Deadline of one plan, from when planning starts (0 = none): ring stretching stops when it passes and the plan returns the rings certified so far, marked incomplete; a service request's 'timeout' overrides it [s]. (range [0.0, 1000000.0])
+    planning_timeout: 0.0
     # Skip a queued topic input whose stamp is older than this when planning would start, measured on the node's clock (0 = never skip) [s]. (range [0.0, 1000000.0])
     max_input_age: 0.0

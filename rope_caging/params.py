@@ -104,9 +104,13 @@ SPECS: tuple[ParamSpec, ...] = (
               "several: 'largest' (by area) or 'error' (refuse).", choices=("largest", "error")),
     ParamSpec("fill_holes", False, "Try to close small open boundaries instead of refusing an "
               "open mesh."),
+    ParamSpec("max_faces", 100000, "Face budget of a mesh input: a larger object is decimated "
+              "(quadric error) to this many faces before planning, and the plan says so; bounds "
+              "time and memory per input (0 = no limit).", min=0, max=100000000),
     # --- field -------------------------------------------------------------------------------------
     ParamSpec("up", [0.0, 0.0, 1.0], "Up direction in the input frame; the ground is the lowest "
-              "region along it.", length=3),
+              "region along it. For clouds it wins over the support plane's normal unless it is "
+              "[0, 0, 0] (then the table's normal is up; a mesh then uses +z).", length=3),
     ParamSpec("ground_tolerance", 0.002, "Vertices within this height of the lowest point along "
               "'up' are geodesic sources (the ground) [m].", min=0.0, max=10.0),
     # --- rings ---------------------------------------------------------------------------------
@@ -198,6 +202,9 @@ SPECS: tuple[ParamSpec, ...] = (
               min=0.0, max=1.0, section="perception"),
     ParamSpec("perception.max_faces", 8000, "Decimate each object mesh to at most this many faces "
               "(0 = no limit).", min=0, max=10000000, section="perception"),
+    ParamSpec("perception.max_points", 300000, "Point budget: after voxel down-sampling, a "
+              "cloud with more points is thinned to this many (a seeded random subset), and the "
+              "plan says so (0 = no limit).", min=0, max=100000000, section="perception"),
     ParamSpec("perception.seed", 0, "Random seed of the RANSAC plane fit.", min=0,
               max=2147483647, section="perception"),
     ParamSpec("perception.viewpoint", "none", "Where the sensor is when a cloud comes without "
@@ -218,6 +225,10 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-4, max=10.0, section="node"),
     ParamSpec("publish_service_results", True, "Also publish the results of service calls on the "
               "output topics (as for topic input).", section="node"),
+    ParamSpec("planning_timeout", 0.0, "Deadline of one plan, from when planning starts (0 = "
+              "none): ring stretching stops when it passes and the plan returns the rings "
+              "certified so far, marked incomplete; a service request's 'timeout' overrides it "
+              "[s].", min=0.0, max=1e6, section="node"),
     ParamSpec("max_input_age", 0.0, "Skip a queued topic input whose stamp is older than this "
               "when planning would start, measured on the node's clock (0 = never skip) [s].",
               min=0.0, max=1e6, section="node"),

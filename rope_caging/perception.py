@@ -155,6 +155,13 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
     return groups, c[known][first]
 
 
+def point_budget(n: int, budget: int, seed: int = 0) -> np.ndarray:
+    """Sorted indices of a seeded random subset of ``budget`` of ``n`` points (all if n <= budget)."""
+    if budget <= 0 or n <= budget:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, size=budget, replace=False))
+
+
 def crop_box(points: np.ndarray, lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:
     """Boolean mask of the points inside the axis-aligned box [lo, hi] [m]."""
     return np.all((points >= np.asarray(lo, float)) & (points <= np.asarray(hi, float)), axis=1)
@@ -665,16 +672,23 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
                          f"{p['perception.crop_min']} .. crop_max {p['perception.crop_max']}")
     with _timed(steps, "downsample"):
         pts, groups = voxel_downsample(pts, p["perception.voxel_size"], groups)
+        budget = int(p["perception.max_points"])
+        if 0 < budget < len(pts):
+            messages.append(f"thinned the cloud from {len(pts)} to {budget} points after voxel "
+                            f"down-sampling (perception.max_points)")
+            keep_idx = point_budget(len(pts), budget, int(p["perception.seed"]))
+            pts, groups = pts[keep_idx], groups[keep_idx]
     plane = None
-    up = np.asarray(p["up"], float)
-    up = up / np.linalg.norm(up)
+    given = np.asarray(p["up"], float)
+    up = given / np.linalg.norm(given) if np.any(given) else np.array([0.0, 0.0, 1.0])
     if p["perception.remove_plane"]:
         with _timed(steps, "plane"):
             plane, notes = fit_support_plane(pts, p["perception.plane_distance"],
                                              p["perception.plane_iterations"],
                                              p["perception.seed"], views)
             messages += notes
-            up = plane.normal
+            if not np.any(given):  # a given 'up' wins; the table's normal only stands in for none
+                up = plane.normal
             # the table, and whatever is under it (noise, the floor seen past the table's edge)
             above = plane.height(pts) > p["perception.plane_distance"]
             pts, groups = pts[above], groups[above]
@@ -715,9 +729,12 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
 
 def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
                all_objects: bool = False, near: Sequence[float] | None = None,
-               camera: Any = None, grasps: bool = True) -> list[Any]:
+               camera: Any = None, grasps: bool = True,
+               deadline: float | None = None) -> list[Any]:
     """Plans for the objects in a cloud: the largest object (or the one nearest ``near``), or
-    every object, largest first, with ``all_objects``. Each plan's ``up`` is the table normal;
+    every object, largest first, with ``all_objects``. Each plan's ``up`` is ``params['up']``,
+    or the table normal when that is zero; ``deadline`` (``time.monotonic()``) bounds the
+    stretching and grasps of each plan (pipeline.plan_surface), not the meshing;
     ``plan.input`` describes the cloud and the meshing; ``plan.timing_s`` gains the perception
     steps as ``perception.<step>`` (and its ``total``, if any, includes them). ``camera``: as for
     :func:`cloud_to_meshes`; when None, ``perception.viewpoint`` = 'origin' puts it at (0, 0, 0)."""
@@ -732,7 +749,8 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     plans, failures = [], []
     for i, obj in enumerate(res.objects):
         try:
-            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps)
+            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps,
+                             deadline=deadline)
         except RopeCagingError as exc:
             if len(res.objects) == 1:
                 raise

@@ -30,15 +30,24 @@ def resolve_params(params: Params | Mapping[str, Any] | None) -> Params:
     return Params(dict(params))
 
 
+def mesh_up(params: Params) -> np.ndarray:
+    """The unit up direction of a mesh plan: ``params['up']``, or +z when it is zero (the zero
+    vector means 'the table normal' for clouds, and a mesh has no table)."""
+    up = np.asarray(params["up"], dtype=np.float64)
+    return np.array([0.0, 0.0, 1.0]) if not np.any(up) else unit(up)
+
+
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
-              up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None) -> Plan:
+              up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None,
+              deadline: float | None = None) -> Plan:
     """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
 
-    ``up`` overrides ``params['up']``. Raises a RopeCagingError subclass on bad input."""
+    ``up`` overrides ``params['up']``. ``deadline`` (a ``time.monotonic()`` value) makes the
+    plan anytime: see :func:`plan_surface`. Raises a RopeCagingError subclass on bad input."""
     params = resolve_params(params)
     if up is not None:
         params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
-    up_v = unit(np.asarray(params["up"]))
+    up_v = mesh_up(params)
     timing: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -46,15 +55,29 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
     surface, info = prepare_mesh(vertices, faces, params)
     timing["prepare"] = time.perf_counter() - t
 
-    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps)
+    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps, deadline=deadline)
+    removed = info.repairs.get("decimated_faces", 0)
+    if removed:
+        plan.messages.insert(0, f"decimated the mesh from {info.faces + removed} to {info.faces} "
+                                f"faces (max_faces = {params['max_faces']}); rings and grasps "
+                                f"refer to the decimated surface")
     plan.input = dict(input_info or {"type": "mesh"})
     timing["total"] = time.perf_counter() - t_all
     return plan
 
 
+def _late(deadline: float | None) -> bool:
+    return deadline is not None and time.monotonic() >= deadline
+
+
 def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarray,
-                 timing: dict[str, float], *, grasps: bool = True) -> Plan:
-    """The stages after 'prepare', on a prepared Surface."""
+                 timing: dict[str, float], *, grasps: bool = True,
+                 deadline: float | None = None) -> Plan:
+    """The stages after 'prepare', on a prepared Surface.
+
+    With a ``deadline`` (``time.monotonic()``) rings are stretched in batches until it passes
+    (stretch.stretch_all) and grasps are planned ring by ring, best ring first, until it passes;
+    what was certified so far is returned with ``plan.complete = False`` and a message."""
     t = time.perf_counter()
     field = compute_field(surface, up, params["ground_tolerance"])
     timing["field"] = time.perf_counter() - t
@@ -69,8 +92,12 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
 
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
-    results, work = stretch_all(surface, sleeves, params["max_stretch_rounds"])
-    for s, (status, out) in zip(sleeves, results):
+    results, work = stretch_all(surface, sleeves, params["max_stretch_rounds"], deadline=deadline)
+    skipped = sum(r is None for r in results)
+    for s, res in zip(sleeves, results):
+        if res is None:
+            continue
+        status, out = res
         if status == CONVERGED:
             stats["converged"] += 1
             stretched.append((s, out))
@@ -91,18 +118,55 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
         f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "
         f"{dropped} failed the geodesic certificate; {len(rings)} distinct rings kept")
     stats["rounds"], stats["newton_iterations"] = int(work[0]), int(work[1])
+    if skipped:
+        stats["not_stretched"] = skipped
+        plan.complete = False
+        plan.messages.append(
+            f"deadline reached: stretched {len(sleeves) - skipped} of {len(sleeves)} initial "
+            f"rings (spread over the object's height); the rings returned are certified, rings "
+            f"from the {skipped} others may be missing")
     plan.stats = stats
 
     if grasps:
-        from .grasps import plan_grasps
-
         t = time.perf_counter()
-        res = plan_grasps(surface.vertices, surface.faces, rings, params)
+        res, planned = _grasps(surface, rings, params, deadline)
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
         timing["grasps"] = time.perf_counter() - t
+        if planned < len(rings):
+            plan.complete = False
+            plan.messages.append(f"deadline reached: grasps planned on the best {planned} of "
+                                 f"{len(rings)} rings")
         if not res.grasps:
-            plan.messages.append(_no_grasp_reason(rings, res.rejections))
+            plan.messages.append(_no_grasp_reason(rings[:planned], res.rejections))
     return plan
+
+
+def _grasps(surface: Surface, rings: list, params: Params, deadline: float | None
+            ) -> tuple[Any, int]:
+    """plan_grasps on all rings; with a deadline ring by ring, best first, while time is left
+    (each call builds its own collision BVH). Returns (GraspResult, number of rings planned)."""
+    from .grasps import GraspResult, plan_grasps
+
+    if deadline is None or not rings:
+        return plan_grasps(surface.vertices, surface.faces, rings, params), len(rings)
+    cap = int(params["max_grasps"])
+    out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
+    planned = 0
+    for ring in rings:
+        if _late(deadline) or (cap and len(out.grasps) >= cap):
+            break
+        p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
+        res = plan_grasps(surface.vertices, surface.faces, [ring], p)
+        out.grasps += res.grasps
+        out.rejected += res.rejected
+        for k, v in res.rejections.items():
+            out.rejections[k] = out.rejections.get(k, 0) + v
+        out.seconds += res.seconds
+        planned += 1
+    if cap and len(out.grasps) >= cap:
+        planned = len(rings)  # stopped by max_grasps, not by the deadline
+    out.rejections = dict(sorted(out.rejections.items()))
+    return out, planned
 
 
 def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:

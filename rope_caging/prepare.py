@@ -84,6 +84,9 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
             raise MeshError(f"mesh has {n_comp} connected components; plan one object at a time")
         repairs["dropped_components"] = n_comp - 1
     V, F = _largest(V, F, labels)
+    budget = int(params["max_faces"])
+    if 0 < budget < len(F):
+        V, F = _decimated(V, F, budget, repairs)
 
     F = _close_and_orient(V, F, params, repairs)
     V, F = _split_pinched_vertices(V, F, repairs)
@@ -102,6 +105,48 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
     info = MeshInfo(vertices=len(V), faces=len(F), components=n_comp, genus=surf.genus,
                     watertight=True, bbox_diagonal=diag, repairs=repairs)
     return surf, info
+
+
+def decimate(V: np.ndarray, F: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric-error decimation to about ``max_faces`` faces with fast_simplification (open3d's
+    if that is missing); MeshError if neither is installed."""
+    try:
+        import fast_simplification
+    except ImportError:
+        fast_simplification = None
+    if fast_simplification is not None:
+        v, f = fast_simplification.simplify(np.ascontiguousarray(V, dtype=np.float64),
+                                            np.ascontiguousarray(F, dtype=np.int64),
+                                            target_reduction=1.0 - max_faces / len(F))
+        return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+    try:
+        import open3d as o3d
+    except ImportError:
+        raise MeshError(f"mesh has {len(F)} faces, more than max_faces = {max_faces}, and no "
+                        f"decimation library is installed: pip install fast_simplification, "
+                        f"or raise max_faces (0 = no limit)") from None
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
+                                  o3d.utility.Vector3iVector(F.astype(np.int32)))
+    m = m.simplify_quadric_decimation(target_number_of_triangles=int(max_faces))
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.triangles, dtype=np.int64)
+
+
+def _decimated(V: np.ndarray, F: np.ndarray, budget: int, repairs: dict[str, int]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The welded, cleaned object decimated to the face budget and cleaned again (collapses can
+    leave degenerate or doubled faces and unused vertices); repairs['decimated_faces'] counts
+    the faces removed."""
+    n_in = len(F)
+    V, F = decimate(V, F, budget)
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    _, keep = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    F = F[np.sort(keep)]
+    if len(F) == 0:
+        raise MeshError(f"decimating {n_in} faces to max_faces = {budget} left no faces")
+    n_comp, labels = _face_components(F, len(V))
+    V, F = _largest(V, F, labels)
+    repairs["decimated_faces"] = int(n_in - len(F))
+    return V, F
 
 
 def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

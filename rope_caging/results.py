@@ -157,6 +157,7 @@ class Plan:
     input: dict[str, Any] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
     stats: dict[str, int] = field(default_factory=dict)  # what became of the initial rings
+    complete: bool = True  # False: a deadline stopped planning early (messages say where)
 
     def critical_counts(self) -> dict[str, int]:
         counts = {"split": 0, "merge": 0, "tail": 0}
@@ -179,6 +180,7 @@ class Plan:
             "grasps": [g.to_dict() for g in self.grasps],
             "rejected_grasps": self.rejected_grasps,
             "rejections": dict(self.rejections),
+            "complete": bool(self.complete),
             "timing_s": dict(self.timing_s),
         }
         if self.stats:

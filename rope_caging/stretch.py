@@ -23,9 +23,10 @@ as plain Python, which is how bench/ measures what compiling buys.
 from __future__ import annotations
 
 import math
+import threading
+import time
 
 import numpy as np
-import threading
 
 import numba
 from numba import njit, prange
@@ -820,14 +821,10 @@ def stretch(surface, sleeve, max_rounds: int = 2000):
     return int(status), Sleeve(se, st, sf, sleeve.isovalue)
 
 
-def stretch_all(surface, sleeves, max_rounds: int = 2000):
-    """Stretch many Sleeves in parallel; returns [(status, Sleeve)] in the same order, and the
-    summed (rounds, Newton iterations, Newton work)."""
+def _stretch_batch(surface, sleeves, max_rounds: int, gtol: float):
+    """One call of the parallel kernel on ``sleeves`` (the caller holds _PARALLEL_LOCK)."""
     from .rings import Sleeve
 
-    if not sleeves:
-        return [], np.zeros(3, dtype=np.int64)
-    gtol = 1e-11 * surface.mean_edge_length
     # neighbouring rings cost alike (a limb's rings all travel far); prange hands each thread a
     # contiguous block, so deal the rings out cyclically to balance the threads
     threads = numba.get_num_threads()
@@ -838,9 +835,8 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000):
     se = np.concatenate([s.edges for s in todo]).astype(np.int64)
     st = np.concatenate([s.t for s in todo]).astype(np.float64)
     sf = np.concatenate([s.faces for s in todo]).astype(np.int64)
-    with _PARALLEL_LOCK:
-        status, cap, out_n, oe, ot, of, stats = stretch_many(
-            *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
+    status, cap, out_n, oe, ot, of, stats = stretch_many(
+        *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
     out: list = [None] * len(sleeves)
     for j, i in enumerate(order):
         s = sleeves[i]
@@ -851,6 +847,69 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000):
         b = a + out_n[j]
         out[i] = (int(status[j]), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(), s.isovalue))
     return out, stats.sum(axis=0)
+
+
+def coarse_to_fine(n: int) -> np.ndarray:
+    """A permutation of range(n) that visits the range evenly at every prefix (bit-reversed
+    order: 0, n/2, n/4, 3n/4, ...), so that rings stretched before a deadline span the object."""
+    if n <= 1:
+        return np.arange(n)
+    bits = int(n - 1).bit_length()
+    idx = np.arange(1 << bits)
+    rev = np.zeros_like(idx)
+    for b in range(bits):
+        rev |= ((idx >> b) & 1) << (bits - 1 - b)
+    return rev[rev < n]
+
+
+def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None = None,
+                batch: int | None = None):
+    """Stretch many Sleeves in parallel; returns [(status, Sleeve)] in the same order, and the
+    summed (rounds, Newton iterations, Newton work).
+
+    ``deadline`` (a ``time.monotonic()`` value) makes it anytime: the rings are stretched in
+    batches of ``batch`` (default 2 per thread), in :func:`coarse_to_fine` order of their
+    position in ``sleeves``, and no batch starts after the deadline (waiting for another plan's
+    batch counts); the entries of rings not stretched are None."""
+    if not sleeves:
+        return [], np.zeros(3, dtype=np.int64)
+    gtol = 1e-11 * surface.mean_edge_length
+    if deadline is None:
+        with _PARALLEL_LOCK:
+            return _stretch_batch(surface, sleeves, max_rounds, gtol)
+    size = max(int(batch or 2 * numba.get_num_threads()), 1)
+    order = coarse_to_fine(len(sleeves))
+    out: list = [None] * len(sleeves)
+    work = np.zeros(3, dtype=np.int64)
+    for k in range(0, len(order), size):
+        left = deadline - time.monotonic()
+        if left <= 0 or not _PARALLEL_LOCK.acquire(timeout=left):
+            break
+        try:
+            idx = order[k:k + size]
+            res, w = _stretch_batch(surface, [sleeves[i] for i in idx], max_rounds, gtol)
+        finally:
+            _PARALLEL_LOCK.release()
+        for i, r in zip(idx, res):
+            out[i] = r
+        work += w
+    return out, work
+
+
+@njit(cache=True, parallel=True)
+def _layer_probe(n):
+    s = 0
+    for i in prange(n):
+        s += i
+    return s
+
+
+def threading_layer() -> tuple[str, bool, int]:
+    """numba's threading layer (started here if no parallel kernel ran yet), whether it is safe
+    to enter from several threads at once, and the number of threads of the parallel kernel."""
+    _layer_probe(2)
+    name = str(numba.threading_layer())
+    return name, name in ("tbb", "omp"), int(numba.get_num_threads())
 
 
 def sleeve_polyline(surface, sleeve):

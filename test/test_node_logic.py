@@ -72,12 +72,13 @@ def header(frame="obj", stamp=(100, 5)):
     return C.make_header(T, frame, stamp)
 
 
-def request(mesh=None, cloud=None, frame="obj", stamp=(100, 5), up=(0, 0, 0), max_grasps=0):
+def request(mesh=None, cloud=None, frame="obj", stamp=(100, 5), up=(0, 0, 0), max_grasps=0,
+            timeout=0.0):
     return T[I.PLAN_GRASPS_REQUEST](
         header=header(frame, stamp),
         mesh=mesh if mesh is not None else T[C.MESH](triangles=[], vertices=[]),
         cloud=cloud if cloud is not None else C.empty_cloud(T),
-        up=C.make_vector3(T, up), max_grasps=max_grasps)
+        up=C.make_vector3(T, up), max_grasps=max_grasps, timeout=timeout)
 
 
 def mesh_msg():

@@ -71,7 +71,7 @@ def test_our_types_are_registered_under_ros2_names():
         assert re.fullmatch(r"RIHS01_[0-9a-f]{64}", TS.hash_rihs01(name))
     assert not [k for k in T if "/srv/msg/" in k]  # rosbags' .msg parser default was undone
     req_fields = [f[0] for f in TS.fielddefs[I.PLAN_GRASPS_REQUEST][1]]
-    assert req_fields == ["header", "mesh", "cloud", "up", "max_grasps"]
+    assert req_fields == ["header", "mesh", "cloud", "up", "max_grasps", "timeout"]
     resp = dict(TS.fielddefs[I.PLAN_GRASPS_RESPONSE][1])
     assert resp["plan"][1] == I.CAGING_PLAN  # bare 'CagingPlan' resolved to our msg package
     event = dict(TS.fielddefs[I.PLAN_GRASPS_EVENT][1])
@@ -123,9 +123,9 @@ def test_service_parts_roundtrip():
     req = T[I.PLAN_GRASPS_REQUEST](
         header=header("obj"), mesh=C.arrays_to_mesh(T, v, f),
         cloud=C.points_to_cloud(T, np.zeros((0, 3)), header("")),
-        up=C.make_vector3(T, (0, 0, 1)), max_grasps=3)
+        up=C.make_vector3(T, (0, 0, 1)), max_grasps=3, timeout=0.5)
     back = roundtrip(req, I.PLAN_GRASPS_REQUEST)
-    assert back.max_grasps == 3 and back.header.frame_id == "obj"
+    assert back.max_grasps == 3 and back.header.frame_id == "obj" and back.timeout == 0.5
     v2, f2 = C.mesh_to_arrays(back.mesh)
     assert np.allclose(v2, v) and (f2 == f).all()
 
@@ -336,7 +336,24 @@ def test_caging_plan_message_roundtrip():
     assert np.isclose(np.linalg.norm(_q(g.hand_pose.orientation)), 1.0)
     empty = roundtrip(C.caging_plan(T, None, header()), I.CAGING_PLAN)
     assert empty.rings == [] and empty.grasps == []
+    assert list(empty.rejection_reasons) == [] and len(empty.rejection_counts) == 0
     assert np.isclose(C.planning_time(plan), 0.03)
+
+
+def test_caging_plan_counts_rejections_by_reason_and_says_if_complete():
+    plan = make_plan(n_rings=1, grasps_per_ring=1, rejected=7)
+    plan.rejections = {"palm_collision": 2, "finger_collision": 4, "tips_cross": 1}
+    assert msg_complete(plan) is True
+    plan.complete = False
+    msg = roundtrip(C.caging_plan(T, plan, header("obj")), I.CAGING_PLAN)
+    assert msg.complete is False
+    by_reason = dict(zip(msg.rejection_reasons, [int(c) for c in msg.rejection_counts]))
+    assert by_reason == plan.rejections
+    assert sum(by_reason.values()) == msg.rejected_grasps
+
+
+def msg_complete(plan):
+    return roundtrip(C.caging_plan(T, plan, header("obj")), I.CAGING_PLAN).complete
 
 
 def test_markers():

@@ -105,6 +105,13 @@ def _u8_seq(owner: Any, data: bytes | np.ndarray) -> Any:
     return array.array("B", bytes(data))
 
 
+def _u32_seq(owner: Any, values: Sequence[int]) -> Any:
+    """A ``uint32[]`` field value for a message of class ``owner``."""
+    if _is_rosbags(owner):
+        return np.asarray(list(values), dtype=np.uint32)
+    return array.array("I", [int(v) for v in values])
+
+
 def make_time(types: Mapping[str, Any], sec: int = 0, nanosec: int = 0) -> Any:
     return types[TIME](sec=int(sec), nanosec=int(nanosec))
 
@@ -442,13 +449,19 @@ def caging_plan(types: Mapping[str, Any], plan: Any, header: Any,
     """``rope_caging_interfaces/CagingPlan`` of a Plan (``plan=None`` gives an empty one)."""
     if plan is None:
         return types[CAGING_PLAN](header=copy_header(types, header), rings=[], grasps=[],
-                                  rejected_grasps=0, planning_time=float(planning_time_s or 0.0))
+                                  rejected_grasps=0, rejection_reasons=[],
+                                  rejection_counts=_u32_seq(types[CAGING_PLAN], []),
+                                  complete=False, planning_time=float(planning_time_s or 0.0))
     t = planning_time(plan) if planning_time_s is None else planning_time_s
+    reasons = sorted(dict(getattr(plan, "rejections", {}) or {}).items())
     return types[CAGING_PLAN](
         header=copy_header(types, header),
         rings=[ring_message(types, r) for r in plan.rings],
         grasps=[grasp_message(types, g) for g in plan.grasps],
-        rejected_grasps=int(plan.rejected_grasps), planning_time=float(t))
+        rejected_grasps=int(plan.rejected_grasps),
+        rejection_reasons=[str(k) for k, _ in reasons],
+        rejection_counts=_u32_seq(types[CAGING_PLAN], [int(v) for _, v in reasons]),
+        complete=bool(getattr(plan, "complete", True)), planning_time=float(t))
 
 
 # --- markers -------------------------------------------------------------------------------------
@@ -549,8 +562,10 @@ def empty_cloud(types: Mapping[str, Any], header: Any = None) -> Any:
 def plan_grasps_request(types: Mapping[str, Any], header: Any, *,
                         vertices: np.ndarray | None = None, faces: np.ndarray | None = None,
                         points: np.ndarray | None = None,
-                        up: Sequence[float] | None = None, max_grasps: int = 0) -> Any:
-    """A ``PlanGrasps`` request for a mesh (vertices + faces) or a cloud (points)."""
+                        up: Sequence[float] | None = None, max_grasps: int = 0,
+                        timeout: float = 0.0) -> Any:
+    """A ``PlanGrasps`` request for a mesh (vertices + faces) or a cloud (points); ``timeout``
+    [s], 0 = the node's 'planning_timeout'."""
     if (vertices is None) == (points is None):
         raise ValueError("give either vertices and faces or points")
     if vertices is not None:
@@ -562,4 +577,4 @@ def plan_grasps_request(types: Mapping[str, Any], header: Any, *,
     return types[PLAN_GRASPS_REQUEST](
         header=copy_header(types, header), mesh=mesh, cloud=cloud,
         up=make_vector3(types, up if up is not None else (0.0, 0.0, 0.0)),
-        max_grasps=int(max_grasps))
+        max_grasps=int(max_grasps), timeout=float(timeout))

@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping, Protocol
 import numpy as np
 
 from ..errors import InputError, ParameterError, RopeCagingError
-from ..params import SPEC_BY_NAME, SPECS, ParamSpec, Params
+from ..params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
 from . import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
@@ -43,6 +43,8 @@ class PlanInput:
     points: np.ndarray | None = None
     up: np.ndarray | None = None  # None: the 'up' parameter
     max_grasps: int | None = None  # None: the 'max_grasps' parameter
+    timeout: float | None = None  # [s] None: the 'planning_timeout' parameter
+    received: float | None = None  # time.monotonic() on arrival: a request's deadline counts from it
     source: str = "topic"
 
     def describe(self) -> str:
@@ -106,6 +108,10 @@ def input_from_request(req: Any) -> PlanInput:
         inp.stamp = stamp if stamp != (0, 0) else cloud_stamp
     inp.up = parse_up(req.up)
     inp.max_grasps = int(req.max_grasps) or None
+    timeout = float(getattr(req, "timeout", 0.0))
+    if not np.isfinite(timeout) or timeout < 0:
+        raise InputError(f"timeout must be a finite number of seconds >= 0, got {timeout}")
+    inp.timeout = timeout or None
     inp.source = "service"
     return inp
 
@@ -115,7 +121,8 @@ def input_from_request(req: Any) -> PlanInput:
 @dataclass
 class Planners:
     """The planner functions: ``mesh(vertices, faces, params=, up=) -> Plan`` and
-    ``cloud(points, params) -> list[Plan]`` (objects, the one to plan for first)."""
+    ``cloud(points, params) -> list[Plan]`` (objects, the one to plan for first); both also
+    take ``deadline=`` (a ``time.monotonic()`` value) when a timeout applies."""
 
     mesh: Callable[..., Any]
     cloud: Callable[..., Any]
@@ -168,11 +175,51 @@ class HeaderLike:
         self.stamp = _Stamp(int(stamp[0]), int(stamp[1]))
 
 
+def deadline_of(inp: PlanInput, params: Params, start: float) -> float | None:
+    """``time.monotonic()`` deadline of a plan: the request's timeout, else 'planning_timeout',
+    from ``inp.received`` (or ``start``); None when both are 0."""
+    timeout = inp.timeout if inp.timeout else float(params["planning_timeout"])
+    if not timeout:
+        return None
+    return (inp.received if inp.received is not None else start) + float(timeout)
+
+
+def scale_plan(plan: Any, k: float) -> Any:
+    """Multiply every length and position of a Plan by ``k`` in place (metres -> input units);
+    directions, orientations and counts are unchanged."""
+    if k == 1.0:
+        return plan
+    plan.vertices = np.asarray(plan.vertices, dtype=np.float64) * k
+    for r in plan.rings:
+        r.points = np.asarray(r.points, dtype=np.float64) * k
+        if getattr(r, "initial_points", None) is not None:
+            r.initial_points = np.asarray(r.initial_points, dtype=np.float64) * k
+        r.length, r.initial_length, r.score = r.length * k, r.initial_length * k, r.score * k
+        cage = getattr(r, "cage", None)
+        if cage is not None:
+            cage.length *= k
+            cage.family_extent *= k
+            if cage.escape_length is not None:
+                cage.escape_length *= k
+            if cage.margin is not None:
+                cage.margin *= k
+    for g in plan.grasps:
+        g.position = np.asarray(g.position, dtype=np.float64) * k
+        g.fingertips = np.asarray(g.fingertips, dtype=np.float64) * k
+        g.sample = np.asarray(g.sample, dtype=np.float64) * k
+        g.score, g.width = g.score * k, g.width * k
+    return plan
+
+
 def run_plan(inp: PlanInput, params: Params, planners: Planners,
              logger: Logger | None = None) -> Outcome:
     """Call the planner for one input. RopeCagingError -> success=False with its text; any other
-    exception -> success=False with 'internal error: ...' (logged with its traceback)."""
+    exception -> success=False with 'internal error: ...' (logged with its traceback).
+
+    Outputs are in the input's coordinates: with ``mesh_units`` other than metres the plan's
+    positions and lengths are scaled back to those units (the planner works in metres)."""
     t0 = time.perf_counter()
+    deadline = deadline_of(inp, params, time.monotonic())
     out = Outcome(False, "", inp.frame_id, inp.stamp, input=inp.describe())
     try:
         overrides: dict[str, Any] = {}
@@ -181,11 +228,12 @@ def run_plan(inp: PlanInput, params: Params, planners: Planners,
         if inp.up is not None:
             overrides["up"] = [float(x) for x in inp.up]
         p = params.replace(**overrides) if overrides else params
+        extra = {} if deadline is None else {"deadline": deadline}
         if inp.kind == "mesh":
-            plan = planners.mesh(inp.vertices, inp.faces, params=p, up=inp.up)
+            plan = planners.mesh(inp.vertices, inp.faces, params=p, up=inp.up, **extra)
             out.objects = 1
         else:
-            result = planners.cloud(inp.points, p)  # a requested up travels in p['up']
+            result = planners.cloud(inp.points, p, **extra)  # a requested up travels in p['up']
             plans = [result] if hasattr(result, "grasps") else list(result)
             out.objects = len(plans)
             if not plans:
@@ -194,7 +242,7 @@ def run_plan(inp: PlanInput, params: Params, planners: Planners,
         limit = int(p["max_grasps"])
         if limit > 0 and len(plan.grasps) > limit:
             plan.grasps = list(plan.grasps)[:limit]
-        out.plan = plan
+        out.plan = scale_plan(plan, 1.0 / UNIT_SCALE[p["mesh_units"]])
         out.success = True
     except RopeCagingError as exc:
         out.message = str(exc) or type(exc).__name__
@@ -208,6 +256,16 @@ def run_plan(inp: PlanInput, params: Params, planners: Planners,
     return out
 
 
+def rejection_text(plan: Any) -> str:
+    """'N rejected: reason k, ...' (every rejected candidate, by reason, most frequent first)."""
+    reasons = dict(getattr(plan, "rejections", {}) or {})
+    total = int(plan.rejected_grasps)
+    if not reasons:
+        return f"{total} rejected"
+    parts = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0])))
+    return f"{total} rejected: {parts}"
+
+
 def summary(out: Outcome) -> str:
     """One line: what was planned, what came out, how long it took."""
     if not out.success:
@@ -215,9 +273,12 @@ def summary(out: Outcome) -> str:
     plan = out.plan
     rings, grasps = len(plan.rings), len(plan.grasps)
     text = (f"{out.input}: {rings} ring{'s' * (rings != 1)}, {grasps} grasp{'s' * (grasps != 1)} "
-            f"({int(plan.rejected_grasps)} rejected by collision) in {out.elapsed_s:.3f} s")
+            f"({rejection_text(plan)}) in {out.elapsed_s:.3f} s")
     if out.objects > 1:
         text += f"; {out.objects} objects in the cloud, planned the first"
+    if not getattr(plan, "complete", True):
+        late = [m for m in getattr(plan, "messages", []) if m.startswith("deadline reached")]
+        text += "; INCOMPLETE: " + ("; ".join(late) if late else "stopped at the deadline")
     if grasps == 0:
         text += "; no collision-free grasp"
     return text
@@ -236,10 +297,11 @@ def build_outputs(types: Mapping[str, Any], out: Outcome, params: Params) -> dic
         "plan": conv.caging_plan(types, plan, header, out.elapsed_s),
     }
     if params["publish_markers"]:
+        k = 1.0 / UNIT_SCALE[params["mesh_units"]]  # marker sizes are metres: into input units
         msgs["markers"] = conv.markers(
-            types, plan, header, line_width=float(params["marker_line_width"]),
-            axis_length=float(params["marker_axis_length"]),
-            tip_diameter=2.0 * float(params["gripper.finger_radius"]),
+            types, plan, header, line_width=k * float(params["marker_line_width"]),
+            axis_length=k * float(params["marker_axis_length"]),
+            tip_diameter=k * 2.0 * float(params["gripper.finger_radius"]),
             include_mesh=bool(params["marker_object"]))
     return msgs
 
@@ -476,6 +538,20 @@ def warmup_mesh(nu: int = 24, nv: int = 12, R: float = 0.05, r: float = 0.015
     return verts, faces
 
 
+def threading_report() -> str:
+    """One log line on numba's threading layer and how concurrent plans share the kernel."""
+    try:
+        from ..stretch import threading_layer
+        name, safe, threads = threading_layer()
+    except Exception as exc:  # noqa: BLE001 - a report, never a reason not to start
+        return f"numba threading layer unknown ({type(exc).__name__}: {exc})"
+    how = ("threadsafe" if safe else
+           "NOT threadsafe: it aborts the process on concurrent entry")
+    return (f"numba threading layer: {name} ({how}), {threads} threads; plans run concurrently "
+            f"(service beside topic), the parallel ring-stretching kernel admits one batch at a "
+            f"time")
+
+
 @dataclass
 class Stats:
     planned: int = 0
@@ -511,7 +587,8 @@ class PlannerCore:
     def start(self, warm_up: bool = False) -> "PlannerCore":
         """Start the worker; with ``warm_up`` it first plans a small torus so that the first
         real input does not pay for numba's compilation (a real input arriving meanwhile
-        replaces the warm-up, latest wins)."""
+        replaces the warm-up, latest wins). Logs numba's threading layer first."""
+        self.logger.info(threading_report())
         self.worker.start()
         if warm_up:
             self.queue.put(("warmup", None, (0, 0)))
@@ -583,10 +660,13 @@ class PlannerCore:
         return out
 
     def handle_request(self, request: Any) -> Any:
-        """Answer a PlanGrasps request (never raises); returns the response message."""
+        """Answer a PlanGrasps request (never raises); returns the response message. Its
+        deadline (``timeout``, else 'planning_timeout') counts from the call."""
+        received = time.monotonic()
         params = self.params()
         try:
             inp = input_from_request(request)
+            inp.received = received
         except RopeCagingError as exc:
             frame, stamp = conv.header_fields(request.header)
             out = Outcome(False, str(exc), frame, stamp, input="request")

@@ -547,9 +547,9 @@ def threading_report() -> str:
         return f"numba threading layer unknown ({type(exc).__name__}: {exc})"
     how = ("threadsafe" if safe else
            "NOT threadsafe: it aborts the process on concurrent entry")
-    return (f"numba threading layer: {name} ({how}), {threads} threads; plans run concurrently "
-            f"(service beside topic), the parallel ring-stretching kernel admits one batch at a "
-            f"time")
+    return (f"numba threading layer: {name} ({how}), {threads} threads; a service plan runs "
+            f"beside a topic plan, but one plan at a time enters the parallel ring-stretching "
+            f"kernel (a lock, taken per batch of rings when a deadline applies)")
 
 
 @dataclass

@@ -869,8 +869,9 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None
 
     ``deadline`` (a ``time.monotonic()`` value) makes it anytime: the rings are stretched in
     batches of ``batch`` (default 2 per thread), in :func:`coarse_to_fine` order of their
-    position in ``sleeves``, and no batch starts after the deadline (waiting for another plan's
-    batch counts); the entries of rings not stretched are None."""
+    position in ``sleeves``; no batch starts after the deadline, nor when less time is left than
+    the previous batch took (waiting for another plan's batch counts as time spent); the entries
+    of rings not stretched are None."""
     if not sleeves:
         return [], np.zeros(3, dtype=np.int64)
     gtol = 1e-11 * surface.mean_edge_length
@@ -881,13 +882,16 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None
     order = coarse_to_fine(len(sleeves))
     out: list = [None] * len(sleeves)
     work = np.zeros(3, dtype=np.int64)
+    last = 0.0
     for k in range(0, len(order), size):
         left = deadline - time.monotonic()
-        if left <= 0 or not _PARALLEL_LOCK.acquire(timeout=left):
+        if left <= last or not _PARALLEL_LOCK.acquire(timeout=left):
             break
         try:
+            t0 = time.monotonic()
             idx = order[k:k + size]
             res, w = _stretch_batch(surface, [sleeves[i] for i in idx], max_rounds, gtol)
+            last = time.monotonic() - t0
         finally:
             _PARALLEL_LOCK.release()
         for i, r in zip(idx, res):

@@ -19,6 +19,11 @@ from . import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
 
+ANSWER_GRACE_S = 0.25
+"""A request with a deadline is answered by deadline + this, finished or not [s]."""
+MAX_OVERDUE = 2
+"""Requests refused while this many plans that missed their deadline are still finishing."""
+
 OUTPUT_TOPICS = ("hand_poses", "finger_tips", "ring_samples", "plan", "markers")
 """Keys of :func:`build_outputs`; also the node's (remappable) output topic names."""
 
@@ -173,6 +178,19 @@ class HeaderLike:
     def __init__(self, frame_id: str, stamp: tuple[int, int]) -> None:
         self.frame_id = frame_id
         self.stamp = _Stamp(int(stamp[0]), int(stamp[1]))
+
+
+def _request_timeout(request: Any, params: Params) -> float | None:
+    """A request's timeout [s]: its own, else 'planning_timeout'; None for no deadline (and for
+    a bad value, which reading the request then refuses)."""
+    try:
+        t = float(getattr(request, "timeout", 0.0))
+    except (TypeError, ValueError):
+        return None
+    if not np.isfinite(t) or t < 0:
+        return None
+    t = t or float(params["planning_timeout"])
+    return t or None
 
 
 def deadline_of(inp: PlanInput, params: Params, start: float) -> float | None:
@@ -583,6 +601,7 @@ class PlannerCore:
         self.stats = Stats()
         self._lock = threading.Lock()
         self._last_stats: str | None = None
+        self._overdue = 0  # service plans answered as timed out that are still running
 
     def start(self, warm_up: bool = False) -> "PlannerCore":
         """Start the worker; with ``warm_up`` it first plans a small torus so that the first
@@ -661,22 +680,20 @@ class PlannerCore:
 
     def handle_request(self, request: Any) -> Any:
         """Answer a PlanGrasps request (never raises); returns the response message. Its
-        deadline (``timeout``, else 'planning_timeout') counts from the call."""
+        deadline (``timeout``, else 'planning_timeout') counts from the call: reading the
+        request and planning then run in a helper thread (see :meth:`_plan_by`)."""
         received = time.monotonic()
         params = self.params()
         try:
-            inp = input_from_request(request)
-            inp.received = received
-        except RopeCagingError as exc:
             frame, stamp = conv.header_fields(request.header)
-            out = Outcome(False, str(exc), frame, stamp, input="request")
-        except Exception as exc:  # noqa: BLE001
-            frame, stamp = conv.header_fields(request.header)
-            out = Outcome(False, f"internal error: {type(exc).__name__}: {exc}", frame, stamp,
-                          input="request")
-            self.logger.error(f"reading a request failed:\n{traceback.format_exc()}")
+        except Exception:  # noqa: BLE001
+            frame, stamp = "", (0, 0)
+        timeout = _request_timeout(request, params)
+        if timeout is None:
+            out = self._answer(request, params, received)
         else:
-            out = run_plan(inp, params, self.planners, self.logger)
+            out = self._plan_by(lambda: self._answer(request, params, received),
+                                received + timeout, received, frame, stamp)
         self._finish(out, params, publish=bool(params["publish_service_results"]), service=True)
         try:
             return make_response(self.types, out)
@@ -685,6 +702,63 @@ class PlannerCore:
             bad = Outcome(False, f"internal error: {type(exc).__name__}: {exc}", out.frame_id,
                           out.stamp)
             return make_response(self.types, bad)
+
+    def _answer(self, request: Any, params: Params, received: float) -> Outcome:
+        """Read a request and plan for it (never raises)."""
+        try:
+            inp = input_from_request(request)
+            inp.received = received
+        except RopeCagingError as exc:
+            frame, stamp = conv.header_fields(request.header)
+            return Outcome(False, str(exc), frame, stamp, input="request")
+        except Exception as exc:  # noqa: BLE001
+            self.logger.error(f"reading a request failed:\n{traceback.format_exc()}")
+            try:
+                frame, stamp = conv.header_fields(request.header)
+            except Exception:  # noqa: BLE001
+                frame, stamp = "", (0, 0)
+            return Outcome(False, f"internal error: {type(exc).__name__}: {exc}", frame, stamp,
+                           input="request")
+        return run_plan(inp, params, self.planners, self.logger)
+
+    def _plan_by(self, answer: Callable[[], Outcome], deadline: float, received: float,
+                 frame: str, stamp: tuple[int, int]) -> Outcome:
+        """``answer()`` in a helper thread, waited for until ``deadline`` + ANSWER_GRACE_S. The
+        plan itself stops stretching at the deadline; a stage it cannot interrupt (reading or
+        preparing a huge mesh, meshing a cloud) may keep it running: then the answer says so,
+        the plan finishes in the background and its result is dropped."""
+        with self._lock:
+            if self._overdue >= MAX_OVERDUE:
+                return Outcome(False, f"busy: {self._overdue} earlier plans ran past their "
+                               f"deadline and are still finishing; try again later",
+                               frame, stamp, input="request")
+        box: dict[str, Any] = {}
+        done = threading.Event()
+
+        def work() -> None:
+            out = answer()
+            with self._lock:
+                box["out"] = out
+                if box.get("abandoned"):
+                    self._overdue -= 1
+            done.set()
+            if box.get("abandoned"):
+                self.logger.warning(f"[service] a plan answered as timed out finished "
+                                    f"{time.monotonic() - deadline:.2f} s after its deadline "
+                                    f"(result dropped): {summary(out)}")
+
+        threading.Thread(target=work, name="rope_caging_service_plan", daemon=True).start()
+        done.wait(max(deadline + ANSWER_GRACE_S - time.monotonic(), 0.0))
+        with self._lock:
+            if "out" in box:
+                return box["out"]
+            box["abandoned"] = True
+            self._overdue += 1
+        return Outcome(False, f"no plan within the timeout of {deadline - received:.3g} s: the "
+                       f"planner is still in a stage it cannot interrupt (reading or preparing a "
+                       f"large mesh, meshing a cloud; lower max_faces or perception.max_points, "
+                       f"or allow more time)", frame, stamp,
+                       elapsed_s=time.monotonic() - received, input="request")
 
     def stats_line_if_changed(self) -> str | None:
         """The stats line if anything happened since the last call that returned one."""

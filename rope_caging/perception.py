@@ -1,8 +1,10 @@
 """Point cloud -> closed object meshes -> plans.
 
 Steps, each timed: drop non-finite points, crop to the workspace box, voxel down-sampling,
-statistical outlier removal, support plane (RANSAC; ``up`` = its normal, pointing to the side the
-camera and the objects are on), plane removal, Euclidean clustering (DBSCAN); then per object:
+the point budget (``perception.max_points``: a seeded random subset), statistical outlier
+removal, support plane (RANSAC; its normal, pointing to the side the camera and the objects are
+on, is ``up`` only when the 'up' parameter / the request's up is zero: a given up wins), plane
+removal, Euclidean clustering (DBSCAN); then per object:
 normals (PCA, oriented towards the camera that saw each point, else along a spanning tree),
 smoothing (each point moved onto the plane of its neighbours on the same side of a thin wall),
 closing the bottom (the footprint on the table is filled and the walls extended a little below
@@ -153,6 +155,17 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
     _, first, inv = np.unique(rows, return_index=True, return_inverse=True)  # 1-D: fast
     groups[known] = inv.reshape(-1)
     return groups, c[known][first]
+
+
+def cloud_up(given: Sequence[float], plane: Plane | None) -> np.ndarray:
+    """Up for a cloud's objects: ``given`` (the request's or the 'up' parameter) unless it is
+    zero; then the support plane's normal, or +z when no plane was fitted. Unit length."""
+    g = np.asarray(given, dtype=np.float64).reshape(3)
+    if np.any(g):
+        return g / np.linalg.norm(g)
+    if plane is not None:
+        return np.asarray(plane.normal, dtype=np.float64)
+    return np.array([0.0, 0.0, 1.0])
 
 
 def point_budget(n: int, budget: int, seed: int = 0) -> np.ndarray:
@@ -679,19 +692,16 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
             keep_idx = point_budget(len(pts), budget, int(p["perception.seed"]))
             pts, groups = pts[keep_idx], groups[keep_idx]
     plane = None
-    given = np.asarray(p["up"], float)
-    up = given / np.linalg.norm(given) if np.any(given) else np.array([0.0, 0.0, 1.0])
     if p["perception.remove_plane"]:
         with _timed(steps, "plane"):
             plane, notes = fit_support_plane(pts, p["perception.plane_distance"],
                                              p["perception.plane_iterations"],
                                              p["perception.seed"], views)
             messages += notes
-            if not np.any(given):  # a given 'up' wins; the table's normal only stands in for none
-                up = plane.normal
             # the table, and whatever is under it (noise, the floor seen past the table's edge)
             above = plane.height(pts) > p["perception.plane_distance"]
             pts, groups = pts[above], groups[above]
+    up = cloud_up(p["up"], plane)  # a given up wins; the table's normal stands in for none
     with _timed(steps, "outliers"):
         inl = statistical_inliers(pts, p["perception.outlier_neighbors"],
                                   p["perception.outlier_std"])

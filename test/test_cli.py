@@ -110,7 +110,8 @@ def test_example_bag_replays_through_the_cli(tmp_path, capsys):
 
 
 def test_cloud_file_plans_like_a_mesh_and_honours_no_grasps(tmp_path, capsys):
-    pytest.importorskip("open3d", reason="the point-cloud path needs open3d (and libusb-1.0)")
+    pytest.importorskip("open3d", reason="the point-cloud path needs open3d (and libusb-1.0)",
+                        exc_type=ImportError)
     from rope_caging.perception import save_cloud
     from rope_caging.synthetic import ring_cameras, scan
 

@@ -123,7 +123,7 @@ def test_replay_pairs_outputs_with_inputs(tmp_path, scene, storage):
 
 def test_replay_plans_a_scanned_cloud(tmp_path):
     pytest.importorskip("open3d", reason="scanning and meshing a cloud needs open3d (optional, "
-                        "with the system library libusb-1.0)")
+                        "with the system library libusb-1.0)", exc_type=ImportError)
     from rope_caging.synthetic import ring_cameras, scan
 
     types = interfaces.message_types()

@@ -62,14 +62,20 @@ def best_grasp(response: Any) -> dict[str, Any] | None:
                                                        _xyz(g.finger_tips[1])))),
         "ring_id": int(g.ring_id), "score": float(g.score),
         "grasps": len(response.plan.grasps), "rejected": int(response.plan.rejected_grasps),
+        "rejections": {str(k): int(v) for k, v in zip(response.plan.rejection_reasons,
+                                                      response.plan.rejection_counts)},
+        "complete": bool(response.plan.complete),
     }
 
 
 def format_grasp(b: dict[str, Any]) -> str:
     f = lambda v: "[" + ", ".join(f"{x:+.4f}" for x in v) + "]"  # noqa: E731
+    why = ", ".join(f"{k} {v}" for k, v in sorted(b["rejections"].items(), key=lambda kv: -kv[1]))
     return "\n".join([
-        f"best of {b['grasps']} grasps ({b['rejected']} rejected by collision), "
-        f"ring {b['ring_id']}, score {b['score']:.4f}, frame '{b['frame_id']}'",
+        f"best of {b['grasps']} grasps ({b['rejected']} candidates rejected"
+        f"{': ' + why if why else ''}), ring {b['ring_id']}, score {b['score']:.4f}, "
+        f"frame '{b['frame_id']}'" + ("" if b["complete"] else
+                                      " (INCOMPLETE: the deadline stopped planning early)"),
         f"  hand position      {f(b['hand_position'])} m",
         f"  hand orientation   {f(b['hand_orientation_xyzw'])} (x, y, z, w)",
         f"    approach (x)     {f(b['approach_x'])}",
@@ -125,8 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--up", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
                     help="up direction (default: the node's 'up' parameter)")
     ap.add_argument("--max-grasps", type=int, default=0, help="0 = the node's parameter")
-    ap.add_argument("--service", default="plan_grasps")
-    ap.add_argument("--timeout", type=float, default=60.0, help="seconds")
+    ap.add_argument("--service", default="/rope_caging/plan_grasps",
+                    help="service name (the launch file's default namespace is rope_caging)")
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for an answer")
+    ap.add_argument("--deadline", type=float, default=0.0, help="the request's planning "
+                    "timeout [s]: the node answers by then with what it has (0 = the node's "
+                    "planning_timeout)")
     ap.add_argument("--offline", action="store_true", help="plan in-process, no ROS needed")
     ap.add_argument("--json", action="store_true", help="print the best grasp as JSON")
     args = ap.parse_args(argv)
@@ -139,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
         types = conv.RclpyTypes()
     header = conv.make_header(types, args.frame)
     request = conv.plan_grasps_request(types, header, vertices=vertices, faces=faces,
-                                       up=args.up, max_grasps=args.max_grasps)
+                                       up=args.up, max_grasps=args.max_grasps,
+                                       timeout=args.deadline)
     response = plan_offline(request) if args.offline else call_service(
         request, args.service, args.timeout)
     if not response.success:

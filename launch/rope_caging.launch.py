@@ -24,8 +24,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="rope_caging_interfaces/StampedMesh input topic"),
         DeclareLaunchArgument("mesh_plain_topic", default_value="mesh_plain",
                               description="shape_msgs/Mesh input topic (frame: mesh_frame_id)"),
-        DeclareLaunchArgument("namespace", default_value="",
-                              description="namespace of the node and its relative topics"),
+        DeclareLaunchArgument("namespace", default_value="rope_caging",
+                              description="namespace of the node and its relative topics "
+                                          "(rope-caging replay writes under the same one)"),
         DeclareLaunchArgument("log_level", default_value="info",
                               description="logging level (debug, info, warn, error)"),
     ]

@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 
 from .errors import RopeCagingError
-from .params import Params
+from .params import DEFAULT_NAMESPACE, Params
 from .results import Plan
 
 
@@ -64,7 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--config", type=Path)
     r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     r.add_argument("--storage", choices=("mcap", "sqlite3"), help="output storage (default: input's)")
-    r.add_argument("--namespace", default="/rope_caging", help="namespace of the output topics")
+    r.add_argument("--namespace", default=DEFAULT_NAMESPACE,
+                   help="namespace of the output topics (the launch file's default too)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
 
     e = sub.add_parser("example-bag", help="write a small rosbag2 (meshes and synthetic scans of a "

@@ -15,6 +15,8 @@ import yaml
 from .errors import ParameterError
 
 NODE_NAME = "rope_caging_node"
+DEFAULT_NAMESPACE = "/rope_caging"
+"""Where the launch file puts the node and where ``rope-caging replay`` writes its outputs."""
 
 
 @dataclass(frozen=True)

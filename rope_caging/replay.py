@@ -28,9 +28,8 @@ import numpy as np
 from typing import Any, Iterator, Mapping, Sequence, TextIO
 
 from .errors import InputError, RopeCagingError
-from .params import Params
+from .params import DEFAULT_NAMESPACE, Params  # the namespace is the launch file's default too
 
-DEFAULT_NAMESPACE = "/rope_caging"
 PLANNABLE = {
     "sensor_msgs/msg/PointCloud2": "cloud",
     "rope_caging_interfaces/msg/StampedMesh": "stamped_mesh",

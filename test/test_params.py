@@ -33,3 +33,15 @@ def test_replace_and_nested():
     p = Params().replace(gripper__finger_length=0.2)
     assert p["gripper.finger_length"] == 0.2
     assert p.nested()["gripper"]["finger_length"] == 0.2
+
+
+def test_launch_file_and_replay_default_to_the_same_namespace():
+    import re
+
+    from rope_caging.params import DEFAULT_NAMESPACE
+    from rope_caging.replay import output_topics
+
+    launch = (ROOT / "launch" / "rope_caging.launch.py").read_text()
+    m = re.search(r'DeclareLaunchArgument\("namespace", default_value="([^"]*)"', launch)
+    assert m and "/" + m.group(1).strip("/") == DEFAULT_NAMESPACE
+    assert output_topics()["plan"] == DEFAULT_NAMESPACE + "/plan"

@@ -32,6 +32,7 @@ setup(
         "matplotlib>=3.7",
         "manifold3d>=2.3",
         "networkx>=3.0",  # trimesh needs it for winding repair, hole filling and sections
+        "fast_simplification>=0.1",  # max_faces: quadric decimation of big meshes, no open3d
     ],
     extras_require={
         "perception": ["open3d>=0.18"],

@@ -794,7 +794,9 @@ def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_fa
 
 # numba's workqueue threading layer aborts the process ("Concurrent access has been detected")
 # when two threads enter a parallel kernel at once (a service plan beside a topic plan); the
-# parallel kernel is entered by one thread at a time.
+# parallel kernel is entered by one thread at a time. Kept under the threadsafe omp / tbb layers
+# too: two kernels at once would only oversubscribe the cores. stretch_many is the project's
+# only parallel=True kernel (besides _layer_probe); fcl and open3d objects are built per plan.
 _PARALLEL_LOCK = threading.Lock()
 
 
@@ -911,7 +913,8 @@ def _layer_probe(n):
 def threading_layer() -> tuple[str, bool, int]:
     """numba's threading layer (started here if no parallel kernel ran yet), whether it is safe
     to enter from several threads at once, and the number of threads of the parallel kernel."""
-    _layer_probe(2)
+    with _PARALLEL_LOCK:  # a parallel kernel like any other: one thread at a time
+        _layer_probe(2)
     name = str(numba.threading_layer())
     return name, name in ("tbb", "omp"), int(numba.get_num_threads())
 

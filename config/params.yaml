@@ -14,8 +14,8 @@ rope_caging_node:
     fill_holes: false
     # Face budget of a mesh input: a larger object is decimated (quadric error) to this many faces before planning, and the plan says so; bounds time and memory per input (0 = no limit). (range [0, 100000000])
     max_faces: 100000
-    # Up direction in the input frame; the ground is the lowest region along it. For clouds it wins over the support plane's normal unless it is [0, 0, 0] (then the table's normal is up; a mesh then uses +z).
-    up: [0.0, 0.0, 1.0]
+    # Up direction in the input frame; the ground is the lowest region along it. [0, 0, 0] (the default): +z for meshes, the support plane's normal for clouds; a non-zero up wins over the plane's normal.
+    up: [0.0, 0.0, 0.0]
     # Vertices within this height of the lowest point along 'up' are geodesic sources (the ground) [m]. (range [0.0, 10.0])
     ground_tolerance: 0.002
     # k: number of uniform isovalues i/(k+1)*g_max for initial rings. (range [1, 1000])

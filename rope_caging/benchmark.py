@@ -13,7 +13,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from .field import edge_graph, ground_sources
-from .pipeline import plan_mesh
+from .pipeline import mesh_up, plan_mesh
 from .prepare import load_mesh, prepare_mesh
 from .params import Params
 
@@ -23,7 +23,7 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 def _baseline(vertices: np.ndarray, faces: np.ndarray, params: Params) -> float:
     surf, _ = prepare_mesh(vertices, faces, params)
     g = edge_graph(surf)
-    src = ground_sources(surf, np.array(params["up"]), params["ground_tolerance"])
+    src = ground_sources(surf, mesh_up(params), params["ground_tolerance"])
     t = time.perf_counter()
     dijkstra(g, directed=False, indices=src, min_only=True)
     return time.perf_counter() - t

@@ -110,9 +110,9 @@ SPECS: tuple[ParamSpec, ...] = (
               "(quadric error) to this many faces before planning, and the plan says so; bounds "
               "time and memory per input (0 = no limit).", min=0, max=100000000),
     # --- field -------------------------------------------------------------------------------------
-    ParamSpec("up", [0.0, 0.0, 1.0], "Up direction in the input frame; the ground is the lowest "
-              "region along it. For clouds it wins over the support plane's normal unless it is "
-              "[0, 0, 0] (then the table's normal is up; a mesh then uses +z).", length=3),
+    ParamSpec("up", [0.0, 0.0, 0.0], "Up direction in the input frame; the ground is the lowest "
+              "region along it. [0, 0, 0] (the default): +z for meshes, the support plane's "
+              "normal for clouds; a non-zero up wins over the plane's normal.", length=3),
     ParamSpec("ground_tolerance", 0.002, "Vertices within this height of the lowest point along "
               "'up' are geodesic sources (the ground) [m].", min=0.0, max=10.0),
     # --- rings ---------------------------------------------------------------------------------

@@ -58,9 +58,11 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
     plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps, deadline=deadline)
     removed = info.repairs.get("decimated_faces", 0)
     if removed:
+        how = ("quadric decimation" if info.repairs.get("decimated_quadric")
+               else "vertex clustering")
         plan.messages.insert(0, f"decimated the mesh from {info.faces + removed} to {info.faces} "
-                                f"faces (max_faces = {params['max_faces']}); rings and grasps "
-                                f"refer to the decimated surface")
+                                f"faces by {how} (max_faces = {params['max_faces']}); rings and "
+                                f"grasps refer to the decimated surface")
     plan.input = dict(input_info or {"type": "mesh"})
     timing["total"] = time.perf_counter() - t_all
     return plan
@@ -143,26 +145,28 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
 
 def _grasps(surface: Surface, rings: list, params: Params, deadline: float | None
             ) -> tuple[Any, int]:
-    """plan_grasps on all rings; with a deadline ring by ring, best first, while time is left
-    (each call builds its own collision BVH). Returns (GraspResult, number of rings planned)."""
+    """plan_grasps on all rings; with a deadline on chunks of 1, 2, 4, ... rings, best first,
+    while time is left (each call builds its own collision BVH: doubling keeps the calls few).
+    Returns (GraspResult, number of rings planned)."""
     from .grasps import GraspResult, plan_grasps
 
     if deadline is None or not rings:
         return plan_grasps(surface.vertices, surface.faces, rings, params), len(rings)
     cap = int(params["max_grasps"])
     out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
-    planned = 0
-    for ring in rings:
+    planned, chunk = 0, 1
+    while planned < len(rings):
         if _late(deadline) or (cap and len(out.grasps) >= cap):
             break
         p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
-        res = plan_grasps(surface.vertices, surface.faces, [ring], p)
+        res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p)
         out.grasps += res.grasps
         out.rejected += res.rejected
         for k, v in res.rejections.items():
             out.rejections[k] = out.rejections.get(k, 0) + v
         out.seconds += res.seconds
-        planned += 1
+        planned = min(planned + chunk, len(rings))
+        chunk *= 2
     if cap and len(out.grasps) >= cap:
         planned = len(rings)  # stopped by max_grasps, not by the deadline
     out.rejections = dict(sorted(out.rejections.items()))

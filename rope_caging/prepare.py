@@ -86,7 +86,7 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
     V, F = _largest(V, F, labels)
     budget = int(params["max_faces"])
     if 0 < budget < len(F):
-        V, F = _decimated(V, F, budget, repairs)
+        V, F, _ = _decimated(V, F, budget, repairs)
 
     F = _close_and_orient(V, F, params, repairs)
     V, F = _split_pinched_vertices(V, F, repairs)
@@ -107,7 +107,47 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
     return surf, info
 
 
-def decimate(V: np.ndarray, F: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
+def cluster_vertices(V: np.ndarray, F: np.ndarray, max_faces: int, shift: float = 0.0
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex-clustering decimation: vertices in one cube of a grid (shifted by ``shift`` cells)
+    become their mean; the grid is refined until at most ``max_faces`` faces are left. Keeps
+    triangles near-isotropic (the rope stretches on them about as fast as on the original
+    surface, unlike on quadric decimation's slivers), moves the surface by under a cell."""
+    area = 0.5 * float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
+                                      axis=1).sum())
+    h = np.sqrt(2.2 * area / max_faces)
+    G, P = F, V
+    for _ in range(6):
+        lo = V.min(axis=0) - shift * h
+        cell = np.floor((V - lo) / h).astype(np.int64)
+        n = cell.max(axis=0) + 1
+        key = cell[:, 0] + n[0] * (cell[:, 1] + n[1] * cell[:, 2])
+        _, inv = np.unique(key, return_inverse=True)
+        inv = inv.reshape(-1)
+        count = np.bincount(inv)
+        P = np.column_stack([np.bincount(inv, weights=V[:, k]) for k in range(3)]) / count[:, None]
+        G = inv[F]
+        G = G[(G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 0] != G[:, 2])]
+        G = G[_unique_faces(G, len(count))]
+        if len(G) <= max_faces:
+            break
+        h *= np.sqrt(len(G) / max_faces) * 1.02
+    return P, G
+
+
+def _unique_faces(F: np.ndarray, nv: int) -> np.ndarray:
+    """Sorted indices of the first face of each vertex set (doubled faces dropped)."""
+    S = np.sort(F, axis=1)
+    if nv < 2_000_000:  # one int64 key per face: much faster than unique rows
+        key = (S[:, 0] * nv + S[:, 1]) * nv + S[:, 2]
+        _, keep = np.unique(key, return_index=True)
+    else:
+        _, keep = np.unique(S, axis=0, return_index=True)
+    return np.sort(keep)
+
+
+def quadric_decimate(V: np.ndarray, F: np.ndarray, max_faces: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Quadric-error decimation to about ``max_faces`` faces with fast_simplification (open3d's
     if that is missing); MeshError if neither is installed."""
     try:
@@ -122,31 +162,49 @@ def decimate(V: np.ndarray, F: np.ndarray, max_faces: int) -> tuple[np.ndarray, 
     try:
         import open3d as o3d
     except ImportError:
-        raise MeshError(f"mesh has {len(F)} faces, more than max_faces = {max_faces}, and no "
-                        f"decimation library is installed: pip install fast_simplification, "
-                        f"or raise max_faces (0 = no limit)") from None
+        raise MeshError(f"mesh has {len(F)} faces, more than max_faces = {max_faces}; vertex "
+                        f"clustering would change its topology and no quadric decimation library "
+                        f"is installed: pip install fast_simplification, or raise max_faces "
+                        f"(0 = no limit)") from None
     m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
                                   o3d.utility.Vector3iVector(F.astype(np.int32)))
     m = m.simplify_quadric_decimation(target_number_of_triangles=int(max_faces))
     return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.triangles, dtype=np.int64)
 
 
+def _euler_and_edges(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
+    """(V - E + F over the vertices used, edge use counts)."""
+    _, counts = _edge_use(F, nv)
+    return int(len(np.unique(F)) - len(counts) + len(F)), counts
+
+
 def _decimated(V: np.ndarray, F: np.ndarray, budget: int, repairs: dict[str, int]
-               ) -> tuple[np.ndarray, np.ndarray]:
+               ) -> tuple[np.ndarray, np.ndarray, str]:
     """The welded, cleaned object decimated to the face budget and cleaned again (collapses can
     leave degenerate or doubled faces and unused vertices); repairs['decimated_faces'] counts
-    the faces removed."""
+    the faces removed. Vertex clustering first (isotropic triangles); quadric-error decimation
+    when clustering would change the surface's topology (a part thinner than a cell)."""
     n_in = len(F)
-    V, F = decimate(V, F, budget)
-    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
-    _, keep = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
-    F = F[np.sort(keep)]
+    chi, use = _euler_and_edges(F, len(V))
+    open_in = int(np.sum(use == 1))
+    for shift in (0.0, 0.5, 0.25):  # a defect depends on where the grid falls: shift it
+        v, f = cluster_vertices(V, F, budget, shift)
+        chi2, use2 = _euler_and_edges(f, len(v))
+        if len(f) and chi2 == chi and not np.any(use2 > 2) and int(np.sum(use2 == 1)) <= open_in:
+            method = "vertex clustering"
+            break
+    else:
+        v, f = quadric_decimate(V, F, budget)
+        method = "quadric decimation"
+        repairs["decimated_quadric"] = 1
+    F = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    F = F[_unique_faces(F, len(v))]
     if len(F) == 0:
         raise MeshError(f"decimating {n_in} faces to max_faces = {budget} left no faces")
-    n_comp, labels = _face_components(F, len(V))
-    V, F = _largest(V, F, labels)
+    n_comp, labels = _face_components(F, len(v))
+    V, F = _largest(v, F, labels)
     repairs["decimated_faces"] = int(n_in - len(F))
-    return V, F
+    return V, F, method
 
 
 def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -142,17 +142,18 @@ def test_zero_up_means_plus_z_for_a_mesh(bottle):
 def test_cloud_plan_uses_the_given_up():
     pytest.importorskip("open3d", reason="meshing a cloud needs open3d (optional, with the "
                         "system library libusb-1.0)", exc_type=ImportError)
-    from rope_caging.synthetic import ring_cameras, scan
+    from rope_caging.synthetic import ring_cameras, scan_full
 
-    m = shapes.bottle()
-    pts = scan(m, ring_cameras(3), noise=0.001, seed=2)
+    sc = scan_full(shapes.bottle(), ring_cameras(3), noise=0.002, outliers=0.01, seed=1)
+    coarse = {"perception.resolution": 0.005, "perception.max_faces": 3000}
     tilted = np.array([0.1, 0.0, 1.0]) / np.linalg.norm([0.1, 0.0, 1.0])
-    (plan,) = perception.plan_cloud(pts, {"up": tilted.tolist(), "perception.max_faces": 3000,
-                                          "perception.resolution": 0.005}, grasps=False)
+    (plan,) = perception.plan_cloud(sc.points, {**coarse, "up": tilted.tolist()},
+                                    camera=sc.viewpoints, grasps=False)
     assert np.allclose(plan.up, tilted)
-    (plan,) = perception.plan_cloud(pts, {"up": [0.0, 0.0, 0.0], "perception.max_faces": 3000,
-                                          "perception.resolution": 0.005}, grasps=False)
-    assert np.allclose(plan.up, [0, 0, 1], atol=0.02)  # the table's normal
+    (plan,) = perception.plan_cloud(sc.points, {**coarse, "up": [0.0, 0.0, 0.0]},
+                                    camera=sc.viewpoints, grasps=False)
+    assert np.allclose(plan.up, [0, 0, 1], atol=0.02)  # the table's normal (the table is z = 0)
+    assert not np.allclose(plan.up, [0, 0, 1], atol=0)
 
 
 # --- 4. diagnostics ------------------------------------------------------------------------------
@@ -307,8 +308,8 @@ def test_face_budget_decimates_says_so_and_still_finds_the_neck():
     v, f, md = np.asarray(m.vertices), np.asarray(m.faces), m.metadata
     plan = plan_mesh(v, f, Params({**FAST, "max_faces": 6000}))
     assert plan.mesh.faces <= 6000 and plan.mesh.repairs["decimated_faces"] == len(f) - plan.mesh.faces
-    assert any(f"decimated the mesh from {len(f)} to {plan.mesh.faces} faces" in x
-               for x in plan.messages)
+    assert any(f"decimated the mesh from {len(f)} to {plan.mesh.faces} faces by vertex "
+               f"clustering" in x for x in plan.messages)
     neck = [r for r in plan.rings if r.separating
             and abs(np.mean(r.points[:, 2]) - md["neck_z"]) < 0.05 * md["neck_z"]]
     assert neck
@@ -317,8 +318,36 @@ def test_face_budget_decimates_says_so_and_still_finds_the_neck():
     assert plan.vertices[:, 2].max() == pytest.approx(md["height"], abs=1e-3)
 
 
-def test_face_budget_without_a_library_is_a_clear_error(bottle, monkeypatch):
+def test_face_budget_keeps_a_torus_a_torus():
+    from rope_caging.prepare import prepare_mesh
+
+    v, f = torus_mesh(nu=120, nv=40)
+    surf, info = prepare_mesh(v, f, Params({"max_faces": 2000}))
+    assert info.faces <= 2000 and surf.genus == 1 and info.repairs["decimated_faces"] > 0
+    assert "decimated_quadric" not in info.repairs  # clustering kept the topology
+
+
+def _broken_clustering(V, F, budget, shift=0.0):
+    return V, np.vstack([F, F[:1]])[:, [0, 1, 2]][: len(F) - 5]  # open: a topology change
+
+
+def test_face_budget_falls_back_to_quadric_decimation(bottle, monkeypatch):
+    from rope_caging import prepare
+
     v, f, _ = bottle
+    monkeypatch.setattr(prepare, "cluster_vertices", _broken_clustering)
+    pytest.importorskip("fast_simplification", reason="the quadric fallback needs "
+                        "fast_simplification (a dependency in setup.py)")
+    plan = plan_mesh(v, f, Params({**FAST, "max_faces": 2000}), grasps=False)
+    assert plan.mesh.faces <= 2000 and plan.mesh.repairs["decimated_quadric"] == 1
+    assert any("by quadric decimation" in m for m in plan.messages)
+
+
+def test_face_budget_without_a_library_is_a_clear_error(bottle, monkeypatch):
+    from rope_caging import prepare
+
+    v, f, _ = bottle
+    monkeypatch.setattr(prepare, "cluster_vertices", _broken_clustering)
     monkeypatch.setitem(sys.modules, "fast_simplification", None)
     monkeypatch.setitem(sys.modules, "open3d", None)
     with pytest.raises(MeshError, match="pip install fast_simplification"):

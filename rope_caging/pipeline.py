@@ -78,7 +78,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     """The stages after 'prepare', on a prepared Surface.
 
     With a ``deadline`` (``time.monotonic()``) rings are stretched in batches until it passes
-    (stretch.stretch_all) and grasps are planned ring by ring, best ring first, until it passes;
+    (stretch.stretch_all) and grasps on chunks of rings, best ring first, until it passes;
     what was certified so far is returned with ``plan.complete = False`` and a message."""
     t = time.perf_counter()
     field = compute_field(surface, up, params["ground_tolerance"])
@@ -139,7 +139,11 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
             plan.messages.append(f"deadline reached: grasps planned on the best {planned} of "
                                  f"{len(rings)} rings")
         if not res.grasps:
-            plan.messages.append(_no_grasp_reason(rings[:planned], res.rejections))
+            if not plan.complete and not (rings[:planned] and res.rejections):
+                plan.messages.append("no grasps: the deadline passed before a caging ring was "
+                                     "certified and grasped (not a verdict on the object)")
+            else:
+                plan.messages.append(_no_grasp_reason(rings[:planned], res.rejections))
     return plan
 
 

@@ -184,6 +184,7 @@ def test_past_deadline_gives_an_incomplete_plan_that_says_so(bottle):
     plan = plan_mesh(v, f, Params(FAST), deadline=time.monotonic() - 1.0)
     assert plan.complete is False and plan.rings == [] and plan.grasps == []
     assert any(m.startswith("deadline reached: stretched 0 of") for m in plan.messages)
+    assert not any("the object has no waist" in m for m in plan.messages)  # no false verdict
     assert plan.to_dict()["complete"] is False
 
 

@@ -24,10 +24,10 @@ def ground_sources(surface: Surface, up: np.ndarray, tolerance: float) -> np.nda
 
 def unit(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64).reshape(3)
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n == 0.0:
+    if not np.isfinite(v).all() or not np.abs(v).max() > 0.0:
         raise ParameterError(f"up vector must be finite and non-zero, got {v.tolist()}")
-    return v / n
+    v = v / np.abs(v).max()  # scale first: the norm of huge or tiny components over/underflows
+    return v / float(np.linalg.norm(v))
 
 
 def edge_graph(surface: Surface) -> sp.csr_matrix:

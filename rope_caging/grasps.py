@@ -145,6 +145,7 @@ def tool_rotation(quat: Any) -> np.ndarray:
     q = np.asarray(quat, float).reshape(-1)
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
         raise ParameterError(f"tool_frame_rotation must be a non-zero quaternion [x, y, z, w], got {quat!r}")
+    q = q / np.abs(q).max()  # scale first: the norm of [1e300, 0, 0, 1e300] overflows
     return Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
 
 

@@ -54,11 +54,12 @@ class ParamSpec:
         if kind in (int, float):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(f"parameter '{n}' must be a number, got {value!r}")
+            # finite first: int(nan) / int(inf) and float(10**400) would raise other errors
+            if not math.isfinite(_as_float(value)):
+                raise ParameterError(f"parameter '{n}' must be finite, got {value!r}")
             if kind is int and float(value) != int(value):
                 raise ParameterError(f"parameter '{n}' must be an integer, got {value!r}")
             value = kind(value)
-            if not math.isfinite(value):
-                raise ParameterError(f"parameter '{n}' must be finite, got {value!r}")
             self._check_range(value)
             return value
         if kind is str:
@@ -76,7 +77,7 @@ class ParamSpec:
                 raise ParameterError(f"parameter '{n}' must be a list, got {value!r}") from None
         out = []
         for v in value:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(_as_float(v)):
                 raise ParameterError(f"parameter '{n}' must be a list of finite numbers, got {list(value)!r}")
             out.append(float(v))
             self._check_range(float(v))
@@ -89,6 +90,14 @@ class ParamSpec:
             raise ParameterError(f"parameter '{self.name}' = {v} is below its minimum {self.min}")
         if self.max is not None and v > self.max:
             raise ParameterError(f"parameter '{self.name}' = {v} is above its maximum {self.max}")
+
+
+def _as_float(v: int | float) -> float:
+    """``float(v)``, or inf for an int too large for a float."""
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf
 
 
 SPECS: tuple[ParamSpec, ...] = (

@@ -137,6 +137,9 @@ def unit_quaternion(q: Sequence[float]) -> np.ndarray:
     """``q`` ([x, y, z, w]) scaled to unit length; ValueError if it is zero or not finite."""
     q = np.asarray(q, dtype=np.float64).reshape(4)
     n = float(np.linalg.norm(q))
+    if np.isfinite(q).all() and n == np.inf:  # the norm overflowed: scale first
+        q = q / np.abs(q).max()
+        n = float(np.linalg.norm(q))
     if not np.isfinite(n) or n < 1e-12:
         raise ValueError(f"quaternion {q.tolist()} cannot be normalised")
     return q / n
@@ -259,8 +262,9 @@ def cloud_to_points(cloud: Any, *, return_index: bool = False) -> np.ndarray | t
     grid = np.ndarray(shape=(height, width), dtype=dtype, buffer=buf, offset=0,
                       strides=(row_step, point_step))
     xyz = np.empty((height * width, 3), dtype=np.float64)
-    for i, name in enumerate(("x", "y", "z")):
-        xyz[:, i] = grid[name].reshape(-1)
+    with np.errstate(invalid="ignore"):  # signalling-NaN bit patterns warn when widened
+        for i, name in enumerate(("x", "y", "z")):
+            xyz[:, i] = grid[name].reshape(-1)
     keep = np.isfinite(xyz).all(axis=1)
     if not keep.any():
         raise InputError(f"point cloud has no finite point (all {len(xyz)} are NaN or inf)")
@@ -293,8 +297,11 @@ def mesh_to_arrays(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     InputError for a mesh without vertices or triangles, non-finite vertices or triangle
     indices outside 0..V-1."""
     verts = np.array([(p.x, p.y, p.z) for p in mesh.vertices], dtype=np.float64).reshape(-1, 3)
-    faces = np.array([[int(i) for i in t.vertex_indices] for t in mesh.triangles],
-                     dtype=np.int64).reshape(-1, 3)
+    tris = [[int(i) for i in t.vertex_indices] for t in mesh.triangles]
+    short = next((k for k, t in enumerate(tris) if len(t) != 3), None)
+    if short is not None:  # rclpy enforces uint32[3]; duck-typed sources may not
+        raise InputError(f"mesh triangle {short} has {len(tris[short])} vertex indices, not 3")
+    faces = np.array(tris, dtype=np.int64).reshape(-1, 3)
     if len(verts) == 0:
         raise InputError("mesh has no vertices")
     if len(faces) == 0:

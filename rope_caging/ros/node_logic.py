@@ -83,10 +83,11 @@ def parse_up(v: Any) -> np.ndarray | None:
     up = np.array([float(v.x), float(v.y), float(v.z)])
     if not np.isfinite(up).all():
         raise InputError(f"up vector {up.tolist()} is not finite")
-    n = float(np.linalg.norm(up))
-    if n == 0.0:
+    m = float(np.abs(up).max())
+    if m == 0.0:
         return None
-    return up / n
+    up = up / m  # scale first: the norm of (1e200, 1e200, 0) overflows, of (1e-200, 0, 0) underflows
+    return up / float(np.linalg.norm(up))
 
 
 def input_from_request(req: Any) -> PlanInput:

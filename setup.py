@@ -35,7 +35,7 @@ setup(
     ],
     extras_require={
         "perception": ["open3d>=0.18"],
-        "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18"],
+        "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18", "hypothesis>=6.100"],
     },
     zip_safe=True,
     maintainer="rope_caging developers",

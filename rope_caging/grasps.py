@@ -143,10 +143,11 @@ def ring_frames(normals: np.ndarray, tangents: np.ndarray) -> tuple[np.ndarray, 
 def tool_rotation(quat: Any) -> np.ndarray:
     """(3, 3) rotation of the tool-frame correction quaternion [x, y, z, w]."""
     q = np.asarray(quat, float).reshape(-1)
-    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+    big = float(np.abs(q).max()) if q.shape == (4,) else 0.0
+    qs = q / big if np.isfinite(big) and big > 0 else q  # scaled: the norm of [1e300, 0, 0, 1e300] overflows
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or big * np.linalg.norm(qs) < 1e-9:
         raise ParameterError(f"tool_frame_rotation must be a non-zero quaternion [x, y, z, w], got {quat!r}")
-    q = q / np.abs(q).max()  # scale first: the norm of [1e300, 0, 0, 1e300] overflows
-    return Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
+    return Rotation.from_quat(qs / np.linalg.norm(qs)).as_matrix()
 
 
 def _params(params: Mapping[str, Any] | None) -> Params:

@@ -136,7 +136,8 @@ def make_vector3(types: Mapping[str, Any], v: Sequence[float]) -> Any:
 def unit_quaternion(q: Sequence[float]) -> np.ndarray:
     """``q`` ([x, y, z, w]) scaled to unit length; ValueError if it is zero or not finite."""
     q = np.asarray(q, dtype=np.float64).reshape(4)
-    n = float(np.linalg.norm(q))
+    with np.errstate(over="ignore"):
+        n = float(np.linalg.norm(q))
     if np.isfinite(q).all() and n == np.inf:  # the norm overflowed: scale first
         q = q / np.abs(q).max()
         n = float(np.linalg.norm(q))

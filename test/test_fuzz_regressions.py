@@ -1,0 +1,100 @@
+"""One test per crash the fuzzing found (test_fuzz.py, bench/fuzz.py), on the smallest input."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import strategies as S
+from rope_caging.errors import InputError, ParameterError
+from rope_caging.field import unit
+from rope_caging.grasps import tool_rotation
+from rope_caging.params import Params
+from rope_caging.pipeline import plan_mesh
+from rope_caging.ros import conversions as C
+from rope_caging.ros import node_logic as L
+
+
+@pytest.mark.parametrize("name, value", [
+    ("num_isovalues", math.nan), ("num_isovalues", math.inf), ("max_grasps", -math.inf),
+    ("tau_g", 10 ** 400), ("num_isovalues", 10 ** 400), ("up", [0.0, 10 ** 400, 1.0]),
+])
+def test_params_non_finite_or_huge_numbers_are_parameter_errors(name, value):
+    # were ValueError (int(nan)) and OverflowError (int(inf), float(10**400))
+    with pytest.raises(ParameterError, match=name):
+        Params({name: value})
+    ok, reason = L.check_parameters({name: value})
+    assert not ok and name in reason
+
+
+def test_check_parameters_reports_a_bad_current_value():
+    ok, reason = L.check_parameters({"mesh_units": "m"}, {"perception.plane_iterations": math.nan})
+    assert not ok and "perception.plane_iterations" in reason
+
+
+@pytest.mark.parametrize("v, want", [
+    ((1e200, 1e200, 0.0), (2 ** -0.5, 2 ** -0.5, 0.0)),  # the norm overflowed: up became 0
+    ((-1e308, 1e308, 1e308), (-(3 ** -0.5), 3 ** -0.5, 3 ** -0.5)),
+    ((1e-200, 0.0, 0.0), (1.0, 0.0, 0.0)),  # the norm underflowed: a direction became "unset"
+    ((5e-324, 0.0, -5e-324), (2 ** -0.5, 0.0, -(2 ** -0.5))),
+])
+def test_up_with_huge_or_tiny_components_keeps_its_direction(v, want):
+    got = L.parse_up(C.make_vector3(S.T, v))
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    np.testing.assert_allclose(unit(np.array(v)), want, atol=1e-12)
+    assert L.parse_up(C.make_vector3(S.T, (0.0, -0.0, 0.0))) is None
+
+
+def test_request_with_huge_up_reaches_the_planner_as_a_unit_vector():
+    seen = []
+    stand_in = S.StandInPlanners()
+
+    def mesh(v, f, params=None, up=None):
+        seen.append(up)
+        return stand_in.mesh(v, f, params=params, up=up)
+
+    h = S.CoreHarness(L.Planners(mesh, stand_in.cloud))
+    try:
+        v, f = S.tetrahedron()
+        req = C.plan_grasps_request(S.T, C.make_header(S.T, "obj"), vertices=v, faces=f,
+                                    up=(0.0, 1e200, 1e200))
+        resp = h.core.handle_request(req)
+    finally:
+        h.close()
+    assert resp.success, resp.message
+    np.testing.assert_allclose(seen[0], (0.0, 2 ** -0.5, 2 ** -0.5), atol=1e-12)
+
+
+def test_huge_quaternions_normalise():
+    R = tool_rotation([1e300, 0.0, 0.0, 1e300])  # was a zero quaternion: scipy ValueError
+    np.testing.assert_allclose(R, tool_rotation([1.0, 0.0, 0.0, 1.0]), atol=1e-12)
+    np.testing.assert_allclose(C.unit_quaternion([0.0, 1e300, 0.0, 1e300]),
+                               [0.0, 2 ** -0.5, 0.0, 2 ** -0.5], atol=1e-12)
+    with pytest.raises(ValueError):
+        C.unit_quaternion([0.0, 0.0, 0.0, 0.0])
+
+
+def test_plan_with_huge_tool_frame_rotation_equals_its_unit_version():
+    v, f = S.small_torus(8, 4)
+    a = plan_mesh(v, f, params={"tool_frame_rotation": [1e300, 0.0, 0.0, 1e300]})
+    b = plan_mesh(v, f, params={"tool_frame_rotation": [1.0, 0.0, 0.0, 1.0]})
+    assert len(a.grasps) == len(b.grasps) > 0
+    for ga, gb in zip(a.grasps, b.grasps):
+        np.testing.assert_allclose(ga.orientation, gb.orientation, atol=1e-9)
+
+
+@pytest.mark.parametrize("indices", [[0, 1], [0, 1, 2, 3], []])
+def test_mesh_triangle_without_three_indices_is_an_input_error(indices):
+    v, f = S.tetrahedron()
+    msg = S.mesh_msg(v, f.tolist())
+    msg.triangles[1].vertex_indices = indices  # was a numpy ValueError (ragged) or a silent regroup
+    with pytest.raises(InputError, match="triangle 1 has"):
+        C.mesh_to_arrays(msg)
+
+
+def test_every_triangle_with_four_indices_is_not_regrouped():
+    v, f = S.cube()
+    msg = S.mesh_msg(v, [list(t) + [0] for t in f[:3].tolist()])  # 12 indices = 4 "triangles"
+    with pytest.raises(InputError, match="triangle 0 has 4"):
+        C.mesh_to_arrays(msg)

@@ -27,7 +27,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "test")]
 
 import strategies as S  # noqa: E402
 
-CONVERSION_KINDS = ("cloud", "mesh", "params", "request", "cloud", "mesh", "request", "topic")
+CONVERSION_KINDS = ("cloud", "mesh", "params", "request", "cloud", "mesh", "request", "params") * 2
+CONVERSION_KINDS = CONVERSION_KINDS[:-1] + ("topic",)  # a thread hand-off each: 1 in 16
 
 
 def case_seed(base: int, i: int) -> int:
@@ -217,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
                 hangs = sum(len(t.hangs) for t in tallies.values())
                 print(f"[{time.strftime('%H:%M:%S')}] conversions {i + 1}/{a.conversions} "
                       f"crashes {crashes} hangs {hangs}", file=sys.stderr, flush=True)
+                if a.json:  # partial figures, in case the run is stopped
+                    report["kinds"] = {k: t.to_dict() for k, t in tallies.items()}
+                    report["partial"] = i + 1
+                    Path(a.json).write_text(json.dumps(report, indent=1))
         h.close()
         for k, t in tallies.items():
             report["kinds"][k] = t.to_dict()

@@ -98,3 +98,17 @@ def test_every_triangle_with_four_indices_is_not_regrouped():
     msg = S.mesh_msg(v, [list(t) + [0] for t in f[:3].tolist()])  # 12 indices = 4 "triangles"
     with pytest.raises(InputError, match="triangle 0 has 4"):
         C.mesh_to_arrays(msg)
+
+
+def test_request_for_up_to_uint32_max_grasps_gets_all_of_them():
+    # was "parameter 'max_grasps' = 4294967295 is above its maximum 1000000"
+    h = S.CoreHarness(S.StandInPlanners().planners())
+    try:
+        v, f = S.tetrahedron()
+        req = C.plan_grasps_request(S.T, C.make_header(S.T, "obj"), vertices=v, faces=f,
+                                    max_grasps=2 ** 32 - 1)
+        resp = h.core.handle_request(req)
+    finally:
+        h.close()
+    assert resp.success, resp.message
+    assert len(resp.plan.grasps) == 6  # all of the stand-in plan's grasps

@@ -106,7 +106,8 @@ def input_from_request(req: Any) -> PlanInput:
         inp.frame_id = frame or cloud_frame
         inp.stamp = stamp if stamp != (0, 0) else cloud_stamp
     inp.up = parse_up(req.up)
-    inp.max_grasps = int(req.max_grasps) or None
+    # uint32: "at most 4e9" asks for all of them, not for a parameter error
+    inp.max_grasps = min(int(req.max_grasps), int(SPEC_BY_NAME["max_grasps"].max)) or None
     inp.source = "service"
     return inp
 

@@ -90,10 +90,11 @@ def parse_up(v: Any) -> np.ndarray | None:
     up = np.array([float(v.x), float(v.y), float(v.z)])
     if not np.isfinite(up).all():
         raise InputError(f"up vector {up.tolist()} is not finite")
-    n = float(np.linalg.norm(up))
-    if n == 0.0:
+    m = float(np.abs(up).max())
+    if m == 0.0:
         return None
-    return up / n
+    up = up / m  # scale first: the norm of (1e200, 1e200, 0) overflows, of (1e-200, 0, 0) underflows
+    return up / float(np.linalg.norm(up))
 
 
 def input_from_request(req: Any) -> PlanInput:
@@ -112,7 +113,8 @@ def input_from_request(req: Any) -> PlanInput:
         inp.frame_id = frame or cloud_frame
         inp.stamp = stamp if stamp != (0, 0) else cloud_stamp
     inp.up = parse_up(req.up)
-    inp.max_grasps = int(req.max_grasps) or None
+    # uint32: "at most 4e9" asks for all of them, not for a parameter error
+    inp.max_grasps = min(int(req.max_grasps), int(SPEC_BY_NAME["max_grasps"].max)) or None
     timeout = float(getattr(req, "timeout", 0.0))
     if not np.isfinite(timeout) or timeout < 0:
         raise InputError(f"timeout must be a finite number of seconds >= 0, got {timeout}")

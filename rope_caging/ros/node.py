@@ -19,6 +19,7 @@ callback group of a MultiThreadedExecutor, so neither blocks the other or the ex
 """
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Any
 
@@ -159,6 +160,9 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # Ctrl-C under ros2 launch arrives twice (from the terminal and forwarded by launch): a
+        # second KeyboardInterrupt must not cut the clean-up short (a traceback, exit code -2)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

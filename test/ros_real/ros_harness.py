@@ -78,6 +78,17 @@ def quiet_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM it when the test process dies (even by SIGKILL), so that
+    no node outlives an interrupted test run (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except Exception:  # noqa: BLE001 - not Linux: the fixtures still stop what they started
+        pass
+
+
 class Proc:
     """A command in its own process group, stdout and stderr in a log file; ``stop()`` ends the
     whole group (``ros2 launch`` and the node it started, ``ros2 bag`` and its player)."""
@@ -89,7 +100,7 @@ class Proc:
         self._fh = self.log_path.open("wb")
         self.popen = subprocess.Popen(self.cmd, stdout=self._fh, stderr=subprocess.STDOUT,
                                       stdin=subprocess.DEVNULL, env=quiet_env(env), cwd=cwd,
-                                      start_new_session=True)
+                                      start_new_session=True, preexec_fn=_die_with_parent)
 
     @property
     def pid(self) -> int:
@@ -148,7 +159,7 @@ def run(cmd: Sequence[str], timeout: float = TIMEOUT, env: dict[str, str] | None
     """Run a command to its end (its own process group, killed on time-out); output as text."""
     p = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          stdin=subprocess.DEVNULL, env=quiet_env(env), start_new_session=True,
-                         text=True)
+                         preexec_fn=_die_with_parent, text=True)
     try:
         out, _ = p.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -356,7 +367,7 @@ def with_stamp(msgs: Iterable[Any], stamp: tuple[int, int]) -> list[Any]:
     return [m for m in msgs if stamp_of(m) == stamp]
 
 
-_OBJECT: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_OBJECT: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def bottle(faces_hint: int = 800) -> tuple[np.ndarray, np.ndarray]:
@@ -367,6 +378,17 @@ def bottle(faces_hint: int = 800) -> tuple[np.ndarray, np.ndarray]:
         m = make(faces_hint=faces_hint)
         _OBJECT[faces_hint] = (np.asarray(m.vertices, float), np.asarray(m.faces, np.int64))
     return _OBJECT[faces_hint]
+
+
+def shape(name: str, faces_hint: int) -> tuple[np.ndarray, np.ndarray]:
+    """One of rope_caging.shapes.SHAPES as (vertices, faces)."""
+    key = (name, faces_hint)
+    if key not in _OBJECT:
+        from rope_caging.shapes import SHAPES
+
+        m = SHAPES[name](faces_hint=faces_hint)
+        _OBJECT[key] = (np.asarray(m.vertices, float), np.asarray(m.faces, np.int64))
+    return _OBJECT[key]
 
 
 def types() -> Any:

@@ -24,6 +24,13 @@ rope_caging_node:
     merge_tolerance: 0.25
     # Keep at most this many ranked rings (0 = all). (range [0, 100000])
     max_rings: 0
+    cage:
+      # A geometric cage (waist) is returned only when escaping needs a loop at least this much longer than the ring (escape_length - length) [m]; the default is above the bumps of the point-cloud reconstruction. (range [0.0, 10.0])
+      min_margin: 0.006
+      # Also return the rings that do not cage (unstable, neutral, no margin, duplicates of a family) with cage kind 'none', for debugging; they get no grasps.
+      keep_all: false
+      # Stability test: each ring is pushed this many mean edge lengths sideways along the surface (both sides) and re-stretched. (range [0.1, 100.0])
+      perturbation: 2.0
     # Grasp samples per ring, evenly spaced by arc length. (range [1, 10000])
     samples_per_ring: 16
     # Return at most this many grasps, best first (0 = all). (range [0, 1000000])

@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 from .collision import MeshCollider, check_hands
 from .errors import ParameterError
 from .gripper import GripperGeometry, GripperShapes, Hands, hands as make_hands
-from .params import Params
+from .params import Params, as_params
 from .results import Grasp, Ring
 
 _EPS = 1e-12
@@ -149,9 +149,7 @@ def tool_rotation(quat: Any) -> np.ndarray:
 
 
 def _params(params: Mapping[str, Any] | None) -> Params:
-    if params is None:
-        return Params()
-    return params if isinstance(params, Params) else Params(dict(params))
+    return as_params(params)
 
 
 def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray) -> _Batch:

@@ -60,9 +60,9 @@ class GripperGeometry:
     @classmethod
     def from_params(cls, params: Mapping[str, Any], finger_shape: str = "hook") -> "GripperGeometry":
         """Read the grasp-section parameters (``gripper.*``, ``tau_*``, ``collision_margin``)."""
-        from .params import Params
+        from .params import as_params
 
-        p = params if isinstance(params, Params) else Params(dict(params))
+        p = as_params(params)
         return cls(palm_size=tuple(float(v) for v in p["gripper.palm_size"]),
                    palm_offset=tuple(float(v) for v in p["gripper.palm_offset"]),
                    finger_length=float(p["gripper.finger_length"]),

@@ -117,6 +117,15 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("merge_tolerance", 0.25, "Rings whose points are all within this fraction of the "
               "mean edge length of each other are merged (support counted).", min=0.0, max=10.0),
     ParamSpec("max_rings", 0, "Keep at most this many ranked rings (0 = all).", min=0, max=100000),
+    # --- cage (DESIGN §6; rope_caging/cage.py) ------------------------------------------------------
+    ParamSpec("cage.min_margin", 0.006, "A geometric cage (waist) is returned only when escaping "
+              "needs a loop at least this much longer than the ring (escape_length - length) [m]; "
+              "the default is above the bumps of the point-cloud reconstruction.", min=0.0, max=10.0),
+    ParamSpec("cage.keep_all", False, "Also return the rings that do not cage (unstable, neutral, "
+              "no margin, duplicates of a family) with cage kind 'none', for debugging; they get no "
+              "grasps."),
+    ParamSpec("cage.perturbation", 2.0, "Stability test: each ring is pushed this many mean edge "
+              "lengths sideways along the surface (both sides) and re-stretched.", min=0.1, max=100.0),
     # --- grasps --------------------------------------------------------------------------------
     ParamSpec("samples_per_ring", 16, "Grasp samples per ring, evenly spaced by arc length.",
               min=1, max=10000, section="grasps"),
@@ -286,6 +295,16 @@ class Params(Mapping):
             data = data.get("ros__parameters", {}) if isinstance(data, dict) else {}
         flat = flatten(data)
         return cls({k: v for k, v in flat.items() if k in SPEC_BY_NAME})
+
+
+def as_params(params: "Params | Mapping[str, Any] | None") -> Params:
+    """The one way to make Params: None -> defaults, Params -> itself, a mapping (flat dotted
+    names or nested sections) -> validated Params."""
+    if params is None:
+        return Params()
+    if isinstance(params, Params):
+        return params
+    return Params(flatten(params))
 
 
 def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

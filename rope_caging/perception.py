@@ -30,7 +30,7 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from .errors import InputError, RopeCagingError
-from .params import UNIT_SCALE, Params
+from .params import UNIT_SCALE, Params, as_params
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
@@ -592,12 +592,6 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
 # ------------------------------------------------------------------------------------------------
 # whole cloud
 
-
-def as_params(params: Params | Mapping[str, Any] | None) -> Params:
-    """Params from None, a Params or a flat mapping of overrides."""
-    if params is None:
-        return Params()
-    return params if isinstance(params, Params) else Params(dict(params))
 
 
 def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,

@@ -1,4 +1,5 @@
-"""The planning pipeline: prepare -> field -> topology -> initial rings -> stretch -> rank -> grasps.
+"""The planning pipeline: prepare -> field -> topology -> initial rings -> stretch -> cage -> rank
+-> grasps.
 
 ``plan_mesh`` is the one entry point the CLI, the bag replay, perception and the ROS node call.
 Coordinates stay in the input frame; lengths are metres after ``mesh_units`` scaling.
@@ -12,9 +13,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from .field import compute_field, unit
-from .params import Params
+from .params import Params, as_params
 from .prepare import load_mesh, prepare_mesh
-from .rank import finish_rings
+from .cage import classify
+from .rank import finish_rings, rank_rings
 from .results import MeshInfo, Plan
 from .rings import initial_rings
 from .stretch import COLLAPSED, CONVERGED, stretch_all
@@ -22,20 +24,12 @@ from .surface import Surface
 from .topology import critical_points
 
 
-def resolve_params(params: Params | Mapping[str, Any] | None) -> Params:
-    if params is None:
-        return Params()
-    if isinstance(params, Params):
-        return params
-    return Params(dict(params))
-
-
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
               up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None) -> Plan:
     """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
 
     ``up`` overrides ``params['up']``. Raises a RopeCagingError subclass on bad input."""
-    params = resolve_params(params)
+    params = as_params(params)
     if up is not None:
         params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
     up_v = unit(np.asarray(params["up"]))
@@ -78,9 +72,16 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
             stats["collapsed"] += 1
         else:
             stats["unconverged"] += 1
-    rings, dropped = finish_rings(surface, stretched, params)
+    rings, dropped, ring_sleeves = finish_rings(surface, stretched, params)
     stats["failed_certificate"] = dropped
     timing["stretch"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    certified = len(rings)
+    step = field.g_max / (params["num_isovalues"] + 1)
+    rings, cstats = classify(surface, rings, ring_sleeves, params, step)
+    rings = rank_rings(rings, params["max_rings"])
+    timing["cage"] = time.perf_counter() - t
 
     plan = Plan(
         mesh=info, up=up, params=params.nested(), field=field, critical_points=critical,
@@ -89,25 +90,33 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     plan.messages.append(
         f"stretched {len(sleeves)} initial rings: {stats['converged']} converged, "
         f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "
-        f"{dropped} failed the geodesic certificate; {len(rings)} distinct rings kept")
+        f"{dropped} failed the geodesic certificate; {certified} distinct certified rings")
+    cages = sum(1 for r in rings if r.cage is not None and r.cage.kind != "none")
+    rej = cstats.rejections()
+    plan.messages.append(
+        f"cage: {cstats.topological} topological, {cstats.geometric} geometric cages"
+        + (f"; not cages: " + ", ".join(f"{k} {v}" for k, v in rej.items()) if rej else "")
+        + (f"; {len(rings) - cages} non-cages returned (cage.keep_all)" if len(rings) > cages else ""))
     stats["rounds"], stats["newton_iterations"] = int(work[0]), int(work[1])
     plan.stats = stats
+    plan.cage_stats = cstats.to_dict()
 
     if grasps:
         from .grasps import plan_grasps
 
         t = time.perf_counter()
-        res = plan_grasps(surface.vertices, surface.faces, rings, params)
+        cage_rings = [r for r in rings if r.cage is None or r.cage.kind != "none"]
+        res = plan_grasps(surface.vertices, surface.faces, cage_rings, params)
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
         timing["grasps"] = time.perf_counter() - t
         if not res.grasps:
-            plan.messages.append(_no_grasp_reason(rings, res.rejections))
+            plan.messages.append(_no_grasp_reason(cage_rings, res.rejections))
     return plan
 
 
 def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:
     if not rings:
-        return "no grasps: no caging ring (the object has no waist, handle or hole to cage)"
+        return ("no grasps: no caging ring (no handle, and no waist deeper than cage.min_margin)")
     if not rejections:
         return "no grasps"
     parts = ", ".join(f"{k}: {v}" for k, v in sorted(rejections.items(), key=lambda kv: -kv[1]))

@@ -1,10 +1,11 @@
-"""Stage 'rank': from stretched sleeves to certified, merged, ranked Ring results.
+"""Stage 'rank': from stretched sleeves to certified, merged Ring results, and their order.
 
 Each stretched ring is checked against the geodesic certificate (equal-angle condition at edge
-points, both surface angles >= pi at vertex points), rings that converged onto the same loop are
-merged (``support`` counts them), and the rest are ranked by how far they moved from their
-initial isocurve (symmetric Hausdorff distance, metres; the paper ranks by the largest difference),
-ties by support.
+points, both surface angles >= pi at vertex points) and rings that converged onto the same loop
+are merged (``support`` counts them); ``moved`` records how far each moved from its initial
+isocurve (symmetric Hausdorff distance, metres: the paper's ranking score). After the cage stage
+(rope_caging/cage.py) :func:`rank_rings` orders them: topological cages first, then geometric ones
+by margin relative to length, then support, then ``moved``.
 """
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ from .results import Ring
 from .rings import Sleeve
 from .stretch import certificate, polyline_length, sleeve_polyline
 from .surface import Surface
+from .tolerances import CERTIFICATE_TOL
 
-CERTIFICATE_TOL = 1e-4  # [rad], DESIGN.md
 
 
 def inward_normals(surface: Surface, a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -120,8 +121,10 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], params: Params
-                 ) -> tuple[list[Ring], int]:
-    """Certify, merge, score and rank converged rings. Returns (rings, number failing the certificate)."""
+                 ) -> tuple[list[Ring], int, list[Sleeve]]:
+    """Certify, merge and measure converged rings (``moved``: symmetric Hausdorff distance to the
+    initial isocurve [m]). Returns (rings, number failing the certificate, their sleeves), unranked:
+    the cage stage classifies them and :func:`rank_rings` orders them."""
     h = surface.mean_edge_length
     spacing = h / 4
     tol = params["merge_tolerance"] * h
@@ -157,15 +160,39 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
                  support=1, init=init_pts, initial_length=polyline_length(init_pts), sleeve=final)
         groups.append(g)
         by_key[key] = g
-    groups.sort(key=lambda g: (-g["score"], -g["support"], g["length"]))
-    if params["max_rings"]:
-        groups = groups[: params["max_rings"]]
-    rings = []
+    rings, sleeves = [], []
     for i, g in enumerate(groups):
         rings.append(Ring(
             id=i, points=g["pts"], normals=inward_normals(surface, g["a"], g["b"], g["t"]),
             edge_a=g["a"], edge_b=g["b"], edge_t=g["t"], length=g["length"],
-            initial_length=g["initial_length"], support=g["support"], score=g["score"],
+            initial_length=g["initial_length"], support=g["support"], moved=g["score"],
             separating=separating(surface, g["sleeve"]), isovalue=g["sleeve"].isovalue,
             initial_points=g["init"]))
-    return rings, dropped
+        sleeves.append(g["sleeve"])
+    return rings, dropped, sleeves
+
+
+def cage_score(ring: Ring) -> float:
+    """Ranking score in [0, 1]: 1 for a topological cage, 1 - length / escape_length for a
+    geometric one (0 = no margin; monotone in margin / length), 0 for a ring that is no cage."""
+    c = ring.cage
+    if c is None or c.kind == "none":
+        return 0.0
+    if c.kind == "topological":
+        return 1.0
+    return float(max(0.0, 1.0 - ring.length / c.escape_length)) if c.escape_length else 0.0
+
+
+def rank_rings(rings: list[Ring], max_rings: int = 0) -> list[Ring]:
+    """Order rings: cages before the rest, topological first, then margin relative to length, then
+    support, then how far the ring moved while stretching (the paper's score, ``moved``).
+    Sets ``score`` (:func:`cage_score`) and renumbers ``id`` in rank order."""
+    for r in rings:
+        r.score = cage_score(r)
+    rings = sorted(rings, key=lambda r: (r.cage is not None and r.cage.kind == "none", -r.score,
+                                          -r.support, -r.moved, r.length))
+    if max_rings:
+        rings = rings[:max_rings]
+    for i, r in enumerate(rings):
+        r.id = i
+    return rings

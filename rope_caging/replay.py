@@ -28,7 +28,7 @@ import numpy as np
 from typing import Any, Iterator, Mapping, Sequence, TextIO
 
 from .errors import InputError, RopeCagingError
-from .params import Params
+from .params import Params, as_params
 
 DEFAULT_NAMESPACE = "/rope_caging"
 PLANNABLE = {
@@ -367,7 +367,7 @@ def replay(in_bag: str | Path, out_bag: str | Path, topics: Sequence[str] | None
     from .ros import node_logic as logic  # noqa: PLC0415
 
     t_start = time.perf_counter()
-    p = params if isinstance(params, Params) else Params(dict(params or {}))
+    p = as_params(params)
     stream = stream or sys.stderr
     planners = planners or logic.default_planners()
     typestore = interfaces.get_typestore()

@@ -99,11 +99,12 @@ class Ring:
     length: float
     initial_length: float
     support: int = 1
-    score: float = 0.0
+    score: float = 0.0  # ranking score in [0, 1]: rank.cage_score (1 topological, 1 - length/escape)
     separating: bool = False
     isovalue: float = 0.0
     initial_points: np.ndarray | None = None  # (m, 3) the isocurve it was stretched from
     cage: Cage | None = None  # filled by the cage stage
+    moved: float = 0.0  # [m] how far stretching moved it from its isocurve (the paper's score)
 
     def where(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []
@@ -113,7 +114,9 @@ class Ring:
 
     def to_dict(self) -> dict[str, Any]:
         return {"id": self.id, "length": self.length, "initial_length": self.initial_length,
-                "support": self.support, "score": self.score, "separating": self.separating,
+                "support": self.support, "score": self.score, "moved": self.moved,
+                "separating": self.separating,
+                "cage": self.cage.to_dict() if self.cage is not None else None,
                 "points": self.points.tolist(), "normals": self.normals.tolist(),
                 "where": self.where()}
 
@@ -157,6 +160,7 @@ class Plan:
     input: dict[str, Any] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
     stats: dict[str, int] = field(default_factory=dict)  # what became of the initial rings
+    cage_stats: dict[str, int] = field(default_factory=dict)  # the cage stage's counts
 
     def critical_counts(self) -> dict[str, int]:
         counts = {"split": 0, "merge": 0, "tail": 0}
@@ -183,6 +187,8 @@ class Plan:
         }
         if self.stats:
             out["stretch"] = dict(self.stats)
+        if self.cage_stats:
+            out["cage"] = dict(self.cage_stats)
         if self.input:
             out["input"] = self.input
         if self.messages:

@@ -108,13 +108,6 @@ def _smooth(u: np.ndarray) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * np.clip(u, 0.0, 1.0))
 
 
-def _profile_area(profile: np.ndarray) -> float:
-    """Surface area [m^2] of the surface of revolution of an (r, z) polyline (Pappus)."""
-    seg = np.linalg.norm(np.diff(profile, axis=0), axis=1)
-    rmid = 0.5 * (profile[1:, 0] + profile[:-1, 0])
-    return float(2.0 * math.pi * np.sum(rmid * seg))
-
-
 def _revolve_to_hint(pieces: list[np.ndarray], faces_hint: int) -> tuple[np.ndarray, np.ndarray]:
     """Revolve profile pieces: spacing h along the profile and about h around the widest ring."""
     dense = np.vstack(pieces)
@@ -128,6 +121,15 @@ def _revolve_to_hint(pieces: list[np.ndarray], faces_hint: int) -> tuple[np.ndar
 
 # ---------------------------------------------------------------------------------------------
 # shapes
+
+
+def revolved(pieces: list[np.ndarray], faces_hint: int = 6000, name: str = "revolved",
+             **meta: float) -> trimesh.Trimesh:
+    """A solid of revolution about +z [m] from (r, z) profile pieces that start and end on the axis
+    (each piece resampled on its own, so corners between pieces stay sharp). Genus 0."""
+    v, f = _revolve_to_hint([np.asarray(p, dtype=float) for p in pieces], faces_hint)
+    return _finish(v, f, {"name": name, "genus": 0, "ground_regions": 1, "ground_euler": 1, **meta})
+
 
 
 def bottle(faces_hint: int = 5000, height: float = 0.22, radius: float = 0.033,

@@ -30,13 +30,7 @@ import threading
 import numba
 from numba import njit, prange
 
-SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
-STALL = 30  # rounds without any shortening after which a rope counts as converged
-VTOL = 1e-9  # crossings this close to an edge end count as at the vertex
-# [rad] node-operator threshold, inside the 1e-4 certificate tolerance. Releasing a rope from a
-# vertex whose angle is pi - d shortens it by about rho * d^2 / 8: below ~1e-6 rad that is under
-# the round-off of the length and Newton would put the rope straight back.
-ANGLE_EPS = 1e-5
+from .tolerances import ANGLE_EPS, SNAP, STALL, TOL, VTOL  # noqa: E402 (the one tolerance table)
 
 # status codes of stretch_sleeve
 CONVERGED = 0
@@ -813,7 +807,7 @@ def stretch(surface, sleeve, max_rounds: int = 2000):
     """Stretch one Sleeve; returns (status, Sleeve) with status CONVERGED, COLLAPSED or MAX_ROUNDS."""
     from .rings import Sleeve
 
-    gtol = 1e-11 * surface.mean_edge_length
+    gtol = TOL["newton_gradient"] * surface.mean_edge_length
     status, se, st, sf, _, _, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
                                            sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
                                            int(max_rounds), gtol)
@@ -827,7 +821,7 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000):
 
     if not sleeves:
         return [], np.zeros(3, dtype=np.int64)
-    gtol = 1e-11 * surface.mean_edge_length
+    gtol = TOL["newton_gradient"] * surface.mean_edge_length
     # neighbouring rings cost alike (a limb's rings all travel far); prange hands each thread a
     # contiguous block, so deal the rings out cyclically to balance the threads
     threads = numba.get_num_threads()

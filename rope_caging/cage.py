@@ -1,0 +1,500 @@
+"""Stage 'cage' (DESIGN §6): classify certified rings into cages, with how much each one holds.
+
+For every certified, merged ring this stage decides
+
+- **linked?** A ring linked with the solid (a non-zero linking number with the solid's H1 basis,
+  ``rope_caging.linking``) is a *topological* cage. A separating ring bounds a piece of the surface,
+  so pushed outward it bounds in the complement: it is never linked and needs no linking test.
+- **stable?** The ring is pushed sideways along the surface by ``cage.perturbation`` mean edge
+  lengths on both sides (an offset isocurve of the signed distance to the ring) and re-stretched with
+  the rope engine. Shorter, collapsed or gone elsewhere: *unstable* (a rope slips off it). Back onto
+  the ring: *stable*. A loop of the same length elsewhere: *neutral* (it belongs to a family of
+  equal-length translates: cylinder circles, torus meridians).
+- **escape length** of a ring that is not linked (a *geometric* cage candidate), see
+  :func:`escape_length`. A non-separating unlinked ring (a tunnel loop, a torus's inner equator)
+  gets escape length = its length, margin 0: a flexible rope slides out of the hole.
+- **families**: rings of one kind and one linking, lengths within ``FAMILY_REL_LENGTH`` of each
+  other and a chain of neighbours closer than a few isovalue steps apart, are one family; only the
+  shortest (then best supported) is kept, the others count as ``duplicate_family``.
+
+A ring is a cage when it is topological, or geometric with margin >= ``cage.min_margin``; a
+neutral (sliding) or unstable one is not. The others get ``kind = "none"`` and a ``reason``:
+``unstable``, ``neutral``, ``no_margin``, ``duplicate_family`` (or ``unclassified`` for a
+non-separating ring on a handled object when no linking routine is available).
+
+Escape length (metres). A rope escaping past one side S of a separating ring must slide over S.
+We follow explicit escape routes: plane sweeps. A route is a unit direction d pointing into S; the
+rope at level s is the boundary of the convex hull of the section of S by the plane d·x = s (a real
+rope bridges concavities), closed across the cut by the ring's own crossings with that plane; the
+route starts at the ring's plane and ends where the plane leaves S. Its barrier is the longest hull
+perimeter along it. Routes: the ring's own normal, and tilts of ``TILTS_DEG`` from it at
+``AZIMUTHS`` azimuths (a loop passes a thin flange edgewise), on both sides. ``escape_length`` =
+max(length, smallest barrier over the routes). Every barrier is that of a concrete family of loops,
+so the estimate only errs towards the best of the routes tried; a route the sweep does not contain
+(a non-planar loop) may be shorter, and the tilted sweeps are what keeps that gap small for flanges.
+Levels sit at uniform steps plus between consecutive distinct vertex heights (thin features are
+never skipped); a route stops as soon as its running maximum exceeds the best route so far.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .params import Params
+from .results import Cage, Ring
+from .rings import Sleeve, isocurve_sleeves
+from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
+from .surface import Surface
+from .tolerances import TOL
+
+TILTS_DEG = (30.0, 55.0, 75.0, 88.0)
+AZIMUTHS = 6
+FAMILY_REL_LENGTH = TOL["family_chain_rel"]
+
+
+@dataclass
+class CageStats:
+    """What the stage did, for Plan.stats['cage']."""
+
+    rings: int = 0
+    topological: int = 0
+    geometric: int = 0
+    unstable: int = 0
+    neutral: int = 0
+    no_margin: int = 0
+    duplicate_family: int = 0
+    unclassified: int = 0
+    routes: int = 0  # escape routes swept
+    restretched: int = 0  # perturbed rings stretched
+
+    def to_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+    def rejections(self) -> dict[str, int]:
+        return {k: v for k, v in (("unstable", self.unstable), ("neutral", self.neutral),
+                                  ("no_margin", self.no_margin),
+                                  ("duplicate_family", self.duplicate_family),
+                                  ("unclassified", self.unclassified)) if v}
+
+
+# ---------------------------------------------------------------------------------------------
+# sides
+
+
+def side_labels(surface: Surface, sleeve: Sleeve) -> np.ndarray | None:
+    """Component label (0/1) of each vertex after cutting along the ring, or None when the ring
+    does not separate the surface. Side 0 holds the first crossed edge's first vertex."""
+    odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
+    if not odd.any():
+        return None
+    e = surface.edges[~odd]
+    nv = surface.n_vertices
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv, nv))
+    n, lab = connected_components(g, directed=False)
+    a, b = surface.edges[np.flatnonzero(odd)[0]]
+    if lab[a] == lab[b]:
+        return None
+    # a ring crossing edges oddly twice may leave more than two pieces: side 0 is a's piece only
+    return (lab != lab[a]).astype(np.int8)
+
+
+# ---------------------------------------------------------------------------------------------
+# escape length by plane sweeps
+
+
+def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and principal axes (rows; the last is the ring plane's normal)."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    return c, vt
+
+
+def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray) -> list[tuple[float, float, np.ndarray]]:
+    out = [(0.0, 0.0, axis)]
+    for tilt in sorted(TILTS_DEG, reverse=True):  # edgewise first: it wins past flanges
+        t = math.radians(tilt)
+        for k in range(AZIMUTHS):
+            phi = 2 * math.pi * k / AZIMUTHS
+            d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
+            out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+    return out
+
+
+# Hull perimeters from support values h_k in K directions: for a convex set with support point x_k
+# in direction k, h(theta) >= x_k . u(theta), and integrating over each direction's arc (the
+# perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
+# within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
+_K = 48
+_DIRS = np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K), np.sin(2 * np.pi * np.arange(_K) / _K)])
+_PERIM_LOW = 2.0 * math.sin(math.pi / _K)
+
+
+def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Points where the segments P[pairs[:, 0]] -> P[pairs[:, 1]] (heights h) cross the sorted
+    levels, and the level index of each."""
+    ha, hb = h[pairs[:, 0]], h[pairs[:, 1]]
+    lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
+    i0 = np.searchsorted(levels, lo, side="right")
+    k = np.maximum(np.searchsorted(levels, hi, side="left") - i0, 0)
+    sel = np.flatnonzero(k)
+    k = k[sel]
+    idx = np.repeat(sel, k)
+    lev = np.repeat(i0[sel], k) + (np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k))
+    a, b = pairs[idx, 0], pairs[idx, 1]
+    t = (levels[lev] - h[a]) / (h[b] - h[a])  # h[a] != h[b]: a level lies strictly between
+    return P[a] + t[:, None] * (P[b] - P[a]), lev
+
+
+def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarray,
+                   h_mean: float, stop_above: float) -> float:
+    """Largest hull perimeter [m] along the sweep in direction d over one side (its vertices VS
+    and edges ES, local ids), or inf once it exceeds ``stop_above`` (this route cannot beat the
+    best one so far). Levels are handled in chunks outward from the ring so that a route that
+    loses early costs little."""
+    hv = VS @ d
+    hr = ring @ d
+    s0 = float(hr.mean())
+    s1 = float(hv.max())
+    if s1 <= s0:
+        return 0.0
+    # levels: uniform, plus midway between consecutive distinct vertex heights (thin features)
+    q = 1e-3 * h_mean
+    hs = np.unique(np.round(hv[hv > s0] / q)) * q
+    mids = 0.5 * (hs[1:] + hs[:-1])
+    if len(mids) > 64:
+        mids = mids[np.linspace(0, len(mids) - 1, 64).round().astype(np.int64)]
+    step = (s1 - s0) / 32.0
+    levels = np.unique(np.concatenate([s0 + step * (np.arange(32) + 0.5), mids]))
+    levels = levels[(levels > s0) & (levels < s1)]
+    if not len(levels):
+        return 0.0
+    u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(d, u)
+    n = len(ring)
+    ring_pairs = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+    # the ring closes the section across the cut where a plane meets it
+    rp, rl = _crossings(hr, levels, ring_pairs, ring)
+    elo = np.minimum(hv[ES[:, 0]], hv[ES[:, 1]])
+    ehi = np.maximum(hv[ES[:, 0]], hv[ES[:, 1]])
+    running = 0.0
+    chunk = 16
+    for c0 in range(0, len(levels), chunk):
+        lv = levels[c0:c0 + chunk]
+        near = ES[(ehi > lv[0]) & (elo < lv[-1])]
+        ep, el = _crossings(hv, lv, near, VS)
+        m = (rl >= c0) & (rl < c0 + len(lv))
+        pts = np.vstack([ep, rp[m]])
+        if not len(pts):
+            continue
+        lev = np.concatenate([el, rl[m] - c0])
+        order = np.argsort(lev, kind="stable")
+        lev = lev[order]
+        proj = _DIRS.T @ (np.column_stack([u, w]).T @ pts[order].T)  # (K, n) support values
+        starts = np.flatnonzero(np.r_[True, lev[1:] != lev[:-1]])
+        per = _PERIM_LOW * np.maximum.reduceat(proj, starts, axis=1).sum(axis=0)
+        for val in per:  # outward from the ring
+            running = max(running, float(val))
+            if running > stop_above:
+                return math.inf
+    return running
+
+
+def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,
+                  give_up_below: float = 0.0) -> tuple[float, dict, int]:
+    """(escape length [m], escape route, routes swept) of a separating ring with side labels.
+
+    The search stops early once a route's barrier is within ``give_up_below`` of the ring's length
+    (the ring cannot be a cage): the returned value is then an upper bound."""
+    V, E = surface.vertices, surface.edges
+    c, axes = _frame(ring_points)
+    normal, u, w = axes[2], axes[0], axes[1]
+    best, route, swept = math.inf, {}, 0
+    sides = []
+    for side in (0, 1):
+        inside = labels == side
+        e = E[inside[E[:, 0]] & inside[E[:, 1]]]
+        if not len(e):
+            continue
+        used, local = np.unique(e, return_inverse=True)
+        VS, ES = V[used], local.reshape(-1, 2)
+        centre = VS.mean(axis=0)
+        ax = normal if (centre - c) @ normal >= 0 else -normal
+        sides.append((side, VS, ES, ax))
+    # the smaller side first: it is usually the way out (a cap) and is cheap to slice
+    sides.sort(key=lambda x: len(x[1]))
+    done = False
+    for side, VS, ES, ax in sides:
+        for tilt, az, d in _directions(ax, u, w):
+            swept += 1
+            b = _route_barrier(VS, ES, ring_points, d, surface.mean_edge_length, best)
+            if b < best:
+                best = b
+                route = {"how": "plane_sweep", "side_vertices": int(len(VS)),
+                         "direction": [float(x) for x in d], "tilt_deg": tilt, "azimuth_deg": az}
+            if best <= length + give_up_below:
+                done = True
+                break
+        if done:
+            break
+    if not math.isfinite(best):
+        best = length
+    esc = max(length, best)
+    if route:
+        route["barrier"] = float(best)
+    return esc, route, swept
+
+
+# ---------------------------------------------------------------------------------------------
+# stability
+
+
+def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | None]:
+    """The ring pushed by ``delta`` [m] along the surface to each side (two sleeves; None where no
+    closed offset loop was found): the isocurves at +-delta of the signed distance to the ring, the
+    sign given by the side of the ring's binormal (inward normal x tangent)."""
+    P = ring.points
+    D = _dense(P, delta / 4)
+    T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
+    T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
+    _, nn = cKDTree(P).query(D)
+    B = np.cross(ring.normals[nn], T)
+    B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
+    V = surface.vertices
+    rho = 3.0 * delta
+    lo, hi = D.min(axis=0) - rho, D.max(axis=0) + rho
+    near = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
+    f = np.full(len(V), 1e3 * rho)
+    tree = cKDTree(D)
+    if len(near):
+        dist, j = tree.query(V[near], distance_upper_bound=rho)
+        ok = np.isfinite(dist)
+        jj = j[ok]
+        sgn = np.sign(np.einsum("ij,ij->i", V[near[ok]] - D[jj], B[jj]))
+        sgn[sgn == 0] = 1.0
+        f[near[ok]] = sgn * dist[ok]
+    out: list[Sleeve | None] = []
+    for c in (delta, -delta):
+        best, best_n = None, 0
+        for s in isocurve_sleeves(surface, f, c):
+            d, _ = tree.query(s.points(surface))
+            if d.max() <= 2.0 * delta and len(s.edges) > best_n:
+                best, best_n = s, len(s.edges)
+        out.append(best)
+    return out
+
+
+def _dense(points: np.ndarray, spacing: float) -> np.ndarray:
+    q = np.roll(points, -1, axis=0)
+    seg = np.linalg.norm(q - points, axis=1)
+    k = np.maximum(1, np.ceil(seg / spacing).astype(np.int64))
+    idx = np.repeat(np.arange(len(points)), k)
+    start = np.repeat(np.cumsum(k) - k, k)
+    frac = (np.arange(len(idx)) - start) / k[idx]
+    return points[idx] + frac[:, None] * (q - points)[idx]
+
+
+def _hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return float(max(da.max(), db.max()))
+
+
+def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats
+              ) -> list[tuple[str, list[str]]]:
+    """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did)."""
+    h = surface.mean_edge_length
+    delta = params["cage.perturbation"] * h
+    jobs, owner = [], []
+    for i, r in enumerate(rings):
+        for s in offset_sleeves(surface, r, delta):
+            if s is not None:
+                jobs.append(s)
+                owner.append(i)
+    results, _ = stretch_all(surface, jobs, params["max_stretch_rounds"]) if jobs else ([], None)
+    stats.restretched += len(jobs)
+    sides: list[list[str]] = [[] for _ in rings]
+    spacing = h / 4
+    for i, (status, out) in zip(owner, results):
+        r = rings[i]
+        tol_len = TOL["family_length_rel"] * r.length
+        if status == COLLAPSED:
+            sides[i].append("collapse")
+            continue
+        if status != CONVERGED:
+            sides[i].append("unconverged")
+            continue
+        pts = sleeve_polyline(surface, out)[0]
+        L = polyline_length(pts)
+        if L < r.length - tol_len:
+            sides[i].append("shorter")
+            continue
+        d = _hausdorff(_dense(r.points, spacing), _dense(pts, spacing))
+        if d <= max(params["merge_tolerance"] * h, 0.5 * delta):
+            sides[i].append("returns")
+        elif L <= r.length + tol_len:
+            sides[i].append("translate")
+        else:
+            sides[i].append("longer_elsewhere")
+    out: list[tuple[str, list[str]]] = []
+    for s in sides:
+        if any(x in ("collapse", "shorter") for x in s):
+            out.append(("unstable", s))
+        elif "translate" in s:
+            out.append(("neutral", s))
+        elif any(x in ("returns", "longer_elsewhere") for x in s):
+            out.append(("stable", s))
+        else:
+            out.append(("unknown", s))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# linking
+
+
+def _linking(surface: Surface, rings: list[Ring], need: list[bool]) -> list[list[int] | None]:
+    """Linking numbers with the solid's H1 basis for the rings that need them (None: unknown)."""
+    out: list[list[int] | None] = [None] * len(rings)
+    if surface.genus == 0:
+        return [[] for _ in rings]
+    try:
+        from . import linking as L
+    except ImportError:
+        return out
+    basis = L.solid_basis(surface)
+    for i, r in enumerate(rings):
+        if need[i]:
+            out[i] = [int(x) for x in np.asarray(L.ring_linking(surface, r.points, r.normals, basis))]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the stage
+
+
+def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) -> list[int]:
+    """Family id per ring: same kind and linking, lengths within FAMILY_REL_LENGTH and chained by
+    neighbours closer than ``reach`` [m] (symmetric Hausdorff distance)."""
+    n = len(rings)
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    lo = [r.points.min(axis=0) for r in rings]
+    hi = [r.points.max(axis=0) for r in rings]
+    trees: dict[int, cKDTree] = {}
+
+    def within(i: int, j: int) -> bool:
+        for x, y in ((i, j), (j, i)):
+            t = trees.get(y) or trees.setdefault(y, cKDTree(rings[y].points))
+            d, _ = t.query(rings[x].points, distance_upper_bound=reach)
+            if not np.all(np.isfinite(d)):
+                return False
+        return True
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if kinds[i] != kinds[j] or links[i] != links[j] or rings[i].separating != rings[j].separating:
+                continue
+            li, lj = rings[i].length, rings[j].length
+            if abs(li - lj) > FAMILY_REL_LENGTH * max(li, lj):
+                continue
+            if np.any(lo[i] - hi[j] > reach) or np.any(lo[j] - hi[i] > reach):
+                continue
+            if find(i) != find(j) and within(i, j):
+                parent[find(i)] = find(j)
+    return [find(i) for i in range(n)]
+
+
+# family members whose stability is tested (the shortest ones): enough to find one a rope rests on
+TESTED_PER_FAMILY = 3
+
+
+def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params: Params,
+             isovalue_step: float) -> tuple[list[Ring], CageStats]:
+    """Fill ``ring.cage`` for every ring; return the rings that cage (all with ``cage.keep_all``,
+    the others with kind "none") and the stage's counts.
+
+    Order of work (cheap first): linking of non-separating rings, families, stability of a few
+    members per family, escape length of each family's representative only."""
+    stats = CageStats(rings=len(rings))
+    if not rings:
+        return [], stats
+    min_margin = params["cage.min_margin"]
+    links = _linking(surface, rings, [not r.separating for r in rings])
+    linked: list[bool | None] = []
+    for r, lk in zip(rings, links):
+        linked.append(False if r.separating else (None if lk is None else any(x != 0 for x in lk)))
+    kinds = ["topological" if lk else "geometric" for lk in linked]
+    reach = 3.0 * isovalue_step + 4.0 * params["cage.perturbation"] * surface.mean_edge_length
+    fam = _families(rings, kinds, [tuple(x) if x is not None else None for x in links], reach)
+    members: dict[int, list[int]] = {}
+    for i, f in enumerate(fam):
+        members.setdefault(f, []).append(i)
+    tested = []
+    for f, ms in members.items():
+        ms.sort(key=lambda i: (rings[i].length, -rings[i].support))
+        tested.extend(ms[:TESTED_PER_FAMILY])
+    stab: dict[int, tuple[str, list[str]]] = dict(
+        zip(tested, stability(surface, [rings[i] for i in tested], params, stats)))
+    # representative of each family: where a rope rests (stable, else neutral), then the shortest,
+    # then the best supported
+    pref = {"stable": 0, "neutral": 1, "unknown": 2, "unstable": 3}
+    rep: dict[int, int] = {}
+    for f, ms in members.items():
+        rep[f] = min((i for i in ms if i in stab),
+                     key=lambda i: (pref[stab[i][0]], rings[i].length, -rings[i].support))
+    extent: dict[int, float] = {}
+    for f, ms in members.items():
+        cs = np.array([rings[i].points.mean(axis=0) for i in ms])
+        extent[f] = float(np.max(np.linalg.norm(cs[:, None] - cs[None], axis=2))) if len(cs) > 1 else 0.0
+    keep: list[Ring] = []
+    for i, r in enumerate(rings):
+        st, what = stab.get(i, ("untested", []))
+        f = fam[i]
+        cage = Cage(kind=kinds[i], length=float(r.length), stable=(st == "stable"),
+                    linking=list(links[i] or []), family_extent=extent[f])
+        cage.escape_route = {"candidate": kinds[i] if linked[i] is not None else "unknown",
+                             "stability": st, "perturbed": what, "family_size": len(members[f])}
+        reason = None
+        if rep[f] != i:
+            reason = "duplicate_family"
+        elif linked[i] is None:
+            reason = "unclassified"
+        elif st == "unstable":
+            reason = "unstable"
+        elif kinds[i] == "geometric":
+            labels = side_labels(surface, sleeves[i]) if r.separating else None
+            if labels is None:  # a tunnel loop: the rope slides out of the hole
+                cage.escape_length, cage.margin = float(r.length), 0.0
+                cage.escape_route.update(how="tunnel", note="non-separating and not linked")
+            else:
+                esc, route, n = escape_length(surface, r.points, labels, r.length,
+                                              give_up_below=min_margin)
+                stats.routes += n
+                cage.escape_length, cage.margin = float(esc), float(esc - r.length)
+                cage.escape_route.update(route)
+            if cage.margin < min_margin:
+                # a sliding family without margin is reported as neutral: the rope slides off
+                reason = "neutral" if st == "neutral" else "no_margin"
+        if reason is not None:
+            setattr(stats, reason, getattr(stats, reason) + 1)
+            cage.reason = reason
+            cage.kind = "none"
+        else:
+            setattr(stats, cage.kind, getattr(stats, cage.kind) + 1)
+        r.cage = cage
+        if reason is None or params["cage.keep_all"]:
+            keep.append(r)
+    return keep, stats

@@ -117,6 +117,19 @@ def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     path.write_text("\n".join(lines + body) + "\n")
 
 
+def cage_text(r) -> str:
+    """'topological cage', 'geometric cage, margin 0.022 m (escape 0.1 m)' or 'no cage (reason)'."""
+    c = r.cage
+    if c is None:
+        return "not classified"
+    if c.kind == "topological":
+        return "topological cage" + (f" (family over {c.family_extent:.3g} m)" if c.family_extent else "")
+    if c.kind == "geometric":
+        return f"geometric cage, margin {c.margin:.3g} m (escape length {c.escape_length:.4g} m)"
+    extra = f", margin {c.margin:.3g} m" if c.margin is not None else ""
+    return f"no cage ({c.reason}{extra})"
+
+
 def summary(plan: Plan, out=None) -> None:
     """A short human summary of a plan: mesh facts, critical points, rings, grasps, times."""
     m = plan.mesh
@@ -136,9 +149,9 @@ def summary(plan: Plan, out=None) -> None:
     for msg in plan.messages:
         w(f"  {msg}\n")
     for r in plan.rings[:10]:
-        kind = "separating" if r.separating else "non-separating"
-        w(f"  ring {r.id}: length {r.length:.4g} m (from {r.initial_length:.4g}), {kind}, "
-          f"support {r.support}, moved {r.score:.4g} m, {len(r.points)} points\n")
+        w(f"  ring {r.id}: {cage_text(r)}; length {r.length:.4g} m (from {r.initial_length:.4g}), "
+          f"{'separating' if r.separating else 'non-separating'}, support {r.support}, "
+          f"moved {r.moved:.4g} m, {len(r.points)} points\n")
     if len(plan.rings) > 10:
         w(f"  ... {len(plan.rings) - 10} more rings\n")
     if "grasps" in plan.timing_s:

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .render import AXIS_COLORS, FIELD_CMAP, KIND_STYLE, RING_COLOR, TIP_COLOR, _scene_points, \
+from .render import AXIS_COLORS, FIELD_CMAP, KIND_STYLE, RING_COLORS, RING_LEGEND, \
+    TIP_COLOR, ring_color, _scene_points, \
     _title, _vertex_normals, view_basis
 from .results import Plan
 
@@ -128,7 +129,7 @@ def _decorations(plan: Plan, diag: float) -> _Parts:
             continue
         if nrm.shape == pts.shape:
             pts = pts - (tube + 0.001 * diag) * nrm  # normals point inwards: lift outwards
-        parts.tube(pts, tube, _rgb(RING_COLOR), closed=True)
+        parts.tube(pts, tube, _rgb(ring_color(ring)), closed=True)
     axis_len = 0.07 * diag
     for g in plan.grasps:
         p = np.asarray(g.position, dtype=np.float64)
@@ -298,7 +299,8 @@ draw();
 
 
 def _legend() -> str:
-    items = [(RING_COLOR, "stretched ring"), (AXIS_COLORS[0], "hand x (approach)"),
+    items = [(RING_COLORS[k], label) for k, label in RING_LEGEND]
+    items += [(AXIS_COLORS[0], "hand x (approach)"),
              (AXIS_COLORS[1], "hand y"), (AXIS_COLORS[2], "hand z"), (TIP_COLOR, "finger tip")]
     items += [(c, label) for _m, c, label in KIND_STYLE.values()]
     return " ".join(f'<span><i style="background:{c}"></i>{html.escape(t)}</span>'

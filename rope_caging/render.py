@@ -14,7 +14,26 @@ import numpy as np
 
 from .results import Plan
 
-RING_COLOR = "#ffd000"  # exact core colour of ring strokes (tests look for it)
+RING_COLOR = "#ffd000"  # exact core colour of ring strokes (tests look for it): geometric cages
+RING_COLORS = {"geometric": RING_COLOR, "topological": "#00c853", "none": "#9e9e9e"}
+RING_LEGEND = (("topological", "topological cage"), ("geometric", "geometric cage (label: margin)"),
+               ("none", "no cage (cage.keep_all)"))
+
+
+def ring_color(ring) -> str:
+    """Stroke colour of a ring by its cage kind."""
+    cage = getattr(ring, "cage", None)
+    return RING_COLORS.get(cage.kind, RING_COLOR) if cage is not None else RING_COLOR
+
+
+def ring_tag(rank: int, ring) -> str:
+    """Label next to a ring: its rank, and the margin of a geometric cage in cm."""
+    cage = getattr(ring, "cage", None)
+    if cage is not None and cage.kind == "geometric" and cage.margin is not None:
+        return f"{rank} +{100 * cage.margin:.1f}cm"
+    if cage is not None and cage.kind == "topological":
+        return f"{rank} T"
+    return str(rank)
 AXIS_COLORS = ("#e41a1c", "#1a9e1a", "#1f5fd6")  # hand frame x, y, z
 TIP_COLOR = "#ff7f00"
 KIND_STYLE = {  # critical point kind -> (marker, colour, label)
@@ -359,8 +378,11 @@ def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, in
         cb = fig.colorbar(sm, cax=cax)
         cb.ax.tick_params(labelsize=7)
         cb.set_label("AGD [m]", fontsize=8)
-    handles = [Line2D([], [], color=RING_COLOR, lw=3, label="stretched ring",
-                      path_effects=[]),
+    kinds = {getattr(r.cage, "kind", "geometric") for r in plan.rings}
+    handles = [Line2D([], [], color=RING_COLORS[k], lw=3, label=label, path_effects=[])
+               for k, label in RING_LEGEND if k in kinds] or [
+                   Line2D([], [], color=RING_COLOR, lw=3, label="stretched ring", path_effects=[])]
+    handles += [
                Line2D([], [], color=AXIS_COLORS[0], lw=2, label="hand x (approach)"),
                Line2D([], [], color=AXIS_COLORS[1], lw=2, label="hand y"),
                Line2D([], [], color=AXIS_COLORS[2], lw=2, label="hand z"),
@@ -378,8 +400,8 @@ def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None
     """Rings, grasps and critical points of one panel."""
     step = 2.0 / view.camera.scale  # about two pixels
     lift = 0.004 * diag  # rings sit this far outside the surface
-    bold: list[np.ndarray] = []
-    thin: list[np.ndarray] = []
+    bold: dict[str, list[np.ndarray]] = {}
+    thin: dict[str, list[np.ndarray]] = {}
     for rank, ring in enumerate(plan.rings):
         pts = np.asarray(ring.points, dtype=np.float64)
         if len(pts) < 2:
@@ -388,16 +410,19 @@ def _draw_overlays(ax, view: View, plan: Plan, bias: float, diag: float) -> None
         if nrm.shape == pts.shape:
             pts = pts - lift * nrm  # normals point inwards
         # rings come ranked: the top ones drawn boldest, labels only for the first few
-        (bold if rank < TOP_RINGS else thin).append(_subdivide(pts, True, step))
+        color = ring_color(ring)
+        (bold if rank < TOP_RINGS else thin).setdefault(color, []).append(_subdivide(pts, True, step))
         if rank < LABELLED_RINGS:
             vis = visible(view, pts, bias)
             if vis.any():
                 xy, d = view.camera.project(pts)
                 j = int(np.flatnonzero(vis)[np.argmin(d[vis])])
-                ax.text(xy[j, 0] + 5, xy[j, 1] - 5, str(rank), fontsize=7, color="black", zorder=6,
-                        bbox=dict(boxstyle="round,pad=0.1", fc=RING_COLOR, ec="none", alpha=0.8))
-    _draw_polylines(ax, view, thin, bias, RING_COLOR, 1.6, zorder=3.5)
-    _draw_polylines(ax, view, bold, bias, RING_COLOR, 3.0, zorder=4)
+                ax.text(xy[j, 0] + 5, xy[j, 1] - 5, ring_tag(rank, ring), fontsize=7, color="black",
+                        zorder=6, bbox=dict(boxstyle="round,pad=0.1", fc=color, ec="none", alpha=0.8))
+    for color, polys in thin.items():
+        _draw_polylines(ax, view, polys, bias, color, 1.6, zorder=3.5)
+    for color, polys in bold.items():
+        _draw_polylines(ax, view, polys, bias, color, 3.0, zorder=4)
 
     grasps = plan.grasps[:MAX_GRASPS_DRAWN]
     if grasps:

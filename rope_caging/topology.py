@@ -135,10 +135,3 @@ def critical_points(surface: Surface, field: Field) -> list[CriticalPoint]:
         out.append(CriticalPoint(int(v), float(vals[v]), "tail", 1))
     out.sort(key=lambda c: (order[c.vertex], c.kind))
     return out
-
-
-def morse_defect(field: Field, critical: list[CriticalPoint], genus: int) -> int:
-    """chi(G) - (splits + merges) + tails - (2 - 2g): zero for a consistent analysis."""
-    saddles = sum(c.multiplicity for c in critical if c.kind in ("split", "merge"))
-    tails = sum(c.multiplicity for c in critical if c.kind == "tail")
-    return field.ground_euler - saddles + tails - (2 - 2 * genus)

@@ -13,7 +13,17 @@ float64 length
 float64 initial_length
 # Number of initial rings that converged onto this ring.
 uint32 support
-# Ranking score: how far the ring moved while stretching (larger first).
+# Ranking score in [0, 1] (larger first): 1 for a topological cage, 1 - length / escape_length
+# for a geometric one, 0 for no cage.
 float64 score
 # True if the ring cuts the surface in two (a neck); false around a handle.
 bool separating
+# Cage certificate (DESIGN §6): "topological" (linked with the object), "geometric" (a waist),
+# "none" (no cage; only with the parameter cage.keep_all), "" when not classified.
+string cage_kind
+# Shortest rope loop that can slide off past the ring [m]; +inf for a topological cage.
+float64 escape_length
+# escape_length - length [m]; +inf for a topological cage.
+float64 margin
+# True when a rope pushed slightly sideways and re-stretched comes back onto this ring.
+bool stable

@@ -15,6 +15,7 @@ from __future__ import annotations
 import array
 import dataclasses
 import importlib
+import math
 from collections.abc import Mapping
 from typing import Any, Iterator, Sequence
 
@@ -52,6 +53,7 @@ FLOAT64 = 8
 
 # visualization_msgs/Marker constants
 ARROW, LINE_STRIP, LINE_LIST, SPHERE_LIST, TRIANGLE_LIST = 0, 4, 5, 7, 11
+TEXT_VIEW_FACING = 9
 ADD, DELETEALL = 0, 3
 
 
@@ -348,36 +350,6 @@ def finger_tips(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
     return make_pose_array(types, header, poses)
 
 
-def _sample_ring(points: np.ndarray, normals: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Fallback for rope_caging.grasps.sample_ring: n samples evenly by arc length along the
-    closed polyline, normals interpolated linearly and renormalised."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
-    closed = np.vstack([pts, pts[:1]])
-    closed_n = np.vstack([nrm, nrm[:1]])
-    seg = np.linalg.norm(np.diff(closed, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    total = cum[-1]
-    if total <= 0.0 or len(pts) < 2:
-        idx = np.zeros(n, dtype=int)
-        return pts[idx].copy(), nrm[idx].copy()
-    s = np.arange(n) * total / n
-    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-    t = np.where(seg[i] > 0, (s - cum[i]) / np.where(seg[i] > 0, seg[i], 1.0), 0.0)[:, None]
-    out_p = (1 - t) * closed[i] + t * closed[i + 1]
-    out_n = (1 - t) * closed_n[i] + t * closed_n[i + 1]
-    out_n /= np.maximum(np.linalg.norm(out_n, axis=1, keepdims=True), 1e-300)
-    return out_p, out_n
-
-
-def _ring_sampler() -> Any:
-    try:
-        from ..grasps import sample_ring  # written by the grasp engineer
-    except ImportError:
-        return _sample_ring
-    return sample_ring
-
-
 def _frame(x: np.ndarray, tangent: np.ndarray) -> np.ndarray:
     """Right-handed rotation with columns x, y = tangent made orthogonal to x, z = x × y."""
     x = x / np.linalg.norm(x)
@@ -392,7 +364,8 @@ def _frame(x: np.ndarray, tangent: np.ndarray) -> np.ndarray:
 def ring_sample_poses(types: Mapping[str, Any], plan: Any, header: Any, samples_per_ring: int) -> Any:
     """PoseArray of ring samples for a rope end-effector: ``samples_per_ring`` per ring (ring
     order, then along the ring), x axis along the inward normal, y along the ring."""
-    sampler = _ring_sampler()
+    from ..grasps import sample_ring as sampler  # noqa: PLC0415 (the one ring sampler)
+
     poses = []
     for ring in plan.rings:
         if len(ring.points) == 0:
@@ -425,7 +398,19 @@ def ring_message(types: Mapping[str, Any], ring: Any) -> Any:
         points=[make_point(types, p) for p in np.asarray(ring.points, dtype=float).reshape(-1, 3)],
         normals=[make_vector3(types, n) for n in np.asarray(ring.normals, dtype=float).reshape(-1, 3)],
         length=float(ring.length), initial_length=float(ring.initial_length),
-        support=int(ring.support), score=float(ring.score), separating=bool(ring.separating))
+        support=int(ring.support), score=float(ring.score), separating=bool(ring.separating),
+        **cage_fields(getattr(ring, "cage", None)))
+
+
+def cage_fields(cage: Any) -> dict[str, Any]:
+    """Ring.msg cage fields: kind ("" when unclassified), escape length and margin [m] (+inf for a
+    topological cage: no rope length lets it off; NaN when unknown), stable."""
+    if cage is None:
+        return dict(cage_kind="", escape_length=math.nan, margin=math.nan, stable=False)
+    topo = cage.kind == "topological"
+    esc = math.inf if topo else (math.nan if cage.escape_length is None else float(cage.escape_length))
+    mar = math.inf if topo else (math.nan if cage.margin is None else float(cage.margin))
+    return dict(cage_kind=str(cage.kind), escape_length=esc, margin=mar, stable=bool(cage.stable))
 
 
 def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
@@ -453,8 +438,11 @@ def caging_plan(types: Mapping[str, Any], plan: Any, header: Any,
 
 # --- markers -------------------------------------------------------------------------------------
 
-RING_COLOR_SEPARATING = (1.0, 0.55, 0.0, 1.0)
-RING_COLOR_HANDLE = (0.0, 0.75, 1.0, 1.0)
+RING_COLOR_SEPARATING = (1.0, 0.55, 0.0, 1.0)  # geometric cage (a waist)
+RING_COLOR_HANDLE = (0.0, 0.75, 1.0, 1.0)  # topological cage (around a handle)
+RING_COLOR_NONE = (0.5, 0.5, 0.5, 0.6)  # no cage (returned with cage.keep_all)
+RING_COLORS = {"geometric": RING_COLOR_SEPARATING, "topological": RING_COLOR_HANDLE,
+               "none": RING_COLOR_NONE}
 AXIS_COLORS = ((1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 0.0, 1.0), (0.0, 0.0, 1.0, 1.0))
 TIP_COLOR = (1.0, 0.0, 1.0, 1.0)
 FINGER_COLOR = (0.9, 0.9, 0.2, 1.0)
@@ -462,11 +450,20 @@ BEST_COLOR = (1.0, 1.0, 1.0, 1.0)
 OBJECT_COLOR = (0.6, 0.6, 0.6, 0.5)
 
 
+def ring_label(cage: Any) -> str:
+    """Short marker text: 'topological', 'geometric +2.2 cm', 'none: unstable'."""
+    if cage.kind == "topological":
+        return "topological"
+    if cage.kind == "geometric":
+        return f"geometric +{100 * cage.margin:.1f} cm"
+    return f"none: {cage.reason}"
+
+
 def make_marker(types: Mapping[str, Any], header: Any, ns: str, id: int, type: int, *,
                 action: int = ADD, points: Sequence[Sequence[float]] = (),
                 colors: Sequence[Sequence[float]] = (), color: Sequence[float] = (1, 1, 1, 1),
                 scale: Sequence[float] = (1.0, 1.0, 1.0),
-                pose: Any = None) -> Any:
+                pose: Any = None, text: str = "") -> Any:
     """A ``visualization_msgs/Marker`` with every field given."""
     cls = types[MARKER]
     image = types[COMPRESSED_IMAGE]
@@ -480,7 +477,7 @@ def make_marker(types: Mapping[str, Any], header: Any, ns: str, id: int, type: i
         colors=[make_color(types, c) for c in colors],
         texture_resource="",
         texture=image(header=make_header(types), format="", data=_u8_seq(image, b"")),
-        uv_coordinates=[], text="", mesh_resource="",
+        uv_coordinates=[], text=str(text), mesh_resource="",
         mesh_file=types[MESH_FILE](filename="", data=_u8_seq(types[MESH_FILE], b"")),
         mesh_use_embedded_materials=False)
 
@@ -489,7 +486,8 @@ def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: flo
             axis_length: float = 0.03, tip_diameter: float = 0.008,
             include_mesh: bool = True) -> Any:
     """MarkerArray for RViz: DELETEALL first, then the object (``object``, TRIANGLE_LIST), rings
-    (``rings``, LINE_STRIP, id = ring id; orange separating, blue around a handle), each grasp's
+    (``rings``, LINE_STRIP, id = ring id; blue topological cage, orange geometric, grey no cage;
+    ``ring_labels``, TEXT_VIEW_FACING: kind and margin), each grasp's
     axes (``grasp_axes``, LINE_LIST x red / y green / z blue, id = grasp index), fingers
     (``fingers``, LINE_LIST hand -> tips), finger tips (``finger_tips``, SPHERE_LIST) and the
     best grasp's approach (``best_grasp``, ARROW from the hand to the ring point)."""
@@ -504,10 +502,17 @@ def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: flo
         pts = np.asarray(ring.points, dtype=float).reshape(-1, 3)
         if len(pts) == 0:
             continue
+        cage = getattr(ring, "cage", None)
+        color = (RING_COLORS.get(cage.kind, RING_COLOR_NONE) if cage is not None else
+                 RING_COLOR_SEPARATING if ring.separating else RING_COLOR_HANDLE)
         out.append(make_marker(
             types, header, "rings", int(ring.id), LINE_STRIP, points=np.vstack([pts, pts[:1]]),
-            color=RING_COLOR_SEPARATING if ring.separating else RING_COLOR_HANDLE,
-            scale=(line_width, 0.0, 0.0)))
+            color=color, scale=(line_width, 0.0, 0.0)))
+        if cage is not None:
+            label = make_marker(types, header, "ring_labels", int(ring.id), TEXT_VIEW_FACING,
+                                pose=make_pose(types, pts.max(axis=0)), color=color,
+                                scale=(0.0, 0.0, 6 * line_width), text=ring_label(cage))
+            out.append(label)
     tips_all, fingers = [], []
     for i, g in enumerate(plan.grasps):
         p = np.asarray(g.position, dtype=float)

@@ -41,19 +41,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from numba import njit
 from scipy.spatial import cKDTree
 
 from .params import Params
+from .rank import _adjacency
 from .results import Cage, Ring
 from .rings import Sleeve, isocurve_sleeves
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from .surface import Surface
 from .tolerances import TOL
 
-TILTS_DEG = (30.0, 55.0, 75.0, 88.0)
-AZIMUTHS = 6
+TILTS_DEG = (30.0, 60.0, 86.0)
+AZIMUTHS = 4
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
 
 
@@ -87,20 +87,40 @@ class CageStats:
 
 
 def side_labels(surface: Surface, sleeve: Sleeve) -> np.ndarray | None:
-    """Component label (0/1) of each vertex after cutting along the ring, or None when the ring
-    does not separate the surface. Side 0 holds the first crossed edge's first vertex."""
+    """Side (0/1) of each vertex after cutting along the ring, or None when the ring does not
+    separate the surface. Side 0 is what a flood from the first crossed edge's first vertex reaches
+    without crossing the ring (edges crossed an odd number of times)."""
     odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
     if not odd.any():
         return None
-    e = surface.edges[~odd]
-    nv = surface.n_vertices
-    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv, nv))
-    n, lab = connected_components(g, directed=False)
+    ptr, idx, eid = _adjacency(surface)
     a, b = surface.edges[np.flatnonzero(odd)[0]]
-    if lab[a] == lab[b]:
+    reached = _flood(ptr, idx, eid, odd, int(a))
+    if reached[b]:
         return None
-    # a ring crossing edges oddly twice may leave more than two pieces: side 0 is a's piece only
-    return (lab != lab[a]).astype(np.int8)
+    return (~reached).astype(np.int8)
+
+
+@njit(cache=True)
+def _flood(ptr, idx, eid, blocked, start):
+    nv = len(ptr) - 1
+    seen = np.zeros(nv, dtype=np.bool_)
+    queue = np.empty(nv, dtype=np.int64)
+    seen[start] = True
+    queue[0] = start
+    head, tail = 0, 1
+    while head < tail:
+        v = queue[head]
+        head += 1
+        for p in range(ptr[v], ptr[v + 1]):
+            if blocked[eid[p]]:
+                continue
+            u = idx[p]
+            if not seen[u]:
+                seen[u] = True
+                queue[tail] = u
+                tail += 1
+    return seen
 
 
 # ---------------------------------------------------------------------------------------------
@@ -152,25 +172,29 @@ def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarr
 
 
 def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarray,
-                   h_mean: float, stop_above: float) -> float:
+                   h_mean: float, stop_above: float, thin_levels: bool) -> float:
     """Largest hull perimeter [m] along the sweep in direction d over one side (its vertices VS
     and edges ES, local ids), or inf once it exceeds ``stop_above`` (this route cannot beat the
     best one so far). Levels are handled in chunks outward from the ring so that a route that
-    loses early costs little."""
+    loses early costs little. ``thin_levels`` adds levels between consecutive distinct vertex
+    heights, so that no feature thinner than the uniform step (a flange seen edge-on by the
+    upright sweep) is stepped over; tilted sweeps meet such a feature over a wide range of levels."""
     hv = VS @ d
     hr = ring @ d
     s0 = float(hr.mean())
     s1 = float(hv.max())
     if s1 <= s0:
         return 0.0
-    # levels: uniform, plus midway between consecutive distinct vertex heights (thin features)
-    q = 1e-3 * h_mean
-    hs = np.unique(np.round(hv[hv > s0] / q)) * q
-    mids = 0.5 * (hs[1:] + hs[:-1])
-    if len(mids) > 64:
-        mids = mids[np.linspace(0, len(mids) - 1, 64).round().astype(np.int64)]
     step = (s1 - s0) / 32.0
-    levels = np.unique(np.concatenate([s0 + step * (np.arange(32) + 0.5), mids]))
+    levels = [s0 + step * (np.arange(32) + 0.5)]
+    if thin_levels:
+        q = 1e-3 * h_mean
+        hs = np.unique(np.round(hv[hv > s0] / q)) * q
+        mids = 0.5 * (hs[1:] + hs[:-1])
+        if len(mids) > 64:
+            mids = mids[np.linspace(0, len(mids) - 1, 64).round().astype(np.int64)]
+        levels.append(mids)
+    levels = np.unique(np.concatenate(levels))
     levels = levels[(levels > s0) & (levels < s1)]
     if not len(levels):
         return 0.0
@@ -193,7 +217,7 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         pts = np.vstack([ep, rp[m]])
         if not len(pts):
             continue
-        lev = np.concatenate([el, rl[m] - c0])
+        lev = np.concatenate([el, rl[m] - c0]).astype(np.uint8)  # < chunk: radix sort
         order = np.argsort(lev, kind="stable")
         lev = lev[order]
         proj = _DIRS.T @ (np.column_stack([u, w]).T @ pts[order].T)  # (K, n) support values
@@ -222,18 +246,31 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         e = E[inside[E[:, 0]] & inside[E[:, 1]]]
         if not len(e):
             continue
-        used, local = np.unique(e, return_inverse=True)
-        VS, ES = V[used], local.reshape(-1, 2)
+        local = np.cumsum(inside) - 1
+        VS, ES = V[inside], local[e]
         centre = VS.mean(axis=0)
         ax = normal if (centre - c) @ normal >= 0 else -normal
         sides.append((side, VS, ES, ax))
     # the smaller side first: it is usually the way out (a cap) and is cheap to slice
     sides.sort(key=lambda x: len(x[1]))
     done = False
+    reach = float(np.linalg.norm(ring_points - c, axis=1).max())
     for side, VS, ES, ax in sides:
+        near = None
+        if math.isfinite(best):
+            # a section whose hull is no longer than `best` lies within best / 2 of its points; the
+            # edges near the ring alone give a lower bound that already rules most routes out
+            dv = np.linalg.norm(VS - c, axis=1)
+            near = ES[np.maximum(dv[ES[:, 0]], dv[ES[:, 1]]) <= reach + 0.5 * best]
+            if len(near) == len(ES):
+                near = None
         for tilt, az, d in _directions(ax, u, w):
             swept += 1
-            b = _route_barrier(VS, ES, ring_points, d, surface.mean_edge_length, best)
+            h_mean = surface.mean_edge_length
+            if near is not None and not math.isfinite(
+                    _route_barrier(VS, near, ring_points, d, h_mean, best, tilt == 0.0)):
+                continue  # lower bound above the best route: this one cannot win
+            b = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0)
             if b < best:
                 best = b
                 route = {"how": "plane_sweep", "side_vertices": int(len(VS)),
@@ -257,8 +294,8 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
 
 def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | None]:
     """The ring pushed by ``delta`` [m] along the surface to each side (two sleeves; None where no
-    closed offset loop was found): the isocurves at +-delta of the signed distance to the ring, the
-    sign given by the side of the ring's binormal (inward normal x tangent)."""
+    closed offset loop was found): loops of the isocurve at distance ``delta`` from the ring, told
+    apart by the side of the ring's binormal (inward normal x tangent) they lie on."""
     P = ring.points
     D = _dense(P, delta / 4)
     T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
@@ -267,27 +304,26 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     B = np.cross(ring.normals[nn], T)
     B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
     V = surface.vertices
-    rho = 3.0 * delta
+    rho = 2.0 * delta
     lo, hi = D.min(axis=0) - rho, D.max(axis=0) + rho
     near = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
-    f = np.full(len(V), 1e3 * rho)
+    f = np.full(len(V), 1e3 * rho)  # far from the ring: no crossing of delta out there
     tree = cKDTree(D)
     if len(near):
-        dist, j = tree.query(V[near], distance_upper_bound=rho)
-        ok = np.isfinite(dist)
-        jj = j[ok]
-        sgn = np.sign(np.einsum("ij,ij->i", V[near[ok]] - D[jj], B[jj]))
-        sgn[sgn == 0] = 1.0
-        f[near[ok]] = sgn * dist[ok]
-    out: list[Sleeve | None] = []
-    for c in (delta, -delta):
-        best, best_n = None, 0
-        for s in isocurve_sleeves(surface, f, c):
-            d, _ = tree.query(s.points(surface))
-            if d.max() <= 2.0 * delta and len(s.edges) > best_n:
-                best, best_n = s, len(s.edges)
-        out.append(best)
-    return out
+        dist, _ = tree.query(V[near], distance_upper_bound=rho)
+        f[near] = np.where(np.isfinite(dist), dist, 1e3 * rho)
+    best: list[Sleeve | None] = [None, None]
+    best_n = [0, 0]
+    for s in isocurve_sleeves(surface, f, delta):
+        q = s.points(surface)
+        d, j = tree.query(q)
+        if d.max() > 2.0 * delta:
+            continue
+        side = np.einsum("ij,ij->i", q - D[j], B[j])
+        k = 0 if np.all(side > 0) else 1 if np.all(side < 0) else -1
+        if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
+            best[k], best_n[k] = s, len(s.edges)
+    return best
 
 
 def _dense(points: np.ndarray, spacing: float) -> np.ndarray:

@@ -24,6 +24,8 @@ rope_caging_node:
     merge_tolerance: 0.25
     # Keep at most this many ranked rings (0 = all). (range [0, 100000])
     max_rings: 0
+    # Also stretch seeds from a homology basis of the surface (short loops linked with the solid), so that every handle gets its ring whatever the up direction (a torus lying flat, a mug on its side).
+    homology_seeds: true
     # Grasp samples per ring, evenly spaced by arc length. (range [1, 10000])
     samples_per_ring: 16
     # Return at most this many grasps, best first (0 = all). (range [0, 1000000])

@@ -117,6 +117,9 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("merge_tolerance", 0.25, "Rings whose points are all within this fraction of the "
               "mean edge length of each other are merged (support counted).", min=0.0, max=10.0),
     ParamSpec("max_rings", 0, "Keep at most this many ranked rings (0 = all).", min=0, max=100000),
+    ParamSpec("homology_seeds", True, "Also stretch seeds from a homology basis of the surface "
+              "(short loops linked with the solid), so that every handle gets its ring whatever "
+              "the up direction (a torus lying flat, a mug on its side)."),
     # --- grasps --------------------------------------------------------------------------------
     ParamSpec("samples_per_ring", 16, "Grasp samples per ring, evenly spaced by arc length.",
               min=1, max=10000, section="grasps"),

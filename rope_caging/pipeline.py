@@ -12,6 +12,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .field import compute_field, unit
+from .homology import homology_seeds
 from .params import Params
 from .prepare import load_mesh, prepare_mesh
 from .rank import finish_rings
@@ -67,6 +68,13 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     sleeves = initial_rings(surface, field.values, critical, params["num_isovalues"])
     timing["rings"] = time.perf_counter() - t
 
+    n_iso = len(sleeves)
+    if params["homology_seeds"]:
+        # loops around every handle, whatever the pose; stretched and merged like the isocurves
+        t = time.perf_counter()
+        sleeves = sleeves + homology_seeds(surface)
+        timing["homology"] = time.perf_counter() - t
+
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
     results, work = stretch_all(surface, sleeves, params["max_stretch_rounds"])
@@ -80,6 +88,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
             stats["unconverged"] += 1
     rings, dropped = finish_rings(surface, stretched, params)
     stats["failed_certificate"] = dropped
+    stats["homology_seeds"] = len(sleeves) - n_iso
     timing["stretch"] = time.perf_counter() - t
 
     plan = Plan(

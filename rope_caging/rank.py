@@ -154,7 +154,8 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
                 match.update(score=score, init=init_pts, initial_length=polyline_length(init_pts))
             continue
         g = dict(pts=pts, a=a, b=b, t=t, length=length, dense=d_final, score=score, lo=lo, hi=hi,
-                 support=1, init=init_pts, initial_length=polyline_length(init_pts), sleeve=final)
+                 support=1, init=init_pts, initial_length=polyline_length(init_pts), sleeve=final,
+                 source=getattr(init, "source", "isocurve"))
         groups.append(g)
         by_key[key] = g
     groups.sort(key=lambda g: (-g["score"], -g["support"], g["length"]))
@@ -167,5 +168,5 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
             edge_a=g["a"], edge_b=g["b"], edge_t=g["t"], length=g["length"],
             initial_length=g["initial_length"], support=g["support"], score=g["score"],
             separating=separating(surface, g["sleeve"]), isovalue=g["sleeve"].isovalue,
-            initial_points=g["init"]))
+            initial_points=g["init"], source=g["source"]))
     return rings, dropped

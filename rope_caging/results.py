@@ -104,6 +104,7 @@ class Ring:
     isovalue: float = 0.0
     initial_points: np.ndarray | None = None  # (m, 3) the isocurve it was stretched from
     cage: Cage | None = None  # filled by the cage stage
+    source: str = "isocurve"  # the seed it was first stretched from: "isocurve" | "homology"
 
     def where(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []
@@ -114,6 +115,7 @@ class Ring:
     def to_dict(self) -> dict[str, Any]:
         return {"id": self.id, "length": self.length, "initial_length": self.initial_length,
                 "support": self.support, "score": self.score, "separating": self.separating,
+                "source": self.source,
                 "points": self.points.tolist(), "normals": self.normals.tolist(),
                 "where": self.where()}
 

@@ -27,6 +27,7 @@ class Sleeve:
     t: np.ndarray
     faces: np.ndarray
     isovalue: float = 0.0
+    source: str = "isocurve"  # where the seed came from: "isocurve" | "homology"
 
     def points(self, surface: Surface) -> np.ndarray:
         a = surface.vertices[surface.edges[self.edges, 0]]

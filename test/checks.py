@@ -141,3 +141,28 @@ def winding_number(V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarr
                + np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb)
         out[s:s + 256] = 2 * np.arctan2(det, den).sum(axis=1) / (4 * np.pi)
     return out
+
+
+def gauss_linking(a: np.ndarray, b: np.ndarray) -> float:
+    """Gauss linking integral of two closed polygons (first point not repeated), evaluated exactly
+    as a sum of signed solid angles of segment pairs (Klenin & Langowski 2000); an integer up to
+    round-off for disjoint polygons."""
+    p1 = np.asarray(a, dtype=float)[:, None, :]
+    p2 = np.roll(np.asarray(a, dtype=float), -1, axis=0)[:, None, :]
+    p3 = np.asarray(b, dtype=float)[None, :, :]
+    p4 = np.roll(np.asarray(b, dtype=float), -1, axis=0)[None, :, :]
+    r13, r14, r23, r24 = p3 - p1, p4 - p1, p3 - p2, p4 - p2
+
+    def nrm(u, v):
+        c = np.cross(u, v)
+        ln = np.linalg.norm(c, axis=-1, keepdims=True)
+        return c / np.where(ln == 0, 1.0, ln)
+
+    n1, n2, n3, n4 = nrm(r13, r14), nrm(r14, r24), nrm(r24, r23), nrm(r23, r13)
+
+    def asin_dot(u, v):
+        return np.arcsin(np.clip(np.sum(u * v, axis=-1), -1.0, 1.0))
+
+    omega = asin_dot(n1, n2) + asin_dot(n2, n3) + asin_dot(n3, n4) + asin_dot(n4, n1)
+    sign = np.sign(np.sum(np.cross(p4 - p3, p2 - p1) * r13, axis=-1))
+    return float(np.sum(omega * sign) / (4.0 * math.pi))

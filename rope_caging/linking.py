@@ -1,0 +1,429 @@
+"""Topological cages (DESIGN §6): linking numbers of rings with a basis of H1 of the solid.
+
+A ring on the surface is linked with the solid (no rope length lets it off) exactly when it is not
+null-homologous in the complement R^3 minus the solid. By Alexander duality H1(complement) is
+free and dual to H1(solid) through the linking number, so the ring is linked iff its linking
+number with some loop of a (rational) basis of H1(solid) is non-zero.
+
+The basis: the surface's homology loops (homology.homology_loops, 2g short edge loops), pushed
+into the solid. The push keeps every pushed point provably inside: a point in the interior of a
+face f, moved along the inward face normal by less than the distance to the next surface hit
+along that ray (found with a uniform grid over the faces), is inside a closed oriented manifold.
+Consecutive pushed points are joined by segments checked not to cross any face; a failing segment
+halves the depths at its ends. So each pushed loop lies in the open solid, and it stays within a
+fraction of the local edge length and of the local thickness of its surface loop (thin plates:
+the push never reaches the far side), which keeps it in the surface loop's class. As a global
+check, the matrix lk(surface loop i, pushed loop j) must have rank g (half of H1(surface) dies in
+the solid, half in the complement, and the pairing between the two halves is perfect); a basis
+failing it is not used (no ring is then called linked: the conservative answer).
+
+Linking numbers of two closed polygons are computed exactly by counting signed crossings in a
+generic projection (a crossing of the ring over the loop counts its sign); a projection in which a
+crossing lands within round-off of a segment end or of equal heights is replaced by another one.
+Two loops whose bounding boxes are disjoint are separated by a plane, hence unlinked.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .surface import Surface
+
+
+@dataclass(frozen=True)
+class SolidBasis:
+    """Closed polylines strictly inside the solid whose classes generate H1 of the solid (may be redundant).
+
+    ``loops`` (m_i, 3) [m], first point not repeated. ``vertex_loops``: the surface edge loops
+    (vertex ids) they were pushed from, same order; ``depth``: the smallest push depth [m];
+    ``verified``: the rank check passed (an unverified basis has no loops)."""
+
+    loops: tuple[np.ndarray, ...]
+    vertex_loops: tuple[np.ndarray, ...] = ()
+    depth: float = 0.0
+    verified: bool = True
+
+
+# ---------------------------------------------------------------------------------------------
+# a uniform grid over the faces, for segment-surface intersection queries
+
+
+@njit(cache=True)
+def _grid_counts(lo, hi, origin, cell, dims):
+    n = len(lo)
+    cnt = np.empty(n, dtype=np.int64)
+    for f in range(n):
+        c = 1
+        for k in range(3):
+            a = int((lo[f, k] - origin[k]) / cell)
+            b = int((hi[f, k] - origin[k]) / cell)
+            c *= b - a + 1
+        cnt[f] = c
+    return cnt
+
+
+@njit(cache=True)
+def _grid_fill(lo, hi, origin, cell, dims, cnt):
+    total = 0
+    for f in range(len(cnt)):
+        total += cnt[f]
+    keys = np.empty(total, dtype=np.int64)
+    ids = np.empty(total, dtype=np.int64)
+    k = 0
+    for f in range(len(lo)):
+        a0 = int((lo[f, 0] - origin[0]) / cell)
+        a1 = int((hi[f, 0] - origin[0]) / cell)
+        b0 = int((lo[f, 1] - origin[1]) / cell)
+        b1 = int((hi[f, 1] - origin[1]) / cell)
+        c0 = int((lo[f, 2] - origin[2]) / cell)
+        c1 = int((hi[f, 2] - origin[2]) / cell)
+        for a in range(a0, a1 + 1):
+            for b in range(b0, b1 + 1):
+                for c in range(c0, c1 + 1):
+                    keys[k] = (a * dims[1] + b) * dims[2] + c
+                    ids[k] = f
+                    k += 1
+    return keys, ids
+
+
+@dataclass(frozen=True)
+class _Grid:
+    origin: np.ndarray
+    cell: float
+    dims: np.ndarray
+    keys: np.ndarray  # sorted distinct cell ids
+    ptr: np.ndarray  # faces of cell keys[i] are ids[ptr[i]:ptr[i+1]]
+    ids: np.ndarray
+
+
+def _face_grid(surface: Surface) -> _Grid:
+    cached = getattr(surface, "_linking_grid", None)
+    if cached is not None:
+        return cached
+    V, F = surface.vertices, surface.faces
+    tri = V[F]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    span = V.max(axis=0) - V.min(axis=0)
+    pad = 1e-9 * float(span.max() or 1.0)
+    origin = V.min(axis=0) - pad - 1e-300
+    cell = 2.0 * surface.mean_edge_length
+    for _ in range(20):
+        dims = (np.floor((V.max(axis=0) + pad - origin) / cell) + 1).astype(np.int64)
+        cnt = _grid_counts(lo, hi, origin, cell, dims)
+        if cnt.sum() <= 40 * len(F) and float(np.prod(dims.astype(float))) < 2.0 ** 62:
+            break
+        cell *= 1.5
+    keys, ids = _grid_fill(lo, hi, origin, cell, dims, cnt)
+    order = np.argsort(keys, kind="stable")
+    keys, ids = keys[order], ids[order]
+    uk, start = np.unique(keys, return_index=True)
+    ptr = np.append(start, len(keys)).astype(np.int64)
+    grid = _Grid(origin, float(cell), dims, uk, ptr, ids)
+    object.__setattr__(surface, "_linking_grid", grid)
+    return grid
+
+
+@njit(cache=True)
+def _seg_tri(p, q, a, b, c):
+    """Parameter t in [0, 1] where segment p->q meets triangle abc, or -1. A segment lying in the
+    triangle's plane within round-off counts as meeting it at t = 0 (conservative)."""
+    dx, dy, dz = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+    e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    hx = dy * e2z - dz * e2y
+    hy = dz * e2x - dx * e2z
+    hz = dx * e2y - dy * e2x
+    det = e1x * hx + e1y * hy + e1z * hz
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    dd = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if nn == 0.0 or dd == 0.0:
+        return -1.0
+    sx, sy, sz = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    if abs(det) <= 1e-12 * nn * dd:
+        # parallel: only a segment in the plane itself can touch the triangle
+        dist = abs(sx * nx + sy * ny + sz * nz) / nn
+        if dist <= 1e-9 * dd:
+            return 0.0
+        return -1.0
+    inv = 1.0 / det
+    u = (sx * hx + sy * hy + sz * hz) * inv
+    if u < -1e-12 or u > 1.0 + 1e-12:
+        return -1.0
+    qx = sy * e1z - sz * e1y
+    qy = sz * e1x - sx * e1z
+    qz = sx * e1y - sy * e1x
+    v = (dx * qx + dy * qy + dz * qz) * inv
+    if v < -1e-12 or u + v > 1.0 + 1e-12:
+        return -1.0
+    t = (e2x * qx + e2y * qy + e2z * qz) * inv
+    if t < 0.0 or t > 1.0:
+        return -1.0
+    return t
+
+
+@njit(cache=True)
+def _first_hit(V, F, origin, cell, dims, keys, ptr, ids, p, q, skip):
+    """Smallest t in [0, 1] where segment p->q meets a face other than ``skip``, or 2.0."""
+    best = 2.0
+    lo0 = min(p[0], q[0])
+    lo1 = min(p[1], q[1])
+    lo2 = min(p[2], q[2])
+    hi0 = max(p[0], q[0])
+    hi1 = max(p[1], q[1])
+    hi2 = max(p[2], q[2])
+    a0 = max(int((lo0 - origin[0]) / cell), 0)
+    a1 = min(int((hi0 - origin[0]) / cell), dims[0] - 1)
+    b0 = max(int((lo1 - origin[1]) / cell), 0)
+    b1 = min(int((hi1 - origin[1]) / cell), dims[1] - 1)
+    c0 = max(int((lo2 - origin[2]) / cell), 0)
+    c1 = min(int((hi2 - origin[2]) / cell), dims[2] - 1)
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            for c in range(c0, c1 + 1):
+                key = (a * dims[1] + b) * dims[2] + c
+                i = np.searchsorted(keys, key)
+                if i >= len(keys) or keys[i] != key:
+                    continue
+                for k in range(ptr[i], ptr[i + 1]):
+                    f = ids[k]
+                    if f == skip:
+                        continue
+                    t = _seg_tri(p, q, V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+                    if t >= 0.0 and t < best:
+                        best = t
+    return best
+
+
+@njit(cache=True)
+def _push_loop(V, F, origin, cell, dims, keys, ptr, ids, c, n, face, d0, vn, rounds):
+    """Depths of a pushed loop: point 2i lies under the left face of edge i (c[i] - d n[i]),
+    point 2i+1 under the vertex ending edge i (vn is its position and outward normal rows).
+
+    Edge points: at most d0[i] and 0.4 of the free distance along the inward face normal, so
+    they are inside. Vertex points (needed at concave creases, where the chord between two face
+    points cuts through the air): as deep as the shallower neighbour. Every segment of the closed
+    polyline must cross no face; a crossing halves the depths at both its ends. Crossing-free
+    segments from inside points keep every point inside. Returns (points (2k, 3), depths, ok)."""
+    k = len(c)
+    d = np.empty(2 * k)
+    P = np.empty((2 * k, 3))
+    p = np.empty(3)
+    q = np.empty(3)
+    for i in range(k):
+        reach = 2.5 * d0[i]
+        for j in range(3):
+            p[j] = c[i, j]
+            q[j] = c[i, j] - reach * n[i, j]
+        t = _first_hit(V, F, origin, cell, dims, keys, ptr, ids, p, q, face[i])
+        d[2 * i] = min(d0[i], 0.4 * t * reach)
+        if d[2 * i] <= 0.0:
+            return P, d, False
+    for i in range(k):
+        d[2 * i + 1] = min(d[2 * i], d[(2 * i + 2) % (2 * k)])
+    for _ in range(rounds):
+        for i in range(k):
+            for j in range(3):
+                P[2 * i, j] = c[i, j] - d[2 * i] * n[i, j]
+                P[2 * i + 1, j] = vn[i, j] - d[2 * i + 1] * vn[i, 3 + j]
+        bad = np.zeros(2 * k, dtype=np.bool_)
+        nbad = 0
+        for i in range(2 * k):
+            j = (i + 1) % (2 * k)
+            if _first_hit(V, F, origin, cell, dims, keys, ptr, ids, P[i], P[j], -1) <= 1.0:
+                bad[i] = True
+                bad[j] = True
+                nbad += 1
+        if nbad == 0:
+            return P, d, True
+        for i in range(2 * k):
+            if bad[i]:
+                d[i] *= 0.5
+    return P, d, False
+
+
+def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
+                ) -> tuple[np.ndarray, float] | None:
+    """The closed edge path ``loop`` (vertex ids) pushed strictly into the solid: per edge a point
+    under the edge's left face near the edge's midpoint, at most ``fraction`` of that face's
+    shortest edge and 0.4 of the distance to the next surface along the face normal deep, and a
+    point under each vertex along its inward normal. Returns (points (2k, 3) [m], smallest
+    depth [m]) or None if no valid push was found."""
+    from .homology import _edge_ids
+
+    V, F = surface.vertices, surface.faces
+    a = np.asarray(loop, dtype=np.int64)
+    b = np.roll(a, -1)
+    e = _edge_ids(surface, a, b)
+    ef = surface.edge_faces[e]  # (k, 2)
+    # the left face holds the half-edge a -> b (counter-clockwise seen from outside)
+    f0 = F[ef[:, 0]]
+    is0 = np.any((f0 == a[:, None]) & (np.roll(f0, -1, axis=1) == b[:, None]), axis=1)
+    face = np.where(is0, ef[:, 0], ef[:, 1])
+    tri = F[face]
+    w = tri.sum(axis=1) - a - b  # third vertex
+    c = 0.4 * V[a] + 0.4 * V[b] + 0.2 * V[w]
+    n = surface.face_normals[face]
+    el = np.linalg.norm(V[tri] - V[np.roll(tri, -1, axis=1)], axis=2).min(axis=1)
+    vn = np.hstack([V[b], surface.vertex_normals[b]])
+    g = _face_grid(surface)
+    P, d, ok = _push_loop(V, F, g.origin, g.cell, g.dims, g.keys, g.ptr, g.ids,
+                          np.ascontiguousarray(c), np.ascontiguousarray(n), face.astype(np.int64),
+                          fraction * el, np.ascontiguousarray(vn), 12)
+    if not ok:
+        return None
+    return P, float(d.min())
+
+
+# ---------------------------------------------------------------------------------------------
+# linking numbers of closed polygons
+
+
+@njit(cache=True)
+def _crossings(A, B):
+    """Signed crossings of closed polygon A over closed polygon B seen along +z (A, B already
+    rotated into the projection frame). Returns (linking number, degenerate flag)."""
+    n, m = len(A), len(B)
+    blo0 = np.empty(m)
+    bhi0 = np.empty(m)
+    blo1 = np.empty(m)
+    bhi1 = np.empty(m)
+    for j in range(m):
+        j2 = (j + 1) % m
+        blo0[j] = min(B[j, 0], B[j2, 0])
+        bhi0[j] = max(B[j, 0], B[j2, 0])
+        blo1[j] = min(B[j, 1], B[j2, 1])
+        bhi1[j] = max(B[j, 1], B[j2, 1])
+    lk = 0
+    for i in range(n):
+        i2 = (i + 1) % n
+        px, py, pz = A[i, 0], A[i, 1], A[i, 2]
+        rx, ry, rz = A[i2, 0] - px, A[i2, 1] - py, A[i2, 2] - pz
+        alo0, ahi0 = min(px, px + rx), max(px, px + rx)
+        alo1, ahi1 = min(py, py + ry), max(py, py + ry)
+        rl = math.sqrt(rx * rx + ry * ry)
+        for j in range(m):
+            if bhi0[j] < alo0 or blo0[j] > ahi0 or bhi1[j] < alo1 or blo1[j] > ahi1:
+                continue
+            j2 = (j + 1) % m
+            qx, qy, qz = B[j, 0], B[j, 1], B[j, 2]
+            sx, sy, sz = B[j2, 0] - qx, B[j2, 1] - qy, B[j2, 2] - qz
+            den = rx * sy - ry * sx
+            sl = math.sqrt(sx * sx + sy * sy)
+            wx, wy = qx - px, qy - py
+            if abs(den) <= 1e-9 * rl * sl:
+                # parallel in projection: degenerate only if they overlap on one line
+                if abs(wx * ry - wy * rx) <= 1e-9 * (rl + sl) * (rl + sl) + 1e-300:
+                    return 0, True
+                continue
+            t = (wx * sy - wy * sx) / den
+            u = (wx * ry - wy * rx) / den
+            if t < -1e-9 or t > 1.0 + 1e-9 or u < -1e-9 or u > 1.0 + 1e-9:
+                continue
+            if t < 1e-9 or t > 1.0 - 1e-9 or u < 1e-9 or u > 1.0 - 1e-9:
+                return 0, True
+            za = pz + t * rz
+            zb = qz + u * sz
+            scale = abs(rz) + abs(sz) + rl + sl
+            if abs(za - zb) <= 1e-12 * scale:
+                return 0, True
+            if za > zb:
+                lk += 1 if den > 0 else -1
+    return lk, False
+
+
+def _rotations() -> list[np.ndarray]:
+    """Fixed, generic projection frames (deterministic)."""
+    rng = np.random.default_rng(20161)
+    out = []
+    for _ in range(8):
+        qm, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        if np.linalg.det(qm) < 0:
+            qm[:, 0] = -qm[:, 0]
+        out.append(qm.T)
+    return out
+
+
+_ROTATIONS = _rotations()
+
+
+def linking_number(a: np.ndarray, b: np.ndarray) -> int:
+    """Linking number of two disjoint closed polygons (n, 3) and (m, 3), first point not repeated.
+    Sign: the Gauss integral's, (1/4pi) oint oint (r_a - r_b) . (dr_a x dr_b) / |r_a - r_b|^3."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if len(a) < 2 or len(b) < 2:
+        return 0
+    if np.any(a.max(axis=0) < b.min(axis=0)) or np.any(b.max(axis=0) < a.min(axis=0)):
+        return 0  # separated by a plane
+    c = 0.5 * (np.minimum(a.min(axis=0), b.min(axis=0)) + np.maximum(a.max(axis=0), b.max(axis=0)))
+    for R in _ROTATIONS:
+        lk, degenerate = _crossings(np.ascontiguousarray((a - c) @ R.T),
+                                    np.ascontiguousarray((b - c) @ R.T))
+        if not degenerate:
+            return int(lk)
+    raise ValueError("linking number undefined: the polygons touch")
+
+
+# ---------------------------------------------------------------------------------------------
+# the public API
+
+
+def solid_basis(surface: Surface, roots: int = 2) -> SolidBasis:
+    """Loops inside the solid spanning H1(solid; Q): the pushed homology loops (genus 0: none).
+    Cached on the surface."""
+    from .homology import homology_loops
+
+    cache = getattr(surface, "_solid_basis", None)
+    if cache is not None and cache[0] == roots:
+        return cache[1]
+    g = surface.genus
+    basis = SolidBasis((), (), 0.0, True)
+    if g > 0:
+        basis = SolidBasis((), (), 0.0, False)
+        for fraction in (0.25, 0.08):  # a second, shallower try if the rank check fails
+            pushed: list[tuple[np.ndarray, np.ndarray, float]] = []
+
+            def accept(cyc: np.ndarray) -> bool:
+                p = push_inward(surface, cyc, fraction)
+                if p is not None:
+                    pushed.append((cyc, p[0], p[1]))
+                return p is not None
+
+            homology_loops(surface, roots, accept=accept)
+            if len(pushed) != 2 * g:
+                continue
+            cand = SolidBasis(tuple(p[1] for p in pushed), tuple(p[0] for p in pushed),
+                              float(min(p[2] for p in pushed)), True)
+            L = np.array([ring_linking(surface, surface.vertices[v], -surface.vertex_normals[v], cand)
+                          for v in cand.vertex_loops], dtype=float)
+            if np.linalg.matrix_rank(L) == g:
+                basis = cand
+                break
+    object.__setattr__(surface, "_solid_basis", (roots, basis))
+    return basis
+
+
+def ring_linking(surface: Surface, points: np.ndarray, normals: np.ndarray, basis: SolidBasis
+                 ) -> np.ndarray:
+    """Linking numbers (int, one per basis loop) of a ring on the surface, pushed outward, with the
+    basis loops. ``points`` (n, 3) [m] and ``normals`` (n, 3) inward unit normals.
+
+    The push: a tenth of the basis's smallest depth (at most 1 % of the mean edge length), so the
+    pushed ring stays between the surface and the basis loops and cannot meet them."""
+    pts = np.asarray(points, dtype=np.float64)
+    if not basis.loops:
+        return np.zeros(0, dtype=np.int64)
+    eps = min(0.1 * basis.depth, 0.01 * surface.mean_edge_length)
+    ring = pts - eps * np.asarray(normals, dtype=np.float64)
+    return np.array([linking_number(ring, b) for b in basis.loops], dtype=np.int64)
+
+
+def is_linked(linking: np.ndarray) -> bool:
+    """Whether a ring is a topological cage: some linking number is non-zero."""
+    return bool(np.any(np.asarray(linking) != 0))

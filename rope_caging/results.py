@@ -105,6 +105,7 @@ class Ring:
     initial_points: np.ndarray | None = None  # (m, 3) the isocurve it was stretched from
     cage: Cage | None = None  # filled by the cage stage
     moved: float = 0.0  # [m] how far stretching moved it from its isocurve (the paper's score)
+    source: str = "isocurve"  # the seed it was first stretched from: "isocurve" | "homology"
 
     def where(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []
@@ -115,7 +116,7 @@ class Ring:
     def to_dict(self) -> dict[str, Any]:
         return {"id": self.id, "length": self.length, "initial_length": self.initial_length,
                 "support": self.support, "score": self.score, "moved": self.moved,
-                "separating": self.separating,
+                "separating": self.separating, "source": self.source,
                 "cage": self.cage.to_dict() if self.cage is not None else None,
                 "points": self.points.tolist(), "normals": self.normals.tolist(),
                 "where": self.where()}

@@ -415,9 +415,20 @@ def _linking(surface: Surface, rings: list[Ring], need: list[bool]) -> list[list
 # the stage
 
 
+def _linking_class(lk: list[int] | None) -> tuple[int, ...] | None:
+    """Linking vector up to the ring's direction (first non-zero entry positive)."""
+    if lk is None:
+        return None
+    v = [int(x) for x in lk]
+    first = next((x for x in v if x), 0)
+    return tuple(-x for x in v) if first < 0 else tuple(v)
+
+
 def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) -> list[int]:
-    """Family id per ring: same kind and linking, lengths within FAMILY_REL_LENGTH and chained by
-    neighbours closer than ``reach`` [m] (symmetric Hausdorff distance)."""
+    """Family id per ring: same kind and linking class, lengths within FAMILY_REL_LENGTH, and
+    chained by neighbours closer than ``reach`` [m] (symmetric Hausdorff distance). Linked rings
+    of one class and length are one family wherever they lie: they go around the same handle
+    (a torus's meridians), so one of them is enough."""
     n = len(rings)
     parent = list(range(n))
 
@@ -446,9 +457,14 @@ def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) ->
             li, lj = rings[i].length, rings[j].length
             if abs(li - lj) > FAMILY_REL_LENGTH * max(li, lj):
                 continue
+            if find(i) == find(j):
+                continue
+            if kinds[i] == "topological" and links[i] is not None and any(links[i]):
+                parent[find(i)] = find(j)
+                continue
             if np.any(lo[i] - hi[j] > reach) or np.any(lo[j] - hi[i] > reach):
                 continue
-            if find(i) != find(j) and within(i, j):
+            if within(i, j):
                 parent[find(i)] = find(j)
     return [find(i) for i in range(n)]
 
@@ -474,7 +490,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
         linked.append(False if r.separating else (None if lk is None else any(x != 0 for x in lk)))
     kinds = ["topological" if lk else "geometric" for lk in linked]
     reach = 3.0 * isovalue_step + 4.0 * params["cage.perturbation"] * surface.mean_edge_length
-    fam = _families(rings, kinds, [tuple(x) if x is not None else None for x in links], reach)
+    fam = _families(rings, kinds, [_linking_class(x) for x in links], reach)
     members: dict[int, list[int]] = {}
     for i, f in enumerate(fam):
         members.setdefault(f, []).append(i)

@@ -315,3 +315,15 @@ def test_single_view_gives_a_plan_or_says_why_not(name):
     assert plan.rings or plan.messages
     m = trimesh.Trimesh(plan.vertices, plan.faces)
     assert m.is_watertight
+
+
+@needs_planner
+def test_scanned_bottle_returns_its_neck_and_no_reconstruction_bumps(bottle, bottle_scan):
+    (plan,) = P.plan_cloud(bottle_scan.points, camera=bottle_scan.viewpoints, grasps=False)
+    assert 1 <= len(plan.rings) <= 5, [(r.cage.kind, r.cage.margin) for r in plan.rings]
+    md = bottle.metadata
+    neck = plan.rings[0]
+    assert neck.cage.kind == "geometric"
+    assert abs(np.mean(neck.points[:, 2]) - md["neck_z"]) <= 0.05 * md["neck_z"]
+    # the body's bumps are waists too shallow to hold a rope: counted, not returned
+    assert plan.cage_stats["rings"] > len(plan.rings)

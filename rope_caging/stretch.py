@@ -549,9 +549,119 @@ def _common_vertex(faces, sf, n):
 
 
 @njit(cache=True)
+def _clamp_to_vertices(edges, fan_ptr, se, st):
+    """Pass 1 of a round: crossings within VTOL of a vertex are put at the vertex (run analysis
+    needs a clean picture of where the rope touches vertices; moving it changes length by <= VTOL*l).
+    Returns the vertex of each crossing (-1 inside an edge) and a bound on the re-routed length."""
+    n = len(se)
+    cv = np.empty(n, dtype=np.int64)
+    bound = n
+    for i in range(n):
+        if st[i] < VTOL:
+            st[i] = 0.0
+        elif st[i] > 1.0 - VTOL:
+            st[i] = 1.0
+        cv[i] = _clamped_vertex(edges, se, st, i)
+        if cv[i] >= 0:
+            bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
+    return cv, bound
+
+
+@njit(cache=True)
+def _on_one_vertex(cv):
+    if cv[0] < 0:
+        return False
+    for i in range(len(cv)):
+        if cv[i] != cv[0]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _node_operator(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                   se, st, sf, cv, bound, pa, pb):
+    """Pass 3 of a round: at every run of crossings clamped at one vertex v, compare the surface
+    angles on both sides of the rope; release it inside its own fan, or re-route the sleeve
+    through the other fan, where that side is below pi. Returns (changed, new se, st, sf)."""
+    n = len(se)
+    start = _run_start(cv)
+    nse = np.empty(bound, dtype=np.int64)
+    nst = np.empty(bound)
+    nsf = np.empty(bound, dtype=np.int64)
+    scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
+    for i in range(n):
+        if cv[i] >= 0:
+            d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
+            if n + d > scratch:
+                scratch = n + d
+    wf_buf = np.empty(scratch, dtype=np.int64)
+    spk_buf = np.empty(scratch, dtype=np.int64)
+    owf_buf = np.empty(scratch, dtype=np.int64)
+    osp_buf = np.empty(scratch, dtype=np.int64)
+    th_buf = np.empty(scratch)
+    tt_buf = np.empty(scratch)
+    k = 0
+    changed = False
+    i = 0
+    while i < n:
+        idx = (start + i) % n
+        v = cv[idx]
+        if v < 0:
+            nse[k] = se[idx]
+            nst[k] = st[idx]
+            nsf[k] = sf[idx]
+            k += 1
+            i += 1
+            continue
+        j = _run_end(cv, start, i)
+        m = j - i
+        r0 = (start + i) % n
+        wf = wf_buf[: m + 1]
+        spk = spk_buf[:m]
+        side = _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, th_buf)
+        other = angle_sum[v] - side
+        if side < math.pi - ANGLE_EPS:
+            # the rope can leave v inside its own fan: straight segment in the unfolding
+            done = True
+            mm = m
+            owf, osp = wf, spk
+        elif other < math.pi - ANGLE_EPS:
+            # node operator: route the sleeve around v through the other fan
+            done = True
+            direction = -1 if fan_faces[fan_ptr[v] + (_fan_pos(fan_ptr, fan_faces, v, wf[0]) + 1)
+                                        % (fan_ptr[v + 1] - fan_ptr[v])] == wf[1] else 1
+            mm = _fan_walk(fan_ptr, fan_faces, face_edges, v, wf[0], wf[m], direction,
+                           owf_buf, osp_buf)
+            owf, osp = owf_buf[: mm + 1], osp_buf[:mm]
+            if mm > 0:
+                side = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, th_buf)
+        else:
+            done = False
+            mm = m
+            owf, osp = wf, spk
+        tt = tt_buf[:mm]
+        if done:
+            if mm > 0:
+                _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, th_buf, side, mm, tt)
+        else:
+            for r in range(m):
+                tt[r] = st[(r0 + r) % n]
+        for r in range(mm):
+            nse[k] = osp[r]
+            nst[k] = tt[r]
+            nsf[k] = owf[r + 1]
+            k += 1
+        changed = changed or done
+        i = j
+    return changed, nse[:k].copy(), nst[:k].copy(), nsf[:k].copy()
+
+
+@njit(cache=True)
 def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
                    se, st, sf, max_rounds, gtol):
-    """Stretch one ring to a locally shortest loop.
+    """Stretch one ring to a locally shortest loop: rounds of (cut back-tracks, collapse checks,
+    Newton on the crossing parameters, clamp to vertices, resolve pinches, node operator) until
+    the rope stops getting shorter.
 
     Returns (status, se, st, sf, rounds, Newton iterations, Newton work = sum of iterations * n)."""
     se = se.copy()
@@ -593,107 +703,22 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             if stall > STALL:
                 status = CONVERGED
                 break
-        cv = np.empty(n, dtype=np.int64)
-        bound = n
-        for i in range(n):
-            # a crossing within VTOL of a vertex is at the vertex (run analysis needs a clean
-            # picture of where the rope touches vertices; moving it changes length by <= VTOL*l)
-            if st[i] < VTOL:
-                st[i] = 0.0
-            elif st[i] > 1.0 - VTOL:
-                st[i] = 1.0
-            cv[i] = _clamped_vertex(edges, se, st, i)
-            if cv[i] >= 0:
-                bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
-        allsame = cv[0] >= 0
-        for i in range(n):
-            if cv[i] != cv[0]:
-                allsame = False
-                break
-        if allsame:  # the rope shrank onto one vertex
+        cv, bound = _clamp_to_vertices(edges, fan_ptr, se, st)
+        if _on_one_vertex(cv):  # the rope shrank onto one vertex
             status = COLLAPSED
             break
         pinched, se, st, sf = _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv)
         if pinched:
             rerouting = True
             continue
-        start = _run_start(cv)
-        nse = np.empty(bound, dtype=np.int64)
-        nst = np.empty(bound)
-        nsf = np.empty(bound, dtype=np.int64)
-        scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
-        for i in range(n):
-            if cv[i] >= 0:
-                d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
-                if n + d > scratch:
-                    scratch = n + d
-        wf_buf = np.empty(scratch, dtype=np.int64)
-        spk_buf = np.empty(scratch, dtype=np.int64)
-        owf_buf = np.empty(scratch, dtype=np.int64)
-        osp_buf = np.empty(scratch, dtype=np.int64)
-        th_buf = np.empty(scratch)
-        tt_buf = np.empty(scratch)
-        k = 0
-        changed = False
-        i = 0
-        while i < n:
-            idx = (start + i) % n
-            v = cv[idx]
-            if v < 0:
-                nse[k] = se[idx]
-                nst[k] = st[idx]
-                nsf[k] = sf[idx]
-                k += 1
-                i += 1
-                continue
-            j = _run_end(cv, start, i)
-            m = j - i
-            r0 = (start + i) % n
-            wf = wf_buf[: m + 1]
-            spk = spk_buf[:m]
-            side = _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, th_buf)
-            other = angle_sum[v] - side
-            if side < math.pi - ANGLE_EPS:
-                # the rope can leave v inside its own fan: straight segment in the unfolding
-                done = True
-                mm = m
-                owf, osp = wf, spk
-            elif other < math.pi - ANGLE_EPS:
-                # node operator: route the sleeve around v through the other fan
-                done = True
-                direction = -1 if fan_faces[fan_ptr[v] + (_fan_pos(fan_ptr, fan_faces, v, wf[0]) + 1)
-                                            % (fan_ptr[v + 1] - fan_ptr[v])] == wf[1] else 1
-                mm = _fan_walk(fan_ptr, fan_faces, face_edges, v, wf[0], wf[m], direction,
-                               owf_buf, osp_buf)
-                owf, osp = owf_buf[: mm + 1], osp_buf[:mm]
-                if mm > 0:
-                    side = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, th_buf)
-            else:
-                done = False
-                mm = m
-                owf, osp = wf, spk
-            tt = tt_buf[:mm]
-            if done:
-                if mm > 0:
-                    _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, th_buf, side, mm, tt)
-            else:
-                for r in range(m):
-                    tt[r] = st[(r0 + r) % n]
-            for r in range(mm):
-                nse[k] = osp[r]
-                nst[k] = tt[r]
-                nsf[k] = owf[r + 1]
-                k += 1
-            changed = changed or done
-            i = j
+        changed, nse, nst, nsf = _node_operator(V, edges, faces, face_edges, corner, angle_sum,
+                                                fan_ptr, fan_faces, se, st, sf, cv, bound, pa, pb)
         rerouting = changed
         if changed:
-            if k < 3:
+            if len(nse) < 3:
                 status = COLLAPSED
                 break
-            se = nse[:k].copy()
-            st = nst[:k].copy()
-            sf = nsf[:k].copy()
+            se, st, sf = nse, nst, nsf
             continue
         if conv or (not was_rerouting and abs(prev_L - L) <= 1e-14 * L):  # or no progress at all
             status = CONVERGED

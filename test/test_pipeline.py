@@ -4,7 +4,7 @@ import pytest
 import trimesh
 
 from checks import certificate_error, consecutive_share_a_face, separates, winding_number
-from conftest import planned
+from conftest import KEEP_ALL, planned
 
 
 def test_bottle_gets_a_separating_ring_at_its_neck():
@@ -55,7 +55,7 @@ def test_genus_g_gets_g_non_separating_rings(shape, genus, kw):
 
 @pytest.mark.parametrize("shape", ["bottle", "mug", "genus2", "chair"])
 def test_every_ring_is_certified_on_surface_with_inward_normals(shape):
-    _, plan = planned(shape, 3000)
+    _, plan = planned(shape, 3000, params=KEEP_ALL)  # every certified ring, cage or not
     tm = trimesh.Trimesh(plan.vertices, plan.faces, process=False)
     assert plan.rings
     for r in plan.rings:
@@ -70,15 +70,20 @@ def test_every_ring_is_certified_on_surface_with_inward_normals(shape):
         assert separates(tm, r.points) == r.separating
 
 
-def test_rings_are_ranked_by_how_far_they_moved():
-    _, plan = planned("bottle", 4000)
-    scores = [(r.score, r.support) for r in plan.rings]
-    assert scores == sorted(scores, key=lambda s: (-s[0], -s[1]))
+def test_rings_are_ranked_cages_first_then_score_support_moved():
+    _, plan = planned("bottle", 4000, params=KEEP_ALL)
+    kinds = [r.cage.kind for r in plan.rings]
+    order = {"topological": 0, "geometric": 1, "none": 2}
+    assert [order[k] for k in kinds] == sorted(order[k] for k in kinds)
+    keys = [(r.cage.kind == "none", -r.score, -r.support, -r.moved) for r in plan.rings]
+    assert keys == sorted(keys)
     assert [r.id for r in plan.rings] == list(range(len(plan.rings)))
+    # the paper's score (how far the ring moved) is kept for every ring
+    assert all(r.moved >= 0 for r in plan.rings) and max(r.moved for r in plan.rings) > 0
 
 
 def test_merged_rings_count_their_support():
-    _, plan = planned("torus", 3000)
+    _, plan = planned("torus", 3000, params=KEEP_ALL)
     assert sum(r.support for r in plan.rings) == plan.stats["converged"] - plan.stats["failed_certificate"]
     assert max(r.support for r in plan.rings) > 1
 

@@ -286,10 +286,7 @@ def test_quaternion_matrix_roundtrip():
         C.unit_quaternion([0, 0, 0, 0])
 
 
-@pytest.mark.parametrize("sampler", ["package", "fallback"])
-def test_ring_sample_poses(sampler, monkeypatch):
-    if sampler == "fallback":
-        monkeypatch.setattr(C, "_ring_sampler", lambda: C._sample_ring)
+def test_ring_sample_poses():
     plan = make_plan(n_rings=2)
     msg = roundtrip(C.ring_sample_poses(T, plan, header(), 8), C.POSE_ARRAY)
     assert len(msg.poses) == 16
@@ -309,13 +306,6 @@ def test_ring_sample_poses(sampler, monkeypatch):
         assert spacing.std() < 0.05 * spacing.mean()  # evenly by arc length
 
 
-def test_fallback_sampler_matches_arc_length():
-    ring = circle_ring(n=12)
-    pts, nrm = C._sample_ring(ring.points, ring.normals, 5)
-    assert pts.shape == (5, 3) and np.allclose(np.linalg.norm(nrm, axis=1), 1)
-    assert np.allclose(pts[0], ring.points[0])
-
-
 def test_caging_plan_message_roundtrip():
     plan = make_plan(n_rings=3, grasps_per_ring=2, rejected=7)
     msg = roundtrip(C.caging_plan(T, plan, header("obj"), 0.25), I.CAGING_PLAN)
@@ -328,6 +318,13 @@ def test_caging_plan_message_roundtrip():
     assert r0.separating and not msg.rings[1].separating and r0.support == 3
     assert np.isclose(r0.length, plan.rings[0].length)
     assert np.isclose(r0.initial_length, plan.rings[0].initial_length)
+    # the cage certificate: kind, escape length, margin (+inf when topological), stability
+    r1, r2 = msg.rings[1], msg.rings[2]
+    assert (r0.cage_kind, r1.cage_kind, r2.cage_kind) == ("geometric", "topological", "none")
+    assert np.isclose(r0.margin, 0.02) and np.isclose(r0.escape_length, plan.rings[0].length + 0.02)
+    assert r0.stable and not r2.stable
+    assert np.isinf(r1.escape_length) and np.isinf(r1.margin) and r1.margin > 0
+    assert np.isclose(r2.margin, 0.0)
     assert len(msg.grasps) == 6
     g, src = msg.grasps[1], plan.grasps[1]
     assert g.ring_id == src.ring_id and np.isclose(g.score, src.score)
@@ -351,6 +348,12 @@ def test_markers():
     assert [m.id for m in rings] == [0, 1] and all(m.type == C.LINE_STRIP for m in rings)
     assert len(rings[0].points) == len(plan.rings[0].points) + 1  # closed strip
     assert np.allclose(_xyz(rings[0].points[0]), _xyz(rings[0].points[-1]))
+    # coloured by cage kind, labelled with kind and margin
+    for m, kind in zip(rings, ("geometric", "topological")):
+        assert np.allclose([m.color.r, m.color.g, m.color.b], C.RING_COLORS[kind][:3], atol=1e-6)
+    labels = {m.id: m.text for m in ms if m.ns == "ring_labels"}
+    assert labels == {0: "geometric +2.0 cm", 1: "topological"}
+    assert all(m.type == C.TEXT_VIEW_FACING for m in ms if m.ns == "ring_labels")
     axes = [m for m in ms if m.ns == "grasp_axes"]
     assert len(axes) == 6 and all(m.type == C.LINE_LIST and len(m.points) == 6 for m in axes)
     ax = axes[0]

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rope_caging.results import Field, Grasp, MeshInfo, Plan, Ring
+from rope_caging.results import Cage, Field, Grasp, MeshInfo, Plan, Ring
 
 
 def quat_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -48,6 +48,11 @@ def make_plan(n_rings: int = 2, grasps_per_ring: int = 2, rejected: int = 5) -> 
     """A Plan with circle rings, DESIGN-conformant grasps and a small prepared mesh."""
     rings = [circle_ring(k, radius=0.03 + 0.01 * k, height=0.05 + 0.05 * k, separating=k == 0)
              for k in range(n_rings)]
+    for k, r in enumerate(rings):  # a waist, a handle, then rings that are no cage (keep_all)
+        r.cage = (Cage("geometric", r.length, escape_length=r.length + 0.02, margin=0.02) if k == 0
+                  else Cage("topological", r.length, linking=[1]) if k == 1
+                  else Cage("none", r.length, escape_length=r.length, margin=0.0, stable=False,
+                            reason="no_margin"))
     grasps = [grasp_on(r, 3 * j, scale_quat=2.0 if j == 1 else 1.0)
               for r in rings for j in range(grasps_per_ring)]
     verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float) * 0.1

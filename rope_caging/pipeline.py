@@ -1,4 +1,5 @@
-"""The planning pipeline: prepare -> field -> topology -> initial rings -> stretch -> rank -> grasps.
+"""The planning pipeline: prepare -> field -> topology -> initial rings -> stretch -> cage -> rank
+-> grasps.
 
 ``plan_mesh`` is the one entry point the CLI, the bag replay, perception and the ROS node call.
 Coordinates stay in the input frame; lengths are metres after ``mesh_units`` scaling.
@@ -12,22 +13,16 @@ from typing import Any, Mapping
 import numpy as np
 
 from .field import compute_field, unit
-from .params import Params
+from .homology import homology_seeds
+from .params import Params, as_params
 from .prepare import load_mesh, prepare_mesh
-from .rank import finish_rings
+from .cage import classify
+from .rank import finish_rings, rank_rings
 from .results import MeshInfo, Plan
 from .rings import initial_rings
 from .stretch import COLLAPSED, CONVERGED, stretch_all
 from .surface import Surface
 from .topology import critical_points
-
-
-def resolve_params(params: Params | Mapping[str, Any] | None) -> Params:
-    if params is None:
-        return Params()
-    if isinstance(params, Params):
-        return params
-    return Params(dict(params))
 
 
 def mesh_up(params: Params) -> np.ndarray:
@@ -44,7 +39,7 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
 
     ``up`` overrides ``params['up']``. ``deadline`` (a ``time.monotonic()`` value) makes the
     plan anytime: see :func:`plan_surface`. Raises a RopeCagingError subclass on bad input."""
-    params = resolve_params(params)
+    params = as_params(params)
     if up is not None:
         params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
     up_v = mesh_up(params)
@@ -92,6 +87,13 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     sleeves = initial_rings(surface, field.values, critical, params["num_isovalues"])
     timing["rings"] = time.perf_counter() - t
 
+    n_iso = len(sleeves)
+    if params["homology_seeds"]:
+        # loops around every handle, whatever the pose; stretched and merged like the isocurves
+        t = time.perf_counter()
+        sleeves = sleeves + homology_seeds(surface)
+        timing["homology"] = time.perf_counter() - t
+
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
     results, work = stretch_all(surface, sleeves, params["max_stretch_rounds"], deadline=deadline)
@@ -107,9 +109,17 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
             stats["collapsed"] += 1
         else:
             stats["unconverged"] += 1
-    rings, dropped = finish_rings(surface, stretched, params)
+    rings, dropped, ring_sleeves = finish_rings(surface, stretched, params)
     stats["failed_certificate"] = dropped
+    stats["homology_seeds"] = len(sleeves) - n_iso
     timing["stretch"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    certified = len(rings)
+    step = field.g_max / (params["num_isovalues"] + 1)
+    rings, cstats = classify(surface, rings, ring_sleeves, params, step)
+    rings = rank_rings(rings, params["max_rings"])
+    timing["cage"] = time.perf_counter() - t
 
     plan = Plan(
         mesh=info, up=up, params=params.nested(), field=field, critical_points=critical,
@@ -118,7 +128,13 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     plan.messages.append(
         f"stretched {len(sleeves)} initial rings: {stats['converged']} converged, "
         f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "
-        f"{dropped} failed the geodesic certificate; {len(rings)} distinct rings kept")
+        f"{dropped} failed the geodesic certificate; {certified} distinct certified rings")
+    cages = sum(1 for r in rings if r.cage is not None and r.cage.kind != "none")
+    rej = cstats.rejections()
+    plan.messages.append(
+        f"cage: {cstats.topological} topological, {cstats.geometric} geometric cages"
+        + (f"; not cages: " + ", ".join(f"{k} {v}" for k, v in rej.items()) if rej else "")
+        + (f"; {len(rings) - cages} non-cages returned (cage.keep_all)" if len(rings) > cages else ""))
     stats["rounds"], stats["newton_iterations"] = int(work[0]), int(work[1])
     if skipped:
         stats["not_stretched"] = skipped
@@ -128,22 +144,24 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
             f"rings (spread over the object's height); the rings returned are certified, rings "
             f"from the {skipped} others may be missing")
     plan.stats = stats
+    plan.cage_stats = cstats.to_dict()
 
     if grasps:
         t = time.perf_counter()
-        res, planned = _grasps(surface, rings, params, deadline)
+        cage_rings = [r for r in rings if r.cage is None or r.cage.kind != "none"]
+        res, planned = _grasps(surface, cage_rings, params, deadline)
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
         timing["grasps"] = time.perf_counter() - t
-        if planned < len(rings):
+        if planned < len(cage_rings):
             plan.complete = False
             plan.messages.append(f"deadline reached: grasps planned on the best {planned} of "
-                                 f"{len(rings)} rings")
+                                 f"{len(cage_rings)} rings")
         if not res.grasps:
-            if not plan.complete and not (rings[:planned] and res.rejections):
+            if not plan.complete and not (cage_rings[:planned] and res.rejections):
                 plan.messages.append("no grasps: the deadline passed before a caging ring was "
                                      "certified and grasped (not a verdict on the object)")
             else:
-                plan.messages.append(_no_grasp_reason(rings[:planned], res.rejections))
+                plan.messages.append(_no_grasp_reason(cage_rings[:planned], res.rejections))
     return plan
 
 
@@ -179,7 +197,7 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
 
 def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:
     if not rings:
-        return "no grasps: no caging ring (the object has no waist, handle or hole to cage)"
+        return ("no grasps: no caging ring (no handle, and no waist deeper than cage.min_margin)")
     if not rejections:
         return "no grasps"
     parts = ", ".join(f"{k}: {v}" for k, v in sorted(rejections.items(), key=lambda kv: -kv[1]))

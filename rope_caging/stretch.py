@@ -31,13 +31,7 @@ import numpy as np
 import numba
 from numba import njit, prange
 
-SNAP = 1e-11  # crossing parameters this close to an end are moved onto the vertex when pushed there
-STALL = 30  # rounds without any shortening after which a rope counts as converged
-VTOL = 1e-9  # crossings this close to an edge end count as at the vertex
-# [rad] node-operator threshold, inside the 1e-4 certificate tolerance. Releasing a rope from a
-# vertex whose angle is pi - d shortens it by about rho * d^2 / 8: below ~1e-6 rad that is under
-# the round-off of the length and Newton would put the rope straight back.
-ANGLE_EPS = 1e-5
+from .tolerances import ANGLE_EPS, SNAP, STALL, TOL, VTOL  # noqa: E402 (the one tolerance table)
 
 # status codes of stretch_sleeve
 CONVERGED = 0
@@ -556,9 +550,119 @@ def _common_vertex(faces, sf, n):
 
 
 @njit(cache=True)
+def _clamp_to_vertices(edges, fan_ptr, se, st):
+    """Pass 1 of a round: crossings within VTOL of a vertex are put at the vertex (run analysis
+    needs a clean picture of where the rope touches vertices; moving it changes length by <= VTOL*l).
+    Returns the vertex of each crossing (-1 inside an edge) and a bound on the re-routed length."""
+    n = len(se)
+    cv = np.empty(n, dtype=np.int64)
+    bound = n
+    for i in range(n):
+        if st[i] < VTOL:
+            st[i] = 0.0
+        elif st[i] > 1.0 - VTOL:
+            st[i] = 1.0
+        cv[i] = _clamped_vertex(edges, se, st, i)
+        if cv[i] >= 0:
+            bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
+    return cv, bound
+
+
+@njit(cache=True)
+def _on_one_vertex(cv):
+    if cv[0] < 0:
+        return False
+    for i in range(len(cv)):
+        if cv[i] != cv[0]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _node_operator(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                   se, st, sf, cv, bound, pa, pb):
+    """Pass 3 of a round: at every run of crossings clamped at one vertex v, compare the surface
+    angles on both sides of the rope; release it inside its own fan, or re-route the sleeve
+    through the other fan, where that side is below pi. Returns (changed, new se, st, sf)."""
+    n = len(se)
+    start = _run_start(cv)
+    nse = np.empty(bound, dtype=np.int64)
+    nst = np.empty(bound)
+    nsf = np.empty(bound, dtype=np.int64)
+    scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
+    for i in range(n):
+        if cv[i] >= 0:
+            d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
+            if n + d > scratch:
+                scratch = n + d
+    wf_buf = np.empty(scratch, dtype=np.int64)
+    spk_buf = np.empty(scratch, dtype=np.int64)
+    owf_buf = np.empty(scratch, dtype=np.int64)
+    osp_buf = np.empty(scratch, dtype=np.int64)
+    th_buf = np.empty(scratch)
+    tt_buf = np.empty(scratch)
+    k = 0
+    changed = False
+    i = 0
+    while i < n:
+        idx = (start + i) % n
+        v = cv[idx]
+        if v < 0:
+            nse[k] = se[idx]
+            nst[k] = st[idx]
+            nsf[k] = sf[idx]
+            k += 1
+            i += 1
+            continue
+        j = _run_end(cv, start, i)
+        m = j - i
+        r0 = (start + i) % n
+        wf = wf_buf[: m + 1]
+        spk = spk_buf[:m]
+        side = _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, th_buf)
+        other = angle_sum[v] - side
+        if side < math.pi - ANGLE_EPS:
+            # the rope can leave v inside its own fan: straight segment in the unfolding
+            done = True
+            mm = m
+            owf, osp = wf, spk
+        elif other < math.pi - ANGLE_EPS:
+            # node operator: route the sleeve around v through the other fan
+            done = True
+            direction = -1 if fan_faces[fan_ptr[v] + (_fan_pos(fan_ptr, fan_faces, v, wf[0]) + 1)
+                                        % (fan_ptr[v + 1] - fan_ptr[v])] == wf[1] else 1
+            mm = _fan_walk(fan_ptr, fan_faces, face_edges, v, wf[0], wf[m], direction,
+                           owf_buf, osp_buf)
+            owf, osp = owf_buf[: mm + 1], osp_buf[:mm]
+            if mm > 0:
+                side = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, th_buf)
+        else:
+            done = False
+            mm = m
+            owf, osp = wf, spk
+        tt = tt_buf[:mm]
+        if done:
+            if mm > 0:
+                _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, th_buf, side, mm, tt)
+        else:
+            for r in range(m):
+                tt[r] = st[(r0 + r) % n]
+        for r in range(mm):
+            nse[k] = osp[r]
+            nst[k] = tt[r]
+            nsf[k] = owf[r + 1]
+            k += 1
+        changed = changed or done
+        i = j
+    return changed, nse[:k].copy(), nst[:k].copy(), nsf[:k].copy()
+
+
+@njit(cache=True)
 def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
                    se, st, sf, max_rounds, gtol):
-    """Stretch one ring to a locally shortest loop.
+    """Stretch one ring to a locally shortest loop: rounds of (cut back-tracks, collapse checks,
+    Newton on the crossing parameters, clamp to vertices, resolve pinches, node operator) until
+    the rope stops getting shorter.
 
     Returns (status, se, st, sf, rounds, Newton iterations, Newton work = sum of iterations * n)."""
     se = se.copy()
@@ -600,107 +704,22 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             if stall > STALL:
                 status = CONVERGED
                 break
-        cv = np.empty(n, dtype=np.int64)
-        bound = n
-        for i in range(n):
-            # a crossing within VTOL of a vertex is at the vertex (run analysis needs a clean
-            # picture of where the rope touches vertices; moving it changes length by <= VTOL*l)
-            if st[i] < VTOL:
-                st[i] = 0.0
-            elif st[i] > 1.0 - VTOL:
-                st[i] = 1.0
-            cv[i] = _clamped_vertex(edges, se, st, i)
-            if cv[i] >= 0:
-                bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
-        allsame = cv[0] >= 0
-        for i in range(n):
-            if cv[i] != cv[0]:
-                allsame = False
-                break
-        if allsame:  # the rope shrank onto one vertex
+        cv, bound = _clamp_to_vertices(edges, fan_ptr, se, st)
+        if _on_one_vertex(cv):  # the rope shrank onto one vertex
             status = COLLAPSED
             break
         pinched, se, st, sf = _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv)
         if pinched:
             rerouting = True
             continue
-        start = _run_start(cv)
-        nse = np.empty(bound, dtype=np.int64)
-        nst = np.empty(bound)
-        nsf = np.empty(bound, dtype=np.int64)
-        scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
-        for i in range(n):
-            if cv[i] >= 0:
-                d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
-                if n + d > scratch:
-                    scratch = n + d
-        wf_buf = np.empty(scratch, dtype=np.int64)
-        spk_buf = np.empty(scratch, dtype=np.int64)
-        owf_buf = np.empty(scratch, dtype=np.int64)
-        osp_buf = np.empty(scratch, dtype=np.int64)
-        th_buf = np.empty(scratch)
-        tt_buf = np.empty(scratch)
-        k = 0
-        changed = False
-        i = 0
-        while i < n:
-            idx = (start + i) % n
-            v = cv[idx]
-            if v < 0:
-                nse[k] = se[idx]
-                nst[k] = st[idx]
-                nsf[k] = sf[idx]
-                k += 1
-                i += 1
-                continue
-            j = _run_end(cv, start, i)
-            m = j - i
-            r0 = (start + i) % n
-            wf = wf_buf[: m + 1]
-            spk = spk_buf[:m]
-            side = _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, th_buf)
-            other = angle_sum[v] - side
-            if side < math.pi - ANGLE_EPS:
-                # the rope can leave v inside its own fan: straight segment in the unfolding
-                done = True
-                mm = m
-                owf, osp = wf, spk
-            elif other < math.pi - ANGLE_EPS:
-                # node operator: route the sleeve around v through the other fan
-                done = True
-                direction = -1 if fan_faces[fan_ptr[v] + (_fan_pos(fan_ptr, fan_faces, v, wf[0]) + 1)
-                                            % (fan_ptr[v + 1] - fan_ptr[v])] == wf[1] else 1
-                mm = _fan_walk(fan_ptr, fan_faces, face_edges, v, wf[0], wf[m], direction,
-                               owf_buf, osp_buf)
-                owf, osp = owf_buf[: mm + 1], osp_buf[:mm]
-                if mm > 0:
-                    side = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, th_buf)
-            else:
-                done = False
-                mm = m
-                owf, osp = wf, spk
-            tt = tt_buf[:mm]
-            if done:
-                if mm > 0:
-                    _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, th_buf, side, mm, tt)
-            else:
-                for r in range(m):
-                    tt[r] = st[(r0 + r) % n]
-            for r in range(mm):
-                nse[k] = osp[r]
-                nst[k] = tt[r]
-                nsf[k] = owf[r + 1]
-                k += 1
-            changed = changed or done
-            i = j
+        changed, nse, nst, nsf = _node_operator(V, edges, faces, face_edges, corner, angle_sum,
+                                                fan_ptr, fan_faces, se, st, sf, cv, bound, pa, pb)
         rerouting = changed
         if changed:
-            if k < 3:
+            if len(nse) < 3:
                 status = COLLAPSED
                 break
-            se = nse[:k].copy()
-            st = nst[:k].copy()
-            sf = nsf[:k].copy()
+            se, st, sf = nse, nst, nsf
             continue
         if conv or (not was_rerouting and abs(prev_L - L) <= 1e-14 * L):  # or no progress at all
             status = CONVERGED
@@ -816,7 +835,7 @@ def stretch(surface, sleeve, max_rounds: int = 2000):
     """Stretch one Sleeve; returns (status, Sleeve) with status CONVERGED, COLLAPSED or MAX_ROUNDS."""
     from .rings import Sleeve
 
-    gtol = 1e-11 * surface.mean_edge_length
+    gtol = TOL["newton_gradient"] * surface.mean_edge_length
     status, se, st, sf, _, _, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
                                            sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
                                            int(max_rounds), gtol)
@@ -876,7 +895,7 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None
     of rings not stretched are None."""
     if not sleeves:
         return [], np.zeros(3, dtype=np.int64)
-    gtol = 1e-11 * surface.mean_edge_length
+    gtol = TOL["newton_gradient"] * surface.mean_edge_length
     if deadline is None:
         with _PARALLEL_LOCK:
             return _stretch_batch(surface, sleeves, max_rounds, gtol)

@@ -29,9 +29,9 @@ rope_caging_node:
     # Return at most this many grasps, best first (0 = all). (range [0, 1000000])
     max_grasps: 0
     # Hand stand-off: the hand origin is tau_g outside the ring point along the inward normal [m]. (range [0.0, 10.0])
-    tau_g: 0.06
-    # Finger-tip depth beyond the ring point along the approach [m]; keep it below the finger length. (range [0.0, 10.0])
-    tau_f: 0.03
+    tau_g: 0.02
+    # Tip clearance past the ring's far side: the finger tips end this far beyond the ring's largest depth along the approach [m]; keep it above gripper.finger_radius + collision_margin so the curled tips clear the ring. (range [0.0, 10.0])
+    tau_f: 0.01
     # Finger-tip inset from the ring's extent along y [m]. (range [0.0, 10.0])
     tau_tip: 0.005
     # Fixed tool-frame correction applied to every published hand orientation, as a quaternion [x, y, z, w].
@@ -41,14 +41,35 @@ rope_caging_node:
       palm_size: [0.03, 0.09, 0.04]
       # Palm box centre relative to the hand position, in hand axes [m]. (range [-10.0, 10.0])
       palm_offset: [-0.015, 0.0, 0.0]
-      # Centre-line length of each soft finger, from its root on the palm face to the tip [m]; a bent (hook) finger needs about tau_g + tau_f + 2*tau_tip + finger_radius (palm face at the hand position), more on rings that are lopsided about the sample. (range [0.0001, 10.0])
-      finger_length: 0.12
+      # Centre-line length of each soft finger, from its root on the palm face to the tip [m]; a bent (hook) finger needs about tau_g + (the ring's depth along the approach) + tau_f + (half the ring's width) + 2*tau_tip + finger_radius (palm face at the hand position). (range [0.0001, 10.0])
+      finger_length: 0.16
       # Radius of each finger (capsule) [m]. (range [1e-05, 1.0])
       finger_radius: 0.006
       # Largest distance between the two finger roots the hand can open to [m]. (range [0.0001, 10.0])
-      max_opening: 0.12
+      max_opening: 0.14
     # Extra clearance required between gripper and object [m]. (range [0.0, 1.0])
     collision_margin: 0.0
+    # Pre-grasp stand-off: the open hand starts this far back along -x from the grasp pose and moves straight in; the swept open hand must be collision-free [m]. (range [0.0, 10.0])
+    approach_distance: 0.1
+    # Obstacle under the object: 'lowest' = the plane through the lowest point along 'up' (on the cloud path: the table plane perception found), 'none' = no support (an object held in the air). (one of lowest, none)
+    support_plane: lowest
+    # Smallest height of palm, fingers and the approach above the support plane [m]. (range [0.0, 1.0])
+    table_clearance: 0.005
+    moveit:
+      # Comma-separated hand joint names of the moveit_msgs/Grasp postures (the robot's SRDF end-effector joints).
+      joint_names: finger_0_joint,finger_1_joint
+      # Joint positions of the open hand (pre_grasp_posture), one per joint name. (range [-1000000.0, 1000000.0])
+      open_positions: [0.0, 0.0]
+      # Joint positions of the closed (caging) hand (grasp_posture), one per joint name. (range [-1000000.0, 1000000.0])
+      closed_positions: [1.0, 1.0]
+      # time_from_start of the single posture trajectory point [s]. (range [0.0, 1000.0])
+      posture_time: 1.0
+      # pre_grasp_approach.min_distance; desired_distance is approach_distance [m]. (range [0.0, 10.0])
+      approach_min_distance: 0.05
+      # post_grasp_retreat.desired_distance (along up) [m]. (range [0.0, 10.0])
+      retreat_distance: 0.1
+      # post_grasp_retreat.min_distance [m]. (range [0.0, 10.0])
+      retreat_min_distance: 0.05
     perception:
       # Workspace box lower corner in the cloud frame; points outside the box are dropped [m]. (range [-1000000.0, 1000000.0])
       crop_min: [-5.0, -5.0, -5.0]
@@ -104,6 +125,8 @@ rope_caging_node:
     marker_line_width: 0.002
     # Length of each grasp's axis markers [m]. (range [0.0001, 10.0])
     marker_axis_length: 0.03
+    # Publish every grasp as a moveit_msgs/Grasp on 'moveit_grasps', in grasp order (needs moveit_msgs; without it the topic is off).
+    publish_moveit_grasps: true
     # Also publish the results of service calls on the output topics (as for topic input).
     publish_service_results: true
     # Skip a queued topic input whose stamp is older than this when planning would start, measured on the node's clock (0 = never skip) [s]. (range [0.0, 1000000.0])

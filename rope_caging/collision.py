@@ -3,6 +3,12 @@
 Two tests, because FCL meshes are surfaces only:
 
 - surface: python-fcl, the mesh's BVH (built once) against the palm box and the finger capsules;
+- approach: the swept volume of the open hand (``gripper.swept_open_hand``: a lengthened palm
+  box and one capsule per straight finger, exact for the straight-line approach) against the
+  BVH (``check_sweeps``); no containment test is needed there, because the swept volume is
+  connected to the palm, which the grasp check already found outside the solid;
+- clearance: fcl distances from the closed hand and from the swept open hand to the mesh
+  (``clearances``), for the grasps' margins;
 - containment: whether query points (palm centre and corners, points along each finger) lie inside
   the closed mesh, by ray parity. A configuration that does not touch the surface is either wholly
   outside or wholly inside the solid (the hand is one connected body), so the containment test
@@ -22,7 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import MeshError
-from .gripper import GripperGeometry, GripperShapes, Hands
+from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, capsule_object
 
 # generic fixed frames for the containment rays (rotation vectors, radians)
 _RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))
@@ -157,8 +163,14 @@ class MeshCollider:
         self.bvh.endModel()
         self.object = fcl.CollisionObject(self.bvh, fcl.Transform())
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
+        self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
         self._grids: list[_RayGrid] = []
+
+    def distance(self, obj: fcl.CollisionObject) -> float:
+        """Distance [m] between one fcl object and the mesh surface (0 if they touch)."""
+        d = fcl.distance(obj, self.object, self._dist_request, fcl.DistanceResult())
+        return max(float(d), 0.0)
 
     def collides(self, obj: fcl.CollisionObject) -> bool:
         """Whether one fcl object touches the mesh surface."""
@@ -214,3 +226,35 @@ def check_hands(collider: MeshCollider, geom: GripperGeometry, hands: Hands,
             if bad:
                 out[i] = "inside"
     return out
+
+
+def sweep_objects(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
+    """fcl objects (swept palm box, swept finger 0, swept finger 1; inflated by the collision
+    margin) of configuration i of a sweep."""
+    m = geom.margin
+    palm = fcl.CollisionObject(fcl.Box(*[float(v) + 2.0 * m for v in sweep.palm_size]),
+                               fcl.Transform(sweep.rotation[i], sweep.palm_centre[i]))
+    r = geom.finger_radius + m
+    return [palm] + [capsule_object(sweep.finger_a[i, k], sweep.finger_b[i, k], r) for k in range(2)]
+
+
+def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) -> list[str | None]:
+    """Per configuration: None if the open hand's approach is free, else ``"approach_collision"``."""
+    out: list[str | None] = []
+    for i in range(len(sweep.palm_centre)):
+        hit = any(collider.collides(o) for o in sweep_objects(sweep, geom, i))
+        out.append("approach_collision" if hit else None)
+    return out
+
+
+def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
+               shapes: GripperShapes | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) fcl distance [m] from the closed hand (palm and bent fingers) to the mesh, and (n,)
+    from the open hand's swept approach (the margin-inflated shapes, so 0 means touching)."""
+    shapes = shapes or GripperShapes(geom)
+    grasp = np.empty(len(hands))
+    approach = np.empty(len(hands))
+    for i, (palm, fingers) in enumerate(shapes.posed(hands)):
+        grasp[i] = min(collider.distance(o) for o in [palm, *fingers])
+        approach[i] = min(collider.distance(o) for o in sweep_objects(sweep, geom, i))
+    return grasp, approach

@@ -8,18 +8,44 @@ Per ring (lengths in metres, input frame):
    end-effector's output).
 2. ``ring_frames``: x = n_r, y = the polyline tangent at p_r (central difference over a quarter
    sample spacing each way, in the polyline's order) made orthogonal to x, z = x × y.
-3. Hand position p_g = p_r − tau_g·x; finger tips f_i = p_r + tau_f·x + tau_i·y with
-   tau_0 = max over all ring points p of (p − p_r)·y − tau_tip and tau_1 = min of the same + tau_tip;
-   the ring's width along y is max − min.
-4. Orientation: quaternion [x, y, z, w] of ``R @ tool_frame_rotation``.
+3. Hand position p_g = p_r − tau_g·x. Finger tips f_i = p_r + d·x + tau_i·y with the tip depth
+   d = (the ring's largest depth max_p (p − p_r)·x over the whole polyline) + tau_f: the tips pass
+   the ring's far side by the clearance tau_f. tau_0 = max_p (p − p_r)·y − tau_tip and
+   tau_1 = min_p (p − p_r)·y + tau_tip; the ring's width along y is max − min.
+4. Orientation: quaternion [x, y, z, w] of ``R @ tool_frame_rotation``. The pre-grasp pose is
+   ``p_g − approach_distance·x`` with the same orientation; the retreat direction is ``up``.
 5. Rejections, first failing check wins (the reason names are the keys of ``rejections``):
    ``degenerate_frame`` (normal or tangent vanishes, or they are parallel), ``tips_cross``
    (tau_0 < tau_1: the ring is narrower than 2·tau_tip), ``tip_gap`` (tip gap tau_0 − tau_1 not
-   smaller than the width: the cage would not close), ``opening`` (the open hand needs more than
-   ``gripper.max_opening``), ``reach`` (a finger is shorter than its path to its tip),
-   ``palm_collision`` / ``finger_collision`` (fcl, surface contact) and ``inside`` (the hand lies
-   inside the solid). The hand model is ``gripper.py``'s; the configuration checked is the one the
-   returned pose and tips define.
+   smaller than the width: the object would slip out between the tips), ``opening`` (the open
+   hand needs more than ``gripper.max_opening``), ``reach`` (a finger is shorter than its path to
+   its tip), ``not_enclosing`` (in the hand plane (x, y) a ring point lies outside the closing loop
+   palm face → finger 0 → gap → finger 1 (``gripper.loop_polygon``), or closer to a finger's
+   centre-line than finger_radius + collision_margin), ``loop_too_long`` (the ring's cage is
+   geometric and the closing loop is not shorter than its ``escape_length``: the object could
+   pass through the closed hand), ``table`` (palm, fingers or the swept approach come lower than
+   ``table_clearance`` above the support plane), ``palm_collision`` / ``finger_collision`` (fcl,
+   surface contact of the closed hand), ``inside`` (the hand lies inside the solid) and
+   ``approach_collision`` (the swept open hand, ``gripper.swept_open_hand``, touches the object).
+6. A ring without a cage record (``ring.cage is None``: the cage stage did not run) gets no
+   ``loop_too_long`` check and its cage margin is reported as unknown (``cage_kind`` "unknown",
+   ``cage`` None).
+
+Margins (``Grasp.margins``, metres; None = not applicable / unknown): ``cage`` (the ring's cage
+margin escape_length − length; None for a topological cage, which no length lets escape, and when
+unknown), ``cage_kind``, ``loop`` (escape_length − closing-loop length, geometric cages only),
+``loop_length``, ``clearance`` (fcl distance from the closed hand to the object), ``approach``
+(fcl distance from the swept open hand to the object), ``enclosure`` (in-plane distance of the
+ring's section from the fingers' surfaces), ``tip_depth`` (in-plane distance of the section from
+the curled finger ends, beyond their radius), ``opening`` (max_opening − opening), ``reach``
+(finger_length − the longer finger's path), ``table`` (lowest hand point above the support plane
+minus table_clearance; None without a support plane).
+
+Score (metres, larger is better): every applicable margin among clearance, approach, enclosure,
+tip_depth, opening / 2 (per side), reach, table, cage and loop is capped at ``SCORE_CAP``; the
+score is the smallest of them (the grasp's weakest point) plus 0.1 × their mean (so that grasps
+whose weakest point ties are still ordered by the rest). All grasps are sorted by score, best
+first, across rings (ties keep ring rank, then sample order).
 """
 from __future__ import annotations
 
@@ -31,13 +57,34 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .collision import MeshCollider, check_hands
+from .collision import MeshCollider, check_hands, check_sweeps, clearances
 from .errors import ParameterError
-from .gripper import GripperGeometry, GripperShapes, Hands, hands as make_hands
+from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
+                      loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
 from .params import Params
 from .results import Grasp, Ring
 
 _EPS = 1e-12
+SCORE_CAP = 0.02
+"""Margins above this [m] count as this much in the score (plenty for a soft hand)."""
+
+REASONS = ("degenerate_frame", "tips_cross", "tip_gap", "opening", "reach", "not_enclosing",
+           "loop_too_long", "table", "palm_collision", "finger_collision", "inside",
+           "approach_collision")
+"""Every rejection reason, in the order the checks run."""
+
+
+@dataclass
+class Support:
+    """The support plane {p : p·normal = height}; the object is on the +normal side."""
+
+    normal: np.ndarray  # (3,) unit
+    height: float  # [m]
+    source: str = "lowest"  # "lowest" (lowest mesh point along up) | "table" (perception)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"normal": [float(v) for v in self.normal], "height": float(self.height),
+                "source": self.source}
 
 
 @dataclass
@@ -60,6 +107,7 @@ class GraspResult:
     rejected: int
     rejections: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
+    support: Support | None = None
 
 
 @dataclass
@@ -72,6 +120,8 @@ class _Batch:
     width: np.ndarray  # (n,)
     hands: Hands
     reasons: list[str | None]
+    margins: dict[str, np.ndarray]  # geometric margins (n,) each
+    loop: np.ndarray  # (n,) closing-loop length
 
 
 def _closed(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,88 +204,234 @@ def _params(params: Mapping[str, Any] | None) -> Params:
     return params if isinstance(params, Params) else Params(dict(params))
 
 
-def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray) -> _Batch:
+def _unit(v: Any) -> np.ndarray:
+    v = np.asarray(v, float).reshape(3)
+    n = float(np.linalg.norm(v))
+    if not np.isfinite(n) or n < 1e-12:
+        raise ParameterError(f"up must be a non-zero vector, got {v.tolist()}")
+    return v / n
+
+
+def support_plane(vertices: np.ndarray, params: Mapping[str, Any] | None = None,
+                  table: Support | None = None) -> Support | None:
+    """The support plane the grasps must stay above: None with ``support_plane: none``, else
+    ``table`` if given (the cloud path's table plane), else the plane through the lowest vertex
+    along ``up``."""
+    p = _params(params)
+    if p["support_plane"] == "none":
+        return None
+    if table is not None:
+        return table
+    up = _unit(p["up"])
+    return Support(normal=up, height=float((np.asarray(vertices, float) @ up).min()), source="lowest")
+
+
+def _seg_dist2(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances of 2-D points q (n, m, 2) to segments a, b (n, k, 2): (n, m, k)."""
+    d = b - a  # (n, k, 2)
+    w = q[:, :, None, :] - a[:, None, :, :]  # (n, m, k, 2)
+    dd = np.maximum(np.einsum("nkj,nkj->nk", d, d), 1e-300)
+    t = np.clip(np.einsum("nmkj,nkj->nmk", w, d) / dd[:, None, :], 0.0, 1.0)
+    return np.linalg.norm(w - t[..., None] * d[:, None, :, :], axis=3)
+
+
+def _inside2(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Crossing-number test of 2-D points q (n, m, 2) in closed polygons poly (n, k, 2): (n, m)."""
+    a, b = poly, np.roll(poly, -1, axis=1)
+    ay, by = a[:, None, :, 1], b[:, None, :, 1]
+    qy, qx = q[:, :, None, 1], q[:, :, None, 0]
+    straddle = (ay > qy) != (by > qy)
+    dy = np.where(by != ay, by - ay, 1.0)
+    xc = a[:, None, :, 0] + (qy - ay) * (b[:, None, :, 0] - a[:, None, :, 0]) / dy
+    return (np.count_nonzero(straddle & (qx < xc), axis=2) % 2).astype(bool)
+
+
+def _enclosure(ring_points: np.ndarray, h: Hands, geom: GripperGeometry
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """In the hand plane: (n,) whether every ring point is inside the closing loop, (n,) the
+    smallest distance of the ring from the finger surfaces (and from the palm face beyond the
+    margin), (n,) the smallest distance from the curled finger ends beyond their radius [m]."""
+    R, pg = h.rotation, h.position
+    xy = R[:, :, :2]  # (n, 3, 2) columns x, y
+
+    def plane(pts: np.ndarray) -> np.ndarray:
+        return np.einsum("nmk,nkj->nmj", pts - pg[:, None, :], xy)
+
+    q = plane(np.broadcast_to(ring_points, (len(h),) + ring_points.shape))
+    poly = plane(loop_polygon(h))  # root1, root0, knuckle0, tip0, tip1, knuckle1
+    inside = _inside2(q, poly).all(axis=1)
+    a, b = poly, np.roll(poly, -1, axis=1)
+    dist = _seg_dist2(q, a, b).min(axis=1)  # (n, 6): per loop edge, over the ring points
+    body = geom.finger_radius + geom.margin
+    fingers = dist[:, [1, 2, 4, 5]].min(axis=1) - body
+    palm = dist[:, 0] - geom.margin
+    return inside, np.minimum(fingers, palm), dist[:, [2, 4]].min(axis=1) - body
+
+
+def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray,
+                support: Support | None = None, approach_distance: float = 0.0,
+                table_clearance: float = 0.0) -> _Batch:
     """Hand configurations for all n samples of a ring, with their geometric verdicts."""
-    pr, nr, tr = _sample(ring.points, ring.normals, n)
+    pts = np.asarray(ring.points, float).reshape(-1, 3)
+    pr, nr, tr = _sample(pts, ring.normals, n)
     R, ok = ring_frames(nr, tr)
     x, y = R[:, :, 0], R[:, :, 1]
     pg = pr - geom.tau_g * x
-    proj = np.einsum("nmk,nk->nm", np.asarray(ring.points, float)[None] - pr[:, None], y)
+    rel = pts[None] - pr[:, None]
+    depth = np.einsum("nmk,nk->nm", rel, x).max(axis=1)
+    proj = np.einsum("nmk,nk->nm", rel, y)
     hi, lo = proj.max(axis=1), proj.min(axis=1)
     width = hi - lo
     tau = np.stack([hi - geom.tau_tip, lo + geom.tau_tip], axis=1)  # (n, 2)
-    tips = pr[:, None] + geom.tau_f * x[:, None] + tau[:, :, None] * y[:, None]
+    tip_depth = depth + geom.tau_f
+    tips = pr[:, None] + (tip_depth[:, None] * x)[:, None] + tau[:, :, None] * y[:, None]
     quat = Rotation.from_matrix(R @ tool).as_quat()
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     h = make_hands(geom, pg, R, tips)
     gap = tau[:, 0] - tau[:, 1]
+    inside, enclosure, tip_margin = _enclosure(pts, h, geom)
+    loop = loop_length(h)
+    cage = ring.cage
+    escape = (cage.escape_length if cage is not None and cage.kind == "geometric" else None)
+    too_long = (loop >= escape) if escape is not None else np.zeros(n, bool)
+    margins = {"enclosure": enclosure, "tip_depth": tip_margin,
+               "opening": geom.max_opening - h.opening,
+               "reach": geom.finger_length - h.reach.max(axis=1)}
+    sweep = swept_open_hand(h, geom, approach_distance)
+    low_table = np.zeros(n, bool)
+    if support is not None:
+        margins["table"] = lowest_height(h, geom, sweep, support.normal) - support.height - table_clearance
+        low_table = margins["table"] < 0.0
     checks = [("degenerate_frame", ~ok), ("tips_cross", gap < 0.0), ("tip_gap", gap >= width),
               ("opening", h.opening > geom.max_opening + _EPS),
-              ("reach", h.reach.max(axis=1) > geom.finger_length + _EPS)]
+              ("reach", h.reach.max(axis=1) > geom.finger_length + _EPS),
+              ("not_enclosing", ~inside | (enclosure < 0.0)),
+              ("loop_too_long", too_long), ("table", low_table)]
     reasons: list[str | None] = [None] * n
     for name, bad in reversed(checks):  # first failing check wins
         for i in np.flatnonzero(bad):
             reasons[i] = name
-    return _Batch(samples=pr, rotation=R, quat=quat, width=width, hands=h, reasons=reasons)
+    return _Batch(samples=pr, rotation=R, quat=quat, width=width, hands=h, reasons=reasons,
+                  margins=margins, loop=loop)
 
 
-def _grasp(ring: Ring, b: _Batch, i: int) -> Grasp:
-    return Grasp(ring_id=int(ring.id), score=float(ring.score), position=b.hands.position[i].copy(),
+def _cage_margins(ring: Ring, loop: float) -> dict[str, Any]:
+    cage = ring.cage
+    if cage is None:
+        return {"cage_kind": "unknown", "cage": None, "loop": None}
+    if cage.kind == "geometric" and cage.escape_length is not None:
+        margin = cage.margin if cage.margin is not None else cage.escape_length - cage.length
+        return {"cage_kind": "geometric", "cage": float(margin),
+                "loop": float(cage.escape_length - loop)}
+    return {"cage_kind": str(cage.kind), "cage": None if cage.margin is None else float(cage.margin),
+            "loop": None}
+
+
+def grasp_score(margins: Mapping[str, Any]) -> float:
+    """The documented score (module docstring) of one grasp's margins [m]."""
+    terms = []
+    for key in ("clearance", "approach", "enclosure", "tip_depth", "opening", "reach", "table",
+                "cage", "loop"):
+        v = margins.get(key)
+        if v is None:
+            continue
+        v = float(v) / 2.0 if key == "opening" else float(v)
+        terms.append(min(v, SCORE_CAP))
+    return float(min(terms) + 0.1 * np.mean(terms)) if terms else 0.0
+
+
+def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,
+           up: np.ndarray | None = None) -> Grasp:
+    h = b.hands
+    margins: dict[str, Any] = {k: float(v[i]) for k, v in b.margins.items()}
+    margins.setdefault("table", None)
+    margins["loop_length"] = float(b.loop[i])
+    margins.update(_cage_margins(ring, float(b.loop[i])))
+    x = b.rotation[i][:, 0]
+    return Grasp(ring_id=int(ring.id), score=grasp_score(margins), position=h.position[i].copy(),
                  rotation=b.rotation[i].copy(), orientation=b.quat[i].copy(),
-                 fingertips=b.hands.tips[i].copy(), sample=b.samples[i].copy(),
-                 width=float(b.width[i]))
+                 fingertips=h.tips[i].copy(), sample=b.samples[i].copy(),
+                 width=float(b.width[i]), margins=margins,
+                 pre_grasp_position=h.position[i] - approach_distance * x,
+                 approach=x.copy(), approach_distance=float(approach_distance),
+                 retreat=(np.asarray(up, float).copy() if up is not None else np.array([0.0, 0.0, 1.0])),
+                 open_width=float(np.linalg.norm(h.roots[i, 0] - h.roots[i, 1])),
+                 closing_width=float(np.linalg.norm(h.tips[i, 0] - h.tips[i, 1])))
 
 
 def grasp_candidates(ring: Ring, params: Mapping[str, Any] | None = None,
-                     geom: GripperGeometry | None = None) -> list[GraspCandidate]:
-    """Every sample's hand configuration for one ring, with its geometric verdict (no mesh)."""
+                     geom: GripperGeometry | None = None,
+                     support: Support | None = None) -> list[GraspCandidate]:
+    """Every sample's hand configuration for one ring, with its geometric verdict (no mesh; the
+    table check only when a ``support`` plane is given)."""
     p = _params(params)
     geom = geom or GripperGeometry.from_params(p)
-    b = _ring_batch(ring, geom, int(p["samples_per_ring"]), tool_rotation(p["tool_frame_rotation"]))
+    d = float(p["approach_distance"])
+    b = _ring_batch(ring, geom, int(p["samples_per_ring"]), tool_rotation(p["tool_frame_rotation"]),
+                    support, d, float(p["table_clearance"]))
     h = b.hands
-    return [GraspCandidate(grasp=_grasp(ring, b, i), roots=h.roots[i].copy(),
+    up = _unit(p["up"])
+    return [GraspCandidate(grasp=_grasp(ring, b, i, d, up), roots=h.roots[i].copy(),
                            knuckles=h.knuckles[i].copy(), opening=float(h.opening[i]),
                            reach=h.reach[i].copy(), reason=b.reasons[i]) for i in range(len(h))]
 
 
 def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 params: Mapping[str, Any] | None = None,
-                geom: GripperGeometry | None = None) -> GraspResult:
-    """Collision-free caging grasps for ranked rings on the prepared mesh.
+                geom: GripperGeometry | None = None, table: Support | None = None) -> GraspResult:
+    """Collision-free caging grasps for ranked rings on the prepared mesh, best first.
 
-    Grasps come in ring order (``rings`` is already ranked), then sample order; score = the
-    ring's score. With ``max_grasps`` > 0 planning stops at that many grasps and later candidates
-    are neither checked nor counted. ``geom`` overrides the gripper parameters (e.g. to select
-    ``finger_shape='straight'``)."""
+    Every candidate of every ring is checked; the survivors get their margins and score (module
+    docstring) and are sorted best first across rings; ``max_grasps`` > 0 keeps the best that
+    many. ``geom`` overrides the gripper parameters (e.g. to select ``finger_shape='straight'``);
+    ``table`` is the cloud path's table plane (else the lowest point along ``up``)."""
     t0 = time.perf_counter()
     p = _params(params)
     geom = geom or GripperGeometry.from_params(p)
     n = int(p["samples_per_ring"])
     cap = int(p["max_grasps"])
+    d = float(p["approach_distance"])
+    up = _unit(p["up"])
+    support = support_plane(vertices, p, table)
     tool = tool_rotation(p["tool_frame_rotation"])
     collider: MeshCollider | None = None
     shapes = GripperShapes(geom)
-    grasps: list[Grasp] = []
+    found: list[tuple[float, int, int, Grasp]] = []
     rejections: Counter[str] = Counter()
-    for ring in rings:
-        b = _ring_batch(ring, geom, n, tool)
+    for rank, ring in enumerate(rings):
+        b = _ring_batch(ring, geom, n, tool, support, d, float(p["table_clearance"]))
         verdicts = list(b.reasons)
-        feasible = np.array([r is None for r in verdicts], bool)
-        if feasible.any():
+        idx = np.flatnonzero([v is None for v in verdicts])
+        if len(idx):
             if collider is None:
                 collider = MeshCollider(vertices, faces)
-            idx = np.flatnonzero(feasible)
             for i, v in zip(idx, check_hands(collider, geom, b.hands.take(idx), shapes)):
                 verdicts[i] = v
-        for i, v in enumerate(verdicts):
-            if v is None:
-                grasps.append(_grasp(ring, b, i))
-                if cap and len(grasps) >= cap:
-                    break
-            else:
+            idx = np.flatnonzero([v is None for v in verdicts])
+        if len(idx):
+            sub = b.hands.take(idx)
+            sweep = swept_open_hand(sub, geom, d)
+            for i, v in zip(idx, check_sweeps(collider, geom, sweep)):
+                verdicts[i] = v
+            keep = np.array([verdicts[i] is None for i in idx], bool)
+            idx = idx[keep]
+            if len(idx):
+                sub = b.hands.take(idx)
+                grasp_d, approach_d = clearances(collider, geom, sub, swept_open_hand(sub, geom, d),
+                                                 shapes)
+                for k, i in enumerate(idx):
+                    g = _grasp(ring, b, int(i), d, up)
+                    g.margins["clearance"] = float(grasp_d[k])
+                    g.margins["approach"] = float(approach_d[k])
+                    g.score = grasp_score(g.margins)
+                    found.append((g.score, rank, int(i), g))
+        for v in verdicts:
+            if v is not None:
                 rejections[v] += 1
-        if cap and len(grasps) >= cap:
-            break
+    found.sort(key=lambda t: (-t[0], t[1], t[2]))
+    grasps = [t[3] for t in found]
+    if cap and len(grasps) > cap:
+        grasps = grasps[:cap]
     return GraspResult(grasps=grasps, rejected=int(sum(rejections.values())),
                        rejections=dict(sorted(rejections.items())),
-                       seconds=time.perf_counter() - t0)
+                       seconds=time.perf_counter() - t0, support=support)

@@ -26,6 +26,18 @@ The hand model (what the collision checker tests, and what a grasp's pose and ti
 
   Each finger is a chain of capsules of radius ``finger_radius`` around that polyline; its
   centre-line length must not exceed ``finger_length`` (otherwise it cannot reach its tip).
+
+- **Open hand and approach**: the same palm and roots with each finger straightened along +x to
+  the centre-line length it uses in the cage configuration (``reach``; the soft finger unbent).
+  The open hand moves from the pre-grasp pose ``p_g - approach_distance x`` straight to the grasp
+  pose. Because the motion is a translation along x and the open palm box and straight fingers
+  are aligned with x, the swept volume is exactly the palm box lengthened backwards by
+  ``approach_distance`` plus, per finger, the capsule from ``root - approach_distance x`` to
+  ``root + reach x`` (``swept_open_hand``): no sampling of the motion, nothing can be skipped.
+- **Closing loop**: the closed polyline root 1 → root 0 (palm face) → knuckle 0 → tip 0 → tip 1 (the
+  gap) → knuckle 1 → root 1, in the hand plane (x, y). The ring's cross-section must lie inside
+  it; its length (``loop_length``, centre-line, so an upper bound of the hole the fingers leave)
+  is what an object would have to pass through.
 """
 from __future__ import annotations
 
@@ -204,3 +216,62 @@ class GripperShapes:
             obj = fcl.CollisionObject(fcl.Capsule(self.radius, length), fcl.Transform(rot, mid))
         self._slots[slot] = (length, obj)
         return obj
+
+
+def loop_polygon(hands: Hands) -> np.ndarray:
+    """(n, 6, 3) vertices of the closing loop: root 1, root 0, knuckle 0, tip 0, tip 1, knuckle 1
+    (closed: the last connects back to the first)."""
+    return np.stack([hands.roots[:, 1], hands.roots[:, 0], hands.knuckles[:, 0], hands.tips[:, 0],
+                     hands.tips[:, 1], hands.knuckles[:, 1]], axis=1)
+
+
+def loop_length(hands: Hands) -> np.ndarray:
+    """(n,) centre-line length of the closing loop [m]: palm face between the roots, both
+    fingers and the gap between the tips."""
+    poly = loop_polygon(hands)
+    return np.linalg.norm(np.roll(poly, -1, axis=1) - poly, axis=2).sum(axis=1)
+
+
+@dataclass
+class Sweep:
+    """Swept volume of the open hand moving ``distance`` along x into each grasp pose."""
+
+    palm_centre: np.ndarray  # (n, 3) centre of the lengthened palm box
+    palm_size: np.ndarray  # (3,) its size along the hand x, y, z
+    rotation: np.ndarray  # (n, 3, 3)
+    finger_a: np.ndarray  # (n, 2, 3) back end of each swept straight finger (root at pre-grasp)
+    finger_b: np.ndarray  # (n, 2, 3) front end (the open finger's tip at the grasp pose)
+
+
+def swept_open_hand(hands: Hands, geom: GripperGeometry, distance: float) -> Sweep:
+    """The exact swept volume of the open hand's approach (module docstring)."""
+    x = hands.rotation[:, :, 0]
+    d = float(distance)
+    size = np.asarray(geom.palm_size, float) + np.array([d, 0.0, 0.0])
+    centre = hands.palm_centre(geom) - 0.5 * d * x
+    a = hands.roots - d * x[:, None, :]
+    b = hands.roots + hands.reach[:, :, None] * x[:, None, :]
+    return Sweep(palm_centre=centre, palm_size=size, rotation=hands.rotation, finger_a=a, finger_b=b)
+
+
+def pre_grasp_positions(hands: Hands, distance: float) -> np.ndarray:
+    """(n, 3) hand origins of the pre-grasp poses: ``distance`` back along -x."""
+    return hands.position - float(distance) * hands.rotation[:, :, 0]
+
+
+def _box_low(centre: np.ndarray, rotation: np.ndarray, size: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """(n,) lowest height along unit ``up`` of boxes (centre (n, 3), rotation (n, 3, 3), size (3,))."""
+    extent = 0.5 * np.abs(np.einsum("nij,i->nj", rotation, up)) @ np.asarray(size, float)
+    return centre @ up - extent
+
+
+def lowest_height(hands: Hands, geom: GripperGeometry, sweep: Sweep, up: np.ndarray) -> np.ndarray:
+    """(n,) lowest point along unit ``up`` of the whole hand at the grasp (palm, bent fingers) and
+    of its open approach (swept palm and fingers), including the collision margin [m]."""
+    up = np.asarray(up, float)
+    m = geom.margin
+    low = _box_low(sweep.palm_centre, sweep.rotation, sweep.palm_size + 2.0 * m, up)
+    r = geom.finger_radius + m
+    pts = np.concatenate([hands.fingers().reshape(len(hands), -1, 3), sweep.finger_a, sweep.finger_b],
+                         axis=1)
+    return np.minimum(low, (pts @ up).min(axis=1) - r)

@@ -122,10 +122,12 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1, max=10000, section="grasps"),
     ParamSpec("max_grasps", 0, "Return at most this many grasps, best first (0 = all).",
               min=0, max=1000000, section="grasps"),
-    ParamSpec("tau_g", 0.06, "Hand stand-off: the hand origin is tau_g outside the ring point along "
+    ParamSpec("tau_g", 0.02, "Hand stand-off: the hand origin is tau_g outside the ring point along "
               "the inward normal [m].", min=0.0, max=10.0, section="grasps"),
-    ParamSpec("tau_f", 0.03, "Finger-tip depth beyond the ring point along the approach [m]; keep it "
-              "below the finger length.", min=0.0, max=10.0, section="grasps"),
+    ParamSpec("tau_f", 0.01, "Tip clearance past the ring's far side: the finger tips end this far "
+              "beyond the ring's largest depth along the approach [m]; keep it above "
+              "gripper.finger_radius + collision_margin so the curled tips clear the ring.",
+              min=0.0, max=10.0, section="grasps"),
     ParamSpec("tau_tip", 0.005, "Finger-tip inset from the ring's extent along y [m].",
               min=0.0, max=10.0, section="grasps"),
     ParamSpec("tool_frame_rotation", [0.0, 0.0, 0.0, 1.0], "Fixed tool-frame correction applied "
@@ -135,16 +137,40 @@ SPECS: tuple[ParamSpec, ...] = (
               "axes [m].", length=3, min=0.0, max=10.0, section="grasps"),
     ParamSpec("gripper.palm_offset", [-0.015, 0.0, 0.0], "Palm box centre relative to the hand "
               "position, in hand axes [m].", length=3, min=-10.0, max=10.0, section="grasps"),
-    ParamSpec("gripper.finger_length", 0.12, "Centre-line length of each soft finger, from its "
+    ParamSpec("gripper.finger_length", 0.16, "Centre-line length of each soft finger, from its "
               "root on the palm face to the tip [m]; a bent (hook) finger needs about tau_g + "
-              "tau_f + 2*tau_tip + finger_radius (palm face at the hand position), more on rings "
-              "that are lopsided about the sample.", min=1e-4, max=10.0, section="grasps"),
+              "(the ring's depth along the approach) + tau_f + (half the ring's width) + "
+              "2*tau_tip + finger_radius (palm face at the hand position).", min=1e-4, max=10.0, section="grasps"),
     ParamSpec("gripper.finger_radius", 0.006, "Radius of each finger (capsule) [m].",
               min=1e-5, max=1.0, section="grasps"),
-    ParamSpec("gripper.max_opening", 0.12, "Largest distance between the two finger roots the "
+    ParamSpec("gripper.max_opening", 0.14, "Largest distance between the two finger roots the "
               "hand can open to [m].", min=1e-4, max=10.0, section="grasps"),
     ParamSpec("collision_margin", 0.0, "Extra clearance required between gripper and object [m].",
               min=0.0, max=1.0, section="grasps"),
+    ParamSpec("approach_distance", 0.1, "Pre-grasp stand-off: the open hand starts this far back "
+              "along -x from the grasp pose and moves straight in; the swept open hand must be "
+              "collision-free [m].", min=0.0, max=10.0, section="grasps"),
+    ParamSpec("support_plane", "lowest", "Obstacle under the object: 'lowest' = the plane "
+              "through the lowest point along 'up' (on the cloud path: the table plane perception "
+              "found), 'none' = no support (an object held in the air).",
+              choices=("lowest", "none"), section="grasps"),
+    ParamSpec("table_clearance", 0.005, "Smallest height of palm, fingers and the approach above "
+              "the support plane [m].", min=0.0, max=1.0, section="grasps"),
+    ParamSpec("moveit.joint_names", "finger_0_joint,finger_1_joint", "Comma-separated hand joint "
+              "names of the moveit_msgs/Grasp postures (the robot's SRDF end-effector joints).",
+              section="grasps"),
+    ParamSpec("moveit.open_positions", [0.0, 0.0], "Joint positions of the open hand "
+              "(pre_grasp_posture), one per joint name.", min=-1e6, max=1e6, section="grasps"),
+    ParamSpec("moveit.closed_positions", [1.0, 1.0], "Joint positions of the closed (caging) "
+              "hand (grasp_posture), one per joint name.", min=-1e6, max=1e6, section="grasps"),
+    ParamSpec("moveit.posture_time", 1.0, "time_from_start of the single posture trajectory "
+              "point [s].", min=0.0, max=1e3, section="grasps"),
+    ParamSpec("moveit.approach_min_distance", 0.05, "pre_grasp_approach.min_distance; "
+              "desired_distance is approach_distance [m].", min=0.0, max=10.0, section="grasps"),
+    ParamSpec("moveit.retreat_distance", 0.1, "post_grasp_retreat.desired_distance (along up) [m].",
+              min=0.0, max=10.0, section="grasps"),
+    ParamSpec("moveit.retreat_min_distance", 0.05, "post_grasp_retreat.min_distance [m].",
+              min=0.0, max=10.0, section="grasps"),
     # --- perception (point cloud -> mesh; rope_caging.perception) ---------------------------------
     ParamSpec("perception.crop_min", [-5.0, -5.0, -5.0], "Workspace box lower corner in the cloud "
               "frame; points outside the box are dropped [m].", length=3, min=-1e6, max=1e6,
@@ -216,6 +242,9 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-5, max=1.0, section="node"),
     ParamSpec("marker_axis_length", 0.03, "Length of each grasp's axis markers [m].",
               min=1e-4, max=10.0, section="node"),
+    ParamSpec("publish_moveit_grasps", True, "Publish every grasp as a moveit_msgs/Grasp on "
+              "'moveit_grasps', in grasp order (needs moveit_msgs; without it the topic is off).",
+              section="node"),
     ParamSpec("publish_service_results", True, "Also publish the results of service calls on the "
               "output topics (as for topic input).", section="node"),
     ParamSpec("max_input_age", 0.0, "Skip a queued topic input whose stamp is older than this "

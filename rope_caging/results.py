@@ -130,11 +130,30 @@ class Grasp:
     fingertips: np.ndarray  # (2, 3)
     sample: np.ndarray  # (3,) the ring point p_r
     width: float = 0.0  # ring extent along y [m]
+    margins: dict[str, Any] = field(default_factory=dict)  # see rope_caging.grasps [m]
+    pre_grasp_position: np.ndarray | None = None  # (3,) hand origin before the approach
+    approach: np.ndarray | None = None  # (3,) unit approach direction (= x)
+    approach_distance: float = 0.0  # [m] from the pre-grasp to the grasp pose
+    retreat: np.ndarray | None = None  # (3,) unit retreat direction after grasping (up)
+    open_width: float = 0.0  # [m] between the finger tips of the open hand (= root spacing)
+    closing_width: float = 0.0  # [m] between the finger tips in the cage configuration
 
     def to_dict(self) -> dict[str, Any]:
-        return {"ring_id": self.ring_id, "score": self.score, "position": self.position.tolist(),
-                "orientation": self.orientation.tolist(),
-                "fingertips": self.fingertips.tolist()}
+        out: dict[str, Any] = {
+            "ring_id": self.ring_id, "score": self.score, "position": self.position.tolist(),
+            "orientation": self.orientation.tolist(), "fingertips": self.fingertips.tolist()}
+        if self.pre_grasp_position is not None:
+            out["pre_grasp"] = {"position": np.asarray(self.pre_grasp_position).tolist(),
+                                "orientation": self.orientation.tolist()}
+        if self.approach is not None:
+            out["approach"] = {"direction": np.asarray(self.approach).tolist(),
+                               "distance": self.approach_distance}
+        if self.retreat is not None:
+            out["retreat"] = {"direction": np.asarray(self.retreat).tolist()}
+        out["open_width"] = self.open_width
+        out["closing_width"] = self.closing_width
+        out["margins"] = dict(self.margins)
+        return out
 
 
 @dataclass

@@ -44,7 +44,8 @@ def main() -> int:
     ap.add_argument("--cache", type=Path, default=None, help="directory for the planned rings")
     args = ap.parse_args()
     base, known = _baseline_module(args.baseline) if args.baseline else (None, {})
-    paths = args.meshes or sorted(p for p in SHARED.glob("*.*")
+    shared = SHARED if SHARED.is_dir() else Path("/work/shared/meshes")  # from a worktree
+    paths = args.meshes or sorted(p for p in shared.glob("*.*")
                                   if p.suffix.lower() in (".obj", ".ply", ".off", ".stl"))
     print(f"grasp stage, median of {args.repeat} runs [ms]" + (", baseline " + str(args.baseline) if base else ""))
     for p in paths:

@@ -732,7 +732,8 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     plans, failures = [], []
     for i, obj in enumerate(res.objects):
         try:
-            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps)
+            plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps,
+                             support=_table_support(res.plane))
         except RopeCagingError as exc:
             if len(res.objects) == 1:
                 raise
@@ -754,6 +755,15 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     for plan in plans:
         plan.messages += failures
     return plans
+
+
+def _table_support(plane: Plane | None) -> Any:
+    """The table plane as the grasps' support obstacle (None without a plane)."""
+    if plane is None:
+        return None
+    from .grasps import Support  # noqa: PLC0415
+
+    return Support(normal=np.asarray(plane.normal, float), height=-float(plane.offset), source="table")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -31,10 +31,13 @@ def resolve_params(params: Params | Mapping[str, Any] | None) -> Params:
 
 
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
-              up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None) -> Plan:
+              up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None,
+              support: Any = None) -> Plan:
     """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
 
-    ``up`` overrides ``params['up']``. Raises a RopeCagingError subclass on bad input."""
+    ``up`` overrides ``params['up']``; ``support`` (a ``grasps.Support``, e.g. the cloud's table
+    plane) replaces the lowest point along up as the obstacle under the object. Raises a
+    RopeCagingError subclass on bad input."""
     params = resolve_params(params)
     if up is not None:
         params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
@@ -46,14 +49,14 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
     surface, info = prepare_mesh(vertices, faces, params)
     timing["prepare"] = time.perf_counter() - t
 
-    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps)
+    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps, support=support)
     plan.input = dict(input_info or {"type": "mesh"})
     timing["total"] = time.perf_counter() - t_all
     return plan
 
 
 def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarray,
-                 timing: dict[str, float], *, grasps: bool = True) -> Plan:
+                 timing: dict[str, float], *, grasps: bool = True, support: Any = None) -> Plan:
     """The stages after 'prepare', on a prepared Surface."""
     t = time.perf_counter()
     field = compute_field(surface, up, params["ground_tolerance"])
@@ -97,8 +100,9 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
         from .grasps import plan_grasps
 
         t = time.perf_counter()
-        res = plan_grasps(surface.vertices, surface.faces, rings, params)
+        res = plan_grasps(surface.vertices, surface.faces, rings, params, table=support)
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
+        plan.support = res.support.to_dict() if res.support is not None else None
         timing["grasps"] = time.perf_counter() - t
         if not res.grasps:
             plan.messages.append(_no_grasp_reason(rings, res.rejections))

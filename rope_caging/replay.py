@@ -3,7 +3,8 @@
 Every ``sensor_msgs/PointCloud2``, ``rope_caging_interfaces/StampedMesh`` or ``shape_msgs/Mesh``
 message on the chosen topics is planned exactly as ``rope_caging_node`` plans a topic input
 (``ros.node_logic.run_plan`` / ``build_outputs``). The output bag holds every input message
-unchanged plus, per planned input, the node's outputs ``hand_poses``, ``finger_tips``,
+unchanged plus, per planned input, the node's outputs ``hand_poses``, ``pre_grasp_poses``,
+``moveit_grasps`` (one ``moveit_msgs/msg/Grasp`` per grasp, in grasp order), ``finger_tips``,
 ``ring_samples`` (``geometry_msgs/PoseArray``), ``plan`` (``rope_caging_interfaces/CagingPlan``)
 and ``markers`` (``visualization_msgs/MarkerArray``) under ``namespace`` (default
 ``/rope_caging``), in the input's frame and header stamp and at the input's bag time. An input
@@ -42,6 +43,8 @@ OUTPUT_TYPES = {
     "ring_samples": "geometry_msgs/msg/PoseArray",
     "plan": "rope_caging_interfaces/msg/CagingPlan",
     "markers": "visualization_msgs/msg/MarkerArray",
+    "pre_grasp_poses": "geometry_msgs/msg/PoseArray",
+    "moveit_grasps": "moveit_msgs/msg/Grasp",  # one message per grasp, in grasp order
 }
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 NO_HASH = "RIHS01_" + "0" * 64
@@ -329,10 +332,12 @@ def _qos_like_node() -> list[Any]:
                 never, never, QosLiveliness.AUTOMATIC, never, False)]
 
 
-def output_topics(namespace: str = DEFAULT_NAMESPACE, markers: bool = True) -> dict[str, str]:
+def output_topics(namespace: str = DEFAULT_NAMESPACE, markers: bool = True,
+                  moveit: bool = True) -> dict[str, str]:
     """Output key -> topic under ``namespace`` (the node's own names, as if it ran there)."""
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    return {k: f"{ns}/{k}" for k in OUTPUT_TYPES if markers or k != "markers"}
+    return {k: f"{ns}/{k}" for k in OUTPUT_TYPES
+            if (markers or k != "markers") and (moveit or k != "moveit_grasps")}
 
 
 def _copy_connection(writer: Any, typestore: Any, c: SourceConnection) -> Any:
@@ -382,7 +387,7 @@ def replay(in_bag: str | Path, out_bag: str | Path, topics: Sequence[str] | None
     try:
         conns = source.connections
         chosen = _choose(conns, topics, source.path)
-        outs = output_topics(namespace, bool(p["publish_markers"]))
+        outs = output_topics(namespace, bool(p["publish_markers"]), bool(p["publish_moveit_grasps"]))
         report = ReplayReport(str(in_bag), str(out_path), storage or source.storage,
                               sorted({c.topic for c in chosen}), outs)
         if source.salvaged:
@@ -474,8 +479,9 @@ def _run(source: BagSource, conns: list[SourceConnection], chosen: list[SourceCo
             report.timings.append(timing)
             for key, msg in msgs.items():
                 if key in out_conns:
-                    data = typestore.serialize_cdr(msg, OUTPUT_TYPES[key])
-                    write(out_conns[key], report.output_topics[key], t, bytes(data))
+                    for m in (msg if isinstance(msg, list) else [msg]):  # moveit_grasps: a list
+                        data = typestore.serialize_cdr(m, OUTPUT_TYPES[key])
+                        write(out_conns[key], report.output_topics[key], t, bytes(data))
             now = time.perf_counter()
             if progress and (now - last_print > 1.0 or len(report.timings) == total):
                 last_print = now
@@ -524,6 +530,7 @@ def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: 
         header = out.header
         empty = conv.make_pose_array(types, header, [])
         msgs = {"hand_poses": empty, "finger_tips": empty, "ring_samples": empty,
+                "pre_grasp_poses": empty, "moveit_grasps": [],
                 "plan": conv.caging_plan(types, None, header, seconds),
                 "markers": conv.markers(types, None, header)}
         timing = MessageTiming(conn.topic, kind, t, stamp, seconds, False, out.message)

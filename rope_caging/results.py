@@ -176,6 +176,7 @@ class Plan:
     input: dict[str, Any] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
     stats: dict[str, int] = field(default_factory=dict)  # what became of the initial rings
+    support: dict[str, Any] | None = None  # support plane the grasps avoid (grasps.Support)
 
     def critical_counts(self) -> dict[str, int]:
         counts = {"split": 0, "merge": 0, "tail": 0}
@@ -202,6 +203,8 @@ class Plan:
         }
         if self.stats:
             out["stretch"] = dict(self.stats)
+        if self.grasps or self.support is not None:
+            out["support_plane"] = self.support
         if self.input:
             out["input"] = self.input
         if self.messages:

@@ -15,3 +15,26 @@ uint32 ring_id
 float64 score
 # Extent of the ring along the hand y axis [m].
 float64 width
+# Pre-grasp hand pose: approach_distance back along -x from hand_pose, hand open.
+geometry_msgs/Pose pre_grasp_pose
+# Unit approach direction (hand x) and the distance from pre_grasp_pose to hand_pose [m].
+geometry_msgs/Vector3 approach_direction
+float64 approach_distance
+# Unit retreat direction after the hand has closed (up).
+geometry_msgs/Vector3 retreat_direction
+# Distance between the finger tips of the open hand, and in the cage configuration [m].
+float64 open_width
+float64 closing_width
+# Margins [m]; NaN = not applicable or unknown (see rope_caging.grasps).
+# cage_kind: topological | geometric | none | unknown (no cage record).
+string cage_kind
+float64 cage_margin
+float64 loop_margin
+float64 loop_length
+float64 clearance
+float64 approach_clearance
+float64 enclosure_margin
+float64 tip_depth_margin
+float64 opening_margin
+float64 reach_margin
+float64 table_margin

@@ -428,13 +428,136 @@ def ring_message(types: Mapping[str, Any], ring: Any) -> Any:
         support=int(ring.support), score=float(ring.score), separating=bool(ring.separating))
 
 
+def _margin(grasp: Any, key: str) -> float:
+    v = (getattr(grasp, "margins", None) or {}).get(key)
+    return float("nan") if v is None else float(v)
+
+
+def pre_grasp_position(grasp: Any) -> np.ndarray:
+    """The grasp's pre-grasp hand origin (its hand origin when it has none)."""
+    pre = getattr(grasp, "pre_grasp_position", None)
+    return np.asarray(grasp.position if pre is None else pre, dtype=np.float64).reshape(3)
+
+
+def _direction(grasp: Any, name: str, default: Sequence[float]) -> np.ndarray:
+    v = getattr(grasp, name, None)
+    return np.asarray(default if v is None else v, dtype=np.float64).reshape(3)
+
+
 def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
     tips = np.asarray(grasp.fingertips, dtype=np.float64).reshape(2, 3)
+    margins = getattr(grasp, "margins", None) or {}
     return types[GRASP](
         hand_pose=make_pose(types, grasp.position, grasp.orientation),
         finger_tips=[make_point(types, tips[0]), make_point(types, tips[1])],
         ring_point=make_point(types, grasp.sample), ring_id=int(grasp.ring_id),
-        score=float(grasp.score), width=float(getattr(grasp, "width", 0.0)))
+        score=float(grasp.score), width=float(getattr(grasp, "width", 0.0)),
+        pre_grasp_pose=make_pose(types, pre_grasp_position(grasp), grasp.orientation),
+        approach_direction=make_vector3(types, _direction(grasp, "approach",
+                                                          np.asarray(grasp.rotation)[:, 0])),
+        approach_distance=float(getattr(grasp, "approach_distance", 0.0)),
+        retreat_direction=make_vector3(types, _direction(grasp, "retreat", (0.0, 0.0, 1.0))),
+        open_width=float(getattr(grasp, "open_width", 0.0)),
+        closing_width=float(getattr(grasp, "closing_width", 0.0)),
+        cage_kind=str(margins.get("cage_kind", "unknown")),
+        cage_margin=_margin(grasp, "cage"), loop_margin=_margin(grasp, "loop"),
+        loop_length=_margin(grasp, "loop_length"), clearance=_margin(grasp, "clearance"),
+        approach_clearance=_margin(grasp, "approach"),
+        enclosure_margin=_margin(grasp, "enclosure"),
+        tip_depth_margin=_margin(grasp, "tip_depth"), opening_margin=_margin(grasp, "opening"),
+        reach_margin=_margin(grasp, "reach"), table_margin=_margin(grasp, "table"))
+
+
+def pre_grasp_poses(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
+    """PoseArray of the plan's pre-grasp hand poses (open hand, ``approach_distance`` back along
+    -x), in grasp order (best first)."""
+    return make_pose_array(types, header, [
+        make_pose(types, pre_grasp_position(g), g.orientation) for g in plan.grasps])
+
+
+# --- moveit_msgs/Grasp (optional) ----------------------------------------------------------------
+
+MOVEIT_GRASP = "moveit_msgs/msg/Grasp"
+MOVEIT_GRIPPER_TRANSLATION = "moveit_msgs/msg/GripperTranslation"
+JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+JOINT_TRAJECTORY_POINT = "trajectory_msgs/msg/JointTrajectoryPoint"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+
+
+def has_moveit(types: Mapping[str, Any]) -> bool:
+    """Whether ``types`` can build ``moveit_msgs/msg/Grasp`` (rclpy: moveit_msgs installed)."""
+    try:
+        types[MOVEIT_GRASP]
+        types[MOVEIT_GRIPPER_TRANSLATION]
+    except KeyError:
+        return False
+    return True
+
+
+def _f64_seq(owner: Any, values: Sequence[float]) -> Any:
+    if _is_rosbags(owner):
+        return np.asarray(values, dtype=np.float64).copy()
+    return array.array("d", [float(v) for v in values])
+
+
+def joint_names(spec: str) -> list[str]:
+    """Joint names from the comma-separated ``moveit.joint_names`` parameter."""
+    return [n.strip() for n in str(spec).split(",") if n.strip()]
+
+
+def _posture(types: Mapping[str, Any], header: Any, names: list[str], positions: Sequence[float],
+             seconds: float) -> Any:
+    point_cls = types[JOINT_TRAJECTORY_POINT]
+    sec = int(seconds)
+    point = point_cls(positions=_f64_seq(point_cls, positions), velocities=_f64_seq(point_cls, []),
+                      accelerations=_f64_seq(point_cls, []), effort=_f64_seq(point_cls, []),
+                      time_from_start=types[DURATION](sec=sec, nanosec=int(round((seconds - sec) * 1e9))
+                                                      % 1_000_000_000))
+    return types[JOINT_TRAJECTORY](header=copy_header(types, header), joint_names=list(names),
+                                   points=[point])
+
+
+def _translation(types: Mapping[str, Any], header: Any, direction: Sequence[float],
+                 desired: float, minimum: float) -> Any:
+    vs = types[VECTOR3_STAMPED](header=copy_header(types, header),
+                                vector=make_vector3(types, direction))
+    return types[MOVEIT_GRIPPER_TRANSLATION](direction=vs, desired_distance=float(desired),
+                                             min_distance=float(minimum))
+
+
+def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapping[str, Any]) -> list[Any]:
+    """One ``moveit_msgs/msg/Grasp`` per grasp, in grasp order (best first): ``id`` "grasp_<k>",
+    ``grasp_pose`` the hand pose in the input frame, ``pre_grasp_approach`` along the hand's x
+    (desired ``approach_distance``, min ``moveit.approach_min_distance``), ``post_grasp_retreat``
+    along the grasp's retreat direction (up), postures from the ``moveit.*`` joint parameters,
+    ``grasp_quality`` = our score. ValueError if the joint names and positions disagree."""
+    names = joint_names(params["moveit.joint_names"])
+    open_q = list(params["moveit.open_positions"])
+    closed_q = list(params["moveit.closed_positions"])
+    if not names or len(open_q) != len(names) or len(closed_q) != len(names):
+        raise ValueError(f"moveit.joint_names has {len(names)} names but moveit.open_positions "
+                         f"{len(open_q)} and moveit.closed_positions {len(closed_q)} values")
+    seconds = float(params["moveit.posture_time"])
+    out = []
+    for k, g in enumerate(plan.grasps):
+        x = _direction(g, "approach", np.asarray(g.rotation)[:, 0])
+        up = _direction(g, "retreat", (0.0, 0.0, 1.0))
+        out.append(types[MOVEIT_GRASP](
+            id=f"grasp_{k}",
+            pre_grasp_posture=_posture(types, header, names, open_q, seconds),
+            grasp_posture=_posture(types, header, names, closed_q, seconds),
+            grasp_pose=types[POSE_STAMPED](header=copy_header(types, header),
+                                           pose=make_pose(types, g.position, g.orientation)),
+            grasp_quality=float(g.score),
+            pre_grasp_approach=_translation(types, header, x,
+                                            float(getattr(g, "approach_distance", 0.0)),
+                                            float(params["moveit.approach_min_distance"])),
+            post_grasp_retreat=_translation(types, header, up, float(params["moveit.retreat_distance"]),
+                                            float(params["moveit.retreat_min_distance"])),
+            post_place_retreat=_translation(types, header, (0.0, 0.0, 0.0), 0.0, 0.0),
+            max_contact_force=0.0, allowed_touch_objects=[]))
+    return out
 
 
 def caging_plan(types: Mapping[str, Any], plan: Any, header: Any,
@@ -526,7 +649,7 @@ def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: flo
                                color=FINGER_COLOR, scale=(0.5 * line_width, 0.0, 0.0)))
         out.append(make_marker(types, header, "finger_tips", 0, SPHERE_LIST, points=tips_all,
                                color=TIP_COLOR, scale=(tip_diameter,) * 3))
-        best = plan.grasps[0]
+        best = max(plan.grasps, key=lambda g: float(g.score))  # grasps[0] when sorted
         out.append(make_marker(types, header, "best_grasp", 0, ARROW,
                                points=[best.position, best.sample], color=BEST_COLOR,
                                scale=(2 * line_width, 4 * line_width, 6 * line_width)))

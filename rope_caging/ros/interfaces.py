@@ -117,9 +117,48 @@ def interface_types(defs_dir: str | Path | None = None) -> dict:
     return typs
 
 
+# moveit_msgs definitions for the optional ``moveit_grasps`` output, field for field as in
+# moveit/moveit_msgs (ROS 2 branch: msg/Grasp.msg, msg/GripperTranslation.msg; comments dropped).
+# They are complete (not only the fields we fill), so that the CDR bytes and type hashes match
+# the real moveit_msgs and a bag written here plays into MoveIt unchanged. rope_caging_interfaces
+# does not depend on moveit_msgs; only this off-ROS typestore and the node (when moveit_msgs is
+# installed) use them.
+MOVEIT_DEFINITIONS = {
+    "moveit_msgs/msg/GripperTranslation": (
+        "geometry_msgs/Vector3Stamped direction\n"
+        "float32 desired_distance\n"
+        "float32 min_distance\n"),
+    "moveit_msgs/msg/Grasp": (
+        "string id\n"
+        "trajectory_msgs/JointTrajectory pre_grasp_posture\n"
+        "trajectory_msgs/JointTrajectory grasp_posture\n"
+        "geometry_msgs/PoseStamped grasp_pose\n"
+        "float64 grasp_quality\n"
+        "GripperTranslation pre_grasp_approach\n"
+        "GripperTranslation post_grasp_retreat\n"
+        "GripperTranslation post_place_retreat\n"
+        "float32 max_contact_force\n"
+        "string[] allowed_touch_objects\n"),
+}
+
+
+def moveit_types() -> dict:
+    """The moveit_msgs types above as a rosbags ``Typesdict``."""
+    from rosbags.typesys import get_types_from_msg
+
+    typs: dict = {}
+    for name, text in MOVEIT_DEFINITIONS.items():
+        typs.update(get_types_from_msg(text, name))
+    return typs
+
+
 def register(typestore: Any, defs_dir: str | Path | None = None) -> Any:
-    """Register our interfaces in a rosbags typestore; returns it."""
+    """Register our interfaces (and the moveit_msgs types the store lacks) in a rosbags
+    typestore; returns it."""
     typestore.register(interface_types(defs_dir))
+    missing = {k: v for k, v in moveit_types().items() if k not in typestore.types}
+    if missing:
+        typestore.register(missing)
     return typestore
 
 

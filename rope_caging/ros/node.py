@@ -11,6 +11,9 @@ Topics (relative names, remap them; all outputs in the input's frame and stamp):
 ``ring_samples`` out  geometry_msgs/PoseArray                    reliable, transient local, depth 1
 ``plan``         out  rope_caging_interfaces/CagingPlan          reliable, transient local, depth 1
 ``markers``      out  visualization_msgs/MarkerArray             reliable, transient local, depth 1
+``pre_grasp_poses`` out geometry_msgs/PoseArray (grasp order)    reliable, transient local, depth 1
+``moveit_grasps`` out moveit_msgs/Grasp, one message per grasp   reliable, volatile, depth 1000
+                      in grasp order (only with moveit_msgs)
 ``plan_grasps``  srv  rope_caging_interfaces/srv/PlanGrasps
 ====================  =========================================  ==================================
 
@@ -50,6 +53,10 @@ MESH_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 STATS_PERIOD_S = 60.0
+# one message per grasp: volatile (a late subscriber must not mix plans), deep enough for a plan
+MOVEIT_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 
 
 def _descriptor(info: logic.DescriptorInfo) -> ParameterDescriptor:
@@ -91,7 +98,15 @@ class RopeCagingNode(Node):
             "ring_samples": self.create_publisher(PoseArray, "ring_samples", OUTPUT_QOS),
             "plan": self.create_publisher(CagingPlan, "plan", OUTPUT_QOS),
             "markers": self.create_publisher(MarkerArray, "markers", OUTPUT_QOS),
+            "pre_grasp_poses": self.create_publisher(PoseArray, "pre_grasp_poses", OUTPUT_QOS),
         }
+        try:  # optional: moveit_msgs may not be installed
+            from moveit_msgs.msg import Grasp as MoveItGrasp
+        except ImportError:
+            self.get_logger().info("moveit_msgs is not installed: the 'moveit_grasps' topic is off")
+        else:
+            self._pubs["moveit_grasps"] = self.create_publisher(MoveItGrasp, "moveit_grasps",
+                                                                MOVEIT_QOS)
         self.core = logic.PlannerCore(
             RclpyTypes(), self.current_params, self._publish, self.get_logger(), planners,
             clock=lambda: self.get_clock().now().nanoseconds * 1e-9,
@@ -132,7 +147,11 @@ class RopeCagingNode(Node):
 
     def _publish(self, msgs: dict[str, Any]) -> None:
         for key, msg in msgs.items():
-            self._pubs[key].publish(msg)
+            pub = self._pubs.get(key)
+            if pub is None:  # moveit_grasps without moveit_msgs
+                continue
+            for m in (msg if isinstance(msg, list) else [msg]):
+                pub.publish(m)
 
     def _log_stats(self) -> None:
         line = self.core.stats_line_if_changed()

@@ -19,8 +19,10 @@ from . import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
 
-OUTPUT_TOPICS = ("hand_poses", "finger_tips", "ring_samples", "plan", "markers")
-"""Keys of :func:`build_outputs`; also the node's (remappable) output topic names."""
+OUTPUT_TOPICS = ("hand_poses", "finger_tips", "ring_samples", "plan", "markers",
+                 "pre_grasp_poses", "moveit_grasps")
+"""Keys of :func:`build_outputs`; also the node's (remappable) output topic names.
+``moveit_grasps`` maps to a *list* of ``moveit_msgs/msg/Grasp`` (published one by one)."""
 
 
 class Logger(Protocol):
@@ -227,10 +229,13 @@ def summary(out: Outcome) -> str:
 
 def build_outputs(types: Mapping[str, Any], out: Outcome, params: Params) -> dict[str, Any]:
     """Messages for the output topics (keys :data:`OUTPUT_TOPICS`; no ``markers`` when
-    ``publish_markers`` is false), in the input's frame and stamp."""
+    ``publish_markers`` is false; ``moveit_grasps``, a list of ``moveit_msgs/msg/Grasp`` in grasp
+    order, only when ``publish_moveit_grasps`` is true and ``types`` has moveit_msgs), in the
+    input's frame and stamp."""
     plan, header = out.plan, out.header
     msgs = {
         "hand_poses": conv.hand_poses(types, plan, header),
+        "pre_grasp_poses": conv.pre_grasp_poses(types, plan, header),
         "finger_tips": conv.finger_tips(types, plan, header),
         "ring_samples": conv.ring_sample_poses(types, plan, header, int(params["samples_per_ring"])),
         "plan": conv.caging_plan(types, plan, header, out.elapsed_s),
@@ -241,6 +246,8 @@ def build_outputs(types: Mapping[str, Any], out: Outcome, params: Params) -> dic
             axis_length=float(params["marker_axis_length"]),
             tip_diameter=2.0 * float(params["gripper.finger_radius"]),
             include_mesh=bool(params["marker_object"]))
+    if params["publish_moveit_grasps"] and conv.has_moveit(types):
+        msgs["moveit_grasps"] = conv.moveit_grasps(types, plan, header, params)
     return msgs
 
 

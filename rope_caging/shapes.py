@@ -20,7 +20,8 @@ import manifold3d as mf
 import numpy as np
 import trimesh
 
-__all__ = ["bottle", "mug", "torus", "genus2", "genus3", "chair", "sphere", "ellipsoid", "SHAPES"]
+__all__ = ["bottle", "mug", "torus", "genus2", "genus3", "chair", "sphere", "ellipsoid", "SHAPES",
+           "rhombus_bar", "flat_bottle"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -415,6 +416,87 @@ def ellipsoid(axes: tuple[float, float, float] = (0.06, 0.04, 0.03), faces_hint:
     m.apply_scale(np.asarray(axes, dtype=np.float64))
     return _finish(m.vertices, m.faces, {"name": "ellipsoid", "genus": 0, "ground_regions": 1,
                                          "ground_euler": 1, "axes": [float(a) for a in axes]})
+
+
+# ---------------------------------------------------------------------------------------------
+# lofted objects for the grasp tests (not in SHAPES: their own checks live in test_grasps)
+
+
+def _loft(sections: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A closed solid from stacked closed sections (L, k, 3), bottom to top, capped by fans."""
+    L, k, _ = sections.shape
+    v = np.vstack([sections.reshape(-1, 3), sections[0].mean(axis=0), sections[-1].mean(axis=0)])
+    bottom, top = L * k, L * k + 1
+    i = np.arange(L - 1)[:, None] * k
+    j = np.arange(k)[None, :]
+    a, b = i + j, i + (j + 1) % k
+    c, d = a + k, b + k
+    side = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    jj = np.arange(k)
+    caps = np.concatenate([np.stack([np.full(k, bottom), (jj + 1) % k, jj], -1),
+                           np.stack([np.full(k, top), (L - 1) * k + jj, (L - 1) * k + (jj + 1) % k], -1)])
+    return v, np.concatenate([side, caps])
+
+
+def _counts(perimeter: float, length: float, faces_hint: int) -> tuple[int, int]:
+    """Points per section and number of sections for about ``faces_hint`` well-shaped faces."""
+    k = max(16, int(round(math.sqrt(max(faces_hint, 64) / 2.0 * perimeter / max(length, 1e-9)))))
+    return k, max(3, int(round(faces_hint / (2.0 * k))))
+
+
+def rhombus_bar(faces_hint: int = 4000, length: float = 0.3,
+                diagonals: tuple[float, float] = (0.20, 0.06)) -> trimesh.Trimesh:
+    """A straight bar [m] standing along +z whose cross-section is a rhombus with the given
+    diagonals along x and y (the 20 x 6 cm bar whose ring is 10 cm deep from its acute corners).
+    ``metadata['section']``: the rhombus corners (4, 2)."""
+    dx, dy = 0.5 * diagonals[0], 0.5 * diagonals[1]
+    corners = np.array([[dx, 0.0], [0.0, dy], [-dx, 0.0], [0.0, -dy]])
+    side = float(np.hypot(dx, dy))
+    k, layers = _counts(4 * side, length, faces_hint)
+    per = max(2, k // 4)
+    t = np.arange(per) / per
+    loop = np.vstack([a + t[:, None] * (b - a) for a, b in zip(corners, np.roll(corners, -1, axis=0))])
+    z = np.linspace(0.0, length, layers + 1)
+    sections = np.stack([np.column_stack([loop, np.full(len(loop), zz)]) for zz in z])
+    v, f = _loft(sections)
+    return _finish(v, f, {"name": "rhombus_bar", "genus": 0, "ground_regions": 1, "ground_euler": 1,
+                          "section": corners.tolist(), "length": float(length),
+                          "diagonals": [float(diagonals[0]), float(diagonals[1])]})
+
+
+def flat_bottle(faces_hint: int = 6000, height: float = 0.2, body: tuple[float, float] = (0.05, 0.02),
+                neck_radius: float = 0.0125, cap_radius: float = 0.015) -> trimesh.Trimesh:
+    """A flat (shampoo-like) bottle [m]: elliptic body with semi-axes ``body`` along x and y
+    (1 : 0.4 by default: 10 x 4 cm), a smooth shoulder into a round neck (``neck_radius``, a strict
+    minimum of both semi-axes at ``metadata['neck_z']``), a flare up to a round cap."""
+    if not 0 < neck_radius < cap_radius < min(body):
+        raise ValueError("flat_bottle needs 0 < neck_radius < cap_radius < both body semi-axes")
+    z_body, z_neck, z_cap = 0.55 * height, 0.8 * height, 0.87 * height
+    perimeter = math.pi * (3 * (body[0] + body[1]) - math.sqrt((3 * body[0] + body[1]) * (body[0] + 3 * body[1])))
+    k, layers = _counts(perimeter, height + body[0], faces_hint)
+    z = np.unique(np.concatenate([np.linspace(0.0, height, layers + 1), [z_neck]]))
+
+    def axes(zz: float) -> tuple[float, float]:
+        if zz <= z_body:
+            return body
+        if zz <= z_neck:
+            u = float(_smooth(np.array((zz - z_body) / (z_neck - z_body))))
+            return (body[0] + (neck_radius - body[0]) * u, body[1] + (neck_radius - body[1]) * u)
+        if zz <= z_cap:
+            u = float(_smooth(np.array((zz - z_neck) / (z_cap - z_neck))))
+            r = neck_radius + (cap_radius - neck_radius) * u
+            return (r, r)
+        return (cap_radius, cap_radius)
+
+    th = 2.0 * np.pi * np.arange(k) / k
+    sections = []
+    for zz in z:
+        a, b = axes(float(zz))
+        sections.append(np.column_stack([a * np.cos(th), b * np.sin(th), np.full(k, zz)]))
+    v, f = _loft(np.stack(sections))
+    return _finish(v, f, {"name": "flat_bottle", "genus": 0, "ground_regions": 1, "ground_euler": 1,
+                          "neck_z": float(z_neck), "neck_radius": float(neck_radius),
+                          "body": [float(body[0]), float(body[1])], "height": float(height)})
 
 
 SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {

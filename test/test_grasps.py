@@ -1,9 +1,15 @@
 """Grasps from rings (Algorithm 1 / DESIGN.md §2) on meshes and rings built here.
 
 The formulas and the hand model are re-derived in this file from their documented definitions,
-and collision freedom is verified independently of rope_caging.collision: dense samples of the
-object's surface must stay out of the palm box and finger capsules (analytic tests), and the
-hand's key points must be outside the solid (a brute-force winding number)."""
+and every property is verified independently of rope_caging.grasps / gripper / collision:
+- enclosure: the ring's points, in the hand plane, inside the closing loop palm face -> finger 0
+  -> gap -> finger 1 (matplotlib's point-in-polygon) and clear of the fingers by their radius;
+- tips past the far side: the tips' depth along x beyond the ring's deepest point;
+- collision: dense samples of the object's surface outside the palm box and finger capsules, and
+  outside the swept open hand (the palm box lengthened back by the approach distance, straight
+  finger capsules from the pre-grasp roots to the open tips); the hand's key points outside the
+  solid (a brute-force winding number);
+- the table: every hand and approach point above the support plane by the clearance."""
 from __future__ import annotations
 
 import time
@@ -12,10 +18,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from rope_caging.grasps import GraspResult, grasp_candidates, plan_grasps, ring_frames, sample_ring
+from matplotlib.path import Path as MplPath
+
+from rope_caging import shapes
+from rope_caging.grasps import (GraspResult, Support, grasp_candidates, plan_grasps, ring_frames,
+                                sample_ring)
 from rope_caging.gripper import GripperGeometry
 from rope_caging.params import Params
-from rope_caging.results import Ring
+from rope_caging.results import Cage, Plan, Ring
 
 # --------------------------------------------------------------------------------------------
 # meshes and rings built in code
@@ -194,6 +204,100 @@ def test_ring_frames_are_right_handed_and_follow_normal_and_tangent() -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# independent checkers of the issue's properties (enclosure, sweep, table)
+
+
+def section_ring(mesh: trimesh.Trimesh, z: float, rid: int = 0, score: float = 1.0) -> Ring:
+    """The ring through the mesh vertices at height z (a horizontal vertex section, ordered by
+    angle about its centroid) with inward normals from the mesh (horizontal part)."""
+    idx = np.flatnonzero(np.abs(mesh.vertices[:, 2] - z) < 1e-9)
+    p = mesh.vertices[idx]
+    c = p.mean(axis=0)
+    order = np.argsort(np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0]))
+    idx, p = idx[order], p[order]
+    n = -np.asarray(mesh.vertex_normals)[idx].copy()
+    n[:, 2] = 0.0
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    length = float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
+    return Ring(id=rid, points=p, normals=n, edge_a=idx, edge_b=-np.ones(len(idx), int),
+                edge_t=np.zeros(len(idx)), length=length, initial_length=length, score=score)
+
+
+def _plane_coords(g, pts: np.ndarray) -> np.ndarray:
+    """Points in the hand plane: (a, b) = ((p - p_g)·x, (p - p_g)·y)."""
+    return (np.asarray(pts) - g.position) @ g.rotation[:, :2]
+
+
+def enclosure_violations(g, ring_points: np.ndarray, p: Params) -> list[str]:
+    """The ring's cross-section must lie inside the loop palm face -> finger 0 -> gap -> finger 1
+    and stay a finger radius away from the fingers' centre-lines; the tips must pass its far
+    side by more than their radius."""
+    h = hand_model(g, p)
+    out = []
+    poly = _plane_coords(g, [h["roots"][1], h["roots"][0], h["knuckles"][0], h["tips"][0],
+                             h["tips"][1], h["knuckles"][1]])
+    q = _plane_coords(g, ring_points)
+    if not MplPath(np.vstack([poly, poly[:1]]), closed=True).contains_points(q).all():
+        out.append("ring outside the closing loop")
+    q3 = np.column_stack([q, np.zeros(len(q))])
+    p3 = np.column_stack([poly, np.zeros(len(poly))])
+    r = p["gripper.finger_radius"]
+    for a, b in ((1, 2), (2, 3), (4, 5), (5, 0)):
+        if np.any(seg_dist(q3, p3[a], p3[b]) < r - 1e-12):
+            out.append("ring within a finger's radius")
+    x = g.rotation[:, 0]
+    far = ((ring_points - g.sample) @ x).max()
+    if np.any((g.fingertips - g.sample) @ x <= far + r):
+        out.append("tips short of the ring's far side")
+    return out
+
+
+def sweep_model(g, p: Params) -> dict[str, np.ndarray]:
+    """The open hand's approach from the documented model: palm box lengthened back by the
+    approach distance; straight fingers from the pre-grasp roots to the open tips."""
+    h = hand_model(g, p)
+    d = p["approach_distance"]
+    x = g.rotation[:, 0]
+    reach = (np.linalg.norm(h["knuckles"] - h["roots"], axis=1)
+             + np.linalg.norm(h["tips"] - h["knuckles"], axis=1))
+    return {"centre": h["centre"] - 0.5 * d * x, "size": h["size"] + np.array([d, 0.0, 0.0]),
+            "a": h["roots"] - d * x, "b": h["roots"] + reach[:, None] * x}
+
+
+def approach_violations(surface: np.ndarray, g, p: Params) -> list[str]:
+    s = sweep_model(g, p)
+    out = []
+    loc = (surface - s["centre"]) @ g.rotation
+    if np.any(np.all(np.abs(loc) < s["size"] / 2, axis=1)):
+        out.append("object inside the swept palm")
+    for f in range(2):
+        if np.any(seg_dist(surface, s["a"][f], s["b"][f]) < p["gripper.finger_radius"]):
+            out.append("object inside a swept finger")
+    if not np.allclose(g.pre_grasp_position, g.position - p["approach_distance"] * g.rotation[:, 0]):
+        out.append("pre-grasp pose not approach_distance back along -x")
+    return out
+
+
+def table_violations(g, p: Params, height: float, up=(0.0, 0.0, 1.0)) -> list[str]:
+    up = np.asarray(up, float)
+    h, s = hand_model(g, p), sweep_model(g, p)
+    corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * s["size"] / 2
+    box = s["centre"] + corners @ g.rotation.T
+    r = p["gripper.finger_radius"]
+    fingers = np.vstack([h["roots"], h["knuckles"], h["tips"], s["a"], s["b"]])
+    low = min((box @ up).min(), (fingers @ up).min() - r)
+    return [] if low >= height + p["table_clearance"] - 1e-12 else [f"hand {height - low:.4f} m low"]
+
+
+def all_violations(mesh, surface, ring_points, g, p, height=None) -> list[str]:
+    out = enclosure_violations(g, ring_points, p) + hand_violations(mesh, surface, g, p)
+    out += approach_violations(surface, g, p)
+    if height is not None:
+        out += table_violations(g, p, height)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
 # grasps on a bottle neck
 
 
@@ -225,69 +329,59 @@ def test_bottle_neck_grasps_satisfy_algorithm_1(bottle) -> None:
         assert np.allclose(x, -np.array([pr[0], pr[1], 0]) / np.hypot(pr[0], pr[1]), atol=1e-9)
         assert abs(y[2]) < 1e-9  # the neck ring is horizontal
         proj = (ring.points - pr) @ y
+        depth = ((ring.points - pr) @ x).max()  # the neck's diameter along x
+        assert 2 * 0.0125 * np.cos(np.pi / 64) - 1e-9 <= depth <= 2 * 0.0125 + 1e-9
         t0, t1 = proj.max() - p["tau_tip"], proj.min() + p["tau_tip"]
-        assert np.allclose(g.fingertips[0], pr + p["tau_f"] * x + t0 * y, atol=1e-12)
-        assert np.allclose(g.fingertips[1], pr + p["tau_f"] * x + t1 * y, atol=1e-12)
+        d = depth + p["tau_f"]  # past the far side by the clearance tau_f
+        assert np.allclose(g.fingertips[0], pr + d * x + t0 * y, atol=1e-12)
+        assert np.allclose(g.fingertips[1], pr + d * x + t1 * y, atol=1e-12)
         assert np.isclose(g.width, proj.max() - proj.min())
         assert 0 <= np.linalg.norm(g.fingertips[0] - g.fingertips[1]) < g.width
-        assert g.ring_id == ring.id and g.score == ring.score
-        assert hand_violations(mesh, surface, g, p) == []
+        assert np.isclose(g.closing_width, np.linalg.norm(g.fingertips[0] - g.fingertips[1]))
         h = hand_model(g, p)
+        assert np.isclose(g.open_width, h["opening"]) and g.open_width > g.closing_width
+        assert g.ring_id == ring.id
+        assert all_violations(mesh, surface, ring.points, g, p, height=0.0) == []
         assert h["opening"] <= p["gripper.max_opening"]
         reach = (np.linalg.norm(h["knuckles"] - h["roots"], axis=1)
                  + np.linalg.norm(h["tips"] - h["knuckles"], axis=1))
         assert np.all(reach <= p["gripper.finger_length"] + 1e-12)
+        assert np.allclose(g.retreat, [0, 0, 1]) and np.allclose(g.approach, x)
+        assert g.approach_distance == p["approach_distance"]
 
 
 def test_rejected_collisions_are_real(bottle) -> None:
-    """Candidates dropped for collision do intersect the object (so the check above can fail)."""
+    """Candidates dropped for collision do intersect the object (so the checks can fail)."""
     mesh, ring, surface = bottle
-    p = Params({"tau_f": 0.02})  # tips too shallow: they end inside the neck's cross-section
+    p = Params({"tau_g": 0.005, "gripper.palm_size": [0.03, 0.09, 0.12]})  # a tall palm: shoulder
     res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
-    assert res.rejections.get("finger_collision", 0) > 0
-    kept = {tuple(np.round(g.sample, 12)) for g in res.grasps}
-    dropped = [c.grasp for c in grasp_candidates(ring, p)
-               if c.reason is None and tuple(np.round(c.grasp.sample, 12)) not in kept]
-    assert dropped
-    assert all(hand_violations(mesh, surface, g, p) for g in dropped)
+    assert res.grasps == [] and res.rejections == {"palm_collision": p["samples_per_ring"]}
+    for c in grasp_candidates(ring, p):
+        assert "object inside palm" in hand_violations(mesh, surface, c.grasp, p)
 
 
-def test_bottle_body_is_too_thick_to_cage(bottle) -> None:
-    mesh, _, _ = bottle
-    ring = neck_ring(mesh, z=0.08)  # the body's top rim: radius 3 cm, the tips end inside
-    res = plan_grasps(mesh.vertices, mesh.faces, [ring], Params())
-    assert res.grasps == []
-    assert set(res.rejections) <= {"finger_collision", "palm_collision"}
-
-
-def test_library_bottle_gets_neck_grasps() -> None:
-    shapes = pytest.importorskip("rope_caging.shapes")
-    mesh = shapes.bottle(faces_hint=4000)
-    z = mesh.metadata["neck_z"]
-    ring = neck_ring(mesh, z=z)
-    assert len(ring.points) >= 16
-    res = plan_grasps(mesh.vertices, mesh.faces, [ring], Params())
-    assert len(res.grasps) >= 8, res.rejections
-    surface = surface_samples(mesh, 30000)
-    for g in res.grasps[::3]:
-        assert hand_violations(mesh, surface, g, Params()) == []
-
-
-# --------------------------------------------------------------------------------------------
-# handles, holes, hands that do not fit
-
-
-def test_torus_ring_gets_grasps_that_are_free() -> None:
-    mesh, ring = torus_and_ring(minor=0.01)
+def test_tips_short_of_the_far_side_fail_the_independent_check(bottle) -> None:
+    """The paper's fixed tau_f tips (3 cm from p_r on a 2.5 cm neck: not past the far side by a
+    finger radius) are flagged by the checker, and a tip clearance below the finger radius is
+    rejected by the planner as not enclosing."""
+    mesh, ring, _ = bottle
     p = Params()
-    res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
-    assert len(res.grasps) >= 4, res.rejections
-    assert res.rejections.get("palm_collision", 0) > 0  # hands in the hole hit the far side
-    surface = surface_samples(mesh, 30000)
-    for g in res.grasps:
-        assert hand_violations(mesh, surface, g, p) == []
-        # the fingers pass around the tube: tips beyond its centre along the approach
-        assert np.all((g.fingertips - np.array([0.05, 0, 0])) @ g.rotation[:, 0] > 0)
+    g = plan_grasps(mesh.vertices, mesh.faces, [ring], p).grasps[0]
+    x = g.rotation[:, 0]
+    short = Grasp_with_tips(g, g.fingertips - ((g.fingertips - g.sample) @ x)[:, None] * x
+                            + 0.03 * x)
+    assert "tips short of the ring's far side" in enclosure_violations(short, ring.points, p)
+    thin = Params({"tau_f": 0.003})  # the curled finger ends would touch the far side
+    res = plan_grasps(mesh.vertices, mesh.faces, [ring], thin)
+    assert res.grasps == [] and res.rejections == {"not_enclosing": p["samples_per_ring"]}
+
+
+def Grasp_with_tips(g, tips):
+    import copy
+
+    h = copy.copy(g)
+    h.fingertips = np.asarray(tips, float)
+    return h
 
 
 @pytest.mark.parametrize("override, reason", [
@@ -295,6 +389,7 @@ def test_torus_ring_gets_grasps_that_are_free() -> None:
     ({"gripper.finger_length": 0.05}, "reach"),
     ({"tau_tip": 0.0}, "tip_gap"),
     ({"tau_tip": 0.02}, "tips_cross"),
+    ({"tau_f": 0.0}, "not_enclosing"),
 ])
 def test_hand_that_cannot_cage_gets_no_grasps_and_says_why(bottle, override, reason) -> None:
     mesh, ring, _ = bottle
@@ -305,13 +400,217 @@ def test_hand_that_cannot_cage_gets_no_grasps_and_says_why(bottle, override, rea
     assert res.rejected == p["samples_per_ring"]
 
 
+# --------------------------------------------------------------------------------------------
+# the rhombus bar: tips must pass the far side
+
+
+def test_rhombus_bar_gets_no_grasp_with_tips_short_of_its_far_side() -> None:
+    bar = shapes.rhombus_bar()
+    zs = np.unique(bar.vertices[:, 2])
+    ring = section_ring(bar, zs[len(zs) // 2])
+    surface = surface_samples(bar, 30000)
+    # the default hand cannot open around 20 cm nor reach past 20 cm: nothing, not a bad grasp
+    res = plan_grasps(bar.vertices, bar.faces, [ring], Params())
+    assert res.grasps == [] and set(res.rejections) <= {"opening", "reach"}
+    # a big hand can: every grasp's tips pass the far side (10 cm deep from the acute corners)
+    big = Params({"gripper.finger_length": 0.5, "gripper.max_opening": 0.4,
+                  "gripper.palm_size": [0.03, 0.3, 0.04], "samples_per_ring": 24})
+    res = plan_grasps(bar.vertices, bar.faces, [ring], big)
+    assert len(res.grasps) >= 8, res.rejections
+    deepest = 0.0
+    for g in res.grasps:
+        assert all_violations(bar, surface, ring.points, g, big, height=0.0) == []
+        deepest = max(deepest, float(((ring.points - g.sample) @ g.rotation[:, 0]).max()))
+    assert deepest > 0.05  # samples near the obtuse or acute corners: the ring is deep there
+
+
+# --------------------------------------------------------------------------------------------
+# household objects with the default hand; the whole pipeline on a bottle and a mug
+
+
+@pytest.mark.parametrize("make", ["neck_bottle", "bottle", "flat_bottle"])
+def test_default_hand_encloses_the_necks_of_household_bottles(make) -> None:
+    mesh = {"neck_bottle": neck_bottle, "bottle": lambda: shapes.bottle(faces_hint=4000),
+            "flat_bottle": lambda: shapes.flat_bottle(faces_hint=5000)}[make]()
+    z = mesh.metadata.get("neck_z", 0.15)
+    ring = section_ring(mesh, z)
+    assert len(ring.points) >= 16
+    p = Params()
+    res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+    assert len(res.grasps) >= 8, res.rejections
+    surface = surface_samples(mesh, 30000)
+    for g in res.grasps:
+        assert all_violations(mesh, surface, ring.points, g, p, height=0.0) == [], make
+
+
+def test_flat_bottle_body_scores_differ_and_are_sorted() -> None:
+    """On the elliptic (10 x 4 cm) body, samples differ in depth, width and clearances: the
+    scores differ within the ring, the best comes first, and it is the maximum."""
+    mesh = shapes.flat_bottle(faces_hint=5000)
+    zs = np.unique(mesh.vertices[:, 2])
+    ring = section_ring(mesh, zs[np.argmin(np.abs(zs - 0.06))])
+    p = Params({"samples_per_ring": 32})
+    res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+    assert len(res.grasps) >= 4, res.rejections
+    scores = [g.score for g in res.grasps]
+    assert scores == sorted(scores, reverse=True) and scores[0] == max(scores)
+    assert len(set(np.round(scores, 9))) > 1
+    surface = surface_samples(mesh, 30000)
+    for g in res.grasps:
+        assert all_violations(mesh, surface, ring.points, g, p, height=0.0) == []
+
+
+@pytest.fixture(scope="module")
+def pipeline_plans():
+    from rope_caging.pipeline import plan_mesh
+
+    out = {}
+    for name, mesh in (("bottle", shapes.bottle(faces_hint=3000)), ("mug", shapes.mug(faces_hint=4000))):
+        out[name] = (mesh, plan_mesh(mesh.vertices, mesh.faces, Params()))
+    return out
+
+
+@pytest.mark.parametrize("name", ["bottle", "mug"])
+def test_pipeline_grasps_enclose_stay_above_the_table_and_approach_freely(pipeline_plans, name) -> None:
+    mesh, plan = pipeline_plans[name]
+    p = Params()
+    assert plan.grasps, plan.rejections
+    assert all(r.cage is None for r in plan.rings)  # no cage stage on this branch yet
+    rings = {r.id: r for r in plan.rings}
+    surface = surface_samples(trimesh.Trimesh(plan.vertices, plan.faces), 30000)
+    pm = trimesh.Trimesh(plan.vertices, plan.faces, process=False)
+    for g in plan.grasps:
+        assert all_violations(pm, surface, rings[g.ring_id].points, g, p, height=0.0) == []
+        assert g.margins["cage_kind"] == "unknown" and g.margins["cage"] is None
+        assert g.margins["loop"] is None
+    scores = [g.score for g in plan.grasps]
+    assert scores == sorted(scores, reverse=True)
+    d = plan.to_dict()
+    assert d["grasps"][0]["margins"]["clearance"] == plan.grasps[0].margins["clearance"]
+    assert set(d["grasps"][0]) >= {"pre_grasp", "approach", "retreat", "open_width",
+                                   "closing_width", "margins"}
+    assert d["support_plane"]["height"] == pytest.approx(0.0, abs=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# cage records: loop_too_long and the cage margin
+
+
+def test_geometric_cage_rejects_a_closing_loop_longer_than_the_escape(bottle) -> None:
+    mesh, ring, _ = bottle
+    p = Params()
+    free = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+    loop = max(g.margins["loop_length"] for g in free.grasps)
+    # the lip (radius 1.6 cm) lets a loop of about 10 cm off: the hand's loop is longer
+    ring.cage = Cage("geometric", ring.length, escape_length=2 * np.pi * 0.016,
+                     margin=2 * np.pi * 0.016 - ring.length)
+    try:
+        res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+        assert res.grasps == [] and res.rejections == {"loop_too_long": p["samples_per_ring"]}
+        ring.cage = Cage("geometric", ring.length, escape_length=loop + 0.05, margin=loop + 0.05 - ring.length)
+        res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+        assert len(res.grasps) == len(free.grasps)
+        for g in res.grasps:
+            assert g.margins["cage_kind"] == "geometric"
+            assert g.margins["cage"] == pytest.approx(loop + 0.05 - ring.length)
+            assert g.margins["loop"] == pytest.approx(loop + 0.05 - g.margins["loop_length"])
+            assert g.margins["loop"] > 0
+            # the loop the closed hand forms (centre-lines): palm face, fingers, gap
+            h = hand_model(g, p)
+            want = (np.linalg.norm(h["roots"][0] - h["roots"][1])
+                    + np.linalg.norm(h["tips"][0] - h["tips"][1])
+                    + sum(np.linalg.norm(h["knuckles"][f] - h["roots"][f])
+                          + np.linalg.norm(h["tips"][f] - h["knuckles"][f]) for f in range(2)))
+            assert g.margins["loop_length"] == pytest.approx(want)
+        ring.cage = Cage("topological", ring.length)
+        res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+        assert len(res.grasps) == len(free.grasps)
+        assert all(g.margins["cage_kind"] == "topological" and g.margins["cage"] is None
+                   for g in res.grasps)
+    finally:
+        ring.cage = None
+
+
+def test_cage_margin_enters_the_score(bottle) -> None:
+    mesh, ring, _ = bottle
+    a = neck_ring(mesh, rid=1)
+    b = neck_ring(mesh, rid=2)
+    a.cage = Cage("geometric", a.length, escape_length=1.0, margin=0.001)  # a thin waist
+    b.cage = Cage("geometric", b.length, escape_length=1.0, margin=0.5)
+    res = plan_grasps(mesh.vertices, mesh.faces, [a, b], Params())
+    ids = [g.ring_id for g in res.grasps]
+    assert ids == sorted(ids, reverse=True)  # every grasp on the wide-margin ring comes first
+    assert max(g.score for g in res.grasps if g.ring_id == 1) < min(
+        g.score for g in res.grasps if g.ring_id == 2)
+
+
+# --------------------------------------------------------------------------------------------
+# the support plane and the approach
+
+
+def test_table_is_an_obstacle_and_can_be_turned_off() -> None:
+    mesh, ring = torus_and_ring(minor=0.01)  # lying flat: the ring is vertical, 1 cm above ground
+    ground = float(mesh.vertices[:, 2].min())
+    p = Params()
+    res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+    assert res.rejections.get("table", 0) > 0  # hands approaching from below the torus
+    assert res.support is not None and res.support.height == pytest.approx(ground)
+    surface = surface_samples(mesh, 30000)
+    for g in res.grasps:
+        assert all_violations(mesh, surface, ring.points, g, p, height=ground) == []
+    off = plan_grasps(mesh.vertices, mesh.faces, [ring], p.replace(support_plane="none"))
+    assert off.support is None and "table" not in off.rejections
+    assert len(off.grasps) > len(res.grasps)
+    assert any(table_violations(g, p, ground) for g in off.grasps)  # the check can fail
+    # a table plane given by perception (here 5 cm up) replaces the lowest point
+    high = plan_grasps(mesh.vertices, mesh.faces, [ring], p,
+                       table=Support(np.array([0, 0, 1.0]), ground + 0.05, "table"))
+    assert high.grasps == [] and high.support.source == "table"
+
+
+def test_a_thin_plate_in_the_approach_path_is_not_skipped(bottle) -> None:
+    """A 5 mm plate 6 cm in front of the neck (on the +x side, inside the 10 cm approach but
+    clear of the hand at the grasp pose): grasps approaching through it are rejected."""
+    mesh, ring, _ = bottle
+    p = Params()
+    free = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+    plate = trimesh.creation.box([0.005, 0.2, 0.2])
+    plate.apply_translation([0.0125 + 0.06, 0.0, 0.15])
+    both = trimesh.util.concatenate([mesh, plate])
+    res = plan_grasps(both.vertices, both.faces, [ring], p)
+    assert res.rejections.get("approach_collision", 0) > 0
+    surface = surface_samples(plate, 20000)
+    kept = {tuple(np.round(g.sample, 9)) for g in res.grasps}
+    for g in free.grasps:
+        hit = approach_violations(surface, g, p) != []
+        assert hit == (tuple(np.round(g.sample, 9)) not in kept)
+    for g in res.grasps:
+        assert g.margins["approach"] > 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# handles, holes, hands that do not fit
+
+
+def test_torus_ring_gets_grasps_that_are_free() -> None:
+    mesh, ring = torus_and_ring(minor=0.01)
+    p = Params({"support_plane": "none"})
+    res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
+    assert len(res.grasps) >= 4, res.rejections
+    # hands in the hole hit the far side, at the grasp or on the way in
+    assert res.rejections.get("palm_collision", 0) + res.rejections.get("approach_collision", 0) > 0
+    surface = surface_samples(mesh, 30000)
+    for g in res.grasps:
+        assert all_violations(mesh, surface, ring.points, g, p) == []
+
+
 def test_fingers_thicker_than_the_hole_get_no_grasps() -> None:
     mesh, ring = torus_and_ring(minor=0.01)  # hole radius 4 cm
     p = Params({"gripper.finger_radius": 0.045, "gripper.finger_length": 0.3,
-                "gripper.max_opening": 0.5})
+                "gripper.max_opening": 0.5, "tau_f": 0.05, "support_plane": "none"})
     res = plan_grasps(mesh.vertices, mesh.faces, [ring], p)
     assert res.grasps == []
-    assert set(res.rejections) <= {"finger_collision", "palm_collision"}
+    assert set(res.rejections) <= {"finger_collision", "palm_collision", "approach_collision"}
     assert res.rejected == p["samples_per_ring"]
 
 
@@ -326,7 +625,7 @@ def test_hand_buried_in_the_object_is_rejected_as_inside() -> None:
 # ranking, limits, tool frame
 
 
-def test_ranking_order_scores_and_max_grasps(bottle) -> None:
+def test_grasps_are_sorted_best_first_across_rings_and_capped(bottle) -> None:
     mesh, ring, _ = bottle
     a = neck_ring(mesh, rid=7, score=0.9)
     b = neck_ring(mesh, rid=3, score=0.4)
@@ -334,15 +633,16 @@ def test_ranking_order_scores_and_max_grasps(bottle) -> None:
     b.normals = np.roll(b.normals, 2, axis=0)[::-1]
     p = Params({"samples_per_ring": 8})
     res = plan_grasps(mesh.vertices, mesh.faces, [a, b], p)
-    ids = [g.ring_id for g in res.grasps]
-    assert ids == sorted(ids, key=lambda i: 0 if i == 7 else 1) and set(ids) == {3, 7}
-    assert [g.score for g in res.grasps] == [0.9 if i == 7 else 0.4 for i in ids]
-    # within a ring, sample order: consecutive samples one arc-length step apart
-    first = [g.sample for g in res.grasps if g.ring_id == 7]
-    assert polyline_dist(first[0], a.points) < 1e-9
+    assert {g.ring_id for g in res.grasps} == {3, 7}
+    scores = [g.score for g in res.grasps]
+    assert scores == sorted(scores, reverse=True)
+    for g in res.grasps:  # the documented score, recomputed from the margins
+        m = g.margins
+        terms = [min(v, 0.02) for v in (m["clearance"], m["approach"], m["enclosure"],
+                                        m["tip_depth"], m["opening"] / 2, m["reach"], m["table"])]
+        assert g.score == pytest.approx(min(terms) + 0.1 * np.mean(terms))
     capped = plan_grasps(mesh.vertices, mesh.faces, [a, b], p.replace(max_grasps=3))
-    assert len(capped.grasps) == 3
-    assert [np.allclose(g.position, h.position) for g, h in zip(capped.grasps, res.grasps)] == [True] * 3
+    assert [g.score for g in capped.grasps] == scores[:3]
 
 
 def test_tool_frame_correction_is_applied_to_the_orientation(bottle) -> None:
@@ -369,15 +669,15 @@ def test_grasp_candidates_report_every_sample(bottle) -> None:
 
 
 def test_straight_fingers_cannot_wrap_the_neck(bottle) -> None:
-    """The rigid-finger alternative: segments root -> tip cut through a convex neck."""
+    """The rigid-finger alternative: segments root -> tip cut through the neck's section."""
     mesh, ring, _ = bottle
     geom = GripperGeometry.from_params(Params(), finger_shape="straight")
     res = plan_grasps(mesh.vertices, mesh.faces, [ring], Params(), geom=geom)
-    assert res.grasps == [] and set(res.rejections) == {"finger_collision"}
+    assert res.grasps == [] and set(res.rejections) <= {"finger_collision", "not_enclosing"}
 
 
 # --------------------------------------------------------------------------------------------
-# timing
+# scale
 
 
 def test_20_rings_16_samples_on_20k_faces() -> None:

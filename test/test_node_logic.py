@@ -300,6 +300,12 @@ def test_topic_inputs_are_planned_and_published_in_the_input_frame():
         out = published[-1]
         assert set(out) == set(L.OUTPUT_TOPICS)
         for key in L.OUTPUT_TOPICS:
+            if key == "moveit_grasps":  # a list: one moveit_msgs/Grasp per grasp
+                assert len(out[key]) == len(out["hand_poses"].poses)
+                for m in out[key]:
+                    h = roundtrip(m, C.MOVEIT_GRASP).grasp_pose.header
+                    assert (h.frame_id, h.stamp.sec, h.stamp.nanosec) == ("table", 3, 4), key
+                continue
             name = {"plan": I.CAGING_PLAN, "markers": C.MARKER_ARRAY}.get(key, C.POSE_ARRAY)
             msg = roundtrip(out[key], name)  # each output serialises as its ROS type
             h = msg.markers[0].header if key == "markers" else msg.header

@@ -105,7 +105,7 @@ def test_check_hands_verdicts() -> None:
     inside = _hand_at(geom, np.array([-0.05, 0, 0]), 0.01)
     outside = _hand_at(geom, np.array([-0.8, 0, 0]), 0.01)
     palm_hits = _hand_at(geom, np.array([-0.5, 0, 0]), 0.01)  # palm straddles the surface
-    fingers_hit = _hand_at(geom, np.array([-0.58, 0, 0]), 0.01)  # only the tips reach in
+    fingers_hit = _hand_at(geom, np.array([-0.52, 0, 0]), 0.01)  # only the tips reach in
     verdicts = [check_hands(mc, geom, h)[0] for h in (inside, outside, palm_hits, fingers_hit)]
     assert verdicts == ["inside", None, "palm_collision", "finger_collision"]
 
@@ -168,3 +168,27 @@ def test_checks_many_hands_on_20k_faces() -> None:
     print(f"\nMeshCollider build {build * 1e3:.1f} ms; {rate:.0f} hand checks/s "
           f"({sum(v is None for v in verdicts)} free of {n})")
     assert len(verdicts) == n and len(set(verdicts)) >= 2
+
+
+def test_swept_approach_and_clearances() -> None:
+    """The open hand's sweep (palm box lengthened back, straight fingers from the pre-grasp
+    roots) hits a wall behind the hand that the hand at the grasp pose clears; fcl distances
+    are the gaps to a wall placed by hand."""
+    from rope_caging.collision import check_sweeps, clearances
+    from rope_caging.gripper import lowest_height, swept_open_hand
+
+    geom = GripperGeometry.from_params(Params())
+    h = _hand_at(geom, np.array([0.0, 0, 0]), 0.01)
+    wall = trimesh.creation.box([0.005, 0.4, 0.4])
+    back = -0.05 - 0.0025 - float(geom.palm_size[0])  # 5 cm behind the palm's back face
+    wall.apply_translation([back, 0, 0])
+    mc = MeshCollider(wall.vertices, wall.faces)
+    assert check_hands(mc, geom, h) == [None]
+    assert check_sweeps(mc, geom, swept_open_hand(h, geom, 0.1)) == ["approach_collision"]
+    assert check_sweeps(mc, geom, swept_open_hand(h, geom, 0.04)) == [None]
+    grasp_d, approach_d = clearances(mc, geom, h, swept_open_hand(h, geom, 0.04))
+    assert grasp_d[0] == pytest.approx(0.05, abs=1e-6)
+    assert approach_d[0] == pytest.approx(0.01, abs=1e-6)
+    # the palm box is 4 cm tall along z (hand z = world z here): its bottom is 2 cm down
+    low = lowest_height(h, geom, swept_open_hand(h, geom, 0.1), np.array([0, 0, 1.0]))
+    assert low[0] == pytest.approx(-0.5 * geom.palm_size[2])

@@ -132,4 +132,4 @@ def test_a_gripper_too_large_gets_no_grasp_and_says_why():
                                           "gripper.palm_offset": [-0.015, 0.0, 0.0], "tau_g": 0.01})
     assert plan.grasps == [] and plan.rejected_grasps > 0
     assert any("no collision-free caging grasp" in m for m in plan.messages)
-    assert "palm_collision" in plan.rejections
+    assert {"palm_collision", "table"} & set(plan.rejections)  # a 50 cm palm reaches the table

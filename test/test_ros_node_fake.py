@@ -220,7 +220,8 @@ def test_topics_qos_and_service(node_module):
         assert node.subs["cloud"].cls is T[C.POINT_CLOUD2]
         assert node.subs["mesh"].cls is T[I.STAMPED_MESH] and node.subs["mesh_plain"].cls is T[C.MESH]
         assert node.subs["mesh"].qos.reliability == "reliable"
-        assert set(node.pubs) == set(L.OUTPUT_TOPICS)
+        assert set(node.pubs) == set(L.OUTPUT_TOPICS) - {"moveit_grasps"}  # no moveit_msgs here
+        assert sum("moveit_grasps' topic is off" in m for _, m in node.logger.lines) == 1
         for pub in node.pubs.values():
             assert (pub.qos.reliability, pub.qos.durability, pub.qos.depth) == (
                 "reliable", "transient_local", 1)
@@ -255,7 +256,7 @@ def test_topic_input_is_planned_off_the_callback_and_published(node_module):
         node.subs["mesh"].cb(msg)
         assert node.core.worker.wait_idle(5)
         assert calls == [18]
-        for topic in L.OUTPUT_TOPICS:
+        for topic in set(L.OUTPUT_TOPICS) - {"moveit_grasps"}:
             sent = node.pubs[topic].sent
             assert len(sent) == 1, topic
             assert isinstance(sent[0], node.pubs[topic].cls)
@@ -323,3 +324,29 @@ def test_main_exit_codes(node_module):
     assert RUN.inits == 1 and RUN.shutdowns == 1
     OVERRIDES["mesh_units"] = "furlong"
     assert node_module.main([]) == 2
+
+
+def test_moveit_grasps_are_published_one_per_grasp_when_moveit_msgs_is_there(node_module, monkeypatch):
+    monkeypatch.setitem(sys.modules, "moveit_msgs", _module("moveit_msgs"))
+    monkeypatch.setitem(sys.modules, "moveit_msgs.msg", _module("moveit_msgs.msg", **{
+        n.rsplit("/", 1)[-1]: T[n] for n in (C.MOVEIT_GRASP, C.MOVEIT_GRIPPER_TRANSLATION)}))
+    monkeypatch.setitem(sys.modules, "trajectory_msgs", _module("trajectory_msgs"))
+    monkeypatch.setitem(sys.modules, "trajectory_msgs.msg", _module("trajectory_msgs.msg", **{
+        n.rsplit("/", 1)[-1]: T[n] for n in (C.JOINT_TRAJECTORY, C.JOINT_TRAJECTORY_POINT)}))
+    geo = sys.modules["geometry_msgs.msg"]
+    monkeypatch.setattr(geo, "PoseStamped", T[C.POSE_STAMPED], raising=False)
+    monkeypatch.setattr(geo, "Vector3Stamped", T[C.VECTOR3_STAMPED], raising=False)
+    node = node_module.RopeCagingNode(planners=fake_planners(), warm_up=False)
+    try:
+        pub = node.pubs["moveit_grasps"]
+        assert pub.cls is T[C.MOVEIT_GRASP]
+        assert (pub.qos.reliability, pub.qos.durability, pub.qos.depth) == ("reliable", "volatile", 1000)
+        node.subs["mesh"].cb(C.make_stamped_mesh(T, C.make_header(T, "table", (8, 9)),
+                                                 *torus_mesh(nu=6, nv=3)))
+        assert node.core.worker.wait_idle(5)
+        n = len(node.pubs["hand_poses"].sent[0].poses)
+        assert n > 0 and [m.id for m in pub.sent] == [f"grasp_{k}" for k in range(n)]
+        assert all(m.grasp_pose.header.frame_id == "table" for m in pub.sent)
+        assert len(node.pubs["pre_grasp_poses"].sent[0].poses) == n
+    finally:
+        node.destroy_node()

@@ -19,8 +19,10 @@ from rope_caging.ros import node_logic as L
 TS = I.get_typestore()
 T = TS.types
 
+
 def roundtrip(msg, name):
     return TS.deserialize_cdr(TS.serialize_cdr(msg, name), name)
+
 
 @pytest.fixture(scope="module")
 def plan():
@@ -31,9 +33,9 @@ def plan():
     assert p.grasps, p.rejections
     return p
 
+
 def test_moveit_definitions_match_moveit_msgs():
     """Field names and types as in moveit_msgs/msg/Grasp.msg and GripperTranslation.msg."""
-
     grasp = T[C.MOVEIT_GRASP]
     assert list(grasp.__dataclass_fields__)[:-1] == [
         "id", "pre_grasp_posture", "grasp_posture", "grasp_pose", "grasp_quality",
@@ -41,6 +43,7 @@ def test_moveit_definitions_match_moveit_msgs():
         "allowed_touch_objects"]
     assert list(T[C.MOVEIT_GRIPPER_TRANSLATION].__dataclass_fields__)[:-1] == [
         "direction", "desired_distance", "min_distance"]
+
 
 def test_moveit_grasps_follow_the_plan(plan):
     header = C.make_header(T, "base", (7, 8))
@@ -72,6 +75,7 @@ def test_moveit_grasps_follow_the_plan(plan):
     with pytest.raises(ValueError, match="joint_names"):
         C.moveit_grasps(T, plan, header, p.replace(**{"moveit.open_positions": [0.0]}))
 
+
 def test_grasp_message_carries_margins_pre_grasp_and_widths(plan):
     g = plan.grasps[0]
     m = roundtrip(C.grasp_message(T, g), I.GRASP)
@@ -82,6 +86,7 @@ def test_grasp_message_carries_margins_pre_grasp_and_widths(plan):
     assert m.clearance == g.margins["clearance"] and m.reach_margin == g.margins["reach"]
     assert m.cage_kind == "unknown" and math.isnan(m.cage_margin) and math.isnan(m.loop_margin)
     assert np.allclose([m.retreat_direction.x, m.retreat_direction.y, m.retreat_direction.z], [0, 0, 1])
+
 
 def test_outputs_have_pre_grasp_poses_in_grasp_order_and_best_marker(plan):
     out = L.Outcome(True, "", "base", (1, 2), plan=plan)
@@ -96,6 +101,7 @@ def test_outputs_have_pre_grasp_poses_in_grasp_order_and_best_marker(plan):
     top = max(plan.grasps, key=lambda g: g.score)
     assert top is plan.grasps[0]
     assert np.allclose([best.points[0].x, best.points[0].y, best.points[0].z], top.position)
+
 
 def test_replayed_bag_has_pre_grasp_poses_and_moveit_grasps(tmp_path):
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer

@@ -3,7 +3,8 @@
 Plans the rings of each mesh once (no grasps), then times the grasp stage (`plan_grasps`) on those
 same rings ``--repeat`` times and prints the median. With ``--baseline DIR`` (a checkout of another
 revision, e.g. `git archive main | tar -x -C DIR`), the grasp stage of that revision is timed in the
-same run on the same rings, alternating with ours, and the ratio is printed."""
+same run on the same rings, alternating with ours, and the ratio is printed; ``--same-hand``
+gives the baseline our hand geometry (else it runs with its own defaults)."""
 from __future__ import annotations
 
 import argparse
@@ -42,6 +43,9 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--baseline", type=Path, default=None)
     ap.add_argument("--cache", type=Path, default=None, help="directory for the planned rings")
+    ap.add_argument("--same-hand", action="store_true",
+                    help="give the baseline our default hand geometry (tau_g, tau_f, finger "
+                         "length, max opening), so that both check the same candidates")
     args = ap.parse_args()
     base, known = _baseline_module(args.baseline) if args.baseline else (None, {})
     shared = SHARED if SHARED.is_dir() else Path("/work/shared/meshes")  # from a worktree
@@ -66,6 +70,9 @@ def main() -> int:
                 cached.parent.mkdir(parents=True, exist_ok=True)
                 cached.write_bytes(pickle.dumps(plan))
         bparams = {k: v for k, v in params.items() if k in known}
+        if not args.same_hand:  # the baseline's own defaults
+            for k in ("tau_g", "tau_f", "gripper.finger_length", "gripper.max_opening"):
+                bparams.pop(k, None)
         ours, theirs = [], []
         res = bres = None
         for _ in range(args.repeat):

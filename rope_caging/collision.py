@@ -234,8 +234,20 @@ def sweep_objects(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.Colli
     m = geom.margin
     palm = fcl.CollisionObject(fcl.Box(*[float(v) + 2.0 * m for v in sweep.palm_size]),
                                fcl.Transform(sweep.rotation[i], sweep.palm_centre[i]))
-    r = geom.finger_radius + m
-    return [palm] + [capsule_object(sweep.finger_a[i, k], sweep.finger_b[i, k], r) for k in range(2)]
+    return [palm] + _swept_fingers(sweep, geom, i)
+
+
+def _swept_fingers(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
+    # the straight fingers run along the hand's x: the capsule's axis is x, rotation (y, z, x)
+    R = sweep.rotation[i]
+    rot = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
+    r = geom.finger_radius + geom.margin
+    out = []
+    for k in range(2):
+        a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
+        out.append(fcl.CollisionObject(fcl.Capsule(r, float(np.linalg.norm(b - a))),
+                                       fcl.Transform(rot, 0.5 * (a + b))))
+    return out
 
 
 def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) -> list[str | None]:
@@ -249,12 +261,19 @@ def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) ->
 
 def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
                shapes: GripperShapes | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) fcl distance [m] from the closed hand (palm and bent fingers) to the mesh, and (n,)
-    from the open hand's swept approach (the margin-inflated shapes, so 0 means touching)."""
+    """(n,) clearance [m] of the closed hand and (n,) of the open hand's swept approach, from
+    fcl distances of the margin-inflated shapes to the mesh (0 means touching).
+
+    The approach clearance is the distance of the swept volume (palm box lengthened back,
+    straight fingers). The closed hand's palm and the straight (proximal) parts of its fingers
+    lie inside that volume, so their distance is at least the approach clearance; the closed
+    hand's clearance is therefore taken as min(distance of the curled finger ends, approach
+    clearance): a lower bound of the true distance, exact whenever the curled ends or the
+    approach are the nearest, and three fcl distance queries cheaper."""
     shapes = shapes or GripperShapes(geom)
     grasp = np.empty(len(hands))
     approach = np.empty(len(hands))
-    for i, (palm, fingers) in enumerate(shapes.posed(hands)):
-        grasp[i] = min(collider.distance(o) for o in [palm, *fingers])
+    for i, (_, fingers) in enumerate(shapes.posed(hands)):
         approach[i] = min(collider.distance(o) for o in sweep_objects(sweep, geom, i))
+        grasp[i] = min(approach[i], collider.distance(fingers[1]), collider.distance(fingers[3]))
     return grasp, approach

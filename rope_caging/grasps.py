@@ -34,8 +34,8 @@ Per ring (lengths in metres, input frame):
 Margins (``Grasp.margins``, metres; None = not applicable / unknown): ``cage`` (the ring's cage
 margin escape_length − length; None for a topological cage, which no length lets escape, and when
 unknown), ``cage_kind``, ``loop`` (escape_length − closing-loop length, geometric cages only),
-``loop_length``, ``clearance`` (fcl distance from the closed hand to the object), ``approach``
-(fcl distance from the swept open hand to the object), ``enclosure`` (in-plane distance of the
+``loop_length``, ``clearance`` (fcl distance from the closed hand to the object; a lower bound:
+see ``collision.clearances``), ``approach`` (fcl distance from the swept open hand to the object), ``enclosure`` (in-plane distance of the
 ring's section from the fingers' surfaces), ``tip_depth`` (in-plane distance of the section from
 the curled finger ends, beyond their radius), ``opening`` (max_opening − opening), ``reach``
 (finger_length − the longer finger's path), ``table`` (lowest hand point above the support plane

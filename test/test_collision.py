@@ -187,8 +187,12 @@ def test_swept_approach_and_clearances() -> None:
     assert check_sweeps(mc, geom, swept_open_hand(h, geom, 0.1)) == ["approach_collision"]
     assert check_sweeps(mc, geom, swept_open_hand(h, geom, 0.04)) == [None]
     grasp_d, approach_d = clearances(mc, geom, h, swept_open_hand(h, geom, 0.04))
-    assert grasp_d[0] == pytest.approx(0.05, abs=1e-6)
     assert approach_d[0] == pytest.approx(0.01, abs=1e-6)
+    # the closed hand is 5 cm from the wall; its clearance is reported as a lower bound that
+    # the approach clearance caps (palm and straight finger parts lie in the swept volume)
+    assert grasp_d[0] == pytest.approx(0.01, abs=1e-6)
+    grasp_d, approach_d = clearances(mc, geom, h, swept_open_hand(h, geom, 0.0))
+    assert grasp_d[0] == pytest.approx(0.05, abs=1e-6) == approach_d[0]
     # the palm box is 4 cm tall along z (hand z = world z here): its bottom is 2 cm down
     low = lowest_height(h, geom, swept_open_hand(h, geom, 0.1), np.array([0, 0, 1.0]))
     assert low[0] == pytest.approx(-0.5 * geom.palm_size[2])

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import MeshError
-from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, capsule_object
+from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, capsule_object, z_to
 
 # generic fixed frames for the containment rays (rotation vectors, radians)
 _RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))
@@ -259,6 +259,16 @@ def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) ->
     return out
 
 
+def _free_within(collider: MeshCollider, kind: str, dims: tuple[float, ...], rot: np.ndarray,
+                 pos: np.ndarray, delta: float) -> bool:
+    """True if the shape grown by ``delta`` does not touch the mesh (so its distance >= delta)."""
+    if kind == "capsule":
+        geom = fcl.Capsule(dims[0] + delta, dims[1])
+    else:
+        geom = fcl.Box(*[d + 2.0 * delta for d in dims])
+    return not collider.collides(fcl.CollisionObject(geom, fcl.Transform(rot, pos)))
+
+
 def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
                shapes: GripperShapes | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(n,) clearance [m] of the closed hand and (n,) of the open hand's swept approach, from
@@ -269,11 +279,45 @@ def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, swee
     lie inside that volume, so their distance is at least the approach clearance; the closed
     hand's clearance is therefore taken as min(distance of the curled finger ends, approach
     clearance): a lower bound of the true distance, exact whenever the curled ends or the
-    approach are the nearest, and three fcl distance queries cheaper."""
+    approach are the nearest. A part is only measured when it can be nearer than the minimum
+    found so far: an fcl collision test of the part grown by that minimum decides (free: the
+    part is farther, and the minimum stands), which saves most of the slow distance queries."""
     shapes = shapes or GripperShapes(geom)
+    m = geom.margin
+    r = geom.finger_radius + m
     grasp = np.empty(len(hands))
     approach = np.empty(len(hands))
-    for i, (_, fingers) in enumerate(shapes.posed(hands)):
-        approach[i] = min(collider.distance(o) for o in sweep_objects(sweep, geom, i))
-        grasp[i] = min(approach[i], collider.distance(fingers[1]), collider.distance(fingers[3]))
+    poly = hands.fingers()  # (n, 2, 3, 3)
+    for i in range(len(hands)):
+        R = sweep.rotation[i]
+        along_x = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
+        parts = []
+        for k in range(2):
+            a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
+            parts.append(("capsule", (r, float(np.linalg.norm(b - a))), along_x, 0.5 * (a + b)))
+        parts.append(("box", tuple(float(v) + 2.0 * m for v in sweep.palm_size), R,
+                      sweep.palm_centre[i]))
+        best = _measure(collider, parts, np.inf)
+        approach[i] = best
+        distal = []
+        for k in range(2):
+            a, b = poly[i, k, 1], poly[i, k, 2]
+            length = float(np.linalg.norm(b - a))
+            rot = z_to(b - a if length > 1e-12 else np.array([0.0, 0.0, 1.0]))
+            distal.append(("capsule", (r, length), rot, 0.5 * (a + b)))
+        grasp[i] = _measure(collider, distal, best)
     return grasp, approach
+
+
+def _measure(collider: MeshCollider, parts: list, best: float) -> float:
+    """min(best, distance of each part), skipping parts that a grown-shape test shows are
+    farther than the running minimum."""
+    for kind, dims, rot, pos in parts:
+        if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best):
+            continue
+        if kind == "capsule":
+            g = fcl.Sphere(dims[0]) if dims[1] < 1e-12 else fcl.Capsule(dims[0], dims[1])
+        else:
+            g = fcl.Box(*dims)
+        best = min(best, collider.distance(fcl.CollisionObject(g, fcl.Transform(rot, pos))))
+    return float(best)

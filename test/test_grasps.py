@@ -705,3 +705,17 @@ def test_degenerate_ring_is_rejected_not_crashing(bottle) -> None:
     point = circle_ring([0, 0, 0.15], 0.0125, n=1)  # one point: zero length, no tangent
     res = plan_grasps(mesh.vertices, mesh.faces, [point], Params({"samples_per_ring": 4}))
     assert res.grasps == [] and res.rejections == {"degenerate_frame": 4}
+
+
+def test_the_cloud_paths_table_plane_becomes_the_support(bottle) -> None:
+    """perception's Plane n·x + d = 0 (normal up) is handed to the grasps as the support."""
+    from rope_caging.perception import Plane, _table_support
+    from rope_caging.pipeline import plan_mesh
+
+    mesh, _, _ = bottle
+    s = _table_support(Plane(normal=np.array([0.0, 0.0, 1.0]), offset=-0.01, inliers=100))
+    assert s.height == pytest.approx(0.01) and s.source == "table"
+    assert _table_support(None) is None
+    plan = plan_mesh(mesh.vertices, mesh.faces, Params({"num_isovalues": 20}), support=s)
+    assert plan.support == {"normal": [0.0, 0.0, 1.0], "height": 0.01, "source": "table"}
+    assert plan.to_dict()["support_plane"]["source"] == "table"

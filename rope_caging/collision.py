@@ -288,6 +288,10 @@ def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, swee
     grasp = np.empty(len(hands))
     approach = np.empty(len(hands))
     poly = hands.fingers()  # (n, 2, 3, 3)
+    seg = poly[:, :, 2] - poly[:, :, 1]  # the curled ends, knuckle -> tip
+    seg_len = np.linalg.norm(seg, axis=2)
+    seg_rot = z_to(np.where((seg_len > 1e-12)[..., None], seg, [0.0, 0.0, 1.0]))
+    seg_mid = 0.5 * (poly[:, :, 1] + poly[:, :, 2])
     for i in range(len(hands)):
         R = sweep.rotation[i]
         along_x = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
@@ -299,12 +303,7 @@ def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, swee
                       sweep.palm_centre[i]))
         best = _measure(collider, parts, np.inf)
         approach[i] = best
-        distal = []
-        for k in range(2):
-            a, b = poly[i, k, 1], poly[i, k, 2]
-            length = float(np.linalg.norm(b - a))
-            rot = z_to(b - a if length > 1e-12 else np.array([0.0, 0.0, 1.0]))
-            distal.append(("capsule", (r, length), rot, 0.5 * (a + b)))
+        distal = [("capsule", (r, float(seg_len[i, k])), seg_rot[i, k], seg_mid[i, k]) for k in range(2)]
         grasp[i] = _measure(collider, distal, best)
     return grasp, approach
 

@@ -337,7 +337,7 @@ def grasp_score(margins: Mapping[str, Any]) -> float:
             continue
         v = float(v) / 2.0 if key == "opening" else float(v)
         terms.append(min(v, SCORE_CAP))
-    return float(min(terms) + 0.1 * np.mean(terms)) if terms else 0.0
+    return float(min(terms) + 0.1 * sum(terms) / len(terms)) if terms else 0.0
 
 
 def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,

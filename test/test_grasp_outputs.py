@@ -126,3 +126,11 @@ def test_replayed_bag_has_pre_grasp_poses_and_moveit_grasps(tmp_path):
     assert [g.id for g in got[out["moveit_grasps"]]] == [f"grasp_{k}" for k in range(n)]
     qualities = [g.grasp_quality for g in got[out["moveit_grasps"]]]
     assert qualities == sorted(qualities, reverse=True)
+
+
+def test_node_refuses_moveit_postures_that_do_not_match_the_joints():
+    ok, reason = L.check_parameters({"moveit.joint_names": "a,b,c"})
+    assert not ok and "moveit.open_positions" in reason
+    ok, _ = L.check_parameters({"moveit.joint_names": "motor", "moveit.open_positions": [0.0],
+                                "moveit.closed_positions": [0.02]})
+    assert ok

@@ -396,6 +396,11 @@ def _cross_check(p: Params) -> None:
     q = np.asarray(p["tool_frame_rotation"], dtype=float)
     if not np.linalg.norm(q) > 1e-9:
         raise ParameterError("tool_frame_rotation must be a non-zero quaternion [x, y, z, w]")
+    names = conv.joint_names(p["moveit.joint_names"])
+    for key in ("moveit.open_positions", "moveit.closed_positions"):
+        if len(p[key]) != len(names) or not names:
+            raise ParameterError(f"{key} needs one value per name in moveit.joint_names "
+                                 f"({len(names)}), got {len(p[key])}")
 
 
 def check_parameters(changes: Mapping[str, Any],

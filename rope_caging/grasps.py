@@ -228,11 +228,11 @@ def support_plane(vertices: np.ndarray, params: Mapping[str, Any] | None = None,
 
 def _seg_dist2(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distances of 2-D points q (n, m, 2) to segments a, b (n, k, 2): (n, m, k)."""
-    d = b - a  # (n, k, 2)
-    w = q[:, :, None, :] - a[:, None, :, :]  # (n, m, k, 2)
-    dd = np.maximum(np.einsum("nkj,nkj->nk", d, d), 1e-300)
-    t = np.clip(np.einsum("nmkj,nkj->nmk", w, d) / dd[:, None, :], 0.0, 1.0)
-    return np.linalg.norm(w - t[..., None] * d[:, None, :, :], axis=3)
+    dx, dy = (b[..., 0] - a[..., 0])[:, None, :], (b[..., 1] - a[..., 1])[:, None, :]  # (n, 1, k)
+    wx = q[:, :, None, 0] - a[:, None, :, 0]  # (n, m, k)
+    wy = q[:, :, None, 1] - a[:, None, :, 1]
+    t = np.clip((wx * dx + wy * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
+    return np.hypot(wx - t * dx, wy - t * dy)
 
 
 def _inside2(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -289,7 +289,14 @@ def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray,
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     h = make_hands(geom, pg, R, tips)
     gap = tau[:, 0] - tau[:, 1]
-    inside, enclosure, tip_margin = _enclosure(pts, h, geom)
+    early = (~ok | (gap < 0.0) | (gap >= width) | (h.opening > geom.max_opening + _EPS)
+             | (h.reach.max(axis=1) > geom.finger_length + _EPS))
+    # the in-plane test is the costly one (ring points x loop edges): only where it can matter
+    inside = np.zeros(n, bool)
+    enclosure, tip_margin = np.full(n, np.nan), np.full(n, np.nan)
+    todo = np.flatnonzero(~early)
+    if len(todo):
+        inside[todo], enclosure[todo], tip_margin[todo] = _enclosure(pts, h.take(todo), geom)
     loop = loop_length(h)
     cage = ring.cage
     escape = (cage.escape_length if cage is not None and cage.kind == "geometric" else None)
@@ -305,7 +312,7 @@ def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray,
     checks = [("degenerate_frame", ~ok), ("tips_cross", gap < 0.0), ("tip_gap", gap >= width),
               ("opening", h.opening > geom.max_opening + _EPS),
               ("reach", h.reach.max(axis=1) > geom.finger_length + _EPS),
-              ("not_enclosing", ~inside | (enclosure < 0.0)),
+              ("not_enclosing", ~inside | ~(enclosure >= 0.0)),
               ("loop_too_long", too_long), ("table", low_table)]
     reasons: list[str | None] = [None] * n
     for name, bad in reversed(checks):  # first failing check wins

@@ -3,6 +3,12 @@
 Two tests, because FCL meshes are surfaces only:
 
 - surface: python-fcl, the mesh's BVH (built once) against the palm box and the finger capsules;
+- approach: the swept volume of the open hand (``gripper.swept_open_hand``: a lengthened palm
+  box and one capsule per straight finger, exact for the straight-line approach) against the
+  BVH (``check_sweeps``); no containment test is needed there, because the swept volume is
+  connected to the palm, which the grasp check already found outside the solid;
+- clearance: fcl distances from the closed hand and from the swept open hand to the mesh
+  (``clearances``), for the grasps' margins;
 - containment: whether query points (palm centre and corners, points along each finger) lie inside
   the closed mesh, by ray parity. A configuration that does not touch the surface is either wholly
   outside or wholly inside the solid (the hand is one connected body), so the containment test
@@ -22,7 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import MeshError
-from .gripper import GripperGeometry, GripperShapes, Hands
+from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, capsule_object, z_to
 
 # generic fixed frames for the containment rays (rotation vectors, radians)
 _RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))
@@ -157,8 +163,14 @@ class MeshCollider:
         self.bvh.endModel()
         self.object = fcl.CollisionObject(self.bvh, fcl.Transform())
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
+        self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
         self._grids: list[_RayGrid] = []
+
+    def distance(self, obj: fcl.CollisionObject) -> float:
+        """Distance [m] between one fcl object and the mesh surface (0 if they touch)."""
+        d = fcl.distance(obj, self.object, self._dist_request, fcl.DistanceResult())
+        return max(float(d), 0.0)
 
     def collides(self, obj: fcl.CollisionObject) -> bool:
         """Whether one fcl object touches the mesh surface."""
@@ -214,3 +226,97 @@ def check_hands(collider: MeshCollider, geom: GripperGeometry, hands: Hands,
             if bad:
                 out[i] = "inside"
     return out
+
+
+def sweep_objects(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
+    """fcl objects (swept palm box, swept finger 0, swept finger 1; inflated by the collision
+    margin) of configuration i of a sweep."""
+    m = geom.margin
+    palm = fcl.CollisionObject(fcl.Box(*[float(v) + 2.0 * m for v in sweep.palm_size]),
+                               fcl.Transform(sweep.rotation[i], sweep.palm_centre[i]))
+    return [palm] + _swept_fingers(sweep, geom, i)
+
+
+def _swept_fingers(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
+    # the straight fingers run along the hand's x: the capsule's axis is x, rotation (y, z, x)
+    R = sweep.rotation[i]
+    rot = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
+    r = geom.finger_radius + geom.margin
+    out = []
+    for k in range(2):
+        a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
+        out.append(fcl.CollisionObject(fcl.Capsule(r, float(np.linalg.norm(b - a))),
+                                       fcl.Transform(rot, 0.5 * (a + b))))
+    return out
+
+
+def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) -> list[str | None]:
+    """Per configuration: None if the open hand's approach is free, else ``"approach_collision"``."""
+    out: list[str | None] = []
+    for i in range(len(sweep.palm_centre)):
+        hit = any(collider.collides(o) for o in sweep_objects(sweep, geom, i))
+        out.append("approach_collision" if hit else None)
+    return out
+
+
+def _free_within(collider: MeshCollider, kind: str, dims: tuple[float, ...], rot: np.ndarray,
+                 pos: np.ndarray, delta: float) -> bool:
+    """True if the shape grown by ``delta`` does not touch the mesh (so its distance >= delta)."""
+    if kind == "capsule":
+        geom = fcl.Capsule(dims[0] + delta, dims[1])
+    else:
+        geom = fcl.Box(*[d + 2.0 * delta for d in dims])
+    return not collider.collides(fcl.CollisionObject(geom, fcl.Transform(rot, pos)))
+
+
+def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
+               shapes: GripperShapes | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) clearance [m] of the closed hand and (n,) of the open hand's swept approach, from
+    fcl distances of the margin-inflated shapes to the mesh (0 means touching).
+
+    The approach clearance is the distance of the swept volume (palm box lengthened back,
+    straight fingers). The closed hand's palm and the straight (proximal) parts of its fingers
+    lie inside that volume, so their distance is at least the approach clearance; the closed
+    hand's clearance is therefore taken as min(distance of the curled finger ends, approach
+    clearance): a lower bound of the true distance, exact whenever the curled ends or the
+    approach are the nearest. A part is only measured when it can be nearer than the minimum
+    found so far: an fcl collision test of the part grown by that minimum decides (free: the
+    part is farther, and the minimum stands), which saves most of the slow distance queries."""
+    shapes = shapes or GripperShapes(geom)
+    m = geom.margin
+    r = geom.finger_radius + m
+    grasp = np.empty(len(hands))
+    approach = np.empty(len(hands))
+    poly = hands.fingers()  # (n, 2, 3, 3)
+    seg = poly[:, :, 2] - poly[:, :, 1]  # the curled ends, knuckle -> tip
+    seg_len = np.linalg.norm(seg, axis=2)
+    seg_rot = z_to(np.where((seg_len > 1e-12)[..., None], seg, [0.0, 0.0, 1.0]))
+    seg_mid = 0.5 * (poly[:, :, 1] + poly[:, :, 2])
+    for i in range(len(hands)):
+        R = sweep.rotation[i]
+        along_x = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
+        parts = []
+        for k in range(2):
+            a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
+            parts.append(("capsule", (r, float(np.linalg.norm(b - a))), along_x, 0.5 * (a + b)))
+        parts.append(("box", tuple(float(v) + 2.0 * m for v in sweep.palm_size), R,
+                      sweep.palm_centre[i]))
+        best = _measure(collider, parts, np.inf)
+        approach[i] = best
+        distal = [("capsule", (r, float(seg_len[i, k])), seg_rot[i, k], seg_mid[i, k]) for k in range(2)]
+        grasp[i] = _measure(collider, distal, best)
+    return grasp, approach
+
+
+def _measure(collider: MeshCollider, parts: list, best: float) -> float:
+    """min(best, distance of each part), skipping parts that a grown-shape test shows are
+    farther than the running minimum."""
+    for kind, dims, rot, pos in parts:
+        if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best):
+            continue
+        if kind == "capsule":
+            g = fcl.Sphere(dims[0]) if dims[1] < 1e-12 else fcl.Capsule(dims[0], dims[1])
+        else:
+            g = fcl.Box(*dims)
+        best = min(best, collider.distance(fcl.CollisionObject(g, fcl.Transform(rot, pos))))
+    return float(best)

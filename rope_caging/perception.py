@@ -754,7 +754,7 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     for i, obj in enumerate(res.objects):
         try:
             plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps,
-                             deadline=deadline)
+                             deadline=deadline, support=_table_support(res.plane))
         except RopeCagingError as exc:
             if len(res.objects) == 1:
                 raise
@@ -776,6 +776,15 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     for plan in plans:
         plan.messages += failures
     return plans
+
+
+def _table_support(plane: Plane | None) -> Any:
+    """The table plane as the grasps' support obstacle (None without a plane)."""
+    if plane is None:
+        return None
+    from .grasps import Support  # noqa: PLC0415
+
+    return Support(normal=np.asarray(plane.normal, float), height=-float(plane.offset), source="table")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -34,11 +34,12 @@ def mesh_up(params: Params) -> np.ndarray:
 
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
               up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None,
-              deadline: float | None = None) -> Plan:
+              deadline: float | None = None, support: Any = None) -> Plan:
     """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
 
     ``up`` overrides ``params['up']``. ``deadline`` (a ``time.monotonic()`` value) makes the
-    plan anytime: see :func:`plan_surface`. Raises a RopeCagingError subclass on bad input."""
+    plan anytime: see :func:`plan_surface`. ``support`` (a ``grasps.Support``, e.g. the
+    cloud's table plane) replaces the lowest point along up as the obstacle under the object. Raises a RopeCagingError subclass on bad input."""
     params = as_params(params)
     if up is not None:
         params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
@@ -50,7 +51,8 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
     surface, info = prepare_mesh(vertices, faces, params)
     timing["prepare"] = time.perf_counter() - t
 
-    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps, deadline=deadline)
+    plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps, deadline=deadline,
+                        support=support)
     removed = info.repairs.get("decimated_faces", 0)
     if removed:
         how = ("quadric decimation" if info.repairs.get("decimated_quadric")
@@ -69,7 +71,7 @@ def _late(deadline: float | None) -> bool:
 
 def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarray,
                  timing: dict[str, float], *, grasps: bool = True,
-                 deadline: float | None = None) -> Plan:
+                 deadline: float | None = None, support: Any = None) -> Plan:
     """The stages after 'prepare', on a prepared Surface.
 
     With a ``deadline`` (``time.monotonic()``) rings are stretched in batches until it passes
@@ -149,8 +151,9 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     if grasps:
         t = time.perf_counter()
         cage_rings = [r for r in rings if r.cage is None or r.cage.kind != "none"]
-        res, planned = _grasps(surface, cage_rings, params, deadline)
+        res, planned = _grasps(surface, cage_rings, params, deadline, support)
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
+        plan.support = res.support.to_dict() if res.support is not None else None
         timing["grasps"] = time.perf_counter() - t
         if planned < len(cage_rings):
             plan.complete = False
@@ -165,15 +168,15 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     return plan
 
 
-def _grasps(surface: Surface, rings: list, params: Params, deadline: float | None
-            ) -> tuple[Any, int]:
+def _grasps(surface: Surface, rings: list, params: Params, deadline: float | None,
+            support: Any = None) -> tuple[Any, int]:
     """plan_grasps on all rings; with a deadline on chunks of 1, 2, 4, ... rings, best first,
     while time is left (each call builds its own collision BVH: doubling keeps the calls few).
-    Returns (GraspResult, number of rings planned)."""
+    Returns (GraspResult with the grasps sorted best first, number of rings planned)."""
     from .grasps import GraspResult, plan_grasps
 
     if deadline is None or not rings:
-        return plan_grasps(surface.vertices, surface.faces, rings, params), len(rings)
+        return plan_grasps(surface.vertices, surface.faces, rings, params, table=support), len(rings)
     cap = int(params["max_grasps"])
     out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
     planned, chunk = 0, 1
@@ -181,8 +184,10 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
         if _late(deadline) or (cap and len(out.grasps) >= cap):
             break
         p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
-        res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p)
+        res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p,
+                          table=support)
         out.grasps += res.grasps
+        out.support = res.support
         out.rejected += res.rejected
         for k, v in res.rejections.items():
             out.rejections[k] = out.rejections.get(k, 0) + v
@@ -191,6 +196,7 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
         chunk *= 2
     if cap and len(out.grasps) >= cap:
         planned = len(rings)  # stopped by max_grasps, not by the deadline
+    out.grasps.sort(key=lambda g: -g.score)  # stable: ties keep the ring order
     out.rejections = dict(sorted(out.rejections.items()))
     return out, planned
 

@@ -24,8 +24,10 @@ ANSWER_GRACE_S = 0.25
 MAX_OVERDUE = 2
 """Requests refused while this many plans that missed their deadline are still finishing."""
 
-OUTPUT_TOPICS = ("hand_poses", "finger_tips", "ring_samples", "plan", "markers")
-"""Keys of :func:`build_outputs`; also the node's (remappable) output topic names."""
+OUTPUT_TOPICS = ("hand_poses", "finger_tips", "ring_samples", "plan", "markers",
+                 "pre_grasp_poses", "moveit_grasps")
+"""Keys of :func:`build_outputs`; also the node's (remappable) output topic names.
+``moveit_grasps`` maps to a *list* of ``moveit_msgs/msg/Grasp`` (published one by one)."""
 
 
 class Logger(Protocol):
@@ -308,10 +310,13 @@ def summary(out: Outcome) -> str:
 
 def build_outputs(types: Mapping[str, Any], out: Outcome, params: Params) -> dict[str, Any]:
     """Messages for the output topics (keys :data:`OUTPUT_TOPICS`; no ``markers`` when
-    ``publish_markers`` is false), in the input's frame and stamp."""
+    ``publish_markers`` is false; ``moveit_grasps``, a list of ``moveit_msgs/msg/Grasp`` in grasp
+    order, only when ``publish_moveit_grasps`` is true and ``types`` has moveit_msgs), in the
+    input's frame and stamp."""
     plan, header = out.plan, out.header
     msgs = {
         "hand_poses": conv.hand_poses(types, plan, header),
+        "pre_grasp_poses": conv.pre_grasp_poses(types, plan, header),
         "finger_tips": conv.finger_tips(types, plan, header),
         "ring_samples": conv.ring_sample_poses(types, plan, header, int(params["samples_per_ring"])),
         "plan": conv.caging_plan(types, plan, header, out.elapsed_s),
@@ -323,6 +328,8 @@ def build_outputs(types: Mapping[str, Any], out: Outcome, params: Params) -> dic
             axis_length=k * float(params["marker_axis_length"]),
             tip_diameter=k * 2.0 * float(params["gripper.finger_radius"]),
             include_mesh=bool(params["marker_object"]))
+    if params["publish_moveit_grasps"] and conv.has_moveit(types):
+        msgs["moveit_grasps"] = conv.moveit_grasps(types, plan, header, params)
     return msgs
 
 
@@ -471,6 +478,11 @@ def _cross_check(p: Params) -> None:
     q = np.asarray(p["tool_frame_rotation"], dtype=float)
     if not np.linalg.norm(q) > 1e-9:
         raise ParameterError("tool_frame_rotation must be a non-zero quaternion [x, y, z, w]")
+    names = conv.joint_names(p["moveit.joint_names"])
+    for key in ("moveit.open_positions", "moveit.closed_positions"):
+        if len(p[key]) != len(names) or not names:
+            raise ParameterError(f"{key} needs one value per name in moveit.joint_names "
+                                 f"({len(names)}), got {len(p[key])}")
 
 
 def check_parameters(changes: Mapping[str, Any],

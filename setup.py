@@ -35,7 +35,10 @@ setup(
     ],
     extras_require={
         "perception": ["open3d>=0.18"],
-        "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18"],
+        # batch runs (rope-caging batch): the engine (Dask.distributed) and Parquet output
+        "batch": ["dask[distributed]>=2024.1", "pyarrow>=14"],
+        "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18",
+                 "dask[distributed]>=2024.1", "pyarrow>=14"],
     },
     zip_safe=True,
     maintainer="rope_caging developers",

@@ -1,4 +1,4 @@
-"""Command line: ``rope-caging plan | demo | replay | bench``.
+"""Command line: ``rope-caging plan | demo | replay | batch | bench``.
 
 Errors in the input are reported in one line naming the problem, with exit code 2; nothing is
 written for a failed plan.
@@ -74,11 +74,42 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--shape", choices=_shape_names(), default="bottle")
     e.add_argument("--count", type=int, default=3)
 
+    _batch_parser(sub)
+
     b = sub.add_parser("bench", help="time the stages on generated meshes (and ../shared/meshes)")
     b.add_argument("--sizes", nargs="+", type=int, default=[5000, 20000, 100000])
     b.add_argument("--repeat", type=int, default=5)
     b.add_argument("--meshes", nargs="*", type=Path, default=None, help="extra mesh files")
     return ap
+
+
+def _batch_parser(sub: Any) -> None:
+    a = sub.add_parser("batch", help="plan many meshes / bags as tasks on a distributed engine "
+                       "(Dask), or compare two batch runs (--compare)")
+    a.add_argument("inputs", nargs="*", type=Path, help="mesh files, bags, directories of them, "
+                   "or list files (.txt: one input per line, with per-input options)")
+    a.add_argument("--out", type=Path, help="output directory (plans, summary, index.html)")
+    a.add_argument("--engine", choices=("local", "dask"), default=None,
+                   help="local: an embedded Dask cluster (default); dask: the scheduler at --address")
+    a.add_argument("--address", help="scheduler address of a running Dask cluster, e.g. "
+                   "tcp://10.0.0.5:8786")
+    a.add_argument("--workers", type=int, default=2, help="local cluster: worker processes")
+    a.add_argument("--config", type=Path, help="parameter YAML (config/params.yaml format)")
+    a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    a.add_argument("--timeout", type=float, help="seconds per input (its worker is restarted)")
+    a.add_argument("--no-grasps", action="store_true", help="rings only (mesh inputs)")
+    a.add_argument("--no-pictures", action="store_true", help="no thumbnails / interactive views")
+    a.add_argument("--retry", action="store_true", help="re-run inputs that failed or timed out")
+    a.add_argument("--compare", nargs=2, type=Path, metavar=("DIR_A", "DIR_B"),
+                   help="print what changed from run A to run B; exit 1 past a threshold")
+    a.add_argument("--max-new-failures", type=int, default=0)
+    a.add_argument("--max-grasp-drop", type=float, default=0.0,
+                   help="fraction of an input's grasps it may lose (default 0)")
+    a.add_argument("--max-lost-cages", type=int, default=0,
+                   help="inputs allowed to lose caging rings")
+    a.add_argument("--max-time-ratio", type=float, default=1.5,
+                   help="median planning-time ratio B/A allowed")
+    a.add_argument("--max-missing", type=int, default=0, help="inputs of A allowed to lack in B")
 
 
 def _shape_names() -> list[str]:
@@ -232,6 +263,42 @@ def cmd_example_bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_batch(args: argparse.Namespace) -> int:
+    if args.compare:
+        from .batch.compare import Thresholds, compare_dirs
+
+        th = Thresholds(args.max_new_failures, args.max_grasp_drop, args.max_lost_cages,
+                        args.max_time_ratio, args.max_missing)
+        cmp = compare_dirs(args.compare[0], args.compare[1], th)
+        print("\n".join(cmp.lines))
+        for r in cmp.regressions:
+            print(f"REGRESSION: {r}")
+        return 1 if cmp.regressed else 0
+    if not args.inputs or args.out is None:
+        raise RopeCagingError("batch needs INPUTS and --out DIR (or --compare DIR_A DIR_B)")
+    if args.engine == "dask" and not args.address:
+        raise RopeCagingError("--engine dask needs --address of a running scheduler")
+    if args.engine == "local" and args.address:
+        raise RopeCagingError("--engine local starts its own cluster; drop --address or use --engine dask")
+    if args.workers < 1:
+        raise RopeCagingError(f"--workers must be at least 1, got {args.workers}")
+    from .batch.engine import EngineMissing
+    from .batch.run import run_batch
+
+    try:
+        res = run_batch(args.inputs, args.out, _params(args), workers=args.workers,
+                        address=args.address, timeout=args.timeout, grasps=not args.no_grasps,
+                        pictures=not args.no_pictures, retry=args.retry)
+    except EngineMissing as exc:
+        print(f"rope-caging: error: {exc}", file=sys.stderr)
+        return 2
+    c = res.counts
+    print(f"batch: {len(res.rows)} inputs with results ({c.get('ok', 0)} ok, {c.get('error', 0)} "
+          f"error, {c.get('timeout', 0)} timeout); ran {res.ran}, skipped {res.skipped} in "
+          f"{res.wall_s:.1f} s; summary {args.out / 'summary.parquet'}, {args.out / 'index.html'}")
+    return 130 if res.interrupted else 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .benchmark import run
 
@@ -243,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         commands = {"plan": cmd_plan, "demo": cmd_demo, "replay": cmd_replay,
-                    "example-bag": cmd_example_bag, "bench": cmd_bench}
+                    "example-bag": cmd_example_bag, "bench": cmd_bench, "batch": cmd_batch}
         return commands[args.command](args)
     except RopeCagingError as exc:
         print(f"rope-caging: error: {exc}", file=sys.stderr)

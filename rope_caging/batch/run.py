@@ -1,0 +1,237 @@
+"""The batch driver: expand inputs, skip what is done, run the rest on the engine, write DIR.
+
+Layout of DIR::
+
+    summary.parquet, summary.csv   one row per input (report.COLUMNS + stage times)
+    index.html                     one thumbnail per input, linking to its interactive view
+    batch.json                     how the last run went (engine, workers, counts, wall time)
+    items/<name>/record.json       status, fingerprint and row of one input (written last)
+    items/<name>/plan.json         the plan (bags: the replay report and one plan per message)
+    items/<name>/thumb.png, view.html, out_bag/   picture, interactive view, replayed bag
+"""
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence, TextIO
+
+from .. import __version__
+from ..errors import InputError, RopeCagingError
+from ..params import Params
+from .engine import Engine, describe_death
+from .inputs import FAULTS_ENV, InputItem, expand, fingerprint
+from .progress import Progress
+from .report import write_index, write_summary
+
+POLL_S = 0.2  # [s] how often the driver looks at its tasks
+
+
+@dataclass
+class BatchResult:
+    """What one run did. ``rows`` covers every input that has a result, in input order."""
+
+    rows: list[dict[str, Any]]
+    ran: int = 0
+    skipped: int = 0
+    interrupted: bool = False
+    wall_s: float = 0.0
+    counts: dict[str, int] = field(default_factory=dict)
+    workers: int = 0
+
+
+def _record_path(out: Path, item: InputItem) -> Path:
+    return out / "items" / item.name / "record.json"
+
+
+def _load_record(out: Path, item: InputItem) -> dict[str, Any] | None:
+    try:
+        return json.loads(_record_path(out, item).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _reusable(rec: dict[str, Any] | None, key: str, timeout: float | None, retry: bool) -> bool:
+    if not rec or rec.get("key") != key:
+        return False
+    status = rec.get("status")
+    if status == "ok":
+        return True
+    if retry:
+        return False
+    if status == "timeout":  # a longer limit deserves another try
+        before = rec.get("timeout")
+        return timeout is not None and before is not None and timeout <= before
+    return status == "error"
+
+
+def _store(out: Path, item: InputItem, key: str, row: dict[str, Any], files: dict[str, bytes],
+           timeout: float | None) -> None:
+    """Replace the item's folder contents; record.json goes last, so it marks a complete result."""
+    d = out / "items" / item.name
+    if d.exists():
+        shutil.rmtree(d)
+    d.mkdir(parents=True)
+    for rel, data in files.items():
+        p = d / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data)
+    row = {**row, "key": key}
+    tmp = d / "record.json.tmp"
+    tmp.write_text(json.dumps({"key": key, "status": row["status"], "timeout": timeout,
+                               "row": row, "finished": dt.datetime.now(dt.timezone.utc).isoformat()}))
+    os.replace(tmp, d / "record.json")
+
+
+def _failed_row(item: InputItem, status: str, error: str, worker: str | None = None
+                ) -> dict[str, Any]:
+    return {"input": str(item.path), "name": item.name, "kind": item.kind, "status": status,
+            "error": error, "worker": worker}
+
+
+def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | None = None, *,
+              workers: int = 2, address: str | None = None, timeout: float | None = None,
+              grasps: bool = True, pictures: bool = True, retry: bool = False,
+              stream: TextIO | None = None, tty: bool | None = None) -> BatchResult:
+    """Plan every input on the engine (an embedded local cluster of ``workers`` processes, or the
+    scheduler at ``address``), writing DIR as described above. ``timeout`` [s] per input (None:
+    none; a list entry's ``--timeout`` wins). Inputs whose record matches their fingerprint are
+    skipped (``retry``: except errors and timeouts). Ctrl-C cancels what runs and keeps what
+    finished (``interrupted`` in the result)."""
+    t_start = time.perf_counter()
+    stream = stream or sys.stderr
+    params = params or Params()
+    out = Path(out)
+    items = expand(inputs)
+    if not items:
+        raise InputError("no input found (give mesh files, bags, directories or a list file)")
+    if any(it.fault for it in items) and os.environ.get(FAULTS_ENV) != "1":
+        raise InputError(f"--fault is a test hook; set {FAULTS_ENV}=1 to use it")
+    out.mkdir(parents=True, exist_ok=True)
+    base = dict(params)
+    rows: dict[str, dict[str, Any]] = {}
+    todo: list[tuple[InputItem, str, float | None]] = []
+    skipped = 0
+    for it in items:
+        limit = it.timeout if it.timeout is not None else timeout
+        try:
+            effective = dict(Params({**base, **it.overrides()}))
+        except RopeCagingError as exc:
+            rows[it.name] = _failed_row(it, "error", str(exc))
+            continue
+        key = fingerprint(it, effective, grasps, __version__)
+        rec = _load_record(out, it)
+        if _reusable(rec, key, limit, retry):
+            rows[it.name] = rec["row"]
+            skipped += 1
+        else:
+            todo.append((it, key, limit))
+
+    result = BatchResult([], skipped=skipped)
+    if skipped:
+        print(f"batch: {skipped} of {len(items)} inputs already done with these parameters "
+              "(skipped)", file=stream, flush=True)
+    engine = None
+    progress = Progress(len(todo), stream, tty)
+    try:
+        if todo:
+            engine = Engine(workers=workers, address=address)
+            result.workers = engine.n_workers()
+            print(f"batch: {len(todo)} inputs on {result.workers} Dask worker(s) "
+                  f"({address or 'embedded local cluster'})", file=stream, flush=True)
+            _drive(engine, todo, base, grasps, pictures, out, rows, progress, result)
+    except KeyboardInterrupt:
+        result.interrupted = True
+        print(f"\nbatch: interrupted; {progress.done} of {len(todo)} finished this run and are "
+              "kept; run the same command again to resume", file=stream, flush=True)
+    finally:
+        progress.close()
+        if engine is not None:
+            try:
+                engine.close()
+            except (Exception, KeyboardInterrupt):  # noqa: BLE001 - already shutting down
+                pass
+        result.rows = [rows[it.name] for it in items if it.name in rows]
+        result.wall_s = time.perf_counter() - t_start
+        _finish(out, result, items, params, workers, address, timeout)
+    return result
+
+
+def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base: dict[str, Any],
+           grasps: bool, pictures: bool, out: Path, rows: dict[str, dict[str, Any]],
+           progress: Progress, result: BatchResult) -> None:
+    from .task import run_task
+
+    pending: dict[Any, tuple[InputItem, str, float | None]] = {}
+
+    def submit(entry: tuple[InputItem, str, float | None]) -> None:
+        engine.forget(entry[0].name)
+        pending[engine.submit(run_task, entry[0], base, grasps, pictures)] = entry
+
+    for entry in todo:
+        submit(entry)
+    innocent: set[str] = set()  # names whose worker we killed for another task's timeout
+
+    def done(item: InputItem, key: str, limit: float | None, row: dict[str, Any],
+             files: dict[str, bytes]) -> None:
+        _store(out, item, key, row, files, limit)
+        rows[item.name] = {**row, "key": key}
+        result.ran += 1
+        progress.finished(item.name, row["status"], row.get("t_task"))
+
+    while pending:
+        now = time.monotonic()
+        for fut in [f for f in pending if f.done()]:
+            item, key, limit = pending.pop(fut)
+            if fut.status == "finished":
+                res = fut.result()
+                done(item, key, limit, res["row"], res["files"])
+            elif fut.status == "error":
+                if item.name in innocent:
+                    innocent.discard(item.name)
+                    submit((item, key, limit))
+                    continue
+                exc = fut.exception()
+                started = engine.started(item.name)
+                done(item, key, limit, _failed_row(item, "error", describe_death(exc),
+                                                   started[1] if started else None), {})
+        for fut, (item, key, limit) in list(pending.items()):
+            started = engine.started(item.name)
+            if limit is None or started is None or now - started[0] <= limit:
+                continue
+            worker = started[1]
+            del pending[fut]
+            for other, (it2, _k, _l) in pending.items():  # tasks sharing that worker process
+                s2 = engine.started(it2.name)
+                if s2 is not None and s2[1] == worker:
+                    innocent.add(it2.name)
+            fut.cancel()
+            err = engine.recycle(worker)
+            msg = f"exceeded the timeout of {limit:g} s; its worker was restarted"
+            if err:
+                msg = f"exceeded the timeout of {limit:g} s; restarting its worker failed: {err}"
+            done(item, key, limit, _failed_row(item, "timeout", msg, worker), {})
+        progress.tick()
+        if pending:
+            time.sleep(POLL_S)
+
+
+def _finish(out: Path, result: BatchResult, items: list[InputItem], params: Params,
+            workers: int, address: str | None, timeout: float | None) -> None:
+    counts: dict[str, int] = {}
+    for r in result.rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    result.counts = counts
+    write_summary(result.rows, out)
+    write_index(result.rows, out)
+    (out / "batch.json").write_text(json.dumps({
+        "schema": "rope_caging.batch/1", "version": __version__, "engine": "dask",
+        "address": address, "workers": workers, "timeout": timeout, "params": params.nested(),
+        "inputs": len(items), "ran": result.ran, "skipped": result.skipped,
+        "interrupted": result.interrupted, "counts": counts, "wall_s": result.wall_s,
+        "finished": dt.datetime.now(dt.timezone.utc).isoformat()}, indent=1))

@@ -531,10 +531,11 @@ def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: 
 
 
 def write_example_bag(path: str | Path, storage: str = "mcap", shape: str = "bottle",
-                      count: int = 3) -> Path:
+                      count: int = 3, faces: int | None = None) -> Path:
     """A small rosbag2 to try ``replay`` on: ``count`` StampedMesh messages of a generated shape on
     /object/mesh and, when open3d is importable, as many synthetic 3-view scans of it standing on a
-    table on /camera/points (frames 'object' and 'table', 1 s apart)."""
+    table on /camera/points (frames 'object' and 'table', 1 s apart). ``faces``: the shape's
+    approximate face count (default: the shape's own)."""
     from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
 
     from . import shapes  # noqa: PLC0415
@@ -546,7 +547,7 @@ def write_example_bag(path: str | Path, storage: str = "mcap", shape: str = "bot
         raise BagError(f"{path} exists already; give a new path")
     ts = interfaces.get_typestore()
     types = interfaces.message_types()
-    mesh = shapes.SHAPES[shape]()
+    mesh = shapes.SHAPES[shape]() if faces is None else shapes.SHAPES[shape](faces_hint=faces)
     clouds = []
     try:
         from .synthetic import ring_cameras, scan  # noqa: PLC0415

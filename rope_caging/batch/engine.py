@@ -118,6 +118,9 @@ def announce(name: str) -> None:
     except (ImportError, ValueError):
         return
     w.log_event(TOPIC, {"name": name, "worker": w.address})
+    # the event leaves on the worker's batched stream (a few ms); let it go before the work
+    # starts, so that a task which kills its process at once is still known to have started
+    time.sleep(0.05)
 
 
 def describe_death(exc: BaseException) -> str:

@@ -176,6 +176,7 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
     for entry in todo:
         submit(entry)
     innocent: set[str] = set()  # names whose worker we killed for another task's timeout
+    retried: set[str] = set()
 
     def done(item: InputItem, key: str, limit: float | None, row: dict[str, Any],
              files: dict[str, bytes]) -> None:
@@ -192,12 +193,18 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
                 res = fut.result()
                 done(item, key, limit, res["row"], res["files"])
             elif fut.status == "error":
-                if item.name in innocent:
+                started = engine.started(item.name)
+                exc = fut.exception()
+                # a task that died before it started (its worker was being recycled or died
+                # for another task) gets one more try; so does a bystander of a recycled worker
+                collateral = item.name in innocent or (
+                    started is None and type(exc).__name__ == "KilledWorker"
+                    and item.name not in retried)
+                if collateral:
                     innocent.discard(item.name)
+                    retried.add(item.name)
                     submit((item, key, limit))
                     continue
-                exc = fut.exception()
-                started = engine.started(item.name)
                 done(item, key, limit, _failed_row(item, "error", describe_death(exc),
                                                    started[1] if started else None), {})
         for fut, (item, key, limit) in list(pending.items()):
@@ -210,8 +217,10 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
                 s2 = engine.started(it2.name)
                 if s2 is not None and s2[1] == worker:
                     innocent.add(it2.name)
-            fut.cancel()
+            # restart first, cancel after: a cancelled task frees its slot on the scheduler while
+            # the worker's thread still hangs, and the next task sent there would die with it
             err = engine.recycle(worker)
+            fut.cancel()
             msg = f"exceeded the timeout of {limit:g} s; its worker was restarted"
             if err:
                 msg = f"exceeded the timeout of {limit:g} s; restarting its worker failed: {err}"

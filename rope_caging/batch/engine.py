@@ -12,6 +12,7 @@ for both, noise against planning times of seconds.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from typing import Any, Callable
@@ -54,8 +55,12 @@ class Engine:
                 logging.getLogger(name).setLevel(logging.CRITICAL)
         self.cluster = None
         if address is None:
+            # the stretch kernel runs numba threads: share the cores between the worker processes
+            share = str(max(1, (os.cpu_count() or 1) // workers))
+            env = {"NUMBA_NUM_THREADS": os.environ.get("NUMBA_NUM_THREADS", share),
+                   "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", share)}
             self.cluster = distributed.LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True,
+                n_workers=workers, threads_per_worker=1, processes=True, env=env,
                 dashboard_address=None, silence_logs=logging.CRITICAL if quiet else logging.WARNING)
             self.client = distributed.Client(self.cluster)
             self.client.wait_for_workers(workers)

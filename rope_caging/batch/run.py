@@ -30,6 +30,7 @@ from .progress import Progress
 from .report import write_index, write_summary
 
 POLL_S = 0.2  # [s] how often the driver looks at its tasks
+STARTUP_GRACE_S = 300.0  # [s] a task may take this long (beyond its timeout) to start on a cold worker
 
 
 @dataclass
@@ -185,8 +186,15 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
         result.ran += 1
         progress.finished(item.name, row["status"], row.get("t_task"))
 
+    assigned: dict[str, float] = {}  # task key -> when the scheduler was first seen running it
+    last_look = 0.0
     while pending:
         now = time.monotonic()
+        if now - last_look > 2.0:  # a worker that hangs while starting up never announces
+            last_look = now
+            for worker, keys in engine.processing().items():
+                for k in keys:
+                    assigned.setdefault(k, now)
         for fut in [f for f in pending if f.done()]:
             item, key, limit = pending.pop(fut)
             if fut.status == "finished":
@@ -207,13 +215,24 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
                     continue
                 done(item, key, limit, _failed_row(item, "error", describe_death(exc),
                                                    started[1] if started else None), {})
+        stuck = {f for f, (it, _k, lim) in pending.items()
+                 if lim is not None and engine.started(it.name) is None and str(f.key) in assigned
+                 and now - assigned[str(f.key)] > lim + STARTUP_GRACE_S}
+        by_key = ({k: w for w, keys in engine.processing().items() for k in keys}
+                  if stuck else {})
         for fut, (item, key, limit) in list(pending.items()):
-            started = engine.started(item.name)
-            if limit is None or started is None or now - started[0] <= limit:
+            if limit is None:
                 continue
-            worker = started[1]
+            started = engine.started(item.name)
+            if started is not None and now - started[0] > limit:
+                worker, what = started[1], f"exceeded the timeout of {limit:g} s"
+            elif fut in stuck and str(fut.key) in by_key:
+                worker = by_key[str(fut.key)]
+                what = f"did not start within {limit + STARTUP_GRACE_S:g} s (worker start-up hung)"
+            else:
+                continue
             del pending[fut]
-            for other, (it2, _k, _l) in pending.items():  # tasks sharing that worker process
+            for it2, _k, _l in pending.values():  # tasks sharing that worker process
                 s2 = engine.started(it2.name)
                 if s2 is not None and s2[1] == worker:
                     innocent.add(it2.name)
@@ -221,9 +240,9 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
             # the worker's thread still hangs, and the next task sent there would die with it
             err = engine.recycle(worker)
             fut.cancel()
-            msg = f"exceeded the timeout of {limit:g} s; its worker was restarted"
+            msg = f"{what}; its worker was restarted"
             if err:
-                msg = f"exceeded the timeout of {limit:g} s; restarting its worker failed: {err}"
+                msg = f"{what}; restarting its worker failed: {err}"
             done(item, key, limit, _failed_row(item, "timeout", msg, worker), {})
         progress.tick()
         if pending:

@@ -37,15 +37,11 @@ def warm_up() -> str:
     """Import the planner and load its compiled kernels by planning a tiny object, so that the
     first real task's timeout does not count start-up work. Returns the worker id."""
     from ..pipeline import plan_mesh
-    from ..shapes import sphere, torus
+    from ..shapes import torus
 
-    plan_mesh(*_arrays(torus(faces_hint=300)), grasps=True)
-    plan_mesh(*_arrays(sphere(faces_hint=200)), grasps=False)
+    mesh = torus(faces_hint=200)  # has a ring, so stretching and grasps run too
+    plan_mesh(mesh.vertices, mesh.faces, grasps=True)
     return worker_id()
-
-
-def _arrays(mesh: Any) -> tuple[Any, Any]:
-    return mesh.vertices, mesh.faces
 
 
 def _fault(kind: str | None) -> None:

@@ -12,8 +12,8 @@ import json
 import os
 import shutil
 import signal
-import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -25,8 +25,8 @@ from rope_caging.batch.progress import Progress
 from rope_caging.batch.report import bag_row, plan_row
 from rope_caging.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-FAST = {"num_isovalues": 20, "samples_per_ring": 8}
+FAST = {"num_isovalues": 20, "samples_per_ring": 8, "perception.resolution": 0.005,
+        "perception.max_faces": 3000}
 MESHES = {"torus.ply": ("torus", 400), "bottle.ply": ("bottle", 600), "sphere.ply": ("sphere", 300)}
 
 
@@ -60,7 +60,7 @@ def test_expand_directories_bags_and_list_options(tmp_path):
     (tmp_path / "knot.obj").write_text("z")
     lst = tmp_path / "list.txt"
     lst.write_text("# catalogue\nknot.obj --units mm --set num_isovalues=30 --timeout 9\n"
-                   "a   # a directory\n")
+                   "a   # a directory\nb/rec --topics /camera/points\n")
     items = expand([lst, tmp_path / "b"])
     by = {(it.path.parent.name, it.path.name): it for it in items}
     assert set(by) == {(tmp_path.name, "knot.obj"), ("a", "cup.ply"), ("b", "cup.ply"),
@@ -68,6 +68,7 @@ def test_expand_directories_bags_and_list_options(tmp_path):
     knot = by[(tmp_path.name, "knot.obj")]
     assert knot.overrides() == {"mesh_units": "mm", "num_isovalues": 30} and knot.timeout == 9
     assert by[("b", "rec")].kind == "bag" and by[("a", "cup.ply")].kind == "mesh"
+    assert by[("b", "rec")].topics == ["/camera/points"]  # listed before the directory b
     names = [it.name for it in items]
     assert len(set(names)) == len(names)  # the two cup.ply get distinct folders
     with pytest.raises(Exception, match="does not exist"):
@@ -139,15 +140,16 @@ def batch(tmp_path_factory):
     (d / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 3\n")
     shutil.copy(d / "sphere.ply", d / "hang.ply")
     shutil.copy(d / "sphere.ply", d / "crash.ply")
-    write_example_bag(d / "scene", "mcap", "torus", count=2, faces=400)
+    write_example_bag(d / "scene", "mcap", "torus", count=1, faces=400)
     lst = d / "inputs.txt"
     # the hung and the crashing inputs first, so that the rest runs on recycled workers
     lst.write_text("hang.ply --fault hang --timeout 3\ncrash.ply --fault exit\n"
-                   "torus.ply\nbroken.obj\nscene\nbottle.ply\nsphere.ply\n")
+                   "torus.ply\nbroken.obj\nscene --topics /object/mesh\nbottle.ply\nsphere.ply\n")
     os.environ[FAULTS_ENV] = "1"
     out = tmp_path_factory.mktemp("batch_out")
     log = io.StringIO()
-    res = run_batch([lst], out, Params(FAST), workers=2, stream=log)
+    # no warm-up: only the hung input has a timeout, and it hangs before any import
+    res = run_batch([lst], out, Params(FAST), workers=2, stream=log, warm=False)
     return {"in": d, "out": out, "list": lst, "result": res, "log": log.getvalue()}
 
 
@@ -195,8 +197,8 @@ def test_batch_bag_input_gets_its_output_bag(batch):
         counts: dict[str, int] = {}
         for conn, _t, _raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
-    inputs = counts.get("/object/mesh", 0) + counts.get("/camera/points", 0)
-    assert counts.get("/object/mesh") == 2 and counts["/rope_caging/plan"] == inputs
+    inputs = counts.get("/object/mesh", 0)  # the list entry plans this topic only
+    assert inputs == 1 and counts["/rope_caging/plan"] == inputs
     doc = json.loads((out / "items" / "scene" / "plan.json").read_text())
     assert int(rows["scene"]["messages"]) == inputs
     assert int(rows["scene"]["grasps"]) == sum(len(e["plan"]["grasps"]) for e in doc["plans"])
@@ -260,28 +262,27 @@ def test_ctrl_c_keeps_what_finished_and_the_rerun_resumes(batch, tmp_path):
     lst = tmp_path / "stuck.txt"
     lst.write_text(f"{d / 'torus.ply'}\n{d / 'hang.ply'} --fault hang\n")
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(ROOT), **{FAULTS_ENV: "1"})
-    cmd = [sys.executable, "-m", "rope_caging.cli", "batch", str(lst), "--out", str(out),
-           "--workers", "1", "--no-pictures"] + [a for k, v in FAST.items() for a in ("--set", f"{k}={v}")]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        record = out / "items" / "torus.ply" / "record.json"
+    record = out / "items" / "torus.ply" / "record.json"
+
+    def press_ctrl_c() -> None:  # once torus is done; the hung input keeps the batch running
         deadline = time.monotonic() + 240
-        while not record.exists() and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.2)
-        assert record.exists(), proc.stdout.read().decode() if proc.poll() is not None else "slow"
-        time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
-        text, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, text.decode()
-    assert "interrupted" in text.decode()
+        while not record.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    thread = threading.Thread(target=press_ctrl_c, daemon=True)
+    thread.start()
+    log = io.StringIO()
+    res = run_batch([lst], out, Params(FAST), workers=1, pictures=False, stream=log, warm=False)
+    thread.join()
+    assert res.interrupted and "interrupted" in log.getvalue()
     rows = rows_by_name(out)
     assert list(rows) == ["torus.ply"] and rows["torus.ply"]["status"] == "ok"
+    assert not (out / "items" / "hang.ply").exists()
     # resume: torus is done with these parameters; the sphere is new
     lst.write_text(f"{d / 'torus.ply'}\n{d / 'sphere.ply'}\n")
-    res = run_batch([lst], out, Params(FAST), workers=1, pictures=False, stream=io.StringIO())
+    res = run_batch([lst], out, Params(FAST), workers=1, pictures=False, stream=io.StringIO(),
+                    warm=False)
     assert (res.ran, res.skipped) == (1, 1)
     assert {r["name"]: r["status"] for r in res.rows} == {"torus.ply": "ok", "sphere.ply": "ok"}

@@ -1,7 +1,8 @@
 """Batch inputs: mesh files, bag files, directories of them and list files, each with its options.
 
 A list file (``.txt`` / ``.lst`` / ``.list``) holds one input per line, optionally followed by
-per-input options, e.g. ``quadknot.obj --units mm`` or ``scan.ply --up 0 1 0 --set num_isovalues=30``;
+per-input options, e.g. ``quadknot.obj --units mm``, ``scan.ply --up 0 1 0 --set num_isovalues=30``
+or ``run7.mcap --topics /camera/points``;
 ``#`` starts a comment, relative paths are relative to the list file.
 """
 from __future__ import annotations
@@ -37,6 +38,7 @@ class InputItem:
     sets: dict[str, Any] = field(default_factory=dict)
     fill_holes: bool = False
     timeout: float | None = None  # [s] overrides the batch's --timeout
+    topics: list[str] | None = None  # bags: the input topics to plan (default: all plannable)
     fault: str | None = None  # test hook (needs ROPE_CAGING_BATCH_FAULTS=1)
 
     def overrides(self) -> dict[str, Any]:
@@ -59,6 +61,7 @@ def _item_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--fill-holes", action="store_true")
     p.add_argument("--timeout", type=float)
+    p.add_argument("--topics", nargs="+")
     p.add_argument("--fault", choices=FAULTS)
     return p
 
@@ -104,7 +107,7 @@ def _from_list(path: Path, seen: set[Path]) -> list[InputItem]:
         for it in found:
             it.units, it.up, it.fill_holes = ns.units, ns.up, ns.fill_holes
             it.sets = parse_set(ns.set)
-            it.timeout, it.fault = ns.timeout, ns.fault
+            it.timeout, it.fault, it.topics = ns.timeout, ns.fault, ns.topics
         items += found
     return items
 
@@ -181,5 +184,5 @@ def content_hash(path: Path) -> str:
 def fingerprint(item: InputItem, params: dict[str, Any], grasps: bool, version: str) -> str:
     """What decides an input's result: its content, its effective parameters, the code version."""
     doc = {"content": content_hash(item.path), "kind": item.kind, "params": params,
-           "grasps": grasps, "fault": item.fault, "version": version}
+           "grasps": grasps, "fault": item.fault, "topics": item.topics, "version": version}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()

@@ -98,12 +98,14 @@ def _failed_row(item: InputItem, status: str, error: str, worker: str | None = N
 def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | None = None, *,
               workers: int = 2, address: str | None = None, timeout: float | None = None,
               grasps: bool = True, pictures: bool = True, retry: bool = False,
-              stream: TextIO | None = None, tty: bool | None = None) -> BatchResult:
+              stream: TextIO | None = None, tty: bool | None = None,
+              warm: bool = True) -> BatchResult:
     """Plan every input on the engine (an embedded local cluster of ``workers`` processes, or the
     scheduler at ``address``), writing DIR as described above. ``timeout`` [s] per input (None:
     none; a list entry's ``--timeout`` wins). Inputs whose record matches their fingerprint are
     skipped (``retry``: except errors and timeouts). Ctrl-C cancels what runs and keeps what
-    finished (``interrupted`` in the result)."""
+    finished (``interrupted`` in the result). ``warm``: each worker plans a tiny object before its
+    first task starts its clock (keeps imports and kernel loading out of the timeouts)."""
     t_start = time.perf_counter()
     stream = stream or sys.stderr
     params = params or Params()
@@ -145,7 +147,7 @@ def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | No
             result.workers = engine.n_workers()
             print(f"batch: {len(todo)} inputs on {result.workers} Dask worker(s) "
                   f"({address or 'embedded local cluster'})", file=stream, flush=True)
-            _drive(engine, todo, base, grasps, pictures, out, rows, progress, result)
+            _drive(engine, todo, base, grasps, pictures, warm, out, rows, progress, result)
     except KeyboardInterrupt:
         result.interrupted = True
         print(f"\nbatch: interrupted; {progress.done} of {len(todo)} finished this run and are "
@@ -164,7 +166,7 @@ def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | No
 
 
 def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base: dict[str, Any],
-           grasps: bool, pictures: bool, out: Path, rows: dict[str, dict[str, Any]],
+           grasps: bool, pictures: bool, warm: bool, out: Path, rows: dict[str, dict[str, Any]],
            progress: Progress, result: BatchResult) -> None:
     from .task import run_task
 
@@ -172,7 +174,7 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
 
     def submit(entry: tuple[InputItem, str, float | None]) -> None:
         engine.forget(entry[0].name)
-        pending[engine.submit(run_task, entry[0], base, grasps, pictures)] = entry
+        pending[engine.submit(run_task, entry[0], base, grasps, pictures, warm)] = entry
 
     for entry in todo:
         submit(entry)

@@ -161,8 +161,8 @@ def _bag(item: InputItem, p: Any, grasps: bool, files: dict[str, bytes]
     with tempfile.TemporaryDirectory(prefix="rope_caging_batch_") as tmp:
         out = Path(tmp) / "out_bag"
         try:
-            report = replay(item.path, out, params=p, progress=False, planners=planners,
-                            stream=io.StringIO())
+            report = replay(item.path, out, topics=item.topics, params=p, progress=False,
+                            planners=planners, stream=io.StringIO())
             error = None
         except BagError as exc:
             report, error = exc.report, _one_line(str(exc))

@@ -61,6 +61,7 @@ class Engine:
                    "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", share)}
             self.cluster = distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, env=env,
+                preload=["rope_caging.batch.worker_setup"],
                 dashboard_address=None, silence_logs=logging.CRITICAL if quiet else logging.WARNING)
             self.client = distributed.Client(self.cluster)
             self.client.wait_for_workers(workers)

@@ -122,6 +122,23 @@ def test_progress_plain_lines_and_terminal_bar():
     assert t.getvalue().startswith("\r[") and "1/2" in t.getvalue() and "ETA" in t.getvalue()
 
 
+def test_which_records_a_rerun_reuses():
+    from rope_caging.batch.run import _reusable
+
+    ok = {"key": "k", "status": "ok", "pictures": False}
+    assert _reusable(ok, "k", None, retry=True, pictures=False)
+    assert not _reusable(ok, "other", None, retry=False, pictures=False)  # parameters changed
+    assert not _reusable(ok, "k", None, retry=False, pictures=True)  # thumbnails wanted now
+    err = {"key": "k", "status": "error"}
+    assert _reusable(err, "k", None, retry=False, pictures=True)
+    assert not _reusable(err, "k", None, retry=True, pictures=True)
+    slow = {"key": "k", "status": "timeout", "timeout": 10.0}
+    assert _reusable(slow, "k", 10.0, retry=False, pictures=True)
+    assert not _reusable(slow, "k", 60.0, retry=False, pictures=True)  # a longer limit: try again
+    assert not _reusable(slow, "k", None, retry=False, pictures=True)
+    assert not _reusable(None, "k", None, retry=False, pictures=True)
+
+
 # ------------------------------------------------------------------------------------------------
 # a real batch on the local engine
 

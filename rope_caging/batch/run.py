@@ -57,12 +57,13 @@ def _load_record(out: Path, item: InputItem) -> dict[str, Any] | None:
         return None
 
 
-def _reusable(rec: dict[str, Any] | None, key: str, timeout: float | None, retry: bool) -> bool:
+def _reusable(rec: dict[str, Any] | None, key: str, timeout: float | None, retry: bool,
+              pictures: bool) -> bool:
     if not rec or rec.get("key") != key:
         return False
     status = rec.get("status")
-    if status == "ok":
-        return True
+    if status == "ok":  # a run without pictures does not satisfy one that wants them
+        return rec.get("pictures", True) or not pictures
     if retry:
         return False
     if status == "timeout":  # a longer limit deserves another try
@@ -72,7 +73,7 @@ def _reusable(rec: dict[str, Any] | None, key: str, timeout: float | None, retry
 
 
 def _store(out: Path, item: InputItem, key: str, row: dict[str, Any], files: dict[str, bytes],
-           timeout: float | None) -> None:
+           timeout: float | None, pictures: bool) -> None:
     """Replace the item's folder contents; record.json goes last, so it marks a complete result."""
     d = out / "items" / item.name
     if d.exists():
@@ -85,7 +86,8 @@ def _store(out: Path, item: InputItem, key: str, row: dict[str, Any], files: dic
     row = {**row, "key": key}
     tmp = d / "record.json.tmp"
     tmp.write_text(json.dumps({"key": key, "status": row["status"], "timeout": timeout,
-                               "row": row, "finished": dt.datetime.now(dt.timezone.utc).isoformat()}))
+                               "pictures": pictures, "row": row,
+                               "finished": dt.datetime.now(dt.timezone.utc).isoformat()}))
     os.replace(tmp, d / "record.json")
 
 
@@ -129,7 +131,7 @@ def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | No
             continue
         key = fingerprint(it, effective, grasps, __version__)
         rec = _load_record(out, it)
-        if _reusable(rec, key, limit, retry):
+        if _reusable(rec, key, limit, retry, pictures):
             rows[it.name] = rec["row"]
             skipped += 1
         else:
@@ -183,7 +185,7 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
 
     def done(item: InputItem, key: str, limit: float | None, row: dict[str, Any],
              files: dict[str, bytes]) -> None:
-        _store(out, item, key, row, files, limit)
+        _store(out, item, key, row, files, limit, pictures)
         rows[item.name] = {**row, "key": key}
         result.ran += 1
         progress.finished(item.name, row["status"], row.get("t_task"))

@@ -55,6 +55,7 @@ from .tolerances import TOL
 TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
+MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
 
 
 @dataclass
@@ -248,6 +249,10 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             continue
         local = np.cumsum(inside) - 1
         VS, ES = V[inside], local[e]
+        if len(ES) > MAX_SIDE_EDGES:
+            # a regular subset of the edges: every section keeps points about stride edges apart;
+            # hulls of subsets are shorter, so this only ever lowers the estimate
+            ES = ES[::int(math.ceil(len(ES) / MAX_SIDE_EDGES))]
         centre = VS.mean(axis=0)
         ax = normal if (centre - c) @ normal >= 0 else -normal
         sides.append((side, VS, ES, ax))
@@ -258,17 +263,19 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     for side, VS, ES, ax in sides:
         near = None
         if math.isfinite(best):
-            # a section whose hull is no longer than `best` lies within best / 2 of its points; the
-            # edges near the ring alone give a lower bound that already rules most routes out
+            # the sections of the side's part near the ring are subsets of the full sections, so
+            # their hulls give a lower bound on a route's barrier that already rules most routes
+            # out, at the cost of the near part only
             dv = np.linalg.norm(VS - c, axis=1)
-            near = ES[np.maximum(dv[ES[:, 0]], dv[ES[:, 1]]) <= reach + 0.5 * best]
-            if len(near) == len(ES):
-                near = None
+            vnear = dv <= reach + 0.5 * best
+            en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
+            if len(en) < 0.7 * len(ES):
+                near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
         for tilt, az, d in _directions(ax, u, w):
             swept += 1
             h_mean = surface.mean_edge_length
             if near is not None and not math.isfinite(
-                    _route_barrier(VS, near, ring_points, d, h_mean, best, tilt == 0.0)):
+                    _route_barrier(near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0)):
                 continue  # lower bound above the best route: this one cannot win
             b = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0)
             if b < best:

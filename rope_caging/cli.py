@@ -146,7 +146,7 @@ def summary(plan: Plan, out=None) -> None:
           + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(plan.rejections.items())) + ")"
              if plan.rejections else "") + "\n")
         for g in plan.grasps[:3]:
-            w(f"    ring {g.ring_id}: hand at {np.round(g.position, 4).tolist()}, quaternion "
+            w(f"    ring {g.ring_id}: score {g.score:.4g} m, hand at {np.round(g.position, 4).tolist()}, quaternion "
               f"{np.round(g.orientation, 4).tolist()}, tips {np.round(g.fingertips, 4).tolist()}\n")
     w("  time: " + ", ".join(f"{k} {v * 1000:.1f} ms" for k, v in plan.timing_s.items()) + "\n")
 

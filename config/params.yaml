@@ -43,8 +43,8 @@ rope_caging_node:
     tau_g: 0.02
     # Tip clearance past the ring's far side: the finger tips end this far beyond the ring's largest depth along the approach [m]; keep it above gripper.finger_radius + collision_margin so the curled tips clear the ring. (range [0.0, 10.0])
     tau_f: 0.01
-    # Finger-tip inset from the ring's extent along y [m]. (range [0.0, 10.0])
-    tau_tip: 0.005
+    # Finger-tip inset from the ring's extent along y [m]; the fingers also run this far outside the ring, so a cap or lip must overhang the caged neck by more than this for the closed hand to hold it (loop_too_long). (range [0.0, 10.0])
+    tau_tip: 0.002
     # Fixed tool-frame correction applied to every published hand orientation, as a quaternion [x, y, z, w].
     tool_frame_rotation: [0.0, 0.0, 0.0, 1.0]
     gripper:

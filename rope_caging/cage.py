@@ -41,6 +41,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 from numba import njit
 from scipy.spatial import cKDTree
 
@@ -173,19 +174,25 @@ def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarr
 
 
 def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarray,
-                   h_mean: float, stop_above: float, thin_levels: bool) -> float:
+                   h_mean: float, stop_above: float, thin_levels: bool,
+                   stop_width: float = -1.0) -> tuple[float, float]:
     """Largest hull perimeter [m] along the sweep in direction d over one side (its vertices VS
     and edges ES, local ids), or inf once it exceeds ``stop_above`` (this route cannot beat the
     best one so far). Levels are handled in chunks outward from the ring so that a route that
     loses early costs little. ``thin_levels`` adds levels between consecutive distinct vertex
     heights, so that no feature thinner than the uniform step (a flange seen edge-on by the
-    upright sweep) is stepped over; tilted sweeps meet such a feature over a wide range of levels."""
+    upright sweep) is stepped over; tilted sweeps meet such a feature over a wide range of levels.
+
+    Returns (largest hull perimeter, largest hull width) along the sweep, where a level's width is
+    a lower bound of its hull's smallest width (``_width_low``); each is inf once it exceeds its
+    stop value (``stop_width`` < 0: the width is not wanted), and the sweep ends when both are."""
+    want_w = stop_width >= 0.0
     hv = VS @ d
     hr = ring @ d
     s0 = float(hr.mean())
     s1 = float(hv.max())
     if s1 <= s0:
-        return 0.0
+        return 0.0, 0.0
     step = (s1 - s0) / 32.0
     levels = [s0 + step * (np.arange(32) + 0.5)]
     if thin_levels:
@@ -198,7 +205,7 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
     levels = np.unique(np.concatenate(levels))
     levels = levels[(levels > s0) & (levels < s1)]
     if not len(levels):
-        return 0.0
+        return 0.0, 0.0
     u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
     w = np.cross(d, u)
@@ -208,7 +215,7 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
     rp, rl = _crossings(hr, levels, ring_pairs, ring)
     elo = np.minimum(hv[ES[:, 0]], hv[ES[:, 1]])
     ehi = np.maximum(hv[ES[:, 0]], hv[ES[:, 1]])
-    running = 0.0
+    running, running_w = 0.0, 0.0
     chunk = 16
     for c0 in range(0, len(levels), chunk):
         lv = levels[c0:c0 + chunk]
@@ -223,24 +230,72 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         lev = lev[order]
         proj = _DIRS.T @ (np.column_stack([u, w]).T @ pts[order].T)  # (K, n) support values
         starts = np.flatnonzero(np.r_[True, lev[1:] != lev[:-1]])
-        per = _PERIM_LOW * np.maximum.reduceat(proj, starts, axis=1).sum(axis=0)
-        for val in per:  # outward from the ring
+        sup = np.maximum.reduceat(proj, starts, axis=1)  # (K, levels)
+        per = _PERIM_LOW * sup.sum(axis=0)
+        wid = _width_low(sup) if want_w else np.zeros(len(per))
+        for j, (val, wv) in enumerate(zip(per, wid)):  # outward from the ring
             running = max(running, float(val))
-            if running > stop_above:
-                return math.inf
-    return running
+            if wv > running_w:
+                running_w = float(wv)
+                a = starts[j]
+                b = starts[j + 1] if j + 1 < len(starts) else len(lev)
+                widest = (np.column_stack([u, w]).T @ pts[order[a:b]].T).T  # (m, 2) in-plane
+            if running > stop_above and (not want_w or running_w > stop_width):
+                return math.inf, math.inf
+    if want_w and running_w > 0.0:
+        # the exact smallest width of the level whose bound is largest: still one level's true
+        # width, so still at most the route's largest width, and tighter than the bound
+        running_w = max(running_w, hull_min_width(widest))
+    return (math.inf if running > stop_above else running,
+            math.inf if want_w and running_w > stop_width else running_w)
+
+
+def hull_min_width(points: np.ndarray) -> float:
+    """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
+    smallest across some hull edge), 0 for degenerate sets."""
+    pts = np.unique(np.asarray(points, float), axis=0)
+    if len(pts) < 3:
+        return 0.0
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:  # collinear: no area, no width
+        return 0.0
+    hv = pts[hull.vertices]
+    e = np.roll(hv, -1, axis=0) - hv
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+    dist = np.einsum("ik,ijk->ij", n, hv[None, :, :] - hv[:, None, :])  # edge i to vertex j
+    return float(np.abs(dist).max(axis=1).min())
+
+
+def _width_low(sup: np.ndarray) -> np.ndarray:
+    """Lower bounds [m] of the smallest width of convex sets from their support values
+    ``sup`` (K, m) in the K directions of _DIRS. The widths w_k = h_k + h_(k+K/2) are sampled
+    every 2*delta (delta = pi/K); between samples the support function drops by at most
+    |x| sin(delta) for a support point x at distance |x| <= diameter from a point of the set, so
+    w(theta) >= w_k cos(delta) - 2 diameter sin(delta), and diameter <= max_k w_k / cos(delta)."""
+    half = _K // 2
+    w = sup[:half] + sup[half:]
+    delta = math.pi / _K
+    low = w.min(axis=0) * math.cos(delta) - 2.0 * math.tan(delta) * w.max(axis=0)
+    return np.maximum(low, 0.0)
 
 
 def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,
-                  give_up_below: float = 0.0) -> tuple[float, dict, int]:
-    """(escape length [m], escape route, routes swept) of a separating ring with side labels.
+                  give_up_below: float = 0.0) -> tuple[float, dict, int, float]:
+    """(escape length [m], escape route, routes swept, escape width [m]) of a separating ring
+    with side labels.
 
+    The escape width is the same min over routes of the largest section along the route, with
+    the section measured by (a lower bound of) its hull's smallest width instead of its
+    perimeter: a rigid planar hole narrower than it cannot slide off the object along these
+    routes (a closed hand is such a hole; ``grasps`` uses it beside the escape length).
     The search stops early once a route's barrier is within ``give_up_below`` of the ring's length
-    (the ring cannot be a cage): the returned value is then an upper bound."""
+    (the ring cannot be a cage): the returned values are then upper bounds."""
     V, E = surface.vertices, surface.edges
     c, axes = _frame(ring_points)
     normal, u, w = axes[2], axes[0], axes[1]
     best, route, swept = math.inf, {}, 0
+    best_w = math.inf
     sides = []
     for side in (0, 1):
         inside = labels == side
@@ -274,10 +329,11 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         for tilt, az, d in _directions(ax, u, w):
             swept += 1
             h_mean = surface.mean_edge_length
-            if near is not None and not math.isfinite(
-                    _route_barrier(near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0)):
-                continue  # lower bound above the best route: this one cannot win
-            b = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0)
+            if near is not None and not any(map(math.isfinite, _route_barrier(
+                    near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, best_w))):
+                continue  # lower bounds above the best route's: this one cannot win
+            b, bw = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0, best_w)
+            best_w = min(best_w, bw)
             if b < best:
                 best = b
                 route = {"how": "plane_sweep", "side_vertices": int(len(VS)),
@@ -289,10 +345,12 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             break
     if not math.isfinite(best):
         best = length
+    if not math.isfinite(best_w):
+        best_w = 0.0
     esc = max(length, best)
     if route:
         route["barrier"] = float(best)
-    return esc, route, swept
+    return esc, route, swept, float(best_w)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -539,10 +597,11 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
                 cage.escape_length, cage.margin = float(r.length), 0.0
                 cage.escape_route.update(how="tunnel", note="non-separating and not linked")
             else:
-                esc, route, n = escape_length(surface, r.points, labels, r.length,
-                                              give_up_below=min_margin)
+                esc, route, n, width = escape_length(surface, r.points, labels, r.length,
+                                                     give_up_below=min_margin)
                 stats.routes += n
                 cage.escape_length, cage.margin = float(esc), float(esc - r.length)
+                cage.escape_width = width
                 cage.escape_route.update(route)
             if cage.margin < min_margin:
                 # a sliding family without margin is reported as neutral: the rope slides off

@@ -22,8 +22,12 @@ Per ring (lengths in metres, input frame):
    its tip), ``not_enclosing`` (in the hand plane (x, y) a ring point lies outside the closing loop
    palm face → finger 0 → gap → finger 1 (``gripper.loop_polygon``), or closer to a finger's
    centre-line than finger_radius + collision_margin), ``loop_too_long`` (the ring's cage is
-   geometric and the closing loop is not shorter than its ``escape_length``: the object could
-   pass through the closed hand), ``table`` (palm, fingers or the swept approach come lower than
+   geometric, the closing loop is not shorter than its ``escape_length`` and the hand's free hole
+   (``hole_width``: the roots' spacing less both finger radii) is not narrower than its
+   ``escape_width``: neither certificate shows that the object cannot pass through the closed
+   hand. A rope loop of the hand's length could take the hand's shape, so a loop shorter than the
+   escape length holds; and a rigid hole holds what has a section wider than the hole on every
+   escape route, which is what saves a short hand loop around a bottle neck under a wider cap), ``table`` (palm, fingers or the swept approach come lower than
    ``table_clearance`` above the support plane), ``palm_collision`` / ``finger_collision`` (fcl,
    surface contact of the closed hand), ``inside`` (the hand lies inside the solid) and
    ``approach_collision`` (the swept open hand, ``gripper.swept_open_hand``, touches the object).
@@ -33,8 +37,8 @@ Per ring (lengths in metres, input frame):
 
 Margins (``Grasp.margins``, metres; None = not applicable / unknown): ``cage`` (the ring's cage
 margin escape_length − length; None for a topological cage, which no length lets escape, and when
-unknown), ``cage_kind``, ``loop`` (escape_length − closing-loop length, geometric cages only),
-``loop_length``, ``clearance`` (fcl distance from the closed hand to the object; a lower bound:
+unknown), ``cage_kind``, ``loop`` (the larger of escape_length − closing-loop length and escape_width − hole width,
+geometric cages only), ``loop_length``, ``hole_width``, ``clearance`` (fcl distance from the closed hand to the object; a lower bound:
 see ``collision.clearances``), ``approach`` (fcl distance from the swept open hand to the object), ``enclosure`` (in-plane distance of the
 ring's section from the fingers' surfaces), ``tip_depth`` (in-plane distance of the section from
 the curled finger ends, beyond their radius), ``opening`` (max_opening − opening), ``reach``
@@ -122,6 +126,7 @@ class _Batch:
     reasons: list[str | None]
     margins: dict[str, np.ndarray]  # geometric margins (n,) each
     loop: np.ndarray  # (n,) closing-loop length
+    hole: np.ndarray  # (n,) upper bound of the closed hand's free-hole width [m]
 
 
 def _closed(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -301,9 +306,14 @@ def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray,
     if len(todo):
         inside[todo], enclosure[todo], tip_margin[todo] = _enclosure(pts, h.take(todo), geom)
     loop = loop_length(h)
+    hole = hole_width(h, geom)
     cage = ring.cage
-    escape = (cage.escape_length if cage is not None and cage.kind == "geometric" else None)
+    geometric = cage is not None and cage.kind == "geometric"
+    escape = cage.escape_length if geometric else None
+    escape_w = cage.escape_width if geometric else None
     too_long = (loop >= escape) if escape is not None else np.zeros(n, bool)
+    if escape_w is not None:
+        too_long &= hole >= escape_w  # narrower than every section on the way out: it holds
     margins = {"enclosure": enclosure, "tip_depth": tip_margin,
                "opening": geom.max_opening - h.opening,
                "reach": geom.finger_length - h.reach.max(axis=1)}
@@ -322,17 +332,26 @@ def _ring_batch(ring: Ring, geom: GripperGeometry, n: int, tool: np.ndarray,
         for i in np.flatnonzero(bad):
             reasons[i] = name
     return _Batch(samples=pr, rotation=R, quat=quat, width=width, hands=h, reasons=reasons,
-                  margins=margins, loop=loop)
+                  margins=margins, loop=loop, hole=hole)
 
 
-def _cage_margins(ring: Ring, loop: float) -> dict[str, Any]:
+def hole_width(h: Hands, geom: GripperGeometry) -> np.ndarray:
+    """(n,) an upper bound of the smallest width of the closed hand's free hole [m]: the hole lies
+    between the two fingers' centre-lines less their radius, and those run at most the roots'
+    spacing apart along y."""
+    return h.opening - 2.0 * geom.finger_radius
+
+
+def _cage_margins(ring: Ring, loop: float, hole: float) -> dict[str, Any]:
     cage = ring.cage
     if cage is None:
         return {"cage_kind": "unknown", "cage": None, "loop": None}
     if cage.kind == "geometric" and cage.escape_length is not None:
         margin = cage.margin if cage.margin is not None else cage.escape_length - cage.length
-        return {"cage_kind": "geometric", "cage": float(margin),
-                "loop": float(cage.escape_length - loop)}
+        loop_margin = cage.escape_length - loop
+        if cage.escape_width is not None:
+            loop_margin = max(loop_margin, cage.escape_width - hole)
+        return {"cage_kind": "geometric", "cage": float(margin), "loop": float(loop_margin)}
     return {"cage_kind": str(cage.kind), "cage": None if cage.margin is None else float(cage.margin),
             "loop": None}
 
@@ -356,7 +375,8 @@ def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,
     margins: dict[str, Any] = {k: float(v[i]) for k, v in b.margins.items()}
     margins.setdefault("table", None)
     margins["loop_length"] = float(b.loop[i])
-    margins.update(_cage_margins(ring, float(b.loop[i])))
+    margins["hole_width"] = float(b.hole[i])
+    margins.update(_cage_margins(ring, float(b.loop[i]), float(b.hole[i])))
     x = b.rotation[i][:, 0]
     return Grasp(ring_id=int(ring.id), score=grasp_score(margins), position=h.position[i].copy(),
                  rotation=b.rotation[i].copy(), orientation=b.quat[i].copy(),

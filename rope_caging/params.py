@@ -155,7 +155,9 @@ SPECS: tuple[ParamSpec, ...] = (
               "beyond the ring's largest depth along the approach [m]; keep it above "
               "gripper.finger_radius + collision_margin so the curled tips clear the ring.",
               min=0.0, max=10.0, section="grasps"),
-    ParamSpec("tau_tip", 0.005, "Finger-tip inset from the ring's extent along y [m].",
+    ParamSpec("tau_tip", 0.002, "Finger-tip inset from the ring's extent along y [m]; the fingers "
+              "also run this far outside the ring, so a cap or lip must overhang the caged "
+              "neck by more than this for the closed hand to hold it (loop_too_long).",
               min=0.0, max=10.0, section="grasps"),
     ParamSpec("tool_frame_rotation", [0.0, 0.0, 0.0, 1.0], "Fixed tool-frame correction applied "
               "to every published hand orientation, as a quaternion [x, y, z, w].", length=4,

@@ -75,12 +75,16 @@ class Cage:
     linking: list[int] = field(default_factory=list)  # with the solid's H1 basis
     family_extent: float = 0.0  # [m] extent of the neutral family this ring represents
     reason: str | None = None
+    # [m] smallest width of the sections an escape must pass (min over the same routes): a rigid
+    # hole narrower than this (the closed hand) holds the object; None when not computed
+    escape_width: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "length": self.length, "escape_length": self.escape_length,
                 "margin": self.margin, "escape_route": dict(self.escape_route),
                 "stable": self.stable, "linking": [int(x) for x in self.linking],
-                "family_extent": self.family_extent, "reason": self.reason}
+                "family_extent": self.family_extent, "reason": self.reason,
+                "escape_width": self.escape_width}
 
 
 @dataclass

@@ -371,7 +371,8 @@ def test_tips_short_of_the_far_side_fail_the_independent_check(bottle) -> None:
     short = Grasp_with_tips(g, g.fingertips - ((g.fingertips - g.sample) @ x)[:, None] * x
                             + 0.03 * x)
     assert "tips short of the ring's far side" in enclosure_violations(short, ring.points, p)
-    thin = Params({"tau_f": 0.003})  # the curled finger ends would touch the far side
+    # tips reaching 5 mm across with a 3 mm clearance: the curled finger ends touch the far side
+    thin = Params({"tau_f": 0.003, "tau_tip": 0.005})
     res = plan_grasps(mesh.vertices, mesh.faces, [ring], thin)
     assert res.grasps == [] and res.rejections == {"not_enclosing": p["samples_per_ring"]}
 
@@ -475,14 +476,20 @@ def test_pipeline_grasps_enclose_stay_above_the_table_and_approach_freely(pipeli
     mesh, plan = pipeline_plans[name]
     p = Params()
     assert plan.grasps, plan.rejections
-    assert all(r.cage is None for r in plan.rings)  # no cage stage on this branch yet
+    assert all(r.cage is not None and r.cage.kind != "none" for r in plan.rings)  # cages only
     rings = {r.id: r for r in plan.rings}
     surface = surface_samples(trimesh.Trimesh(plan.vertices, plan.faces), 30000)
     pm = trimesh.Trimesh(plan.vertices, plan.faces, process=False)
     for g in plan.grasps:
         assert all_violations(pm, surface, rings[g.ring_id].points, g, p, height=0.0) == []
-        assert g.margins["cage_kind"] == "unknown" and g.margins["cage"] is None
-        assert g.margins["loop"] is None
+        cage = rings[g.ring_id].cage
+        assert g.margins["cage_kind"] == cage.kind
+        if cage.kind == "geometric":  # the closed hand holds what the rope would: a loop or hole check
+            assert g.margins["cage"] == pytest.approx(cage.margin) and g.margins["loop"] > 0.0
+            assert (g.margins["loop_length"] < cage.escape_length
+                    or g.margins["hole_width"] < cage.escape_width)
+        else:
+            assert g.margins["cage"] is None and g.margins["loop"] is None
     scores = [g.score for g in plan.grasps]
     assert scores == sorted(scores, reverse=True)
     d = plan.to_dict()

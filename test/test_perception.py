@@ -307,7 +307,6 @@ def test_single_view_gives_a_plan_or_says_why_not(name):
     assert m.is_watertight
 
 
-@needs_planner
 def test_scanned_bottle_returns_its_neck_and_no_reconstruction_bumps(bottle, bottle_scan):
     (plan,) = P.plan_cloud(bottle_scan.points, camera=bottle_scan.viewpoints, grasps=False)
     assert 1 <= len(plan.rings) <= 5, [(r.cage.kind, r.cage.margin) for r in plan.rings]

@@ -67,6 +67,8 @@ def test_moveit_grasps_follow_the_plan(plan):
         r = m.post_grasp_retreat.direction.vector
         assert np.allclose([r.x, r.y, r.z], [0, 0, 1])
         assert m.post_grasp_retreat.desired_distance == pytest.approx(p["moveit.retreat_distance"])
+        b = m.post_place_retreat.direction.vector
+        assert np.allclose([b.x, b.y, b.z], -g.rotation[:, 0])
         assert m.pre_grasp_posture.joint_names == ["left", "right"]
         assert np.allclose(m.pre_grasp_posture.points[0].positions, [0.1, 0.2])
         assert np.allclose(m.grasp_posture.points[0].positions, [0.9, 0.8])

@@ -530,8 +530,9 @@ def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapp
     """One ``moveit_msgs/msg/Grasp`` per grasp, in grasp order (best first): ``id`` "grasp_<k>",
     ``grasp_pose`` the hand pose in the input frame, ``pre_grasp_approach`` along the hand's x
     (desired ``approach_distance``, min ``moveit.approach_min_distance``), ``post_grasp_retreat``
-    along the grasp's retreat direction (up), postures from the ``moveit.*`` joint parameters,
-    ``grasp_quality`` = our score. ValueError if the joint names and positions disagree."""
+    along the grasp's retreat direction (up), ``post_place_retreat`` back out along -x (the
+    approach reversed), postures from the ``moveit.*`` joint parameters, ``grasp_quality`` = our
+    score. ValueError if the joint names and positions disagree."""
     names = joint_names(params["moveit.joint_names"])
     open_q = list(params["moveit.open_positions"])
     closed_q = list(params["moveit.closed_positions"])
@@ -555,7 +556,9 @@ def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapp
                                             float(params["moveit.approach_min_distance"])),
             post_grasp_retreat=_translation(types, header, up, float(params["moveit.retreat_distance"]),
                                             float(params["moveit.retreat_min_distance"])),
-            post_place_retreat=_translation(types, header, (0.0, 0.0, 0.0), 0.0, 0.0),
+            post_place_retreat=_translation(types, header, -x,
+                                            float(getattr(g, "approach_distance", 0.0)),
+                                            float(params["moveit.approach_min_distance"])),
             max_contact_force=0.0, allowed_touch_objects=[]))
     return out
 

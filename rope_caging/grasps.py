@@ -348,14 +348,15 @@ def grasp_score(margins: Mapping[str, Any]) -> float:
 
 
 def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,
-           up: np.ndarray | None = None) -> Grasp:
+           up: np.ndarray | None = None, scored: bool = True) -> Grasp:
     h = b.hands
     margins: dict[str, Any] = {k: float(v[i]) for k, v in b.margins.items()}
     margins.setdefault("table", None)
     margins["loop_length"] = float(b.loop[i])
     margins.update(_cage_margins(ring, float(b.loop[i])))
     x = b.rotation[i][:, 0]
-    return Grasp(ring_id=int(ring.id), score=grasp_score(margins), position=h.position[i].copy(),
+    return Grasp(ring_id=int(ring.id), score=grasp_score(margins) if scored else 0.0,
+                 position=h.position[i].copy(),
                  rotation=b.rotation[i].copy(), orientation=b.quat[i].copy(),
                  fingertips=h.tips[i].copy(), sample=b.samples[i].copy(),
                  width=float(b.width[i]), margins=margins,
@@ -427,7 +428,7 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 grasp_d, approach_d = clearances(collider, geom, sub, swept_open_hand(sub, geom, d),
                                                  shapes)
                 for k, i in enumerate(idx):
-                    g = _grasp(ring, b, int(i), d, up)
+                    g = _grasp(ring, b, int(i), d, up, scored=False)
                     g.margins["clearance"] = float(grasp_d[k])
                     g.margins["approach"] = float(approach_d[k])
                     g.score = grasp_score(g.margins)

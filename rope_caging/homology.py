@@ -7,14 +7,14 @@ engine stretches any closed edge path; so a homology basis gives seeds for all h
 
 Method (after Erickson & Whittlesey, "Greedy optimal homotopy and homology generators", SODA 2005):
 
-- one tree-cotree decomposition (a BFS spanning tree T0 of the vertices, a spanning tree C0 of the
-  dual graph across the edges outside T0) leaves 2g edges; each closes a dual loop D_i, and the
-  parities of a cycle's crossings with D_1..D_2g are its class in H1(surface; Z2) (the
-  intersection form is non-degenerate, so the parities determine the class);
-- from a few roots x (farthest-point samples), the shortest-path tree T_x gives one candidate per
-  edge uv outside it, the loop x ~> u -> v ~> x of length d(u) + w(uv) + d(v), whose class is a
-  prefix XOR along T_x; the shortest candidates independent over Z2 are taken greedily (a matroid:
-  greedy is optimal among the candidates; with every vertex as a root it is the shortest basis);
+- a tree-cotree decomposition whose tree T is a shortest-path tree from one root x (and whose
+  cotree C is a spanning tree of the dual graph across the edges outside T) leaves 2g edges; each
+  closes a dual loop D_i through C, and the parities of a cycle's crossings with D_1..D_2g are
+  its class in H1(surface; Z2) (the intersection form is non-degenerate, so they determine it);
+- every edge uv outside T closes the loop x ~> u -> v ~> x of length d(u) + |uv| + d(v); tree
+  edges cross no D_i, so its class is just uv's crossing bits. The shortest candidates
+  independent over Z2 are taken greedily (a matroid: greedy gives the shortest basis among the
+  loops through x, Erickson & Whittlesey's greedy system for the base point x);
 - each chosen loop is returned as its simple cycle (the common tail to the root dropped: the same
   free homotopy class), a list of vertex ids.
 
@@ -43,32 +43,6 @@ class HomologyLoop:
     vertices: np.ndarray
     length: float
     z2: np.ndarray
-
-
-@njit(cache=True)
-def _bfs_tree(ptr, idx, eid, nv):
-    """Edges of a BFS spanning tree of the vertex graph from vertex 0 (tree[e] = True)."""
-    ne = 0
-    for k in range(len(eid)):
-        if eid[k] + 1 > ne:
-            ne = eid[k] + 1
-    tree = np.zeros(ne, dtype=np.bool_)
-    seen = np.zeros(nv, dtype=np.bool_)
-    q = np.empty(nv, dtype=np.int64)
-    q[0] = 0
-    seen[0] = True
-    h, t = 0, 1
-    while h < t:
-        v = q[h]
-        h += 1
-        for k in range(ptr[v], ptr[v + 1]):
-            u = idx[k]
-            if not seen[u]:
-                seen[u] = True
-                tree[eid[k]] = True
-                q[t] = u
-                t += 1
-    return tree
 
 
 @njit(cache=True)
@@ -123,22 +97,6 @@ def _cocycle_codes(leftover, edge_faces, parent, via, depth, ne, words):
     return code
 
 
-@njit(cache=True)
-def _prefix_codes(order, pred, pred_edge, code):
-    """XOR of the codes along the tree path from the root to every vertex (parents first)."""
-    nv, words = len(pred), code.shape[1]
-    P = np.zeros((nv, words), dtype=np.uint64)
-    for k in range(len(order)):
-        v = order[k]
-        p = pred[v]
-        if p < 0:
-            continue
-        e = pred_edge[v]
-        for w in range(words):
-            P[v, w] = P[p, w] ^ code[e, w]
-    return P
-
-
 def _edge_ids(surface: Surface, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Edge ids of vertex pairs (edges are sorted by lo * V + hi, see surface.build_surface)."""
     nv = surface.n_vertices
@@ -150,98 +108,87 @@ def _edge_ids(surface: Surface, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return i
 
 
-def _adjacency(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    e = surface.edges
-    src = np.concatenate([e[:, 0], e[:, 1]])
-    dst = np.concatenate([e[:, 1], e[:, 0]])
-    eid = np.concatenate([np.arange(len(e)), np.arange(len(e))])
-    order = np.argsort(src, kind="stable")
-    ptr = np.zeros(surface.n_vertices + 1, dtype=np.int64)
-    np.add.at(ptr, src + 1, 1)
-    return np.cumsum(ptr), dst[order].astype(np.int64), eid[order].astype(np.int64)
+def _lengths(surface: Surface) -> np.ndarray:
+    """Edge lengths [m] (cached on the surface)."""
+    w = getattr(surface, "_edge_lengths", None)
+    if w is None:
+        V, E = surface.vertices, surface.edges
+        d = V[E[:, 1]] - V[E[:, 0]]
+        w = np.sqrt(np.einsum("ij,ij->i", d, d))
+        object.__setattr__(surface, "_edge_lengths", w)
+    return w
 
 
-def cocycle_codes(surface: Surface) -> np.ndarray:
-    """(E, words) uint64: bit i of edge e is set when e crosses the dual loop D_i of a tree-cotree
-    decomposition; the XOR over a cycle's edges is its class in H1(surface; Z2)."""
+@dataclass(frozen=True)
+class TreeCotree:
+    """A tree-cotree decomposition whose tree is a shortest-path tree from ``root``.
+
+    ``dist`` [m] and ``pred`` (-1 at the root) describe the tree; ``code`` (E, words) uint64 has
+    bit i set on the edges crossing the dual loop D_i of the i-th leftover edge. Tree edges cross
+    no dual loop, so the loop root ~> u -> v ~> root of a non-tree edge uv has class code[uv]."""
+
+    root: int
+    dist: np.ndarray
+    pred: np.ndarray
+    code: np.ndarray
+    leftover: np.ndarray
+
+
+def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
+    """Shortest-path tree (edge lengths) from ``root`` (default: the vertex farthest from the
+    centroid), BFS spanning tree of the dual across the other edges, and the dual loops' codes."""
+    E = surface.edges
+    nv = surface.n_vertices
     g2 = 2 * surface.genus
     words = max(1, -(-g2 // 64))
-    ptr, idx, eid = _adjacency(surface)
-    tree = _bfs_tree(ptr, idx, eid, surface.n_vertices)
+    w = _lengths(surface)
+    graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(nv, nv))
+    if root is None:
+        c = surface.vertices.mean(axis=0)
+        root = int(np.argmax(np.linalg.norm(surface.vertices - c, axis=1)))
+    d, pred = dijkstra(graph, directed=False, indices=root, return_predecessors=True)
+    if not np.isfinite(d).all():
+        raise ValueError("surface is not connected")
+    pred = pred.astype(np.int64)
+    pred[pred < 0] = -1
+    has = pred >= 0
+    tree = np.zeros(len(E), dtype=bool)
+    tree[_edge_ids(surface, np.flatnonzero(has), pred[has])] = True
     parent, via, depth, cotree = _dual_tree(surface.face_edges, surface.edge_faces, tree)
     leftover = np.flatnonzero(~tree & ~cotree)
     if len(leftover) != g2 or np.any(depth < 0):
         raise ValueError(f"tree-cotree left {len(leftover)} edges, expected 2g = {g2}")
-    return _cocycle_codes(leftover.astype(np.int64), surface.edge_faces, parent, via, depth,
-                          len(surface.edges), words)
+    code = _cocycle_codes(leftover.astype(np.int64), surface.edge_faces, parent, via, depth,
+                          len(E), words)
+    return TreeCotree(int(root), d, pred, code, leftover)
 
 
-def _lengths(surface: Surface) -> np.ndarray:
-    V, E = surface.vertices, surface.edges
-    return np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
+    """Loops in greedy order (shortest first), each independent over Z2 of the ones before it:
+    2g loops for genus g (none for a sphere), fewer if ``accept`` refuses too many.
 
-
-def _candidates(surface: Surface, code: np.ndarray, roots: int):
-    """Per root: the shortest candidate loop of every Z2 class met. Yields, over all roots,
-    (lasso length, class bytes, root index, edge id), and the per-root predecessor arrays."""
-    E = surface.edges
-    nv = surface.n_vertices
-    w = _lengths(surface)
-    graph = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([E[:, 0], E[:, 1]]),
-                                                     np.concatenate([E[:, 1], E[:, 0]]))),
-                          shape=(nv, nv))
-    c = surface.vertices.mean(axis=0)
-    root = int(np.argmax(np.linalg.norm(surface.vertices - c, axis=1)))
-    nearest = np.full(nv, np.inf)
-    preds, found = [], []
-    for r in range(roots):
-        d, pred = dijkstra(graph, directed=False, indices=root, return_predecessors=True)
-        pred = pred.astype(np.int64)
-        pred[pred < 0] = -1
-        order = np.argsort(d, kind="stable")
-        has = pred >= 0
-        pred_edge = np.full(nv, -1, dtype=np.int64)
-        pred_edge[has] = _edge_ids(surface, np.flatnonzero(has), pred[has])
-        P = _prefix_codes(order.astype(np.int64), pred, pred_edge, code)
-        intree = np.zeros(len(E), dtype=bool)
-        intree[pred_edge[has]] = True
-        cand = np.flatnonzero(~intree)
-        cls = P[E[cand, 0]] ^ P[E[cand, 1]] ^ code[cand]
-        nz = cls.any(axis=1)
-        cand, cls = cand[nz], cls[nz]
-        lasso = d[E[cand, 0]] + d[E[cand, 1]] + w[cand]
-        srt = np.argsort(lasso, kind="stable")
-        cand, cls, lasso = cand[srt], cls[srt], lasso[srt]
-        # the first (shortest) candidate of each class is the only one greedy can take
-        view = np.ascontiguousarray(cls).view(np.dtype((np.void, cls.dtype.itemsize * cls.shape[1])))
-        _, first = np.unique(view.ravel(), return_index=True)
-        for i in np.sort(first):
-            found.append((float(lasso[i]), cls[i].tobytes(), r, int(cand[i])))
-        preds.append(pred)
-        nearest = np.minimum(nearest, d)
-        if not np.isfinite(nearest).all():
-            raise ValueError("surface is not connected")
-        root = int(np.argmax(nearest))
-    found.sort(key=lambda x: (x[0], x[2], x[3]))
-    return found, preds
-
-
-def homology_loops(surface: Surface, roots: int = 2, accept=None) -> list[HomologyLoop]:
-    """Candidate loops in greedy order (shortest first), each independent over Z2 of the ones
-    before it; 2g loops for genus g (none for a sphere), fewer if ``accept`` refuses too many.
-
-    ``roots``: how many farthest-point roots feed the candidates (more: shorter loops, one
-    Dijkstra each). ``accept(vertices) -> bool``: an extra condition on a loop (it is skipped,
-    and its class left open for a later candidate, when it returns False)."""
+    Candidates: for every edge uv outside the shortest-path tree of tree_cotree, the loop
+    root ~> u -> v ~> root (lasso length d(u) + |uv| + d(v)); only the shortest of each class
+    can be taken, and Z2 elimination decides. ``accept(vertices) -> bool``: an extra condition
+    on a loop (when it returns False the loop is skipped and its class left to later ones)."""
     if surface.genus <= 0:
         return []
     g2 = 2 * surface.genus
-    code = cocycle_codes(surface)
-    found, preds = _candidates(surface, code, max(1, int(roots)))
-    pivots: dict[int, int] = {}  # leading bit -> reduced vector, Z2 elimination on python ints
-    out: list[HomologyLoop] = []
+    tc = tree_cotree(surface)
+    E = surface.edges
     w = _lengths(surface)
-    for lasso, cls, r, e in found:
+    cand = np.flatnonzero(tc.code.any(axis=1))  # only edges on some dual loop have a class
+    lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand]
+    srt = np.argsort(lasso, kind="stable")
+    cand, lasso = cand[srt], lasso[srt]
+    seen: set[bytes] = set()
+    pivots: dict[int, int] = {}  # leading bit -> reduced vector (Z2 elimination on python ints)
+    out: list[HomologyLoop] = []
+    for e, ln in zip(cand.tolist(), lasso.tolist()):
+        cls = tc.code[e].tobytes()
+        if cls in seen:
+            continue
+        seen.add(cls)
         x = int.from_bytes(cls, "little")
         while x:
             top = x.bit_length() - 1
@@ -250,13 +197,12 @@ def homology_loops(surface: Surface, roots: int = 2, accept=None) -> list[Homolo
             x ^= pivots[top]
         if not x:
             continue
-        u, v = int(surface.edges[e, 0]), int(surface.edges[e, 1])
-        cyc = np.array(simple_cycle(preds[r], u, v), dtype=np.int64)
+        cyc = np.array(simple_cycle(tc.pred, int(E[e, 0]), int(E[e, 1])), dtype=np.int64)
         if accept is not None and not accept(cyc):
             continue
         pivots[x.bit_length() - 1] = x
         length = float(w[_edge_ids(surface, cyc, np.roll(cyc, -1))].sum())
-        out.append(HomologyLoop(cyc, length, np.frombuffer(cls, dtype=np.uint64).copy()))
+        out.append(HomologyLoop(cyc, length, tc.code[e].copy()))
         if len(out) == g2:
             break
     return out
@@ -276,7 +222,7 @@ def simple_cycle(pred: np.ndarray, u: int, v: int) -> list[int]:
     return up_u[: pos[lca] + 1][::-1] + up_v[:-1]
 
 
-def homology_seeds(surface: Surface, basis=None, roots: int = 2) -> list[Sleeve]:
+def homology_seeds(surface: Surface, basis=None) -> list[Sleeve]:
     """Seeds for stretch.stretch_all: g homology loops linked with the solid, one per handle.
 
     Of the solid basis's surface loops (shortest first), a loop is taken when its linking numbers
@@ -291,7 +237,7 @@ def homology_seeds(surface: Surface, basis=None, roots: int = 2) -> list[Sleeve]
     if surface.genus <= 0:
         return []
     if basis is None:
-        basis = solid_basis(surface, roots=roots)
+        basis = solid_basis(surface)
     taken: list[np.ndarray] = []
     out: list[Sleeve] = []
     for vl in basis.vertex_loops:

@@ -52,41 +52,35 @@ class SolidBasis:
 
 
 @njit(cache=True)
-def _grid_counts(lo, hi, origin, cell, dims):
-    n = len(lo)
-    cnt = np.empty(n, dtype=np.int64)
-    for f in range(n):
-        c = 1
+def _grid_build(V, F, origin, cell, dims):
+    """Faces per cell (a dense CSR over all cells, counting sort): ptr (cells + 1,), ids."""
+    ncell = dims[0] * dims[1] * dims[2]
+    ptr = np.zeros(ncell + 1, dtype=np.int64)
+    nf = len(F)
+    rng = np.empty((nf, 6), dtype=np.int64)
+    for f in range(nf):
         for k in range(3):
-            a = int((lo[f, k] - origin[k]) / cell)
-            b = int((hi[f, k] - origin[k]) / cell)
-            c *= b - a + 1
-        cnt[f] = c
-    return cnt
-
-
-@njit(cache=True)
-def _grid_fill(lo, hi, origin, cell, dims, cnt):
-    total = 0
-    for f in range(len(cnt)):
-        total += cnt[f]
-    keys = np.empty(total, dtype=np.int64)
-    ids = np.empty(total, dtype=np.int64)
-    k = 0
-    for f in range(len(lo)):
-        a0 = int((lo[f, 0] - origin[0]) / cell)
-        a1 = int((hi[f, 0] - origin[0]) / cell)
-        b0 = int((lo[f, 1] - origin[1]) / cell)
-        b1 = int((hi[f, 1] - origin[1]) / cell)
-        c0 = int((lo[f, 2] - origin[2]) / cell)
-        c1 = int((hi[f, 2] - origin[2]) / cell)
-        for a in range(a0, a1 + 1):
-            for b in range(b0, b1 + 1):
-                for c in range(c0, c1 + 1):
-                    keys[k] = (a * dims[1] + b) * dims[2] + c
-                    ids[k] = f
-                    k += 1
-    return keys, ids
+            a = V[F[f, 0], k]
+            b = V[F[f, 1], k]
+            c = V[F[f, 2], k]
+            rng[f, 2 * k] = int((min(a, b, c) - origin[k]) / cell)
+            rng[f, 2 * k + 1] = int((max(a, b, c) - origin[k]) / cell)
+        for a in range(rng[f, 0], rng[f, 1] + 1):
+            for b in range(rng[f, 2], rng[f, 3] + 1):
+                for c in range(rng[f, 4], rng[f, 5] + 1):
+                    ptr[(a * dims[1] + b) * dims[2] + c + 1] += 1
+    for i in range(ncell):
+        ptr[i + 1] += ptr[i]
+    fill = ptr[:-1].copy()
+    ids = np.empty(ptr[ncell], dtype=np.int64)
+    for f in range(nf):
+        for a in range(rng[f, 0], rng[f, 1] + 1):
+            for b in range(rng[f, 2], rng[f, 3] + 1):
+                for c in range(rng[f, 4], rng[f, 5] + 1):
+                    key = (a * dims[1] + b) * dims[2] + c
+                    ids[fill[key]] = f
+                    fill[key] += 1
+    return ptr, ids
 
 
 @dataclass(frozen=True)
@@ -94,8 +88,7 @@ class _Grid:
     origin: np.ndarray
     cell: float
     dims: np.ndarray
-    keys: np.ndarray  # sorted distinct cell ids
-    ptr: np.ndarray  # faces of cell keys[i] are ids[ptr[i]:ptr[i+1]]
+    ptr: np.ndarray  # faces of cell (a * dims[1] + b) * dims[2] + c are ids[ptr[k]:ptr[k+1]]
     ids: np.ndarray
 
 
@@ -104,24 +97,15 @@ def _face_grid(surface: Surface) -> _Grid:
     if cached is not None:
         return cached
     V, F = surface.vertices, surface.faces
-    tri = V[F]
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
-    span = V.max(axis=0) - V.min(axis=0)
-    pad = 1e-9 * float(span.max() or 1.0)
-    origin = V.min(axis=0) - pad - 1e-300
-    cell = 2.0 * surface.mean_edge_length
-    for _ in range(20):
-        dims = (np.floor((V.max(axis=0) + pad - origin) / cell) + 1).astype(np.int64)
-        cnt = _grid_counts(lo, hi, origin, cell, dims)
-        if cnt.sum() <= 40 * len(F) and float(np.prod(dims.astype(float))) < 2.0 ** 62:
-            break
-        cell *= 1.5
-    keys, ids = _grid_fill(lo, hi, origin, cell, dims, cnt)
-    order = np.argsort(keys, kind="stable")
-    keys, ids = keys[order], ids[order]
-    uk, start = np.unique(keys, return_index=True)
-    ptr = np.append(start, len(keys)).astype(np.int64)
-    grid = _Grid(origin, float(cell), dims, uk, ptr, ids)
+    vlo, vhi = V.min(axis=0), V.max(axis=0)
+    pad = 1e-9 * float((vhi - vlo).max() or 1.0)
+    origin = vlo - pad
+    ext = vhi - vlo + 2 * pad
+    # about 2 mean edge lengths per cell, at most ~2 cells per face on average
+    cell = max(2.0 * surface.mean_edge_length, float(np.prod(ext) / (2.0 * len(F))) ** (1 / 3))
+    dims = (np.floor(ext / cell) + 1).astype(np.int64)
+    ptr, ids = _grid_build(V, F, origin, cell, dims)
+    grid = _Grid(origin, float(cell), dims, ptr, ids)
     object.__setattr__(surface, "_linking_grid", grid)
     return grid
 
@@ -168,7 +152,7 @@ def _seg_tri(p, q, a, b, c):
 
 
 @njit(cache=True)
-def _first_hit(V, F, origin, cell, dims, keys, ptr, ids, p, q, skip):
+def _first_hit(V, F, origin, cell, dims, ptr, ids, p, q, skip):
     """Smallest t in [0, 1] where segment p->q meets a face other than ``skip``, or 2.0."""
     best = 2.0
     lo0 = min(p[0], q[0])
@@ -187,10 +171,7 @@ def _first_hit(V, F, origin, cell, dims, keys, ptr, ids, p, q, skip):
         for b in range(b0, b1 + 1):
             for c in range(c0, c1 + 1):
                 key = (a * dims[1] + b) * dims[2] + c
-                i = np.searchsorted(keys, key)
-                if i >= len(keys) or keys[i] != key:
-                    continue
-                for k in range(ptr[i], ptr[i + 1]):
+                for k in range(ptr[key], ptr[key + 1]):
                     f = ids[k]
                     if f == skip:
                         continue
@@ -201,7 +182,7 @@ def _first_hit(V, F, origin, cell, dims, keys, ptr, ids, p, q, skip):
 
 
 @njit(cache=True)
-def _push_loop(V, F, origin, cell, dims, keys, ptr, ids, c, n, face, d0, vn, rounds):
+def _push_loop(V, F, origin, cell, dims, ptr, ids, c, n, face, d0, vn, rounds):
     """Depths of a pushed loop: point 2i lies under the left face of edge i (c[i] - d n[i]),
     point 2i+1 under the vertex ending edge i (vn is its position and outward normal rows).
 
@@ -220,7 +201,7 @@ def _push_loop(V, F, origin, cell, dims, keys, ptr, ids, c, n, face, d0, vn, rou
         for j in range(3):
             p[j] = c[i, j]
             q[j] = c[i, j] - reach * n[i, j]
-        t = _first_hit(V, F, origin, cell, dims, keys, ptr, ids, p, q, face[i])
+        t = _first_hit(V, F, origin, cell, dims, ptr, ids, p, q, face[i])
         d[2 * i] = min(d0[i], 0.4 * t * reach)
         if d[2 * i] <= 0.0:
             return P, d, False
@@ -235,7 +216,7 @@ def _push_loop(V, F, origin, cell, dims, keys, ptr, ids, c, n, face, d0, vn, rou
         nbad = 0
         for i in range(2 * k):
             j = (i + 1) % (2 * k)
-            if _first_hit(V, F, origin, cell, dims, keys, ptr, ids, P[i], P[j], -1) <= 1.0:
+            if _first_hit(V, F, origin, cell, dims, ptr, ids, P[i], P[j], -1) <= 1.0:
                 bad[i] = True
                 bad[j] = True
                 nbad += 1
@@ -272,7 +253,7 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
     el = np.linalg.norm(V[tri] - V[np.roll(tri, -1, axis=1)], axis=2).min(axis=1)
     vn = np.hstack([V[b], surface.vertex_normals[b]])
     g = _face_grid(surface)
-    P, d, ok = _push_loop(V, F, g.origin, g.cell, g.dims, g.keys, g.ptr, g.ids,
+    P, d, ok = _push_loop(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids,
                           np.ascontiguousarray(c), np.ascontiguousarray(n), face.astype(np.int64),
                           fraction * el, np.ascontiguousarray(vn), 12)
     if not ok:
@@ -287,18 +268,19 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
 @njit(cache=True)
 def _crossings(A, B):
     """Signed crossings of closed polygon A over closed polygon B seen along +z (A, B already
-    rotated into the projection frame). Returns (linking number, degenerate flag)."""
+    rotated into the projection frame). Returns (linking number, degenerate flag).
+
+    B's segments sorted by their smallest x: an A segment only meets B segments whose smallest x
+    lies within [its smallest x - B's widest segment, its largest x] (binary search)."""
     n, m = len(A), len(B)
-    blo0 = np.empty(m)
-    bhi0 = np.empty(m)
-    blo1 = np.empty(m)
-    bhi1 = np.empty(m)
+    bx = np.empty(m)
     for j in range(m):
-        j2 = (j + 1) % m
-        blo0[j] = min(B[j, 0], B[j2, 0])
-        bhi0[j] = max(B[j, 0], B[j2, 0])
-        blo1[j] = min(B[j, 1], B[j2, 1])
-        bhi1[j] = max(B[j, 1], B[j2, 1])
+        bx[j] = min(B[j, 0], B[(j + 1) % m, 0])
+    order = np.argsort(bx)
+    xs = bx[order]
+    wide = 0.0
+    for j in range(m):
+        wide = max(wide, abs(B[(j + 1) % m, 0] - B[j, 0]))
     lk = 0
     for i in range(n):
         i2 = (i + 1) % n
@@ -307,12 +289,15 @@ def _crossings(A, B):
         alo0, ahi0 = min(px, px + rx), max(px, px + rx)
         alo1, ahi1 = min(py, py + ry), max(py, py + ry)
         rl = math.sqrt(rx * rx + ry * ry)
-        for j in range(m):
-            if bhi0[j] < alo0 or blo0[j] > ahi0 or bhi1[j] < alo1 or blo1[j] > ahi1:
-                continue
+        k0 = np.searchsorted(xs, alo0 - wide)
+        k1 = np.searchsorted(xs, ahi0, side="right")
+        for k in range(k0, k1):
+            j = order[k]
             j2 = (j + 1) % m
             qx, qy, qz = B[j, 0], B[j, 1], B[j, 2]
             sx, sy, sz = B[j2, 0] - qx, B[j2, 1] - qy, B[j2, 2] - qz
+            if max(qx, qx + sx) < alo0 or min(qy, qy + sy) > ahi1 or max(qy, qy + sy) < alo1:
+                continue
             den = rx * sy - ry * sx
             sl = math.sqrt(sx * sx + sy * sy)
             wx, wy = qx - px, qy - py
@@ -337,6 +322,45 @@ def _crossings(A, B):
     return lk, False
 
 
+@njit(cache=True)
+def _rotate(P, R, c):
+    out = np.empty((len(P), 3))
+    for i in range(len(P)):
+        x, y, z = P[i, 0] - c[0], P[i, 1] - c[1], P[i, 2] - c[2]
+        for k in range(3):
+            out[i, k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z
+    return out
+
+
+@njit(cache=True)
+def _link_all(A, Bcat, ptr, blo, bhi, R):
+    """Linking numbers of closed polygon A with each loop Bcat[ptr[j]:ptr[j+1]] in the projection
+    frame R; a loop whose bounding box is disjoint from A's is separated by a plane (0)."""
+    nb = len(ptr) - 1
+    lk = np.zeros(nb, dtype=np.int64)
+    bad = np.zeros(nb, dtype=np.bool_)
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = A[0, k]
+        hi[k] = A[0, k]
+    for i in range(len(A)):
+        for k in range(3):
+            lo[k] = min(lo[k], A[i, k])
+            hi[k] = max(hi[k], A[i, k])
+    c = 0.5 * (lo + hi)
+    Ar = _rotate(A, R, c)
+    for j in range(nb):
+        apart = False
+        for k in range(3):
+            if hi[k] < blo[j, k] or bhi[j, k] < lo[k]:
+                apart = True
+        if apart:
+            continue
+        lk[j], bad[j] = _crossings(Ar, _rotate(Bcat[ptr[j]:ptr[j + 1]], R, c))
+    return lk, bad
+
+
 def _rotations() -> list[np.ndarray]:
     """Fixed, generic projection frames (deterministic)."""
     rng = np.random.default_rng(20161)
@@ -345,43 +369,66 @@ def _rotations() -> list[np.ndarray]:
         qm, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         if np.linalg.det(qm) < 0:
             qm[:, 0] = -qm[:, 0]
-        out.append(qm.T)
+        out.append(np.ascontiguousarray(qm.T))
     return out
 
 
 _ROTATIONS = _rotations()
 
 
-def linking_number(a: np.ndarray, b: np.ndarray) -> int:
-    """Linking number of two disjoint closed polygons (n, 3) and (m, 3), first point not repeated.
-    Sign: the Gauss integral's, (1/4pi) oint oint (r_a - r_b) . (dr_a x dr_b) / |r_a - r_b|^3."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    if len(a) < 2 or len(b) < 2:
-        return 0
-    if np.any(a.max(axis=0) < b.min(axis=0)) or np.any(b.max(axis=0) < a.min(axis=0)):
-        return 0  # separated by a plane
-    c = 0.5 * (np.minimum(a.min(axis=0), b.min(axis=0)) + np.maximum(a.max(axis=0), b.max(axis=0)))
+def _packed(loops: tuple[np.ndarray, ...]):
+    B = [np.asarray(b, dtype=np.float64).reshape(-1, 3) for b in loops]
+    ptr = np.concatenate([[0], np.cumsum([len(b) for b in B])]).astype(np.int64)
+    cat = np.ascontiguousarray(np.vstack(B)) if B else np.zeros((0, 3))
+    lo = np.array([b.min(axis=0) for b in B]).reshape(-1, 3)
+    hi = np.array([b.max(axis=0) for b in B]).reshape(-1, 3)
+    return cat, ptr, lo, hi
+
+
+def linking_numbers(a: np.ndarray, loops: tuple[np.ndarray, ...], packed=None) -> np.ndarray:
+    """Linking numbers (int) of the closed polygon ``a`` (n, 3) with each closed polygon of
+    ``loops``, all disjoint, first points not repeated. Sign: the Gauss integral's,
+    (1/4pi) oint oint (r_a - r_b) . (dr_a x dr_b) / |r_a - r_b|^3."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if not loops:
+        return np.zeros(0, dtype=np.int64)
+    cat, ptr, lo, hi = packed if packed is not None else _packed(loops)
+    if len(a) < 2:
+        return np.zeros(len(ptr) - 1, dtype=np.int64)
+    out = None
+    todo = None
     for R in _ROTATIONS:
-        lk, degenerate = _crossings(np.ascontiguousarray((a - c) @ R.T),
-                                    np.ascontiguousarray((b - c) @ R.T))
-        if not degenerate:
-            return int(lk)
+        lk, bad = _link_all(a, cat, ptr, lo, hi, R)
+        if out is None:
+            out, todo = lk, bad
+        else:
+            out = np.where(todo & ~bad, lk, out)
+            todo = todo & bad
+        if not todo.any():
+            return out
     raise ValueError("linking number undefined: the polygons touch")
+
+
+def linking_number(a: np.ndarray, b: np.ndarray) -> int:
+    """Linking number of two disjoint closed polygons (n, 3) and (m, 3), first point not repeated."""
+    b = np.asarray(b, dtype=np.float64)
+    if len(b) < 2:
+        return 0
+    return int(linking_numbers(a, (b,))[0])
 
 
 # ---------------------------------------------------------------------------------------------
 # the public API
 
 
-def solid_basis(surface: Surface, roots: int = 2) -> SolidBasis:
+def solid_basis(surface: Surface) -> SolidBasis:
     """Loops inside the solid spanning H1(solid; Q): the pushed homology loops (genus 0: none).
     Cached on the surface."""
     from .homology import homology_loops
 
     cache = getattr(surface, "_solid_basis", None)
-    if cache is not None and cache[0] == roots:
-        return cache[1]
+    if cache is not None:
+        return cache
     g = surface.genus
     basis = SolidBasis((), (), 0.0, True)
     if g > 0:
@@ -395,7 +442,7 @@ def solid_basis(surface: Surface, roots: int = 2) -> SolidBasis:
                     pushed.append((cyc, p[0], p[1]))
                 return p is not None
 
-            homology_loops(surface, roots, accept=accept)
+            homology_loops(surface, accept=accept)
             if len(pushed) != 2 * g:
                 continue
             cand = SolidBasis(tuple(p[1] for p in pushed), tuple(p[0] for p in pushed),
@@ -405,7 +452,7 @@ def solid_basis(surface: Surface, roots: int = 2) -> SolidBasis:
             if np.linalg.matrix_rank(L) == g:
                 basis = cand
                 break
-    object.__setattr__(surface, "_solid_basis", (roots, basis))
+    object.__setattr__(surface, "_solid_basis", basis)
     return basis
 
 
@@ -421,7 +468,11 @@ def ring_linking(surface: Surface, points: np.ndarray, normals: np.ndarray, basi
         return np.zeros(0, dtype=np.int64)
     eps = min(0.1 * basis.depth, 0.01 * surface.mean_edge_length)
     ring = pts - eps * np.asarray(normals, dtype=np.float64)
-    return np.array([linking_number(ring, b) for b in basis.loops], dtype=np.int64)
+    packed = getattr(basis, "_packed", None)
+    if packed is None:
+        packed = _packed(basis.loops)
+        object.__setattr__(basis, "_packed", packed)
+    return linking_numbers(ring, basis.loops, packed)
 
 
 def is_linked(linking: np.ndarray) -> bool:

@@ -152,10 +152,11 @@ def sleeve_from_vertex_loop(surface: Surface, loop: list[int]) -> Sleeve:
     nv = surface.n_vertices
     key = E[:, 0] * nv + E[:, 1]
     order = np.argsort(key)
+    sorted_key = key[order]  # once, not per lookup: loops of hundreds of vertices on big meshes
 
     def edge_id(a: int, b: int) -> int:
         k = min(a, b) * nv + max(a, b)
-        i = order[np.searchsorted(key[order], k)]
+        i = order[np.searchsorted(sorted_key, k)]
         if key[i] != k:
             raise ValueError(f"vertices {a} and {b} are not adjacent")
         return int(i)

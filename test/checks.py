@@ -165,4 +165,60 @@ def gauss_linking(a: np.ndarray, b: np.ndarray) -> float:
 
     omega = asin_dot(n1, n2) + asin_dot(n2, n3) + asin_dot(n3, n4) + asin_dot(n4, n1)
     sign = np.sign(np.sum(np.cross(p4 - p3, p2 - p1) * r13, axis=-1))
-    return float(np.sum(omega * sign) / (4.0 * math.pi))
+    # a zero-length segment subtends no solid angle (its normals above are meaningless)
+    tiny = 1e-12 * (np.ptp(np.asarray(a), axis=0).max() + np.ptp(np.asarray(b), axis=0).max())
+    live = (np.linalg.norm(p2 - p1, axis=-1) > tiny) & (np.linalg.norm(p4 - p3, axis=-1) > tiny)
+    return float(np.sum(np.where(live, omega * sign, 0.0)) / (4.0 * math.pi))
+
+
+def core_loops(meta: dict, n: int = 160) -> list[np.ndarray]:
+    """Closed polygons deep inside the solids of rope_caging.shapes, one around each handle,
+    built from the shape's own analytic description (its metadata): together they generate H1
+    of the solid, so a ring is linked with the solid iff some Gauss linking number with them is
+    non-zero."""
+    name = meta["name"]
+    a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    cos, sin, zero = np.cos(a), np.sin(a), np.zeros(n)
+    if name in ("torus", "genus2"):
+        centers = [meta["center"]] if name == "torus" else meta["hole_centers"]
+        R = meta["R"]
+        out = []
+        for c in centers:
+            if meta["upright"]:  # tori standing in the xz-plane
+                loop = np.column_stack([R * cos, zero, R * sin])
+            else:
+                loop = np.column_stack([R * cos, R * sin, zero])
+            out.append(loop + np.asarray(c))
+        return out
+    if name == "genus3":
+        rho = meta["hole_radius"] + 0.4 * meta["hole_radius"]
+        out = []
+        for c in meta["hole_centers"]:
+            if meta["upright"]:
+                loop = np.column_stack([rho * cos, zero, rho * sin])
+            else:
+                loop = np.column_stack([rho * cos, rho * sin, zero])
+            out.append(loop + np.asarray(c))
+        return out
+    if name == "mug":
+        # the handle's core arc outside the wall's mid-surface, closed by a segment in the wall
+        cx, _, cz = meta["handle_center"]
+        Rh = meta["handle_radius"]
+        wall_mid = meta["radius"] - 0.5 * (meta["radius"] - meta.get("inner_radius", meta["radius"] - 0.005))
+        amax = math.acos((wall_mid - cx) / Rh)
+        t = np.linspace(-amax, amax, n)
+        arc = np.column_stack([cx + Rh * np.cos(t), np.zeros(n), cz + Rh * np.sin(t)])
+        z = np.linspace(arc[-1, 2], arc[0, 2], n // 4)[1:-1]
+        back = np.column_stack([np.full(len(z), wall_mid), np.zeros(len(z)), z])
+        return [np.vstack([arc, back])]
+    if meta.get("genus", 0) == 0:
+        return []
+    raise ValueError(f"no analytic core loops for {name!r}")
+
+
+def polyline_inside(V: np.ndarray, F: np.ndarray, loop: np.ndarray, per_segment: int = 6) -> bool:
+    """Every sampled point of the closed polyline is inside the mesh (winding number > 1/2)."""
+    q = np.roll(loop, -1, axis=0)
+    s = np.linspace(0.0, 1.0, per_segment, endpoint=False)
+    pts = (loop[:, None, :] + s[None, :, None] * (q - loop)[:, None, :]).reshape(-1, 3)
+    return bool(np.all(winding_number(V, F, pts) > 0.5))

@@ -406,7 +406,29 @@ def linking_numbers(a: np.ndarray, loops: tuple[np.ndarray, ...], packed=None) -
             todo = todo & bad
         if not todo.any():
             return out
-    raise ValueError("linking number undefined: the polygons touch")
+    # every projection degenerate (not met in practice): the Gauss integral, summed exactly
+    for j in np.flatnonzero(todo):
+        out[j] = int(round(_gauss(a, cat[ptr[j]:ptr[j + 1]])))
+    return out
+
+
+def _gauss(a: np.ndarray, b: np.ndarray) -> float:
+    """(1/4pi) times the sum of the signed solid angles of all segment pairs (the Gauss linking
+    integral of two closed polygons, evaluated exactly)."""
+    p1, p2 = a[:, None, :], np.roll(a, -1, axis=0)[:, None, :]
+    p3, p4 = b[None, :, :], np.roll(b, -1, axis=0)[None, :, :]
+    r13, r14, r23, r24 = p3 - p1, p4 - p1, p3 - p2, p4 - p2
+
+    def unit_cross(u, v):
+        c = np.cross(u, v)
+        n = np.linalg.norm(c, axis=-1, keepdims=True)
+        return c / np.where(n > 0, n, 1.0)
+
+    n1, n2, n3, n4 = (unit_cross(r13, r14), unit_cross(r14, r24), unit_cross(r24, r23),
+                      unit_cross(r23, r13))
+    om = sum(np.arcsin(np.clip(np.sum(x * y, axis=-1), -1.0, 1.0))
+             for x, y in ((n1, n2), (n2, n3), (n3, n4), (n4, n1)))
+    return float(np.sum(om * np.sign(np.sum(np.cross(p4 - p3, p2 - p1) * r13, axis=-1))) / (4 * math.pi))
 
 
 def linking_number(a: np.ndarray, b: np.ndarray) -> int:
@@ -423,9 +445,8 @@ def linking_number(a: np.ndarray, b: np.ndarray) -> int:
 
 def solid_basis(surface: Surface) -> SolidBasis:
     """Loops inside the solid spanning H1(solid; Q): the pushed homology loops (genus 0: none).
-    Cached on the surface."""
-    from .homology import homology_loops
-
+    Cached on the surface. If no push passes the rank check the basis is empty and unverified
+    (then no ring is called linked: the conservative answer)."""
     cache = getattr(surface, "_solid_basis", None)
     if cache is not None:
         return cache
@@ -433,27 +454,43 @@ def solid_basis(surface: Surface) -> SolidBasis:
     basis = SolidBasis((), (), 0.0, True)
     if g > 0:
         basis = SolidBasis((), (), 0.0, False)
-        for fraction in (0.25, 0.08):  # a second, shallower try if the rank check fails
-            pushed: list[tuple[np.ndarray, np.ndarray, float]] = []
-
-            def accept(cyc: np.ndarray) -> bool:
-                p = push_inward(surface, cyc, fraction)
-                if p is not None:
-                    pushed.append((cyc, p[0], p[1]))
-                return p is not None
-
-            homology_loops(surface, accept=accept)
-            if len(pushed) != 2 * g:
-                continue
-            cand = SolidBasis(tuple(p[1] for p in pushed), tuple(p[0] for p in pushed),
-                              float(min(p[2] for p in pushed)), True)
-            L = np.array([ring_linking(surface, surface.vertices[v], -surface.vertex_normals[v], cand)
-                          for v in cand.vertex_loops], dtype=float)
-            if np.linalg.matrix_rank(L) == g:
-                basis = cand
-                break
+        try:
+            for fraction in (0.25, 0.08):  # a second, shallower try if the rank check fails
+                cand = _pushed_basis(surface, fraction)
+                if cand is not None and _rank_check(surface, cand, g):
+                    basis = cand
+                    break
+        except ValueError:  # no tree-cotree of the expected size: not a closed oriented surface
+            pass
     object.__setattr__(surface, "_solid_basis", basis)
     return basis
+
+
+def _pushed_basis(surface: Surface, fraction: float) -> SolidBasis | None:
+    """The greedy homology loops whose push into the solid succeeds (2g of them, or None)."""
+    from .homology import homology_loops
+
+    pushed: list[tuple[np.ndarray, np.ndarray, float]] = []
+
+    def accept(cyc: np.ndarray) -> bool:
+        p = push_inward(surface, cyc, fraction)
+        if p is not None:
+            pushed.append((cyc, p[0], p[1]))
+        return p is not None
+
+    homology_loops(surface, accept=accept)
+    if len(pushed) != 2 * surface.genus:
+        return None
+    return SolidBasis(tuple(p[1] for p in pushed), tuple(p[0] for p in pushed),
+                      float(min(p[2] for p in pushed)), True)
+
+
+def _rank_check(surface: Surface, basis: SolidBasis, g: int) -> bool:
+    """lk(surface loop i, pushed loop j) has rank g: H1(surface) = H1(solid) + H1(complement)
+    (Mayer-Vietoris in R^3) and linking pairs the two perfectly (Alexander duality)."""
+    L = np.array([ring_linking(surface, surface.vertices[v], -surface.vertex_normals[v], basis)
+                  for v in basis.vertex_loops], dtype=float)
+    return int(np.linalg.matrix_rank(L)) == g
 
 
 def ring_linking(surface: Surface, points: np.ndarray, normals: np.ndarray, basis: SolidBasis

@@ -98,14 +98,21 @@ def _cocycle_codes(leftover, edge_faces, parent, via, depth, ne, words):
 
 
 def _edge_ids(surface: Surface, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Edge ids of vertex pairs (edges are sorted by lo * V + hi, see surface.build_surface)."""
+    """Edge ids of vertex pairs (ValueError if one is no edge)."""
     nv = surface.n_vertices
-    keys = surface.edges[:, 0] * nv + surface.edges[:, 1]
+    cached = getattr(surface, "_edge_key_index", None)
+    if cached is None:
+        keys = surface.edges[:, 0] * nv + surface.edges[:, 1]
+        # build_surface sorts edges by lo * V + hi; do not rely on it
+        order = np.arange(len(keys)) if np.all(keys[1:] > keys[:-1]) else np.argsort(keys)
+        cached = (keys[order], order)
+        object.__setattr__(surface, "_edge_key_index", cached)
+    keys, order = cached
     k = np.minimum(a, b) * nv + np.maximum(a, b)
-    i = np.searchsorted(keys, k)
-    if np.any(i >= len(keys)) or np.any(keys[np.minimum(i, len(keys) - 1)] != k):
+    i = np.minimum(np.searchsorted(keys, k), len(keys) - 1)
+    if np.any(keys[i] != k):
         raise ValueError("vertex pairs that are not edges")
-    return i
+    return order[i]
 
 
 def _lengths(surface: Surface) -> np.ndarray:

@@ -250,7 +250,12 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
     w = tri.sum(axis=1) - a - b  # third vertex
     c = 0.4 * V[a] + 0.4 * V[b] + 0.2 * V[w]
     n = surface.face_normals[face]
-    el = np.linalg.norm(V[tri] - V[np.roll(tri, -1, axis=1)], axis=2).min(axis=1)
+    lens = np.linalg.norm(V[tri] - V[np.roll(tri, -1, axis=1)], axis=2)
+    el = lens.min(axis=1)
+    # a point inside a face is inside the solid once pushed along the face normal: that needs a
+    # face with a normal of its own (not a sliver)
+    if np.any(2.0 * surface.face_areas[face] <= 1e-8 * lens.max(axis=1) ** 2):
+        return None
     vn = np.hstack([V[b], surface.vertex_normals[b]])
     g = _face_grid(surface)
     P, d, ok = _push_loop(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids,

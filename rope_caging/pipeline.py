@@ -13,6 +13,7 @@ import numpy as np
 
 from .field import compute_field, unit
 from .homology import homology_seeds
+from .linking import solid_basis
 from .params import Params
 from .prepare import load_mesh, prepare_mesh
 from .rank import finish_rings
@@ -69,11 +70,15 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     timing["rings"] = time.perf_counter() - t
 
     n_iso = len(sleeves)
+    notes: list[str] = []
     if params["homology_seeds"]:
         # loops around every handle, whatever the pose; stretched and merged like the isocurves
         t = time.perf_counter()
         sleeves = sleeves + homology_seeds(surface)
         timing["homology"] = time.perf_counter() - t
+        if not solid_basis(surface).verified:
+            notes.append("no verified homology basis of the solid: no homology seeds, and no ring "
+                         "can be certified as linked")
 
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
@@ -100,6 +105,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
         f"{stats['collapsed']} collapsed, {stats['unconverged']} did not converge, "
         f"{dropped} failed the geodesic certificate; {len(rings)} distinct rings kept")
     stats["rounds"], stats["newton_iterations"] = int(work[0]), int(work[1])
+    plan.messages.extend(notes)
     plan.stats = stats
 
     if grasps:

@@ -155,3 +155,20 @@ def test_thin_plate_basis_stays_inside():
         ref = [round(gauss_linking(pts, c)) for c in cores]
         lk = ring_linking(surf, pts, -surf.vertex_normals[v], basis)
         assert is_linked(lk) == any(ref)
+
+
+def test_without_a_valid_push_nothing_is_called_linked(monkeypatch):
+    """The conservative answer: no verified basis, no seeds, no ring certified as linked."""
+    import rope_caging.linking as linking
+    from rope_caging.pipeline import plan_mesh
+
+    monkeypatch.setattr(linking, "push_inward", lambda *a, **k: None)
+    m = torus(faces_hint=2000)
+    plan = plan_mesh(m.vertices, m.faces, up=[1.0, 0.0, 0.0], grasps=False)
+    assert plan.stats["homology_seeds"] == 0
+    assert any("no verified homology basis" in msg for msg in plan.messages)
+    surf, _ = prepare_mesh(m.vertices, m.faces)
+    basis = solid_basis(surf)
+    assert not basis.verified and basis.loops == ()
+    assert plan.rings and not any(is_linked(ring_linking(surf, r.points, r.normals, basis))
+                                  for r in plan.rings)

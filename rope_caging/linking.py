@@ -503,12 +503,18 @@ def ring_linking(surface: Surface, points: np.ndarray, normals: np.ndarray, basi
     """Linking numbers (int, one per basis loop) of a ring on the surface, pushed outward, with the
     basis loops. ``points`` (n, 3) [m] and ``normals`` (n, 3) inward unit normals.
 
-    The push: a tenth of the basis's smallest depth (at most 1 % of the mean edge length), so the
-    pushed ring stays between the surface and the basis loops and cannot meet them."""
+    Soundness needs only that the basis loops lie in the open solid: a ring on the surface that
+    bounds in the closed complement bounds a 2-chain no basis loop meets, so all its numbers are
+    0; a non-zero number therefore proves the ring linked. The ring on the surface and the loops
+    inside are disjoint, so the unpushed ring's numbers are already defined and equal those of
+    any outward push that does not reach the loops. The push used is a hundredth of the basis's
+    smallest push depth (at most 1e-3 of the mean edge length): outward, away from loops that
+    sit about their depth inside, and only there to keep ring and loops apart by more than
+    round-off."""
     pts = np.asarray(points, dtype=np.float64)
     if not basis.loops:
         return np.zeros(0, dtype=np.int64)
-    eps = min(0.1 * basis.depth, 0.01 * surface.mean_edge_length)
+    eps = min(0.01 * basis.depth, 1e-3 * surface.mean_edge_length)
     ring = pts - eps * np.asarray(normals, dtype=np.float64)
     packed = getattr(basis, "_packed", None)
     if packed is None:

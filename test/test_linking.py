@@ -134,7 +134,7 @@ def test_solid_basis_is_inside_and_spans_h1_of_the_solid(shape, kw):
         pts = surf.vertices[v]
         lk = ring_linking(surf, pts, -surf.vertex_normals[v], basis)
         assert is_linked(lk) == bool(np.any(row != 0))
-        eps = 0.1 * basis.depth
+        eps = 0.01 * basis.depth
         ref = [round(gauss_linking(pts + eps * surf.vertex_normals[v], b)) for b in basis.loops]
         assert lk.tolist() == ref
 

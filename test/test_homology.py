@@ -158,3 +158,35 @@ def test_homology_seeds_survive_merging(name, kw):
                        np.min(np.linalg.norm(x.points[:, None] - pts[None], axis=2), axis=1).max())
                    for x in plan.rings)
         assert best <= tol + 1e-9
+
+
+@functools.lru_cache(maxsize=None)
+def four_tori():
+    """Four tori in a row, fused where their tubes overlap (genus 4, like Fertility), and their
+    core circles."""
+    from rope_caging.shapes import _from_manifold, _to_manifold, _torus_mesh
+
+    R, r = 0.04, 0.012
+    d = 2 * R + 0.5 * r
+    solid, cores = None, []
+    a = np.linspace(0, 2 * math.pi, 160, endpoint=False)
+    for k in range(4):
+        t = _torus_mesh(R, r, 2500)
+        t.apply_translation([k * d, 0.0, 0.0])
+        solid = _to_manifold(t) if solid is None else solid + _to_manifold(t)
+        cores.append(np.column_stack([k * d + R * np.cos(a), R * np.sin(a), np.zeros_like(a)]))
+    return _from_manifold(solid), cores
+
+
+@pytest.mark.parametrize("up", [[0.0, 0.0, 1.0], [0.3, -0.5, 0.8]])
+def test_genus4_gets_a_ring_around_each_of_its_four_handles(up):
+    (V, F), cores = four_tori()
+    plan = plan_mesh(V, F, up=up, grasps=False)
+    assert plan.mesh.genus == 4
+    M = checker_linking(plan, cores)
+    linked = np.any(M != 0, axis=1)
+    assert np.linalg.matrix_rank(M[linked].astype(float)) == 4
+    surf = build_surface(plan.vertices, plan.faces)
+    basis = solid_basis(surf)
+    for r, want in zip(plan.rings, linked):
+        assert is_linked(ring_linking(surf, r.points, r.normals, basis)) == bool(want)

@@ -6,16 +6,26 @@ free and dual to H1(solid) through the linking number, so the ring is linked iff
 number with some loop of a (rational) basis of H1(solid) is non-zero.
 
 The basis: the surface's homology loops (homology.homology_loops, 2g short edge loops), pushed
-into the solid. The push keeps every pushed point provably inside: a point in the interior of a
-face f, moved along the inward face normal by less than the distance to the next surface hit
-along that ray (found with a uniform grid over the faces), is inside a closed oriented manifold.
-Consecutive pushed points are joined by segments checked not to cross any face; a failing segment
-halves the depths at its ends. So each pushed loop lies in the open solid, and it stays within a
-fraction of the local edge length and of the local thickness of its surface loop (thin plates:
-the push never reaches the far side), which keeps it in the surface loop's class. As a global
-check, the matrix lk(surface loop i, pushed loop j) must have rank g (half of H1(surface) dies in
-the solid, half in the complement, and the pairing between the two halves is perfect); a basis
-failing it is not used (no ring is then called linked: the conservative answer).
+into the solid. Per loop edge, a point inside the edge's left face is moved along the inward face
+normal by at most a fraction of the face's shortest edge and 0.4 of the free distance along that
+ray (the next surface hit, found with a uniform grid over the faces): such a point is provably
+inside a closed oriented manifold, and on a thin plate it never reaches the far side. Between two
+edge points a point under the shared vertex (along its inward normal) is added: at a concave
+crease the chord between the two face points would cut through the air. Every segment of the
+pushed polygon is checked not to cross any face (a crossing halves the depths at its ends), so
+the whole polygon lies in the open solid, within a small fraction of the local edge length and
+thickness of its surface loop, which keeps it in that loop's class. As a global check, the matrix
+lk(surface loop i, pushed loop j) must have rank g (H1(surface) = H1(solid) + H1(complement) and
+linking pairs the two perfectly); a basis failing it is not used (no ring is then called linked:
+the conservative answer).
+
+Soundness of "linked" needs only the loops inside the open solid: a ring on the surface that is
+null-homologous in the closed complement bounds a 2-chain there, which no loop meets, so all its
+linking numbers vanish. Completeness (every linked ring is seen) needs the loops to span
+H1(solid; Q), and the rank check proves it: the surface loops are a basis of H1(surface; Q)
+(Z2-independent), so their images A (2g x g) span H1(complement; Q), and with the pushed loops'
+classes B (2g x g) in H1(solid; Q) the check's matrix is A P B^T with P the perfect linking
+pairing; its rank is rank B. Neither property relies on the push staying in its loop's class.
 
 Linking numbers of two closed polygons are computed exactly by counting signed crossings in a
 generic projection (a crossing of the ring over the loop counts its sign); a projection in which a

@@ -45,6 +45,7 @@ from scipy.spatial import ConvexHull, QhullError
 from numba import njit
 from scipy.spatial import cKDTree
 
+from .linking import ring_linking, solid_basis
 from .params import Params
 from .rank import _adjacency
 from .results import Cage, Ring
@@ -465,14 +466,12 @@ def _linking(surface: Surface, rings: list[Ring], need: list[bool]) -> list[list
     out: list[list[int] | None] = [None] * len(rings)
     if surface.genus == 0:
         return [[] for _ in rings]
-    try:
-        from . import linking as L
-    except ImportError:
+    basis = solid_basis(surface)
+    if not basis.verified:  # no proof that the loops span H1 of the solid: linking unknown
         return out
-    basis = L.solid_basis(surface)
     for i, r in enumerate(rings):
         if need[i]:
-            out[i] = [int(x) for x in np.asarray(L.ring_linking(surface, r.points, r.normals, basis))]
+            out[i] = [int(x) for x in np.asarray(ring_linking(surface, r.points, r.normals, basis))]
     return out
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from .field import compute_field, unit
 from .homology import homology_seeds
+from .linking import solid_basis
 from .params import Params, as_params
 from .prepare import load_mesh, prepare_mesh
 from .cage import classify
@@ -90,11 +91,15 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     timing["rings"] = time.perf_counter() - t
 
     n_iso = len(sleeves)
+    notes: list[str] = []
     if params["homology_seeds"]:
         # loops around every handle, whatever the pose; stretched and merged like the isocurves
         t = time.perf_counter()
         sleeves = sleeves + homology_seeds(surface)
         timing["homology"] = time.perf_counter() - t
+        if not solid_basis(surface).verified:
+            notes.append("no verified homology basis of the solid: no homology seeds, and no ring "
+                         "can be certified as linked")
 
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
@@ -145,6 +150,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
             f"deadline reached: stretched {len(sleeves) - skipped} of {len(sleeves)} initial "
             f"rings (spread over the object's height); the rings returned are certified, rings "
             f"from the {skipped} others may be missing")
+    plan.messages.extend(notes)
     plan.stats = stats
     plan.cage_stats = cstats.to_dict()
 

@@ -1,4 +1,3 @@
-import functools
 import os
 import sys
 from pathlib import Path
@@ -21,17 +20,9 @@ settings.register_profile(
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
-@functools.lru_cache(maxsize=None)
-def planned(shape: str, faces: int = 4000, grasps: bool = False, params: tuple = (), **kw):
-    """Plan once per (shape, size, parameter overrides as ((name, value), ...)) for the session."""
-    from rope_caging.pipeline import plan_mesh
-    from rope_caging.shapes import SHAPES
-
-    mesh = SHAPES[shape](faces_hint=faces, **kw)
-    return mesh, plan_mesh(mesh.vertices, mesh.faces, dict(params), grasps=grasps)
 
 
-KEEP_ALL = (("cage.keep_all", True),)  # every certified ring, cage or not (tests of the stretch)
+from planning_cache import KEEP_ALL, planned  # noqa: E402,F401 (re-exported for the fixture)
 
 
 @pytest.fixture

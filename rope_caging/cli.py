@@ -89,8 +89,9 @@ def _batch_parser(sub: Any) -> None:
     a.add_argument("inputs", nargs="*", type=Path, help="mesh files, bags, directories of them, "
                    "or list files (.txt: one input per line, with per-input options)")
     a.add_argument("--out", type=Path, help="output directory (plans, summary, index.html)")
-    a.add_argument("--engine", choices=("local", "dask"), default=None,
-                   help="local: an embedded Dask cluster (default); dask: the scheduler at --address")
+    a.add_argument("--engine", choices=("local", "dask", "ray"), default=None,
+                   help="local: an embedded Dask cluster (default); dask: the scheduler at "
+                   "--address; ray: not supported (see README, Batch runs)")
     a.add_argument("--address", help="scheduler address of a running Dask cluster, e.g. "
                    "tcp://10.0.0.5:8786")
     a.add_argument("--workers", type=int, default=2, help="local cluster: worker processes")
@@ -276,6 +277,10 @@ def cmd_batch(args: argparse.Namespace) -> int:
         return 1 if cmp.regressed else 0
     if not args.inputs or args.out is None:
         raise RopeCagingError("batch needs INPUTS and --out DIR (or --compare DIR_A DIR_B)")
+    if args.engine == "ray":
+        raise RopeCagingError("--engine ray is not supported: batches run on Dask.distributed, "
+                              "chosen by measurement (README, Batch runs); use --engine local, "
+                              "or --engine dask --address ADDR")
     if args.engine == "dask" and not args.address:
         raise RopeCagingError("--engine dask needs --address of a running scheduler")
     if args.engine == "local" and args.address:

@@ -5,9 +5,9 @@ each under a nanny that restarts it if it dies) or connects to a running schedul
 ``address``. It submits tasks, says which have started (each task announces its start through a
 worker event, so that a worker's start-up work never counts against a timeout), and recycles the
 worker that runs a task past its timeout. Dask was chosen over Ray by measurement on the target
-machine (bench/bench_batch.py --engines): a 2-worker local cluster starts in about 1 s with
-about 220 MiB resident against 3-5 s and about 1 GiB for Ray; per-task overhead is milliseconds
-for both, noise against planning times of seconds.
+machine (bench/bench_batch.py --engines): a 2-worker local cluster starts in 1-3 s with about
+250 MiB resident against 3-9 s and 0.7-1 GiB for Ray; per-task overhead is milliseconds for both
+(Ray's lower), noise against planning times of seconds.
 """
 from __future__ import annotations
 

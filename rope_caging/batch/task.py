@@ -104,7 +104,11 @@ def run_task(item: InputItem, params: dict[str, Any], grasps: bool = True,
         files["plan.json"] = json.dumps(doc).encode()
         t = time.perf_counter()
         if pictures and plans:
-            _pictures(plans[0], files)
+            try:
+                _pictures(plans[0], files)
+            except Exception as exc:  # noqa: BLE001 - a picture is no reason to lose the plan
+                note = f"pictures failed: {type(exc).__name__}: {_one_line(str(exc))}"
+                row["error"] = f"{row['error']}; {note}" if row.get("error") else note
         row["t_render"] = time.perf_counter() - t
     except RopeCagingError as exc:
         row.update(status="error", error=_one_line(str(exc) or type(exc).__name__))

@@ -171,7 +171,8 @@ def write_index(rows: list[dict[str, Any]], out_dir: Path, title: str = "rope_ca
             kinds = ", ".join(f"{r.get('rings_' + k) or 0} {k}" for k in
                               (*CAGE_KINDS, "unclassified") if r.get("rings_" + k))
             facts.append(f"{r.get('faces')} faces, genus {r.get('genus')}")
-            facts.append(f"{r.get('rings')} rings ({kinds or 'none'}), {r.get('grasps')} grasps")
+            facts.append(f"{r.get('rings')} ring(s)" + (f" ({kinds})" if kinds else "")
+                         + f", {r.get('grasps')} grasp(s)")
             if r.get("best_margin") is not None:
                 facts.append(f"best margin {r['best_margin']:.4g} m")
         if r.get("error"):

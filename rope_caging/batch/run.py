@@ -263,7 +263,8 @@ def _finish(out: Path, result: BatchResult, items: list[InputItem], params: Para
     write_index(result.rows, out)
     (out / "batch.json").write_text(json.dumps({
         "schema": "rope_caging.batch/1", "version": __version__, "engine": "dask",
-        "address": address, "workers": workers, "timeout": timeout, "params": params.nested(),
+        "address": address, "workers": result.workers or workers, "timeout": timeout,
+        "params": params.nested(),
         "inputs": len(items), "ran": result.ran, "skipped": result.skipped,
         "interrupted": result.interrupted, "counts": counts, "wall_s": result.wall_s,
         "finished": dt.datetime.now(dt.timezone.utc).isoformat()}, indent=1))

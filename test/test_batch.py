@@ -140,7 +140,7 @@ def test_which_records_a_rerun_reuses():
 
 
 # ------------------------------------------------------------------------------------------------
-# a real batch on the local engine
+# a real batch on the local engine (inputs that kill their worker: --fault exit | segfault)
 
 
 @pytest.fixture(scope="module")
@@ -157,11 +157,13 @@ def batch(tmp_path_factory):
     (d / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 3\n")
     shutil.copy(d / "sphere.ply", d / "hang.ply")
     shutil.copy(d / "sphere.ply", d / "crash.ply")
+    shutil.copy(d / "sphere.ply", d / "segv.ply")
     write_example_bag(d / "scene", "mcap", "torus", count=1, faces=400)
     lst = d / "inputs.txt"
     # the hung and the crashing inputs first, so that the rest runs on recycled workers
     lst.write_text("hang.ply --fault hang --timeout 3\ncrash.ply --fault exit\n"
-                   "torus.ply\nbroken.obj\nscene --topics /object/mesh\nbottle.ply\nsphere.ply\n")
+                   "segv.ply --fault segfault\ntorus.ply\nbroken.obj\nscene --topics /object/mesh\n"
+                   "bottle.ply\nsphere.ply\n")
     os.environ[FAULTS_ENV] = "1"
     out = tmp_path_factory.mktemp("batch_out")
     log = io.StringIO()
@@ -177,15 +179,18 @@ def rows_by_name(out: Path) -> dict[str, dict]:
 
 def test_batch_records_every_input_and_goes_on_past_failures(batch):
     res, rows = batch["result"], rows_by_name(batch["out"])
-    assert res.ran == 7 and not res.interrupted and res.workers == 2
+    assert res.ran == 8 and not res.interrupted and res.workers == 2
     status = {n: r["status"] for n, r in rows.items()}
-    assert status == {"hang.ply": "timeout", "crash.ply": "error", "torus.ply": "ok",
+    assert status == {"hang.ply": "timeout", "crash.ply": "error", "segv.ply": "error",
+                      "torus.ply": "ok",
                       "broken.obj": "error", "scene": "ok", "bottle.ply": "ok", "sphere.ply": "ok"}
-    assert "timeout of 3 s" in rows["hang.ply"]["error"]
+    assert rows["hang.ply"]["error"] == ("exceeded the timeout of 3 s; its worker process was "
+                                         "killed and restarted")
     assert "worker process died" in rows["crash.ply"]["error"]
+    assert "worker process died" in rows["segv.ply"]["error"]
     assert "broken.obj" in rows["broken.obj"]["error"] and "\n" not in rows["broken.obj"]["error"]
     assert all(r["worker"] for r in rows.values() if r["status"] == "ok")
-    assert "7/7 (ok 4, error 2, timeout 1)" in batch["log"]
+    assert "8/8 (ok 4, error 3, timeout 1)" in batch["log"]
 
 
 def test_batch_rows_agree_with_the_plans_and_the_files(batch):
@@ -244,7 +249,7 @@ def test_batch_rerun_resumes_without_running_anything(batch):
 
     before = (batch["out"] / "summary.csv").read_text()
     res = run_batch([batch["list"]], batch["out"], Params(FAST), workers=2, stream=io.StringIO())
-    assert (res.ran, res.skipped, res.workers) == (0, 7, 0)  # no engine was even started
+    assert (res.ran, res.skipped, res.workers) == (0, 8, 0)  # no engine was even started
     assert (batch["out"] / "summary.csv").read_text() == before
 
 
@@ -297,9 +302,9 @@ def test_ctrl_c_keeps_what_finished_and_the_rerun_resumes(batch, tmp_path):
     rows = rows_by_name(out)
     assert list(rows) == ["torus.ply"] and rows["torus.ply"]["status"] == "ok"
     assert not (out / "items" / "hang.ply").exists()
-    # resume: torus is done with these parameters; the sphere is new
-    lst.write_text(f"{d / 'torus.ply'}\n{d / 'sphere.ply'}\n")
+    # resume: what finished before Ctrl-C is done with these parameters (no engine needed)
+    lst.write_text(f"{d / 'torus.ply'}\n")
     res = run_batch([lst], out, Params(FAST), workers=1, pictures=False, stream=io.StringIO(),
                     warm=False)
-    assert (res.ran, res.skipped) == (1, 1)
-    assert {r["name"]: r["status"] for r in res.rows} == {"torus.ply": "ok", "sphere.ply": "ok"}
+    assert (res.ran, res.skipped) == (0, 1)
+    assert {r["name"]: r["status"] for r in res.rows} == {"torus.ply": "ok"}

@@ -16,6 +16,7 @@ import json
 import os
 import shutil
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -190,6 +191,18 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
         result.ran += 1
         progress.finished(item.name, row["status"], row.get("t_task"))
 
+    recycling: set[str] = set()
+    threads: list[threading.Thread] = []
+    recycle_errors: list[str] = []
+
+    def recycle(worker: str, fut: Any) -> None:
+        # restart first, cancel after: a cancelled task frees its slot on the scheduler while
+        # the worker's thread still hangs, and the next task sent there would die with it
+        err = engine.recycle(worker)
+        fut.cancel()
+        if err:
+            recycle_errors.append(f"restarting worker {worker} failed: {err}")
+
     assigned: dict[str, float] = {}  # task key -> when the scheduler was first seen running it
     last_look = 0.0
     while pending:
@@ -240,17 +253,20 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
                 s2 = engine.started(it2.name)
                 if s2 is not None and s2[1] == worker:
                     innocent.add(it2.name)
-            # restart first, cancel after: a cancelled task frees its slot on the scheduler while
-            # the worker's thread still hangs, and the next task sent there would die with it
-            err = engine.recycle(worker)
-            fut.cancel()
-            msg = f"{what}; its worker was restarted"
-            if err:
-                msg = f"{what}; restarting its worker failed: {err}"
-            done(item, key, limit, _failed_row(item, "timeout", msg, worker), {})
+            if worker not in recycling:  # in the background: the others' results keep coming
+                recycling.add(worker)
+                t = threading.Thread(target=recycle, args=(worker, fut), daemon=True)
+                t.start()
+                threads.append(t)
+            done(item, key, limit, _failed_row(
+                item, "timeout", f"{what}; its worker process was killed and restarted", worker), {})
         progress.tick()
         if pending:
             time.sleep(POLL_S)
+    for t in threads:
+        t.join()
+    for line in recycle_errors:
+        print(f"batch: {line}", file=progress.stream, flush=True)
 
 
 def _finish(out: Path, result: BatchResult, items: list[InputItem], params: Params,

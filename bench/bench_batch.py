@@ -218,7 +218,8 @@ def main() -> int:
     print("(per input: sequential = wall of one plan process incl. imports; batch = task time "
           "on its worker, warm)")
     ov = [engine_overhead(2) for _ in range(args.repeat)]
-    print(f"engine (Dask, embedded, 2 workers): start-up {statistics.median(o['startup'] for o in ov):.2f} s, "
+    print("engine (Dask, embedded, 2 workers): start-up "
+          f"{statistics.median(o['startup'] for o in ov):.2f} s, "
           f"no-op task round trip {statistics.median(o['round_trip'] for o in ov) * 1e3:.2f} ms, "
           f"pipelined {statistics.median(o['pipelined'] for o in ov) * 1e3:.2f} ms/task")
     return 0

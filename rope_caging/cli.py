@@ -284,7 +284,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     if args.engine == "dask" and not args.address:
         raise RopeCagingError("--engine dask needs --address of a running scheduler")
     if args.engine == "local" and args.address:
-        raise RopeCagingError("--engine local starts its own cluster; drop --address or use --engine dask")
+        raise RopeCagingError("--engine local starts its own cluster; drop --address or use "
+                              "--engine dask")
     if args.workers < 1:
         raise RopeCagingError(f"--workers must be at least 1, got {args.workers}")
     from .batch.engine import EngineMissing

@@ -97,7 +97,8 @@ def test_rows_read_cage_records_and_mark_their_absence():
     bag = bag_row({"replay": {"planned": 1, "messages": [{"success": True}, {"success": False,
                                                                              "message": "bad"}]},
                    "plans": [{"plan": doc}]})
-    assert bag["status"] == "ok" and bag["messages"] == 2 and "1 of 2 messages failed" in bag["error"]
+    assert bag["status"] == "ok" and bag["messages"] == 2
+    assert "1 of 2 messages failed" in bag["error"]
 
 
 def test_without_the_engine_the_command_says_what_to_install(monkeypatch, tmp_path, capsys):
@@ -114,7 +115,7 @@ def test_progress_plain_lines_and_terminal_bar():
     p.finished("b", "timeout", None)
     lines = s.getvalue().splitlines()
     assert lines[0].startswith("batch: a: ok in 1.0 s | 1/3 (ok 1, error 0, timeout 0)")
-    assert "2/3" in lines[1] and "timeout 1" in lines[1] and "/min" in lines[1] and "ETA" in lines[1]
+    assert all(w in lines[1] for w in ("2/3", "timeout 1", "/min", "ETA"))
     t = io.StringIO()
     q = Progress(2, t, tty=True)
     q.finished("a", "ok", 1.0)
@@ -235,7 +236,8 @@ def test_batch_parquet_matches_csv_and_index_links_exist(batch):
     assert [t["name"] for t in table] == list(rows)
     for t in table:
         r = rows[t["name"]]
-        assert t["status"] == r["status"] and str(t["grasps"] if t["grasps"] is not None else "") == r["grasps"]
+        assert t["status"] == r["status"]
+        assert ("" if t["grasps"] is None else str(t["grasps"])) == r["grasps"]
     page = (out / "index.html").read_text()
     for name in ("torus.ply", "bottle.ply", "sphere.ply", "scene"):
         assert f'href="items/{name}/view.html"' in page and f'src="items/{name}/thumb.png"' in page

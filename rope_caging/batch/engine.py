@@ -133,6 +133,7 @@ def describe_death(exc: BaseException) -> str:
     """One line for a task whose worker died (os._exit, a segfault, the OOM killer)."""
     name = type(exc).__name__
     if name == "KilledWorker":
-        return "the worker process died while planning this input (crash: segfault, os._exit or out of memory)"
+        return ("the worker process died while planning this input (a crash such as a segfault "
+                "or os._exit, or its memory limit)")
     text = " ".join(str(exc).split())[:400]
     return f"{name}: {text}" if text else name

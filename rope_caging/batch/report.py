@@ -159,7 +159,8 @@ def read_summary(out_dir: Path) -> list[dict[str, Any]]:
         return [{c: _parse(c, v) for c, v in r.items()} for r in csv.DictReader(fh)]
 
 
-def write_index(rows: list[dict[str, Any]], out_dir: Path, title: str = "rope_caging batch") -> Path:
+def write_index(rows: list[dict[str, Any]], out_dir: Path, title: str = "rope_caging batch"
+                ) -> Path:
     """index.html: one card per input, its thumbnail linking to its interactive view."""
     cards = []
     for r in rows:

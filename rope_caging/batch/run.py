@@ -31,7 +31,7 @@ from .progress import Progress
 from .report import write_index, write_summary
 
 POLL_S = 0.2  # [s] how often the driver looks at its tasks
-STARTUP_GRACE_S = 300.0  # [s] a task may take this long (beyond its timeout) to start on a cold worker
+STARTUP_GRACE_S = 300.0  # [s] beyond its timeout, for a task to start on a cold worker
 
 
 @dataclass
@@ -258,8 +258,8 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
                 t = threading.Thread(target=recycle, args=(worker, fut), daemon=True)
                 t.start()
                 threads.append(t)
-            done(item, key, limit, _failed_row(
-                item, "timeout", f"{what}; its worker process was killed and restarted", worker), {})
+            msg = f"{what}; its worker process was killed and restarted"
+            done(item, key, limit, _failed_row(item, "timeout", msg, worker), {})
         progress.tick()
         if pending:
             time.sleep(POLL_S)

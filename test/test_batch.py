@@ -58,13 +58,18 @@ def test_expand_directories_bags_and_list_options(tmp_path):
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}")
     (bag / "rec_0.mcap").write_bytes(b"")
     (tmp_path / "knot.obj").write_text("z")
+    archive = tmp_path / "b" / "archive"  # loose single-file bags: one input each
+    archive.mkdir()
+    (archive / "run1.mcap").write_bytes(b"")
+    (archive / "run2.db3").write_bytes(b"")
     lst = tmp_path / "list.txt"
     lst.write_text("# catalogue\nknot.obj --units mm --set num_isovalues=30 --timeout 9\n"
                    "a   # a directory\nb/rec --topics /camera/points\n")
     items = expand([lst, tmp_path / "b"])
     by = {(it.path.parent.name, it.path.name): it for it in items}
     assert set(by) == {(tmp_path.name, "knot.obj"), ("a", "cup.ply"), ("b", "cup.ply"),
-                       ("b", "rec")}
+                       ("b", "rec"), ("archive", "run1.mcap"), ("archive", "run2.db3")}
+    assert by[("archive", "run1.mcap")].kind == by[("archive", "run2.db3")].kind == "bag"
     knot = by[(tmp_path.name, "knot.obj")]
     assert knot.overrides() == {"mesh_units": "mm", "num_isovalues": 30} and knot.timeout == 9
     assert by[("b", "rec")].kind == "bag" and by[("a", "cup.ply")].kind == "mesh"

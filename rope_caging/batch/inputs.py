@@ -80,13 +80,11 @@ def parse_set(items: Iterable[str]) -> dict[str, Any]:
 
 
 def is_bag(path: Path) -> bool:
-    """A rosbag2: an .mcap / .db3 file, or a directory with metadata.yaml or such files."""
+    """A rosbag2: an .mcap / .db3 file, or a directory with metadata.yaml (a directory of loose
+    .mcap files is an archive of single-file bags, one input each)."""
     if path.is_file():
         return path.suffix.lower() in BAG_SUFFIXES
-    if path.is_dir():
-        return (path / "metadata.yaml").is_file() or any(
-            f.suffix.lower() in BAG_SUFFIXES for f in path.iterdir() if f.is_file())
-    return False
+    return path.is_dir() and (path / "metadata.yaml").is_file()
 
 
 def _from_list(path: Path, seen: set[Path]) -> list[InputItem]:

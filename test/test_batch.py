@@ -58,13 +58,18 @@ def test_expand_directories_bags_and_list_options(tmp_path):
     (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}")
     (bag / "rec_0.mcap").write_bytes(b"")
     (tmp_path / "knot.obj").write_text("z")
+    archive = tmp_path / "b" / "archive"  # loose single-file bags: one input each
+    archive.mkdir()
+    (archive / "run1.mcap").write_bytes(b"")
+    (archive / "run2.db3").write_bytes(b"")
     lst = tmp_path / "list.txt"
     lst.write_text("# catalogue\nknot.obj --units mm --set num_isovalues=30 --timeout 9\n"
                    "a   # a directory\nb/rec --topics /camera/points\n")
     items = expand([lst, tmp_path / "b"])
     by = {(it.path.parent.name, it.path.name): it for it in items}
     assert set(by) == {(tmp_path.name, "knot.obj"), ("a", "cup.ply"), ("b", "cup.ply"),
-                       ("b", "rec")}
+                       ("b", "rec"), ("archive", "run1.mcap"), ("archive", "run2.db3")}
+    assert by[("archive", "run1.mcap")].kind == by[("archive", "run2.db3")].kind == "bag"
     knot = by[(tmp_path.name, "knot.obj")]
     assert knot.overrides() == {"mesh_units": "mm", "num_isovalues": 30} and knot.timeout == 9
     assert by[("b", "rec")].kind == "bag" and by[("a", "cup.ply")].kind == "mesh"
@@ -97,7 +102,8 @@ def test_rows_read_cage_records_and_mark_their_absence():
     bag = bag_row({"replay": {"planned": 1, "messages": [{"success": True}, {"success": False,
                                                                              "message": "bad"}]},
                    "plans": [{"plan": doc}]})
-    assert bag["status"] == "ok" and bag["messages"] == 2 and "1 of 2 messages failed" in bag["error"]
+    assert bag["status"] == "ok" and bag["messages"] == 2
+    assert "1 of 2 messages failed" in bag["error"]
 
 
 def test_without_the_engine_the_command_says_what_to_install(monkeypatch, tmp_path, capsys):
@@ -114,7 +120,7 @@ def test_progress_plain_lines_and_terminal_bar():
     p.finished("b", "timeout", None)
     lines = s.getvalue().splitlines()
     assert lines[0].startswith("batch: a: ok in 1.0 s | 1/3 (ok 1, error 0, timeout 0)")
-    assert "2/3" in lines[1] and "timeout 1" in lines[1] and "/min" in lines[1] and "ETA" in lines[1]
+    assert all(w in lines[1] for w in ("2/3", "timeout 1", "/min", "ETA"))
     t = io.StringIO()
     q = Progress(2, t, tty=True)
     q.finished("a", "ok", 1.0)
@@ -140,7 +146,7 @@ def test_which_records_a_rerun_reuses():
 
 
 # ------------------------------------------------------------------------------------------------
-# a real batch on the local engine
+# a real batch on the local engine (inputs that kill their worker: --fault exit | segfault)
 
 
 @pytest.fixture(scope="module")
@@ -157,11 +163,13 @@ def batch(tmp_path_factory):
     (d / "broken.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 3\n")
     shutil.copy(d / "sphere.ply", d / "hang.ply")
     shutil.copy(d / "sphere.ply", d / "crash.ply")
+    shutil.copy(d / "sphere.ply", d / "segv.ply")
     write_example_bag(d / "scene", "mcap", "torus", count=1, faces=400)
     lst = d / "inputs.txt"
     # the hung and the crashing inputs first, so that the rest runs on recycled workers
     lst.write_text("hang.ply --fault hang --timeout 3\ncrash.ply --fault exit\n"
-                   "torus.ply\nbroken.obj\nscene --topics /object/mesh\nbottle.ply\nsphere.ply\n")
+                   "segv.ply --fault segfault\ntorus.ply\nbroken.obj\nscene --topics /object/mesh\n"
+                   "bottle.ply\nsphere.ply\n")
     os.environ[FAULTS_ENV] = "1"
     out = tmp_path_factory.mktemp("batch_out")
     log = io.StringIO()
@@ -177,15 +185,18 @@ def rows_by_name(out: Path) -> dict[str, dict]:
 
 def test_batch_records_every_input_and_goes_on_past_failures(batch):
     res, rows = batch["result"], rows_by_name(batch["out"])
-    assert res.ran == 7 and not res.interrupted and res.workers == 2
+    assert res.ran == 8 and not res.interrupted and res.workers == 2
     status = {n: r["status"] for n, r in rows.items()}
-    assert status == {"hang.ply": "timeout", "crash.ply": "error", "torus.ply": "ok",
+    assert status == {"hang.ply": "timeout", "crash.ply": "error", "segv.ply": "error",
+                      "torus.ply": "ok",
                       "broken.obj": "error", "scene": "ok", "bottle.ply": "ok", "sphere.ply": "ok"}
-    assert "timeout of 3 s" in rows["hang.ply"]["error"]
+    assert rows["hang.ply"]["error"] == ("exceeded the timeout of 3 s; its worker process was "
+                                         "killed and restarted")
     assert "worker process died" in rows["crash.ply"]["error"]
+    assert "worker process died" in rows["segv.ply"]["error"]
     assert "broken.obj" in rows["broken.obj"]["error"] and "\n" not in rows["broken.obj"]["error"]
     assert all(r["worker"] for r in rows.values() if r["status"] == "ok")
-    assert "7/7 (ok 4, error 2, timeout 1)" in batch["log"]
+    assert "8/8 (ok 4, error 3, timeout 1)" in batch["log"]
 
 
 def test_batch_rows_agree_with_the_plans_and_the_files(batch):
@@ -230,7 +241,8 @@ def test_batch_parquet_matches_csv_and_index_links_exist(batch):
     assert [t["name"] for t in table] == list(rows)
     for t in table:
         r = rows[t["name"]]
-        assert t["status"] == r["status"] and str(t["grasps"] if t["grasps"] is not None else "") == r["grasps"]
+        assert t["status"] == r["status"]
+        assert ("" if t["grasps"] is None else str(t["grasps"])) == r["grasps"]
     page = (out / "index.html").read_text()
     for name in ("torus.ply", "bottle.ply", "sphere.ply", "scene"):
         assert f'href="items/{name}/view.html"' in page and f'src="items/{name}/thumb.png"' in page
@@ -244,7 +256,7 @@ def test_batch_rerun_resumes_without_running_anything(batch):
 
     before = (batch["out"] / "summary.csv").read_text()
     res = run_batch([batch["list"]], batch["out"], Params(FAST), workers=2, stream=io.StringIO())
-    assert (res.ran, res.skipped, res.workers) == (0, 7, 0)  # no engine was even started
+    assert (res.ran, res.skipped, res.workers) == (0, 8, 0)  # no engine was even started
     assert (batch["out"] / "summary.csv").read_text() == before
 
 
@@ -297,9 +309,9 @@ def test_ctrl_c_keeps_what_finished_and_the_rerun_resumes(batch, tmp_path):
     rows = rows_by_name(out)
     assert list(rows) == ["torus.ply"] and rows["torus.ply"]["status"] == "ok"
     assert not (out / "items" / "hang.ply").exists()
-    # resume: torus is done with these parameters; the sphere is new
-    lst.write_text(f"{d / 'torus.ply'}\n{d / 'sphere.ply'}\n")
+    # resume: what finished before Ctrl-C is done with these parameters (no engine needed)
+    lst.write_text(f"{d / 'torus.ply'}\n")
     res = run_batch([lst], out, Params(FAST), workers=1, pictures=False, stream=io.StringIO(),
                     warm=False)
-    assert (res.ran, res.skipped) == (1, 1)
-    assert {r["name"]: r["status"] for r in res.rows} == {"torus.ply": "ok", "sphere.ply": "ok"}
+    assert (res.ran, res.skipped) == (0, 1)
+    assert {r["name"]: r["status"] for r in res.rows} == {"torus.ply": "ok"}

@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 from .params import Params
 from .rank import _adjacency
 from .results import Cage, Ring
-from .rings import Sleeve, isocurve_sleeves
+from .rings import Sleeve, _link_loops
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from .surface import Surface
 from .tolerances import TOL
@@ -55,6 +55,7 @@ from .tolerances import TOL
 TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
+FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
 
 
@@ -312,16 +313,12 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
     V = surface.vertices
     rho = 2.0 * delta
-    lo, hi = D.min(axis=0) - rho, D.max(axis=0) + rho
-    near = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
-    f = np.full(len(V), 1e3 * rho)  # far from the ring: no crossing of delta out there
+    near = _in_box(surface, D.min(axis=0) - rho, D.max(axis=0) + rho)
     tree = cKDTree(D)
-    if len(near):
-        dist, _ = tree.query(V[near], distance_upper_bound=rho)
-        f[near] = np.where(np.isfinite(dist), dist, 1e3 * rho)
+    dist, _ = tree.query(V[near], distance_upper_bound=rho)
     best: list[Sleeve | None] = [None, None]
     best_n = [0, 0]
-    for s in isocurve_sleeves(surface, f, delta):
+    for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
         q = s.points(surface)
         d, j = tree.query(q)
         if d.max() > 2.0 * delta:
@@ -331,6 +328,51 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
             best[k], best_n[k] = s, len(s.edges)
     return best
+
+
+def _in_box(surface: Surface, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Indices of the vertices inside the box [lo, hi] (vertices sorted by x once per surface)."""
+    cached = getattr(surface, "_x_order_cache", None)
+    if cached is None:
+        order = np.argsort(surface.vertices[:, 0], kind="stable")
+        cached = (order, surface.vertices[order, 0])
+        object.__setattr__(surface, "_x_order_cache", cached)
+    order, xs = cached
+    cand = order[np.searchsorted(xs, lo[0], side="left"):np.searchsorted(xs, hi[0], side="right")]
+    P = surface.vertices[cand]
+    return cand[np.all((P[:, 1:] >= lo[1:]) & (P[:, 1:] <= hi[1:]), axis=1)]
+
+
+def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: float
+                    ) -> list[Sleeve]:
+    """Loops of the isocurve ``value == c`` of a function given on the ``near`` vertices only and
+    larger than c everywhere else (so only edges at near vertices can cross it); the same loops
+    as rings.isocurve_sleeves on the whole function, at the cost of the near part."""
+    if not len(near):
+        return []
+    f = np.full(surface.n_vertices, max(1e3 * abs(c), float(values.max())))
+    f[near] = values
+    span = float(values.max() - values.min()) or 1.0
+    eps = 1e-9 * span  # keep c off vertex values: every crossing strictly inside its edge
+    for _ in range(8):
+        if not np.any(np.abs(values - c) < eps):
+            break
+        c += 3.1 * eps
+    ptr, _, eid = _adjacency(surface)
+    k = ptr[near + 1] - ptr[near]
+    idx = np.repeat(ptr[near], k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
+    cand = eid[idx]
+    E = surface.edges
+    ea, eb = f[E[cand, 0]], f[E[cand, 1]]
+    crossed = np.zeros(len(E), dtype=np.bool_)
+    crossed[cand[(ea < c) != (eb < c)]] = True
+    if not crossed.any():
+        return []
+    out_e, out_f, lp = _link_loops(crossed, surface.edge_faces, surface.face_edges)
+    fa, fb = f[E[out_e, 0]], f[E[out_e, 1]]
+    t = (c - fa) / (fb - fa)
+    return [Sleeve(out_e[lp[i]:lp[i + 1]].copy(), t[lp[i]:lp[i + 1]].copy(),
+                   out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
 
 
 def _dense(points: np.ndarray, spacing: float) -> np.ndarray:
@@ -360,7 +402,19 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
             if s is not None:
                 jobs.append(s)
                 owner.append(i)
-    results, _ = stretch_all(surface, jobs, params["max_stretch_rounds"]) if jobs else ([], None)
+    # two stages: a few rounds first, which already settle the rings that roll off (the rope never
+    # gets longer, so once it is shorter than the ring the verdict is in), then the rest in full
+    results = list(stretch_all(surface, jobs, FIRST_ROUNDS)[0]) if jobs else []
+    again = []
+    for k, ((status, out), i) in enumerate(zip(results, owner)):
+        if status not in (CONVERGED, COLLAPSED) and \
+                polyline_length(sleeve_polyline(surface, out)[0]) >= \
+                rings[i].length * (1 - TOL["family_length_rel"]):
+            again.append(k)
+    if again:
+        more, _ = stretch_all(surface, [results[k][1] for k in again], params["max_stretch_rounds"])
+        for k, res in zip(again, more):
+            results[k] = res
     stats.restretched += len(jobs)
     sides: list[list[str]] = [[] for _ in rings]
     spacing = h / 4
@@ -370,13 +424,13 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
         if status == COLLAPSED:
             sides[i].append("collapse")
             continue
-        if status != CONVERGED:
-            sides[i].append("unconverged")
-            continue
         pts = sleeve_polyline(surface, out)[0]
         L = polyline_length(pts)
         if L < r.length - tol_len:
             sides[i].append("shorter")
+            continue
+        if status != CONVERGED:
+            sides[i].append("unconverged")
             continue
         d = _hausdorff(_dense(r.points, spacing), _dense(pts, spacing))
         if d <= max(params["merge_tolerance"] * h, 0.5 * delta):

@@ -5,22 +5,25 @@ For every certified, merged ring this stage decides
 - **linked?** A ring linked with the solid (a non-zero linking number with the solid's H1 basis,
   ``rope_caging.linking``) is a *topological* cage. A separating ring bounds a piece of the surface,
   so pushed outward it bounds in the complement: it is never linked and needs no linking test.
-- **stable?** The ring is pushed sideways along the surface by ``cage.perturbation`` mean edge
-  lengths on both sides (an offset isocurve of the signed distance to the ring) and re-stretched with
-  the rope engine. Shorter, collapsed or gone elsewhere: *unstable* (a rope slips off it). Back onto
-  the ring: *stable*. A loop of the same length elsewhere: *neutral* (it belongs to a family of
-  equal-length translates: cylinder circles, torus meridians).
-- **escape length** of a ring that is not linked (a *geometric* cage candidate), see
-  :func:`escape_length`. A non-separating unlinked ring (a tunnel loop, a torus's inner equator)
-  gets escape length = its length, margin 0: a flexible rope slides out of the hole.
-- **families**: rings of one kind and one linking, lengths within ``FAMILY_REL_LENGTH`` of each
-  other and a chain of neighbours closer than a few isovalue steps apart, are one family; only the
-  shortest (then best supported) is kept, the others count as ``duplicate_family``.
+- **families**: rings of one kind and linking class, lengths within 2 % of each other, chained
+  by neighbours closer than a few isovalue steps, are one family (linked rings of one class and
+  length: wherever they lie, they go around the same handle). One representative is reported:
+  where a rope rests (stable, else neutral), then the shortest; the others are
+  ``duplicate_family``; ``family_extent`` is the spread of the family's centres [m].
+- **stable?** The shortest few members of each family are pushed sideways along the surface by
+  ``cage.perturbation`` mean edge lengths on both sides (the loops of the isocurve at that distance
+  from the ring) and re-stretched with the rope engine. Shorter or collapsed: *unstable* (a rope
+  slips off it). Back onto the ring: *stable*. A loop of the same length elsewhere: *neutral* (a
+  family of equal-length translates: cylinder circles, torus meridians).
+- **escape length** of a representative that is not linked (a *geometric* cage candidate), see
+  below. A non-separating unlinked ring (a tunnel loop, a torus's inner equator) gets escape
+  length = its length, margin 0: a flexible rope slides out of the hole.
 
-A ring is a cage when it is topological, or geometric with margin >= ``cage.min_margin``; a
-neutral (sliding) or unstable one is not. The others get ``kind = "none"`` and a ``reason``:
-``unstable``, ``neutral``, ``no_margin``, ``duplicate_family`` (or ``unclassified`` for a
-non-separating ring on a handled object when no linking routine is available).
+A ring is a cage when it is topological (and not unstable), or geometric with margin >=
+``cage.min_margin`` (a neutral family with margin is a sliding waist between two wider parts: a
+cage, ``stable`` false). The others get ``kind = "none"`` and a ``reason``: ``unstable``,
+``neutral`` (a family without margin: the rope slides off), ``no_margin``, ``duplicate_family``, or
+``unclassified`` (a non-separating ring on a handled object when no linking routine is there).
 
 Escape length (metres). A rope escaping past one side S of a separating ring must slide over S.
 We follow explicit escape routes: plane sweeps. A route is a unit direction d pointing into S; the
@@ -29,11 +32,15 @@ rope bridges concavities), closed across the cut by the ring's own crossings wit
 route starts at the ring's plane and ends where the plane leaves S. Its barrier is the longest hull
 perimeter along it. Routes: the ring's own normal, and tilts of ``TILTS_DEG`` from it at
 ``AZIMUTHS`` azimuths (a loop passes a thin flange edgewise), on both sides. ``escape_length`` =
-max(length, smallest barrier over the routes). Every barrier is that of a concrete family of loops,
-so the estimate only errs towards the best of the routes tried; a route the sweep does not contain
-(a non-planar loop) may be shorter, and the tilted sweeps are what keeps that gap small for flanges.
-Levels sit at uniform steps plus between consecutive distinct vertex heights (thin features are
-never skipped); a route stops as soon as its running maximum exceeds the best route so far.
+max(length, smallest barrier over the routes). Soundness: every number computed is a lower bound of
+the exact barrier of its route — hull perimeters from support values (below), sections of sides
+with more than ``MAX_SIDE_EDGES`` edges from a regular subset of the edges, discrete levels — so
+the estimate never exceeds the barrier of the routes tried; a route the sweep does not contain (a
+non-planar loop, e.g. one that tips over a head's ears one at a time) may be shorter, and the
+tilted sweeps are what keeps that gap small for flanges. Levels sit at uniform steps plus between
+consecutive distinct vertex heights on the upright route (thin features are never stepped over);
+a route stops as soon as its running maximum exceeds the best route so far, and a lower bound from
+the part of the side near the ring rules most routes over a large side out cheaply.
 """
 from __future__ import annotations
 

@@ -5,22 +5,25 @@ For every certified, merged ring this stage decides
 - **linked?** A ring linked with the solid (a non-zero linking number with the solid's H1 basis,
   ``rope_caging.linking``) is a *topological* cage. A separating ring bounds a piece of the surface,
   so pushed outward it bounds in the complement: it is never linked and needs no linking test.
-- **stable?** The ring is pushed sideways along the surface by ``cage.perturbation`` mean edge
-  lengths on both sides (an offset isocurve of the signed distance to the ring) and re-stretched with
-  the rope engine. Shorter, collapsed or gone elsewhere: *unstable* (a rope slips off it). Back onto
-  the ring: *stable*. A loop of the same length elsewhere: *neutral* (it belongs to a family of
-  equal-length translates: cylinder circles, torus meridians).
-- **escape length** of a ring that is not linked (a *geometric* cage candidate), see
-  :func:`escape_length`. A non-separating unlinked ring (a tunnel loop, a torus's inner equator)
-  gets escape length = its length, margin 0: a flexible rope slides out of the hole.
-- **families**: rings of one kind and one linking, lengths within ``FAMILY_REL_LENGTH`` of each
-  other and a chain of neighbours closer than a few isovalue steps apart, are one family; only the
-  shortest (then best supported) is kept, the others count as ``duplicate_family``.
+- **families**: rings of one kind and linking class, lengths within 2 % of each other, chained
+  by neighbours closer than a few isovalue steps, are one family (linked rings of one class and
+  length: wherever they lie, they go around the same handle). One representative is reported:
+  where a rope rests (stable, else neutral), then the shortest; the others are
+  ``duplicate_family``; ``family_extent`` is the spread of the family's centres [m].
+- **stable?** The shortest few members of each family are pushed sideways along the surface by
+  ``cage.perturbation`` mean edge lengths on both sides (the loops of the isocurve at that distance
+  from the ring) and re-stretched with the rope engine. Shorter or collapsed: *unstable* (a rope
+  slips off it). Back onto the ring: *stable*. A loop of the same length elsewhere: *neutral* (a
+  family of equal-length translates: cylinder circles, torus meridians).
+- **escape length** of a representative that is not linked (a *geometric* cage candidate), see
+  below. A non-separating unlinked ring (a tunnel loop, a torus's inner equator) gets escape
+  length = its length, margin 0: a flexible rope slides out of the hole.
 
-A ring is a cage when it is topological, or geometric with margin >= ``cage.min_margin``; a
-neutral (sliding) or unstable one is not. The others get ``kind = "none"`` and a ``reason``:
-``unstable``, ``neutral``, ``no_margin``, ``duplicate_family`` (or ``unclassified`` for a
-non-separating ring on a handled object when no linking routine is available).
+A ring is a cage when it is topological (and not unstable), or geometric with margin >=
+``cage.min_margin`` (a neutral family with margin is a sliding waist between two wider parts: a
+cage, ``stable`` false). The others get ``kind = "none"`` and a ``reason``: ``unstable``,
+``neutral`` (a family without margin: the rope slides off), ``no_margin``, ``duplicate_family``, or
+``unclassified`` (a non-separating ring on a handled object when no linking routine is there).
 
 Escape length (metres). A rope escaping past one side S of a separating ring must slide over S.
 We follow explicit escape routes: plane sweeps. A route is a unit direction d pointing into S; the
@@ -29,11 +32,15 @@ rope bridges concavities), closed across the cut by the ring's own crossings wit
 route starts at the ring's plane and ends where the plane leaves S. Its barrier is the longest hull
 perimeter along it. Routes: the ring's own normal, and tilts of ``TILTS_DEG`` from it at
 ``AZIMUTHS`` azimuths (a loop passes a thin flange edgewise), on both sides. ``escape_length`` =
-max(length, smallest barrier over the routes). Every barrier is that of a concrete family of loops,
-so the estimate only errs towards the best of the routes tried; a route the sweep does not contain
-(a non-planar loop) may be shorter, and the tilted sweeps are what keeps that gap small for flanges.
-Levels sit at uniform steps plus between consecutive distinct vertex heights (thin features are
-never skipped); a route stops as soon as its running maximum exceeds the best route so far.
+max(length, smallest barrier over the routes). Soundness: every number computed is a lower bound of
+the exact barrier of its route — hull perimeters from support values (below), sections of sides
+with more than ``MAX_SIDE_EDGES`` edges from a regular subset of the edges, discrete levels — so
+the estimate never exceeds the barrier of the routes tried; a route the sweep does not contain (a
+non-planar loop, e.g. one that tips over a head's ears one at a time) may be shorter, and the
+tilted sweeps are what keeps that gap small for flanges. Levels sit at uniform steps plus between
+consecutive distinct vertex heights on the upright route (thin features are never stepped over);
+a route stops as soon as its running maximum exceeds the best route so far, and a lower bound from
+the part of the side near the ring rules most routes over a large side out cheaply.
 """
 from __future__ import annotations
 
@@ -49,7 +56,7 @@ from .linking import ring_linking, solid_basis
 from .params import Params
 from .rank import _adjacency
 from .results import Cage, Ring
-from .rings import Sleeve, isocurve_sleeves
+from .rings import Sleeve, _link_loops
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from .surface import Surface
 from .tolerances import TOL
@@ -57,6 +64,7 @@ from .tolerances import TOL
 TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
+FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
 
 
@@ -371,16 +379,12 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
     V = surface.vertices
     rho = 2.0 * delta
-    lo, hi = D.min(axis=0) - rho, D.max(axis=0) + rho
-    near = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
-    f = np.full(len(V), 1e3 * rho)  # far from the ring: no crossing of delta out there
+    near = _in_box(surface, D.min(axis=0) - rho, D.max(axis=0) + rho)
     tree = cKDTree(D)
-    if len(near):
-        dist, _ = tree.query(V[near], distance_upper_bound=rho)
-        f[near] = np.where(np.isfinite(dist), dist, 1e3 * rho)
+    dist, _ = tree.query(V[near], distance_upper_bound=rho)
     best: list[Sleeve | None] = [None, None]
     best_n = [0, 0]
-    for s in isocurve_sleeves(surface, f, delta):
+    for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
         q = s.points(surface)
         d, j = tree.query(q)
         if d.max() > 2.0 * delta:
@@ -390,6 +394,51 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
             best[k], best_n[k] = s, len(s.edges)
     return best
+
+
+def _in_box(surface: Surface, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Indices of the vertices inside the box [lo, hi] (vertices sorted by x once per surface)."""
+    cached = getattr(surface, "_x_order_cache", None)
+    if cached is None:
+        order = np.argsort(surface.vertices[:, 0], kind="stable")
+        cached = (order, surface.vertices[order, 0])
+        object.__setattr__(surface, "_x_order_cache", cached)
+    order, xs = cached
+    cand = order[np.searchsorted(xs, lo[0], side="left"):np.searchsorted(xs, hi[0], side="right")]
+    P = surface.vertices[cand]
+    return cand[np.all((P[:, 1:] >= lo[1:]) & (P[:, 1:] <= hi[1:]), axis=1)]
+
+
+def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: float
+                    ) -> list[Sleeve]:
+    """Loops of the isocurve ``value == c`` of a function given on the ``near`` vertices only and
+    larger than c everywhere else (so only edges at near vertices can cross it); the same loops
+    as rings.isocurve_sleeves on the whole function, at the cost of the near part."""
+    if not len(near):
+        return []
+    f = np.full(surface.n_vertices, max(1e3 * abs(c), float(values.max())))
+    f[near] = values
+    span = float(values.max() - values.min()) or 1.0
+    eps = 1e-9 * span  # keep c off vertex values: every crossing strictly inside its edge
+    for _ in range(8):
+        if not np.any(np.abs(values - c) < eps):
+            break
+        c += 3.1 * eps
+    ptr, _, eid = _adjacency(surface)
+    k = ptr[near + 1] - ptr[near]
+    idx = np.repeat(ptr[near], k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
+    cand = eid[idx]
+    E = surface.edges
+    ea, eb = f[E[cand, 0]], f[E[cand, 1]]
+    crossed = np.zeros(len(E), dtype=np.bool_)
+    crossed[cand[(ea < c) != (eb < c)]] = True
+    if not crossed.any():
+        return []
+    out_e, out_f, lp = _link_loops(crossed, surface.edge_faces, surface.face_edges)
+    fa, fb = f[E[out_e, 0]], f[E[out_e, 1]]
+    t = (c - fa) / (fb - fa)
+    return [Sleeve(out_e[lp[i]:lp[i + 1]].copy(), t[lp[i]:lp[i + 1]].copy(),
+                   out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
 
 
 def _dense(points: np.ndarray, spacing: float) -> np.ndarray:
@@ -419,7 +468,19 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
             if s is not None:
                 jobs.append(s)
                 owner.append(i)
-    results, _ = stretch_all(surface, jobs, params["max_stretch_rounds"]) if jobs else ([], None)
+    # two stages: a few rounds first, which already settle the rings that roll off (the rope never
+    # gets longer, so once it is shorter than the ring the verdict is in), then the rest in full
+    results = list(stretch_all(surface, jobs, FIRST_ROUNDS)[0]) if jobs else []
+    again = []
+    for k, ((status, out), i) in enumerate(zip(results, owner)):
+        if status not in (CONVERGED, COLLAPSED) and \
+                polyline_length(sleeve_polyline(surface, out)[0]) >= \
+                rings[i].length * (1 - TOL["family_length_rel"]):
+            again.append(k)
+    if again:
+        more, _ = stretch_all(surface, [results[k][1] for k in again], params["max_stretch_rounds"])
+        for k, res in zip(again, more):
+            results[k] = res
     stats.restretched += len(jobs)
     sides: list[list[str]] = [[] for _ in rings]
     spacing = h / 4
@@ -429,13 +490,13 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
         if status == COLLAPSED:
             sides[i].append("collapse")
             continue
-        if status != CONVERGED:
-            sides[i].append("unconverged")
-            continue
         pts = sleeve_polyline(surface, out)[0]
         L = polyline_length(pts)
         if L < r.length - tol_len:
             sides[i].append("shorter")
+            continue
+        if status != CONVERGED:
+            sides[i].append("unconverged")
             continue
         d = _hausdorff(_dense(r.points, spacing), _dense(pts, spacing))
         if d <= max(params["merge_tolerance"] * h, 0.5 * delta):

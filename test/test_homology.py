@@ -30,9 +30,12 @@ def shape(name, kw=()):
 
 
 @functools.lru_cache(maxsize=None)
-def planned(name, kw=(), up=(0.0, 0.0, 1.0), seeds=True):
+def planned(name, kw=(), up=(0.0, 0.0, 1.0), seeds=True, keep_all=True):
+    """Every certified ring (``cage.keep_all``: these tests are about the seeds and the linking,
+    not about which rings the cage stage returns)."""
     m = shape(name, kw)
-    return plan_mesh(m.vertices, m.faces, {"homology_seeds": seeds}, up=list(up), grasps=False)
+    return plan_mesh(m.vertices, m.faces, {"homology_seeds": seeds, "cage.keep_all": keep_all},
+                     up=list(up), grasps=False)
 
 
 def cuts_apart(mesh, loop):
@@ -128,6 +131,11 @@ def test_flat_torus_gets_its_meridian_and_the_inner_equator_is_not_linked():
             assert is_linked(lk)
         if inn:
             assert not is_linked(lk)
+    # what reaches the robot: the meridian as a topological cage, never the inner equator
+    cages = planned("torus", keep_all=False).rings
+    assert any(x.cage.kind == "topological" and abs(x.length - 2 * math.pi * r) < 0.03 * 2 * math.pi * r
+               for x in cages)
+    assert not any(abs(x.length - 2 * math.pi * (R - r)) < 0.03 * 2 * math.pi * (R - r) for x in cages)
 
 
 @pytest.mark.parametrize("up", [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])

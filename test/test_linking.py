@@ -164,7 +164,8 @@ def test_without_a_valid_push_nothing_is_called_linked(monkeypatch):
 
     monkeypatch.setattr(linking, "push_inward", lambda *a, **k: None)
     m = torus(faces_hint=2000)
-    plan = plan_mesh(m.vertices, m.faces, up=[1.0, 0.0, 0.0], grasps=False)
+    plan = plan_mesh(m.vertices, m.faces, {"cage.keep_all": True}, up=[1.0, 0.0, 0.0],
+                     grasps=False)
     assert plan.stats["homology_seeds"] == 0
     assert any("no verified homology basis" in msg for msg in plan.messages)
     surf, _ = prepare_mesh(m.vertices, m.faces)
@@ -172,3 +173,8 @@ def test_without_a_valid_push_nothing_is_called_linked(monkeypatch):
     assert not basis.verified and basis.loops == ()
     assert plan.rings and not any(is_linked(ring_linking(surf, r.points, r.normals, basis))
                                   for r in plan.rings)
+    # the cage stage does not guess: a non-separating ring's linking is unknown, so it is no cage
+    assert all(r.cage.kind != "topological" for r in plan.rings)
+    assert all(r.cage.reason in ("unclassified", "duplicate_family")
+               for r in plan.rings if not r.separating)
+    assert not plan_mesh(m.vertices, m.faces, up=[1.0, 0.0, 0.0], grasps=False).rings

@@ -632,6 +632,18 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
     for f, ms in members.items():
         rep[f] = min((i for i in ms if i in stab),
                      key=lambda i: (pref[stab[i][0]], rings[i].length, -rings[i].support))
+        if kinds[rep[f]] == "topological" and len(ms) > 2:
+            # every member cages (linked, whatever its length): report the middle of the family
+            # (a handle's meridian half-way along it, not one at its foot by the table) - the
+            # member nearest the members' mean centre among those within 2 % of the shortest
+            cs = np.array([rings[i].points.mean(axis=0) for i in ms])
+            short = min(rings[i].length for i in ms)
+            near = [k for k, i in enumerate(ms) if rings[i].length <= 1.02 * short]
+            mid = ms[min(near, key=lambda k: float(np.linalg.norm(cs[k] - cs.mean(axis=0))))]
+            if mid not in stab:
+                stab[mid] = stability(surface, [rings[mid]], params, stats)[0]
+            if stab[mid][0] != "unstable":
+                rep[f] = mid
     extent: dict[int, float] = {}
     for f, ms in members.items():
         cs = np.array([rings[i].points.mean(axis=0) for i in ms])

@@ -86,7 +86,10 @@ def test_grasp_message_carries_margins_pre_grasp_and_widths(plan):
     assert m.approach_distance == 0.1 and m.open_width == g.open_width
     assert m.closing_width == g.closing_width < m.open_width
     assert m.clearance == g.margins["clearance"] and m.reach_margin == g.margins["reach"]
-    assert m.cage_kind == "unknown" and math.isnan(m.cage_margin) and math.isnan(m.loop_margin)
+    assert m.cage_kind == g.margins["cage_kind"] != "unknown"  # the cage stage ran
+    for field, key in (("cage_margin", "cage"), ("loop_margin", "loop")):
+        v = g.margins[key]
+        assert math.isnan(getattr(m, field)) if v is None else getattr(m, field) == v
     assert np.allclose([m.retreat_direction.x, m.retreat_direction.y, m.retreat_direction.z], [0, 0, 1])
 
 

@@ -118,14 +118,29 @@ def test_bottle_plan_has_collision_free_grasps_at_its_neck():
 def test_mug_plan_has_collision_free_grasps_on_its_handle():
     from rope_caging.params import Params
 
+    # the default hand cannot curl into the generated handle's 1.5 cm gap (README: what the
+    # default hand serves), so it grasps the mug by a loop through the handle: a ring linked
+    # with the handle (checked here by a winding number of our own), which no rope length frees
     mesh, plan = planned("mug", 5000, grasps=True)
     md = mesh.metadata
-    c = np.asarray(md["handle_center"])
-    handle_ids = {r.id for r in plan.rings if not r.separating
-                  and np.linalg.norm(r.points.mean(axis=0) - c) < md["handle_radius"] + 2 * md["handle_tube"]}
-    on_handle = [g for g in plan.grasps if g.ring_id in handle_ids]
-    assert on_handle, plan.rejections
-    assert _violations(plan, on_handle, Params()) == []
+    c, n = np.asarray(md["handle_center"]), np.asarray(md["handle_normal"], float)
+    through = set()
+    for r in plan.rings:
+        # the handle's core circle bounds a disk in its plane (centre c, normal n, radius R):
+        # a loop through the handle crosses that disk an odd number of times
+        h = (r.points - c) @ n
+        side = h >= 0.0  # a point on the plane counts on one side: each crossing once
+        k = np.flatnonzero(side != np.roll(side, -1))
+        a, b = r.points[k], np.roll(r.points, -1, axis=0)[k]
+        t = h[k] / (h[k] - np.roll(h, -1)[k])
+        hit = a + t[:, None] * (b - a)
+        if np.count_nonzero(np.linalg.norm(hit - c, axis=1) < md["handle_radius"]) % 2:
+            through.add(r.id)
+    assert through and all(plan.rings[i].cage.kind == "topological" for i in range(len(plan.rings))
+                           if plan.rings[i].id in through)
+    held = [g for g in plan.grasps if g.ring_id in through]
+    assert held, plan.rejections
+    assert _violations(plan, held, Params()) == []
 
 
 def test_a_gripper_too_large_gets_no_grasp_and_says_why():

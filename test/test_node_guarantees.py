@@ -80,12 +80,13 @@ def test_a_bottle_in_millimetres_gets_answers_in_millimetres(bottle):
     pts = np.array([[p.x, p.y, p.z] for p in ring.points])
     assert np.allclose(np.hypot(pts[:, 0], pts[:, 1]), neck_r, rtol=0.03)
     assert abs(ring.length - 2 * np.pi * neck_r) < 0.05 * 2 * np.pi * neck_r  # mm, not m
-    # hands stand off the surface by about tau_g = 60 mm; tips are within the bottle's extent
+    # hands stand off the surface by about tau_g (in mm here); tips are within the bottle's extent
+    tau_g_mm = 1000.0 * params["tau_g"]
     hands = xyz(resp.hand_poses.poses)
     tips = xyz(resp.finger_tips.poses)
     assert len(hands) and len(tips) == 2 * len(hands)
     assert np.all(np.abs(hands[:, 2] - neck_z) < 0.2 * height)
-    assert np.all(np.hypot(hands[:, 0], hands[:, 1]) > neck_r + 30.0)
+    assert np.all(np.hypot(hands[:, 0], hands[:, 1]) > neck_r + 0.5 * tau_g_mm)
     assert np.all(np.hypot(tips[:, 0], tips[:, 1]) < 1000 * md["radius"] + 30.0)
     assert [g.ring_id for g in resp.plan.grasps]
     g = resp.plan.grasps[0]
@@ -207,8 +208,11 @@ def test_anytime_plan_keeps_only_certified_rings_of_the_full_plan(bottle, monkey
     monkeypatch.setattr(stretch, "time", SimpleNamespace(monotonic=lambda: clock[0]))
     monkeypatch.setattr(pipeline, "_late", lambda d: False)
     part = plan_mesh(v, f, Params(FAST), deadline=clock[0] + 2.5)
-    assert len(batches) == 2 and part.complete is False
-    assert part.stats["not_stretched"] == full.initial_rings - sum(batches)
+    # two batches of initial rings; later calls are the cage stage re-stretching perturbed rings
+    # (its stability test), which certification needs and which has no deadline of its own
+    restretched = part.cage_stats.get("restretched", 0)
+    assert len(batches) >= 2 and sum(batches[2:]) == restretched and part.complete is False
+    assert part.stats["not_stretched"] == full.initial_rings - sum(batches[:2])
     assert len(part.rings) <= len(full.rings)
     for r in part.rings:  # each kept ring is one the complete plan has too (same loop)
         assert any(abs(q.length - r.length) < 1e-6 * q.length and _near(r.points, q.points)

@@ -656,7 +656,8 @@ class StandInPlanners:
         p.grasps = list(p.grasps)
         return p
 
-    def mesh(self, vertices: np.ndarray, faces: np.ndarray, params: Any = None, up: Any = None) -> Any:
+    def mesh(self, vertices: np.ndarray, faces: np.ndarray, params: Any = None, up: Any = None,
+             **kw: Any) -> Any:
         self.calls += 1
         assert vertices.ndim == 2 and vertices.shape[1] == 3 and np.isfinite(vertices).all()
         assert faces.ndim == 2 and faces.shape[1] == 3
@@ -665,11 +666,11 @@ class StandInPlanners:
             assert np.isfinite(up).all() and abs(np.linalg.norm(up) - 1.0) < 1e-9, up
         return self._copy()
 
-    def cloud(self, points: np.ndarray, params: Any) -> Any:
+    def cloud(self, points: np.ndarray, params: Any, **kw: Any) -> Any:
         self.calls += 1
         assert points.ndim == 2 and points.shape[1] == 3 and np.isfinite(points).all()
-        up = np.asarray(params["up"], dtype=float)
-        assert np.isfinite(up).all() and np.linalg.norm(up) > 0, up
+        up = np.asarray(params["up"], dtype=float)  # zero: the table's normal
+        assert np.isfinite(up).all() and (not up.any() or np.linalg.norm(up) > 0), up
         return [self._copy()]
 
     def planners(self) -> L.Planners:
@@ -710,9 +711,11 @@ def request_case(d: Draw, plan_mesh: Callable[[Draw], Case] | None = None) -> Ca
     if d.flag(0.2):
         up = tuple(d.floats(3, -1.0, 1.0))
     max_grasps = d.pick([0, 0, 1, 3, 1000, 10 ** 6, 10 ** 6 + 1, 2 ** 31, UINT32_MAX])
-    notes.append(f"up={tuple(float(x) for x in up)} max_grasps={max_grasps}")
+    timeout = d.pick([0.0, 0.0, 0.0, 0.5, 30.0, -1.0, math.nan, math.inf, 1e300])
+    notes.append(f"up={tuple(float(x) for x in up)} max_grasps={max_grasps} timeout={timeout}")
     req = T[I.PLAN_GRASPS_REQUEST](header=_header(d), mesh=mesh, cloud=cloud,
-                                  up=C.make_vector3(T, up), max_grasps=max_grasps)
+                                  up=C.make_vector3(T, up), max_grasps=max_grasps,
+                                  timeout=timeout)
     return Case("request", req, None, notes)
 
 
@@ -791,9 +794,11 @@ class CoreHarness:
         while self.published:
             outs = self.published.pop()
             for key, msg in outs.items():
-                name = {"plan": C.CAGING_PLAN, "markers": C.MARKER_ARRAY}.get(key, C.POSE_ARRAY)
+                name = {"plan": C.CAGING_PLAN, "markers": C.MARKER_ARRAY,
+                        "moveit_grasps": "moveit_msgs/msg/Grasp"}.get(key, C.POSE_ARRAY)
                 try:
-                    TS.serialize_cdr(msg, name)
+                    for one in (msg if isinstance(msg, list) else [msg]):  # moveit: one per grasp
+                        TS.serialize_cdr(one, name)
                 except Exception as exc:  # noqa: BLE001
                     raise Crash(f"published {key} does not serialise: {exc} "
                                 f"({case.describe()})") from exc
@@ -836,7 +841,7 @@ def plan_case(d: Draw) -> Case:
         notes.append(f"up={up} max_grasps={max_grasps}")
         req = T[I.PLAN_GRASPS_REQUEST](header=_header(d), mesh=mesh_msg(v, f.tolist()),
                                       cloud=C.empty_cloud(T), up=C.make_vector3(T, up),
-                                      max_grasps=max_grasps)
+                                      max_grasps=max_grasps, timeout=0.0)
         case = Case("request", req, None, notes, overrides)
     elif path == "stamped_mesh":
         case = Case("stamped_mesh", T[C.STAMPED_MESH](header=_header(d), mesh=mesh_msg(v, f.tolist())),

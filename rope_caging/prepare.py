@@ -64,17 +64,16 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
     # weld: OBJ files split vertices at texture seams; merge equal positions
     tol = 1e-9 * diag
     keys = np.round(V / tol).astype(np.int64) if tol > 0 else V
-    _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
+    first, inv = _unique_rows(keys)
     repairs["welded_vertices"] = int(len(V) - len(first))
     V, F = V[first], inv[F]
 
     degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
     repairs["degenerate_faces"] = int(degenerate.sum())
     F = F[~degenerate]
-    _, keep = np.unique(np.sort(F, axis=1), axis=0, return_index=True)
+    keep = _unique_faces(F, len(V))
     repairs["duplicate_faces"] = int(len(F) - len(keep))
-    F = F[np.sort(keep)]
+    F = F[keep]
     if len(F) == 0:
         raise MeshError("no faces left after removing degenerate ones")
 
@@ -122,8 +121,7 @@ def cluster_vertices(V: np.ndarray, F: np.ndarray, max_faces: int, shift: float 
         cell = np.floor((V - lo) / h).astype(np.int64)
         n = cell.max(axis=0) + 1
         key = cell[:, 0] + n[0] * (cell[:, 1] + n[1] * cell[:, 2])
-        _, inv = np.unique(key, return_inverse=True)
-        inv = inv.reshape(-1)
+        inv = _dense_ids(key)
         count = np.bincount(inv)
         P = np.column_stack([np.bincount(inv, weights=V[:, k]) for k in range(3)]) / count[:, None]
         G = inv[F]
@@ -135,12 +133,29 @@ def cluster_vertices(V: np.ndarray, F: np.ndarray, max_faces: int, shift: float 
     return P, G
 
 
+def _dense_ids(key: np.ndarray) -> np.ndarray:
+    """0.. ids of the distinct values of a 1-D int array, in sorted order (argsort-based: faster
+    here than np.unique's hash table)."""
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    new = np.ones(len(k), dtype=np.int64)
+    new[0] = 0
+    new[1:] = k[1:] != k[:-1]
+    ids = np.empty(len(k), dtype=np.int64)
+    ids[order] = np.cumsum(new)
+    return ids
+
+
 def _unique_faces(F: np.ndarray, nv: int) -> np.ndarray:
     """Sorted indices of the first face of each vertex set (doubled faces dropped)."""
     S = np.sort(F, axis=1)
     if nv < 2_000_000:  # one int64 key per face: much faster than unique rows
         key = (S[:, 0] * nv + S[:, 1]) * nv + S[:, 2]
-        _, keep = np.unique(key, return_index=True)
+        order = np.argsort(key, kind="stable")
+        k = key[order]
+        first = np.ones(len(k), dtype=bool)
+        first[1:] = k[1:] != k[:-1]
+        keep = order[first]
     else:
         _, keep = np.unique(S, axis=0, return_index=True)
     return np.sort(keep)
@@ -209,6 +224,9 @@ def _decimated(V: np.ndarray, F: np.ndarray, budget: int, repairs: dict[str, int
 
 def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The component with the largest area, with its vertices renumbered."""
+    if not labels.any() and len(F) and F.max() == len(V) - 1 and \
+            np.bincount(F.reshape(-1), minlength=len(V)).all():
+        return V, F  # one component using every vertex: nothing to drop
     areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     F = F[labels == int(np.argmax(np.bincount(labels, weights=areas)))]
     used = np.unique(F)
@@ -270,12 +288,26 @@ def _check_size(diag: float, params: Params) -> None:
 
 
 def _face_components(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
-    """Connected components of faces joined through shared vertices."""
-    nf = len(F)
-    rows = np.repeat(np.arange(nf), 3)
-    inc = sp.csr_matrix((np.ones(3 * nf), (rows, F.reshape(-1))), shape=(nf, nv))
-    adj = inc @ inc.T
-    return connected_components(adj, directed=False)
+    """Connected components of faces joined through shared vertices (components of the
+    vertex graph of the face edges, numbered 0.. in order of their smallest vertex)."""
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    g = sp.coo_matrix((np.ones(len(a), dtype=np.int32), (a, b)), shape=(nv, nv)).tocsr()
+    _, vlabel = connected_components(g, directed=False)
+    _, labels = np.unique(vlabel[F[:, 0]], return_inverse=True)
+    return int(labels.max()) + 1, labels.reshape(-1)
+
+
+def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, axis=0, return_index=True, return_inverse=True)[1:] for an (N, 3) array,
+    by a lexicographic sort (unique rows sort a void dtype, several times slower)."""
+    order = np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))
+    k = keys[order]
+    new = np.ones(len(k), dtype=bool)
+    new[1:] = np.any(k[1:] != k[:-1], axis=1)
+    inv = np.empty(len(k), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return order[new], inv
 
 
 def _edge_use(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:

@@ -870,7 +870,8 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None
     summed (rounds, Newton iterations, Newton work).
 
     ``deadline`` (a ``time.monotonic()`` value) makes it anytime: the rings are stretched in
-    batches of ``batch`` (default 2 per thread), in :func:`coarse_to_fine` order of their
+    batches of ``batch`` (default 2 per thread; doubled while the time left is more than 16
+    batches of the last one's duration), in :func:`coarse_to_fine` order of their
     position in ``sleeves``; no batch starts after the deadline, nor when less time is left than
     the previous batch took (waiting for another plan's batch counts as time spent); the entries
     of rings not stretched are None."""
@@ -885,7 +886,8 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None
     out: list = [None] * len(sleeves)
     work = np.zeros(3, dtype=np.int64)
     last = 0.0
-    for k in range(0, len(order), size):
+    k = 0
+    while k < len(order):
         left = deadline - time.monotonic()
         if left <= last or not _PARALLEL_LOCK.acquire(timeout=left):
             break
@@ -899,6 +901,11 @@ def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None
         for i, r in zip(idx, res):
             out[i] = r
         work += w
+        k += len(idx)
+        # small batches leave threads idle behind their slowest ring: grow them while the
+        # time left is many batches long, so a far deadline costs about what one call does
+        if deadline - time.monotonic() > 8.0 * last * 2:
+            size *= 2
     return out, work
 
 

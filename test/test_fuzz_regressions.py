@@ -77,8 +77,11 @@ def test_huge_quaternions_normalise():
 
 def test_plan_with_huge_tool_frame_rotation_equals_its_unit_version():
     v, f = S.small_torus(8, 4)
-    a = plan_mesh(v, f, params={"tool_frame_rotation": [1e300, 0.0, 0.0, 1e300]})
-    b = plan_mesh(v, f, params={"tool_frame_rotation": [1.0, 0.0, 0.0, 1.0]})
+    # held in the air: on its table, a flat torus has no meridian grasp (the fingers would have
+    # to pass under the tube)
+    air = {"support_plane": "none"}
+    a = plan_mesh(v, f, params={**air, "tool_frame_rotation": [1e300, 0.0, 0.0, 1e300]})
+    b = plan_mesh(v, f, params={**air, "tool_frame_rotation": [1.0, 0.0, 0.0, 1.0]})
     assert len(a.grasps) == len(b.grasps) > 0
     for ga, gb in zip(a.grasps, b.grasps):
         np.testing.assert_allclose(ga.orientation, gb.orientation, atol=1e-9)

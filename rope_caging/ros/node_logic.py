@@ -19,6 +19,9 @@ from . import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
 
+MAX_TIMEOUT_S = float(SPEC_BY_NAME["planning_timeout"].max)
+"""Longest request timeout accepted [s], as for 'planning_timeout' (far longer ones overflow the
+platform's timed waits)."""
 ANSWER_GRACE_S = 0.25
 """A request with a deadline is answered by deadline + this, finished or not [s]."""
 MAX_OVERDUE = 2
@@ -120,6 +123,9 @@ def input_from_request(req: Any) -> PlanInput:
     timeout = float(getattr(req, "timeout", 0.0))
     if not np.isfinite(timeout) or timeout < 0:
         raise InputError(f"timeout must be a finite number of seconds >= 0, got {timeout}")
+    if timeout > MAX_TIMEOUT_S:
+        raise InputError(f"timeout must be at most {MAX_TIMEOUT_S:g} s (0 = the "
+                         f"'planning_timeout' parameter), got {timeout:g}")
     inp.timeout = timeout or None
     inp.source = "service"
     return inp
@@ -191,7 +197,7 @@ def _request_timeout(request: Any, params: Params) -> float | None:
         t = float(getattr(request, "timeout", 0.0))
     except (TypeError, ValueError):
         return None
-    if not np.isfinite(t) or t < 0:
+    if not np.isfinite(t) or t < 0 or t > MAX_TIMEOUT_S:
         return None
     t = t or float(params["planning_timeout"])
     return t or None

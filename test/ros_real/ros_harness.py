@@ -54,8 +54,11 @@ def _missing_ros() -> str | None:
 def skip_without_ros() -> None:
     """Skip the calling test module (at import) unless real ROS 2 and our packages are there."""
     why = _missing_ros()
-    if why is not None:
-        pytest.skip(f"{REASON}; here {why}", allow_module_level=True)
+    if why is None:
+        return
+    if os.environ.get("ROPE_CAGING_REQUIRE_ROS"):  # CI's real-ROS run: testing nothing is a failure
+        pytest.fail(f"ROPE_CAGING_REQUIRE_ROS is set but {why}", pytrace=False)
+    pytest.skip(f"{REASON}; here {why}", allow_module_level=True)
 
 
 def open3d_missing() -> str | None:

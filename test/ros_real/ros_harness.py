@@ -349,6 +349,15 @@ class Client:
         return future.result()
 
 
+@pytest.fixture(scope="module")
+def client() -> Iterator[Client]:
+    """An rclpy client node for one test module (import this fixture into the module: no
+    conftest.py here, whose module name would shadow test/conftest.py for the base suite)."""
+    c = Client("rope_caging_real_test")
+    yield c
+    c.close()
+
+
 def wait_until(cond: Callable[[], bool], timeout: float = TIMEOUT, step: float = 0.05) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:

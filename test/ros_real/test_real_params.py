@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 import ros_harness as h
+from ros_harness import client  # noqa: F401  (the fixture)
 
 h.skip_without_ros()
 

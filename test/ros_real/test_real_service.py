@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import ros_harness as h
+from ros_harness import client  # noqa: F401  (the fixture)
 
 h.skip_without_ros()
 

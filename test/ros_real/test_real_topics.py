@@ -35,8 +35,10 @@ def io(node, client):
     from sensor_msgs.msg import PointCloud2
     from shape_msgs.msg import Mesh
 
+    # the launch file's remappings reached the node (once discovery shows its subscriptions)
+    h.wait_until(lambda: set(INPUTS.values()) <= set(client.topics_of(node, "subscriptions")), 30)
     subs = client.topics_of(node, "subscriptions")
-    for arg, topic in INPUTS.items():  # the launch file's remappings reached the node
+    for arg, topic in INPUTS.items():
         assert topic in subs, f"{arg}:={topic} not among the node's subscriptions {sorted(subs)}"
     _, out = h.subscribe_outputs(client, node)
     pubs = {"stamped": client.publisher(StampedMesh, INPUTS["mesh_topic"]),

@@ -54,8 +54,11 @@ def _missing_ros() -> str | None:
 def skip_without_ros() -> None:
     """Skip the calling test module (at import) unless real ROS 2 and our packages are there."""
     why = _missing_ros()
-    if why is not None:
-        pytest.skip(f"{REASON}; here {why}", allow_module_level=True)
+    if why is None:
+        return
+    if os.environ.get("ROPE_CAGING_REQUIRE_ROS"):  # CI's real-ROS run: testing nothing is a failure
+        pytest.fail(f"ROPE_CAGING_REQUIRE_ROS is set but {why}", pytrace=False)
+    pytest.skip(f"{REASON}; here {why}", allow_module_level=True)
 
 
 def open3d_missing() -> str | None:
@@ -344,6 +347,15 @@ class Client:
         if not wait_until(future.done, timeout):
             pytest.fail(f"no answer from {cli.srv_name} within {timeout} s")
         return future.result()
+
+
+@pytest.fixture(scope="module")
+def client() -> Iterator[Client]:
+    """An rclpy client node for one test module (import this fixture into the module: no
+    conftest.py here, whose module name would shadow test/conftest.py for the base suite)."""
+    c = Client("rope_caging_real_test")
+    yield c
+    c.close()
 
 
 def wait_until(cond: Callable[[], bool], timeout: float = TIMEOUT, step: float = 0.05) -> bool:

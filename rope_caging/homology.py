@@ -170,13 +170,16 @@ def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
     return TreeCotree(int(root), d, pred, code, leftover)
 
 
+MAX_REFUSED = 6  # candidates of one class tried when ``accept`` refuses them
+
+
 def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
     """Loops in greedy order (shortest first), each independent over Z2 of the ones before it:
     2g loops for genus g (none for a sphere), fewer if ``accept`` refuses too many.
 
     Candidates: for every edge uv outside the shortest-path tree of tree_cotree, the loop
-    root ~> u -> v ~> root (lasso length d(u) + |uv| + d(v)); only the shortest of each class
-    can be taken, and Z2 elimination decides. ``accept(vertices) -> bool``: an extra condition
+    root ~> u -> v ~> root (lasso length d(u) + |uv| + d(v)); the shortest of each class is the
+    one greedy takes (the next few when ``accept`` refuses it), and Z2 elimination decides. ``accept(vertices) -> bool``: an extra condition
     on a loop (when it returns False the loop is skipped and its class left to later ones)."""
     if surface.genus <= 0:
         return []
@@ -188,14 +191,14 @@ def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
     lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand]
     srt = np.argsort(lasso, kind="stable")
     cand, lasso = cand[srt], lasso[srt]
-    seen: set[bytes] = set()
+    done: set[bytes] = set()  # classes taken or dependent on the taken ones
+    refused: dict[bytes, int] = {}
     pivots: dict[int, int] = {}  # leading bit -> reduced vector (Z2 elimination on python ints)
     out: list[HomologyLoop] = []
     for e, ln in zip(cand.tolist(), lasso.tolist()):
         cls = tc.code[e].tobytes()
-        if cls in seen:
+        if cls in done:
             continue
-        seen.add(cls)
         x = int.from_bytes(cls, "little")
         while x:
             top = x.bit_length() - 1
@@ -203,10 +206,16 @@ def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
                 break
             x ^= pivots[top]
         if not x:
+            done.add(cls)
             continue
         cyc = np.array(simple_cycle(tc.pred, int(E[e, 0]), int(E[e, 1])), dtype=np.int64)
         if accept is not None and not accept(cyc):
+            # the next candidates of the class run elsewhere: try a few of them
+            refused[cls] = refused.get(cls, 0) + 1
+            if refused[cls] >= MAX_REFUSED:
+                done.add(cls)
             continue
+        done.add(cls)
         pivots[x.bit_length() - 1] = x
         length = float(w[_edge_ids(surface, cyc, np.roll(cyc, -1))].sum())
         out.append(HomologyLoop(cyc, length, tc.code[e].copy()))

@@ -192,85 +192,139 @@ def _first_hit(V, F, origin, cell, dims, ptr, ids, p, q, skip):
 
 
 @njit(cache=True)
-def _push_loop(V, F, origin, cell, dims, ptr, ids, c, n, face, d0, vn, rounds):
-    """Depths of a pushed loop: point 2i lies under the left face of edge i (c[i] - d n[i]),
-    point 2i+1 under the vertex ending edge i (vn is its position and outward normal rows).
+def _push_polyline(V, F, origin, cell, dims, ptr, ids, base, direc, cap, face, rounds):
+    """Depths for the closed polyline base[i] - d[i] * direc[i] to lie in the open solid.
 
-    Edge points: at most d0[i] and 0.4 of the free distance along the inward face normal, so
-    they are inside. Vertex points (needed at concave creases, where the chord between two face
-    points cuts through the air): as deep as the shallower neighbour. Every segment of the closed
-    polyline must cross no face; a crossing halves the depths at both its ends. Crossing-free
-    segments from inside points keep every point inside. Returns (points (2k, 3), depths, ok)."""
-    k = len(c)
-    d = np.empty(2 * k)
-    P = np.empty((2 * k, 3))
+    Points with face[i] >= 0 sit inside that face and move along its inward normal: at most
+    cap[i] and 0.4 of the free distance along the ray, so each is inside. The others (under
+    edges, along the inward bisector of their two faces) start as deep as their shallowest
+    neighbour. Every segment must cross no face; a crossing halves the depths at both its ends.
+    Crossing-free segments joined to points that are inside keep the whole polyline inside.
+    Returns (points, depths, ok)."""
+    k = len(base)
+    d = np.empty(k)
+    P = np.empty((k, 3))
     p = np.empty(3)
     q = np.empty(3)
     for i in range(k):
-        reach = 2.5 * d0[i]
+        d[i] = cap[i]
+        if face[i] < 0:
+            continue
+        reach = 2.5 * cap[i]
         for j in range(3):
-            p[j] = c[i, j]
-            q[j] = c[i, j] - reach * n[i, j]
+            p[j] = base[i, j]
+            q[j] = base[i, j] - reach * direc[i, j]
         t = _first_hit(V, F, origin, cell, dims, ptr, ids, p, q, face[i])
-        d[2 * i] = min(d0[i], 0.4 * t * reach)
-        if d[2 * i] <= 0.0:
+        d[i] = min(cap[i], 0.4 * t * reach)
+        if d[i] <= 0.0:
             return P, d, False
     for i in range(k):
-        d[2 * i + 1] = min(d[2 * i], d[(2 * i + 2) % (2 * k)])
+        if face[i] < 0:
+            d[i] = min(d[i], d[(i - 1) % k], d[(i + 1) % k])
+    bad = np.zeros(k, dtype=np.bool_)
     for _ in range(rounds):
         for i in range(k):
             for j in range(3):
-                P[2 * i, j] = c[i, j] - d[2 * i] * n[i, j]
-                P[2 * i + 1, j] = vn[i, j] - d[2 * i + 1] * vn[i, 3 + j]
-        bad = np.zeros(2 * k, dtype=np.bool_)
+                P[i, j] = base[i, j] - d[i] * direc[i, j]
         nbad = 0
-        for i in range(2 * k):
-            j = (i + 1) % (2 * k)
+        for i in range(k):
+            bad[i] = False
+        for i in range(k):
+            j = (i + 1) % k
             if _first_hit(V, F, origin, cell, dims, ptr, ids, P[i], P[j], -1) <= 1.0:
                 bad[i] = True
                 bad[j] = True
                 nbad += 1
         if nbad == 0:
             return P, d, True
-        for i in range(2 * k):
+        for i in range(k):
             if bad[i]:
                 d[i] *= 0.5
     return P, d, False
 
 
-def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
-                ) -> tuple[np.ndarray, float] | None:
-    """The closed edge path ``loop`` (vertex ids) pushed strictly into the solid: per edge a point
-    under the edge's left face near the edge's midpoint, at most ``fraction`` of that face's
-    shortest edge and 0.4 of the distance to the next surface along the face normal deep, and a
-    point under each vertex along its inward normal. Returns (points (2k, 3) [m], smallest
-    depth [m]) or None if no valid push was found."""
+def _left_face(F: np.ndarray, edge_faces: np.ndarray, e: int, a: int, b: int) -> int:
+    """The face holding the half-edge a -> b (counter-clockwise seen from outside)."""
+    for f in edge_faces[e]:
+        t = F[f].tolist()
+        k = t.index(a)
+        if t[(k + 1) % 3] == b:
+            return int(f)
+    raise ValueError("edge not in its faces")
+
+
+def _route(surface: Surface, loop: np.ndarray):
+    """Base points, inward directions, face ids (-1 for edge points) and edge ids of the route
+    under the loop: per loop vertex v (entered from u, left to x), the point under edge uv, then
+    the faces on the loop's left side around v from uv to vx, each followed by the spoke edge to
+    the next one (a concave crease or saddle at v is walked around, not cut through)."""
     from .homology import _edge_ids
 
-    V, F = surface.vertices, surface.faces
+    F, V = surface.faces, surface.vertices
     a = np.asarray(loop, dtype=np.int64)
-    b = np.roll(a, -1)
-    e = _edge_ids(surface, a, b)
-    ef = surface.edge_faces[e]  # (k, 2)
-    # the left face holds the half-edge a -> b (counter-clockwise seen from outside)
-    f0 = F[ef[:, 0]]
-    is0 = np.any((f0 == a[:, None]) & (np.roll(f0, -1, axis=1) == b[:, None]), axis=1)
-    face = np.where(is0, ef[:, 0], ef[:, 1])
-    tri = F[face]
-    w = tri.sum(axis=1) - a - b  # third vertex
-    c = 0.4 * V[a] + 0.4 * V[b] + 0.2 * V[w]
-    n = surface.face_normals[face]
-    lens = np.linalg.norm(V[tri] - V[np.roll(tri, -1, axis=1)], axis=2)
-    el = lens.min(axis=1)
+    k = len(a)
+    eid = _edge_ids(surface, a, np.roll(a, -1))
+    base, direc, face, edges = [], [], [], []
+    fn, ef = surface.face_normals, surface.edge_faces
+
+    def edge_point(e: int):
+        p, q = surface.edges[e]
+        bis = fn[ef[e, 0]] + fn[ef[e, 1]]
+        ln = float(np.linalg.norm(bis))
+        base.append(0.5 * (V[p] + V[q]))
+        direc.append(bis / ln if ln > 1e-12 else fn[ef[e, 0]])
+        face.append(-1)
+        edges.append(e)
+
+    for i in range(k):
+        u, v, x = int(a[i]), int(a[(i + 1) % k]), int(a[(i + 2) % k])
+        e_in, e_out = int(eid[i]), int(eid[(i + 1) % k])
+        edge_point(e_in)
+        f = _left_face(F, ef, e_in, u, v)
+        f_out = _left_face(F, ef, e_out, v, x)
+        for _ in range(len(surface.fan_faces)):
+            base.append(V[F[f]].mean(axis=0))
+            direc.append(fn[f])
+            face.append(f)
+            edges.append(-1)
+            if f == f_out:
+                break
+            # across the spoke we did not come in through: f is (v, w, w') counter-clockwise,
+            # entered across (v, w') (the left face of u -> v is (v, y, u): entered across u)
+            t = F[f].tolist()
+            kv = t.index(v)
+            w = t[(kv + 1) % 3]
+            e = int(_edge_ids(surface, np.array([v]), np.array([w]))[0])
+            edge_point(e)
+            f = int(ef[e, 0] if ef[e, 1] == f else ef[e, 1])
+    return np.array(base), np.array(direc), np.array(face, dtype=np.int64), np.array(edges)
+
+
+def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
+                ) -> tuple[np.ndarray, float] | None:
+    """The closed edge path ``loop`` (vertex ids) pushed strictly into the solid, along the route
+    of _route: face points along the inward face normal by at most ``fraction`` of the face's
+    shortest edge and 0.4 of the free distance along the normal, edge points along the inward
+    bisector. Returns (points (m, 3) [m], smallest depth [m]) or None if no valid push was found."""
+    V, F = surface.vertices, surface.faces
+    try:
+        base, direc, face, edges = _route(surface, loop)
+    except ValueError:
+        return None
+    lens = np.linalg.norm(V[F] - V[np.roll(F, -1, axis=1)], axis=2)  # (F, 3)
+    fmin = lens.min(axis=1)
     # a point inside a face is inside the solid once pushed along the face normal: that needs a
     # face with a normal of its own (not a sliver)
-    if np.any(2.0 * surface.face_areas[face] <= 1e-8 * lens.max(axis=1) ** 2):
+    fs = face[face >= 0]
+    if np.any(2.0 * surface.face_areas[fs] <= 1e-8 * lens[fs].max(axis=1) ** 2):
         return None
-    vn = np.hstack([V[b], surface.vertex_normals[b]])
+    ef = surface.edge_faces[np.maximum(edges, 0)]
+    cap = np.where(face >= 0, fraction * fmin[np.maximum(face, 0)],
+                   fraction * np.minimum(fmin[ef[:, 0]], fmin[ef[:, 1]]))
     g = _face_grid(surface)
-    P, d, ok = _push_loop(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids,
-                          np.ascontiguousarray(c), np.ascontiguousarray(n), face.astype(np.int64),
-                          fraction * el, np.ascontiguousarray(vn), 12)
+    P, d, ok = _push_polyline(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids,
+                              np.ascontiguousarray(base), np.ascontiguousarray(direc),
+                              np.ascontiguousarray(cap), face, 14)
     if not ok:
         return None
     return P, float(d.min())

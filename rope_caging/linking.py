@@ -254,50 +254,54 @@ def _left_face(F: np.ndarray, edge_faces: np.ndarray, e: int, a: int, b: int) ->
 
 
 def _route(surface: Surface, loop: np.ndarray):
-    """Base points, inward directions, face ids (-1 for edge points) and edge ids of the route
-    under the loop: per loop vertex v (entered from u, left to x), the point under edge uv, then
-    the faces on the loop's left side around v from uv to vx, each followed by the spoke edge to
-    the next one (a concave crease or saddle at v is walked around, not cut through)."""
+    """Base points, inward directions, face ids (-1 for edge points) and edge ids (-1 for face
+    points) of the route under the loop: per loop vertex v (entered from u, left to x), the point
+    under edge uv, then the faces on the loop's left side around v from uv to vx, each followed
+    by the spoke edge to the next one (a concave crease or saddle at v is walked around, not cut
+    through)."""
     from .homology import _edge_ids
 
     F, V = surface.faces, surface.vertices
+    fn, ef, fe = surface.face_normals, surface.edge_faces, surface.face_edges
     a = np.asarray(loop, dtype=np.int64)
     k = len(a)
-    eid = _edge_ids(surface, a, np.roll(a, -1))
-    base, direc, face, edges = [], [], [], []
-    fn, ef = surface.face_normals, surface.edge_faces
-
-    def edge_point(e: int):
-        p, q = surface.edges[e]
-        bis = fn[ef[e, 0]] + fn[ef[e, 1]]
-        ln = float(np.linalg.norm(bis))
-        base.append(0.5 * (V[p] + V[q]))
-        direc.append(bis / ln if ln > 1e-12 else fn[ef[e, 0]])
-        face.append(-1)
-        edges.append(e)
-
+    eid = _edge_ids(surface, a, np.roll(a, -1)).tolist()
+    al = a.tolist()
+    face: list[int] = []
+    edges: list[int] = []
     for i in range(k):
-        u, v, x = int(a[i]), int(a[(i + 1) % k]), int(a[(i + 2) % k])
-        e_in, e_out = int(eid[i]), int(eid[(i + 1) % k])
-        edge_point(e_in)
+        u, v, x = al[i], al[(i + 1) % k], al[(i + 2) % k]
+        e_in, e_out = eid[i], eid[(i + 1) % k]
+        face.append(-1)
+        edges.append(e_in)
         f = _left_face(F, ef, e_in, u, v)
         f_out = _left_face(F, ef, e_out, v, x)
         for _ in range(len(surface.fan_faces)):
-            base.append(V[F[f]].mean(axis=0))
-            direc.append(fn[f])
             face.append(f)
             edges.append(-1)
             if f == f_out:
                 break
             # across the spoke we did not come in through: f is (v, w, w') counter-clockwise,
             # entered across (v, w') (the left face of u -> v is (v, y, u): entered across u)
-            t = F[f].tolist()
-            kv = t.index(v)
-            w = t[(kv + 1) % 3]
-            e = int(_edge_ids(surface, np.array([v]), np.array([w]))[0])
-            edge_point(e)
+            kv = F[f].tolist().index(v)
+            e = int(fe[f, kv])  # joins faces[f, kv] = v and faces[f, kv + 1] = w
+            face.append(-1)
+            edges.append(e)
             f = int(ef[e, 0] if ef[e, 1] == f else ef[e, 1])
-    return np.array(base), np.array(direc), np.array(face, dtype=np.int64), np.array(edges)
+    face_a = np.array(face, dtype=np.int64)
+    edge_a = np.array(edges, dtype=np.int64)
+    isf = face_a >= 0
+    fi, ei = face_a[isf], edge_a[~isf]
+    base = np.empty((len(face_a), 3))
+    direc = np.empty((len(face_a), 3))
+    base[isf] = V[F[fi]].mean(axis=1)
+    direc[isf] = fn[fi]
+    E = surface.edges
+    base[~isf] = 0.5 * (V[E[ei, 0]] + V[E[ei, 1]])
+    bis = fn[ef[ei, 0]] + fn[ef[ei, 1]]
+    ln = np.linalg.norm(bis, axis=1, keepdims=True)
+    direc[~isf] = np.where(ln > 1e-12, bis / np.where(ln > 1e-12, ln, 1.0), fn[ef[ei, 0]])
+    return base, direc, face_a, edge_a
 
 
 def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
@@ -311,16 +315,19 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
         base, direc, face, edges = _route(surface, loop)
     except ValueError:
         return None
-    lens = np.linalg.norm(V[F] - V[np.roll(F, -1, axis=1)], axis=2)  # (F, 3)
-    fmin = lens.min(axis=1)
+    ef = surface.edge_faces[np.maximum(edges, 0)]
+    used, inv = np.unique(np.concatenate([np.maximum(face, 0), ef[:, 0], ef[:, 1]]),
+                          return_inverse=True)
+    tri = V[F[used]]
+    lens = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2)  # (used, 3)
     # a point inside a face is inside the solid once pushed along the face normal: that needs a
     # face with a normal of its own (not a sliver)
-    fs = face[face >= 0]
-    if np.any(2.0 * surface.face_areas[fs] <= 1e-8 * lens[fs].max(axis=1) ** 2):
+    if np.any(2.0 * surface.face_areas[used] <= 1e-8 * lens.max(axis=1) ** 2):
         return None
-    ef = surface.edge_faces[np.maximum(edges, 0)]
-    cap = np.where(face >= 0, fraction * fmin[np.maximum(face, 0)],
-                   fraction * np.minimum(fmin[ef[:, 0]], fmin[ef[:, 1]]))
+    fmin = lens.min(axis=1)
+    k = len(face)
+    i_face, i_a, i_b = inv[:k], inv[k:2 * k], inv[2 * k:]
+    cap = np.where(face >= 0, fraction * fmin[i_face], fraction * np.minimum(fmin[i_a], fmin[i_b]))
     g = _face_grid(surface)
     P, d, ok = _push_polyline(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids,
                               np.ascontiguousarray(base), np.ascontiguousarray(direc),

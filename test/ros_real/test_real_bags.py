@@ -51,6 +51,16 @@ def bag_types(path: Path) -> dict[str, str]:
         src.close()
 
 
+def _importable(msgtype: str) -> bool:
+    from rosidl_runtime_py.utilities import get_message
+
+    try:
+        get_message(msgtype)
+    except (ImportError, AttributeError, ValueError):
+        return False
+    return True
+
+
 @pytest.mark.parametrize("storage", STORAGES)
 def test_replay_output_plays_in_ros2_bag_play(storage, client, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -66,12 +76,14 @@ def test_replay_output_plays_in_ros2_bag_play(storage, client, tmp_path):
     assert set(types.values()) >= {"geometry_msgs/msg/PoseArray",
                                    "rope_caging_interfaces/msg/CagingPlan",
                                    "visualization_msgs/msg/MarkerArray"}, types
+    # moveit_msgs is optional (the bundle has none): its topic is played only where it is installed
+    types = {t: ty for t, ty in types.items() if _importable(ty)}
     # volatile: compatible with the bag's inputs (no QoS recorded) and its transient-local outputs
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: client.collect(get_message(ty), t, qos) for t, ty in types.items()}
     # the delay lets discovery match our subscriptions before the first message
     h.run(["ros2", "bag", "play", str(out_bag), "-s", storage, "--delay", "2",
-           "--disable-keyboard-controls"], timeout=120)
+           "--disable-keyboard-controls", "--topics", *types], timeout=120)
     ok = h.wait_until(lambda: all(len(got[t]) >= len(expected[t]) for t in types), 30.0)
     assert ok, {t: (len(got[t]), len(expected[t])) for t in types}
     for t in types:

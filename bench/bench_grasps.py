@@ -4,7 +4,13 @@ Plans the rings of each mesh once (no grasps), then times the grasp stage (`plan
 same rings ``--repeat`` times and prints the median. With ``--baseline DIR`` (a checkout of another
 revision, e.g. `git archive main | tar -x -C DIR`), the grasp stage of that revision is timed in the
 same run on the same rings, alternating with ours, and the ratio is printed; ``--same-hand``
-gives the baseline our hand geometry (else it runs with its own defaults)."""
+gives the baseline our hand geometry (else it runs with its own defaults).
+
+``--pipeline`` (with ``--baseline``) compares the grasp stage of each revision's own pipeline:
+each side plans its own rings (its own stages, its own defaults), and the timed call is what
+that side's pipeline times as ``timing_s['grasps']`` (ours: ``plan_grasps`` on the caging rings
+only; the baseline's: ``plan_grasps`` on all its rings), alternating, medians. Without mesh
+arguments it also runs the generated bottle/mug/genus-2 of bench_plan.py (``--sizes``)."""
 from __future__ import annotations
 
 import argparse
@@ -37,6 +43,74 @@ def _baseline_module(root: Path):
     return importlib.import_module("rope_caging_baseline.grasps"), known
 
 
+def _cached_plan(cache: Path | None, key: str, make):
+    f = cache / (key + ".pkl") if cache else None
+    if f is not None and f.exists():
+        return pickle.loads(f.read_bytes())
+    plan = make()
+    if f is not None:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_bytes(pickle.dumps(plan))
+    return plan
+
+
+def _pipeline_inputs(args: argparse.Namespace, shared: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    from rope_caging.shapes import bottle, genus2, mug
+    out = []
+    if not args.meshes:
+        for n in args.sizes:
+            for name, fn in (("bottle", bottle), ("mug", mug), ("genus2", genus2)):
+                m = fn(faces_hint=n)
+                out.append((f"{name}-{n}", m.vertices, m.faces))
+    paths = args.meshes or sorted(p for p in shared.glob("*.*")
+                                  if p.suffix.lower() in (".obj", ".ply", ".off", ".stl"))
+    for p in paths:
+        V, F = load_mesh(p)
+        out.append((p.name, V, F))
+    return out
+
+
+def pipeline_main(args: argparse.Namespace, shared: Path) -> int:
+    """Each revision's grasp stage on its own pipeline's rings, interleaved, medians."""
+    root = args.baseline
+    _baseline_module(root)
+    bpipe = importlib.import_module("rope_caging_baseline.pipeline")
+    bgrasps = importlib.import_module("rope_caging_baseline.grasps")
+    BParams = importlib.import_module("rope_caging_baseline.params").Params
+    print(f"grasp stage of each side's pipeline, median of {args.repeat} interleaved runs [ms]; "
+          f"baseline {root}")
+    print(f"{'mesh':22s} {'faces':>6s} | {'rings':>5s} {'grasps':>6s} {'ours':>9s} | "
+          f"{'rings':>5s} {'grasps':>6s} {'base':>9s} | ratio")
+    for name, V, F in _pipeline_inputs(args, shared):
+        params, bparams = Params(), BParams()
+        if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
+            params, bparams = params.replace(mesh_units="mm"), bparams.replace(mesh_units="mm")
+        try:
+            plan = _cached_plan(args.cache, name + ".ours",
+                                lambda: plan_mesh(V, F, params, grasps=False))
+            bplan = _cached_plan(args.cache, name + ".base",
+                                 lambda: bpipe.plan_mesh(V, F, bparams, grasps=False))
+        except Exception as exc:  # report and go on
+            print(f"{name:22s} failed: {exc}", flush=True)
+            continue
+        # what plan_surface hands to the grasp stage (no deadline)
+        cage_rings = [r for r in plan.rings if r.cage is None or r.cage.kind != "none"]
+        ours, theirs = [], []
+        res = bres = None
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            res = plan_grasps(plan.vertices, plan.faces, cage_rings, params)
+            ours.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            bres = bgrasps.plan_grasps(bplan.vertices, bplan.faces, bplan.rings, bparams)
+            theirs.append(time.perf_counter() - t)
+        m, b = statistics.median(ours) * 1000, statistics.median(theirs) * 1000
+        print(f"{name:22s} {len(plan.faces):6d} | {len(cage_rings):5d} {len(res.grasps):6d} "
+              f"{m:9.1f} | {len(bplan.rings):5d} {len(bres.grasps):6d} {b:9.1f} | {m / b:5.2f}",
+              flush=True)
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("meshes", nargs="*", type=Path)
@@ -46,7 +120,15 @@ def main() -> int:
     ap.add_argument("--same-hand", action="store_true",
                     help="give the baseline our default hand geometry (tau_g, tau_f, finger "
                          "length, max opening), so that both check the same candidates")
+    ap.add_argument("--pipeline", action="store_true",
+                    help="each side's grasp stage on its own pipeline's rings (needs --baseline)")
+    ap.add_argument("--sizes", type=int, nargs="*", default=[5000, 20000],
+                    help="face counts of the generated meshes in --pipeline mode")
     args = ap.parse_args()
+    if args.pipeline:
+        if args.baseline is None:
+            ap.error("--pipeline needs --baseline")
+        return pipeline_main(args, SHARED if SHARED.is_dir() else Path("/work/shared/meshes"))
     base, known = _baseline_module(args.baseline) if args.baseline else (None, {})
     shared = SHARED if SHARED.is_dir() else Path("/work/shared/meshes")  # from a worktree
     paths = args.meshes or sorted(p for p in shared.glob("*.*")

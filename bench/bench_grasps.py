@@ -97,7 +97,9 @@ def pipeline_main(args: argparse.Namespace, shared: Path) -> int:
         cage_rings = [r for r in plan.rings if r.cage is None or r.cage.kind != "none"]
         ours, theirs = [], []
         res = bres = None
-        for _ in range(args.repeat):
+        # cheap meshes get more runs (a few ms are at the mercy of the other processes)
+        while len(ours) < args.repeat or (sum(ours) + sum(theirs) < args.min_seconds
+                                          and len(ours) < 200):
             t = time.perf_counter()
             res = plan_grasps(plan.vertices, plan.faces, cage_rings, params)
             ours.append(time.perf_counter() - t)
@@ -106,7 +108,8 @@ def pipeline_main(args: argparse.Namespace, shared: Path) -> int:
             theirs.append(time.perf_counter() - t)
         m, b = statistics.median(ours) * 1000, statistics.median(theirs) * 1000
         print(f"{name:22s} {len(plan.faces):6d} | {len(cage_rings):5d} {len(res.grasps):6d} "
-              f"{m:9.1f} | {len(bplan.rings):5d} {len(bres.grasps):6d} {b:9.1f} | {m / b:5.2f}",
+              f"{m:9.1f} | {len(bplan.rings):5d} {len(bres.grasps):6d} {b:9.1f} | {m / b:5.2f}"
+              f"  ({len(ours)} runs)",
               flush=True)
     return 0
 
@@ -124,6 +127,8 @@ def main() -> int:
                     help="each side's grasp stage on its own pipeline's rings (needs --baseline)")
     ap.add_argument("--sizes", type=int, nargs="*", default=[5000, 20000],
                     help="face counts of the generated meshes in --pipeline mode")
+    ap.add_argument("--min-seconds", type=float, default=2.0,
+                    help="--pipeline: repeat beyond --repeat until both sides took this long")
     args = ap.parse_args()
     if args.pipeline:
         if args.baseline is None:

@@ -50,15 +50,22 @@ class _RayGrid:
     tri: np.ndarray  # triangle indices per cell
 
 
-def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float]) -> _RayGrid:
+def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float],
+                rotated: np.ndarray | None = None) -> _RayGrid:
+    """The ray grid of the triangles ``faces`` (all of the mesh, or the subset that can cover
+    some query points); ``rotated`` = ``vertices`` already in the frame, if at hand."""
     rot = Rotation.from_rotvec(rotvec).as_matrix()
-    v = vertices @ rot.T
+    v = vertices @ rot.T if rotated is None else rotated
     t = v[faces]  # (F, 3, 3)
     uv = t[:, :, 1:]
     e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
     area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
     keep = np.flatnonzero(area2 != 0.0)  # edge-on triangles: neighbours decide (and flag) the ray
-    lo, hi = v[:, 1:].min(axis=0), v[:, 1:].max(axis=0)
+    if len(faces):
+        lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
+    else:
+        lo, hi = np.zeros(2), np.ones(2)
+    hi = hi + 1e-9 * np.maximum(hi - lo, 1e-12)  # a point on the far side falls in the last cell
     n = max(1, int(np.sqrt(max(len(keep), 1) / 2.0)))
     shape = (min(n, 1024), min(n, 1024))
     cell = np.maximum((hi - lo) / np.array(shape), 1e-12)
@@ -166,6 +173,8 @@ class MeshCollider:
         self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
         self._grids: list[_RayGrid] = []
+        # per ray frame: the rotated vertices and the triangles' (u, v) boxes, for local grids
+        self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def distance(self, obj: fcl.CollisionObject) -> float:
         """Distance [m] between one fcl object and the mesh surface (0 if they touch)."""
@@ -176,21 +185,50 @@ class MeshCollider:
         """Whether one fcl object touches the mesh surface."""
         return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
 
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """(m,) bool: points inside the closed mesh (points on the surface count as inside)."""
+    def contains(self, points: np.ndarray, local: bool = True) -> np.ndarray:
+        """(m,) bool: points inside the closed mesh (points on the surface count as inside).
+
+        ``local``: the rays are cast against a grid of only the triangles whose projected box
+        overlaps the query points' box (slightly widened), when that is under half of the mesh.
+        Only triangles whose projection covers a point can cross its ray, so the answer is the
+        same as with the whole mesh's grid (``local=False``), at a fraction of the cost when the
+        points lie close together (one ring's hands on a large mesh)."""
         pts = np.asarray(points, float).reshape(-1, 3)
         inside = np.zeros(len(pts), bool)
         todo = np.arange(len(pts))
         for i, rv in enumerate(_RAY_FRAMES):
             if len(todo) == 0:
                 break
-            if i == len(self._grids):
-                self._grids.append(_build_grid(self.vertices, self.faces, rv))
-            ins, amb = _cast(self._grids[i], pts[todo], self._tol)
+            grid = self._local_grid(i, pts[todo]) if local else None
+            if grid is None:
+                if i == len(self._grids):
+                    self._grids.append(_build_grid(self.vertices, self.faces, rv))
+                grid = self._grids[i]
+            ins, amb = _cast(grid, pts[todo], self._tol)
             inside[todo] = ins
             todo = todo[amb]
         inside[todo] = True  # still ambiguous after every frame: on an edge, count as touching
         return inside
+
+    def _local_grid(self, i: int, pts: np.ndarray) -> _RayGrid | None:
+        """Ray grid of frame i over the triangles that can cover ``pts``, or None when that is
+        most of the mesh (then the whole mesh's grid, built once, is cheaper)."""
+        if i < len(self._grids):
+            return None  # the whole grid exists already
+        while len(self._frames) <= i:
+            rot = Rotation.from_rotvec(_RAY_FRAMES[len(self._frames)]).as_matrix()
+            v = self.vertices @ rot.T
+            uv = v[self.faces][:, :, 1:]
+            self._frames.append((v, uv.min(axis=1), uv.max(axis=1)))
+        v, tlo, thi = self._frames[i]
+        rot = Rotation.from_rotvec(_RAY_FRAMES[i]).as_matrix()
+        q = pts @ rot.T
+        pad = 1e3 * self._tol + 1e-12  # far beyond the barycentric round-off band
+        qlo, qhi = q[:, 1:].min(axis=0) - pad, q[:, 1:].max(axis=0) + pad
+        sel = np.flatnonzero(np.all((tlo <= qhi) & (thi >= qlo), axis=1))
+        if 2 * len(sel) > len(self.faces):
+            return None
+        return _build_grid(self.vertices, self.faces[sel], _RAY_FRAMES[i], rotated=v)
 
 
 def query_points(hands: Hands, geom: GripperGeometry, per_segment: int = 2) -> np.ndarray:

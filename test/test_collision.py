@@ -66,6 +66,40 @@ def test_contains_matches_winding_number(name: str) -> None:
     assert got[clear].any() and not got[clear].all()
 
 
+
+@pytest.mark.parametrize("name", sorted(MESHES) + ["sphere20k"])
+def test_local_containment_grid_gives_the_whole_grids_answers(name: str) -> None:
+    """contains() on clustered points (one ring's hands) casts against a grid of the nearby
+    triangles only: same answers as the whole mesh's grid, also for points on vertices, edges
+    and faces (which are ambiguous in some frames and re-cast in the next)."""
+    mesh = trimesh.creation.icosphere(5, 0.05) if name == "sphere20k" else MESHES[name]()
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    mc = MeshCollider(V, F)
+    lo, hi = mesh.bounds
+    size = float(np.linalg.norm(hi - lo))
+    rng = np.random.default_rng(11)
+    used_local = 0
+    for trial in range(40):
+        centre = rng.uniform(lo, hi)
+        spread = size * rng.choice([0.01, 0.05, 0.2])
+        pts = [centre + rng.normal(scale=spread, size=(60, 3))]
+        near = np.flatnonzero(np.linalg.norm(V - centre, axis=1) < 2 * spread)[:20]
+        f = F[rng.integers(len(F), size=10)]
+        pts += [V[near], 0.5 * (V[f[:, 0]] + V[f[:, 1]]), V[f].mean(axis=1),
+                V[f].mean(axis=1) + 1e-4 * rng.normal(size=(10, 3))]
+        q = np.vstack(pts)
+        slow = MeshCollider(V, F).contains(q, local=False)
+        fast = mc.contains(q)
+        assert np.array_equal(fast, slow), (trial, np.flatnonzero(fast != slow))
+        used_local += slow_free_probe(V, F, q)
+    if len(F) >= 1000:
+        assert used_local > 0  # the local path ran (not only the whole-grid fallback)
+
+
+def slow_free_probe(V: np.ndarray, F: np.ndarray, q: np.ndarray) -> bool:
+    """Whether a fresh collider would take the local-grid path for points q."""
+    return MeshCollider(V, F)._local_grid(0, q) is not None
+
 def test_contains_ignores_face_orientation_and_reports_surface_points() -> None:
     mesh = trimesh.creation.icosphere(2, 0.05)
     flipped = MeshCollider(mesh.vertices, mesh.faces[:, ::-1])

@@ -164,11 +164,9 @@ class MeshCollider:
         if f.min() < 0 or f.max() >= len(v):
             raise MeshError("collision mesh faces index missing vertices")
         self.vertices, self.faces = v, f
-        self.bvh = fcl.BVHModel()
-        self.bvh.beginModel(len(v), len(f))
-        self.bvh.addSubModel(v, f)
-        self.bvh.endModel()
-        self.object = fcl.CollisionObject(self.bvh, fcl.Transform())
+        self._object: fcl.CollisionObject | None = None  # the whole mesh's BVH, built on demand
+        self._local: fcl.CollisionObject | None = None  # BVH of the faces meeting the regions
+        self._regions: np.ndarray | None = None  # (K, 2, 3) lo, hi of each region box
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
         self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
@@ -176,13 +174,69 @@ class MeshCollider:
         # per ray frame: the rotated vertices and the triangles' (u, v) boxes, for local grids
         self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def distance(self, obj: fcl.CollisionObject) -> float:
-        """Distance [m] between one fcl object and the mesh surface (0 if they touch)."""
+    @property
+    def object(self) -> fcl.CollisionObject:
+        """The whole mesh as an fcl object (its BVH is built on first use)."""
+        if self._object is None:
+            self._object = _bvh_object(self.vertices, self.faces)
+        return self._object
+
+    def restrict(self, lo: np.ndarray, hi: np.ndarray) -> int:
+        """Answer queries that lie in one of the boxes [lo_k, hi_k] (K, 3) each [m] from a BVH
+        of only the faces meeting those boxes: a face outside every box can neither touch such
+        a query nor be its nearest face when the nearest face is nearer than the box's edge (the
+        queries check that, and fall back to the whole mesh otherwise). Skipped when the boxes
+        meet most of the mesh. Returns the number of faces in the local BVH (0: not restricted)."""
+        lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
+        if len(lo) == 0:
+            return 0
+        tri = self.vertices[self.faces]
+        flo, fhi = tri.min(axis=1).T.copy(), tri.max(axis=1).T.copy()  # (3, F) each
+        ulo, uhi = lo.min(axis=0), hi.max(axis=0)
+        cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
+                              & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
+        clo, chi = flo[:, cand], fhi[:, cand]
+        meet = np.zeros(len(cand), bool)
+        for a, b in zip(lo, hi):
+            meet |= ((clo[0] <= b[0]) & (chi[0] >= a[0]) & (clo[1] <= b[1]) & (chi[1] >= a[1])
+                     & (clo[2] <= b[2]) & (chi[2] >= a[2]))
+        sel = cand[meet]
+        if 5 * len(sel) > 3 * len(self.faces):
+            return 0  # most of the mesh: the whole BVH costs about the same
+        self._regions = np.stack([lo, hi], axis=1)
+        self._local = _bvh_object(self.vertices, self.faces[sel]) if len(sel) else None
+        return len(sel)
+
+    def _within(self, box: tuple[np.ndarray, np.ndarray] | None, grow: float = 0.0) -> bool:
+        """Whether the query box, grown by ``grow`` [m], lies in one of the regions."""
+        if self._regions is None or box is None:
+            return False
+        lo, hi = np.asarray(box[0], float) - grow, np.asarray(box[1], float) + grow
+        r = self._regions
+        return bool(np.any(np.all((r[:, 0] <= lo) & (r[:, 1] >= hi), axis=1)))
+
+    def distance(self, obj: fcl.CollisionObject,
+                 box: tuple[np.ndarray, np.ndarray] | None = None) -> float:
+        """Distance [m] between one fcl object and the mesh surface (0 if they touch).
+        ``box`` (lo, hi): a world box containing the object, to allow the local BVH."""
+        if self._within(box):
+            if self._local is None:
+                d = np.inf  # no face meets the regions
+            else:
+                d = max(float(fcl.distance(obj, self._local, self._dist_request,
+                                           fcl.DistanceResult())), 0.0)
+            if self._within(box, d):  # every face nearer than d meets the box grown by d
+                return d
         d = fcl.distance(obj, self.object, self._dist_request, fcl.DistanceResult())
         return max(float(d), 0.0)
 
-    def collides(self, obj: fcl.CollisionObject) -> bool:
-        """Whether one fcl object touches the mesh surface."""
+    def collides(self, obj: fcl.CollisionObject,
+                 box: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+        """Whether one fcl object touches the mesh surface. ``box`` (lo, hi): a world box
+        containing the object, to allow the local BVH."""
+        if self._within(box):
+            return self._local is not None and fcl.collide(
+                obj, self._local, self._request, fcl.CollisionResult()) > 0
         return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
 
     def contains(self, points: np.ndarray, local: bool = True) -> np.ndarray:
@@ -231,6 +285,47 @@ class MeshCollider:
         return _build_grid(self.vertices, self.faces[sel], _RAY_FRAMES[i], rotated=v)
 
 
+def _bvh_object(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:
+    used, f = np.unique(faces, return_inverse=True)
+    v = np.ascontiguousarray(vertices[used])
+    f = np.ascontiguousarray(f.reshape(-1, 3), dtype=np.int64)
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(v), len(f))
+    bvh.addSubModel(v, f)
+    bvh.endModel()
+    return fcl.CollisionObject(bvh, fcl.Transform())
+
+
+def _box_corners(centre: np.ndarray, rotation: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """(n, 8, 3) corners of boxes (centre (n, 3), rotation (n, 3, 3), size (3,))."""
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    local = 0.5 * signs * np.asarray(size, float)
+    return centre[:, None, :] + np.einsum("nij,kj->nki", rotation, local)
+
+
+def hand_boxes(geom: GripperGeometry, hands: Hands | None = None,
+               sweep: Sweep | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) lo, (n, 3) hi: world boxes containing the closed hand's collision shapes (palm
+    box and finger capsules, with the margin) and / or the swept open hand's [m]."""
+    m = geom.margin
+    r = geom.finger_radius + m
+    boxes = []
+    if hands is not None:
+        palm = _box_corners(hands.palm_centre(geom), hands.rotation,
+                            np.asarray(geom.palm_size, float) + 2.0 * m)
+        f = hands.fingers().reshape(len(hands), -1, 3)
+        boxes.append((np.minimum(palm.min(axis=1), f.min(axis=1) - r),
+                      np.maximum(palm.max(axis=1), f.max(axis=1) + r)))
+    if sweep is not None:
+        palm = _box_corners(sweep.palm_centre, sweep.rotation, sweep.palm_size + 2.0 * m)
+        f = np.concatenate([sweep.finger_a, sweep.finger_b], axis=1)
+        boxes.append((np.minimum(palm.min(axis=1), f.min(axis=1) - r),
+                      np.maximum(palm.max(axis=1), f.max(axis=1) + r)))
+    lo = np.minimum.reduce([b[0] for b in boxes])
+    hi = np.maximum.reduce([b[1] for b in boxes])
+    return lo, hi
+
+
 def query_points(hands: Hands, geom: GripperGeometry, per_segment: int = 2) -> np.ndarray:
     """(n, k, 3) points whose containment is tested: palm centre and 8 corners, and along each
     finger polyline its root, knuckle, tip and ``per_segment`` interior points per segment."""
@@ -249,10 +344,12 @@ def check_hands(collider: MeshCollider, geom: GripperGeometry, hands: Hands,
     ``"finger_collision"`` (fcl surface contact) or ``"inside"`` (hand inside the solid)."""
     shapes = shapes or GripperShapes(geom)
     out: list[str | None] = []
-    for palm, fingers in shapes.posed(hands):
-        if collider.collides(palm):
+    lo, hi = hand_boxes(geom, hands)
+    for i, (palm, fingers) in enumerate(shapes.posed(hands)):
+        box = (lo[i], hi[i])
+        if collider.collides(palm, box):
             out.append("palm_collision")
-        elif any(collider.collides(c) for c in fingers):
+        elif any(collider.collides(c, box) for c in fingers):
             out.append("finger_collision")
         else:
             out.append(None)
@@ -291,20 +388,27 @@ def _swept_fingers(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.Coll
 def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) -> list[str | None]:
     """Per configuration: None if the open hand's approach is free, else ``"approach_collision"``."""
     out: list[str | None] = []
+    lo, hi = hand_boxes(geom, sweep=sweep)
     for i in range(len(sweep.palm_centre)):
-        hit = any(collider.collides(o) for o in sweep_objects(sweep, geom, i))
+        hit = any(collider.collides(o, (lo[i], hi[i])) for o in sweep_objects(sweep, geom, i))
         out.append("approach_collision" if hit else None)
     return out
 
 
 def _free_within(collider: MeshCollider, kind: str, dims: tuple[float, ...], rot: np.ndarray,
-                 pos: np.ndarray, delta: float) -> bool:
-    """True if the shape grown by ``delta`` does not touch the mesh (so its distance >= delta)."""
+                 pos: np.ndarray, delta: float, box: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> bool:
+    """True if the shape grown by ``delta`` does not touch the mesh (so its distance >= delta).
+    ``box`` contains the ungrown shape."""
     if kind == "capsule":
         geom = fcl.Capsule(dims[0] + delta, dims[1])
+        grow = delta
     else:
         geom = fcl.Box(*[d + 2.0 * delta for d in dims])
-    return not collider.collides(fcl.CollisionObject(geom, fcl.Transform(rot, pos)))
+        grow = np.sqrt(3.0) * delta  # a corner moves by delta along each box axis
+    if box is not None:
+        box = (box[0] - grow, box[1] + grow)
+    return not collider.collides(fcl.CollisionObject(geom, fcl.Transform(rot, pos)), box)
 
 
 def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
@@ -330,7 +434,9 @@ def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, swee
     seg_len = np.linalg.norm(seg, axis=2)
     seg_rot = z_to(np.where((seg_len > 1e-12)[..., None], seg, [0.0, 0.0, 1.0]))
     seg_mid = 0.5 * (poly[:, :, 1] + poly[:, :, 2])
+    lo, hi = hand_boxes(geom, hands, sweep)
     for i in range(len(hands)):
+        box = (lo[i], hi[i])
         R = sweep.rotation[i]
         along_x = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
         parts = []
@@ -339,22 +445,23 @@ def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, swee
             parts.append(("capsule", (r, float(np.linalg.norm(b - a))), along_x, 0.5 * (a + b)))
         parts.append(("box", tuple(float(v) + 2.0 * m for v in sweep.palm_size), R,
                       sweep.palm_centre[i]))
-        best = _measure(collider, parts, np.inf)
+        best = _measure(collider, parts, np.inf, box)
         approach[i] = best
         distal = [("capsule", (r, float(seg_len[i, k])), seg_rot[i, k], seg_mid[i, k]) for k in range(2)]
-        grasp[i] = _measure(collider, distal, best)
+        grasp[i] = _measure(collider, distal, best, box)
     return grasp, approach
 
 
-def _measure(collider: MeshCollider, parts: list, best: float) -> float:
+def _measure(collider: MeshCollider, parts: list, best: float,
+             box: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """min(best, distance of each part), skipping parts that a grown-shape test shows are
-    farther than the running minimum."""
+    farther than the running minimum. ``box`` contains every part."""
     for kind, dims, rot, pos in parts:
-        if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best):
+        if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best, box):
             continue
         if kind == "capsule":
             g = fcl.Sphere(dims[0]) if dims[1] < 1e-12 else fcl.Capsule(dims[0], dims[1])
         else:
             g = fcl.Box(*dims)
-        best = min(best, collider.distance(fcl.CollisionObject(g, fcl.Transform(rot, pos))))
+        best = min(best, collider.distance(fcl.CollisionObject(g, fcl.Transform(rot, pos)), box))
     return float(best)

@@ -61,7 +61,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .collision import MeshCollider, check_hands, check_sweeps, clearances
+from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes
 from .errors import ParameterError
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
@@ -71,6 +71,9 @@ from .results import Grasp, Ring
 _EPS = 1e-12
 SCORE_CAP = 0.02
 """Margins above this [m] count as this much in the score (plenty for a soft hand)."""
+_REGION_PAD = 0.03
+"""[m] the local collision BVH covers the candidates' boxes grown by this: clearances up to
+about this much are measured on it; farther ones on the whole mesh's BVH (same answers)."""
 
 REASONS = ("degenerate_frame", "tips_cross", "tip_gap", "opening", "reach", "not_enclosing",
            "loop_too_long", "table", "palm_collision", "finger_collision", "inside",
@@ -429,13 +432,25 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     shapes = GripperShapes(geom)
     found: list[tuple[float, int, int, Grasp]] = []
     rejections: Counter[str] = Counter()
-    for rank, ring in enumerate(rings):
-        b = _ring_batch(ring, geom, n, tool, support, d, float(p["table_clearance"]))
+    batches = [_ring_batch(ring, geom, n, tool, support, d, float(p["table_clearance"]))
+               for ring in rings]
+    # fcl only ever sees the candidates that pass the geometric checks: a BVH of the faces
+    # near them (collision.MeshCollider.restrict) answers their queries exactly
+    regions = []
+    for b in batches:
+        idx = np.flatnonzero([v is None for v in b.reasons])
+        if len(idx):
+            sub = b.hands.take(idx)
+            lo, hi = hand_boxes(geom, sub, swept_open_hand(sub, geom, d))
+            regions.append((lo.min(axis=0) - _REGION_PAD, hi.max(axis=0) + _REGION_PAD))
+    if regions:
+        collider = MeshCollider(vertices, faces)
+        collider.restrict(np.array([r[0] for r in regions]), np.array([r[1] for r in regions]))
+    for rank, (ring, b) in enumerate(zip(rings, batches)):
         verdicts = list(b.reasons)
         idx = np.flatnonzero([v is None for v in verdicts])
         if len(idx):
-            if collider is None:
-                collider = MeshCollider(vertices, faces)
+            assert collider is not None
             for i, v in zip(idx, check_hands(collider, geom, b.hands.take(idx), shapes)):
                 verdicts[i] = v
             idx = np.flatnonzero([v is None for v in verdicts])

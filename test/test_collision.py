@@ -230,3 +230,62 @@ def test_swept_approach_and_clearances() -> None:
     # the palm box is 4 cm tall along z (hand z = world z here): its bottom is 2 cm down
     low = lowest_height(h, geom, swept_open_hand(h, geom, 0.1), np.array([0, 0, 1.0]))
     assert low[0] == pytest.approx(-0.5 * geom.palm_size[2])
+
+
+def _random_hands(geom: GripperGeometry, rng: np.random.Generator, n: int, centre: np.ndarray,
+                  spread: float):
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    x = -d
+    a = np.where(np.abs(x[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    y = np.cross(x, a)
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    R = np.stack([x, y, np.cross(x, y)], axis=2)
+    pr = centre + rng.normal(scale=spread, size=(n, 3))
+    pg = pr - geom.tau_g * x
+    w = rng.uniform(0.005, 0.03, n)[:, None]
+    tips = np.stack([pr + geom.tau_f * x + w * y, pr + geom.tau_f * x - w * y], axis=1)
+    return hands(geom, pg, R, tips)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_restricted_bvh_gives_the_whole_meshs_verdicts_and_clearances(seed: int) -> None:
+    """MeshCollider.restrict (a BVH of the faces near the candidates) against the whole mesh's
+    BVH: the same collision verdicts, approach verdicts and clearances (to the bit) for random
+    hands around two random spots of a large 20k-face sphere or bumpy ellipsoid, the regions
+    covering some hands of the first spot only (the others must fall back to the whole BVH),
+    with paddings below and above the hands' clearances."""
+    from rope_caging.collision import check_sweeps, clearances, hand_boxes
+    from rope_caging.gripper import swept_open_hand
+
+    rng = np.random.default_rng(seed)
+    mesh = trimesh.creation.icosphere(5, 0.3)
+    if seed % 2:
+        v = mesh.vertices * [1.5, 1.0, 0.6]
+        v = v * (1.0 + 0.03 * np.sin(60 * v[:, :1]))
+        mesh = trimesh.Trimesh(v, mesh.faces)
+    geom = GripperGeometry.from_params(Params())
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    restricted = free = 0
+    for trial in range(6):
+        spots = V[rng.integers(len(V), size=2)] * rng.uniform(1.0, 1.15, (2, 1))
+        spread = rng.choice([0.002, 0.01, 0.03])
+        h = _random_hands(geom, rng, 24, spots[0], spread)
+        h2 = _random_hands(geom, rng, 24, spots[1], spread)
+        h = type(h)(**{k: np.concatenate([getattr(h, k), getattr(h2, k)])
+                       for k in h.__dataclass_fields__})
+        sw = swept_open_hand(h, geom, rng.choice([0.0, 0.05, 0.1]))
+        lo, hi = hand_boxes(geom, h, sw)
+        pad = rng.choice([0.0, 0.005, 0.03])
+        m = int(rng.integers(1, 25))
+        fast = MeshCollider(V, F)
+        restricted += fast.restrict(lo[:m] - pad, hi[:m] + pad) > 0
+        slow = MeshCollider(V, F)
+        verdicts = check_hands(slow, geom, h)
+        free += sum(v is None for v in verdicts)
+        assert check_hands(fast, geom, h) == verdicts
+        assert check_sweeps(fast, geom, sw) == check_sweeps(slow, geom, sw)
+        gf, af = clearances(fast, geom, h, sw)
+        gs, as_ = clearances(slow, geom, h, sw)
+        assert np.array_equal(gf, gs) and np.array_equal(af, as_)
+    assert restricted >= 3 and free > 0

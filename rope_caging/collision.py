@@ -3,6 +3,10 @@
 Two tests, because FCL meshes are surfaces only:
 
 - surface: python-fcl, the mesh's BVH (built once) against the palm box and the finger capsules;
+  ``MeshCollider.restrict`` replaces it, for queries inside given boxes (the candidates' hands
+  and approaches, grown), by a BVH of only the faces meeting those boxes: the same answers
+  (a distance is taken from it only when the nearest face is nearer than the box's edge), at a
+  fraction of the build cost on a large mesh;
 - approach: the swept volume of the open hand (``gripper.swept_open_hand``: a lengthened palm
   box and one capsule per straight finger, exact for the straight-line approach) against the
   BVH (``check_sweeps``); no containment test is needed there, because the swept volume is
@@ -195,6 +199,8 @@ class MeshCollider:
         ulo, uhi = lo.min(axis=0), hi.max(axis=0)
         cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
                               & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
+        if 5 * len(cand) > 3 * len(self.faces):
+            return 0  # the boxes span most of the mesh: the whole BVH costs about the same
         clo, chi = flo[:, cand], fhi[:, cand]
         meet = np.zeros(len(cand), bool)
         for a, b in zip(lo, hi):

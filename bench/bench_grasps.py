@@ -95,8 +95,8 @@ def pipeline_main(args: argparse.Namespace, shared: Path) -> int:
             continue
         # what plan_surface hands to the grasp stage (no deadline)
         cage_rings = [r for r in plan.rings if r.cage is None or r.cage.kind != "none"]
-        ours, theirs = [], []
-        res = bres = None
+        ours, theirs, same = [], [], []
+        res = bres = sres = None
         # cheap meshes get more runs (a few ms are at the mercy of the other processes)
         while len(ours) < args.repeat or (sum(ours) + sum(theirs) < args.min_seconds
                                           and len(ours) < 200):
@@ -106,10 +106,17 @@ def pipeline_main(args: argparse.Namespace, shared: Path) -> int:
             t = time.perf_counter()
             bres = bgrasps.plan_grasps(bplan.vertices, bplan.faces, bplan.rings, bparams)
             theirs.append(time.perf_counter() - t)
+            if args.same_rings:
+                t = time.perf_counter()
+                sres = bgrasps.plan_grasps(plan.vertices, plan.faces, cage_rings, bparams)
+                same.append(time.perf_counter() - t)
         m, b = statistics.median(ours) * 1000, statistics.median(theirs) * 1000
         print(f"{name:22s} {len(plan.faces):6d} | {len(cage_rings):5d} {len(res.grasps):6d} "
               f"{m:9.1f} | {len(bplan.rings):5d} {len(bres.grasps):6d} {b:9.1f} | {m / b:5.2f}"
-              f"  ({len(ours)} runs)",
+              f"  ({len(ours)} runs)"
+              + (f"  baseline on our rings {statistics.median(same) * 1000:.1f} ms "
+                 f"({len(sres.grasps)} grasps), ratio {m / (statistics.median(same) * 1000):.2f}"
+                 if args.same_rings else ""),
               flush=True)
     return 0
 
@@ -127,6 +134,8 @@ def main() -> int:
                     help="each side's grasp stage on its own pipeline's rings (needs --baseline)")
     ap.add_argument("--sizes", type=int, nargs="*", default=[5000, 20000],
                     help="face counts of the generated meshes in --pipeline mode")
+    ap.add_argument("--same-rings", action="store_true",
+                    help="--pipeline: also time the baseline's grasp stage on our caging rings")
     ap.add_argument("--min-seconds", type=float, default=2.0,
                     help="--pipeline: repeat beyond --repeat until both sides took this long")
     args = ap.parse_args()

@@ -199,8 +199,6 @@ class MeshCollider:
         ulo, uhi = lo.min(axis=0), hi.max(axis=0)
         cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
                               & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
-        if 5 * len(cand) > 3 * len(self.faces):
-            return 0  # the boxes span most of the mesh: the whole BVH costs about the same
         clo, chi = flo[:, cand], fhi[:, cand]
         meet = np.zeros(len(cand), bool)
         for a, b in zip(lo, hi):

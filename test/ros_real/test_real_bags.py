@@ -92,7 +92,8 @@ def test_replay_output_plays_in_ros2_bag_play(storage, client, tmp_path):
             assert [h.stamp_of(m) for m in got[t]] == [h.stamp_of(m) for m in expected[t]], t
     plans = [m for t, ms in got.items() if types[t].endswith("CagingPlan") for m in ms]
     assert [len(m.grasps) for m in plans] == [
-        len(m.grasps) for t, ms in expected.items() if types[t].endswith("CagingPlan") for m in ms]
+        len(m.grasps) for t, ms in expected.items() if t in types and types[t].endswith("CagingPlan")
+        for m in ms]
     assert any(len(m.grasps) > 0 for m in plans), "the bottle is caged at its neck"
 
 

@@ -139,7 +139,8 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> d
             "memory": memory_report(samples, warmup), "rss_samples": samples}
 
 
-def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float) -> dict:
+def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float,
+             node_log: str = "soak_node.log") -> dict:
     """The real node in a child process, driven over DDS by this process."""
     import rclpy
     from rclpy.node import Node
@@ -151,9 +152,10 @@ def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float) -> dic
     from rope_caging_interfaces.srv import PlanGrasps
 
     ns = f"soak{os.getpid()}"
+    log = open(node_log, "w")  # the node logs a line per plan: a pipe nobody reads would fill
     child = subprocess.Popen([sys.executable, "-m", "rope_caging.ros.node", "--ros-args", "-r",
                               f"__ns:=/{ns}", "-p", "publish_markers:=false"],
-                             cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                             cwd=str(ROOT), stdout=log, stderr=subprocess.STDOUT)
     rclpy.init()
     node = Node("rope_caging_soak_client")
     types = RclpyTypes()
@@ -222,6 +224,7 @@ def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float) -> dic
             child.wait(20)
         except subprocess.TimeoutExpired:
             child.kill()
+        log.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -232,10 +235,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ros", action="store_true", help="through the real node (needs rclpy)")
     ap.add_argument("--progress", type=float, default=60.0)
+    ap.add_argument("--node-log", default="soak_node.log", help="the node's output (--ros)")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
-    run = soak_ros if a.ros else soak_logic
-    out = run(a.plans, a.warmup, a.sample_every, a.seed, a.progress)
+    if a.ros:
+        out = soak_ros(a.plans, a.warmup, a.sample_every, a.seed, a.progress, a.node_log)
+    else:
+        out = soak_logic(a.plans, a.warmup, a.sample_every, a.seed, a.progress)
     mem, lat = out["memory"], out["latency"]
     print(f"{out['path']}: {out['plans']} plans in {out['seconds']} s, {out['failures']} failed")
     for k, v in lat.items():

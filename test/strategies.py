@@ -28,7 +28,7 @@ from typing import Any, Callable, Iterator, Protocol, Sequence
 import numpy as np
 
 from rope_caging.errors import ParameterError, RopeCagingError
-from rope_caging.params import SPECS, Params
+from rope_caging.params import SPEC_BY_NAME, SPECS, Params
 from rope_caging.ros import conversions as C
 from rope_caging.ros import interfaces as I
 from rope_caging.ros import node_logic as L
@@ -593,7 +593,7 @@ def check_params(case: Case) -> None:
     """Params() gives validated values or a ParameterError; check_parameters always answers
     (ok, reason) and agrees with Params()."""
     changes, current = case.value
-    ours = {k: v for k, v in changes.items() if k in L.SPEC_BY_NAME}
+    ours = {k: v for k, v in changes.items() if k in SPEC_BY_NAME}
     try:
         p = Params(ours)
     except ParameterError:
@@ -866,6 +866,7 @@ BAG_TOPICS = {"/object/mesh": "rope_caging_interfaces/msg/StampedMesh",
               "/object/plain": "shape_msgs/msg/Mesh",
               "/chatter": "std_msgs/msg/String"}
 BAG_VARIANTS = ("good", "mislabelled", "unknown_type", "no_messages")
+NO_HASH = "RIHS01_" + "0" * 64
 _BAG_CACHE: dict[tuple[str, str], dict[str, bytes]] = {}
 
 
@@ -910,7 +911,7 @@ def base_bag(storage: str, variant: str) -> dict[str, bytes]:
             if variant == "unknown_type":
                 conns["/weird"] = w.add_connection("/weird", "weird_msgs/msg/Thing",
                                                    msgdef="int32 a\nstring b\n",
-                                                   rihs01=L_NO_HASH)
+                                                   rihs01=NO_HASH)
             if variant != "no_messages":
                 t = 1_700_000_000 * 10 ** 9
                 for rep in range(2):
@@ -922,9 +923,6 @@ def base_bag(storage: str, variant: str) -> dict[str, bytes]:
         files = {str(p.relative_to(path)): p.read_bytes() for p in path.rglob("*") if p.is_file()}
     _BAG_CACHE[key] = files
     return files
-
-
-L_NO_HASH = "RIHS01_" + "0" * 64
 
 
 def bag_case(d: Draw) -> Case:

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,7 +77,8 @@ def memory_report(samples: list[tuple[int, int]], warmup: int) -> dict[str, floa
             "plans_measured": i1 - i0}
 
 
-def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> dict:
+def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float,
+               partial: Any = None) -> dict:
     import strategies as S
     from rope_caging.params import Params
     from rope_caging.ros import conversions as C
@@ -99,6 +101,14 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> d
     rings = grasps = failures = 0
     samples: list[tuple[int, int]] = [(0, rss_bytes())]
     t_last = t_start = time.perf_counter()
+
+    def result(done: int) -> dict:
+        return {"path": "node_logic", "plans": done, "seconds": round(time.perf_counter() - t_start, 1),
+                "failures": failures, "rings": rings, "grasps_service": grasps,
+                "stats": core.stats_line(), "latency": {k: percentiles(v) for k, v in lat.items()}
+                | {"all": percentiles(lat["service"] + lat["topic"])},
+                "memory": memory_report(samples, warmup), "rss_samples": samples}
+
     for i in range(n):
         name, v, f = meshes[i % len(meshes)]
         vj = jittered(v, f, rng)
@@ -131,12 +141,11 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> d
             t_last = now
             print(f"[{time.strftime('%H:%M:%S')}] soak {i + 1}/{n} rss {rss_bytes() / 2**20:.1f} MB",
                   file=sys.stderr, flush=True)
+            if partial is not None:  # figures so far, in case the run is stopped
+                partial(result(i + 1))
+
     core.stop()
-    return {"path": "node_logic", "plans": n, "seconds": round(time.perf_counter() - t_start, 1),
-            "failures": failures, "rings": rings, "grasps_service": grasps,
-            "stats": core.stats_line(), "latency": {k: percentiles(v) for k, v in lat.items()}
-            | {"all": percentiles(lat["service"] + lat["topic"])},
-            "memory": memory_report(samples, warmup), "rss_samples": samples}
+    return result(n)
 
 
 def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float,
@@ -241,7 +250,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.ros:
         out = soak_ros(a.plans, a.warmup, a.sample_every, a.seed, a.progress, a.node_log)
     else:
-        out = soak_logic(a.plans, a.warmup, a.sample_every, a.seed, a.progress)
+        save = (lambda r: Path(a.json).write_text(json.dumps(r | {"partial": True}, indent=1))
+                ) if a.json else None
+        out = soak_logic(a.plans, a.warmup, a.sample_every, a.seed, a.progress, save)
     mem, lat = out["memory"], out["latency"]
     print(f"{out['path']}: {out['plans']} plans in {out['seconds']} s, {out['failures']} failed")
     for k, v in lat.items():

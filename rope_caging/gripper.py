@@ -174,7 +174,7 @@ class GripperShapes:
         self.palm = fcl.CollisionObject(fcl.Box(*[float(s) + 2.0 * m for s in geom.palm_size]),
                                         fcl.Transform())
         self.radius = geom.finger_radius + m
-        self._slots: list[tuple[float, fcl.CollisionObject] | None] = [None] * 4
+        self._slots: list[tuple[float, fcl.CollisionObject, fcl.Capsule | None] | None] = [None] * 4
 
     def posed(self, hands: Hands) -> Iterator[tuple[fcl.CollisionObject, list[fcl.CollisionObject]]]:
         """For each configuration: (palm, [finger 0 proximal, distal, finger 1 proximal, distal]).
@@ -198,9 +198,19 @@ class GripperShapes:
             obj = cached[1]
             obj.setTransform(fcl.Transform(rot, mid))
             return obj
+        if cached is not None and cached[2] is not None and length >= 1e-12:
+            # python-fcl leaks ~32 bytes per CollisionObject (10 kB per plan, without bound in a
+            # long-running node): resize the slot's capsule in place instead of making a new one
+            obj, capsule = cached[1], cached[2]
+            capsule.lz = length
+            capsule.computeLocalAABB()
+            obj.setTransform(fcl.Transform(rot, mid))
+            self._slots[slot] = (length, obj, capsule)
+            return obj
         if length < 1e-12:
-            obj = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(mid))
+            obj, capsule = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(mid)), None
         else:
-            obj = fcl.CollisionObject(fcl.Capsule(self.radius, length), fcl.Transform(rot, mid))
-        self._slots[slot] = (length, obj)
+            capsule = fcl.Capsule(self.radius, length)
+            obj = fcl.CollisionObject(capsule, fcl.Transform(rot, mid))
+        self._slots[slot] = (length, obj, capsule)
         return obj

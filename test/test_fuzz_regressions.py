@@ -112,3 +112,44 @@ def test_request_for_up_to_uint32_max_grasps_gets_all_of_them():
         h.close()
     assert resp.success, resp.message
     assert len(resp.plan.grasps) == 6  # all of the stand-in plan's grasps
+
+
+def test_finger_capsules_are_resized_in_place_and_collide_as_new_ones():
+    # the soak grew 10 kB per plan: python-fcl leaks ~32 B per CollisionObject, and a new one was
+    # made for every finger segment whose length changed
+    import fcl
+
+    from rope_caging.gripper import GripperGeometry, GripperShapes, Hands
+
+    geom = GripperGeometry.default()
+    n = 6
+    rng = np.random.default_rng(3)
+    roots = np.zeros((n, 2, 3))
+    roots[:, 1, 1] = 0.04
+    knuckles = roots + np.array([0.0, 0.0, 1.0]) * rng.uniform(0.01, 0.08, (n, 2, 1))
+    tips = knuckles + np.array([1.0, 0.0, 0.0]) * rng.uniform(0.01, 0.08, (n, 2, 1))
+    hands = Hands(position=np.zeros((n, 3)), rotation=np.repeat(np.eye(3)[None], n, axis=0),
+                  tips=tips, roots=roots, knuckles=knuckles, opening=np.full(n, 0.04),
+                  reach=np.full((n, 2), 0.1))
+    shapes = GripperShapes(geom)
+    probe = fcl.CollisionObject(fcl.Sphere(0.004), fcl.Transform())
+    seen = []  # kept alive, so that no id is reused
+    for i, (_, fingers) in enumerate(shapes.posed(hands)):
+        seen.extend(fingers)
+        segments = [(roots[i, 0], knuckles[i, 0]), (knuckles[i, 0], tips[i, 0]),
+                    (roots[i, 1], knuckles[i, 1]), (knuckles[i, 1], tips[i, 1])]
+        for obj, (a, b) in zip(fingers, segments):
+            fresh = GripperShapes(geom)._capsule(0, float(np.linalg.norm(b - a)), *_pose(a, b))
+            for t in np.linspace(-0.2, 1.2, 15):  # probes along the segment, past both ends
+                p = a + t * (b - a) + np.array([0.0, 0.0, 0.0085])
+                probe.setTransform(fcl.Transform(p))
+                req = fcl.CollisionRequest()
+                assert (fcl.collide(obj, probe, req, fcl.CollisionResult()) > 0) == (
+                    fcl.collide(fresh, probe, req, fcl.CollisionResult()) > 0)
+    assert len({id(c) for c in seen}) == 4  # one object per finger segment, whatever the lengths
+
+
+def _pose(a, b):
+    from rope_caging.gripper import z_to
+
+    return z_to((b - a)[None])[0], 0.5 * (a + b)

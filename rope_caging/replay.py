@@ -438,11 +438,22 @@ def _run(source: BagSource, conns: list[SourceConnection], chosen: list[SourceCo
         raise BagError(f"cannot write output bag {out_path}: {exc}") from None
     try:
         copy: dict[int, Any] = {}
+        added: dict[tuple[str, str, str, str], Any] = {}
         for c in conns:
             if c.topic in out_topics:  # outputs of an earlier replay: replaced by new ones
                 report.notes.append(f"dropped the input's {c.topic}: it is an output topic")
                 continue
-            copy[c.id] = _copy_connection(writer, typestore, c)
+            key = (c.topic, c.msgtype, c.msgdef, c.digest)
+            if key in added:  # a damaged MCAP can repeat a channel under another id
+                copy[c.id] = added[key]
+                continue
+            try:
+                copy[c.id] = added[key] = _copy_connection(writer, typestore, c)
+            except BagError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - rosbags refuses a damaged definition
+                raise BagError(f"cannot copy topic {c.topic} [{c.msgtype}] of the input bag: "
+                               f"{type(exc).__name__}: {exc}") from None
         qos = _qos_like_node()
         out_conns = {k: writer.add_connection(t, OUTPUT_TYPES[k], typestore=typestore,
                                               offered_qos_profiles=qos)

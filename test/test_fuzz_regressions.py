@@ -153,3 +153,24 @@ def _pose(a, b):
     from rope_caging.gripper import z_to
 
     return z_to((b - a)[None])[0], 0.5 * (a + b)
+
+
+def test_damaged_mcap_that_repeats_a_channel_replays(tmp_path):
+    # bench/fuzz.py bag:1000548 (bits flipped in a mislabelled mcap): two channel records with the
+    # same topic and type; rosbags' writer raised "Connection can only be added once"
+    from rope_caging.replay import BagSource, replay
+
+    case = S.bag_case(S.RandomDraw(1000548))
+    files, data_name, single = case.value
+    bag = tmp_path / "in"
+    bag.mkdir()
+    for name, data in files.items():
+        (bag / name).write_bytes(data)
+    src = bag / data_name if single else bag
+    source = BagSource(src)
+    keys = [(c.topic, c.msgtype) for c in source.connections]
+    source.close()
+    assert len(keys) > len(set(keys)), "the case no longer repeats a channel"
+    report = replay(src, tmp_path / "out", planners=S.StandInPlanners().planners(), progress=False)
+    assert report.read > 0 and report.timings
+    assert not any(t.message.startswith("internal error") for t in report.timings)

@@ -99,12 +99,13 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float,
     rng = np.random.default_rng(seed)
     lat = {"service": [], "topic": []}
     rings = grasps = failures = 0
+    failed: list[dict] = []
     samples: list[tuple[int, int]] = [(0, rss_bytes())]
     t_last = t_start = time.perf_counter()
 
     def result(done: int) -> dict:
         return {"path": "node_logic", "plans": done, "seconds": round(time.perf_counter() - t_start, 1),
-                "failures": failures, "rings": rings, "grasps_service": grasps,
+                "failures": failures, "failed": failed, "rings": rings, "grasps_service": grasps,
                 "stats": core.stats_line(), "latency": {k: percentiles(v) for k, v in lat.items()}
                 | {"all": percentiles(lat["service"] + lat["topic"])},
                 "memory": memory_report(samples, warmup), "rss_samples": samples}
@@ -133,6 +134,11 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float,
             lat["topic"].append(time.perf_counter() - t0)
             ok = n_published[0] > before
         failures += not ok
+        if not ok and len(failed) < 20:  # what went wrong: the answer, or the worker's log line
+            why = resp.message if i % 2 == 0 else " | ".join(m for lv, m in logger.records
+                                                            if lv != "info") or "not published"
+            failed.append({"plan": i, "mesh": name, "path": "service" if i % 2 == 0 else "topic",
+                           "message": why})
         if (i + 1) % every == 0:
             samples.append((i + 1, rss_bytes()))
         logger.records.clear()
@@ -255,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         out = soak_logic(a.plans, a.warmup, a.sample_every, a.seed, a.progress, save)
     mem, lat = out["memory"], out["latency"]
     print(f"{out['path']}: {out['plans']} plans in {out['seconds']} s, {out['failures']} failed")
+    for f in out.get("failed", [])[:5]:
+        print(f"  failed: plan {f['plan']} ({f['mesh']}, {f['path']}): {f['message'][:300]}")
     for k, v in lat.items():
         if v:
             print(f"  latency {k:8s} n={v['n']:6d} p50 {v['p50_ms']:8.2f} ms  p90 {v['p90_ms']:8.2f} ms  "

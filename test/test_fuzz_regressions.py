@@ -174,3 +174,26 @@ def test_damaged_mcap_that_repeats_a_channel_replays(tmp_path):
     report = replay(src, tmp_path / "out", planners=S.StandInPlanners().planners(), progress=False)
     assert report.read > 0 and report.timings
     assert not any(t.message.startswith("internal error") for t in report.timings)
+
+
+def test_wait_idle_does_not_return_while_an_item_is_handed_over():
+    # the soak counted a topic plan as unpublished: wait_idle returned in the gap between the
+    # queue giving the item away (not pending) and the worker setting busy
+    import time
+
+    class SlowHandOver(L.LatestWinsQueue):
+        def get(self, timeout=None):
+            item = super().get(timeout)
+            time.sleep(0.2)  # widen the gap
+            return item
+
+    handled = []
+    w = L.Worker(SlowHandOver(), handled.append).start()
+    try:
+        for k in range(3):
+            w.queue.put(k)
+            time.sleep(0.05)  # let the worker take it: the queue is no longer pending
+            assert w.wait_idle(30.0)
+            assert handled == list(range(k + 1))
+    finally:
+        w.stop()

@@ -358,7 +358,10 @@ class Worker:
         """Wait until nothing is queued or being handled; False on time-out."""
         deadline = time.monotonic() + timeout
         with self._idle:
-            while self.queue.pending or self.busy:
+            # counts, not only pending/busy: between the queue handing an item over and the
+            # worker marking itself busy, neither flag is set
+            while (self.queue.pending or self.busy
+                   or self.processed + self.queue.dropped < self.queue.received):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,7 +77,8 @@ def memory_report(samples: list[tuple[int, int]], warmup: int) -> dict[str, floa
             "plans_measured": i1 - i0}
 
 
-def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> dict:
+def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float,
+               partial: Any = None) -> dict:
     import strategies as S
     from rope_caging.params import Params
     from rope_caging.ros import conversions as C
@@ -97,8 +99,17 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> d
     rng = np.random.default_rng(seed)
     lat = {"service": [], "topic": []}
     rings = grasps = failures = 0
+    failed: list[dict] = []
     samples: list[tuple[int, int]] = [(0, rss_bytes())]
     t_last = t_start = time.perf_counter()
+
+    def result(done: int) -> dict:
+        return {"path": "node_logic", "plans": done, "seconds": round(time.perf_counter() - t_start, 1),
+                "failures": failures, "failed": failed, "rings": rings, "grasps_service": grasps,
+                "stats": core.stats_line(), "latency": {k: percentiles(v) for k, v in lat.items()}
+                | {"all": percentiles(lat["service"] + lat["topic"])},
+                "memory": memory_report(samples, warmup), "rss_samples": samples}
+
     for i in range(n):
         name, v, f = meshes[i % len(meshes)]
         vj = jittered(v, f, rng)
@@ -123,6 +134,11 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> d
             lat["topic"].append(time.perf_counter() - t0)
             ok = n_published[0] > before
         failures += not ok
+        if not ok and len(failed) < 20:  # what went wrong: the answer, or the worker's log line
+            why = resp.message if i % 2 == 0 else " | ".join(m for lv, m in logger.records
+                                                            if lv != "info") or "not published"
+            failed.append({"plan": i, "mesh": name, "path": "service" if i % 2 == 0 else "topic",
+                           "message": why})
         if (i + 1) % every == 0:
             samples.append((i + 1, rss_bytes()))
         logger.records.clear()
@@ -131,15 +147,15 @@ def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float) -> d
             t_last = now
             print(f"[{time.strftime('%H:%M:%S')}] soak {i + 1}/{n} rss {rss_bytes() / 2**20:.1f} MB",
                   file=sys.stderr, flush=True)
+            if partial is not None:  # figures so far, in case the run is stopped
+                partial(result(i + 1))
+
     core.stop()
-    return {"path": "node_logic", "plans": n, "seconds": round(time.perf_counter() - t_start, 1),
-            "failures": failures, "rings": rings, "grasps_service": grasps,
-            "stats": core.stats_line(), "latency": {k: percentiles(v) for k, v in lat.items()}
-            | {"all": percentiles(lat["service"] + lat["topic"])},
-            "memory": memory_report(samples, warmup), "rss_samples": samples}
+    return result(n)
 
 
-def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float) -> dict:
+def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float,
+             node_log: str = "soak_node.log") -> dict:
     """The real node in a child process, driven over DDS by this process."""
     import rclpy
     from rclpy.node import Node
@@ -151,9 +167,10 @@ def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float) -> dic
     from rope_caging_interfaces.srv import PlanGrasps
 
     ns = f"soak{os.getpid()}"
+    log = open(node_log, "w")  # the node logs a line per plan: a pipe nobody reads would fill
     child = subprocess.Popen([sys.executable, "-m", "rope_caging.ros.node", "--ros-args", "-r",
                               f"__ns:=/{ns}", "-p", "publish_markers:=false"],
-                             cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                             cwd=str(ROOT), stdout=log, stderr=subprocess.STDOUT)
     rclpy.init()
     node = Node("rope_caging_soak_client")
     types = RclpyTypes()
@@ -222,6 +239,7 @@ def soak_ros(n: int, warmup: int, every: int, seed: int, progress: float) -> dic
             child.wait(20)
         except subprocess.TimeoutExpired:
             child.kill()
+        log.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -232,12 +250,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--ros", action="store_true", help="through the real node (needs rclpy)")
     ap.add_argument("--progress", type=float, default=60.0)
+    ap.add_argument("--node-log", default="soak_node.log", help="the node's output (--ros)")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
-    run = soak_ros if a.ros else soak_logic
-    out = run(a.plans, a.warmup, a.sample_every, a.seed, a.progress)
+    if a.ros:
+        out = soak_ros(a.plans, a.warmup, a.sample_every, a.seed, a.progress, a.node_log)
+    else:
+        save = (lambda r: Path(a.json).write_text(json.dumps(r | {"partial": True}, indent=1))
+                ) if a.json else None
+        out = soak_logic(a.plans, a.warmup, a.sample_every, a.seed, a.progress, save)
     mem, lat = out["memory"], out["latency"]
     print(f"{out['path']}: {out['plans']} plans in {out['seconds']} s, {out['failures']} failed")
+    for f in out.get("failed", [])[:5]:
+        print(f"  failed: plan {f['plan']} ({f['mesh']}, {f['path']}): {f['message'][:300]}")
     for k, v in lat.items():
         if v:
             print(f"  latency {k:8s} n={v['n']:6d} p50 {v['p50_ms']:8.2f} ms  p90 {v['p90_ms']:8.2f} ms  "

@@ -61,6 +61,10 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
         plan.messages.insert(0, f"decimated the mesh from {info.faces + removed} to {info.faces} "
                                 f"faces by {how} (max_faces = {params['max_faces']}); rings and "
                                 f"grasps refer to the decimated surface")
+    elif info.repairs.get("decimation_refused"):
+        plan.messages.insert(0, f"did not decimate the mesh to max_faces = {params['max_faces']}: "
+                                f"every decimation tried changed its topology; planned all "
+                                f"{info.faces} faces")
     plan.input = dict(input_info or {"type": "mesh"})
     timing["total"] = time.perf_counter() - t_all
     return plan

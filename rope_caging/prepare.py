@@ -58,22 +58,63 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
     V = V * UNIT_SCALE[params["mesh_units"]]
     repairs: dict[str, int] = {}
 
-    diag = float(np.linalg.norm(V[F.reshape(-1)].max(axis=0) - V[F.reshape(-1)].min(axis=0)))
+    diag = _diagonal(V, F)
     _check_size(diag, params)
+    V, F, n_comp = _clean(V, F, diag, params, repairs)
 
+    budget = int(params["max_faces"])
+    if 0 < budget < len(F):
+        # check (and repair) the full object first, so that decimation can neither hide a defect
+        # nor be blamed for one; then decimate and prepare the small mesh again
+        F = _close_and_orient(V, F, params, repairs)
+        V, F, n_comp = _split_and_keep_one(V, F, params, repairs, n_comp)
+        small = _decimated_prepared(V, F, budget, params)
+        if small is not None:
+            V, F, surf, small_repairs = small
+            repairs.update(small_repairs)
+            return surf, _info(V, F, surf, n_comp, repairs)
+        repairs["decimation_refused"] = 1  # every decimation changed the surface: plan it whole
+
+    F = _close_and_orient(V, F, params, repairs)
+    V, F, n_comp = _split_and_keep_one(V, F, params, repairs, n_comp)
+    surf = build_surface(V, F)
+    return surf, _info(V, F, surf, n_comp, repairs)
+
+
+def _diagonal(V: np.ndarray, F: np.ndarray) -> float:
+    """Bounding-box diagonal of the vertices the faces use."""
+    used = np.zeros(len(V), dtype=bool)
+    used[F.reshape(-1)] = True
+    U = V[used] if not used.all() else V
+    return float(np.linalg.norm(U.max(axis=0) - U.min(axis=0)))
+
+
+def _info(V: np.ndarray, F: np.ndarray, surf: Surface, n_comp: int, repairs: dict[str, int]
+          ) -> MeshInfo:
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    return MeshInfo(vertices=len(V), faces=len(F), components=n_comp, genus=surf.genus,
+                    watertight=True, bbox_diagonal=diag, repairs=repairs)
+
+
+def _clean(V: np.ndarray, F: np.ndarray, diag: float, params: Params, repairs: dict[str, int]
+           ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Weld equal positions, drop degenerate and doubled faces, keep the largest component."""
     # weld: OBJ files split vertices at texture seams; merge equal positions
     tol = 1e-9 * diag
     keys = np.round(V / tol).astype(np.int64) if tol > 0 else V
     first, inv = _unique_rows(keys)
+    del keys
     repairs["welded_vertices"] = int(len(V) - len(first))
     V, F = V[first], inv[F]
 
     degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
     repairs["degenerate_faces"] = int(degenerate.sum())
-    F = F[~degenerate]
+    if repairs["degenerate_faces"]:
+        F = F[~degenerate]
     keep = _unique_faces(F, len(V))
     repairs["duplicate_faces"] = int(len(F) - len(keep))
-    F = F[keep]
+    if repairs["duplicate_faces"]:
+        F = F[keep]
     if len(F) == 0:
         raise MeshError("no faces left after removing degenerate ones")
 
@@ -83,11 +124,12 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
             raise MeshError(f"mesh has {n_comp} connected components; plan one object at a time")
         repairs["dropped_components"] = n_comp - 1
     V, F = _largest(V, F, labels)
-    budget = int(params["max_faces"])
-    if 0 < budget < len(F):
-        V, F, _ = _decimated(V, F, budget, repairs)
+    return V, F, n_comp
 
-    F = _close_and_orient(V, F, params, repairs)
+
+def _split_and_keep_one(V: np.ndarray, F: np.ndarray, params: Params, repairs: dict[str, int],
+                        n_comp: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Split pinch vertices; parts that only touched there are then separate components."""
     V, F = _split_pinched_vertices(V, F, repairs)
     if repairs.get("split_vertices"):  # parts that only touched at a vertex are apart now
         n_split, labels = _face_components(F, len(V))
@@ -98,12 +140,62 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
             V, F = _largest(V, F, labels)
             n_comp += n_split - 1
             repairs["dropped_components"] = repairs.get("dropped_components", 0) + n_split - 1
-    surf = build_surface(V, F)
-    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    _check_size(diag, params)
-    info = MeshInfo(vertices=len(V), faces=len(F), components=n_comp, genus=surf.genus,
-                    watertight=True, bbox_diagonal=diag, repairs=repairs)
-    return surf, info
+    return V, F, n_comp
+
+
+def _decimated_prepared(V: np.ndarray, F: np.ndarray, budget: int, params: Params
+                        ) -> tuple[np.ndarray, np.ndarray, Surface, dict[str, int]] | None:
+    """The checked full object (closed, oriented 2-manifold, no pinch) decimated to the face
+    budget and prepared again: (V, F, surface, repairs). Vertex clustering first (isotropic
+    triangles) at three grid shifts, then quadric-error decimation; a candidate is kept only if
+    it is one closed 2-manifold without pinches with the full object's Euler characteristic
+    (so the same genus). None when no candidate is: the full object must be planned."""
+    n_in = len(F)
+    chi = _euler_and_edges(F, len(V))[0]
+    for method, shift in (("vertex clustering", 0.0), ("vertex clustering", 0.5),
+                          ("vertex clustering", 0.25), ("quadric decimation", None)):
+        if shift is None:
+            v, f = quadric_decimate(V, F, budget)
+        else:  # a defect depends on where the grid falls: shift it
+            v, f = cluster_vertices(V, F, budget, shift)
+        small = _checked_candidate(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64),
+                                   chi, params)
+        if small is None:
+            continue
+        v2, f2, rep = small
+        surf = build_surface(v2, f2)
+        rep["decimated_faces"] = int(n_in - len(f2))
+        if shift is None:
+            rep["decimated_quadric"] = 1
+        return v2, f2, surf, rep
+    return None
+
+
+def _checked_candidate(v: np.ndarray, f: np.ndarray, chi: int, params: Params
+                       ) -> tuple[np.ndarray, np.ndarray, dict[str, int]] | None:
+    """A decimated mesh cleaned (collapses leave degenerate or doubled faces and unused
+    vertices) and oriented, or None if it is not one closed pinch-free 2-manifold of Euler
+    characteristic ``chi``."""
+    if len(f) == 0:
+        return None
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    f = f[_unique_faces(f, len(v))]
+    if len(f) == 0:
+        return None
+    n_comp, labels = _face_components(f, len(v))
+    if n_comp != 1:
+        return None
+    v, f = _largest(v, f, labels)  # renumbers away unused vertices
+    if _euler_and_edges(f, len(v))[0] != chi:
+        return None
+    rep: dict[str, int] = {}
+    try:
+        f = _close_and_orient(v, f, params.replace(fill_holes=False), rep)
+    except MeshError:
+        return None
+    if _fan_count(f, len(v)) != len(v):
+        return None
+    return v, f, {}
 
 
 def cluster_vertices(V: np.ndarray, F: np.ndarray, max_faces: int, shift: float = 0.0
@@ -114,7 +206,7 @@ def cluster_vertices(V: np.ndarray, F: np.ndarray, max_faces: int, shift: float 
     surface, unlike on quadric decimation's slivers), moves the surface by under a cell."""
     area = 0.5 * float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
                                       axis=1).sum())
-    h = np.sqrt(2.2 * area / max_faces)
+    h = np.sqrt(2.5 * area / max_faces)  # about 2.35 faces per h^2 of area: one round, mostly
     G, P = F, V
     for _ in range(6):
         lo = V.min(axis=0) - shift * h
@@ -136,7 +228,7 @@ def cluster_vertices(V: np.ndarray, F: np.ndarray, max_faces: int, shift: float 
 def _dense_ids(key: np.ndarray) -> np.ndarray:
     """0.. ids of the distinct values of a 1-D int array, in sorted order (argsort-based: faster
     here than np.unique's hash table)."""
-    order = np.argsort(key, kind="stable")
+    order = _stable_argsort(key)
     k = key[order]
     new = np.ones(len(k), dtype=np.int64)
     new[0] = 0
@@ -151,7 +243,7 @@ def _unique_faces(F: np.ndarray, nv: int) -> np.ndarray:
     S = np.sort(F, axis=1)
     if nv < 2_000_000:  # one int64 key per face: much faster than unique rows
         key = (S[:, 0] * nv + S[:, 1]) * nv + S[:, 2]
-        order = np.argsort(key, kind="stable")
+        order = _stable_argsort(key)
         k = key[order]
         first = np.ones(len(k), dtype=bool)
         first[1:] = k[1:] != k[:-1]
@@ -190,36 +282,8 @@ def quadric_decimate(V: np.ndarray, F: np.ndarray, max_faces: int
 def _euler_and_edges(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
     """(V - E + F over the vertices used, edge use counts)."""
     _, counts = _edge_use(F, nv)
-    return int(len(np.unique(F)) - len(counts) + len(F)), counts
-
-
-def _decimated(V: np.ndarray, F: np.ndarray, budget: int, repairs: dict[str, int]
-               ) -> tuple[np.ndarray, np.ndarray, str]:
-    """The welded, cleaned object decimated to the face budget and cleaned again (collapses can
-    leave degenerate or doubled faces and unused vertices); repairs['decimated_faces'] counts
-    the faces removed. Vertex clustering first (isotropic triangles); quadric-error decimation
-    when clustering would change the surface's topology (a part thinner than a cell)."""
-    n_in = len(F)
-    chi, use = _euler_and_edges(F, len(V))
-    open_in = int(np.sum(use == 1))
-    for shift in (0.0, 0.5, 0.25):  # a defect depends on where the grid falls: shift it
-        v, f = cluster_vertices(V, F, budget, shift)
-        chi2, use2 = _euler_and_edges(f, len(v))
-        if len(f) and chi2 == chi and not np.any(use2 > 2) and int(np.sum(use2 == 1)) <= open_in:
-            method = "vertex clustering"
-            break
-    else:
-        v, f = quadric_decimate(V, F, budget)
-        method = "quadric decimation"
-        repairs["decimated_quadric"] = 1
-    F = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-    F = F[_unique_faces(F, len(v))]
-    if len(F) == 0:
-        raise MeshError(f"decimating {n_in} faces to max_faces = {budget} left no faces")
-    n_comp, labels = _face_components(F, len(v))
-    V, F = _largest(v, F, labels)
-    repairs["decimated_faces"] = int(n_in - len(F))
-    return V, F, method
+    used = int(np.count_nonzero(np.bincount(F.reshape(-1), minlength=nv)))
+    return used - len(counts) + len(F), counts
 
 
 def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -241,11 +305,13 @@ def _split_pinched_vertices(V: np.ndarray, F: np.ndarray, repairs: dict[str, int
     welded where they touch, becomes two coincident vertices): the surface is then a 2-manifold."""
     nf = len(F)
     a = F.reshape(-1)
+    if _fan_count(F, len(V)) == int(np.count_nonzero(np.bincount(a, minlength=len(V)))):
+        return V.copy(), F.copy()  # one fan per vertex: no pinch
     b = F[:, [1, 2, 0]].reshape(-1)
     corner_a = np.arange(3 * nf)
     corner_b = (np.arange(3 * nf) // 3) * 3 + (np.arange(3 * nf) % 3 + 1) % 3
     key = np.minimum(a, b) * len(V) + np.maximum(a, b)
-    order = np.argsort(key, kind="stable")
+    order = _stable_argsort(key)
     h1, h2 = order[0::2], order[1::2]  # the two half-edges of each edge (closed manifold edges)
     # corners at the same vertex across an edge are in the same fan
     same_a = np.where(a[h1] == a[h2], corner_a[h2], corner_b[h2])
@@ -254,7 +320,7 @@ def _split_pinched_vertices(V: np.ndarray, F: np.ndarray, repairs: dict[str, int
     cols = np.concatenate([same_a, same_b])
     g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * nf, 3 * nf))
     n_fans, fan = connected_components(g, directed=False)
-    if n_fans == len(np.unique(a)):
+    if n_fans == int(np.count_nonzero(np.bincount(a, minlength=len(V)))):
         return V.copy(), F.copy()
     # one vertex per fan; the first fan of each vertex keeps its index
     fan_vertex = np.empty(n_fans, dtype=np.int64)
@@ -273,6 +339,29 @@ def _split_pinched_vertices(V: np.ndarray, F: np.ndarray, repairs: dict[str, int
     repairs["split_vertices"] = len(extra)
     V2 = np.vstack([V, V[np.array(extra, dtype=np.int64)]])
     return V2, new_index[fan].reshape(-1, 3)
+
+
+def _fan_count(F: np.ndarray, nv: int) -> int:
+    """Number of fans of faces around vertices of a closed, consistently wound 2-manifold: the
+    cycles of the permutation 'corner -> the same vertex's corner in the face across its
+    outgoing edge', counted by pointer doubling (log2 of the largest valence rounds)."""
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    key = np.minimum(a, b) * nv + np.maximum(a, b)
+    order = _stable_argsort(key)
+    twin = np.empty(len(a), dtype=np.int64)
+    twin[order[0::2]] = order[1::2]
+    twin[order[1::2]] = order[0::2]
+    del key, order
+    succ = 3 * (twin // 3) + (twin % 3 + 1) % 3  # the corner at a in the face across a -> b
+    lab = np.arange(len(a), dtype=np.int64)
+    steps = 1
+    valence = int(np.bincount(a, minlength=nv).max())
+    while steps < valence:
+        lab = np.minimum(lab, lab[succ])
+        succ = succ[succ]
+        steps *= 2
+    return int(np.count_nonzero(lab == np.arange(len(a))))
 
 
 def _check_size(diag: float, params: Params) -> None:
@@ -310,6 +399,21 @@ def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return order[new], inv
 
 
+def _stable_argsort(key: np.ndarray) -> np.ndarray:
+    """np.argsort(key, kind="stable") for a 1-D array of non-negative integers: when key and
+    index fit together in 63 bits, one np.sort of key << bits | index (about 10 times faster)."""
+    n = len(key)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    bits = max(int(n - 1).bit_length(), 1)
+    top = int(key.max())
+    if top < 0 or int(key.min()) < 0 or top.bit_length() + bits > 63:
+        return np.argsort(key, kind="stable")
+    packed = (key.astype(np.int64) << bits) | np.arange(n, dtype=np.int64)
+    packed.sort()
+    return packed & ((1 << bits) - 1)
+
+
 def _edge_use(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
     a = F.reshape(-1)
     b = F[:, [1, 2, 0]].reshape(-1)
@@ -319,13 +423,44 @@ def _edge_use(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dict[str, int]) -> np.ndarray:
-    import trimesh
-
-    _, counts = _edge_use(F, len(V))
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    key = np.minimum(a, b) * len(V) + np.maximum(a, b)
+    order = _stable_argsort(key)
+    k = key[order]
+    new = np.ones(len(k), dtype=bool)
+    new[1:] = k[1:] != k[:-1]
+    counts = np.diff(np.append(np.flatnonzero(new), len(k)))
     if np.any(counts > 2):
         raise MeshError(f"not a 2-manifold: {int(np.sum(counts > 2))} edges are shared by more than "
                         f"two faces")
     n_open = int(np.sum(counts == 1))
+    if n_open == 0:
+        # closed 2-manifold: the two half-edges of each edge are neighbours in the sort; the
+        # winding is consistent when they run in opposite directions
+        h1, h2 = order[0::2], order[1::2]
+        consistent = bool(np.all(a[h1] != a[h2]))
+    else:
+        consistent = False
+    del key, order, k, new
+    if consistent:
+        F = F.astype(np.int64, copy=True)
+    else:
+        F = _close_and_orient_trimesh(V, F, params, repairs, n_open)
+    # signed volume: positive when normals point outward
+    p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    vol = np.einsum("ij,ij->i", p0, np.cross(p1, p2)).sum() / 6.0
+    if vol < 0:
+        F = F[:, ::-1].copy()
+        repairs["inverted"] = 1
+    return F
+
+
+def _close_and_orient_trimesh(V: np.ndarray, F: np.ndarray, params: Params,
+                              repairs: dict[str, int], n_open: int) -> np.ndarray:
+    """Fill holes (when asked) and make the winding consistent, with trimesh."""
+    import trimesh
+
     if n_open:
         if not params["fill_holes"]:
             raise MeshError(f"mesh is open: {n_open} boundary edges; it must be closed "
@@ -346,11 +481,4 @@ def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dic
         repairs["reoriented_faces"] = int(np.sum(np.any(np.asarray(tm.faces) != F, axis=1)))
         if not tm.is_winding_consistent:
             raise MeshError("faces cannot be oriented consistently (non-orientable surface?)")
-    F = np.asarray(tm.faces, dtype=np.int64)
-    # signed volume: positive when normals point outward
-    p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    vol = np.einsum("ij,ij->i", p0, np.cross(p1, p2)).sum() / 6.0
-    if vol < 0:
-        F = F[:, ::-1].copy()
-        repairs["inverted"] = 1
-    return F
+    return np.asarray(tm.faces, dtype=np.int64)

@@ -150,3 +150,91 @@ def test_collinear_face_is_kept_with_a_borrowed_normal():
     assert flat.sum() == 1
     assert np.all(np.isfinite(surf.face_normals))
     assert np.allclose(np.linalg.norm(surf.face_normals, axis=1), 1)
+
+
+# --- the face budget (max_faces): the full input is checked before it is decimated -----------
+
+def _sphere(subdivisions=4, radius=0.05, at=(0.0, 0.0, 0.0)):
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    m.apply_translation(at)
+    return m
+
+
+def _error(V, F, **params):
+    with pytest.raises(MeshError) as e:
+        prepare_mesh(V, F, Params(params))
+    return str(e.value)
+
+
+def _closed_outward(V, F):
+    """Every edge is used once in each direction and the signed volume is positive."""
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    directed = {tuple(h) for h in half.tolist()}
+    vol = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6
+    return len(directed) == len(half) and all((b, a) in directed for a, b in directed) and vol > 0
+
+
+def _two_touching_spheres():
+    a, b = _sphere(3, 0.05), _sphere(3, 0.03)
+    top = int(np.argmax(a.vertices[:, 2]))
+    b.apply_translation(a.vertices[top] - b.vertices[int(np.argmin(b.vertices[:, 2]))])
+    return trimesh.util.concatenate([a, b])
+
+
+BAD_INPUTS = {
+    "open": lambda: (_sphere().vertices, _sphere().faces[1:], {}),
+    "non-manifold edge": lambda: (np.vstack([_sphere().vertices, [[0.3, 0.3, 0.3]]]),
+                                  np.vstack([_sphere().faces, [[*_sphere().faces[0][:2],
+                                                                len(_sphere().vertices)]]]), {}),
+    "two components": lambda: (trimesh.util.concatenate([_sphere(), _sphere(3, 0.02, (0.2, 0, 0))]).vertices,
+                               trimesh.util.concatenate([_sphere(), _sphere(3, 0.02, (0.2, 0, 0))]).faces,
+                               {"component": "error"}),
+    "pinched": lambda: (_two_touching_spheres().vertices, _two_touching_spheres().faces,
+                        {"component": "error"}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_face_budget_refuses_exactly_what_is_refused_without_it(case):
+    V, F, extra = BAD_INPUTS[case]()
+    assert len(F) > 1000
+    assert _error(V, F, max_faces=1000, **extra) == _error(V, F, max_faces=0, **extra)
+
+
+def test_face_budget_repairs_the_full_input_then_decimates():
+    m = _sphere()
+    cases = [
+        (m.vertices, m.faces[1:], {"fill_holes": True}, "filled_faces", 1),
+        (m.vertices, np.where(np.arange(len(m.faces))[:, None] % 7 == 0, m.faces[:, ::-1], m.faces),
+         {}, "reoriented_faces", None),
+        (m.vertices, m.faces[:, ::-1], {}, "inverted", 1),
+        (_two_touching_spheres().vertices, _two_touching_spheres().faces, {}, "split_vertices", 1),
+    ]
+    for V, F, extra, repair, count in cases:
+        _, whole = prepare_mesh(V, F, Params({**extra, "max_faces": 0}))
+        surf, info = prepare_mesh(V, F, Params({**extra, "max_faces": 1000}))
+        assert info.repairs[repair] == whole.repairs[repair] and (count is None or
+                                                                  whole.repairs[repair] == count)
+        assert info.faces <= 1000 and info.repairs["decimated_faces"] > 0 and surf.genus == 0
+        assert _closed_outward(surf.vertices, surf.faces)
+        assert info.components == whole.components
+
+
+def _open_result(V, F, budget, shift=0.0):
+    return V, F[1:]
+
+
+def _two_pieces(V, F, budget):
+    return np.vstack([V, V + [1.0, 0, 0]]), np.vstack([F, F + len(V)])
+
+
+@pytest.mark.parametrize("quadric", [_open_result, _two_pieces])
+def test_face_budget_plans_the_whole_mesh_when_every_decimation_changes_it(monkeypatch, quadric):
+    from rope_caging import prepare
+
+    m = _sphere()
+    monkeypatch.setattr(prepare, "cluster_vertices", _open_result)
+    monkeypatch.setattr(prepare, "quadric_decimate", quadric)
+    surf, info = prepare_mesh(m.vertices, m.faces, Params({"max_faces": 1000}))
+    assert info.faces == len(m.faces) and info.repairs["decimation_refused"] == 1
+    assert "decimated_faces" not in info.repairs and _closed_outward(surf.vertices, surf.faces)

@@ -63,15 +63,34 @@ def baseline(v, f) -> float:
     return time.perf_counter() - t
 
 
+def cached_bottle(faces: int):
+    """big_bottle(faces), made once in a child process and kept in a temporary file, so that
+    making it (subdivision, trimesh's welding) counts neither in the time nor in the peak RSS."""
+    import tempfile
+
+    import numpy as np
+
+    path = Path(tempfile.gettempdir()) / f"rope_caging_bench_bottle_{faces}.npz"
+    if not path.exists():
+        v, f, neck_z = big_bottle(faces)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, v=v, f=f, neck_z=neck_z)
+        tmp.replace(path)
+    d = np.load(path)
+    return d["v"], d["f"], float(d["neck_z"])
+
+
 def case_bottle(faces: int, budget: int, repeat: int) -> dict:
     import numpy as np
 
     from rope_caging.params import Params
     from rope_caging.pipeline import plan_mesh
 
-    v, f, neck_z = big_bottle(faces)
+    small = big_bottle(3000)[:2]
+    v, f, neck_z = cached_bottle(faces)
     p = Params({"max_faces": budget})
-    plan_mesh(*big_bottle(3000)[:2], p)  # warm-up (numba cache, imports)
+    plan_mesh(*small, p)  # warm-up (numba cache, imports)
+    rss_in = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     totals, prep, found = [], [], []
     plan = None
     for _ in range(repeat):
@@ -81,12 +100,13 @@ def case_bottle(faces: int, budget: int, repeat: int) -> dict:
         prep.append(plan.timing_s["prepare"])
         found.append(any(r.separating and abs(float(np.mean(r.points[:, 2])) - neck_z) < 0.05 * neck_z
                          for r in plan.rings))
+    rss_plan = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before the baseline
     return {"case": "bottle", "input_faces": len(f), "max_faces": budget,
             "planned_faces": plan.mesh.faces, "total_s": statistics.median(totals),
             "prepare_s": statistics.median(prep), "neck_found": all(found),
             "rings": len(plan.rings), "grasps": len(plan.grasps),
             "baseline_s": statistics.median(baseline(v, f) for _ in range(repeat)),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "rss_before_mb": rss_in, "peak_rss_mb": rss_plan}
 
 
 def case_deadline(budget: int, timeouts: list[float], repeat: int) -> dict:
@@ -139,7 +159,7 @@ def case_batches(faces: int, repeat: int) -> dict:
     from rope_caging.stretch import stretch_all
     from rope_caging.topology import critical_points
 
-    v, f, _ = big_bottle(faces)
+    v, f, _ = cached_bottle(faces)
     surface, _ = prepare_mesh(v, f, Params({"max_faces": 0}))
     field = compute_field(surface, np.array([0.0, 0.0, 1.0]), 0.002)
     sleeves = initial_rings(surface, field.values, critical_points(surface, field), 50)
@@ -170,12 +190,17 @@ def main() -> int:
     ap.add_argument("--faces", type=int, nargs="+", default=[100_000, 300_000, 1_000_000])
     ap.add_argument("--budgets", type=int, nargs="+", default=[100_000, 50_000])
     ap.add_argument("--timeouts", type=float, nargs="+", default=[0.5, 1.0, 2.0, 4.0, 0.0])
+    ap.add_argument("--bottles-only", action="store_true", help="skip deadlines and batching")
+    ap.add_argument("--no-unbudgeted", action="store_true", help="skip the max_faces 0 rows")
     ap.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         kind = a.child[0]
         if kind == "bottle":
             res = case_bottle(int(a.child[1]), int(a.child[2]), a.repeat)
+        elif kind == "gen":
+            cached_bottle(int(a.child[1]))
+            res = {"case": "gen"}
         elif kind == "deadline":
             res = case_deadline(int(a.child[1]), [float(x) for x in a.child[2:]], a.repeat)
         else:
@@ -183,11 +208,13 @@ def main() -> int:
         print(json.dumps(res))
         return 0
 
-    print(f"medians of {a.repeat} runs; baseline = one multi-source Dijkstra on the input mesh")
+    print(f"medians of {a.repeat} runs; baseline = one multi-source Dijkstra on the input mesh; "
+          f"RSS: peak of the planning process (input loaded: 'in', after the plans: 'peak')")
     print(f"{'input faces':>11} {'max_faces':>9} {'planned':>8} {'total s':>8} {'prep s':>7} "
-          f"{'neck':>5} {'rings':>5} {'grasps':>6} {'x base':>7} {'RSS MB':>7}")
+          f"{'neck':>5} {'rings':>5} {'grasps':>6} {'x base':>7} {'in MB':>6} {'peak MB':>7}")
     for n in a.faces:
-        budgets = list(a.budgets) + ([0] if n <= 300_000 else [])
+        run_child(["gen", str(n)])
+        budgets = list(a.budgets) + ([0] if n <= 300_000 and not a.no_unbudgeted else [])
         for b in budgets:
             r = run_child(["bottle", str(n), str(b)])
             if r["case"] == "error":
@@ -196,7 +223,9 @@ def main() -> int:
             print(f"{r['input_faces']:>11} {r['max_faces']:>9} {r['planned_faces']:>8} "
                   f"{r['total_s']:>8.2f} {r['prepare_s']:>7.2f} {str(r['neck_found']):>5} "
                   f"{r['rings']:>5} {r['grasps']:>6} {r['total_s'] / r['baseline_s']:>7.0f} "
-                  f"{r['peak_rss_mb']:>7.0f}", flush=True)
+                  f"{r['rss_before_mb']:>6.0f} {r['peak_rss_mb']:>7.0f}", flush=True)
+    if a.bottles_only:
+        return 0
     for budget in (100_000, 0):
         r = run_child(["deadline", str(budget), *[str(t) for t in a.timeouts]])
         if r["case"] == "error":

@@ -39,7 +39,9 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
                  ) -> tuple[Surface, MeshInfo]:
     """Weld, clean, keep one object, check it is a closed 2-manifold and orient it outward.
 
-    Vertices are scaled by ``mesh_units`` to metres. Raises MeshError naming the problem."""
+    Vertices are scaled by ``mesh_units`` to metres. With a face budget (``max_faces`` > 0)
+    the full object is checked and repaired the same way first, then decimated, and the small
+    mesh is checked again (see _decimated_prepared). Raises MeshError naming the problem."""
     params = params or Params()
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces)
@@ -72,13 +74,13 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
         if small is not None:
             V, F, surf, small_repairs = small
             repairs.update(small_repairs)
-            return surf, _info(V, F, surf, n_comp, repairs)
+            return surf, _info(V, F, surf, n_comp, repairs, params)
         repairs["decimation_refused"] = 1  # every decimation changed the surface: plan it whole
 
     F = _close_and_orient(V, F, params, repairs)
     V, F, n_comp = _split_and_keep_one(V, F, params, repairs, n_comp)
     surf = build_surface(V, F)
-    return surf, _info(V, F, surf, n_comp, repairs)
+    return surf, _info(V, F, surf, n_comp, repairs, params)
 
 
 def _diagonal(V: np.ndarray, F: np.ndarray) -> float:
@@ -89,9 +91,10 @@ def _diagonal(V: np.ndarray, F: np.ndarray) -> float:
     return float(np.linalg.norm(U.max(axis=0) - U.min(axis=0)))
 
 
-def _info(V: np.ndarray, F: np.ndarray, surf: Surface, n_comp: int, repairs: dict[str, int]
-          ) -> MeshInfo:
+def _info(V: np.ndarray, F: np.ndarray, surf: Surface, n_comp: int, repairs: dict[str, int],
+          params: Params) -> MeshInfo:
     diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    _check_size(diag, params)  # the object kept may be smaller than the input
     return MeshInfo(vertices=len(V), faces=len(F), components=n_comp, genus=surf.genus,
                     watertight=True, bbox_diagonal=diag, repairs=repairs)
 
@@ -152,8 +155,7 @@ def _decimated_prepared(V: np.ndarray, F: np.ndarray, budget: int, params: Param
     (so the same genus). None when no candidate is: the full object must be planned."""
     n_in = len(F)
     chi = _euler_and_edges(F, len(V))[0]
-    for method, shift in (("vertex clustering", 0.0), ("vertex clustering", 0.5),
-                          ("vertex clustering", 0.25), ("quadric decimation", None)):
+    for shift in (0.0, 0.5, 0.25, None):  # clustering grid shifts, then quadric decimation
         if shift is None:
             v, f = quadric_decimate(V, F, budget)
         else:  # a defect depends on where the grid falls: shift it

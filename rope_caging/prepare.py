@@ -351,11 +351,13 @@ def _fan_count(F: np.ndarray, nv: int) -> int:
     b = F[:, [1, 2, 0]].reshape(-1)
     key = np.minimum(a, b) * nv + np.maximum(a, b)
     order = _stable_argsort(key)
+    del key, b
     twin = np.empty(len(a), dtype=np.int64)
     twin[order[0::2]] = order[1::2]
     twin[order[1::2]] = order[0::2]
-    del key, order
+    del order
     succ = 3 * (twin // 3) + (twin % 3 + 1) % 3  # the corner at a in the face across a -> b
+    del twin
     lab = np.arange(len(a), dtype=np.int64)
     steps = 1
     valence = int(np.bincount(a, minlength=nv).max())
@@ -425,6 +427,8 @@ def _edge_use(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dict[str, int]) -> np.ndarray:
+    """F of a closed, consistently wound 2-manifold with outward normals, or MeshError. Checked
+    with one edge sort; trimesh only fills holes or fixes the winding when they need it."""
     a = F.reshape(-1)
     b = F[:, [1, 2, 0]].reshape(-1)
     key = np.minimum(a, b) * len(V) + np.maximum(a, b)
@@ -444,14 +448,16 @@ def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dic
         consistent = bool(np.all(a[h1] != a[h2]))
     else:
         consistent = False
-    del key, order, k, new
+    del a, b, key, order, k, new
     if consistent:
         F = F.astype(np.int64, copy=True)
     else:
         F = _close_and_orient_trimesh(V, F, params, repairs, n_open)
-    # signed volume: positive when normals point outward
-    p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    vol = np.einsum("ij,ij->i", p0, np.cross(p1, p2)).sum() / 6.0
+    # signed volume: positive when normals point outward (in chunks: bounded temporaries)
+    vol = 0.0
+    for i in range(0, len(F), 262_144):
+        G = F[i:i + 262_144]
+        vol += float(np.einsum("ij,ij->", V[G[:, 0]], np.cross(V[G[:, 1]], V[G[:, 2]]))) / 6.0
     if vol < 0:
         F = F[:, ::-1].copy()
         repairs["inverted"] = 1

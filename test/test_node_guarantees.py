@@ -359,6 +359,19 @@ def test_face_budget_without_a_library_is_a_clear_error(bottle, monkeypatch):
         plan_mesh(v, f, Params({"max_faces": 1000}))
 
 
+def test_face_budget_says_when_it_planned_the_whole_mesh(bottle, monkeypatch):
+    from rope_caging import prepare
+
+    v, f, _ = bottle
+    monkeypatch.setattr(prepare, "cluster_vertices", _broken_clustering)
+    monkeypatch.setattr(prepare, "quadric_decimate", lambda V, F, budget: (V, F[:-3]))  # open
+    plan = plan_mesh(v, f, Params({**FAST, "max_faces": 1000}), grasps=False)
+    assert plan.mesh.faces == len(f) and plan.mesh.repairs["decimation_refused"] == 1
+    assert any(f"did not decimate the mesh to max_faces = 1000: every decimation tried changed "
+               f"its topology; planned all {len(f)} faces" in m for m in plan.messages)
+    assert not any("decimated the mesh from" in m for m in plan.messages)
+
+
 def test_point_budget_is_a_seeded_subset():
     idx = perception.point_budget(1000, 100, seed=3)
     assert len(idx) == 100 and len(np.unique(idx)) == 100 and np.all(np.diff(idx) > 0)

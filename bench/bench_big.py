@@ -1,9 +1,11 @@
 """Big inputs and deadlines: `python bench/bench_big.py [--repeat 3] [--faces 100000 300000 1000000]`.
 
 1. Bottles of about 100k, 300k and 1M faces (rope_caging.shapes.bottle, linearly subdivided to
-   reach the count; the shape and its neck are unchanged) planned with the face budget
-   (``max_faces``, default and a second value) and, up to 300k faces, without it. Each row: median
-   total seconds, the decimation's share, peak RSS of the process that planned it, whether a
+   reach the count; the shape and its neck are unchanged; made once in a child process and cached
+   in the temporary directory) planned with the face budget (``max_faces``, default and a second
+   value) and, up to 300k faces, without it. Each row: median total seconds, the 'prepare' share
+   (decimation included), RSS with the input loaded and peak RSS after the plans (before the
+   baseline) of the process that planned, whether a
    separating ring lies at the neck, and a same-run baseline: one multi-source scipy Dijkstra
    over the input's edge graph (the cheapest thing any planner must do on the full mesh).
 2. Deadlines: a 327k-face sphere (no ring to find: every ring must be stretched) planned

@@ -54,7 +54,7 @@ from scipy.spatial import cKDTree
 
 from .linking import ring_linking, solid_basis
 from .params import Params
-from .rank import _adjacency
+from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
 from .results import Cage, Ring
 from .rings import Sleeve, _link_loops
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
@@ -439,22 +439,6 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
     t = (c - fa) / (fb - fa)
     return [Sleeve(out_e[lp[i]:lp[i + 1]].copy(), t[lp[i]:lp[i + 1]].copy(),
                    out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
-
-
-def _dense(points: np.ndarray, spacing: float) -> np.ndarray:
-    q = np.roll(points, -1, axis=0)
-    seg = np.linalg.norm(q - points, axis=1)
-    k = np.maximum(1, np.ceil(seg / spacing).astype(np.int64))
-    idx = np.repeat(np.arange(len(points)), k)
-    start = np.repeat(np.cumsum(k) - k, k)
-    frac = (np.arange(len(idx)) - start) / k[idx]
-    return points[idx] + frac[:, None] * (q - points)[idx]
-
-
-def _hausdorff(a: np.ndarray, b: np.ndarray) -> float:
-    da, _ = cKDTree(b).query(a)
-    db, _ = cKDTree(a).query(b)
-    return float(max(da.max(), db.max()))
 
 
 def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats

@@ -976,16 +976,21 @@ def bag_case(d: Draw) -> Case:
     return Case("bag", (files, data_name, single), None, notes)
 
 
-def check_bag(case: Case, planners: L.Planners, workdir: Path) -> Any:
-    """replay() gives a report or a BagError; no planned input fails with an internal error."""
-    from rope_caging.replay import BagError, replay
-
+def write_bag_case(case: Case, workdir: Path) -> Path:
+    """Write a bag case's files under workdir/in; returns the path replay should open."""
     files, data_name, single = case.value
     bag = workdir / "in"
     bag.mkdir()
     for name, data in files.items():
         (bag / name).write_bytes(data)
-    src = bag / data_name if single else bag
+    return bag / data_name if single else bag
+
+
+def check_bag(case: Case, planners: L.Planners, workdir: Path) -> Any:
+    """replay() gives a report or a BagError; no planned input fails with an internal error."""
+    from rope_caging.replay import BagError, replay
+
+    src = write_bag_case(case, workdir)
     out = workdir / "out"
     try:
         report = replay(src, out, planners=planners, progress=False)

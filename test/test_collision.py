@@ -183,14 +183,8 @@ def test_checks_many_hands_on_20k_faces() -> None:
     build = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     n = 1000
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
     # frames approaching the sphere centre from a random direction
-    x = -d
-    a = np.where(np.abs(x[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    y = np.cross(x, a)
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    R = np.stack([x, y, np.cross(x, y)], axis=2)
+    d, x, y, R = _random_frames(rng, n)
     pr = d * rng.uniform(0.03, 0.12, n)[:, None]  # some hands buried, some touching, some free
     pg = pr + d * geom.tau_g
     tips = np.stack([pr + geom.tau_f * x + 0.04 * y, pr + geom.tau_f * x - 0.04 * y], axis=1)
@@ -232,15 +226,20 @@ def test_swept_approach_and_clearances() -> None:
     assert low[0] == pytest.approx(-0.5 * geom.palm_size[2])
 
 
-def _random_hands(geom: GripperGeometry, rng: np.random.Generator, n: int, centre: np.ndarray,
-                  spread: float):
+def _random_frames(rng: np.random.Generator, n: int):
+    """n random unit directions d and right-handed frames (x = -d, y, z) as (d, x, y, R)."""
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     x = -d
     a = np.where(np.abs(x[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     y = np.cross(x, a)
     y /= np.linalg.norm(y, axis=1, keepdims=True)
-    R = np.stack([x, y, np.cross(x, y)], axis=2)
+    return d, x, y, np.stack([x, y, np.cross(x, y)], axis=2)
+
+
+def _random_hands(geom: GripperGeometry, rng: np.random.Generator, n: int, centre: np.ndarray,
+                  spread: float):
+    _, x, y, R = _random_frames(rng, n)
     pr = centre + rng.normal(scale=spread, size=(n, 3))
     pg = pr - geom.tau_g * x
     w = rng.uniform(0.005, 0.03, n)[:, None]

@@ -164,12 +164,7 @@ def test_damaged_mcap_that_repeats_a_channel_replays(tmp_path):
     from rope_caging.replay import BagSource, replay
 
     case = S.bag_case(S.RandomDraw(1000548))
-    files, data_name, single = case.value
-    bag = tmp_path / "in"
-    bag.mkdir()
-    for name, data in files.items():
-        (bag / name).write_bytes(data)
-    src = bag / data_name if single else bag
+    src = S.write_bag_case(case, tmp_path)
     source = BagSource(src)
     keys = [(c.topic, c.msgtype) for c in source.connections]
     source.close()

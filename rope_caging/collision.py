@@ -25,7 +25,9 @@ next frame. Vectorised over all query points.
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
+from typing import Any
 
 import fcl
 import numpy as np
@@ -367,12 +369,56 @@ def check_hands(collider: MeshCollider, geom: GripperGeometry, hands: Hands,
     return out
 
 
+class _Shapes:
+    """Reusable fcl objects, one per slot, resized and re-posed in place: python-fcl leaks about
+    32 bytes per CollisionObject it ever made (see gripper.GripperShapes), and the approach and
+    clearance tests would otherwise make several per candidate for the node's whole life. An
+    object is valid until its slot is asked for again."""
+
+    def __init__(self) -> None:
+        self._slots: dict[str, tuple[Any, fcl.CollisionObject]] = {}
+
+    def get(self, slot: str, kind: str, dims: tuple[float, ...], rot: np.ndarray | None,
+            pos: np.ndarray) -> fcl.CollisionObject:
+        """kind "capsule" (radius, length; a sphere when the length is 0) or "box" (sizes)."""
+        if kind == "capsule" and dims[1] < 1e-12:
+            kind, dims = "sphere", dims[:1]
+        key = f"{slot}:{kind}"
+        cached = self._slots.get(key)
+        if cached is None:
+            g = (fcl.Box(*dims) if kind == "box" else fcl.Capsule(*dims) if kind == "capsule"
+                 else fcl.Sphere(dims[0]))
+            obj = fcl.CollisionObject(g, fcl.Transform())
+            self._slots[key] = (g, obj)
+        else:
+            g, obj = cached
+            if kind == "box":
+                g.side = np.asarray(dims, dtype=np.float64)
+            elif kind == "capsule":
+                g.radius, g.lz = float(dims[0]), float(dims[1])
+            else:
+                g.radius = float(dims[0])
+            g.computeLocalAABB()
+        obj.setTransform(fcl.Transform(pos) if rot is None else fcl.Transform(rot, pos))
+        return obj
+
+
+_SHAPES = threading.local()
+
+
+def _shapes() -> _Shapes:
+    """This thread's reusable objects (a service plan may run beside a topic plan)."""
+    if not hasattr(_SHAPES, "pool"):
+        _SHAPES.pool = _Shapes()
+    return _SHAPES.pool
+
+
 def sweep_objects(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
     """fcl objects (swept palm box, swept finger 0, swept finger 1; inflated by the collision
     margin) of configuration i of a sweep."""
     m = geom.margin
-    palm = fcl.CollisionObject(fcl.Box(*[float(v) + 2.0 * m for v in sweep.palm_size]),
-                               fcl.Transform(sweep.rotation[i], sweep.palm_centre[i]))
+    palm = _shapes().get("sweep_palm", "box", tuple(float(v) + 2.0 * m for v in sweep.palm_size),
+                         sweep.rotation[i], sweep.palm_centre[i])
     return [palm] + _swept_fingers(sweep, geom, i)
 
 
@@ -384,8 +430,8 @@ def _swept_fingers(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.Coll
     out = []
     for k in range(2):
         a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
-        out.append(fcl.CollisionObject(fcl.Capsule(r, float(np.linalg.norm(b - a))),
-                                       fcl.Transform(rot, 0.5 * (a + b))))
+        out.append(_shapes().get(f"sweep_finger{k}", "capsule", (r, float(np.linalg.norm(b - a))),
+                                 rot, 0.5 * (a + b)))
     return out
 
 
@@ -405,14 +451,14 @@ def _free_within(collider: MeshCollider, kind: str, dims: tuple[float, ...], rot
     """True if the shape grown by ``delta`` does not touch the mesh (so its distance >= delta).
     ``box`` contains the ungrown shape."""
     if kind == "capsule":
-        geom = fcl.Capsule(dims[0] + delta, dims[1])
+        grown = (dims[0] + delta, dims[1])
         grow = delta
     else:
-        geom = fcl.Box(*[d + 2.0 * delta for d in dims])
+        grown = tuple(d + 2.0 * delta for d in dims)
         grow = np.sqrt(3.0) * delta  # a corner moves by delta along each box axis
     if box is not None:
         box = (box[0] - grow, box[1] + grow)
-    return not collider.collides(fcl.CollisionObject(geom, fcl.Transform(rot, pos)), box)
+    return not collider.collides(_shapes().get("grown", kind, grown, rot, pos), box)
 
 
 def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
@@ -463,9 +509,5 @@ def _measure(collider: MeshCollider, parts: list, best: float,
     for kind, dims, rot, pos in parts:
         if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best, box):
             continue
-        if kind == "capsule":
-            g = fcl.Sphere(dims[0]) if dims[1] < 1e-12 else fcl.Capsule(dims[0], dims[1])
-        else:
-            g = fcl.Box(*dims)
-        best = min(best, collider.distance(fcl.CollisionObject(g, fcl.Transform(rot, pos)), box))
+        best = min(best, collider.distance(_shapes().get("measured", kind, dims, rot, pos), box))
     return float(best)

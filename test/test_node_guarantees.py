@@ -91,8 +91,19 @@ def test_a_bottle_in_millimetres_gets_answers_in_millimetres(bottle):
     assert [g.ring_id for g in resp.plan.grasps]
     g = resp.plan.grasps[0]
     assert np.isclose(np.linalg.norm([g.ring_point.x, g.ring_point.y]), neck_r, rtol=0.05)
-    # markers are sized in mm too (marker_line_width = 2 mm)
+    # pre-grasp poses, the approach distance and the widths are in mm too: each pre-grasp pose
+    # stands approach_distance (mm) back from its hand pose
+    pre = xyz(published[0]["pre_grasp_poses"].poses)
+    assert len(pre) == len(hands)
+    d_mm = 1000.0 * params["approach_distance"]
+    assert np.allclose(np.linalg.norm(pre - hands, axis=1), d_mm, rtol=1e-6)
+    assert all(np.isclose(m.approach_distance, d_mm) for m in resp.plan.grasps)
+    assert all(neck_r < m.open_width < 10 * neck_r for m in resp.plan.grasps)  # mm, not m
+    # markers are sized in mm too (marker_line_width = 2 mm), and labels give cm
     markers = published[0]["markers"].markers
+    labels = [m.text for m in markers if m.ns == "ring_labels"]
+    margin_cm = [float(t.split("+")[1].split()[0]) for t in labels if t.startswith("geometric +")]
+    assert margin_cm and all(0.1 < v < 10.0 for v in margin_cm), labels
     rings = [m for m in markers if m.ns == "rings"]
     assert rings and np.isclose(rings[0].scale.x, 1000 * params["marker_line_width"])
 

@@ -526,7 +526,8 @@ def _translation(types: Mapping[str, Any], header: Any, direction: Sequence[floa
                                              min_distance=float(minimum))
 
 
-def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapping[str, Any]) -> list[Any]:
+def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapping[str, Any],
+                  units_per_metre: float = 1.0) -> list[Any]:
     """One ``moveit_msgs/msg/Grasp`` per grasp, in grasp order (best first): ``id`` "grasp_<k>",
     ``grasp_pose`` the hand pose in the input frame, ``pre_grasp_approach`` along the hand's x
     (desired ``approach_distance``, min ``moveit.approach_min_distance``), ``post_grasp_retreat``
@@ -553,12 +554,12 @@ def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapp
             grasp_quality=float(g.score),
             pre_grasp_approach=_translation(types, header, x,
                                             float(getattr(g, "approach_distance", 0.0)),
-                                            float(params["moveit.approach_min_distance"])),
-            post_grasp_retreat=_translation(types, header, up, float(params["moveit.retreat_distance"]),
-                                            float(params["moveit.retreat_min_distance"])),
+                                            units_per_metre * float(params["moveit.approach_min_distance"])),
+            post_grasp_retreat=_translation(types, header, up, units_per_metre * float(params["moveit.retreat_distance"]),
+                                            units_per_metre * float(params["moveit.retreat_min_distance"])),
             post_place_retreat=_translation(types, header, -x,
                                             float(getattr(g, "approach_distance", 0.0)),
-                                            float(params["moveit.approach_min_distance"])),
+                                            units_per_metre * float(params["moveit.approach_min_distance"])),
             max_contact_force=0.0, allowed_touch_objects=[]))
     return out
 
@@ -597,12 +598,15 @@ BEST_COLOR = (1.0, 1.0, 1.0, 1.0)
 OBJECT_COLOR = (0.6, 0.6, 0.6, 0.5)
 
 
-def ring_label(cage: Any) -> str:
-    """Short marker text: 'topological', 'geometric +2.2 cm', 'none: unstable'."""
+def ring_label(cage: Any, metres_per_unit: float = 1.0) -> str:
+    """Short marker text: 'topological', 'geometric +2.2 cm', 'none: unstable'. The cage's
+    lengths are in input units, ``metres_per_unit`` metres each."""
     if cage.kind == "topological":
         return "topological"
     if cage.kind == "geometric":
-        return f"geometric +{100 * cage.margin:.1f} cm"
+        if cage.margin is None:
+            return "geometric"
+        return f"geometric +{100 * cage.margin * metres_per_unit:.1f} cm"
     return f"none: {cage.reason}"
 
 
@@ -631,7 +635,7 @@ def make_marker(types: Mapping[str, Any], header: Any, ns: str, id: int, type: i
 
 def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: float = 0.002,
             axis_length: float = 0.03, tip_diameter: float = 0.008,
-            include_mesh: bool = True) -> Any:
+            include_mesh: bool = True, metres_per_unit: float = 1.0) -> Any:
     """MarkerArray for RViz: DELETEALL first, then the object (``object``, TRIANGLE_LIST), rings
     (``rings``, LINE_STRIP, id = ring id; blue topological cage, orange geometric, grey no cage;
     ``ring_labels``, TEXT_VIEW_FACING: kind and margin), each grasp's
@@ -658,7 +662,7 @@ def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: flo
         if cage is not None:
             label = make_marker(types, header, "ring_labels", int(ring.id), TEXT_VIEW_FACING,
                                 pose=make_pose(types, pts.max(axis=0)), color=color,
-                                scale=(0.0, 0.0, 6 * line_width), text=ring_label(cage))
+                                scale=(0.0, 0.0, 6 * line_width), text=ring_label(cage, metres_per_unit))
             out.append(label)
     tips_all, fingers = [], []
     for i, g in enumerate(plan.grasps):

@@ -214,7 +214,7 @@ def deadline_of(inp: PlanInput, params: Params, start: float) -> float | None:
 
 def scale_plan(plan: Any, k: float) -> Any:
     """Multiply every length and position of a Plan by ``k`` in place (metres -> input units);
-    directions, orientations and counts are unchanged."""
+    directions, orientations, counts and the rings' dimensionless score are unchanged."""
     if k == 1.0:
         return plan
     plan.vertices = np.asarray(plan.vertices, dtype=np.float64) * k
@@ -222,20 +222,26 @@ def scale_plan(plan: Any, k: float) -> Any:
         r.points = np.asarray(r.points, dtype=np.float64) * k
         if getattr(r, "initial_points", None) is not None:
             r.initial_points = np.asarray(r.initial_points, dtype=np.float64) * k
-        r.length, r.initial_length, r.score = r.length * k, r.initial_length * k, r.score * k
+        r.length, r.initial_length, r.moved = r.length * k, r.initial_length * k, r.moved * k
         cage = getattr(r, "cage", None)
         if cage is not None:
             cage.length *= k
             cage.family_extent *= k
-            if cage.escape_length is not None:
-                cage.escape_length *= k
-            if cage.margin is not None:
-                cage.margin *= k
+            for name in ("escape_length", "margin", "escape_width"):
+                if getattr(cage, name) is not None:
+                    setattr(cage, name, getattr(cage, name) * k)
     for g in plan.grasps:
         g.position = np.asarray(g.position, dtype=np.float64) * k
         g.fingertips = np.asarray(g.fingertips, dtype=np.float64) * k
         g.sample = np.asarray(g.sample, dtype=np.float64) * k
-        g.score, g.width = g.score * k, g.width * k
+        if g.pre_grasp_position is not None:
+            g.pre_grasp_position = np.asarray(g.pre_grasp_position, dtype=np.float64) * k
+        g.score, g.width = g.score * k, g.width * k  # the grasp score is a margin [m]
+        g.approach_distance *= k
+        g.open_width, g.closing_width = g.open_width * k, g.closing_width * k
+        g.margins = {key: v * k if isinstance(v, float) else v for key, v in g.margins.items()}
+    if plan.support is not None:
+        plan.support = {**plan.support, "height": plan.support["height"] * k}
     return plan
 
 
@@ -327,15 +333,15 @@ def build_outputs(types: Mapping[str, Any], out: Outcome, params: Params) -> dic
         "ring_samples": conv.ring_sample_poses(types, plan, header, int(params["samples_per_ring"])),
         "plan": conv.caging_plan(types, plan, header, out.elapsed_s),
     }
+    k = 1.0 / UNIT_SCALE[params["mesh_units"]]  # parameters are metres: into input units
     if params["publish_markers"]:
-        k = 1.0 / UNIT_SCALE[params["mesh_units"]]  # marker sizes are metres: into input units
         msgs["markers"] = conv.markers(
             types, plan, header, line_width=k * float(params["marker_line_width"]),
             axis_length=k * float(params["marker_axis_length"]),
             tip_diameter=k * 2.0 * float(params["gripper.finger_radius"]),
-            include_mesh=bool(params["marker_object"]))
+            include_mesh=bool(params["marker_object"]), metres_per_unit=1.0 / k)
     if params["publish_moveit_grasps"] and conv.has_moveit(types):
-        msgs["moveit_grasps"] = conv.moveit_grasps(types, plan, header, params)
+        msgs["moveit_grasps"] = conv.moveit_grasps(types, plan, header, params, units_per_metre=k)
     return msgs
 
 

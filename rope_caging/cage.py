@@ -68,6 +68,11 @@ FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbe
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
 
 
+REJECTION_REASONS = ("unstable", "unverified", "neutral", "no_margin", "duplicate_family",
+                     "unclassified")
+"""Why a certified ring is no cage (``Cage.reason``), in the order the stage decides."""
+
+
 @dataclass
 class CageStats:
     """What the stage did, for Plan.stats['cage']."""
@@ -80,6 +85,7 @@ class CageStats:
     no_margin: int = 0
     duplicate_family: int = 0
     unclassified: int = 0
+    unverified: int = 0  # waists whose perturbations gave no evidence of stability
     routes: int = 0  # escape routes swept
     restretched: int = 0  # perturbed rings stretched
 
@@ -87,10 +93,7 @@ class CageStats:
         return dict(self.__dict__)
 
     def rejections(self) -> dict[str, int]:
-        return {k: v for k, v in (("unstable", self.unstable), ("neutral", self.neutral),
-                                  ("no_margin", self.no_margin),
-                                  ("duplicate_family", self.duplicate_family),
-                                  ("unclassified", self.unclassified)) if v}
+        return {k: getattr(self, k) for k in REJECTION_REASONS if getattr(self, k)}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -647,6 +650,10 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
             reason = "unclassified"
         elif st == "unstable":
             reason = "unstable"
+        elif kinds[i] == "geometric" and st not in ("stable", "neutral"):
+            # a waist is a cage only where a rope rests: no perturbation came back with evidence
+            # (no offset loop on either side, or none converged), so nothing shows that it does
+            reason = "unverified"
         elif kinds[i] == "geometric":
             labels = side_labels(surface, sleeves[i]) if r.separating else None
             if labels is None:  # a tunnel loop: the rope slides out of the hole

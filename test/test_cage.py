@@ -177,6 +177,19 @@ def test_min_margin_decides_and_keep_all_returns_the_rest(bottle_with_lip):
     assert deep.rings == [] and deep.cage_stats["no_margin"] == 1
 
 
+def test_a_waist_without_stability_evidence_is_no_cage(bottle_with_lip, monkeypatch):
+    """No perturbation came back (no offset loop, nothing converged): the neck is not certified."""
+    import rope_caging.cage as cage
+
+    mesh, _ = bottle_with_lip
+    monkeypatch.setattr(cage, "stability",
+                        lambda surface, rings, *a: [("unknown", []) for _ in rings])
+    p = plan(mesh, cage__keep_all=True)
+    assert p.rings and all(r.cage.kind == "none" for r in p.rings)
+    assert p.cage_stats["unverified"] >= 1 and p.cage_stats["geometric"] == 0
+    assert plan(mesh).rings == []
+
+
 def test_flat_torus_meridian_is_topological_and_not_its_inner_equator():
     pytest.importorskip("rope_caging.linking")
     from checks import gauss_linking

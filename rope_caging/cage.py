@@ -52,7 +52,7 @@ from scipy.spatial import ConvexHull, QhullError
 from numba import njit
 from scipy.spatial import cKDTree
 
-from .linking import ring_linking, solid_basis
+from .linking import is_linked, ring_linking, solid_basis
 from .params import Params
 from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
 from .results import Cage, Ring
@@ -599,7 +599,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
     links = _linking(surface, rings, [not r.separating for r in rings])
     linked: list[bool | None] = []
     for r, lk in zip(rings, links):
-        linked.append(False if r.separating else (None if lk is None else any(x != 0 for x in lk)))
+        linked.append(False if r.separating else (None if lk is None else is_linked(np.asarray(lk))))
     kinds = ["topological" if lk else "geometric" for lk in linked]
     reach = 3.0 * isovalue_step + 4.0 * params["cage.perturbation"] * surface.mean_edge_length
     fam = _families(rings, kinds, [_linking_class(x) for x in links], reach)
@@ -625,7 +625,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
             # member nearest the members' mean centre among those within 2 % of the shortest
             cs = np.array([rings[i].points.mean(axis=0) for i in ms])
             short = min(rings[i].length for i in ms)
-            near = [k for k, i in enumerate(ms) if rings[i].length <= 1.02 * short]
+            near = [k for k, i in enumerate(ms) if rings[i].length <= (1.0 + FAMILY_REL_LENGTH) * short]
             mid = ms[min(near, key=lambda k: float(np.linalg.norm(cs[k] - cs.mean(axis=0))))]
             if mid not in stab:
                 stab[mid] = stability(surface, [rings[mid]], params, stats)[0]

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import MeshError
-from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, capsule_object, z_to
+from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, z_to
 
 # generic fixed frames for the containment rays (rotation vectors, radians)
 _RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))

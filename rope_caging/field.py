@@ -30,6 +30,13 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / float(np.linalg.norm(v))
 
 
+def up_or_z(v: np.ndarray) -> np.ndarray:
+    """Unit up direction, with the zero vector meaning +z (the 'up' parameter's default for
+    meshes, which have no table to take the normal of)."""
+    v = np.asarray(v, dtype=np.float64).reshape(3)
+    return np.array([0.0, 0.0, 1.0]) if not np.any(v) else unit(v)
+
+
 def edge_graph(surface: Surface) -> sp.csr_matrix:
     e = surface.edges
     w = np.linalg.norm(surface.vertices[e[:, 0]] - surface.vertices[e[:, 1]], axis=1)

@@ -63,9 +63,10 @@ from scipy.spatial.transform import Rotation
 
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes
 from .errors import ParameterError
+from .field import up_or_z
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
-from .params import Params, as_params
+from .params import as_params
 from .results import Grasp, Ring
 
 _EPS = 1e-12
@@ -208,32 +209,17 @@ def tool_rotation(quat: Any) -> np.ndarray:
     return Rotation.from_quat(qs / np.linalg.norm(qs)).as_matrix()
 
 
-def _params(params: Mapping[str, Any] | None) -> Params:
-    return as_params(params)
-
-
-def _unit(v: Any) -> np.ndarray:
-    """Unit up vector; the zero vector means +z, as for mesh plans (pipeline.mesh_up)."""
-    v = np.asarray(v, float).reshape(3)
-    if not np.any(v):
-        return np.array([0.0, 0.0, 1.0])
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n < 1e-12:
-        raise ParameterError(f"up must be a non-zero vector, got {v.tolist()}")
-    return v / n
-
-
 def support_plane(vertices: np.ndarray, params: Mapping[str, Any] | None = None,
                   table: Support | None = None) -> Support | None:
     """The support plane the grasps must stay above: None with ``support_plane: none``, else
     ``table`` if given (the cloud path's table plane), else the plane through the lowest vertex
     along ``up``."""
-    p = _params(params)
+    p = as_params(params)
     if p["support_plane"] == "none":
         return None
     if table is not None:
         return table
-    up = _unit(p["up"])
+    up = up_or_z(p["up"])
     return Support(normal=up, height=float((np.asarray(vertices, float) @ up).min()), source="lowest")
 
 
@@ -386,10 +372,10 @@ def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,
                  rotation=b.rotation[i].copy(), orientation=b.quat[i].copy(),
                  fingertips=h.tips[i].copy(), sample=b.samples[i].copy(),
                  width=float(b.width[i]), margins=margins,
-                 pre_grasp_position=h.position[i] - approach_distance * x,
+                 pre_grasp_position=pre_grasp_positions(h.take(np.array([i])), approach_distance)[0],
                  approach=x.copy(), approach_distance=float(approach_distance),
                  retreat=(np.asarray(up, float).copy() if up is not None else np.array([0.0, 0.0, 1.0])),
-                 open_width=float(np.linalg.norm(h.roots[i, 0] - h.roots[i, 1])),
+                 open_width=float(h.opening[i]),
                  closing_width=float(np.linalg.norm(h.tips[i, 0] - h.tips[i, 1])))
 
 
@@ -398,13 +384,13 @@ def grasp_candidates(ring: Ring, params: Mapping[str, Any] | None = None,
                      support: Support | None = None) -> list[GraspCandidate]:
     """Every sample's hand configuration for one ring, with its geometric verdict (no mesh; the
     table check only when a ``support`` plane is given)."""
-    p = _params(params)
+    p = as_params(params)
     geom = geom or GripperGeometry.from_params(p)
     d = float(p["approach_distance"])
     b = _ring_batch(ring, geom, int(p["samples_per_ring"]), tool_rotation(p["tool_frame_rotation"]),
                     support, d, float(p["table_clearance"]))
     h = b.hands
-    up = _unit(p["up"])
+    up = up_or_z(p["up"])
     return [GraspCandidate(grasp=_grasp(ring, b, i, d, up), roots=h.roots[i].copy(),
                            knuckles=h.knuckles[i].copy(), opening=float(h.opening[i]),
                            reach=h.reach[i].copy(), reason=b.reasons[i]) for i in range(len(h))]
@@ -420,12 +406,12 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     many. ``geom`` overrides the gripper parameters (e.g. to select ``finger_shape='straight'``);
     ``table`` is the cloud path's table plane (else the lowest point along ``up``)."""
     t0 = time.perf_counter()
-    p = _params(params)
+    p = as_params(params)
     geom = geom or GripperGeometry.from_params(p)
     n = int(p["samples_per_ring"])
     cap = int(p["max_grasps"])
     d = float(p["approach_distance"])
-    up = _unit(p["up"])
+    up = up_or_z(p["up"])
     support = support_plane(vertices, p, table)
     tool = tool_rotation(p["tool_frame_rotation"])
     collider: MeshCollider | None = None

@@ -32,6 +32,7 @@ from typing import Any, Iterator, Mapping, Sequence
 import numpy as np
 
 from .errors import InputError, RopeCagingError
+from .field import unit
 from .params import UNIT_SCALE, Params, as_params
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
@@ -162,7 +163,7 @@ def cloud_up(given: Sequence[float], plane: Plane | None) -> np.ndarray:
     zero; then the support plane's normal, or +z when no plane was fitted. Unit length."""
     g = np.asarray(given, dtype=np.float64).reshape(3)
     if np.any(g):
-        return g / np.linalg.norm(g)
+        return unit(g)
     if plane is not None:
         return np.asarray(plane.normal, dtype=np.float64)
     return np.array([0.0, 0.0, 1.0])

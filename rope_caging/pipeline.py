@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .field import compute_field, unit
+from .field import compute_field, up_or_z
 from .homology import homology_seeds
 from .linking import solid_basis
 from .params import Params, as_params
@@ -29,8 +29,7 @@ from .topology import critical_points
 def mesh_up(params: Params) -> np.ndarray:
     """The unit up direction of a mesh plan: ``params['up']``, or +z when it is zero (the zero
     vector means 'the table normal' for clouds, and a mesh has no table)."""
-    up = np.asarray(params["up"], dtype=np.float64)
-    return np.array([0.0, 0.0, 1.0]) if not np.any(up) else unit(up)
+    return up_or_z(params["up"])
 
 
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
@@ -144,7 +143,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     rej = cstats.rejections()
     plan.messages.append(
         f"cage: {cstats.topological} topological, {cstats.geometric} geometric cages"
-        + (f"; not cages: " + ", ".join(f"{k} {v}" for k, v in rej.items()) if rej else "")
+        + ("; not cages: " + ", ".join(f"{k} {v}" for k, v in rej.items()) if rej else "")
         + (f"; {len(rings) - cages} non-cages returned (cage.keep_all)" if len(rings) > cages else ""))
     stats["rounds"], stats["newton_iterations"] = int(work[0]), int(work[1])
     if skipped:

@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping, Protocol
 import numpy as np
 
 from ..errors import InputError, ParameterError, RopeCagingError
+from ..field import unit
 from ..params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
 from . import conversions as conv
 
@@ -95,11 +96,7 @@ def parse_up(v: Any) -> np.ndarray | None:
     up = np.array([float(v.x), float(v.y), float(v.z)])
     if not np.isfinite(up).all():
         raise InputError(f"up vector {up.tolist()} is not finite")
-    m = float(np.abs(up).max())
-    if m == 0.0:
-        return None
-    up = up / m  # scale first: the norm of (1e200, 1e200, 0) overflows, of (1e-200, 0, 0) underflows
-    return up / float(np.linalg.norm(up))
+    return None if not np.any(up) else unit(up)
 
 
 def input_from_request(req: Any) -> PlanInput:
@@ -493,6 +490,8 @@ def _cross_check(p: Params) -> None:
     q = np.asarray(p["tool_frame_rotation"], dtype=float)
     if not np.linalg.norm(q) > 1e-9:
         raise ParameterError("tool_frame_rotation must be a non-zero quaternion [x, y, z, w]")
+    if not p["publish_moveit_grasps"]:
+        return  # the postures are only used for the moveit_grasps output
     names = conv.joint_names(p["moveit.joint_names"])
     for key in ("moveit.open_positions", "moveit.closed_positions"):
         if len(p[key]) != len(names) or not names:

@@ -563,6 +563,7 @@ def test_table_is_an_obstacle_and_can_be_turned_off() -> None:
     assert res.rejections.get("table", 0) > 0  # hands approaching from below the torus
     assert res.support is not None and res.support.height == pytest.approx(ground)
     surface = surface_samples(mesh, 30000)
+    # (on its table a flat torus may keep no grasp at all: the fingers pass under the tube)
     for g in res.grasps:
         assert all_violations(mesh, surface, ring.points, g, p, height=ground) == []
     off = plan_grasps(mesh.vertices, mesh.faces, [ring], p.replace(support_plane="none"))
@@ -588,6 +589,7 @@ def test_a_thin_plate_in_the_approach_path_is_not_skipped(bottle) -> None:
     assert res.rejections.get("approach_collision", 0) > 0
     surface = surface_samples(plate, 20000)
     kept = {tuple(np.round(g.sample, 9)) for g in res.grasps}
+    assert free.grasps and res.grasps  # some approaches cross the plate, some do not
     for g in free.grasps:
         hit = approach_violations(surface, g, p) != []
         assert hit == (tuple(np.round(g.sample, 9)) not in kept)

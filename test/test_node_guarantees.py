@@ -224,7 +224,7 @@ def test_anytime_plan_keeps_only_certified_rings_of_the_full_plan(bottle, monkey
     restretched = part.cage_stats.get("restretched", 0)
     assert len(batches) >= 2 and sum(batches[2:]) == restretched and part.complete is False
     assert part.stats["not_stretched"] == full.initial_rings - sum(batches[:2])
-    assert len(part.rings) <= len(full.rings)
+    assert 0 < len(part.rings) <= len(full.rings)
     for r in part.rings:  # each kept ring is one the complete plan has too (same loop)
         assert any(abs(q.length - r.length) < 1e-6 * q.length and _near(r.points, q.points)
                    for q in full.rings), r.length

@@ -181,11 +181,22 @@ def main(args: list[str] | None = None) -> int:
     finally:
         # Ctrl-C under ros2 launch arrives twice (from the terminal and forwarded by launch): a
         # second KeyboardInterrupt must not cut the clean-up short (a traceback, exit code -2)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _ignore_sigint()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _ignore_sigint() -> None:
+    """Ignore SIGINT from now on; the second Ctrl-C may land while this very call runs (a
+    KeyboardInterrupt raised inside it): then it is simply made again."""
+    for _ in range(10):
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            return
+        except KeyboardInterrupt:
+            continue
 
 
 if __name__ == "__main__":

@@ -200,7 +200,9 @@ def mug(faces_hint: int = 6000, radius: float = 0.04, height: float = 0.095, wal
     handle.apply_translation([radius, 0.0, zc])
     # the inner half of the torus would stick into the cavity: cutting the cavity last removes it
     solid = (outer + _to_manifold(handle)) - cavity
-    v, f = _from_manifold(solid)
+    # manifold3d 4 merges coplanar triangles of a boolean's result (3.x kept the inputs'
+    # tessellation): refine back to the face budget, the same on both lines
+    v, f = _from_manifold(_refined(solid, faces_hint))
     return _finish(v, f, {"name": "mug", "genus": 1, "ground_regions": 1, "ground_euler": 1,
                           "handle_center": [float(radius), 0.0, float(zc)],
                           "handle_radius": float(handle_radius), "handle_tube": float(handle_tube),
@@ -382,18 +384,55 @@ def chair(faces_hint: int = 8000, seat: float = 0.42, seat_height: float = 0.45,
                                     seat_height + 0.5 * back_height - 0.25 * seat_thickness))
     for sx in (-1, 1):
         for sy in (-1, 1):
-            leg = mf.Manifold.cylinder(legs_top, leg_radius, circular_segments=n_leg)
-            solid = solid + leg.translate((sx * half, sy * half, 0.0))
+            # built by trimesh: manifold3d renamed Manifold.cylinder's segment keyword in 4.0
+            leg = trimesh.creation.cylinder(leg_radius, legs_top, sections=n_leg)
+            leg.apply_translation((sx * half, sy * half, 0.5 * legs_top))
+            solid = solid + _to_manifold(leg)
     v, f = _from_manifold(_refined(solid, faces_hint))
     return _finish(v, f, {"name": "chair", "genus": 0, "ground_regions": 4, "ground_euler": 4,
                           "leg_radius": float(leg_radius), "seat_height": float(seat_height),
                           "height": float(seat_height + back_height)})
 
 
+def _geodesic_sphere(frequency: int) -> trimesh.Trimesh:
+    """Unit geodesic sphere: each icosahedron face cut into ``frequency``^2 triangles by a
+    barycentric grid, the grid points projected onto the sphere (20 * frequency^2 faces)."""
+    ico = trimesh.creation.icosahedron()
+    n = int(frequency)
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    keep = i + j <= n
+    i, j = i[keep], j[keep]
+    index = -np.ones((n + 1, n + 1), dtype=np.int64)
+    index[i, j] = np.arange(len(i))
+    a, b = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    up = a + b <= n - 1  # (a, b), (a+1, b), (a, b+1)
+    down = a + b <= n - 2  # (a+1, b), (a+1, b+1), (a, b+1)
+    local = np.vstack([np.column_stack([index[a[up], b[up]], index[a[up] + 1, b[up]],
+                                        index[a[up], b[up] + 1]]),
+                       np.column_stack([index[a[down] + 1, b[down]], index[a[down] + 1, b[down] + 1],
+                                        index[a[down], b[down] + 1]])])
+    corners = ico.vertices[ico.faces]  # (20, 3, 3)
+    u, w = (i / n)[None, :, None], (j / n)[None, :, None]
+    points = corners[:, :1] + u * (corners[:, 1:2] - corners[:, :1]) + w * (corners[:, 2:] - corners[:, :1])
+    faces = local[None] + len(i) * np.arange(20)[:, None, None]
+    v = points.reshape(-1, 3)
+    m = trimesh.Trimesh(v / np.linalg.norm(v, axis=1, keepdims=True), faces.reshape(-1, 3),
+                        process=True)
+    if m.volume < 0:
+        m.invert()
+    return m
+
+
 def _icosphere(faces_hint: int) -> trimesh.Trimesh:
-    """Unit icosphere with 20 * 4^s faces nearest to ``faces_hint`` (log scale), a vertex at -z."""
-    s = int(min(max(round(math.log(max(faces_hint, 20) / 20.0, 4)), 1), 7))
-    m = trimesh.creation.icosphere(subdivisions=s)
+    """Unit sphere of about ``faces_hint`` faces with a vertex at -z: the icosphere of 20 * 4^s
+    faces where a subdivision step is within 25 % of the hint, else a geodesic sphere of the
+    frequency nearest to it."""
+    hint = max(int(faces_hint), 20)
+    s = int(min(max(round(math.log(hint / 20.0, 4)), 1), 7))
+    if abs(20 * 4 ** s - hint) <= 0.25 * hint:
+        m = trimesh.creation.icosphere(subdivisions=s)
+    else:
+        m = _geodesic_sphere(max(int(round(math.sqrt(hint / 20.0))), 2))
     # rotate a vertex onto the south pole so the ground is one vertex (a disk patch)
     low = m.vertices[np.argmin(m.vertices[:, 2])]
     rot = trimesh.geometry.align_vectors(low, [0.0, 0.0, -1.0])
@@ -404,7 +443,8 @@ def _icosphere(faces_hint: int) -> trimesh.Trimesh:
 def sphere(radius: float = 0.04, faces_hint: int = 5120) -> trimesh.Trimesh:
     """An icosphere [m] resting on its lowest vertex: genus 0, no waist.
 
-    Subdivision steps give 1280, 5120, 20480, 81920 ... faces; the nearest is chosen."""
+    Subdivision steps give 1280, 5120, 20480, 81920 ... faces; between them, a geodesic sphere of
+    about ``faces_hint`` faces."""
     m = _icosphere(faces_hint)
     m.apply_scale(radius)
     return _finish(m.vertices, m.faces, {"name": "sphere", "genus": 0, "ground_regions": 1,

@@ -9,6 +9,8 @@ by margin relative to length, then support, then ``moved``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
@@ -16,6 +18,7 @@ from scipy.spatial import cKDTree
 from .params import Params
 from .results import Ring
 from .rings import Sleeve
+from . import stretch
 from .stretch import certificate, polyline_length, sleeve_polyline
 from .surface import Surface
 from .tolerances import CERTIFICATE_TOL
@@ -105,6 +108,8 @@ def _joined(ptr, idx, eid, blocked, a, b):
 
 def dense(points: np.ndarray, spacing: float) -> np.ndarray:
     """Points along the closed polyline at most ``spacing`` apart."""
+    if stretch.FAST:
+        return _dense_kernel(np.ascontiguousarray(points, dtype=np.float64), float(spacing))
     q = np.roll(points, -1, axis=0)
     seg = np.linalg.norm(q - points, axis=1)
     k = np.maximum(1, np.ceil(seg / spacing).astype(np.int64))
@@ -114,10 +119,48 @@ def dense(points: np.ndarray, spacing: float) -> np.ndarray:
     return points[idx] + frac[:, None] * (q - points)[idx]
 
 
+@njit(cache=True)
+def _dense_kernel(points, spacing):
+    """:func:`dense` in one pass, with numpy's arithmetic operation for operation (the same
+    points to the last bit; no temporaries)."""
+    n = len(points)
+    k = np.empty(n, dtype=np.int64)
+    total = 0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        dx = points[j, 0] - points[i, 0]
+        dy = points[j, 1] - points[i, 1]
+        dz = points[j, 2] - points[i, 2]
+        c = math.ceil(math.sqrt(dx * dx + dy * dy + dz * dz) / spacing)
+        k[i] = max(1, int(c))
+        total += k[i]
+    out = np.empty((total, 3))
+    r = 0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        for s in range(k[i]):
+            f = s / k[i]
+            for c in range(3):
+                out[r, c] = points[i, c] + f * (points[j, c] - points[i, c])
+            r += 1
+    return out
+
+
 def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
     da, _ = cKDTree(b).query(a)
     db, _ = cKDTree(a).query(b)
     return float(max(da.max(), db.max()))
+
+
+def _within(a: np.ndarray, tree_a: cKDTree, b: np.ndarray, tree_b: cKDTree, tol: float) -> bool:
+    """hausdorff(a, b) <= tol from prebuilt trees; the queries stop looking beyond tol (the
+    distances up to tol are the same numbers the full query gives)."""
+    bound = tol * (1.0 + 1e-9) + 1e-300
+    da, _ = tree_b.query(a, distance_upper_bound=bound)
+    if not np.all(da <= tol):
+        return False
+    db, _ = tree_a.query(b, distance_upper_bound=bound)
+    return bool(np.all(db <= tol))
 
 
 def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], params: Params
@@ -145,10 +188,19 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
         d_final = None
         if match is None:
             d_final = dense(pts, spacing)
+            tree = None
             for g in groups:  # same loop up to the tolerance: cheap bounds first
-                if (abs(g["length"] - length) <= 0.01 * length + 2 * tol
-                        and np.all(np.abs(g["lo"] - lo) <= tol) and np.all(np.abs(g["hi"] - hi) <= tol)
-                        and hausdorff(g["dense"], d_final) <= tol):
+                if not (abs(g["length"] - length) <= 0.01 * length + 2 * tol
+                        and np.all(np.abs(g["lo"] - lo) <= tol) and np.all(np.abs(g["hi"] - hi) <= tol)):
+                    continue
+                if stretch.FAST:  # each tree built once, not once per comparison
+                    tree = tree if tree is not None else cKDTree(d_final)
+                    if g.get("tree") is None:
+                        g["tree"] = cKDTree(g["dense"])
+                    same = _within(g["dense"], g["tree"], d_final, tree, tol)
+                else:
+                    same = hausdorff(g["dense"], d_final) <= tol
+                if same:
                     match = g
                     break
         if match is not None:
@@ -156,7 +208,7 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
             if score > match["score"]:
                 match.update(score=score, init=init_pts, initial_length=polyline_length(init_pts))
             continue
-        g = dict(pts=pts, a=a, b=b, t=t, length=length, dense=d_final, score=score, lo=lo, hi=hi,
+        g = dict(pts=pts, a=a, b=b, t=t, length=length, dense=d_final, tree=tree, score=score, lo=lo, hi=hi,
                  support=1, init=init_pts, initial_length=polyline_length(init_pts), sleeve=final,
                  source=getattr(init, "source", "isocurve"))
         groups.append(g)

@@ -139,11 +139,42 @@ def _solve_cyclic(a, b, rhs, n):
 
 
 @njit(cache=True)
-def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
+def _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L):
+    """One line-search trial: tnew = clamp(st + alpha step) on the active crossings (st
+    elsewhere); whether the rope through tnew is shorter than L.
+
+    The same arithmetic as filling tnew and calling _length (same point formula on the same
+    edge end points, here gathered into PA, PB; same summation order), so it takes the same
+    decision; it stops as soon as the running sum reaches L (a sum of non-negative terms never
+    decreases in floating point), which a rejected trial usually does well before the end."""
+    for i in range(n):
+        v = st[i] + alpha * step[i] if active[i] else st[i]
+        tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    t = tnew[n - 1]
+    px = (1.0 - t) * PA[n - 1, 0] + t * PB[n - 1, 0]
+    py = (1.0 - t) * PA[n - 1, 1] + t * PB[n - 1, 1]
+    pz = (1.0 - t) * PA[n - 1, 2] + t * PB[n - 1, 2]
+    acc = 0.0
+    for i in range(n):
+        t = tnew[i]
+        x = (1.0 - t) * PA[i, 0] + t * PB[i, 0]
+        y = (1.0 - t) * PA[i, 1] + t * PB[i, 1]
+        z = (1.0 - t) * PA[i, 2] + t * PB[i, 2]
+        acc += math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+        if acc >= L:
+            return False
+        px, py, pz = x, y, z
+    return acc < L
+
+
+@njit(cache=True)
+def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
     """Minimise the rope length over the crossing parameters of a fixed sleeve (in place).
 
     Returns (length, converged). Crossings whose neighbouring segment has zero length (several
-    crossings clamped at one vertex) are held fixed: the node operator decides about them."""
+    crossings clamped at one vertex) are held fixed: the node operator decides about them.
+    ``fast``: line-search trials by :func:`_trial_shorter` (same decisions, fewer operations);
+    False runs the reference code (bench/ and the tests compare the two)."""
     A = np.empty((n, 3))
     D = np.empty((n, 3))
     for i in range(n):
@@ -161,6 +192,16 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
     free = np.zeros(n, dtype=np.bool_)
     push = np.zeros(n)
     tnew = np.empty(n)
+    PA = np.empty((n, 3))
+    PB = np.empty((n, 3))
+    active = np.zeros(n, dtype=np.bool_)
+    if fast:
+        for i in range(n):
+            a = edges[se[i], 0]
+            b = edges[se[i], 1]
+            for k in range(3):
+                PA[i, k] = V[a, k]
+                PB[i, k] = V[b, k]
     tiny = 1e-14
     L = 0.0
     converged = False
@@ -172,7 +213,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
                 X[i, k] = A[i, k] + st[i] * D[i, k]
         L = 0.0
         for i in range(n):
-            j = (i + 1) % n
+            j = i + 1 if i + 1 < n else 0  # (i + 1) % n without an integer division
             s = 0.0
             for k in range(3):
                 U[i, k] = X[j, k] - X[i, k]
@@ -186,7 +227,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
         scale = L / n + tiny
         gmax = 0.0
         for i in range(n):
-            p = (i - 1) % n
+            p = i - 1 if i > 0 else n - 1
             free[i] = False
             g[i] = 0.0
             push[i] = 0.0
@@ -216,7 +257,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
             diag[i] = 0.0
             off[i] = 0.0
         for i in range(n):
-            j = (i + 1) % n
+            j = i + 1 if i + 1 < n else 0
             if ln[i] <= tiny * scale:
                 continue
             inv = 1.0 / ln[i]
@@ -241,7 +282,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
                 diag[i] = 1.0
                 rhs[i] = 0.0
                 off[i] = 0.0
-                off[(i - 1) % n] = 0.0
+                off[i - 1 if i > 0 else n - 1] = 0.0
         step = _solve_cyclic(diag, off, rhs, n)
         slope = 0.0
         for i in range(n):
@@ -255,15 +296,24 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
             if push[i] != 0.0:
                 step[i] = push[i]
                 slope += g[i] * push[i]
-        for ls in range(40):
+        if fast:
             for i in range(n):
-                v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
-                tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-            Lnew = _length(V, edges, se, tnew, n)
-            if Lnew < L:
-                accepted = True
-                break
-            alpha *= 0.5
+                active[i] = free[i] or push[i] != 0.0
+            for ls in range(40):
+                if _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L):
+                    accepted = True
+                    break
+                alpha *= 0.5
+        else:
+            for ls in range(40):
+                for i in range(n):
+                    v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
+                    tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+                Lnew = _length(V, edges, se, tnew, n)
+                if Lnew < L:
+                    accepted = True
+                    break
+                alpha *= 0.5
         if not accepted:
             converged = True  # no decrease possible at working precision
             break
@@ -321,7 +371,7 @@ def _run_start(cv):
     edge), so that scanning from it no run wraps around the end."""
     n = len(cv)
     for i in range(n):
-        if cv[i] != cv[(i - 1) % n]:
+        if cv[i] != cv[i - 1 if i > 0 else n - 1]:
             return i
     return 0
 
@@ -408,7 +458,7 @@ def _cut_backtracks(se, st, sf):
     while n >= 2:
         hit = -1
         for i in range(n):
-            if se[i] == se[(i + 1) % n]:
+            if se[i] == se[i + 1 if i + 1 < n else 0]:
                 hit = i
                 break
         if hit < 0:
@@ -469,7 +519,7 @@ def _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv):
     starts = np.empty(n, dtype=np.int64)
     ns = 0
     for i in range(n):
-        if cv[i] >= 0 and cv[i] != cv[(i - 1) % n]:
+        if cv[i] >= 0 and cv[i] != cv[i - 1 if i > 0 else n - 1]:
             starts[ns] = cv[i]
             ns += 1
     if ns < 2:
@@ -659,7 +709,7 @@ def _node_operator(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
 
 @njit(cache=True)
 def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
-                   se, st, sf, max_rounds, gtol):
+                   se, st, sf, max_rounds, gtol, fast=True):
     """Stretch one ring to a locally shortest loop: rounds of (cut back-tracks, collapse checks,
     Newton on the crossing parameters, clamp to vertices, resolve pinches, node operator) until
     the rope stops getting shorter.
@@ -691,7 +741,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         # while the node operator is still re-routing, a few Newton steps per round suffice;
         # convergence is only demanded once the sleeve has settled
         was_rerouting = rerouting
-        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100)
+        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100, fast)
         iters += it
         work += it * n
         # the node operator only acts where it shortens the rope; if nothing got shorter for
@@ -712,8 +762,12 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         if pinched:
             rerouting = True
             continue
-        changed, nse, nst, nsf = _node_operator(V, edges, faces, face_edges, corner, angle_sum,
-                                                fan_ptr, fan_faces, se, st, sf, cv, bound, pa, pb)
+        if bound == n:  # no crossing at a vertex: the node operator has nothing to do
+            changed = False
+        else:
+            changed, nse, nst, nsf = _node_operator(V, edges, faces, face_edges, corner,
+                                                    angle_sum, fan_ptr, fan_faces, se, st, sf,
+                                                    cv, bound, pa, pb)
         rerouting = changed
         if changed:
             if len(nse) < 3:
@@ -773,7 +827,7 @@ def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
 
 @njit(cache=True, parallel=True)
 def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
-                 ptr, se_all, st_all, sf_all, max_rounds, gtol):
+                 ptr, se_all, st_all, sf_all, max_rounds, gtol, fast=True):
     """stretch_sleeve for many rings at once, in parallel threads (rings are independent).
 
     Ring i comes as se_all[ptr[i]:ptr[i+1]] etc. Results go to arrays with room for 4 n + 64
@@ -793,7 +847,7 @@ def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_fa
         a, b = ptr[i], ptr[i + 1]
         st_, e, t, f, rounds, iters, work = stretch_sleeve(
             V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
-            se_all[a:b], st_all[a:b], sf_all[a:b], max_rounds, gtol)
+            se_all[a:b], st_all[a:b], sf_all[a:b], max_rounds, gtol, fast)
         stats[i, 0] = rounds
         stats[i, 1] = iters
         stats[i, 2] = work
@@ -818,6 +872,10 @@ def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_fa
 # only parallel=True kernel (besides _layer_probe); fcl and open3d objects are built per plan.
 _PARALLEL_LOCK = threading.Lock()
 
+# The speed-ups that keep every result (bench/bench_plan.py --reference, test_speedups.py):
+# False runs the reference line search and the reference helpers in rank.py.
+FAST = True
+
 
 def _numba_surface_args(surface):
     return (surface.vertices, surface.edges, surface.faces, surface.face_edges,
@@ -838,7 +896,7 @@ def stretch(surface, sleeve, max_rounds: int = 2000):
     gtol = TOL["newton_gradient"] * surface.mean_edge_length
     status, se, st, sf, _, _, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
                                            sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
-                                           int(max_rounds), gtol)
+                                           int(max_rounds), gtol, FAST)
     return int(status), Sleeve(se, st, sf, sleeve.isovalue)
 
 
@@ -857,7 +915,7 @@ def _stretch_batch(surface, sleeves, max_rounds: int, gtol: float):
     st = np.concatenate([s.t for s in todo]).astype(np.float64)
     sf = np.concatenate([s.faces for s in todo]).astype(np.int64)
     status, cap, out_n, oe, ot, of, stats = stretch_many(
-        *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
+        *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol, FAST)
     out: list = [None] * len(sleeves)
     for j, i in enumerate(order):
         s = sleeves[i]

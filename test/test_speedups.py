@@ -1,0 +1,87 @@
+"""The speed-ups change no result: plans with ``stretch.FAST`` on and off (the reference code)
+give the same rings and the same grasps, and the stretch kernel the same sleeves."""
+import numpy as np
+import pytest
+
+from rope_caging import shapes, stretch
+from rope_caging.params import Params
+from rope_caging.pipeline import plan_mesh
+from rope_caging.prepare import prepare_mesh
+from rope_caging.rank import dense
+from rope_caging.rings import initial_rings
+from rope_caging.field import compute_field
+from rope_caging.topology import critical_points
+
+
+@pytest.fixture
+def reference():
+    """Run the body with the reference code, whatever happens."""
+    def run(fn, *args, **kw):
+        stretch.FAST = False
+        try:
+            return fn(*args, **kw)
+        finally:
+            stretch.FAST = True
+    return run
+
+
+def _meshes():
+    return [("bottle", shapes.bottle(faces_hint=1500)), ("mug", shapes.mug(faces_hint=2000)),
+            ("genus2", shapes.genus2(faces_hint=2000)), ("torus", shapes.torus(faces_hint=1200))]
+
+
+@pytest.mark.parametrize("name,mesh", _meshes(), ids=lambda x: x if isinstance(x, str) else "")
+def test_plans_equal_with_and_without_speedups(name, mesh, reference):
+    params = Params()
+    fast = plan_mesh(mesh.vertices, mesh.faces, params)
+    ref = reference(plan_mesh, mesh.vertices, mesh.faces, params)
+    assert stretch.FAST
+    assert fast.rings, f"{name}: no ring to compare"
+    assert len(fast.rings) == len(ref.rings)
+    for a, b in zip(fast.rings, ref.rings):
+        assert abs(a.length - b.length) <= 1e-6 * b.length
+        assert a.support == b.support and a.moved == pytest.approx(b.moved, rel=1e-9, abs=1e-15)
+        assert (a.cage is None) == (b.cage is None)
+        if a.cage is not None:
+            assert a.cage.kind == b.cage.kind and a.cage.reason == b.cage.reason
+    assert len(fast.grasps) == len(ref.grasps)
+    for g, h in zip(fast.grasps, ref.grasps):
+        assert g.ring_id == h.ring_id
+        np.testing.assert_allclose(g.position, h.position, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(g.fingertips, h.fingertips, rtol=0, atol=1e-9)
+        assert g.score == pytest.approx(h.score, rel=1e-9, abs=1e-12)
+    assert fast.stats["rounds"] == ref.stats["rounds"]
+    assert fast.stats["newton_iterations"] == ref.stats["newton_iterations"]
+
+
+def test_stretch_kernel_gives_the_same_sleeves(reference):
+    """Every initial ring of a small bottle, one by one: the same status, crossings and
+    parameters to the last bit (the fast line search takes the same decisions)."""
+    m = shapes.bottle(faces_hint=1500)
+    params = Params()
+    surface, _ = prepare_mesh(m.vertices, m.faces, params)
+    field = compute_field(surface, np.array([0.0, 0.0, 1.0]), params["ground_tolerance"])
+    sleeves = initial_rings(surface, field.values, critical_points(surface, field),
+                            params["num_isovalues"])
+    assert len(sleeves) > 10
+    moved = 0
+    for s in sleeves:
+        st_f, a = stretch.stretch(surface, s)
+        st_r, b = reference(stretch.stretch, surface, s)
+        assert st_f == st_r
+        assert np.array_equal(a.edges, b.edges) and np.array_equal(a.faces, b.faces)
+        assert np.array_equal(a.t, b.t)
+        moved += len(a.edges) != len(s.edges) or not np.array_equal(a.edges, s.edges)
+    assert moved > 0  # the rings did get stretched
+
+
+def test_dense_kernel_matches_numpy(reference):
+    rng = np.random.default_rng(3)
+    for n, spacing in ((3, 0.05), (40, 0.3), (200, 2.0)):
+        pts = rng.normal(size=(n, 3))
+        a = dense(pts, spacing)
+        b = reference(dense, pts, spacing)
+        assert a.shape == b.shape and np.array_equal(a, b)
+        # and it is what dense promises: consecutive points (cyclically) at most spacing apart
+        gaps = np.linalg.norm(np.roll(a, -1, axis=0) - a, axis=1)
+        assert gaps.max() <= spacing * (1 + 1e-12)

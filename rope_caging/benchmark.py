@@ -29,32 +29,66 @@ def _baseline(vertices: np.ndarray, faces: np.ndarray, params: Params) -> float:
     return time.perf_counter() - t
 
 
+def _timed_plan(vertices: np.ndarray, faces: np.ndarray, params: Params, fast: bool):
+    """One plan with the speed-ups on or off (stretch.FAST); returns (plan, process CPU s)."""
+    from . import stretch
+
+    stretch.FAST = fast
+    try:
+        c = time.process_time()
+        plan = plan_mesh(vertices, faces, params)
+        return plan, time.process_time() - c
+    finally:
+        stretch.FAST = True
+
+
 def bench_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, repeat: int,
-               params: Params | None = None, out=sys.stdout) -> dict[str, float]:
-    """Print and return median stage times [s] for one mesh."""
+               params: Params | None = None, out=sys.stdout, reference: bool = False
+               ) -> dict[str, float]:
+    """Print and return median stage times [s] for one mesh. ``reference``: also plan with the
+    speed-ups off (stretch.FAST = False) in the same runs, interleaved, and print that line and
+    the two plans' largest ring-length difference."""
     params = params or Params()
-    plan_mesh(vertices, faces, params)  # warm-up: numba caches, imports
-    runs: dict[str, list[float]] = {}
+    modes = (True, False) if reference else (True,)
+    for fast in modes:
+        _timed_plan(vertices, faces, params, fast)  # warm-up: numba caches, imports
+    runs: dict[bool, dict[str, list[float]]] = {m: {} for m in modes}
     base = []
-    plan = None
+    plans: dict[bool, object] = {}
     for _ in range(repeat):
         base.append(_baseline(vertices, faces, params))
-        plan = plan_mesh(vertices, faces, params)
-        for k, v in plan.timing_s.items():
-            runs.setdefault(k, []).append(v)
-    med = {k: statistics.median(v) for k, v in runs.items()}
+        for fast in modes:
+            plan, cpu = _timed_plan(vertices, faces, params, fast)
+            plans[fast] = plan
+            for k, v in plan.timing_s.items():
+                runs[fast].setdefault(k, []).append(v)
+            runs[fast].setdefault("cpu", []).append(cpu)
     b = statistics.median(base)
-    assert plan is not None
-    stages = " ".join(f"{k} {v * 1000:.1f}" for k, v in med.items() if k != "total")
-    out.write(f"{name:28s} faces {plan.mesh.faces:7d}  total {med['total'] * 1000:8.1f} ms  "
-              f"({med['total'] / b:7.0f} x dijkstra {b * 1000:.2f} ms)  rings {len(plan.rings):3d} "
-              f"grasps {len(plan.grasps):4d}  [{stages}]\n")
+    result: dict[str, float] = {}
+    for fast in modes:
+        med = {k: statistics.median(v) for k, v in runs[fast].items()}
+        plan = plans[fast]
+        stages = " ".join(f"{k} {v * 1000:.1f}" for k, v in med.items() if k not in ("total", "cpu"))
+        label = name if fast else f"{name} (reference)"
+        out.write(f"{label:28s} faces {plan.mesh.faces:7d}  total {med['total'] * 1000:8.1f} ms  "
+                  f"({med['total'] / b:7.0f} x dijkstra {b * 1000:.2f} ms)  cpu "
+                  f"{med['cpu'] * 1000:8.1f} ms  rings {len(plan.rings):3d} grasps "
+                  f"{len(plan.grasps):4d}  [{stages}]\n")
+        if fast:
+            result = med
+    if reference:
+        fp, rp = plans[True], plans[False]
+        same = len(fp.rings) == len(rp.rings) and len(fp.grasps) == len(rp.grasps)
+        rel = max((abs(a.length - r.length) / r.length for a, r in zip(fp.rings, rp.rings)),
+                  default=0.0)
+        out.write(f"{'':28s} same ring and grasp counts: {same}; largest ring-length "
+                  f"difference {rel:.1e} (relative)\n")
     out.flush()
-    return med
+    return result
 
 
 def run(sizes: Sequence[int] = (5000, 20000, 100000), repeat: int = 5,
-        meshes: Sequence[Path] | None = None) -> None:
+        meshes: Sequence[Path] | None = None, reference: bool = False) -> None:
     from .shapes import bottle, genus2, mug
 
     print(f"median of {repeat} runs per mesh; stage times in ms; baseline = one multi-source "
@@ -62,7 +96,7 @@ def run(sizes: Sequence[int] = (5000, 20000, 100000), repeat: int = 5,
     for n in sizes:
         for name, fn in (("bottle", bottle), ("mug", mug), ("genus2", genus2)):
             m = fn(faces_hint=n)
-            bench_mesh(f"{name}-{n}", m.vertices, m.faces, repeat)
+            bench_mesh(f"{name}-{n}", m.vertices, m.faces, repeat, reference=reference)
     paths = list(meshes) if meshes is not None else sorted(SHARED.glob("*.*")) if SHARED.is_dir() else []
     for p in paths:
         if p.suffix.lower() not in (".obj", ".ply", ".off", ".stl"):
@@ -73,6 +107,6 @@ def run(sizes: Sequence[int] = (5000, 20000, 100000), repeat: int = 5,
         if diag > params["max_object_size"]:
             params = params.replace(mesh_units="mm")
         try:
-            bench_mesh(p.name, V, F, repeat, params)
+            bench_mesh(p.name, V, F, repeat, params, reference=reference)
         except Exception as exc:  # report and go on: a benchmark covers what it can
             print(f"{p.name:28s} failed: {exc}")

@@ -78,9 +78,13 @@ def _parser() -> argparse.ArgumentParser:
     _batch_parser(sub)
 
     b = sub.add_parser("bench", help="time the stages on generated meshes (and ../shared/meshes)")
-    b.add_argument("--sizes", nargs="+", type=int, default=[5000, 20000, 100000])
+    b.add_argument("--sizes", nargs="*", type=int, default=[5000, 20000, 100000],
+                   help="generated bottles, mugs and genus-2 solids of about these face counts "
+                   "(none: only --meshes)")
     b.add_argument("--repeat", type=int, default=5)
     b.add_argument("--meshes", nargs="*", type=Path, default=None, help="extra mesh files")
+    b.add_argument("--reference", action="store_true", help="also plan with the speed-ups off "
+                   "(same runs, interleaved) and compare the rings")
     return ap
 
 
@@ -322,7 +326,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from .benchmark import run
 
-    run(args.sizes, args.repeat, args.meshes)
+    run(args.sizes, args.repeat, args.meshes, reference=args.reference)
     return 0
 
 

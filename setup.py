@@ -30,7 +30,7 @@ setup(
         "PyYAML>=6.0",
         "rosbags>=0.10",
         "matplotlib>=3.7",
-        "manifold3d>=2.3",
+        "manifold3d>=3.0",  # the demo shapes; tested on the 3.x and 4.x lines
         "networkx>=3.0",  # trimesh needs it for winding repair, hole filling and sections
         "fast_simplification>=0.1",  # max_faces: quadric decimation of big meshes, no open3d
     ],

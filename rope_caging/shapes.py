@@ -69,16 +69,19 @@ def _edge_for(area: float, faces_hint: int) -> float:
 
 def _refined(solid: mf.Manifold, faces_hint: int) -> mf.Manifold:
     """Split edges (watertight, consistent across shared edges) until near ``faces_hint``."""
-    # refine_to_length over-counts on skinny boolean triangles, so shrink the length until the
-    # count fits; each pass costs one refinement of the (coarse) solid
+    # refine_to_length's count depends on the solid's edge lengths (skinny boolean triangles
+    # split more than their area says): adjust the length a few times, keep the nearest count
     h = _edge_for(solid.surface_area(), faces_hint)
-    out = solid.refine_to_length(h)
+    best = None
     for _ in range(8):
-        if out.num_tri() <= 1.3 * faces_hint:
-            break
-        h *= math.sqrt(out.num_tri() / faces_hint)
         out = solid.refine_to_length(h)
-    return out
+        n = out.num_tri()
+        if best is None or abs(math.log(n / faces_hint)) < abs(math.log(best.num_tri() / faces_hint)):
+            best = out
+        if 0.85 * faces_hint <= n <= 1.2 * faces_hint or n <= solid.num_tri() < 0.85 * faces_hint:
+            break
+        h *= math.sqrt(n / faces_hint) if n > faces_hint else 0.5 * (1.0 + math.sqrt(n / faces_hint))
+    return best
 
 
 def _resample(points: np.ndarray, h: float) -> np.ndarray:
@@ -176,8 +179,7 @@ def mug(faces_hint: int = 6000, radius: float = 0.04, height: float = 0.095, wal
     # surface areas decide how to split the face budget between the cup and the handle
     cup_area = 2 * math.pi * radius * (2 * height + radius) + 2 * math.pi * (radius - wall) * height
     tube_area = 4 * math.pi ** 2 * handle_radius * handle_tube
-    # revolved quads hold fewer triangles per area than equilateral ones: ask for more
-    h = _edge_for(cup_area + 0.5 * tube_area, int(1.35 * faces_hint))
+    h = _edge_for(cup_area + 0.5 * tube_area, faces_hint)
 
     outer_pieces = [np.array([[0.0, 0.0], [radius, 0.0]]),
                     np.array([[radius, 0.0], [radius, height]]),

@@ -2,10 +2,12 @@
 """What the newest releases break, reported without failing CI.
 
 The README's test command installs the known-good versions of constraints.txt. This step makes a
-fresh venv with the newest releases that setup.py allows, runs a fast subset of the tests there
+venv over that installation and upgrades in it everything to the newest releases that setup.py
+allows, runs a fast subset of the tests there
 (the demo objects and one plan per stage) and prints one line: either that the newest releases
 pass, or which package at which version broke which tests. To attribute a failure it installs
-the lock again and upgrades one differing package at a time, re-running only the failed tests.
+the lock alone and upgrades one differing package at a time, re-running only the failed tests.
+Run it after the locked install (it reuses that site-packages).
 It always exits 0: the locked run is what decides CI.
 
     python3 .ci/newest_releases.py [--venv DIR] [--budget SECONDS]
@@ -49,8 +51,9 @@ def run(cmd: list[str], timeout: float, **kw) -> subprocess.CompletedProcess:
 
 
 def make_venv(path: Path) -> Path:
-    if not (path / "bin" / "python").exists():
-        venv.EnvBuilder(with_pip=True, clear=True).create(path)
+    """A fresh venv over this Python's site-packages (where the locked run installed the lock),
+    so that only packages whose newest release differs from the lock are downloaded into it."""
+    venv.EnvBuilder(with_pip=True, clear=True, system_site_packages=True).create(path)
     return path / "bin" / "python"
 
 
@@ -83,9 +86,10 @@ def main() -> int:
             return 0
         newest = parse_pins(run([str(py), "-m", "pip", "freeze", "--exclude-editable"],
                                 left()).stdout)
-        moved = {n: (lock.get(n), v) for n, v in newest.items() if lock.get(n) != v}
-        moved_txt = ", ".join(f"{n} {a or 'unlocked'} -> {b}" for n, (a, b) in sorted(moved.items()))
-        ok, failed, tail = pytest_failures(py, SUBSET, left())
+        moved = {n: (v0, newest[n]) for n, v0 in lock.items() if n in newest and newest[n] != v0}
+        moved_txt = ", ".join(f"{n} {a} -> {b}" for n, (a, b) in sorted(moved.items()))
+        subset = [t for t in SUBSET if (REPO / t).exists()]
+        ok, failed, tail = pytest_failures(py, subset, left())
         if ok:
             print(f"newest releases: the fast subset passes ({tail}); newer than the lock: "
                   f"{moved_txt or 'nothing'}")
@@ -93,26 +97,26 @@ def main() -> int:
         if not failed:
             print(f"newest releases: the fast subset failed without a test id ({tail})")
             return 0
-        # attribute: the lock, then one newer package at a time, re-running the failed tests
-        base = make_venv(args.venv / "bisect")
+        # attribute: the lock (the base site-packages) plus one newer package at a time,
+        # re-running only the failed tests
         blame = []
+        pins = [p for p in LOCK.read_text().splitlines() if "==" in p and not p.startswith("#")]
         for name, (_, version) in sorted(moved.items()):
             if left() < 60:
                 blame.append("(time budget spent before every package was tried)")
                 break
-            r = run([str(base), "-m", "pip", "install", "-q", "--disable-pip-version-check",
-                     "-c", str(LOCK), "-e", ".[test]"], left())
-            if r.returncode != 0:
-                break
-            pins = LOCK.read_text().splitlines()
-            other = [p for p in pins if norm(p.split("==")[0]) != name]
+            one = make_venv(args.venv / "one")
             cons = args.venv / "one-newer.txt"
-            cons.write_text("\n".join(other + [f"{name}=={version}"]) + "\n")
-            r = run([str(base), "-m", "pip", "install", "-q", "--disable-pip-version-check",
-                     "-c", str(cons), f"{name}=={version}"], left())
+            cons.write_text("\n".join([p for p in pins if norm(p.split("==")[0]) != name]
+                                      + [f"{name}=={version}"]) + "\n")
+            r = run([str(one), "-m", "pip", "install", "-q", "--disable-pip-version-check",
+                     "-c", str(LOCK), "-e", ".[test]"], left())  # a no-op over the locked run
+            if r.returncode == 0:
+                r = run([str(one), "-m", "pip", "install", "-q", "--disable-pip-version-check",
+                         "-c", str(cons), f"{name}=={version}"], left())
             if r.returncode != 0:
                 continue  # needs other upgrades too: not attributable alone
-            ok1, failed1, _ = pytest_failures(base, failed, left())
+            ok1, failed1, _ = pytest_failures(one, failed, left())
             if not ok1:
                 blame.append(f"{name} {version} breaks {', '.join(failed1[:6])}"
                              + (f" (+{len(failed1) - 6} more)" if len(failed1) > 6 else ""))

@@ -78,7 +78,7 @@ def sequential(files: list[Path], tmp: Path, sets: list[str]) -> dict:
 def batched(files: list[Path], tmp: Path, workers: int, sets: list[str]) -> dict:
     from rope_caging.batch.inputs import parse_set
     from rope_caging.batch.run import run_batch
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
 
     lst = tmp / "inputs.txt"
     lst.write_text("".join(f"{f} {' '.join(OPTIONS.get(f.name, []))}\n" for f in files))

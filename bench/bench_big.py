@@ -1,6 +1,6 @@
 """Big inputs and deadlines: `python bench/bench_big.py [--repeat 3] [--faces 100000 300000 1000000]`.
 
-1. Bottles of about 100k, 300k and 1M faces (rope_caging.shapes.bottle, linearly subdivided to
+1. Bottles of about 100k, 300k and 1M faces (rope_caging.objects.shapes.bottle, linearly subdivided to
    reach the count; the shape and its neck are unchanged; made once in a child process and cached
    in the temporary directory) planned with the face budget (``max_faces``, default and a second
    value) and, up to 300k faces, without it. Each row: median total seconds, the 'prepare' share
@@ -35,7 +35,7 @@ def big_bottle(faces: int):
     import numpy as np
     import trimesh
 
-    from rope_caging import shapes
+    from rope_caging.objects import shapes
 
     k = 0
     while faces / 4 ** k > 110_000:  # shapes.bottle stays welded up to ~100k faces
@@ -52,9 +52,9 @@ def baseline(v, f) -> float:
     import numpy as np
     from scipy.sparse.csgraph import dijkstra
 
-    from rope_caging.field import edge_graph, ground_sources
-    from rope_caging.params import Params
-    from rope_caging.prepare import prepare_mesh
+    from rope_caging.mesh.field import edge_graph, ground_sources
+    from rope_caging.model.params import Params
+    from rope_caging.mesh.prepare import prepare_mesh
 
     p = Params({"max_faces": 0})
     surf, _ = prepare_mesh(v, f, p)
@@ -85,7 +85,7 @@ def cached_bottle(faces: int):
 def case_bottle(faces: int, budget: int, repeat: int) -> dict:
     import numpy as np
 
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
     from rope_caging.pipeline import plan_mesh
 
     small = big_bottle(3000)[:2]
@@ -114,11 +114,11 @@ def case_bottle(faces: int, budget: int, repeat: int) -> dict:
 def case_deadline(budget: int, timeouts: list[float], repeat: int) -> dict:
     import numpy as np
 
-    from rope_caging import shapes
-    from rope_caging.params import Params
+    from rope_caging.objects import shapes
+    from rope_caging.model.params import Params
     from rope_caging.ros import conversions as C
     from rope_caging.ros import interfaces as I
-    from rope_caging.ros import node_logic as L
+    from rope_caging.service import planning as L
 
     m = shapes.sphere(radius=0.05, faces_hint=327_680)
     v, f = np.asarray(m.vertices), np.asarray(m.faces)
@@ -154,12 +154,12 @@ def case_deadline(budget: int, timeouts: list[float], repeat: int) -> dict:
 def case_batches(faces: int, repeat: int) -> dict:
     import numpy as np
 
-    from rope_caging.field import compute_field
-    from rope_caging.params import Params
-    from rope_caging.prepare import prepare_mesh
-    from rope_caging.rings import initial_rings
-    from rope_caging.stretch import stretch_all
-    from rope_caging.topology import critical_points
+    from rope_caging.mesh.field import compute_field
+    from rope_caging.model.params import Params
+    from rope_caging.mesh.prepare import prepare_mesh
+    from rope_caging.mesh.rings import initial_rings
+    from rope_caging.mesh.stretch import stretch_all
+    from rope_caging.mesh.topology import critical_points
 
     v, f, _ = cached_bottle(faces)
     surface, _ = prepare_mesh(v, f, Params({"max_faces": 0}))

@@ -3,7 +3,7 @@
     python bench/bench_cloud.py                 # 20k and 100k points, 5 runs each
     python bench/bench_cloud.py --points 20000 --runs 3 --shape mug --methods
 
-Clouds: a shape from rope_caging.shapes on a table, scanned by 3 virtual depth cameras with
+Clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 virtual depth cameras with
 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints are
 passed, as a calibrated multi-camera rig would. ``--methods`` also compares screened Poisson with
 ball pivoting on the same object points (time, faces, open edges). Target: 20k points -> plan
@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging import perception as P  # noqa: E402
-from rope_caging import shapes  # noqa: E402
-from rope_caging.params import Params  # noqa: E402
-from rope_caging.synthetic import ring_cameras, scan_full, subsample  # noqa: E402
+from rope_caging.perception import cloud as P  # noqa: E402
+from rope_caging.objects import shapes  # noqa: E402
+from rope_caging.model.params import Params  # noqa: E402
+from rope_caging.objects.synthetic import ring_cameras, scan_full, subsample  # noqa: E402
 
 
 def make_cloud(shape: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -27,10 +27,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rope_caging.benchmark import SHARED  # noqa: E402
-from rope_caging.grasps import plan_grasps  # noqa: E402
-from rope_caging.params import Params  # noqa: E402
+from rope_caging.grasp.grasps import plan_grasps  # noqa: E402
+from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
-from rope_caging.prepare import load_mesh  # noqa: E402
+from rope_caging.mesh.prepare import load_mesh  # noqa: E402
 
 
 def _baseline_module(root: Path):
@@ -39,8 +39,16 @@ def _baseline_module(root: Path):
     if not dst.exists():
         shutil.copytree(root / "rope_caging", dst)
     sys.path.insert(0, str(root))
-    known = importlib.import_module("rope_caging_baseline.params").SPEC_BY_NAME
-    return importlib.import_module("rope_caging_baseline.grasps"), known
+    known = _baseline_import("model.params").SPEC_BY_NAME
+    return _baseline_import("grasp.grasps"), known
+
+
+def _baseline_import(name: str):
+    """A module of the baseline, in the layered layout (``grasp.grasps``) or the older flat one."""
+    try:
+        return importlib.import_module("rope_caging_baseline." + name)
+    except ModuleNotFoundError:
+        return importlib.import_module("rope_caging_baseline." + name.rsplit(".", 1)[-1])
 
 
 def _cached_plan(cache: Path | None, key: str, make):
@@ -55,7 +63,7 @@ def _cached_plan(cache: Path | None, key: str, make):
 
 
 def _pipeline_inputs(args: argparse.Namespace, shared: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    from rope_caging.shapes import bottle, genus2, mug
+    from rope_caging.objects.shapes import bottle, genus2, mug
     out = []
     if not args.meshes:
         for n in args.sizes:
@@ -75,8 +83,8 @@ def pipeline_main(args: argparse.Namespace, shared: Path) -> int:
     root = args.baseline
     _baseline_module(root)
     bpipe = importlib.import_module("rope_caging_baseline.pipeline")
-    bgrasps = importlib.import_module("rope_caging_baseline.grasps")
-    BParams = importlib.import_module("rope_caging_baseline.params").Params
+    bgrasps = _baseline_import("grasp.grasps")
+    BParams = _baseline_import("model.params").Params
     print(f"grasp stage of each side's pipeline, median of {args.repeat} interleaved runs [ms]; "
           f"baseline {root}")
     print(f"{'mesh':22s} {'faces':>6s} | {'rings':>5s} {'grasps':>6s} {'ours':>9s} | "

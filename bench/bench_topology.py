@@ -18,13 +18,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging.homology import homology_seeds  # noqa: E402
-from rope_caging.linking import is_linked, ring_linking, solid_basis  # noqa: E402
-from rope_caging.params import Params  # noqa: E402
+from rope_caging.cage.homology import homology_seeds  # noqa: E402
+from rope_caging.cage.linking import is_linked, ring_linking, solid_basis  # noqa: E402
+from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
-from rope_caging.prepare import load_mesh  # noqa: E402
-from rope_caging.stretch import stretch_all  # noqa: E402
-from rope_caging.surface import build_surface  # noqa: E402
+from rope_caging.mesh.prepare import load_mesh  # noqa: E402
+from rope_caging.mesh.stretch import stretch_all  # noqa: E402
+from rope_caging.mesh.surface import build_surface  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--meshes", nargs="*", type=Path, default=None)
     a = ap.parse_args(argv)
-    from rope_caging.shapes import bottle, genus2, mug
+    from rope_caging.objects.shapes import bottle, genus2, mug
 
     print(f"median of {a.repeat} runs, ms; 'added' = basis and seeds + stretching them + linking")
     for fn in (bottle, mug, genus2):

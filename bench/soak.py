@@ -80,7 +80,7 @@ def memory_report(samples: list[tuple[int, int]], warmup: int) -> dict[str, floa
 def soak_logic(n: int, warmup: int, every: int, seed: int, progress: float,
                partial: Any = None) -> dict:
     import strategies as S
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
     from rope_caging.ros import conversions as C
 
     T = S.T

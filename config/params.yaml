@@ -1,5 +1,5 @@
 # rope_caging parameters: a ROS 2 parameter file, also read by `rope-caging --config`.
-# Generated from rope_caging/params.py (SPECS); lengths in metres, angles in radians.
+# Generated from rope_caging/model/params.py (SPECS); lengths in metres, angles in radians.
 rope_caging_node:
   ros__parameters:
     # Units of input meshes; they are scaled to metres on load. (one of m, cm, mm, in)

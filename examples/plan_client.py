@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from rope_caging.params import UNIT_SCALE
+from rope_caging.model.params import UNIT_SCALE
 from rope_caging.ros import conversions as conv
 
 
@@ -26,7 +26,7 @@ def load_object(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     """(vertices [m], faces) of a mesh file (trimesh) or of a generated shape."""
     if args.mesh:
         try:
-            from rope_caging.prepare import load_mesh  # trimesh, welds seams, skips textures
+            from rope_caging.mesh.prepare import load_mesh  # trimesh, welds seams, skips textures
             vertices, faces = load_mesh(args.mesh)
         except ImportError:
             import trimesh
@@ -34,7 +34,7 @@ def load_object(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
             mesh = trimesh.load(args.mesh, force="mesh")
             vertices, faces = mesh.vertices, mesh.faces
         return np.asarray(vertices, dtype=float) * UNIT_SCALE[args.units], np.asarray(faces)
-    from rope_caging.shapes import SHAPES
+    from rope_caging.objects.shapes import SHAPES
 
     mesh = SHAPES[args.shape]()
     return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces)
@@ -111,9 +111,9 @@ def plan_offline(request: Any) -> Any:
     """Answer the request in-process with the node's own logic (rosbags message types)."""
     import logging
 
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
     from rope_caging.ros.interfaces import message_types
-    from rope_caging.ros.node_logic import PlannerCore
+    from rope_caging.service.planning import PlannerCore
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     core = PlannerCore(message_types(), Params, lambda msgs: None, logging.getLogger("offline"))

@@ -12,10 +12,10 @@ from typing import Sequence
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from .field import edge_graph, ground_sources
+from .mesh.field import edge_graph, ground_sources
 from .pipeline import mesh_up, plan_mesh
-from .prepare import load_mesh, prepare_mesh
-from .params import Params
+from .mesh.prepare import load_mesh, prepare_mesh
+from .model.params import Params
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
@@ -55,7 +55,7 @@ def bench_mesh(name: str, vertices: np.ndarray, faces: np.ndarray, repeat: int,
 
 def run(sizes: Sequence[int] = (5000, 20000, 100000), repeat: int = 5,
         meshes: Sequence[Path] | None = None) -> None:
-    from .shapes import bottle, genus2, mug
+    from .objects.shapes import bottle, genus2, mug
 
     print(f"median of {repeat} runs per mesh; stage times in ms; baseline = one multi-source "
           f"scipy Dijkstra on the same mesh, measured in the same run")

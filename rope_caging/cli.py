@@ -14,9 +14,9 @@ from typing import Any, Sequence
 import numpy as np
 import yaml
 
-from .errors import RopeCagingError
-from .params import DEFAULT_NAMESPACE, Params
-from .results import Plan
+from .model.errors import RopeCagingError
+from .model.params import DEFAULT_NAMESPACE, Params
+from .model.results import Plan
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -115,7 +115,7 @@ def _batch_parser(sub: Any) -> None:
 
 
 def _shape_names() -> list[str]:
-    from .shapes import SHAPES
+    from .objects.shapes import SHAPES
 
     return sorted(SHAPES)
 
@@ -209,11 +209,11 @@ def _write_outputs(plans: list[Plan], args: argparse.Namespace, as_list: bool) -
         if args.save_mesh:
             write_ply(_suffixed(args.save_mesh, i, many), plan.vertices, plan.faces)
         if args.png:
-            from .render import render_png
+            from .views.render import render_png
 
             render_png(plan, _suffixed(args.png, i, many))
         if args.html:
-            from .html_view import write_html
+            from .views.html import write_html
 
             write_html(plan, _suffixed(args.html, i, many))
     if args.json:
@@ -222,7 +222,7 @@ def _write_outputs(plans: list[Plan], args: argparse.Namespace, as_list: bool) -
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from .perception import is_cloud_file, load_cloud, plan_cloud
+    from .perception.cloud import is_cloud_file, load_cloud, plan_cloud
     from .pipeline import plan_file
 
     params = _params(args)
@@ -242,7 +242,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .pipeline import plan_mesh
-    from .shapes import SHAPES
+    from .objects.shapes import SHAPES
 
     params = _params(args)
     mesh = SHAPES[args.shape](faces_hint=args.faces)
@@ -254,7 +254,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .replay import BagError, replay
+    from .service.replay import BagError, replay
 
     try:
         report = replay(args.in_bag, args.out_bag, topics=args.topics, params=_params(args),
@@ -270,7 +270,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_example_bag(args: argparse.Namespace) -> int:
-    from .replay import write_example_bag
+    from .service.replay import write_example_bag
 
     path = write_example_bag(args.out_bag, args.storage, args.shape, args.count)
     print(f"wrote {path} ({args.storage}): /object/mesh (StampedMesh) and, with open3d, "

@@ -12,18 +12,18 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .field import compute_field, up_or_z
-from .homology import homology_seeds
-from .linking import solid_basis
-from .params import Params, as_params
-from .prepare import load_mesh, prepare_mesh
-from .cage import classify
-from .rank import finish_rings, rank_rings
-from .results import MeshInfo, Plan
-from .rings import initial_rings
-from .stretch import COLLAPSED, CONVERGED, stretch_all
-from .surface import Surface
-from .topology import critical_points
+from .mesh.field import compute_field, up_or_z
+from .cage.homology import homology_seeds
+from .cage.linking import solid_basis
+from .model.params import Params, as_params
+from .mesh.prepare import load_mesh, prepare_mesh
+from .cage.classify import classify
+from .cage.rank import finish_rings, rank_rings
+from .model.results import MeshInfo, Plan
+from .mesh.rings import initial_rings
+from .mesh.stretch import COLLAPSED, CONVERGED, stretch_all
+from .mesh.surface import Surface
+from .mesh.topology import critical_points
 
 
 def mesh_up(params: Params) -> np.ndarray:
@@ -182,7 +182,7 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
     """plan_grasps on all rings; with a deadline on chunks of 1, 2, 4, ... rings, best first,
     while time is left (each call builds its own collision BVH: doubling keeps the calls few).
     Returns (GraspResult with the grasps sorted best first, number of rings planned)."""
-    from .grasps import GraspResult, plan_grasps
+    from .grasp.grasps import GraspResult, plan_grasps
 
     if deadline is None or not rings:
         return plan_grasps(surface.vertices, surface.faces, rings, params, table=support), len(rings)

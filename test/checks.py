@@ -172,7 +172,7 @@ def gauss_linking(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def core_loops(meta: dict, n: int = 160) -> list[np.ndarray]:
-    """Closed polygons deep inside the solids of rope_caging.shapes, one around each handle,
+    """Closed polygons deep inside the solids of rope_caging.objects.shapes, one around each handle,
     built from the shape's own analytic description (its metadata): together they generate H1
     of the solid, so a ring is linked with the solid iff some Gauss linking number with them is
     non-zero."""

@@ -1,4 +1,4 @@
-"""Service plans and topic plans overlapping in real threads through node_logic.PlannerCore,
+"""Service plans and topic plans overlapping in real threads through service.planning.PlannerCore,
 with the real planner. Run as a script (test_concurrency.py starts it in a subprocess, because
 numba's workqueue layer aborts the whole process on concurrent kernel entry): prints one JSON
 line with what happened and exits 0 if every plan succeeded.
@@ -17,11 +17,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from rope_caging import shapes  # noqa: E402
-from rope_caging.params import Params  # noqa: E402
+from rope_caging.objects import shapes  # noqa: E402
+from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.ros import conversions as C  # noqa: E402
 from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.ros import node_logic as L  # noqa: E402
+from rope_caging.service import planning as L  # noqa: E402
 
 PARAMS = Params({"num_isovalues": 20, "samples_per_ring": 8, "publish_service_results": False})
 

@@ -7,7 +7,7 @@ import functools
 def planned(shape: str, faces: int = 4000, grasps: bool = False, params: tuple = (), **kw):
     """Plan once per (shape, size, parameter overrides as ((name, value), ...)) for the session."""
     from rope_caging.pipeline import plan_mesh
-    from rope_caging.shapes import SHAPES
+    from rope_caging.objects.shapes import SHAPES
 
     mesh = SHAPES[shape](faces_hint=faces, **kw)
     return mesh, plan_mesh(mesh.vertices, mesh.faces, dict(params), grasps=grasps)

@@ -27,11 +27,11 @@ from typing import Any, Callable, Iterator, Protocol, Sequence
 
 import numpy as np
 
-from rope_caging.errors import ParameterError, RopeCagingError
-from rope_caging.params import SPEC_BY_NAME, SPECS, Params
+from rope_caging.model.errors import ParameterError, RopeCagingError
+from rope_caging.model.params import SPEC_BY_NAME, SPECS, Params
 from rope_caging.ros import conversions as C
 from rope_caging.ros import interfaces as I
-from rope_caging.ros import node_logic as L
+from rope_caging.service import planning as L
 
 TS = I.get_typestore()
 T = TS.types
@@ -988,7 +988,7 @@ def write_bag_case(case: Case, workdir: Path) -> Path:
 
 def check_bag(case: Case, planners: L.Planners, workdir: Path) -> Any:
     """replay() gives a report or a BagError; no planned input fails with an internal error."""
-    from rope_caging.replay import BagError, replay
+    from rope_caging.service.replay import BagError, replay
 
     src = write_bag_case(case, workdir)
     out = workdir / "out"

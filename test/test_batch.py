@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from rope_caging import shapes
+from rope_caging.objects import shapes
 from rope_caging.batch.inputs import FAULTS_ENV, expand
 from rope_caging.batch.progress import Progress
 from rope_caging.batch.report import bag_row, plan_row
@@ -154,8 +154,8 @@ def batch(tmp_path_factory):
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
     from rope_caging.batch.run import run_batch
-    from rope_caging.params import Params
-    from rope_caging.replay import write_example_bag
+    from rope_caging.model.params import Params
+    from rope_caging.service.replay import write_example_bag
 
     d = tmp_path_factory.mktemp("batch_in")
     for name, (shape, faces) in MESHES.items():
@@ -252,7 +252,7 @@ def test_batch_parquet_matches_csv_and_index_links_exist(batch):
 
 def test_batch_rerun_resumes_without_running_anything(batch):
     from rope_caging.batch.run import run_batch
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
 
     before = (batch["out"] / "summary.csv").read_text()
     res = run_batch([batch["list"]], batch["out"], Params(FAST), workers=2, stream=io.StringIO())
@@ -285,7 +285,7 @@ def test_compare_reports_changes_and_gates_on_regressions(batch, tmp_path, capsy
 
 def test_ctrl_c_keeps_what_finished_and_the_rerun_resumes(batch, tmp_path):
     from rope_caging.batch.run import run_batch
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
 
     d = batch["in"]
     lst = tmp_path / "stuck.txt"

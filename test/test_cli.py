@@ -9,7 +9,7 @@ import trimesh
 
 from checks import ring_location_points
 from rope_caging.cli import main
-from rope_caging.shapes import bottle
+from rope_caging.objects.shapes import bottle
 
 RING_KEYS = {"id", "length", "initial_length", "support", "score", "separating", "points", "normals", "where"}
 
@@ -112,8 +112,8 @@ def test_example_bag_replays_through_the_cli(tmp_path, capsys):
 def test_cloud_file_plans_like_a_mesh_and_honours_no_grasps(tmp_path, capsys):
     pytest.importorskip("open3d", reason="the point-cloud path needs open3d (and libusb-1.0)",
                         exc_type=ImportError)
-    from rope_caging.perception import save_cloud
-    from rope_caging.synthetic import ring_cameras, scan
+    from rope_caging.perception.cloud import save_cloud
+    from rope_caging.objects.synthetic import ring_cameras, scan
 
     cloud = tmp_path / "scan.ply"
     save_cloud(cloud, scan(bottle(), ring_cameras(3), noise=0.002, seed=1))

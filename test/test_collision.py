@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from rope_caging.collision import MeshCollider, check_hands, query_points
-from rope_caging.gripper import GripperGeometry, GripperShapes, capsule_object, hands
-from rope_caging.params import Params
+from rope_caging.grasp.collision import MeshCollider, check_hands, query_points
+from rope_caging.grasp.gripper import GripperGeometry, GripperShapes, capsule_object, hands
+from rope_caging.model.params import Params
 
 
 def winding(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -202,8 +202,8 @@ def test_swept_approach_and_clearances() -> None:
     """The open hand's sweep (palm box lengthened back, straight fingers from the pre-grasp
     roots) hits a wall behind the hand that the hand at the grasp pose clears; fcl distances
     are the gaps to a wall placed by hand."""
-    from rope_caging.collision import check_sweeps, clearances
-    from rope_caging.gripper import lowest_height, swept_open_hand
+    from rope_caging.grasp.collision import check_sweeps, clearances
+    from rope_caging.grasp.gripper import lowest_height, swept_open_hand
 
     geom = GripperGeometry.from_params(Params())
     h = _hand_at(geom, np.array([0.0, 0, 0]), 0.01)
@@ -254,8 +254,8 @@ def test_restricted_bvh_gives_the_whole_meshs_verdicts_and_clearances(seed: int)
     hands around two random spots of a large 20k-face sphere or bumpy ellipsoid, the regions
     covering some hands of the first spot only (the others must fall back to the whole BVH),
     with paddings below and above the hands' clearances."""
-    from rope_caging.collision import check_sweeps, clearances, hand_boxes
-    from rope_caging.gripper import swept_open_hand
+    from rope_caging.grasp.collision import check_sweeps, clearances, hand_boxes
+    from rope_caging.grasp.gripper import swept_open_hand
 
     rng = np.random.default_rng(seed)
     mesh = trimesh.creation.icosphere(5, 0.3)

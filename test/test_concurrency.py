@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rope_caging import shapes
-from rope_caging.field import compute_field
-from rope_caging.params import Params
-from rope_caging.prepare import prepare_mesh
-from rope_caging.rings import initial_rings
-from rope_caging.ros import node_logic as L
-from rope_caging.stretch import coarse_to_fine, stretch_all, threading_layer
-from rope_caging.topology import critical_points
+from rope_caging.objects import shapes
+from rope_caging.mesh.field import compute_field
+from rope_caging.model.params import Params
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.mesh.rings import initial_rings
+from rope_caging.service import planning as L
+from rope_caging.mesh.stretch import coarse_to_fine, stretch_all, threading_layer
+from rope_caging.mesh.topology import critical_points
 
 HERE = Path(__file__).resolve().parent
 

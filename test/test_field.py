@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from rope_caging.field import compute_field
-from rope_caging.prepare import prepare_mesh
-from rope_caging.shapes import SHAPES
+from rope_caging.mesh.field import compute_field
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.objects.shapes import SHAPES
 
 
 @pytest.mark.parametrize("shape", ["bottle", "mug", "chair", "torus"])
@@ -50,7 +50,7 @@ def test_ground_topology_counts_patches_and_rims():
 
 
 def test_up_vector_is_validated():
-    from rope_caging.errors import ParameterError
+    from rope_caging.model.errors import ParameterError
 
     m = SHAPES["sphere"]()
     surf, _ = prepare_mesh(m.vertices, m.faces)

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 import strategies as S
-from rope_caging.errors import InputError, ParameterError
-from rope_caging.field import unit
-from rope_caging.grasps import tool_rotation
-from rope_caging.params import Params
+from rope_caging.model.errors import InputError, ParameterError
+from rope_caging.mesh.field import unit
+from rope_caging.grasp.grasps import tool_rotation
+from rope_caging.model.params import Params
 from rope_caging.pipeline import plan_mesh
 from rope_caging.ros import conversions as C
-from rope_caging.ros import node_logic as L
+from rope_caging.service import planning as L
 
 
 @pytest.mark.parametrize("name, value", [
@@ -122,7 +122,7 @@ def test_finger_capsules_are_resized_in_place_and_collide_as_new_ones():
     # made for every finger segment whose length changed
     import fcl
 
-    from rope_caging.gripper import GripperGeometry, GripperShapes, Hands
+    from rope_caging.grasp.gripper import GripperGeometry, GripperShapes, Hands
 
     geom = GripperGeometry.default()
     n = 6
@@ -153,7 +153,7 @@ def test_finger_capsules_are_resized_in_place_and_collide_as_new_ones():
 
 
 def _pose(a, b):
-    from rope_caging.gripper import z_to
+    from rope_caging.grasp.gripper import z_to
 
     return z_to((b - a)[None])[0], 0.5 * (a + b)
 
@@ -161,7 +161,7 @@ def _pose(a, b):
 def test_damaged_mcap_that_repeats_a_channel_replays(tmp_path):
     # bench/fuzz.py bag:1000548 (bits flipped in a mislabelled mcap): two channel records with the
     # same topic and type; rosbags' writer raised "Connection can only be added once"
-    from rope_caging.replay import BagSource, replay
+    from rope_caging.service.replay import BagSource, replay
 
     case = S.bag_case(S.RandomDraw(1000548))
     src = S.write_bag_case(case, tmp_path)

@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from rope_caging import shapes
-from rope_caging.params import Params
-from rope_caging.replay import output_topics, replay
+from rope_caging.objects import shapes
+from rope_caging.model.params import Params
+from rope_caging.service.replay import output_topics, replay
 from rope_caging.ros import conversions as C
 from rope_caging.ros import interfaces as I
-from rope_caging.ros import node_logic as L
+from rope_caging.service import planning as L
 
 TS = I.get_typestore()
 T = TS.types

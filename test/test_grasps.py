@@ -1,7 +1,7 @@
 """Grasps from rings (Algorithm 1 / DESIGN.md §2) on meshes and rings built here.
 
 The formulas and the hand model are re-derived in this file from their documented definitions,
-and every property is verified independently of rope_caging.grasps / gripper / collision:
+and every property is verified independently of rope_caging.grasp.grasps / gripper / collision:
 - enclosure: the ring's points, in the hand plane, inside the closing loop palm face -> finger 0
   -> gap -> finger 1 (matplotlib's point-in-polygon) and clear of the fingers by their radius;
 - tips past the far side: the tips' depth along x beyond the ring's deepest point;
@@ -20,12 +20,12 @@ import trimesh
 
 from matplotlib.path import Path as MplPath
 
-from rope_caging import shapes
-from rope_caging.grasps import (GraspResult, Support, grasp_candidates, plan_grasps, ring_frames,
+from rope_caging.objects import shapes
+from rope_caging.grasp.grasps import (GraspResult, Support, grasp_candidates, plan_grasps, ring_frames,
                                 sample_ring)
-from rope_caging.gripper import GripperGeometry
-from rope_caging.params import Params
-from rope_caging.results import Cage, Plan, Ring
+from rope_caging.grasp.gripper import GripperGeometry
+from rope_caging.model.params import Params
+from rope_caging.model.results import Cage, Plan, Ring
 
 # --------------------------------------------------------------------------------------------
 # meshes and rings built in code
@@ -718,7 +718,7 @@ def test_degenerate_ring_is_rejected_not_crashing(bottle) -> None:
 
 def test_the_cloud_paths_table_plane_becomes_the_support(bottle) -> None:
     """perception's Plane n·x + d = 0 (normal up) is handed to the grasps as the support."""
-    from rope_caging.perception import Plane, _table_support
+    from rope_caging.perception.cloud import Plane, _table_support
     from rope_caging.pipeline import plan_mesh
 
     mesh, _, _ = bottle

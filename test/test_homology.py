@@ -10,13 +10,13 @@ import pytest
 import trimesh
 
 from checks import certificate_error, core_loops, gauss_linking
-from rope_caging.homology import homology_loops, homology_seeds
-from rope_caging.linking import is_linked, ring_linking, solid_basis
+from rope_caging.cage.homology import homology_loops, homology_seeds
+from rope_caging.cage.linking import is_linked, ring_linking, solid_basis
 from rope_caging.pipeline import plan_mesh
-from rope_caging.prepare import prepare_mesh
-from rope_caging.shapes import SHAPES
-from rope_caging.stretch import CONVERGED, sleeve_polyline, stretch
-from rope_caging.surface import build_surface
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.objects.shapes import SHAPES
+from rope_caging.mesh.stretch import CONVERGED, sleeve_polyline, stretch
+from rope_caging.mesh.surface import build_surface
 
 UPS = ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.3, -0.5, 0.8])
 SOLIDS = [("torus", ()), ("torus", (("upright", True),)), ("genus2", ()),
@@ -172,7 +172,7 @@ def test_homology_seeds_survive_merging(name, kw):
 def four_tori():
     """Four tori in a row, fused where their tubes overlap (genus 4, like Fertility), and their
     core circles."""
-    from rope_caging.shapes import _from_manifold, _to_manifold, _torus_mesh
+    from rope_caging.objects.shapes import _from_manifold, _to_manifold, _torus_mesh
 
     R, r = 0.04, 0.012
     d = 2 * R + 0.5 * r

@@ -9,9 +9,9 @@ import pytest
 import trimesh
 
 from checks import core_loops, gauss_linking, polyline_inside
-from rope_caging.linking import is_linked, linking_number, ring_linking, solid_basis
-from rope_caging.prepare import prepare_mesh
-from rope_caging.shapes import SHAPES, genus3, sphere, torus
+from rope_caging.cage.linking import is_linked, linking_number, ring_linking, solid_basis
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.objects.shapes import SHAPES, genus3, sphere, torus
 
 
 def circle(center, u, v, r, n=90, phase=0.0):
@@ -159,7 +159,7 @@ def test_thin_plate_basis_stays_inside():
 
 def test_without_a_valid_push_nothing_is_called_linked(monkeypatch):
     """The conservative answer: no verified basis, no seeds, no ring certified as linked."""
-    import rope_caging.linking as linking
+    import rope_caging.cage.linking as linking
     from rope_caging.pipeline import plan_mesh
 
     monkeypatch.setattr(linking, "push_inward", lambda *a, **k: None)

@@ -16,13 +16,16 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ros_fixtures import make_plan, torus_mesh  # noqa: E402
 
-from rope_caging import perception, pipeline, shapes, stretch  # noqa: E402
-from rope_caging.errors import MeshError  # noqa: E402
-from rope_caging.params import Params  # noqa: E402
+from rope_caging import pipeline  # noqa: E402
+from rope_caging.perception import cloud as perception  # noqa: E402
+from rope_caging.objects import shapes  # noqa: E402
+from rope_caging.mesh import stretch  # noqa: E402
+from rope_caging.model.errors import MeshError  # noqa: E402
+from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.ros import conversions as C  # noqa: E402
 from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.ros import node_logic as L  # noqa: E402
+from rope_caging.service import planning as L  # noqa: E402
 
 TS = I.get_typestore()
 T = TS.types
@@ -154,7 +157,7 @@ def test_zero_up_means_plus_z_for_a_mesh(bottle):
 def test_cloud_plan_uses_the_given_up():
     pytest.importorskip("open3d", reason="meshing a cloud needs open3d (optional, with the "
                         "system library libusb-1.0)", exc_type=ImportError)
-    from rope_caging.synthetic import ring_cameras, scan_full
+    from rope_caging.objects.synthetic import ring_cameras, scan_full
 
     sc = scan_full(shapes.bottle(), ring_cameras(3), noise=0.002, outliers=0.01, seed=1)
     coarse = {"perception.resolution": 0.005, "perception.max_faces": 3000}
@@ -335,7 +338,7 @@ def test_face_budget_decimates_says_so_and_still_finds_the_neck():
 
 
 def test_face_budget_keeps_a_torus_a_torus():
-    from rope_caging.prepare import prepare_mesh
+    from rope_caging.mesh.prepare import prepare_mesh
 
     v, f = torus_mesh(nu=120, nv=40)
     surf, info = prepare_mesh(v, f, Params({"max_faces": 2000}))
@@ -348,7 +351,7 @@ def _broken_clustering(V, F, budget, shift=0.0):
 
 
 def test_face_budget_falls_back_to_quadric_decimation(bottle, monkeypatch):
-    from rope_caging import prepare
+    from rope_caging.mesh import prepare
 
     v, f, _ = bottle
     monkeypatch.setattr(prepare, "cluster_vertices", _broken_clustering)
@@ -360,7 +363,7 @@ def test_face_budget_falls_back_to_quadric_decimation(bottle, monkeypatch):
 
 
 def test_face_budget_without_a_library_is_a_clear_error(bottle, monkeypatch):
-    from rope_caging import prepare
+    from rope_caging.mesh import prepare
 
     v, f, _ = bottle
     monkeypatch.setattr(prepare, "cluster_vertices", _broken_clustering)
@@ -371,7 +374,7 @@ def test_face_budget_without_a_library_is_a_clear_error(bottle, monkeypatch):
 
 
 def test_face_budget_says_when_it_planned_the_whole_mesh(bottle, monkeypatch):
-    from rope_caging import prepare
+    from rope_caging.mesh import prepare
 
     v, f, _ = bottle
     monkeypatch.setattr(prepare, "cluster_vertices", _broken_clustering)

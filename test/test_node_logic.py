@@ -15,11 +15,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ros_fixtures import make_plan, torus_mesh  # noqa: E402
 
-from rope_caging.errors import InputError, MeshError  # noqa: E402
-from rope_caging.params import SPECS, Params  # noqa: E402
+from rope_caging.model.errors import InputError, MeshError  # noqa: E402
+from rope_caging.model.params import SPECS, Params  # noqa: E402
 from rope_caging.ros import conversions as C  # noqa: E402
 from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.ros import node_logic as L  # noqa: E402
+from rope_caging.service import planning as L  # noqa: E402
 
 TS = I.get_typestore()
 T = TS.types

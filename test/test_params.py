@@ -3,15 +3,15 @@ from pathlib import Path
 
 import pytest
 
-from rope_caging.errors import ParameterError
-from rope_caging.params import SPECS, Params, params_yaml
+from rope_caging.model.errors import ParameterError
+from rope_caging.model.params import SPECS, Params, params_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_config_file_is_generated_from_the_specs():
     assert (ROOT / "config" / "params.yaml").read_text() == params_yaml(), \
-        "regenerate: python -c 'from rope_caging.params import params_yaml; print(params_yaml(), end=\"\")' > config/params.yaml"
+        "regenerate: python -c 'from rope_caging.model.params import params_yaml; print(params_yaml(), end=\"\")' > config/params.yaml"
 
 
 def test_config_file_round_trips_every_default():
@@ -38,8 +38,8 @@ def test_replace_and_nested():
 def test_launch_file_and_replay_default_to_the_same_namespace():
     import re
 
-    from rope_caging.params import DEFAULT_NAMESPACE
-    from rope_caging.replay import output_topics
+    from rope_caging.model.params import DEFAULT_NAMESPACE
+    from rope_caging.service.replay import output_topics
 
     launch = (ROOT / "launch" / "rope_caging.launch.py").read_text()
     m = re.search(r'DeclareLaunchArgument\("namespace", default_value="([^"]*)"', launch)

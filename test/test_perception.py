@@ -14,11 +14,11 @@ except ImportError as exc:  # also when the system library libusb-1.0 is missing
     pytest.skip(f"open3d cannot be imported ({exc}); pip install 'rope_caging[perception]'",
                 allow_module_level=True)
 
-from rope_caging import perception as P
-from rope_caging import shapes
-from rope_caging.errors import InputError, RopeCagingError
-from rope_caging.params import Params
-from rope_caging.synthetic import place, ring_cameras, scan_full
+from rope_caging.perception import cloud as P
+from rope_caging.objects import shapes
+from rope_caging.model.errors import InputError, RopeCagingError
+from rope_caging.model.params import Params
+from rope_caging.objects.synthetic import place, ring_cameras, scan_full
 
 COARSE = {"perception.resolution": 0.005, "perception.max_faces": 3000}  # quicker meshing
 

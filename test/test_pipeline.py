@@ -104,7 +104,7 @@ def _violations(plan, grasps, p):
 
 
 def test_bottle_plan_has_collision_free_grasps_at_its_neck():
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
 
     mesh, plan = planned("bottle", 4000, grasps=True)
     neck = plan.rings[0]
@@ -116,7 +116,7 @@ def test_bottle_plan_has_collision_free_grasps_at_its_neck():
 
 
 def test_mug_plan_has_collision_free_grasps_on_its_handle():
-    from rope_caging.params import Params
+    from rope_caging.model.params import Params
 
     # the default hand cannot curl into the generated handle's 1.5 cm gap (README: what the
     # default hand serves), so it grasps the mug by a loop through the handle: a ring linked
@@ -145,7 +145,7 @@ def test_mug_plan_has_collision_free_grasps_on_its_handle():
 
 def test_a_gripper_too_large_gets_no_grasp_and_says_why():
     from rope_caging.pipeline import plan_mesh
-    from rope_caging.shapes import bottle
+    from rope_caging.objects.shapes import bottle
 
     m = bottle(faces_hint=3000)
     plan = plan_mesh(m.vertices, m.faces, {"gripper.palm_size": [0.03, 0.5, 0.5],

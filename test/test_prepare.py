@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from rope_caging.errors import MeshError
-from rope_caging.params import Params
-from rope_caging.prepare import load_mesh, prepare_mesh
+from rope_caging.model.errors import MeshError
+from rope_caging.model.params import Params
+from rope_caging.mesh.prepare import load_mesh, prepare_mesh
 
 
 def box(size=0.1):
@@ -230,7 +230,7 @@ def _two_pieces(V, F, budget):
 
 @pytest.mark.parametrize("quadric", [_open_result, _two_pieces])
 def test_face_budget_plans_the_whole_mesh_when_every_decimation_changes_it(monkeypatch, quadric):
-    from rope_caging import prepare
+    from rope_caging.mesh import prepare
 
     m = _sphere()
     monkeypatch.setattr(prepare, "cluster_vertices", _open_result)

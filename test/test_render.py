@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from matplotlib import image as mpimg
 
-from rope_caging import shapes
-from rope_caging.html_view import write_html
-from rope_caging.render import RING_COLOR, Camera, rasterize, render_png, shade_view, view_basis, \
+from rope_caging.objects import shapes
+from rope_caging.views.html import write_html
+from rope_caging.views.render import RING_COLOR, Camera, rasterize, render_png, shade_view, view_basis, \
     visible
-from rope_caging.results import CriticalPoint, Field, Grasp, MeshInfo, Plan, Ring
+from rope_caging.model.results import CriticalPoint, Field, Grasp, MeshInfo, Plan, Ring
 
 
 def _ring_circle(center: np.ndarray, radius: float, n: int = 48) -> Ring:

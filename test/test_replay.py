@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from rope_caging import shapes
-from rope_caging.replay import BagError, output_topics, replay
+from rope_caging.objects import shapes
+from rope_caging.service.replay import BagError, output_topics, replay
 from rope_caging.ros import conversions as conv
 from rope_caging.ros import interfaces
 
@@ -124,7 +124,7 @@ def test_replay_pairs_outputs_with_inputs(tmp_path, scene, storage):
 def test_replay_plans_a_scanned_cloud(tmp_path):
     pytest.importorskip("open3d", reason="scanning and meshing a cloud needs open3d (optional, "
                         "with the system library libusb-1.0)", exc_type=ImportError)
-    from rope_caging.synthetic import ring_cameras, scan
+    from rope_caging.objects.synthetic import ring_cameras, scan
 
     types = interfaces.message_types()
     pts = scan(shapes.bottle(), ring_cameras(3), noise=0.002, seed=1)

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from rope_caging.field import compute_field
-from rope_caging.prepare import prepare_mesh
-from rope_caging.rings import initial_rings, isocurve_sleeves, isovalues
-from rope_caging.shapes import SHAPES
-from rope_caging.topology import critical_points
+from rope_caging.mesh.field import compute_field
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.mesh.rings import initial_rings, isocurve_sleeves, isovalues
+from rope_caging.objects.shapes import SHAPES
+from rope_caging.mesh.topology import critical_points
 
 
 def test_isovalues_follow_eq_1_and_2():

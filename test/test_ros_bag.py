@@ -11,10 +11,10 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent / "launch"))
 import bag_replay  # noqa: E402
 
-from rope_caging.errors import InputError  # noqa: E402
+from rope_caging.model.errors import InputError  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.ros import interfaces  # noqa: E402
-from rope_caging.ros import node_logic as L  # noqa: E402
+from rope_caging.service import planning as L  # noqa: E402
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])

@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ros_fixtures import circle_ring, make_plan, torus_mesh  # noqa: E402
 
-from rope_caging.errors import InputError  # noqa: E402
+from rope_caging.model.errors import InputError  # noqa: E402
 from rope_caging.ros import conversions as C  # noqa: E402
 from rope_caging.ros import interfaces as I  # noqa: E402
 

@@ -16,11 +16,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ros_fixtures import make_plan, torus_mesh  # noqa: E402
 
-from rope_caging.errors import ParameterError  # noqa: E402
-from rope_caging.params import SPECS  # noqa: E402
+from rope_caging.model.errors import ParameterError  # noqa: E402
+from rope_caging.model.params import SPECS  # noqa: E402
 from rope_caging.ros import conversions as C  # noqa: E402
 from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.ros import node_logic as L  # noqa: E402
+from rope_caging.service import planning as L  # noqa: E402
 
 T = I.message_types()
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from rope_caging import shapes
-from rope_caging.shapes import SHAPES
+from rope_caging.objects import shapes
+from rope_caging.objects.shapes import SHAPES
 
 GENUS = {"bottle": 0, "mug": 1, "torus": 1, "genus2": 2, "genus3": 3, "chair": 0, "sphere": 0,
          "ellipsoid": 0}

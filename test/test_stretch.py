@@ -5,12 +5,12 @@ import pytest
 import trimesh
 
 from checks import certificate_error, consecutive_share_a_face, ring_location_points
-from rope_caging.field import compute_field
-from rope_caging.prepare import prepare_mesh
-from rope_caging.rings import initial_rings
-from rope_caging.shapes import SHAPES
-from rope_caging.stretch import CONVERGED, sleeve_polyline, stretch
-from rope_caging.topology import critical_points
+from rope_caging.mesh.field import compute_field
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.mesh.rings import initial_rings
+from rope_caging.objects.shapes import SHAPES
+from rope_caging.mesh.stretch import CONVERGED, sleeve_polyline, stretch
+from rope_caging.mesh.topology import critical_points
 
 
 def stretched(shape, faces=3000, **kw):
@@ -73,7 +73,7 @@ def _vertex_loop(surf, sleeve, values):
 def test_lengths_match_flipout_from_the_same_start(shape, kw):
     """Both engines start from the same closed edge path (next to each initial isocurve)."""
     pp = pytest.importorskip("potpourri3d", reason="FlipOut reference needs potpourri3d")
-    from rope_caging.rings import sleeve_from_vertex_loop
+    from rope_caging.mesh.rings import sleeve_from_vertex_loop
 
     m = SHAPES[shape](faces_hint=3000, **kw)
     surf, _ = prepare_mesh(m.vertices, m.faces)

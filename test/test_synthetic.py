@@ -10,8 +10,8 @@ except ImportError as exc:  # also when the system library libusb-1.0 is missing
     pytest.skip(f"open3d cannot be imported ({exc}); pip install 'rope_caging[perception]'",
                 allow_module_level=True)
 
-from rope_caging import shapes
-from rope_caging.synthetic import (OUTLIER_LABEL, TABLE_LABEL, Camera, place, ring_cameras, scan,
+from rope_caging.objects import shapes
+from rope_caging.objects.synthetic import (OUTLIER_LABEL, TABLE_LABEL, Camera, place, ring_cameras, scan,
                                    scan_full)
 
 

@@ -5,10 +5,10 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from rope_caging.field import compute_field
-from rope_caging.prepare import prepare_mesh
-from rope_caging.shapes import SHAPES
-from rope_caging.topology import critical_points
+from rope_caging.mesh.field import compute_field
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.objects.shapes import SHAPES
+from rope_caging.mesh.topology import critical_points
 
 
 def analyse(mesh, up=(0, 0, 1.0)):

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from ..errors import InputError
+from ..model.errors import InputError
 
 MESH_SUFFIXES = {".ply", ".obj", ".stl", ".off", ".pcd", ".xyz", ".pts"}
 BAG_SUFFIXES = {".mcap", ".db3"}

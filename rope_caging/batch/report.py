@@ -152,7 +152,7 @@ def read_summary(out_dir: Path) -> list[dict[str, Any]]:
     """Rows of a batch directory's summary.csv, typed."""
     path = Path(out_dir) / "summary.csv"
     if not path.is_file():
-        from ..errors import InputError
+        from ..model.errors import InputError
 
         raise InputError(f"{out_dir} holds no batch summary (summary.csv)")
     with open(path, newline="") as fh:

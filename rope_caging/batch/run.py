@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any, Sequence, TextIO
 
 from .. import __version__
-from ..errors import InputError, RopeCagingError
-from ..params import Params
+from ..model.errors import InputError, RopeCagingError
+from ..model.params import Params
 from .engine import Engine, describe_death
 from .inputs import FAULTS_ENV, InputItem, expand, fingerprint
 from .progress import Progress

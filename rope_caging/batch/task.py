@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..errors import RopeCagingError
+from ..model.errors import RopeCagingError
 from .engine import announce
 from .inputs import InputItem
 from .report import bag_row, plan_row
@@ -37,7 +37,7 @@ def warm_up() -> str:
     """Import the planner and load its compiled kernels by planning a tiny object, so that the
     first real task's timeout does not count start-up work. Returns the worker id."""
     from ..pipeline import plan_mesh
-    from ..shapes import torus
+    from ..objects.shapes import torus
 
     mesh = torus(faces_hint=200)  # has a ring, so stretching and grasps run too
     plan_mesh(mesh.vertices, mesh.faces, grasps=True)
@@ -62,8 +62,8 @@ def _fault(kind: str | None) -> None:
 
 
 def _pictures(plan: Any, files: dict[str, bytes]) -> None:
-    from ..html_view import write_html
-    from ..render import render_png
+    from ..views.html import write_html
+    from ..views.render import render_png
 
     with tempfile.TemporaryDirectory(prefix="rope_caging_batch_") as tmp:
         png, html = Path(tmp) / "thumb.png", Path(tmp) / "view.html"
@@ -90,7 +90,7 @@ def run_task(item: InputItem, params: dict[str, Any], grasps: bool = True,
     files: dict[str, bytes] = {}
     row: dict[str, Any] = {"input": str(item.path), "name": item.name, "kind": item.kind}
     try:
-        from ..params import Params
+        from ..model.params import Params
 
         p = Params({**params, **item.overrides()})
         if item.kind == "bag":
@@ -122,11 +122,11 @@ def _one_line(text: str) -> str:
 
 
 def _mesh(item: InputItem, p: Any, grasps: bool) -> Any:
-    from ..perception import is_cloud_file
+    from ..perception.cloud import is_cloud_file
 
     if is_cloud_file(item.path):
-        from ..errors import InputError
-        from ..perception import load_cloud, plan_cloud
+        from ..model.errors import InputError
+        from ..perception.cloud import load_cloud, plan_cloud
 
         plans = plan_cloud(load_cloud(item.path), p, grasps=grasps)
         if not plans:
@@ -143,8 +143,8 @@ def _bag(item: InputItem, p: Any, grasps: bool, files: dict[str, bytes]
          ) -> tuple[dict[str, Any], list[Any]]:
     """Replay a bag into an output bag (returned as files under out_bag/); the document holds
     the replay report and the plan of every planned message."""
-    from ..replay import BagError, replay
-    from ..ros import node_logic as logic
+    from ..service.replay import BagError, replay
+    from ..service import planning as logic
 
     base = logic.default_planners()
     made: list[Any] = []

@@ -21,7 +21,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from ..errors import InputError
+from ..model.errors import InputError
 
 # ROS 2 type names used by the builders ------------------------------------------------------------
 TIME = "builtin_interfaces/msg/Time"
@@ -379,7 +379,7 @@ def _frame(x: np.ndarray, tangent: np.ndarray) -> np.ndarray:
 def ring_sample_poses(types: Mapping[str, Any], plan: Any, header: Any, samples_per_ring: int) -> Any:
     """PoseArray of ring samples for a rope end-effector: ``samples_per_ring`` per ring (ring
     order, then along the ring), x axis along the inward normal, y along the ring."""
-    from ..grasps import sample_ring as sampler  # noqa: PLC0415 (the one ring sampler)
+    from ..grasp.grasps import sample_ring as sampler  # noqa: PLC0415 (the one ring sampler)
 
     poses = []
     for ring in plan.rings:

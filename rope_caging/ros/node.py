@@ -1,4 +1,4 @@
-"""``rope_caging_node``: the thin rclpy layer over :mod:`rope_caging.ros.node_logic`.
+"""``rope_caging_node``: the thin rclpy layer over :mod:`rope_caging.service.planning`.
 
 Topics (relative names, remap them; all outputs in the input's frame and stamp):
 
@@ -42,9 +42,9 @@ from sensor_msgs.msg import PointCloud2
 from shape_msgs.msg import Mesh
 from visualization_msgs.msg import MarkerArray
 
-from ..errors import ParameterError
-from ..params import NODE_NAME, Params
-from . import node_logic as logic
+from ..model.errors import ParameterError
+from ..model.params import NODE_NAME, Params
+from ..service import planning as logic
 from .conversions import RclpyTypes
 
 OUTPUT_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,

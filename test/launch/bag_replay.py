@@ -18,9 +18,9 @@ BAD_STAMP = (10, 500_000_000)
 
 def object_mesh() -> tuple[np.ndarray, np.ndarray]:
     """The object the launch test plans for: the project's bottle (caged at its neck with the
-    default gripper), or a torus if rope_caging.shapes cannot build it."""
+    default gripper), or a torus if rope_caging.objects.shapes cannot build it."""
     try:
-        from rope_caging.shapes import bottle
+        from rope_caging.objects.shapes import bottle
 
         m = bottle()
         return np.asarray(m.vertices, dtype=float), np.asarray(m.faces)
@@ -31,7 +31,7 @@ def object_mesh() -> tuple[np.ndarray, np.ndarray]:
 def torus(nu: int = 32, nv: int = 16, R: float = 0.05, r: float = 0.015
           ) -> tuple[np.ndarray, np.ndarray]:
     """A closed torus standing on z = 0 with a horizontal axis, built with numpy only."""
-    from rope_caging.ros.node_logic import warmup_mesh
+    from rope_caging.service.planning import warmup_mesh
 
     return warmup_mesh(nu=nu, nv=nv, R=R, r=r)
 

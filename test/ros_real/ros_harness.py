@@ -385,7 +385,7 @@ _OBJECT: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
 def bottle(faces_hint: int = 800) -> tuple[np.ndarray, np.ndarray]:
     """The project's bottle, small: a neck the default gripper cages (about 850 faces)."""
     if faces_hint not in _OBJECT:
-        from rope_caging.shapes import bottle as make
+        from rope_caging.objects.shapes import bottle as make
 
         m = make(faces_hint=faces_hint)
         _OBJECT[faces_hint] = (np.asarray(m.vertices, float), np.asarray(m.faces, np.int64))
@@ -393,10 +393,10 @@ def bottle(faces_hint: int = 800) -> tuple[np.ndarray, np.ndarray]:
 
 
 def shape(name: str, faces_hint: int) -> tuple[np.ndarray, np.ndarray]:
-    """One of rope_caging.shapes.SHAPES as (vertices, faces)."""
+    """One of rope_caging.objects.shapes.SHAPES as (vertices, faces)."""
     key = (name, faces_hint)
     if key not in _OBJECT:
-        from rope_caging.shapes import SHAPES
+        from rope_caging.objects.shapes import SHAPES
 
         m = SHAPES[name](faces_hint=faces_hint)
         _OBJECT[key] = (np.asarray(m.vertices, float), np.asarray(m.faces, np.int64))
@@ -438,8 +438,8 @@ _SCAN: list[np.ndarray] = []
 def scan_points() -> np.ndarray:
     """A synthetic 3-view depth scan of the bottle standing on a table (open3d ray casting)."""
     if not _SCAN:
-        from rope_caging.shapes import bottle as make
-        from rope_caging.synthetic import ring_cameras, scan
+        from rope_caging.objects.shapes import bottle as make
+        from rope_caging.objects.synthetic import ring_cameras, scan
 
         _SCAN.append(scan(make(faces_hint=3000), ring_cameras(3, width=160, height=120),
                           noise=0.001, seed=3))

@@ -1,6 +1,6 @@
 """Bags on real ROS 2, both storage plugins: the output of ``rope-caging replay`` plays in
 ``ros2 bag play`` into a subscriber, message for message; a bag that ``ros2 bag record`` made of
-the node's outputs reads back with rope_caging's own reader (rope_caging.replay.BagSource and the
+the node's outputs reads back with rope_caging's own reader (rope_caging.service.replay.BagSource and the
 rosbags typestore of msg_defs/), and replaying its input gives the node's plan again."""
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ STORAGES = ("mcap", "sqlite3")
 
 def read_bag(path: Path) -> dict[str, list]:
     """topic -> deserialised messages (rosbags classes), read with rope_caging's reader."""
-    from rope_caging.replay import BagSource
+    from rope_caging.service.replay import BagSource
     from rope_caging.ros import interfaces
 
     ts = interfaces.get_typestore()
@@ -42,7 +42,7 @@ def read_bag(path: Path) -> dict[str, list]:
 
 
 def bag_types(path: Path) -> dict[str, str]:
-    from rope_caging.replay import BagSource
+    from rope_caging.service.replay import BagSource
 
     src = BagSource(path)
     try:

@@ -62,12 +62,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes
-from .errors import ParameterError
-from .field import up_or_z
+from ..model.errors import ParameterError
+from ..mesh.field import up_or_z
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
-from .params import as_params
-from .results import Grasp, Ring
+from ..model.params import as_params
+from ..model.results import Grasp, Ring
 
 _EPS = 1e-12
 SCORE_CAP = 0.02

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .results import CriticalPoint, Field
+from ..model.results import CriticalPoint, Field
 from .rings import crossing_labels
 from .surface import Surface
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .results import Plan
+from ..model.results import Plan
 
 RING_COLOR = "#ffd000"  # exact core colour of ring strokes (tests look for it): geometric cages
 RING_COLORS = {"geometric": RING_COLOR, "topological": "#00c853", "none": "#9e9e9e"}

@@ -2,7 +2,7 @@
 
 Every ``sensor_msgs/PointCloud2``, ``rope_caging_interfaces/StampedMesh`` or ``shape_msgs/Mesh``
 message on the chosen topics is planned exactly as ``rope_caging_node`` plans a topic input
-(``ros.node_logic.run_plan`` / ``build_outputs``). The output bag holds every input message
+(``service.planning.run_plan`` / ``build_outputs``). The output bag holds every input message
 unchanged plus, per planned input, the node's outputs ``hand_poses``, ``pre_grasp_poses``,
 ``moveit_grasps`` (one ``moveit_msgs/msg/Grasp`` per grasp, in grasp order), ``finger_tips``,
 ``ring_samples`` (``geometry_msgs/PoseArray``), ``plan`` (``rope_caging_interfaces/CagingPlan``)
@@ -28,8 +28,8 @@ from struct import unpack_from
 import numpy as np
 from typing import Any, Iterator, Mapping, Sequence, TextIO
 
-from .errors import InputError, RopeCagingError
-from .params import DEFAULT_NAMESPACE, Params, as_params  # the namespace is the launch file's default too
+from ..model.errors import InputError, RopeCagingError
+from ..model.params import DEFAULT_NAMESPACE, Params, as_params  # the namespace is the launch file's default too
 
 PLANNABLE = {
     "sensor_msgs/msg/PointCloud2": "cloud",
@@ -367,8 +367,8 @@ def replay(in_bag: str | Path, out_bag: str | Path, topics: Sequence[str] | None
     input's) with the inputs and the node's outputs under ``namespace``. Progress lines go to
     ``stream`` (stderr) when ``progress``; ``report.summary()`` is the caller's to print. Raises
     BagError (with ``.report``) for an unreadable input, after closing what was written."""
-    from .ros import interfaces  # noqa: PLC0415
-    from .ros import node_logic as logic  # noqa: PLC0415
+    from ..ros import interfaces  # noqa: PLC0415
+    from . import planning as logic  # noqa: PLC0415
 
     t_start = time.perf_counter()
     p = as_params(params)
@@ -508,7 +508,7 @@ def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: 
               types: Any, logic: Any, planners: Any) -> tuple[MessageTiming, dict[str, Any]]:
     """Plan one input message; returns its timing and the output messages (empty ones with the
     input's header when it cannot be planned)."""
-    from .ros import conversions as conv  # noqa: PLC0415
+    from ..ros import conversions as conv  # noqa: PLC0415
 
     kind = PLANNABLE[conn.msgtype]
     bag_stamp = (t // 1_000_000_000, t % 1_000_000_000)
@@ -555,9 +555,9 @@ def write_example_bag(path: str | Path, storage: str = "mcap", shape: str = "bot
     approximate face count (default: the shape's own)."""
     from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
 
-    from . import shapes  # noqa: PLC0415
-    from .ros import conversions as conv  # noqa: PLC0415
-    from .ros import interfaces  # noqa: PLC0415
+    from ..objects import shapes  # noqa: PLC0415
+    from ..ros import conversions as conv  # noqa: PLC0415
+    from ..ros import interfaces  # noqa: PLC0415
 
     path = Path(path)
     if path.exists():
@@ -567,7 +567,7 @@ def write_example_bag(path: str | Path, storage: str = "mcap", shape: str = "bot
     mesh = shapes.SHAPES[shape]() if faces is None else shapes.SHAPES[shape](faces_hint=faces)
     clouds = []
     try:
-        from .synthetic import ring_cameras, scan  # noqa: PLC0415
+        from ..objects.synthetic import ring_cameras, scan  # noqa: PLC0415
 
         clouds = [scan(mesh, ring_cameras(3), noise=0.002, seed=i) for i in range(count)]
     except ImportError:

@@ -4,7 +4,7 @@ Each stretched ring is checked against the geodesic certificate (equal-angle con
 points, both surface angles >= pi at vertex points) and rings that converged onto the same loop
 are merged (``support`` counts them); ``moved`` records how far each moved from its initial
 isocurve (symmetric Hausdorff distance, metres: the paper's ranking score). After the cage stage
-(rope_caging/cage.py) :func:`rank_rings` orders them: topological cages first, then geometric ones
+(rope_caging/cage/classify.py) :func:`rank_rings` orders them: topological cages first, then geometric ones
 by margin relative to length, then support, then ``moved``.
 """
 from __future__ import annotations
@@ -13,12 +13,12 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from .params import Params
-from .results import Ring
-from .rings import Sleeve
-from .stretch import certificate, polyline_length, sleeve_polyline
-from .surface import Surface
-from .tolerances import CERTIFICATE_TOL
+from ..model.params import Params
+from ..model.results import Ring
+from ..mesh.rings import Sleeve
+from ..mesh.stretch import certificate, polyline_length, sleeve_polyline
+from ..mesh.surface import Surface
+from ..model.tolerances import CERTIFICATE_TOL
 
 
 

@@ -33,7 +33,7 @@ import fcl
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .errors import MeshError
+from ..model.errors import MeshError
 from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, z_to
 
 # generic fixed frames for the containment rays (rotation vectors, radians)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .surface import Surface
+from ..mesh.surface import Surface
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from .errors import ParameterError
-from .results import Field
+from ..model.errors import ParameterError
+from ..model.results import Field
 from .surface import Surface
 
 

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.csgraph import connected_components
 
-from .results import CriticalPoint
+from ..model.results import CriticalPoint
 from .surface import Surface
 
 

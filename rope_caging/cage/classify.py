@@ -3,7 +3,7 @@
 For every certified, merged ring this stage decides
 
 - **linked?** A ring linked with the solid (a non-zero linking number with the solid's H1 basis,
-  ``rope_caging.linking``) is a *topological* cage. A separating ring bounds a piece of the surface,
+  ``rope_caging.cage.linking``) is a *topological* cage. A separating ring bounds a piece of the surface,
   so pushed outward it bounds in the complement: it is never linked and needs no linking test.
 - **families**: rings of one kind and linking class, lengths within 2 % of each other, chained
   by neighbours closer than a few isovalue steps, are one family (linked rings of one class and
@@ -53,13 +53,13 @@ from numba import njit
 from scipy.spatial import cKDTree
 
 from .linking import is_linked, ring_linking, solid_basis
-from .params import Params
+from ..model.params import Params
 from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
-from .results import Cage, Ring
-from .rings import Sleeve, _link_loops
-from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
-from .surface import Surface
-from .tolerances import TOL
+from ..model.results import Cage, Ring
+from ..mesh.rings import Sleeve, _link_loops
+from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
+from ..mesh.surface import Surface
+from ..model.tolerances import TOL
 
 TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4

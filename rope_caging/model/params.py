@@ -135,7 +135,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("homology_seeds", True, "Also stretch seeds from a homology basis of the surface "
               "(short loops linked with the solid), so that every handle gets its ring whatever "
               "the up direction (a torus lying flat, a mug on its side)."),
-    # --- cage (DESIGN §6; rope_caging/cage.py) ------------------------------------------------------
+    # --- cage (DESIGN §6; rope_caging/cage/classify.py) -------------------------------------------
     ParamSpec("cage.min_margin", 0.006, "A geometric cage (waist) is returned only when escaping "
               "needs a loop at least this much longer than the ring (escape_length - length) [m]; "
               "the default is above the bumps of the point-cloud reconstruction.", min=0.0, max=10.0),
@@ -200,7 +200,7 @@ SPECS: tuple[ParamSpec, ...] = (
               min=0.0, max=10.0, section="grasps"),
     ParamSpec("moveit.retreat_min_distance", 0.05, "post_grasp_retreat.min_distance [m].",
               min=0.0, max=10.0, section="grasps"),
-    # --- perception (point cloud -> mesh; rope_caging.perception) ---------------------------------
+    # --- perception (point cloud -> mesh; rope_caging.perception.cloud) ---------------------------
     ParamSpec("perception.crop_min", [-5.0, -5.0, -5.0], "Workspace box lower corner in the cloud "
               "frame; points outside the box are dropped [m].", length=3, min=-1e6, max=1e6,
               section="perception"),
@@ -385,7 +385,7 @@ def _yaml_value(v: Any) -> str:
 def params_yaml(node_name: str = NODE_NAME) -> str:
     """config/params.yaml text: every parameter with its default, description and range."""
     lines = ["# rope_caging parameters: a ROS 2 parameter file, also read by `rope-caging --config`.",
-             "# Generated from rope_caging/params.py (SPECS); lengths in metres, angles in radians.",
+             "# Generated from rope_caging/model/params.py (SPECS); lengths in metres, angles in radians.",
              f"{node_name}:", "  ros__parameters:"]
     opened: list[str] = []
     for s in SPECS:

@@ -19,7 +19,7 @@ import numpy as np
 from .render import AXIS_COLORS, FIELD_CMAP, KIND_STYLE, RING_COLORS, RING_LEGEND, \
     TIP_COLOR, ring_color, _scene_points, \
     _title, _vertex_normals, view_basis
-from .results import Plan
+from ..model.results import Plan
 
 
 def _rgb(hex_color: str) -> np.ndarray:

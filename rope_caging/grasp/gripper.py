@@ -72,7 +72,7 @@ class GripperGeometry:
     @classmethod
     def from_params(cls, params: Mapping[str, Any], finger_shape: str = "hook") -> "GripperGeometry":
         """Read the grasp-section parameters (``gripper.*``, ``tau_*``, ``collision_margin``)."""
-        from .params import as_params
+        from ..model.params import as_params
 
         p = as_params(params)
         return cls(palm_size=tuple(float(v) for v in p["gripper.palm_size"]),
@@ -86,7 +86,7 @@ class GripperGeometry:
     @classmethod
     def default(cls) -> "GripperGeometry":
         """The geometry of the default parameters."""
-        from .params import Params
+        from ..model.params import Params
 
         return cls.from_params(Params())
 

@@ -13,10 +13,10 @@ from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
-from ..errors import InputError, ParameterError, RopeCagingError
-from ..field import unit
-from ..params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
-from . import conversions as conv
+from ..model.errors import InputError, ParameterError, RopeCagingError
+from ..mesh.field import unit
+from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
+from ..ros import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
 
@@ -141,7 +141,7 @@ class Planners:
 
 
 def default_planners() -> Planners:
-    """rope_caging.pipeline.plan_mesh and rope_caging.perception.plan_cloud, imported on first use
+    """rope_caging.pipeline.plan_mesh and rope_caging.perception.cloud.plan_cloud, imported on first use
     (a missing module becomes an error answer, not a crash at start-up)."""
 
     def mesh(*args: Any, **kwargs: Any) -> Any:
@@ -149,7 +149,7 @@ def default_planners() -> Planners:
         return plan_mesh(*args, **kwargs)
 
     def cloud(*args: Any, **kwargs: Any) -> Any:
-        from ..perception import plan_cloud
+        from ..perception.cloud import plan_cloud
         return plan_cloud(*args, **kwargs)
 
     return Planners(mesh, cloud)
@@ -587,7 +587,7 @@ def warmup_mesh(nu: int = 24, nv: int = 12, R: float = 0.05, r: float = 0.015
 def threading_report() -> str:
     """One log line on numba's threading layer and how concurrent plans share the kernel."""
     try:
-        from ..stretch import threading_layer
+        from ..mesh.stretch import threading_layer
         name, safe, threads = threading_layer()
     except Exception as exc:  # noqa: BLE001 - a report, never a reason not to start
         return f"numba threading layer unknown ({type(exc).__name__}: {exc})"

@@ -31,7 +31,7 @@ import numpy as np
 import numba
 from numba import njit, prange
 
-from .tolerances import ANGLE_EPS, SNAP, STALL, TOL, VTOL  # noqa: E402 (the one tolerance table)
+from ..model.tolerances import ANGLE_EPS, SNAP, STALL, TOL, VTOL  # noqa: E402 (the one tolerance table)
 
 # status codes of stretch_sleeve
 CONVERGED = 0

@@ -31,9 +31,9 @@ from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .errors import InputError, RopeCagingError
-from .field import unit
-from .params import UNIT_SCALE, Params, as_params
+from ..model.errors import InputError, RopeCagingError
+from ..mesh.field import unit
+from ..model.params import UNIT_SCALE, Params, as_params
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
@@ -743,7 +743,7 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     ``plan.input`` describes the cloud and the meshing; ``plan.timing_s`` gains the perception
     steps as ``perception.<step>`` (and its ``total``, if any, includes them). ``camera``: as for
     :func:`cloud_to_meshes`; when None, ``perception.viewpoint`` = 'origin' puts it at (0, 0, 0)."""
-    from .pipeline import plan_mesh  # noqa: PLC0415 (perception stays importable on its own)
+    from ..pipeline import plan_mesh  # noqa: PLC0415 (perception stays importable on its own)
 
     p = as_params(params)
     if camera is None and p["perception.viewpoint"] == "origin":
@@ -783,7 +783,7 @@ def _table_support(plane: Plane | None) -> Any:
     """The table plane as the grasps' support obstacle (None without a plane)."""
     if plane is None:
         return None
-    from .grasps import Support  # noqa: PLC0415
+    from ..grasp.grasps import Support  # noqa: PLC0415
 
     return Support(normal=np.asarray(plane.normal, float), height=-float(plane.offset), source="table")
 

@@ -8,9 +8,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .errors import MeshError
-from .params import UNIT_SCALE, Params
-from .results import MeshInfo
+from ..model.errors import MeshError
+from ..model.params import UNIT_SCALE, Params
+from ..model.results import MeshInfo
 from .surface import Surface, build_surface
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")

@@ -138,7 +138,7 @@ class Grasp:
     fingertips: np.ndarray  # (2, 3)
     sample: np.ndarray  # (3,) the ring point p_r
     width: float = 0.0  # ring extent along y [m]
-    margins: dict[str, Any] = field(default_factory=dict)  # see rope_caging.grasps [m]
+    margins: dict[str, Any] = field(default_factory=dict)  # see rope_caging.grasp.grasps [m]
     pre_grasp_position: np.ndarray | None = None  # (3,) hand origin before the approach
     approach: np.ndarray | None = None  # (3,) unit approach direction (= x)
     approach_distance: float = 0.0  # [m] from the pre-grasp to the grasp pose

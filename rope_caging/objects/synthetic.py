@@ -12,8 +12,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .errors import InputError
-from .perception import import_open3d
+from ..model.errors import InputError
+from ..perception.cloud import import_open3d
 
 TABLE_LABEL = -1
 OUTLIER_LABEL = -2
@@ -82,7 +82,7 @@ class ScanResult:
     @property
     def viewpoints(self) -> np.ndarray:
         """(N, 3) position of the camera that saw each point, NaN for outliers: the per-point
-        ``camera`` argument of :func:`rope_caging.perception.cloud_to_meshes`."""
+        ``camera`` argument of :func:`rope_caging.perception.cloud.cloud_to_meshes`."""
         eyes = np.array([c.eye for c in self.cameras], np.float64).reshape(-1, 3)
         out = np.full((len(self.points), 3), np.nan)
         seen = self.camera_index >= 0

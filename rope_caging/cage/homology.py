@@ -31,8 +31,8 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.csgraph import dijkstra
 
-from .rings import Sleeve, sleeve_from_vertex_loop
-from .surface import Surface
+from ..mesh.rings import Sleeve, sleeve_from_vertex_loop
+from ..mesh.surface import Surface
 
 
 @dataclass(frozen=True)

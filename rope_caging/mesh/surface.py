@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import MeshError
+from ..model.errors import MeshError
 
 
 @dataclass(frozen=True)

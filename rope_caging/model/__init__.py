@@ -1,0 +1,1 @@
+"""The data model every layer shares: errors, parameters (one table), result types, tolerances."""

@@ -1,0 +1,1 @@
+"""Point clouds to meshes: loading, segmenting and reconstructing a cloud, then planning on the mesh."""

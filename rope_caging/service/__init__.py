@@ -1,0 +1,1 @@
+"""The request-planning service the ROS node, bag replay and batch runs share (no rclpy)."""

@@ -1,0 +1,1 @@
+"""Pictures of a plan: PNG rendering and the interactive HTML view."""

@@ -18,8 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging.cage.homology import homology_seeds  # noqa: E402
-from rope_caging.cage.linking import is_linked, ring_linking, solid_basis  # noqa: E402
+from rope_caging.cage.linking import homology_seeds, is_linked, ring_linking, solid_basis  # noqa: E402
 from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.mesh.prepare import load_mesh  # noqa: E402

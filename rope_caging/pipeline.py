@@ -13,8 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .mesh.field import compute_field, up_or_z
-from .cage.homology import homology_seeds
-from .cage.linking import solid_basis
+from .cage.linking import homology_seeds, solid_basis
 from .model.params import Params, as_params
 from .mesh.prepare import load_mesh, prepare_mesh
 from .cage.classify import classify

@@ -10,8 +10,8 @@ import pytest
 import trimesh
 
 from checks import certificate_error, core_loops, gauss_linking
-from rope_caging.cage.homology import homology_loops, homology_seeds
-from rope_caging.cage.linking import is_linked, ring_linking, solid_basis
+from rope_caging.cage.homology import homology_loops
+from rope_caging.cage.linking import homology_seeds, is_linked, ring_linking, solid_basis
 from rope_caging.pipeline import plan_mesh
 from rope_caging.mesh.prepare import prepare_mesh
 from rope_caging.objects.shapes import SHAPES

@@ -54,9 +54,9 @@ from scipy.spatial import cKDTree
 
 from .linking import is_linked, ring_linking, solid_basis
 from ..model.params import Params
-from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
+from .rank import dense as _dense, hausdorff as _hausdorff
 from ..model.results import Cage, Ring
-from ..mesh.rings import Sleeve, _link_loops
+from ..mesh.rings import Sleeve, link_loops
 from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from ..mesh.surface import Surface
 from ..model.tolerances import TOL
@@ -107,7 +107,7 @@ def side_labels(surface: Surface, sleeve: Sleeve) -> np.ndarray | None:
     odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
     if not odd.any():
         return None
-    ptr, idx, eid = _adjacency(surface)
+    ptr, idx, eid = surface.adjacency
     a, b = surface.edges[np.flatnonzero(odd)[0]]
     reached = _flood(ptr, idx, eid, odd, int(a))
     if reached[b]:
@@ -401,12 +401,7 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
 
 def _in_box(surface: Surface, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Indices of the vertices inside the box [lo, hi] (vertices sorted by x once per surface)."""
-    cached = getattr(surface, "_x_order_cache", None)
-    if cached is None:
-        order = np.argsort(surface.vertices[:, 0], kind="stable")
-        cached = (order, surface.vertices[order, 0])
-        object.__setattr__(surface, "_x_order_cache", cached)
-    order, xs = cached
+    order, xs = surface.x_order
     cand = order[np.searchsorted(xs, lo[0], side="left"):np.searchsorted(xs, hi[0], side="right")]
     P = surface.vertices[cand]
     return cand[np.all((P[:, 1:] >= lo[1:]) & (P[:, 1:] <= hi[1:]), axis=1)]
@@ -427,7 +422,7 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
         if not np.any(np.abs(values - c) < eps):
             break
         c += 3.1 * eps
-    ptr, _, eid = _adjacency(surface)
+    ptr, _, eid = surface.adjacency
     k = ptr[near + 1] - ptr[near]
     idx = np.repeat(ptr[near], k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
     cand = eid[idx]
@@ -437,7 +432,7 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
     crossed[cand[(ea < c) != (eb < c)]] = True
     if not crossed.any():
         return []
-    out_e, out_f, lp = _link_loops(crossed, surface.edge_faces, surface.face_edges)
+    out_e, out_f, lp = link_loops(crossed, surface.edge_faces, surface.face_edges)
     fa, fb = f[E[out_e, 0]], f[E[out_e, 1]]
     t = (c - fa) / (fb - fa)
     return [Sleeve(out_e[lp[i]:lp[i + 1]].copy(), t[lp[i]:lp[i + 1]].copy(),

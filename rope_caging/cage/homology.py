@@ -1,5 +1,6 @@
-"""Homology of the surface: short closed edge loops whose classes form a basis of H1(surface),
-and seeds from them that reach every handle whatever the object's pose (DESIGN §6).
+"""Homology of the surface: short closed edge loops whose classes form a basis of H1(surface);
+the seeds built from them (:func:`rope_caging.cage.linking.homology_seeds`) reach every handle
+whatever the object's pose (DESIGN §6).
 
 The isocurves of the field from the ground miss a handle whose meridian is no isocurve (a torus
 lying flat). Every handle, however, carries loops of the surface's first homology, and the rope
@@ -31,7 +32,6 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.csgraph import dijkstra
 
-from ..mesh.rings import Sleeve, sleeve_from_vertex_loop
 from ..mesh.surface import Surface
 
 
@@ -97,35 +97,6 @@ def _cocycle_codes(leftover, edge_faces, parent, via, depth, ne, words):
     return code
 
 
-def _edge_ids(surface: Surface, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Edge ids of vertex pairs (ValueError if one is no edge)."""
-    nv = surface.n_vertices
-    cached = getattr(surface, "_edge_key_index", None)
-    if cached is None:
-        keys = surface.edges[:, 0] * nv + surface.edges[:, 1]
-        # build_surface sorts edges by lo * V + hi; do not rely on it
-        order = np.arange(len(keys)) if np.all(keys[1:] > keys[:-1]) else np.argsort(keys)
-        cached = (keys[order], order)
-        object.__setattr__(surface, "_edge_key_index", cached)
-    keys, order = cached
-    k = np.minimum(a, b) * nv + np.maximum(a, b)
-    i = np.minimum(np.searchsorted(keys, k), len(keys) - 1)
-    if np.any(keys[i] != k):
-        raise ValueError("vertex pairs that are not edges")
-    return order[i]
-
-
-def _lengths(surface: Surface) -> np.ndarray:
-    """Edge lengths [m] (cached on the surface)."""
-    w = getattr(surface, "_edge_lengths", None)
-    if w is None:
-        V, E = surface.vertices, surface.edges
-        d = V[E[:, 1]] - V[E[:, 0]]
-        w = np.sqrt(np.einsum("ij,ij->i", d, d))
-        object.__setattr__(surface, "_edge_lengths", w)
-    return w
-
-
 @dataclass(frozen=True)
 class TreeCotree:
     """A tree-cotree decomposition whose tree is a shortest-path tree from ``root``.
@@ -148,7 +119,7 @@ def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
     nv = surface.n_vertices
     g2 = 2 * surface.genus
     words = max(1, -(-g2 // 64))
-    w = _lengths(surface)
+    w = surface.edge_lengths
     graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(nv, nv))
     if root is None:
         c = surface.vertices.mean(axis=0)
@@ -160,7 +131,7 @@ def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
     pred[pred < 0] = -1
     has = pred >= 0
     tree = np.zeros(len(E), dtype=bool)
-    tree[_edge_ids(surface, np.flatnonzero(has), pred[has])] = True
+    tree[surface.edge_ids(np.flatnonzero(has), pred[has])] = True
     parent, via, depth, cotree = _dual_tree(surface.face_edges, surface.edge_faces, tree)
     leftover = np.flatnonzero(~tree & ~cotree)
     if len(leftover) != g2 or np.any(depth < 0):
@@ -186,7 +157,7 @@ def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
     g2 = 2 * surface.genus
     tc = tree_cotree(surface)
     E = surface.edges
-    w = _lengths(surface)
+    w = surface.edge_lengths
     cand = np.flatnonzero(tc.code.any(axis=1))  # only edges on some dual loop have a class
     lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand]
     srt = np.argsort(lasso, kind="stable")
@@ -217,7 +188,7 @@ def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
             continue
         done.add(cls)
         pivots[x.bit_length() - 1] = x
-        length = float(w[_edge_ids(surface, cyc, np.roll(cyc, -1))].sum())
+        length = float(w[surface.edge_ids(cyc, np.roll(cyc, -1))].sum())
         out.append(HomologyLoop(cyc, length, tc.code[e].copy()))
         if len(out) == g2:
             break
@@ -236,37 +207,3 @@ def simple_cycle(pred: np.ndarray, u: int, v: int) -> list[int]:
     lca = up_v[-1]
     # lca ... u, then v ... (child of lca on v's side)
     return up_u[: pos[lca] + 1][::-1] + up_v[:-1]
-
-
-def homology_seeds(surface: Surface, basis=None) -> list[Sleeve]:
-    """Seeds for stretch.stretch_all: g homology loops linked with the solid, one per handle.
-
-    Of the solid basis's surface loops (shortest first), a loop is taken when its linking numbers
-    with the basis (its image in H1(complement; Q)) are independent of those taken before. The
-    images of a basis of H1(surface) span H1(complement), of rank g, so g loops are taken; a
-    stretch is a homotopy on the surface and keeps the class, so every taken loop stretches into
-    a linked ring (a collapse is impossible) and the g rings span: a ring around every handle.
-    Tunnel loops (a torus's inner equator: zero linking) are never topological cages and are not
-    seeded. An unverified basis (see linking.solid_basis) gives no seeds."""
-    from .linking import ring_linking, solid_basis
-
-    if surface.genus <= 0:
-        return []
-    if basis is None:
-        basis = solid_basis(surface)
-    taken: list[np.ndarray] = []
-    out: list[Sleeve] = []
-    for vl in basis.vertex_loops:
-        lk = ring_linking(surface, surface.vertices[vl], -surface.vertex_normals[vl], basis)
-        if not np.any(lk != 0):
-            continue
-        trial = np.array(taken + [lk], dtype=float)
-        if np.linalg.matrix_rank(trial) <= len(taken):
-            continue
-        taken.append(lk)
-        s = sleeve_from_vertex_loop(surface, [int(x) for x in vl])
-        s.source = "homology"
-        out.append(s)
-        if len(taken) == surface.genus:
-            break
-    return out

@@ -40,7 +40,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..mesh.surface import Surface
+from ..mesh.rings import Sleeve, sleeve_from_vertex_loop
+from ..mesh.surface import Surface, derived
+from .homology import homology_loops
 
 
 @dataclass(frozen=True)
@@ -56,68 +58,10 @@ class SolidBasis:
     depth: float = 0.0
     verified: bool = True
 
-
-# ---------------------------------------------------------------------------------------------
-# a uniform grid over the faces, for segment-surface intersection queries
-
-
-@njit(cache=True)
-def _grid_build(V, F, origin, cell, dims):
-    """Faces per cell (a dense CSR over all cells, counting sort): ptr (cells + 1,), ids."""
-    ncell = dims[0] * dims[1] * dims[2]
-    ptr = np.zeros(ncell + 1, dtype=np.int64)
-    nf = len(F)
-    rng = np.empty((nf, 6), dtype=np.int64)
-    for f in range(nf):
-        for k in range(3):
-            a = V[F[f, 0], k]
-            b = V[F[f, 1], k]
-            c = V[F[f, 2], k]
-            rng[f, 2 * k] = int((min(a, b, c) - origin[k]) / cell)
-            rng[f, 2 * k + 1] = int((max(a, b, c) - origin[k]) / cell)
-        for a in range(rng[f, 0], rng[f, 1] + 1):
-            for b in range(rng[f, 2], rng[f, 3] + 1):
-                for c in range(rng[f, 4], rng[f, 5] + 1):
-                    ptr[(a * dims[1] + b) * dims[2] + c + 1] += 1
-    for i in range(ncell):
-        ptr[i + 1] += ptr[i]
-    fill = ptr[:-1].copy()
-    ids = np.empty(ptr[ncell], dtype=np.int64)
-    for f in range(nf):
-        for a in range(rng[f, 0], rng[f, 1] + 1):
-            for b in range(rng[f, 2], rng[f, 3] + 1):
-                for c in range(rng[f, 4], rng[f, 5] + 1):
-                    key = (a * dims[1] + b) * dims[2] + c
-                    ids[fill[key]] = f
-                    fill[key] += 1
-    return ptr, ids
-
-
-@dataclass(frozen=True)
-class _Grid:
-    origin: np.ndarray
-    cell: float
-    dims: np.ndarray
-    ptr: np.ndarray  # faces of cell (a * dims[1] + b) * dims[2] + c are ids[ptr[k]:ptr[k+1]]
-    ids: np.ndarray
-
-
-def _face_grid(surface: Surface) -> _Grid:
-    cached = getattr(surface, "_linking_grid", None)
-    if cached is not None:
-        return cached
-    V, F = surface.vertices, surface.faces
-    vlo, vhi = V.min(axis=0), V.max(axis=0)
-    pad = 1e-9 * float((vhi - vlo).max() or 1.0)
-    origin = vlo - pad
-    ext = vhi - vlo + 2 * pad
-    # about 2 mean edge lengths per cell, at most ~2 cells per face on average
-    cell = max(2.0 * surface.mean_edge_length, float(np.prod(ext) / (2.0 * len(F))) ** (1 / 3))
-    dims = (np.floor(ext / cell) + 1).astype(np.int64)
-    ptr, ids = _grid_build(V, F, origin, cell, dims)
-    grid = _Grid(origin, float(cell), dims, ptr, ids)
-    object.__setattr__(surface, "_linking_grid", grid)
-    return grid
+    @derived
+    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The loops as the linking kernel reads them (see :func:`linking_numbers`)."""
+        return _packed(self.loops)
 
 
 @njit(cache=True)
@@ -259,13 +203,12 @@ def _route(surface: Surface, loop: np.ndarray):
     under edge uv, then the faces on the loop's left side around v from uv to vx, each followed
     by the spoke edge to the next one (a concave crease or saddle at v is walked around, not cut
     through)."""
-    from .homology import _edge_ids
 
     F, V = surface.faces, surface.vertices
     fn, ef, fe = surface.face_normals, surface.edge_faces, surface.face_edges
     a = np.asarray(loop, dtype=np.int64)
     k = len(a)
-    eid = _edge_ids(surface, a, np.roll(a, -1)).tolist()
+    eid = surface.edge_ids(a, np.roll(a, -1)).tolist()
     al = a.tolist()
     face: list[int] = []
     edges: list[int] = []
@@ -328,7 +271,7 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
     k = len(face)
     i_face, i_a, i_b = inv[:k], inv[k:2 * k], inv[2 * k:]
     cap = np.where(face >= 0, fraction * fmin[i_face], fraction * np.minimum(fmin[i_a], fmin[i_b]))
-    g = _face_grid(surface)
+    g = surface.face_grid
     P, d, ok = _push_polyline(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids,
                               np.ascontiguousarray(base), np.ascontiguousarray(direc),
                               np.ascontiguousarray(cap), face, 14)
@@ -521,11 +464,12 @@ def linking_number(a: np.ndarray, b: np.ndarray) -> int:
 
 def solid_basis(surface: Surface) -> SolidBasis:
     """Loops inside the solid spanning H1(solid; Q): the pushed homology loops (genus 0: none).
-    Cached on the surface. If no push passes the rank check the basis is empty and unverified
+    Computed once per surface. If no push passes the rank check the basis is empty and unverified
     (then no ring is called linked: the conservative answer)."""
-    cache = getattr(surface, "_solid_basis", None)
-    if cache is not None:
-        return cache
+    return surface.cached("solid_basis", _solid_basis)
+
+
+def _solid_basis(surface: Surface) -> SolidBasis:
     g = surface.genus
     basis = SolidBasis((), (), 0.0, True)
     if g > 0:
@@ -538,14 +482,11 @@ def solid_basis(surface: Surface) -> SolidBasis:
                     break
         except ValueError:  # no tree-cotree of the expected size: not a closed oriented surface
             pass
-    object.__setattr__(surface, "_solid_basis", basis)
     return basis
 
 
 def _pushed_basis(surface: Surface, fraction: float) -> SolidBasis | None:
     """The greedy homology loops whose push into the solid succeeds (2g of them, or None)."""
-    from .homology import homology_loops
-
     pushed: list[tuple[np.ndarray, np.ndarray, float]] = []
 
     def accept(cyc: np.ndarray) -> bool:
@@ -587,13 +528,41 @@ def ring_linking(surface: Surface, points: np.ndarray, normals: np.ndarray, basi
         return np.zeros(0, dtype=np.int64)
     eps = min(0.01 * basis.depth, 1e-3 * surface.mean_edge_length)
     ring = pts - eps * np.asarray(normals, dtype=np.float64)
-    packed = getattr(basis, "_packed", None)
-    if packed is None:
-        packed = _packed(basis.loops)
-        object.__setattr__(basis, "_packed", packed)
-    return linking_numbers(ring, basis.loops, packed)
+    return linking_numbers(ring, basis.loops, basis.packed)
 
 
 def is_linked(linking: np.ndarray) -> bool:
     """Whether a ring is a topological cage: some linking number is non-zero."""
     return bool(np.any(np.asarray(linking) != 0))
+
+
+def homology_seeds(surface: Surface, basis: SolidBasis | None = None) -> list[Sleeve]:
+    """Seeds for stretch.stretch_all: g homology loops linked with the solid, one per handle.
+
+    Of the solid basis's surface loops (shortest first), a loop is taken when its linking numbers
+    with the basis (its image in H1(complement; Q)) are independent of those taken before. The
+    images of a basis of H1(surface) span H1(complement), of rank g, so g loops are taken; a
+    stretch is a homotopy on the surface and keeps the class, so every taken loop stretches into
+    a linked ring (a collapse is impossible) and the g rings span: a ring around every handle.
+    Tunnel loops (a torus's inner equator: zero linking) are never topological cages and are not
+    seeded. An unverified basis (see :func:`solid_basis`) gives no seeds."""
+    if surface.genus <= 0:
+        return []
+    if basis is None:
+        basis = solid_basis(surface)
+    taken: list[np.ndarray] = []
+    out: list[Sleeve] = []
+    for vl in basis.vertex_loops:
+        lk = ring_linking(surface, surface.vertices[vl], -surface.vertex_normals[vl], basis)
+        if not np.any(lk != 0):
+            continue
+        trial = np.array(taken + [lk], dtype=float)
+        if np.linalg.matrix_rank(trial) <= len(taken):
+            continue
+        taken.append(lk)
+        s = sleeve_from_vertex_loop(surface, [int(x) for x in vl])
+        s.source = "homology"
+        out.append(s)
+        if len(taken) == surface.genus:
+            break
+    return out

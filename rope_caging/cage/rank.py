@@ -37,27 +37,12 @@ def separating(surface: Surface, sleeve: Sleeve) -> bool:
     The rope, pushed infinitesimally into its sleeve, crosses exactly the sleeve's edges; it
     separates the surface exactly when the two ends of a crossed edge cannot be joined through
     edges it does not cross (an odd number of times)."""
-    ptr, idx, eid = _adjacency(surface)
+    ptr, idx, eid = surface.adjacency
     odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
     if not odd.any():
         return False
     a, b = surface.edges[np.flatnonzero(odd)[0]]
     return not _joined(ptr, idx, eid, odd, int(a), int(b))
-
-
-def _adjacency(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    cached = getattr(surface, "_adjacency_cache", None)
-    if cached is None:
-        e = surface.edges
-        src = np.concatenate([e[:, 0], e[:, 1]])
-        dst = np.concatenate([e[:, 1], e[:, 0]])
-        eid = np.concatenate([np.arange(len(e)), np.arange(len(e))])
-        order = np.argsort(src, kind="stable")
-        ptr = np.zeros(surface.n_vertices + 1, dtype=np.int64)
-        np.add.at(ptr, src + 1, 1)
-        cached = (np.cumsum(ptr), dst[order].astype(np.int64), eid[order].astype(np.int64))
-        object.__setattr__(surface, "_adjacency_cache", cached)
-    return cached
 
 
 @njit(cache=True)

@@ -53,7 +53,7 @@ def crossing_labels(surface: Surface, below: np.ndarray) -> tuple[np.ndarray, np
 
 
 @njit(cache=True)
-def _link_loops(crossed, edge_faces, face_edges):
+def link_loops(crossed, edge_faces, face_edges):
     """Walk the crossed edges through their faces into ordered loops (CSR)."""
     ne = len(crossed)
     seen = np.zeros(ne, dtype=np.bool_)
@@ -105,7 +105,7 @@ def isocurve_sleeves(surface: Surface, values: np.ndarray, c: float) -> list[Sle
     crossed = below[E[:, 0]] != below[E[:, 1]]
     if not crossed.any():
         return []
-    out_e, out_f, ptr = _link_loops(crossed, surface.edge_faces, surface.face_edges)
+    out_e, out_f, ptr = link_loops(crossed, surface.edge_faces, surface.face_edges)
     fa, fb = values[E[out_e, 0]], values[E[out_e, 1]]
     t = (c - fa) / (fb - fa)
     sleeves = []

@@ -3,14 +3,50 @@
 Everything the later stages need in constant time per element, as flat numpy arrays:
 edges, face-edge and edge-face incidence, corner angles, the cyclic fan of faces around each
 vertex, and area-weighted vertex normals. Lengths are in the mesh's units (metres).
+
+Structure derived from these on demand (edge lengths, the edge index, the vertex adjacency, the
+face grid, the vertices by x) is a :class:`derived` property of the Surface, computed once; what
+an upper layer derives (the solid's H1 basis) is kept through :meth:`Surface.cached`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Callable, Generic, TypeVar, overload
 
 import numpy as np
 
 from ..model.errors import MeshError
+from .grid import FaceGrid, face_grid
+
+T = TypeVar("T")
+
+
+class derived(Generic[T]):
+    """A read-only property computed on first use and kept in the instance's ``__dict__`` (so it
+    works on frozen dataclasses). Unlike ``functools.cached_property`` before Python 3.12 it takes
+    no lock shared by all instances: plans in concurrent threads never wait on each other's
+    surfaces; two threads may compute the same value at once and one result is kept."""
+
+    def __init__(self, fn: Callable[[Any], T]) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, cls: type) -> derived[T]: ...
+    @overload
+    def __get__(self, obj: object, cls: type) -> T: ...
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        d = obj.__dict__
+        if self.name not in d:
+            d.setdefault(self.name, self.fn(obj))
+        return d[self.name]
 
 
 @dataclass(frozen=True)
@@ -43,13 +79,64 @@ class Surface:
 
     def neighbours_csr(self) -> tuple[np.ndarray, np.ndarray]:
         """(ptr, idx): each vertex's neighbours, as a CSR adjacency."""
+        ptr, idx, _ = self.adjacency
+        return ptr, idx
+
+    @derived
+    def adjacency(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ptr, idx, eid) int64: vertex v's neighbours ``idx[ptr[v]:ptr[v+1]]`` and the edges
+        to them ``eid[ptr[v]:ptr[v+1]]``, as a CSR adjacency."""
         e = self.edges
         src = np.concatenate([e[:, 0], e[:, 1]])
         dst = np.concatenate([e[:, 1], e[:, 0]])
+        eid = np.concatenate([np.arange(len(e)), np.arange(len(e))])
         order = np.argsort(src, kind="stable")
-        ptr = np.zeros(len(self.vertices) + 1, dtype=np.int64)
+        ptr = np.zeros(self.n_vertices + 1, dtype=np.int64)
         np.add.at(ptr, src + 1, 1)
-        return np.cumsum(ptr), dst[order]
+        return np.cumsum(ptr), dst[order].astype(np.int64), eid[order].astype(np.int64)
+
+    @derived
+    def edge_lengths(self) -> np.ndarray:
+        """(E,) length of each edge [m]."""
+        d = self.vertices[self.edges[:, 1]] - self.vertices[self.edges[:, 0]]
+        return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+    @derived
+    def _edge_keys(self) -> tuple[np.ndarray, np.ndarray]:
+        """(sorted keys lo * V + hi, edge id of each sorted key)."""
+        keys = self.edges[:, 0] * self.n_vertices + self.edges[:, 1]
+        # build_surface sorts edges by lo * V + hi; do not rely on it
+        order = np.arange(len(keys)) if np.all(keys[1:] > keys[:-1]) else np.argsort(keys)
+        return keys[order], order
+
+    @derived
+    def face_grid(self) -> FaceGrid:
+        """A uniform grid over the faces (segment-surface queries)."""
+        return face_grid(self.vertices, self.faces, self.mean_edge_length)
+
+    @derived
+    def x_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """(order, xs): the vertex ids sorted by x (stable) and their x [m] (box queries)."""
+        order = np.argsort(self.vertices[:, 0], kind="stable")
+        return order, self.vertices[order, 0]
+
+    def cached(self, key: str, make: Callable[[Surface], T]) -> T:
+        """``make(self)``, computed once per surface and key: structure an upper layer derives
+        from the surface (the solid's H1 basis of cage/linking.py) kept with it, without the mesh
+        layer importing that layer."""
+        store = self.__dict__.setdefault("_cached", {})
+        if key not in store:
+            store.setdefault(key, make(self))
+        return store[key]
+
+    def edge_ids(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Edge ids of the vertex pairs (a[i], b[i]), either order (ValueError if one is no edge)."""
+        keys, order = self._edge_keys
+        k = np.minimum(a, b) * self.n_vertices + np.maximum(a, b)
+        i = np.minimum(np.searchsorted(keys, k), len(keys) - 1)
+        if np.any(keys[i] != k):
+            raise ValueError("vertex pairs that are not edges")
+        return order[i]
 
 
 def build_surface(vertices: np.ndarray, faces: np.ndarray) -> Surface:

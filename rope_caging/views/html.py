@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .render import AXIS_COLORS, FIELD_CMAP, KIND_STYLE, RING_COLORS, RING_LEGEND, \
-    TIP_COLOR, ring_color, _scene_points, \
-    _title, _vertex_normals, view_basis
+    TIP_COLOR, plan_title, ring_color, scene_points, vertex_normals, view_basis
 from ..model.results import Plan
 
 
@@ -155,7 +154,7 @@ def _payload(plan: Plan) -> dict:
 
     v = np.asarray(plan.vertices, dtype=np.float64)
     f = np.asarray(plan.faces, dtype=np.int64)
-    _, vn = _vertex_normals(v, f)
+    _, vn = vertex_normals(v, f)
     lo_b, hi_b = v.min(axis=0), v.max(axis=0)
     diag = float(np.linalg.norm(hi_b - lo_b))
     values = plan.field.values if plan.field is not None else None
@@ -172,7 +171,7 @@ def _payload(plan: Plan) -> dict:
     up = np.asarray(plan.up if plan.up is not None else [0, 0, 1], dtype=np.float64)
     basis = view_basis(up, 0.0, 0.0)  # rows: right, up, back at azimuth 0
     # frame the whole scene: hands stand off the object
-    scene = _scene_points(plan)
+    scene = scene_points(plan)
     center = 0.5 * (scene.min(axis=0) + scene.max(axis=0))
     radius = float(np.linalg.norm(scene - center, axis=1).max())
     # float32 positions relative to the centre keep precision for far-away frames
@@ -310,7 +309,7 @@ def _legend() -> str:
 def write_html(plan: Plan, path: str | Path) -> None:
     """Write one self-contained HTML file (inline WebGL2 viewer and data) showing the plan."""
     data = json.dumps(_payload(plan), separators=(",", ":")).replace("</", "<\\/")
-    title = html.escape(_title(plan))
+    title = html.escape(plan_title(plan))
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{title}</title>
 <style>

@@ -136,7 +136,7 @@ def rasterize(tri_xy: np.ndarray, tri_depth: np.ndarray, width: int, height: int
             zbuf.reshape(height, width))
 
 
-def _vertex_normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def vertex_normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals and area-weighted unit vertex normals."""
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     vn = np.zeros_like(v)
@@ -183,7 +183,7 @@ def shade_view(vertices: np.ndarray, faces: np.ndarray, values: np.ndarray | Non
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    fn, vn = _vertex_normals(v, f)
+    fn, vn = vertex_normals(v, f)
     xy, depth = camera.project(v)
     fcam = fn @ camera.basis.T
     # the mesh is closed: faces turned away from the camera are hidden by others (cull them)
@@ -303,14 +303,16 @@ def _draw_points(ax, view: View, pts: np.ndarray, bias: float, **style) -> None:
             ax.scatter(xy[show, 0], xy[show, 1], alpha=alpha, **style)
 
 
-def _scene_points(plan: Plan) -> np.ndarray:
+def scene_points(plan: Plan) -> np.ndarray:
+    """(n, 3) every point a view must frame: the object's vertices, hands and fingertips [m]."""
     pts = [np.asarray(plan.vertices, dtype=np.float64)]
     for g in plan.grasps:
         pts.append(np.vstack([g.position, g.fingertips]))
     return np.vstack(pts)
 
 
-def _title(plan: Plan) -> str:
+def plan_title(plan: Plan) -> str:
+    """One line naming the object and counting its critical points, rings and grasps."""
     c = plan.critical_counts()
     name = plan.input.get("name") or plan.input.get("path") or "object"
     ground = ""
@@ -342,7 +344,7 @@ def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, in
     panel_h = height - top_px - bottom_px
     v = np.asarray(plan.vertices, dtype=np.float64)
     f = np.asarray(plan.faces, dtype=np.int64)
-    scene = _scene_points(plan)
+    scene = scene_points(plan)
     lo, hi = scene.min(axis=0), scene.max(axis=0)
     center = 0.5 * (lo + hi)
     radius = max(float(np.linalg.norm(scene - center, axis=1).max()), 1e-9)
@@ -355,7 +357,7 @@ def render_png(plan: Plan, path: str | Path, views: int = 3, size: tuple[int, in
     fig = Figure(figsize=(width / 100.0, height / 100.0), dpi=100)
     FigureCanvasAgg(fig)
     fig.patch.set_facecolor("white")
-    fig.text(0.5, 1.0 - 0.5 * top_px / height, _title(plan), ha="center", va="center", fontsize=10)
+    fig.text(0.5, 1.0 - 0.5 * top_px / height, plan_title(plan), ha="center", va="center", fontsize=10)
     for i in range(views):
         name, az, el = VIEWS[i]
         cam = Camera(view_basis(up, az, el), center, scale, panel_w, panel_h)

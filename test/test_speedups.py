@@ -3,14 +3,15 @@ give the same rings and the same grasps, and the stretch kernel the same sleeves
 import numpy as np
 import pytest
 
-from rope_caging import shapes, stretch
-from rope_caging.params import Params
+from rope_caging.cage.rank import dense
+from rope_caging.mesh import stretch
+from rope_caging.mesh.field import compute_field
+from rope_caging.mesh.prepare import prepare_mesh
+from rope_caging.mesh.rings import initial_rings
+from rope_caging.mesh.topology import critical_points
+from rope_caging.model.params import Params
+from rope_caging.objects import shapes
 from rope_caging.pipeline import plan_mesh
-from rope_caging.prepare import prepare_mesh
-from rope_caging.rank import dense
-from rope_caging.rings import initial_rings
-from rope_caging.field import compute_field
-from rope_caging.topology import critical_points
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -76,6 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--count", type=int, default=3)
 
     _batch_parser(sub)
+
+    sub.add_parser("compile", help="compile the numba kernels into numba's cache now (once after "
+                   "an install or an update; otherwise the first plan waits for it)")
 
     b = sub.add_parser("bench", help="time the stages on generated meshes (and ../shared/meshes)")
     b.add_argument("--sizes", nargs="*", type=int, default=[5000, 20000, 100000],
@@ -225,10 +229,33 @@ def _write_outputs(plans: list[Plan], args: argparse.Namespace, as_list: bool) -
         args.json.write_text(json.dumps(data))
 
 
+def _compile_notice() -> None:
+    from .mesh.stretch import kernels_cached
+
+    if kernels_cached() is False:
+        print("compiling the numba kernels first (once after an install or an update, about a "
+              "minute of CPU; `rope-caging compile` does it ahead)", file=sys.stderr, flush=True)
+
+
+def cmd_compile(args: argparse.Namespace) -> int:
+    from .mesh.stretch import kernel_cache_dir, kernels_cached
+    from .pipeline import plan_mesh
+    from .service.planning import warmup_mesh
+
+    was = kernels_cached()
+    t = time.perf_counter()
+    v, f = warmup_mesh()
+    plan_mesh(v, f)  # every stage of a mesh plan on a small torus, grasps included
+    print(f"numba kernels {'were already cached' if was else 'compiled'} in "
+          f"{time.perf_counter() - t:.1f} s; cache: {kernel_cache_dir()}")
+    return 0 if kernels_cached() is not False else 1
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from .perception.cloud import is_cloud_file, load_cloud, plan_cloud
     from .pipeline import plan_file
 
+    _compile_notice()
     params = _params(args)
     grasps = not args.no_grasps
     if is_cloud_file(args.path):
@@ -248,6 +275,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .pipeline import plan_mesh
     from .objects.shapes import SHAPES
 
+    _compile_notice()
     params = _params(args)
     mesh = SHAPES[args.shape](faces_hint=args.faces)
     plan = plan_mesh(mesh.vertices, mesh.faces, params, grasps=not args.no_grasps,
@@ -334,7 +362,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         commands = {"plan": cmd_plan, "demo": cmd_demo, "replay": cmd_replay,
-                    "example-bag": cmd_example_bag, "bench": cmd_bench, "batch": cmd_batch}
+                    "example-bag": cmd_example_bag, "bench": cmd_bench, "compile": cmd_compile,
+                    "batch": cmd_batch}
         return commands[args.command](args)
     except RopeCagingError as exc:
         print(f"rope-caging: error: {exc}", file=sys.stderr)

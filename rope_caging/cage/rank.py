@@ -132,9 +132,46 @@ def _dense_kernel(points, spacing):
 
 
 def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric Hausdorff distance of two point sets [m]."""
+    if stretch.FAST:
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        return float(math.sqrt(max(_directed_sq(a, b), _directed_sq(b, a))))
     da, _ = cKDTree(b).query(a)
     db, _ = cKDTree(a).query(b)
     return float(max(da.max(), db.max()))
+
+
+@njit(cache=True)
+def _directed_sq(a, b):
+    """max over a of the squared distance to the nearest point of b, exactly, with the early
+    break of Taha & Hanbury (2015): the scan for a point stops at the first b closer than the
+    largest distance so far (that point cannot raise the maximum). a and b are points along
+    polylines, so each scan starts at the previous point's nearest b and walks both ways:
+    the break comes after a few points, not |b|."""
+    nb = len(b)
+    best = 0.0
+    j0 = 0
+    for i in range(len(a)):
+        ax, ay, az = a[i, 0], a[i, 1], a[i, 2]
+        dmin = np.inf
+        jmin = j0
+        for r in range(nb):
+            j = j0 + (r + 1) // 2 if r % 2 == 1 else j0 - r // 2  # j0, j0+1, j0-1, j0+2, ...
+            j = j % nb
+            dx = ax - b[j, 0]
+            dy = ay - b[j, 1]
+            dz = az - b[j, 2]
+            d = dx * dx + dy * dy + dz * dz
+            if d < dmin:
+                dmin = d
+                jmin = j
+                if d < best:
+                    break
+        j0 = jmin
+        if dmin > best:
+            best = dmin
+    return best
 
 
 def _within(a: np.ndarray, tree_a: cKDTree, b: np.ndarray, tree_b: cKDTree, tol: float) -> bool:

@@ -994,6 +994,23 @@ def _layer_probe(n):
     return s
 
 
+def kernels_cached() -> bool | None:
+    """Whether numba's on-disk cache holds a fresh compiled ring-stretching kernel (False: the
+    next plan compiles the kernels first, tens of seconds; None: the cache cannot be read)."""
+    try:
+        return bool(stretch_many._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba internals: report 'unknown' rather than fail
+        return None
+
+
+def kernel_cache_dir() -> str | None:
+    """The directory numba caches the compiled kernels in (None: unknown)."""
+    try:
+        return str(stretch_many._cache._cache_path)
+    except Exception:  # noqa: BLE001 - numba internals
+        return None
+
+
 def threading_layer() -> tuple[str, bool, int]:
     """numba's threading layer (started here if no parallel kernel ran yet), whether it is safe
     to enter from several threads at once, and the number of threads of the parallel kernel."""

@@ -86,3 +86,13 @@ def test_dense_kernel_matches_numpy(reference):
         # and it is what dense promises: consecutive points (cyclically) at most spacing apart
         gaps = np.linalg.norm(np.roll(a, -1, axis=0) - a, axis=1)
         assert gaps.max() <= spacing * (1 + 1e-12)
+
+
+def test_compile_command_leaves_a_fresh_kernel_cache(capsys):
+    from rope_caging.cli import main
+
+    assert main(["compile"]) == 0
+    out = capsys.readouterr().out
+    assert "numba kernels" in out and "cache:" in out
+    assert stretch.kernels_cached() is True
+    assert stretch.kernel_cache_dir()

@@ -129,6 +129,28 @@ def separates(mesh: trimesh.Trimesh, points: np.ndarray, eps_frac: float = 1e-3)
     return len(np.unique(lab[keep])) > 1
 
 
+def separates_where(n_vertices: int, faces: np.ndarray, where: list[dict]) -> bool:
+    """Whether the ring given by its exact locations cuts the surface in two: the graph of mesh
+    vertices and edges, less every edge the ring crosses inside and every vertex it runs through,
+    has more than one component (inside a crossed face, the uncrossed edge joins the vertices on
+    one side; no sampling, so nearby features cannot be swallowed)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    F = np.asarray(faces)
+    e = np.sort(np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    e = np.unique(e, axis=0)
+    cut = {tuple(sorted(w["edge"])) for w in where if "edge" in w}
+    gone = {int(w["vertex"]) for w in where if "vertex" in w}
+    keep = np.array([(int(a), int(b)) not in cut and int(a) not in gone and int(b) not in gone
+                     for a, b in e], dtype=bool)
+    e = e[keep]
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
+    _, lab = connected_components(g, directed=False)
+    alive = np.setdiff1d(np.arange(n_vertices), np.fromiter(gone, dtype=np.int64, count=len(gone)))
+    return len(np.unique(lab[alive])) > 1
+
+
 def winding_number(V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Generalised winding number of a closed mesh at points (1 inside, 0 outside)."""
     out = np.empty(len(points))

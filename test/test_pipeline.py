@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from checks import certificate_error, consecutive_share_a_face, separates, winding_number
+from checks import (certificate_error, consecutive_share_a_face, separates, separates_where,
+                    winding_number)
 from planning_cache import KEEP_ALL, planned
 
 
@@ -67,7 +68,7 @@ def test_every_ring_is_certified_on_surface_with_inward_normals(shape):
         probe = r.points + 1e-3 * tm.scale * r.normals
         assert np.mean(winding_number(plan.vertices, plan.faces, probe) > 0.5) > 0.9
         assert r.length <= r.initial_length * (1 + 1e-12)
-        assert separates(tm, r.points) == r.separating
+        assert separates_where(len(plan.vertices), plan.faces, w) == r.separating
 
 
 def test_rings_are_ranked_cages_first_then_score_support_moved():

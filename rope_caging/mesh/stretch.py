@@ -31,7 +31,8 @@ import numpy as np
 import numba
 from numba import njit, prange
 
-from ..model.tolerances import ANGLE_EPS, SNAP, STALL, TOL, VTOL  # noqa: E402 (the one tolerance table)
+from ..model.tolerances import (ACTIVE, ANGLE_EPS, CERTIFICATE_TOL, SNAP, STALL, TOL,  # noqa: E402
+                                 VTOL)  # (the one tolerance table)
 
 # status codes of stretch_sleeve
 CONVERGED = 0
@@ -678,6 +679,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     rerouting = False
     best_L = np.inf
     stall = 0
+    retries = 0
     for rnd in range(max_rounds):
         rounds = rnd + 1
         se, st, sf = _cut_backtracks(se, st, sf)
@@ -702,7 +704,14 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         else:
             stall += 1
             if stall > STALL:
-                status = CONVERGED
+                if _certified(V, edges, faces, corner, angle_sum, se, st, sf, L / n):
+                    status = CONVERGED
+                    break
+                if retries < 3:
+                    retries += 1
+                    stall = 0
+                    continue
+                status = MAX_ROUNDS
                 break
         cv, bound = _clamp_to_vertices(edges, fan_ptr, se, st)
         if _on_one_vertex(cv):  # the rope shrank onto one vertex
@@ -722,10 +731,37 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             se, st, sf = nse, nst, nsf
             continue
         if conv or (not was_rerouting and abs(prev_L - L) <= 1e-14 * L):  # or no progress at all
-            status = CONVERGED
+            if _certified(V, edges, faces, corner, angle_sum, se, st, sf, L / n):
+                status = CONVERGED
+                break
+            if retries < 3:
+                retries += 1
+                prev_L = -1.0
+                continue
+            status = MAX_ROUNDS  # stuck short of the certificate: not a locally shortest loop
             break
         prev_L = L
     return status, se, st, sf, rounds, iters, work
+
+
+@njit(cache=True)
+def _certified(V, edges, faces, corner, angle_sum, se, st, sf, seg):
+    """Whether a rope that stopped shortening passes the certificate. If not, crossings within
+    ACTIVE x the mean segment length ``seg`` of a vertex are put on it (in place): Newton stops
+    short of a vertex that the rope runs through, its Hessian ~ 1/l on segments of a nanometre;
+    on the vertex the node operator decides, in the next round."""
+    if sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf) <= CERTIFICATE_TOL:
+        return True
+    tol = ACTIVE * seg
+    for i in range(len(se)):
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        d = math.sqrt((V[b, 0] - V[a, 0]) ** 2 + (V[b, 1] - V[a, 1]) ** 2 + (V[b, 2] - V[a, 2]) ** 2)
+        if st[i] * d < tol:
+            st[i] = 0.0
+        elif (1.0 - st[i]) * d < tol:
+            st[i] = 1.0
+    return False
 
 
 @njit(cache=True)

@@ -9,6 +9,9 @@ TOL: dict[str, float] = {
     # stretch (rope engine)
     "snap": 1e-11,  # crossing parameters this close to an edge end are moved onto the vertex
     "vertex": 1e-9,  # crossings this close to an edge end count as at the vertex
+    # x mean segment length: a rope that stopped shortening short of its certificate has its
+    # crossings this close to a vertex put on it (at most 3 times, then it did not converge)
+    "active": 1e-6,
     # [rad] node-operator threshold, inside the certificate tolerance. Releasing a rope from a
     # vertex whose angle is pi - d shortens it by about rho * d^2 / 8: below ~1e-6 rad that is
     # under the round-off of the length and Newton would put the rope straight back.
@@ -24,6 +27,7 @@ TOL: dict[str, float] = {
 
 SNAP = TOL["snap"]
 VTOL = TOL["vertex"]
+ACTIVE = TOL["active"]
 ANGLE_EPS = TOL["angle"]
 STALL = int(TOL["stall_rounds"])
 CERTIFICATE_TOL = TOL["certificate"]

@@ -239,9 +239,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("perception.smooth_neighbors", 20, "Smoothing: each point is moved onto the plane "
               "of this many neighbours whose normals agree (0 = off).", min=0, max=1000,
               section="perception"),
-    ParamSpec("perception.resolution", 0.002, "Screened Poisson target cell size: the octree "
-              "depth is the smallest whose cells are this fine over the object [m].",
-              min=1e-5, max=1.0, section="perception"),
+    ParamSpec("perception.resolution", 0.0, "Screened Poisson target cell size: the octree "
+              "depth is the smallest whose cells are this fine over the object (0 = from the "
+              "cloud: 1.5 x the larger of its point spacing and its noise) [m].",
+              min=0.0, max=1.0, section="perception"),
     ParamSpec("perception.poisson_depth", 9, "Largest screened Poisson octree depth.", min=5,
               max=12, section="perception"),
     ParamSpec("perception.density_quantile", 0.0, "Trim Poisson vertices whose density is "
@@ -250,6 +251,14 @@ SPECS: tuple[ParamSpec, ...] = (
               section="perception"),
     ParamSpec("perception.bottom_band", 0.01, "Points up to this height above the support plane "
               "outline the object's footprint, which is filled to close the bottom [m].",
+              min=0.0, max=1.0, section="perception"),
+    ParamSpec("perception.min_handle_loop", 0.0, "Tunnels of the reconstruction whose shortest "
+              "non-separating loop is shorter are noise: cut along the loop and filled (0 = from "
+              "the cloud: 2 pi x the larger of 1.5 x its noise and the reconstruction cell) [m].",
+              min=0.0, max=1.0, section="perception"),
+    ParamSpec("perception.observed_distance", 0.0, "A surface point farther than this from every "
+              "cloud point was not observed; no ring through it is certified (0 = from the "
+              "cloud: the largest of 4 x spacing, 3 x noise + 2 x spacing and the cell) [m].",
               min=0.0, max=1.0, section="perception"),
     ParamSpec("perception.max_faces", 8000, "Decimate each object mesh to at most this many faces "
               "(0 = no limit).", min=0, max=10000000, section="perception"),

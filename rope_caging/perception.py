@@ -83,11 +83,19 @@ class MeshedObject:
     method: str  # "poisson" | "ball_pivoting"
     points: np.ndarray | None = None  # (n, 3) the object's points, for pictures
     messages: list[str] = field(default_factory=list)
+    noise: float = 0.0  # [m] estimated depth noise of the points (cloud_noise)
+    spacing: float = 0.0  # [m] median distance between neighbouring points
+    cell: float = 0.0  # [m] reconstruction cell size
+    handles: list["Handle"] = field(default_factory=list)  # tunnels removed, handles kept / unresolved
+    unobserved: dict[str, Any] = field(default_factory=dict)  # unobserved_parts
+    observed: "Observed | None" = None  # which places the cloud saw
 
     def to_dict(self) -> dict[str, Any]:
         return {"points": self.n_points, "centroid": [float(x) for x in self.centroid],
                 "vertices": int(len(self.vertices)), "faces": int(len(self.faces)),
-                "method": self.method, "steps": dict(self.steps)}
+                "method": self.method, "steps": dict(self.steps), "noise": float(self.noise),
+                "spacing": float(self.spacing), "cell": float(self.cell),
+                "handles": [h.to_dict() for h in self.handles], "unobserved": self.unobserved}
 
 
 @dataclass
@@ -327,9 +335,12 @@ def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(normal, u)
 
 
-def footprint_cells(uv: np.ndarray, cell: float, close_cells: int) -> np.ndarray:
+def footprint_cells(uv: np.ndarray, cell: float, close_cells: int,
+                    cover: np.ndarray | None = None) -> np.ndarray:
     """Centres (K, 2) [m] of a footprint: the grid cells (edge ``cell``) holding 2-D points
-    ``uv``, morphologically closed over ``close_cells`` cells, with enclosed holes filled."""
+    ``uv``, morphologically closed over ``close_cells`` cells, with enclosed holes filled where
+    ``cover`` (2-D points: the whole object seen from above) lies over them (all holes without
+    ``cover``). A hole nothing covers is seen through (a torus lying flat) and stays open."""
     from scipy import ndimage  # noqa: PLC0415
 
     pad = close_cells + 2
@@ -339,16 +350,23 @@ def footprint_cells(uv: np.ndarray, cell: float, close_cells: int) -> np.ndarray
     grid[ij[:, 0], ij[:, 1]] = True
     if close_cells > 0:
         grid = ndimage.binary_closing(grid, iterations=close_cells)
-    grid = ndimage.binary_fill_holes(grid)
-    return (np.argwhere(grid) + 0.5) * cell + origin
+    filled = ndimage.binary_fill_holes(grid)
+    if cover is not None:
+        cij = np.floor((cover - origin) / cell).astype(np.int64)
+        cij = cij[np.all((cij >= 0) & (cij < grid.shape), axis=1)]
+        over = np.zeros_like(grid)
+        over[cij[:, 0], cij[:, 1]] = True
+        over = ndimage.binary_closing(over, iterations=max(close_cells, 1))
+        filled = grid | (filled & over)
+    return (np.argwhere(filled) + 0.5) * cell + origin
 
 
 def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: float,
-                   depth: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
+                   cell: float) -> tuple[np.ndarray, np.ndarray]:
     """Oriented points that close an object where it stands on the table: its footprint (points
-    within ``band`` [m] above the plane, projected, closed and filled) as a cap
-    ``depth`` [m] below the plane facing down, and the low walls (points in the band with a
-    mostly horizontal normal) extended down to the cap, ``cell`` [m] apart."""
+    within ``band`` [m] above the plane, projected, closed and filled where the object covers it)
+    as a cap on the plane facing down, and the low walls (points in the band with a mostly
+    horizontal normal) extended down to the plane, ``cell`` [m] apart."""
     up = plane.normal
     h = plane.height(points)
     low = h <= band
@@ -357,20 +375,66 @@ def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: 
     u, v = _plane_basis(up)
     base = points[low] - h[low, None] * up  # projections onto the plane
     centres = footprint_cells(np.stack([base @ u, base @ v], axis=1), cell,
-                              close_cells=max(1, int(round(band / cell))))
+                              close_cells=max(1, int(round(band / cell))),
+                              cover=np.stack([points @ u, points @ v], axis=1))
     on_plane = -plane.offset * up  # the plane point nearest the origin: orthogonal to u and v
-    out_p = [on_plane + centres[:, :1] * u + centres[:, 1:] * v - depth * up]
+    out_p = [on_plane + centres[:, :1] * u + centres[:, 1:] * v]
     out_n = [np.tile(-up, (len(centres), 1))]
     horiz = normals[low] - (normals[low] @ up)[:, None] * up
     length = np.linalg.norm(horiz, axis=1)
     side = length > 0.5
     if side.any():
         pb, nb, hb = base[side], horiz[side] / length[side, None], h[low][side]
-        for s in np.arange(-depth, float(hb.max()), cell):
+        for s in np.arange(0.5 * cell, float(hb.max()), cell):
             sel = hb > s + 0.5 * cell
             out_p.append(pb[sel] + s * up)
             out_n.append(nb[sel])
     return np.vstack(out_p), np.vstack(out_n)
+
+
+def flatten_bottom(vertices: np.ndarray, plane: Plane, tolerance: float) -> np.ndarray:
+    """Vertices [m] with every vertex less than ``tolerance`` [m] above the support plane (or
+    under it) moved onto it along its normal: the reconstruction, closed over the footprint,
+    stands flat where the object stood (the planner's ground). Only vertices move, so the mesh
+    stays closed and manifold whatever outline the footprint has."""
+    h = plane.height(vertices)
+    out = np.array(vertices, dtype=np.float64)
+    low = h < tolerance
+    out[low] -= h[low, None] * plane.normal
+    return out
+
+
+def cloud_noise(points: np.ndarray, groups: np.ndarray | None = None,
+                neighbors: int = 16) -> tuple[float, float]:
+    """(noise, spacing) [m] of an object's points: the median RMS distance of each point's
+    ``neighbors`` nearest points of the same view from their least-squares plane (the depth noise
+    left after voxel averaging; the two sides of a thin wall come from different views and do
+    not inflate it), and the median distance to the nearest point."""
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    g = np.zeros(len(points), np.int64) if groups is None else np.asarray(groups)
+    rms, nn = [], []
+    for k in np.unique(g):
+        p = points[g == k]
+        if len(p) <= neighbors:
+            continue
+        d, idx = cKDTree(p).query(p, neighbors)
+        q = p[idx] - p[idx].mean(axis=1, keepdims=True)
+        cov = np.einsum("nki,nkj->nij", q, q) / neighbors
+        rms.append(np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 0], 0.0)))
+        nn.append(d[:, 1])
+    if not rms:
+        return 0.0, 0.0
+    return float(np.median(np.concatenate(rms))), float(np.median(np.concatenate(nn)))
+
+
+def reconstruction_cell(noise: float, spacing: float, extent: float, params: Params) -> float:
+    """Poisson cell size [m]: ``perception.resolution`` when non-zero, else from the cloud (as
+    fine as its point spacing supports and no finer than its noise resolves: the larger of 1.5 x
+    spacing and 1.5 x noise); never finer than the object's ``extent`` [m] / 2^poisson_depth."""
+    fixed = float(params["perception.resolution"])
+    cell = fixed if fixed > 0 else max(1.5 * spacing, 1.5 * noise, 1e-4)
+    return max(cell, 1.1 * extent / 2 ** int(params["perception.poisson_depth"]))
 
 
 def poisson_depth(points: np.ndarray, resolution: float, max_depth: int) -> int:
@@ -460,59 +524,6 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
-def ear_clip(uv: np.ndarray) -> np.ndarray:
-    """Triangles (M, 3) of indices into a simple polygon ``uv`` (n, 2), wound like the polygon.
-    InputError if it cannot be triangulated (self-intersecting outline)."""
-    n = len(uv)
-    area2 = float(np.sum(uv[:, 0] * np.roll(uv[:, 1], -1) - np.roll(uv[:, 0], -1) * uv[:, 1]))
-    p = uv * (1.0 if area2 >= 0 else -1.0, 1.0)  # mirrored to counter-clockwise if needed
-    scale = float(np.max(np.ptp(p, axis=0))) or 1.0
-    eps = 1e-12 * scale * scale
-    idx = list(range(n))
-    tris: list[tuple[int, int, int]] = []
-    misses = 0
-    i = 0
-    while len(idx) > 3:
-        k = len(idx)
-        ia, ib, ic = idx[(i - 1) % k], idx[i % k], idx[(i + 1) % k]
-        a, b, c = p[ia], p[ib], p[ic]
-        ear = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > eps
-        if ear:
-            rest = np.array(idx, np.int64)
-            rest = rest[(rest != ia) & (rest != ib) & (rest != ic)]
-            q = p[rest]
-            q = q[np.any(q != a, axis=1) & np.any(q != b, axis=1) & np.any(q != c, axis=1)]
-            d1 = (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0])
-            d2 = (c[0] - b[0]) * (q[:, 1] - b[1]) - (c[1] - b[1]) * (q[:, 0] - b[0])
-            d3 = (a[0] - c[0]) * (q[:, 1] - c[1]) - (a[1] - c[1]) * (q[:, 0] - c[0])
-            ear = not np.any((d1 > -eps) & (d2 > -eps) & (d3 > -eps))
-        if ear:
-            tris.append((ia, ib, ic))
-            idx.pop(i % k)
-            i = (i - 1) % len(idx)
-            misses = 0
-            continue
-        misses += 1
-        if misses > k:  # a full round without an ear: the outline crosses itself
-            raise InputError("cannot triangulate a cap: its outline is degenerate or intersects "
-                             "itself")
-        i = (i + 1) % k
-    tris.append((idx[0], idx[1], idx[2]))
-    return np.array(tris, np.int64)
-
-
-def cap_loops(vertices: np.ndarray, faces: np.ndarray, loops: Sequence[np.ndarray],
-              normal: np.ndarray) -> np.ndarray:
-    """Faces plus flat caps over ``loops`` that lie in a plane of the given ``normal``; cap
-    faces run against the loop so every open edge gets its twin."""
-    u, v = _plane_basis(np.asarray(normal, float))
-    caps = [faces]
-    for loop in loops:
-        pts = vertices[loop]
-        caps.append(loop[ear_clip(np.stack([pts @ u, pts @ v], axis=1))][:, ::-1])
-    return np.vstack(caps)
-
-
 def fan_caps(vertices: np.ndarray, faces: np.ndarray,
              loops: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Close each loop with a fan around a new vertex at its centroid (any outline, planar or
@@ -527,38 +538,14 @@ def fan_caps(vertices: np.ndarray, faces: np.ndarray,
     return np.vstack(new_v), np.vstack(new_f)
 
 
-def cut_at_plane(vertices: np.ndarray, faces: np.ndarray,
-                 plane: Plane) -> tuple[np.ndarray, np.ndarray]:
-    """Keep the part above the support plane and close each cut with a flat cap on the plane.
-    Other open boundaries are left as they are."""
-    import trimesh  # noqa: PLC0415
-    from trimesh.intersections import slice_faces_plane  # noqa: PLC0415 (pure numpy)
-
-    origin = -plane.offset * plane.normal
-    v, f, _ = slice_faces_plane(np.asarray(vertices, float), np.asarray(faces, np.int64),
-                                plane_normal=plane.normal, plane_origin=origin)
-    if len(f) == 0:
-        raise InputError("the reconstructed object lies entirely below the support plane")
-    m = trimesh.Trimesh(v, f, process=True)  # welds the cut points shared by two faces
-    v, f = np.asarray(m.vertices), simple_boundary(np.asarray(m.faces, np.int64))
-    tol = 1e-7 * max(float(np.max(np.ptp(v, axis=0))), 1e-9)
-    on_plane = [lp for lp in boundary_loops(f) if np.all(np.abs(plane.height(v[lp])) < tol)]
-    return v, cap_loops(v, f, on_plane, plane.normal)
-
-
 def decimate(vertices: np.ndarray, faces: np.ndarray,
              max_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadric-error decimation to at most ``max_faces`` faces (unchanged if already below)."""
+    """Quadric-error decimation to about ``max_faces`` faces (unchanged if already below)."""
     if max_faces <= 0 or len(faces) <= max_faces:
         return vertices, faces
-    o3d = import_open3d()
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices),
-                                  o3d.utility.Vector3iVector(faces.astype(np.int32)))
-    m = m.simplify_quadric_decimation(target_number_of_triangles=int(max_faces))
-    m.remove_degenerate_triangles()
-    m.remove_duplicated_triangles()
-    m.remove_unreferenced_vertices()
-    return np.asarray(m.vertices), np.asarray(m.triangles, np.int64)
+    from .prepare import quadric_decimate  # noqa: PLC0415
+
+    return quadric_decimate(vertices, faces, int(max_faces))
 
 
 def closed_manifold(vertices: np.ndarray, faces: np.ndarray
@@ -598,21 +585,172 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
         problems.append("its faces cannot be oriented consistently")
     if problems:
         raise InputError("reconstructed mesh is unusable: " + " and ".join(problems))
-    o3d = import_open3d()
-    om = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(m.vertices),
-                                   o3d.utility.Vector3iVector(np.asarray(m.faces, np.int32)))
-    if not om.is_vertex_manifold():
-        bad = len(om.get_non_manifold_vertices())
-        raise InputError(f"reconstructed mesh is not a 2-manifold: {bad} vertices join separate "
-                         "sheets of surface")
     if m.volume < 0:
         m.invert()
     return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64), notes
 
 
-# ------------------------------------------------------------------------------------------------
-# whole cloud
+def as_surface(vertices: np.ndarray, faces: np.ndarray) -> Any:
+    """The planner's Surface of a reconstructed mesh [m] (prepare.prepare_mesh without a face
+    budget: pinch vertices, where separate sheets touch, are split); InputError if it is no closed
+    2-manifold."""
+    from .errors import MeshError  # noqa: PLC0415
+    from .prepare import prepare_mesh  # noqa: PLC0415
 
+    try:
+        surface, _ = prepare_mesh(vertices, faces, Params().replace(max_faces=0))
+    except MeshError as exc:
+        raise InputError(f"reconstructed mesh is unusable: {exc}; try a larger "
+                         f"perception.resolution or perception.voxel_size") from None
+    return surface
+
+
+# ------------------------------------------------------------------------------------------------
+# topology: tunnels the noise allows, handles the cloud shows, parts it did not see
+
+
+@dataclass
+class Handle:
+    """One handle of the reconstruction: its shortest non-separating loop (``length`` [m],
+    ``centre`` [m]) and what was decided: "removed" (shorter than the noise allows a real handle
+    to be: cut along the loop and filled), "kept", or "unresolved" (the cloud does not show it:
+    part of its loop was not observed)."""
+
+    length: float
+    centre: np.ndarray
+    status: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"loop_length": float(self.length), "centre": [float(x) for x in self.centre],
+                "status": self.status}
+
+
+def cut_and_fill(vertices: np.ndarray, faces: np.ndarray,
+                 loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cut a closed oriented manifold along a simple edge loop (vertex ids in order) and close
+    both sides with fans: a non-separating loop's handle is removed (genus - 1). The faces left
+    of the loop get copies of the loop's vertices."""
+    n = len(vertices)
+    loop = np.asarray(loop, np.int64)
+    he_face = {}
+    for k in range(3):
+        for f, (a, b) in enumerate(zip(faces[:, k].tolist(), faces[:, (k + 1) % 3].tolist())):
+            he_face[(a, b)] = f
+    new_faces = faces.copy()
+    copy = {int(v): n + i for i, v in enumerate(loop.tolist())}
+    m = len(loop)
+    for i in range(m):
+        prev, cur, nxt = int(loop[i - 1]), int(loop[i]), int(loop[(i + 1) % m])
+        f = he_face[(cur, nxt)]
+        for _ in range(len(faces)):
+            row = faces[f]
+            j = int(np.flatnonzero(row == cur)[0])
+            new_faces[f, j] = copy[cur]
+            incoming = int(row[(j + 2) % 3])  # the face's half-edge incoming -> cur
+            if incoming == prev:
+                break
+            f = he_face[(cur, incoming)]
+    v = np.vstack([vertices, vertices[loop]])
+    return fan_caps(v, new_faces, boundary_loops(new_faces))
+
+
+def shortest_loops(surface: Any, roots: int = 16) -> list[tuple[float, np.ndarray]]:
+    """Short non-separating edge loops (length [m], vertex ids), shortest first, at most one per
+    root: through each of ``roots`` vertices spread over the surface (farthest-point sampling),
+    the shortest loop of non-zero class in H1(surface; Z2), i.e. the shortest lasso
+    root ~> u -> v ~> root over the edges uv outside homology.tree_cotree's shortest-path tree
+    that cross one of its dual loops (after Erickson & Har-Peled), with its tail dropped."""
+    from .homology import simple_cycle, tree_cotree  # noqa: PLC0415
+
+    V, E = surface.vertices, surface.edges
+    w = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    far = np.full(len(V), np.inf)
+    root = int(np.argmax(np.linalg.norm(V - V.mean(axis=0), axis=1)))
+    found: dict[bytes, tuple[float, np.ndarray]] = {}
+    for _ in range(min(roots, len(V))):
+        tc = tree_cotree(surface, root)
+        cand = np.flatnonzero(tc.code.any(axis=1))
+        if len(cand) == 0:
+            break
+        e = int(cand[np.argmin(tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand])])
+        cyc = np.asarray(simple_cycle(tc.pred, int(E[e, 0]), int(E[e, 1])), np.int64)
+        length = float(np.linalg.norm(V[cyc] - V[np.roll(cyc, -1)], axis=1).sum())
+        key = np.sort(cyc).tobytes()
+        found.setdefault(key, (length, cyc))
+        far = np.minimum(far, np.linalg.norm(V - V[root], axis=1))
+        root = int(np.argmax(far))
+    return sorted(found.values(), key=lambda t: t[0])
+
+
+def short_handles(surface: Any, noise_loop: float, observed: Any, roots: int = 16
+                  ) -> tuple[np.ndarray, np.ndarray, list[Handle]]:
+    """Remove the handles whose shortest non-separating loop (:func:`shortest_loops`) is shorter
+    than ``noise_loop`` [m], one at a time (each cut changes the others), and judge the handles
+    left by their shortest loops: "unresolved" when ``observed(points) -> bool mask`` is false
+    somewhere on the loop, else "kept". Returns the vertices, faces and the handles."""
+    v, f = surface.vertices, surface.faces
+    handles: list[Handle] = []
+    loops: list[tuple[float, np.ndarray]] = []
+    while surface.genus > 0:
+        loops = shortest_loops(surface, roots)
+        if not loops or loops[0][0] >= noise_loop:
+            break
+        length, cyc = loops[0]
+        handles.append(Handle(length, v[cyc].mean(axis=0), "removed"))
+        v, f = cut_and_fill(v, f, cyc)
+        surface = as_surface(v, f)
+        v, f = surface.vertices, surface.faces
+    if surface.genus > 0:
+        for length, cyc in loops[:surface.genus]:
+            status = "kept" if bool(np.all(observed(v[cyc]))) else "unresolved"
+            handles.append(Handle(length, v[cyc].mean(axis=0), status))
+    return v, f, handles
+
+
+class Observed:
+    """Which places the cloud saw: a point is observed when an object point lies within
+    ``tolerance`` [m] of it (a reconstruction's guess over an unseen side lies farther)."""
+
+    def __init__(self, points: np.ndarray, tolerance: float) -> None:
+        from scipy.spatial import cKDTree  # noqa: PLC0415
+
+        self.tree = cKDTree(points)
+        self.tolerance = float(tolerance)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        d, _ = self.tree.query(np.asarray(points, np.float64).reshape(-1, 3),
+                               distance_upper_bound=self.tolerance)
+        return np.isfinite(d)
+
+
+def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
+                     ) -> dict[str, Any]:
+    """Area fraction of the mesh whose faces have a vertex the cloud did not see, and those
+    parts' connected pieces (centre [m], area [m^2], largest first, at most 5)."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    seen = observed(vertices)
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    bad = ~seen[faces].all(axis=1)
+    total = float(area.sum())
+    parts = []
+    if bad.any():
+        fb = faces[bad]
+        rows = np.concatenate([fb[:, 0], fb[:, 1], fb[:, 2]])
+        cols = np.concatenate([fb[:, 1], fb[:, 2], fb[:, 0]])
+        g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(vertices),) * 2)
+        _, label = connected_components(g, directed=False)
+        lab = label[fb[:, 0]]
+        for k in np.unique(lab):
+            sel = lab == k
+            a = float(area[bad][sel].sum())
+            parts.append({"centre": [float(x) for x in tri[bad][sel].mean(axis=(0, 1))],
+                          "area": a})
+        parts.sort(key=lambda q: -q["area"])
+    return {"fraction": float(area[bad].sum() / total) if total > 0 else 0.0,
+            "tolerance": observed.tolerance, "parts": parts[:5]}
 
 
 def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
@@ -621,34 +759,61 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     """One object's closed mesh from its points [m] (see the module docstring for the steps)."""
     p = params
     steps: dict[str, float] = {}
-    spacing = max(p["perception.voxel_size"], 1e-3)
+    with _timed(steps, "noise"):
+        noise, spacing = cloud_noise(points, groups)
+        spacing = max(spacing, 0.5 * p["perception.voxel_size"], 1e-4)
     with _timed(steps, "normals"):
         normals = estimate_normals(points, p["perception.normal_radius"],
                                    p["perception.normal_neighbors"], groups, views)
     with _timed(steps, "smooth"):
         pts = smooth_points(points, normals, p["perception.smooth_neighbors"])
+    extent = float(np.max(np.ptp(points, axis=0)))
+    cell = reconstruction_cell(noise, spacing, extent, p)
     nrm = normals
     if plane is not None:
         with _timed(steps, "bottom"):
-            below = 2.0 * max(spacing, p["perception.plane_distance"])
             extra_p, extra_n = bottom_closure(pts, normals, plane, p["perception.bottom_band"],
-                                              below, spacing)
+                                              min(cell, spacing * 1.5))
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
     method = p["perception.method"]
     with _timed(steps, "reconstruct"):
         if method == "poisson":
-            depth = poisson_depth(pts, p["perception.resolution"], p["perception.poisson_depth"])
+            depth = poisson_depth(pts, cell, p["perception.poisson_depth"])
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
     if plane is not None:
-        with _timed(steps, "cut"):
-            v, f = cut_at_plane(v, f, plane)
+        with _timed(steps, "flatten"):
+            v = flatten_bottom(v, plane, 0.5 * cell)
     with _timed(steps, "decimate"):
         v, f = decimate(v, f, p["perception.max_faces"])
     with _timed(steps, "check"):
         v, f, notes = closed_manifold(v, f)
-    return MeshedObject(v, f, len(points), points.mean(axis=0), steps, method, points, notes)
+        surface = as_surface(v, f)
+    observed = Observed(points, p["perception.observed_distance"] or
+                        max(4.0 * spacing, 3.0 * noise + 2.0 * spacing, cell))
+    with _timed(steps, "topology"):
+        noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
+        v, f, handles = short_handles(surface, noise_loop, observed)
+    removed = [h for h in handles if h.status == "removed"]
+    if removed:
+        notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "
+                     f"({', '.join(f'{1000 * h.length:.0f}' for h in removed)} mm) is shorter than "
+                     f"the {1000 * noise_loop:.0f} mm a real handle needs at "
+                     f"{1000 * noise:.1f} mm noise (perception.min_handle_loop)")
+    unresolved = [h for h in handles if h.status == "unresolved"]
+    if unresolved:
+        notes.append(f"{len(unresolved)} handles of the reconstruction are unresolved (their "
+                     f"loops cross parts the cloud did not see): no topological cage is certified")
+    with _timed(steps, "observed"):
+        unseen = unobserved_parts(v, f, observed)
+    if unseen["fraction"] > 0.02:
+        notes.append(f"{100 * unseen['fraction']:.0f} % of the surface was not observed (more than "
+                     f"{1000 * observed.tolerance:.0f} mm from every point; largest part around "
+                     f"{np.round(unseen['parts'][0]['centre'], 3).tolist()} m): no ring through "
+                     f"it is certified")
+    return MeshedObject(v, f, len(points), points.mean(axis=0), steps, method, points, notes,
+                        noise, spacing, cell, handles, unseen, observed)
 
 
 def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = None,

@@ -122,7 +122,8 @@ def test_bottle_from_three_views_is_a_closed_manifold_with_its_neck(bottle, bott
     assert section_radius(m, 0.05) == pytest.approx(md["radius"], rel=0.05)
     for step in ("crop", "downsample", "plane", "outliers", "cluster"):
         assert res.steps[step] >= 0.0
-    for step in ("normals", "smooth", "bottom", "reconstruct", "cut", "decimate", "check"):
+    for step in ("noise", "normals", "smooth", "bottom", "reconstruct", "flatten", "decimate",
+                 "check", "topology", "observed"):
         assert obj.steps[step] >= 0.0
     assert obj.method == "poisson"
 
@@ -182,34 +183,6 @@ def test_ball_pivoting_gives_a_closed_manifold_or_a_clear_error(bottle_scan):
 
 
 # --- small pieces -------------------------------------------------------------------------------
-
-
-def test_ear_clip_triangulates_a_non_convex_polygon_either_way_round():
-    # an L shape, area 3
-    uv = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
-    for poly in (uv, uv[::-1]):
-        tri = P.ear_clip(poly)
-        assert len(tri) == 4
-        a, b, c = poly[tri[:, 0]], poly[tri[:, 1]], poly[tri[:, 2]]
-        cross = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
-        assert np.allclose(np.sum(np.abs(cross)) / 2, 3.0)
-        nxt = np.roll(poly, -1, axis=0)
-        turn = np.sign(np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1]))
-        assert np.all(np.sign(cross) == turn)  # wound like the polygon
-    with pytest.raises(InputError, match="degenerate"):
-        P.ear_clip(np.array([[0, 0], [1, 0], [2, 0], [3, 0]], float))
-
-
-def test_cut_at_plane_closes_the_cut_flat(bottle):
-    plane = P.Plane(np.array([0.0, 0.0, 1.0]), -0.05, 0)  # z = 0.05
-    v, f = P.cut_at_plane(np.asarray(bottle.vertices), np.asarray(bottle.faces), plane)
-    m = trimesh.Trimesh(v, f)
-    assert m.is_watertight and m.is_winding_consistent and m.volume > 0
-    assert m.bounds[0, 2] == pytest.approx(0.05)
-    r = bottle.metadata["radius"]
-    h = bottle.metadata["height"]
-    assert m.volume == pytest.approx(bottle.volume - np.pi * r * r * 0.05, rel=0.01)
-    assert m.bounds[1, 2] == pytest.approx(h)
 
 
 def test_voxel_downsample_keeps_views_apart():

@@ -258,7 +258,7 @@ SPECS: tuple[ParamSpec, ...] = (
               min=0.0, max=1.0, section="perception"),
     ParamSpec("perception.observed_distance", 0.0, "A surface point farther than this from every "
               "cloud point was not observed; no ring through it is certified (0 = from the "
-              "cloud: the largest of 4 x spacing, 3 x noise + 2 x spacing and the cell) [m].",
+              "cloud: the largest of 5 x spacing, 3 x (noise + spacing) and 1.5 x the cell) [m].",
               min=0.0, max=1.0, section="perception"),
     ParamSpec("perception.max_faces", 8000, "Decimate each object mesh to at most this many faces "
               "(0 = no limit).", min=0, max=10000000, section="perception"),

@@ -405,11 +405,12 @@ def flatten_bottom(vertices: np.ndarray, plane: Plane, tolerance: float) -> np.n
 
 
 def cloud_noise(points: np.ndarray, groups: np.ndarray | None = None,
-                neighbors: int = 16) -> tuple[float, float]:
+                neighbors: int = 16, samples: int = 2000) -> tuple[float, float]:
     """(noise, spacing) [m] of an object's points: the median RMS distance of each point's
     ``neighbors`` nearest points of the same view from their least-squares plane (the depth noise
     left after voxel averaging; the two sides of a thin wall come from different views and do
-    not inflate it), and the median distance to the nearest point."""
+    not inflate it), and the median distance to the nearest point; over at most ``samples``
+    points per view."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     g = np.zeros(len(points), np.int64) if groups is None else np.asarray(groups)
@@ -418,7 +419,8 @@ def cloud_noise(points: np.ndarray, groups: np.ndarray | None = None,
         p = points[g == k]
         if len(p) <= neighbors:
             continue
-        d, idx = cKDTree(p).query(p, neighbors)
+        q = p[point_budget(len(p), samples)]  # a median needs no more
+        d, idx = cKDTree(p).query(q, neighbors)
         q = p[idx] - p[idx].mean(axis=1, keepdims=True)
         cov = np.einsum("nki,nkj->nij", q, q) / neighbors
         rms.append(np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 0], 0.0)))
@@ -540,12 +542,13 @@ def fan_caps(vertices: np.ndarray, faces: np.ndarray,
 
 def decimate(vertices: np.ndarray, faces: np.ndarray,
              max_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadric-error decimation to about ``max_faces`` faces (unchanged if already below)."""
+    """Quadric-error decimation to at most ``max_faces`` faces (unchanged if already below): the
+    target is 5 % lower, for the library's overshoot and the repairs after it."""
     if max_faces <= 0 or len(faces) <= max_faces:
         return vertices, faces
     from .prepare import quadric_decimate  # noqa: PLC0415
 
-    return quadric_decimate(vertices, faces, int(max_faces))
+    return quadric_decimate(vertices, faces, int(0.95 * max_faces))
 
 
 def closed_manifold(vertices: np.ndarray, faces: np.ndarray
@@ -625,11 +628,13 @@ class Handle:
                 "status": self.status}
 
 
-def cut_and_fill(vertices: np.ndarray, faces: np.ndarray,
-                 loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def cut_and_fill(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray,
+                 shift: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """Cut a closed oriented manifold along a simple edge loop (vertex ids in order) and close
     both sides with fans: a non-separating loop's handle is removed (genus - 1). The faces left
-    of the loop get copies of the loop's vertices."""
+    of the loop get copies of the loop's vertices; each side's loop vertex moves ``shift`` of the
+    way to the centroid of its side's faces around it, so the two sides stay apart (a weld would
+    join them again)."""
     n = len(vertices)
     loop = np.asarray(loop, np.int64)
     he_face = {}
@@ -637,20 +642,26 @@ def cut_and_fill(vertices: np.ndarray, faces: np.ndarray,
         for f, (a, b) in enumerate(zip(faces[:, k].tolist(), faces[:, (k + 1) % 3].tolist())):
             he_face[(a, b)] = f
     new_faces = faces.copy()
-    copy = {int(v): n + i for i, v in enumerate(loop.tolist())}
+    v = np.vstack([vertices, vertices[loop]])
+    centres = vertices[faces].mean(axis=1)
     m = len(loop)
     for i in range(m):
         prev, cur, nxt = int(loop[i - 1]), int(loop[i]), int(loop[(i + 1) % m])
         f = he_face[(cur, nxt)]
+        left = []
         for _ in range(len(faces)):
             row = faces[f]
             j = int(np.flatnonzero(row == cur)[0])
-            new_faces[f, j] = copy[cur]
+            new_faces[f, j] = n + i
+            left.append(f)
             incoming = int(row[(j + 2) % 3])  # the face's half-edge incoming -> cur
             if incoming == prev:
                 break
             f = he_face[(cur, incoming)]
-    v = np.vstack([vertices, vertices[loop]])
+        around = np.flatnonzero((faces == cur).any(axis=1))
+        right = np.setdiff1d(around, left)
+        v[n + i] += shift * (centres[left].mean(axis=0) - vertices[cur])
+        v[cur] += shift * (centres[right].mean(axis=0) - vertices[cur])
     return fan_caps(v, new_faces, boundary_loops(new_faces))
 
 
@@ -709,18 +720,24 @@ def short_handles(surface: Any, noise_loop: float, observed: Any, roots: int = 1
 
 class Observed:
     """Which places the cloud saw: a point is observed when an object point lies within
-    ``tolerance`` [m] of it (a reconstruction's guess over an unseen side lies farther)."""
+    ``tolerance`` [m] of it (a reconstruction's guess over an unseen side lies farther), or when
+    it lies within ``tolerance`` of the support ``plane`` (the bottom the object stands on: the
+    table hides it, and the table is where it is)."""
 
-    def __init__(self, points: np.ndarray, tolerance: float) -> None:
+    def __init__(self, points: np.ndarray, tolerance: float, plane: Plane | None = None) -> None:
         from scipy.spatial import cKDTree  # noqa: PLC0415
 
         self.tree = cKDTree(points)
         self.tolerance = float(tolerance)
+        self.plane = plane
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        d, _ = self.tree.query(np.asarray(points, np.float64).reshape(-1, 3),
-                               distance_upper_bound=self.tolerance)
-        return np.isfinite(d)
+        q = np.asarray(points, np.float64).reshape(-1, 3)
+        d, _ = self.tree.query(q, distance_upper_bound=self.tolerance)
+        seen = np.isfinite(d)
+        if self.plane is not None:
+            seen |= self.plane.height(q) < self.tolerance
+        return seen
 
 
 def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
@@ -782,19 +799,20 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
+    with _timed(steps, "decimate"):
+        v, f = decimate(v, f, p["perception.max_faces"])
     if plane is not None:
         with _timed(steps, "flatten"):
             v = flatten_bottom(v, plane, 0.5 * cell)
-    with _timed(steps, "decimate"):
-        v, f = decimate(v, f, p["perception.max_faces"])
     with _timed(steps, "check"):
         v, f, notes = closed_manifold(v, f)
-        surface = as_surface(v, f)
     observed = Observed(points, p["perception.observed_distance"] or
-                        max(4.0 * spacing, 3.0 * noise + 2.0 * spacing, cell))
+                        max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
     with _timed(steps, "topology"):
         noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
-        v, f, handles = short_handles(surface, noise_loop, observed)
+        handles: list[Handle] = []
+        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
+            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
     removed = [h for h in handles if h.status == "removed"]
     if removed:
         notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "
@@ -935,13 +953,55 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
         if "total" in timing:
             timing["total"] = float(timing["total"]) + meshing["seconds"]
         plan.timing_s = timing
+        plan.input["handles"] = [h.to_dict() for h in obj.handles]
+        plan.input["unobserved"] = obj.unobserved
         plan.messages = res.messages + obj.messages + list(plan.messages)
+        certify_observed(plan, obj)
         plans.append(plan)
     if not plans:
         raise InputError("no object could be planned: " + "; ".join(failures))
     for plan in plans:
         plan.messages += failures
     return plans
+
+
+def certify_observed(plan: Any, obj: MeshedObject) -> None:
+    """Withdraw, in place, the cages a cloud does not support: a ring through a part the cloud
+    did not observe (a reconstruction's guess: single views see half an object) is no cage
+    (reason "unobserved"), nor is a topological ring while a handle is unresolved (reason
+    "unresolved_handle": the linking it rests on may be an artefact); their grasps go too, and the
+    plan's cage counts and messages say so."""
+    if obj.observed is None:
+        return
+    unresolved = any(h.status == "unresolved" for h in obj.handles)
+    kept, withdrawn = [], {"unobserved": 0, "unresolved_handle": 0}
+    for ring in plan.rings:
+        kind = ring.cage.kind if ring.cage is not None else "none"
+        pts = np.asarray(ring.points)
+        mids = 0.5 * (pts + np.roll(pts, -1, axis=0))
+        if kind != "none" and not np.all(obj.observed(np.vstack([pts, mids]))):
+            reason = "unobserved"
+        elif kind == "topological" and unresolved:
+            reason = "unresolved_handle"
+        else:
+            kept.append(ring)
+            continue
+        withdrawn[reason] += 1
+        plan.cage_stats[kind] = plan.cage_stats.get(kind, 1) - 1
+        plan.cage_stats[reason] = plan.cage_stats.get(reason, 0) + 1
+        ring.cage.kind, ring.cage.reason, ring.score = "none", reason, 0.0
+        if plan.params.get("cage", {}).get("keep_all"):
+            kept.append(ring)
+    if not any(withdrawn.values()):
+        return
+    caging = {r.id for r in kept if r.cage is None or r.cage.kind != "none"}
+    before = len(plan.grasps)
+    plan.grasps = [g for g in plan.grasps if g.ring_id in caging]
+    plan.rings = kept
+    plan.messages.append(
+        f"withdrew {withdrawn['unobserved']} cages through parts the cloud did not observe and "
+        f"{withdrawn['unresolved_handle']} topological cages around unresolved handles, with "
+        f"their {before - len(plan.grasps)} grasps")
 
 
 def _table_support(plane: Plane | None) -> Any:

@@ -174,5 +174,36 @@ def subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     return points[np.sort(idx)]
 
 
-__all__ = ["Camera", "ring_cameras", "scan", "scan_full", "ScanResult", "table_quad", "place",
+def household_objects() -> dict[str, Any]:
+    """The test set of objects built in code (trimesh meshes [m] standing on z = 0; ``metadata
+    ['genus']`` is the true genus): a waisted bottle and a flat (mustard-like) bottle (genus 0),
+    a mug, a cup with a 1 cm handle and a pitcher (genus 1), a torus lying flat (genus 1, its hole
+    open to the table), two fused tori (genus 2) and a plate with three holes (genus 3)."""
+    from . import shapes  # noqa: PLC0415 (manifold3d, only for objects built in code)
+
+    return {
+        "bottle": shapes.bottle(),
+        "flat_bottle": shapes.flat_bottle(),
+        "mug": shapes.mug(),
+        "cup": shapes.mug(radius=0.035, height=0.08, handle_radius=0.016, handle_tube=0.0045),
+        "pitcher": shapes.mug(radius=0.055, height=0.2, handle_radius=0.05, handle_tube=0.009),
+        "torus": shapes.torus(),
+        "genus2": shapes.genus2(),
+        "genus3": shapes.genus3(),
+    }
+
+
+def scan_object(mesh: Any, views: int = 3, noise: float = 0.002, outliers: float = 0.01,
+                seed: int = 0, distance: float = 0.6, width: int = 320, height: int = 240
+                ) -> ScanResult:
+    """A table scan of one object [m]: ``views`` :func:`ring_cameras` 30 degrees above the
+    table (1 = a single view) aimed at the object's mid-height, the table in view, depth noise
+    ``noise`` [m] and ``outliers``."""
+    top = float(np.asarray(mesh.vertices)[:, 2].max())
+    cams = ring_cameras(views, distance=distance, target=(0.0, 0.0, 0.5 * top), width=width,
+                        height=height)
+    return scan_full(mesh, cams, noise=noise, outliers=outliers, seed=seed)
+
+
+__all__ = ["household_objects", "scan_object", "Camera", "ring_cameras", "scan", "scan_full", "ScanResult", "table_quad", "place",
            "subsample", "TABLE_LABEL", "OUTLIER_LABEL"]

@@ -289,3 +289,139 @@ def test_scanned_bottle_returns_its_neck_and_no_reconstruction_bumps(bottle, bot
     assert abs(np.mean(neck.points[:, 2]) - md["neck_z"]) <= 0.05 * md["neck_z"]
     # the body's bumps are waists too shallow to hold a rope: counted, not returned
     assert plan.cage_stats["rings"] > len(plan.rings)
+
+
+# --- topology, every object meshed, the mesh plan's cages, single views -------------------------
+
+from scipy.spatial import cKDTree  # noqa: E402
+
+from rope_caging.pipeline import plan_mesh  # noqa: E402
+from rope_caging.synthetic import household_objects, scan_object  # noqa: E402
+
+OBJECTS = household_objects()
+
+
+def euler_genus(vertices: np.ndarray, faces: np.ndarray) -> int:
+    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]],
+                                              faces[:, [2, 0]]]), axis=1), axis=0)
+    used = len(np.unique(faces))
+    return (2 - (used - len(edges) + len(faces))) // 2
+
+
+@pytest.fixture(scope="module")
+def fused_scans():
+    return {name: scan_object(mesh, 3, noise=0.002, seed=11) for name, mesh in OBJECTS.items()}
+
+
+@pytest.mark.parametrize("name", sorted(OBJECTS))
+def test_fused_scan_at_2mm_meshes_with_the_true_genus(name, fused_scans):
+    scan = fused_scans[name]
+    res = P.cloud_to_meshes(scan.points, camera=scan.viewpoints, all_objects=False)
+    obj = res.objects[0]
+    check_closed_manifold(obj)
+    assert euler_genus(obj.vertices, obj.faces) == OBJECTS[name].metadata["genus"]
+    # the bottom stands flat on the fitted table plane
+    h = res.plane.height(obj.vertices)
+    assert h.min() > -1e-6 and np.sum(np.abs(h) < 1e-6) >= 10
+
+
+@pytest.mark.parametrize("name", ["pitcher", "genus2", "flat_bottle"])
+def test_single_view_scan_meshes_and_says_what_it_did_not_see(name):
+    scan = scan_object(OBJECTS[name], 1, noise=0.002, seed=12)
+    res = P.cloud_to_meshes(scan.points, camera=scan.cameras[0].eye, all_objects=False)
+    obj = res.objects[0]
+    check_closed_manifold(obj)
+    assert obj.unobserved["fraction"] > 0.3  # about half an object is behind it
+    assert any("not observed" in m for m in obj.messages)
+
+
+def test_a_tiny_tunnel_is_removed_and_a_real_handle_kept():
+    import manifold3d as mf
+
+    def solid(m):
+        return mf.Manifold(mf.Mesh(np.asarray(m.vertices, np.float32),
+                                   np.asarray(m.faces, np.uint32)))
+
+    body = trimesh.creation.icosphere(4, radius=0.04)
+    # a ring 2.5 mm thick with a 3 mm hole, half sunk into the sphere: a 2 cm tunnel loop
+    ring = trimesh.creation.torus(0.0028, 0.0013, major_sections=24, minor_sections=12)
+    ring.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    ring.apply_translation([0.0, 0.0, 0.0405])  # an arch over the top: a tiny tunnel
+    handle = trimesh.creation.torus(0.03, 0.007, major_sections=48, minor_sections=16)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation([0.04, 0.0, 0.0])
+    out = (solid(body) + solid(ring) + solid(handle)).to_mesh()
+    v, f = np.asarray(out.vert_properties[:, :3], float), np.asarray(out.tri_verts, np.int64)
+    assert euler_genus(v, f) == 2
+    seen = P.Observed(v, 0.001)
+    v2, f2, handles = P.short_handles(P.as_surface(v, f), 0.025, seen)
+    assert [h.status for h in handles] == ["removed", "kept"]
+    assert euler_genus(v2, f2) == 1
+    m = trimesh.Trimesh(v2, f2, process=False)
+    assert m.is_watertight and m.is_winding_consistent
+    assert abs(m.volume - trimesh.Trimesh(v, f).volume) < 0.01 * m.volume
+    # the kept handle's loop goes around its tube (2 pi x 7 mm), not the tunnel
+    assert 2 * np.pi * 0.007 * 0.9 < handles[1].length < 2 * np.pi * 0.007 * 1.3
+    assert np.linalg.norm(handles[0].centre - [0, 0, 0.04]) < 0.005
+
+
+def test_flat_torus_keeps_the_hole_the_cameras_see_through(fused_scans):
+    scan = fused_scans["torus"]
+    obj = P.cloud_to_meshes(scan.points, camera=scan.viewpoints).objects[0]
+    centre = np.asarray(OBJECTS["torus"].metadata["center"])
+    # no surface over the middle of the hole (a filled footprint would put a floor there)
+    d = np.linalg.norm(obj.vertices[:, :2] - centre[:2], axis=1)
+    assert d.min() > 0.5 * (OBJECTS["torus"].metadata["R"] - OBJECTS["torus"].metadata["r"])
+
+
+def cage_list(plan) -> list[tuple[str, float]]:
+    return [(r.cage.kind, float(r.length)) for r in plan.rings
+            if r.cage is not None and r.cage.kind != "none"]
+
+
+@pytest.mark.parametrize("name", [
+    "bottle",
+    # the scan's handle comes out about 7 % thinner where its underside is hidden (38 vs 40 mm
+    # meridian; the 251 mm loop through the handle matches): not yet within 5 %
+    pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="handle meridian 7 % short")),
+])
+def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
+    mesh = OBJECTS[name]
+    want = cage_list(plan_mesh(mesh.vertices, mesh.faces, grasps=False))
+    scan = fused_scans[name]
+    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints)
+    got = cage_list(plan)
+    assert want
+    for kind, length in want:  # every cage of the mesh plan, same kind, length within 5 %
+        assert any(k == kind and abs(g - length) <= 0.05 * length for k, g in got), (want, got)
+    assert {k for k, _ in got} <= {k for k, _ in want}  # no kind the object does not have
+    assert plan.grasps
+
+
+@pytest.mark.parametrize("name", ["bottle", "flat_bottle"])
+def test_a_genus_0_object_gets_no_topological_cage(name, fused_scans):
+    scan = fused_scans[name]
+    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints, grasps=False)
+    assert all(r.cage is None or r.cage.kind != "topological" for r in plan.rings)
+    assert plan.mesh.genus == 0
+
+
+@pytest.mark.parametrize("name", ["bottle", "mug"])
+def test_single_view_certifies_nothing_across_its_unseen_side(name):
+    scan = scan_object(OBJECTS[name], 1, noise=0.002, seed=13)
+    obj_points = scan.points[scan.labels == 0]
+    (plan,) = P.plan_cloud(scan.points, {"cage.keep_all": True}, camera=scan.cameras[0].eye)
+    seen = cKDTree(obj_points)
+    tol = 0.012  # more than the planner's observed distance (about 9 mm here)
+    for r in plan.rings:
+        if r.cage is not None and r.cage.kind != "none":
+            d, _ = seen.query(r.points)
+            low = r.points[:, 2] < tol  # on the table: the object stands there
+            assert np.all((d < tol) | low), (r.cage.kind, float(np.max(d)))
+    # around the whole object (its neck, its handle's tube) the ring crosses the unseen back
+    withdrawn = [r for r in plan.rings if r.cage is not None and r.cage.reason == "unobserved"]
+    assert withdrawn and plan.cage_stats["unobserved"] == len(withdrawn)
+    assert any("did not observe" in m for m in plan.messages)
+    assert plan.input["unobserved"]["fraction"] > 0.3
+    assert {g.ring_id for g in plan.grasps} <= {r.id for r in plan.rings
+                                              if r.cage.kind != "none"}

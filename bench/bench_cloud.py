@@ -1,13 +1,22 @@
-"""Per-stage time of the point-cloud path (cloud -> mesh -> plan), median of several runs.
+"""The point-cloud path (cloud -> mesh -> plan): per-stage times, and scans of the test objects.
 
     python bench/bench_cloud.py                 # 20k and 100k points, 5 runs each
     python bench/bench_cloud.py --points 20000 --runs 3 --shape mug --methods
+    python bench/bench_cloud.py --scans         # every test object, 1/2/3 mm, fused and one view
+    python bench/bench_cloud.py --scans --objects mug cup --noise 0.002 --views 3
 
-Clouds: a shape from rope_caging.shapes on a table, scanned by 3 virtual depth cameras with
-2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints are
-passed, as a calibrated multi-camera rig would. ``--methods`` also compares screened Poisson with
-ball pivoting on the same object points (time, faces, open edges). Target: 20k points -> plan
-in <= 3 s on this 2-core machine.
+Timing clouds: a shape from rope_caging.shapes on a table, scanned by 3 virtual depth cameras
+with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
+are passed, as a calibrated multi-camera rig would. ``--methods`` also compares screened Poisson
+with ball pivoting on the same object points (time, faces, open edges). Target: 20k points ->
+grasps in <= 1 s, a table scan in <= 2 s, one core.
+
+``--scans``: the objects of synthetic.household_objects (waisted and flat bottles, mug, cup,
+pitcher, flat torus, genus 2 and 3), each scanned on its table (synthetic.scan_object: 3 views
+fused, or 1) at each noise level, planned from the cloud and compared with the plan on the
+object's own mesh: reconstructed genus against the true one, handles removed / kept /
+unresolved, cages (kind and length [mm]; a mesh cage is matched by a scan cage of the same kind
+within 5 %), grasps, the fraction of the surface not observed, wall and CPU time [s].
 """
 from __future__ import annotations
 
@@ -46,7 +55,7 @@ def make_cloud(shape: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarra
 
 def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool
              ) -> dict[str, float]:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if plan:
         (p,) = P.plan_cloud(points, params, camera=views)
         stages = {k: float(v) for k, v in p.timing_s.items()}
@@ -56,6 +65,7 @@ def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool
         res = P.cloud_to_meshes(points, params, camera=views, all_objects=False)
         stages = {f"perception.{k}": v for k, v in {**res.steps, **res.objects[0].steps}.items()}
     stages["wall"] = time.perf_counter() - t0
+    stages["cpu"] = time.process_time() - c0
     return stages
 
 
@@ -72,7 +82,9 @@ def compare_methods(points: np.ndarray, views: np.ndarray, params: Params) -> No
     for name in ("poisson", "ball_pivoting"):
         t0 = time.perf_counter()
         if name == "poisson":
-            depth = P.poisson_depth(pts, params["perception.resolution"],
+            noise, gap = P.cloud_noise(obj.points)
+            extent = float(np.max(np.ptp(obj.points, axis=0)))
+            depth = P.poisson_depth(pts, P.reconstruction_cell(noise, gap, extent, params),
                                     params["perception.poisson_depth"])
             vv, ff = P.poisson(pts, normals, depth)
         else:
@@ -86,14 +98,84 @@ def compare_methods(points: np.ndarray, views: np.ndarray, params: Params) -> No
               f"  (object: {len(obj.points)} points)")
 
 
+def cages(plan) -> list[tuple[str, float]]:
+    """(kind, length [m]) of a plan's cages."""
+    return [(r.cage.kind, float(r.length)) for r in plan.rings
+            if r.cage is not None and r.cage.kind != "none"]
+
+
+def matched(want: list[tuple[str, float]], got: list[tuple[str, float]]) -> int:
+    """How many of the mesh plan's cages a scan cage of the same kind matches within 5 %."""
+    return sum(any(k == kind and abs(g - length) <= 0.05 * length for k, g in got)
+               for kind, length in want)
+
+
+def scans(objects: list[str], noises: list[float], views: list[int]) -> None:
+    """Plan every object's scans and compare them with the plan on its mesh (see --scans)."""
+    from rope_caging.pipeline import plan_mesh
+    from rope_caging.synthetic import household_objects, scan_object
+
+    def fmt(cs: list[tuple[str, float]]) -> str:
+        return " ".join(f"{k[0]}{1000 * x:.0f}" for k, x in cs) or "-"
+
+    table = household_objects()
+    print(f"{'object':12s} {'g':>2s} {'noise':>5s} {'views':>5s} {'g_rec':>5s} {'handles':18s} "
+          f"{'cages (mesh plan)':22s} {'cages (scan)':22s} {'match':>5s} {'grasps':>6s} "
+          f"{'unseen':>6s} {'wall':>6s} {'cpu':>6s}")
+    totals = {"genus": 0, "fused": 0, "matched": 0, "want": 0, "topo0": 0, "failed": 0}
+    for name in objects:
+        mesh = table[name]
+        true_g = mesh.metadata["genus"]
+        want = cages(plan_mesh(mesh.vertices, mesh.faces, grasps=False))
+        for noise in noises:
+            for nv in views:
+                scan = scan_object(mesh, nv, noise=noise, seed=7)
+                camera = scan.viewpoints if nv > 1 else scan.cameras[0].eye
+                t0, c0 = time.perf_counter(), time.process_time()
+                try:
+                    (plan,) = P.plan_cloud(scan.points, camera=camera)
+                except Exception as exc:  # a bench reports every failure and goes on
+                    totals["failed"] += 1
+                    print(f"{name:12s} {true_g:2d} {1000 * noise:5.1f} {nv:5d} FAILED: {exc}")
+                    continue
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                got = cages(plan)
+                hs = plan.input["handles"]
+                hdesc = "/".join(str(sum(h["status"] == s for h in hs))
+                                 for s in ("removed", "kept", "unresolved"))
+                m = matched(want, got)
+                if nv > 1:
+                    totals["fused"] += 1
+                    totals["genus"] += plan.mesh.genus == true_g
+                    totals["matched"] += m
+                    totals["want"] += len(want)
+                totals["topo0"] += true_g == 0 and any(k == "topological" for k, _ in got)
+                print(f"{name:12s} {true_g:2d} {1000 * noise:5.1f} {nv:5d} {plan.mesh.genus:5d} "
+                      f"{'r/k/u ' + hdesc:18s} {fmt(want):22s} {fmt(got):22s} "
+                      f"{f'{m}/{len(want)}':>5s} {len(plan.grasps):6d} "
+                      f"{plan.input['unobserved']['fraction']:6.2f} {wall:6.2f} {cpu:6.2f}",
+                      flush=True)
+    print(f"fused scans: genus right {totals['genus']}/{totals['fused']}, mesh-plan cages matched "
+          f"{totals['matched']}/{totals['want']}; topological cages on genus-0 objects: "
+          f"{totals['topo0']}; failed to mesh or plan: {totals['failed']}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scans", action="store_true", help="scan and plan the test objects")
+    ap.add_argument("--objects", nargs="+", default=None, help="--scans: these objects only")
+    ap.add_argument("--noise", type=float, nargs="+", default=[0.001, 0.002, 0.003])
+    ap.add_argument("--views", type=int, nargs="+", default=[3, 1])
     ap.add_argument("--points", type=int, nargs="+", default=[20000, 100000])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--shape", default="bottle", choices=sorted(shapes.SHAPES))
     ap.add_argument("--mesh-only", action="store_true", help="skip the planner")
     ap.add_argument("--methods", action="store_true", help="compare Poisson and ball pivoting")
     args = ap.parse_args()
+    if args.scans:
+        from rope_caging.synthetic import household_objects
+        scans(args.objects or list(household_objects()), args.noise, args.views)
+        return 0
     try:
         import rope_caging.pipeline  # noqa: F401
         plan = not args.mesh_only

@@ -313,9 +313,13 @@ def estimate_normals(points: np.ndarray, radius: float, max_nn: int,
 
 def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
                   min_cos: float = 0.7) -> np.ndarray:
-    """Move each point along its normal onto the plane through the mean of its ``neighbors``
-    nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks while the
-    two sides of a thin wall, whose normals are opposite, stay apart. Unchanged if neighbors < 2."""
+    """Move each point along its normal onto the quadric height field h(u, v) = a + b u + c v
+    + d u^2 + e u v + f v^2 fitted (least squares, in the tangent frame of its normal) to its
+    ``neighbors`` nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks,
+    a curved surface does not (a plane through the neighbours' mean would cut a thin tube's
+    radius by its sagitta), and the two sides of a thin wall, whose normals are opposite, stay
+    apart. Points with fewer than 8 agreeing neighbours use the plane through their mean.
+    Unchanged if neighbors < 2."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     k = min(int(neighbors), len(points))
@@ -324,8 +328,26 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     _, idx = cKDTree(points).query(points, k)
     agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
     w = agree.astype(np.float64)
-    centre = np.einsum("ik,ikj->ij", w, points[idx]) / w.sum(axis=1, keepdims=True)
-    return points - np.einsum("ij,ij->i", points - centre, normals)[:, None] * normals
+    d = points[idx] - points[:, None, :]  # (N, k, 3) neighbours relative to the point
+    h = np.einsum("ikj,ij->ik", d, normals)
+    plane = np.einsum("ik,ik->i", w, h) / w.sum(axis=1)  # the mean's height: the plane fit
+    a = np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)
+    t = np.zeros_like(normals)
+    t[np.arange(len(t)), a] = 1.0
+    eu = np.cross(normals, t)
+    eu /= np.linalg.norm(eu, axis=1, keepdims=True)
+    ev = np.cross(normals, eu)
+    u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
+    scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / w.sum(axis=1))[:, None] + 1e-12
+    u, v = u / scale, v / scale  # well-conditioned normal equations
+    design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
+    ata = np.einsum("ik,ikp,ikq->ipq", w, design, design)
+    atb = np.einsum("ik,ikp,ik->ip", w, design, h)
+    offset = plane.copy()
+    quad = (w.sum(axis=1) >= 8) & (np.linalg.cond(ata) < 1e8)
+    if quad.any():
+        offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
+    return points + offset[:, None] * normals
 
 
 def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -362,11 +384,12 @@ def footprint_cells(uv: np.ndarray, cell: float, close_cells: int,
 
 
 def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: float,
-                   cell: float) -> tuple[np.ndarray, np.ndarray]:
+                   depth: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """Oriented points that close an object where it stands on the table: its footprint (points
     within ``band`` [m] above the plane, projected, closed and filled where the object covers it)
-    as a cap on the plane facing down, and the low walls (points in the band with a mostly
-    horizontal normal) extended down to the plane, ``cell`` [m] apart."""
+    as a cap ``depth`` [m] below the plane facing down, and the low walls (points in the band
+    with a mostly horizontal normal) extended down to the cap, ``cell`` [m] apart. The
+    reconstruction closes the object there and the cut at the plane keeps what is above."""
     up = plane.normal
     h = plane.height(points)
     low = h <= band
@@ -378,30 +401,18 @@ def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: 
                               close_cells=max(1, int(round(band / cell))),
                               cover=np.stack([points @ u, points @ v], axis=1))
     on_plane = -plane.offset * up  # the plane point nearest the origin: orthogonal to u and v
-    out_p = [on_plane + centres[:, :1] * u + centres[:, 1:] * v]
+    out_p = [on_plane + centres[:, :1] * u + centres[:, 1:] * v - depth * up]
     out_n = [np.tile(-up, (len(centres), 1))]
     horiz = normals[low] - (normals[low] @ up)[:, None] * up
     length = np.linalg.norm(horiz, axis=1)
     side = length > 0.5
     if side.any():
         pb, nb, hb = base[side], horiz[side] / length[side, None], h[low][side]
-        for s in np.arange(0.5 * cell, float(hb.max()), cell):
+        for s in np.arange(-depth, float(hb.max()), cell):
             sel = hb > s + 0.5 * cell
             out_p.append(pb[sel] + s * up)
             out_n.append(nb[sel])
     return np.vstack(out_p), np.vstack(out_n)
-
-
-def flatten_bottom(vertices: np.ndarray, plane: Plane, tolerance: float) -> np.ndarray:
-    """Vertices [m] with every vertex less than ``tolerance`` [m] above the support plane (or
-    under it) moved onto it along its normal: the reconstruction, closed over the footprint,
-    stands flat where the object stood (the planner's ground). Only vertices move, so the mesh
-    stays closed and manifold whatever outline the footprint has."""
-    h = plane.height(vertices)
-    out = np.array(vertices, dtype=np.float64)
-    low = h < tolerance
-    out[low] -= h[low, None] * plane.normal
-    return out
 
 
 def cloud_noise(points: np.ndarray, groups: np.ndarray | None = None,
@@ -526,6 +537,127 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
+def ear_clip(uv: np.ndarray) -> np.ndarray:
+    """Triangles (M, 3) of indices into a simple polygon ``uv`` (n, 2), wound like the polygon.
+    InputError if it cannot be triangulated (self-intersecting outline)."""
+    n = len(uv)
+    area2 = float(np.sum(uv[:, 0] * np.roll(uv[:, 1], -1) - np.roll(uv[:, 0], -1) * uv[:, 1]))
+    p = uv * (1.0 if area2 >= 0 else -1.0, 1.0)  # mirrored to counter-clockwise if needed
+    scale = float(np.max(np.ptp(p, axis=0))) or 1.0
+    eps = 1e-12 * scale * scale
+    idx = list(range(n))
+    tris: list[tuple[int, int, int]] = []
+    misses = 0
+    i = 0
+    while len(idx) > 3:
+        k = len(idx)
+        ia, ib, ic = idx[(i - 1) % k], idx[i % k], idx[(i + 1) % k]
+        a, b, c = p[ia], p[ib], p[ic]
+        ear = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > eps
+        if ear:
+            rest = np.array(idx, np.int64)
+            rest = rest[(rest != ia) & (rest != ib) & (rest != ic)]
+            q = p[rest]
+            q = q[np.any(q != a, axis=1) & np.any(q != b, axis=1) & np.any(q != c, axis=1)]
+            d1 = (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0])
+            d2 = (c[0] - b[0]) * (q[:, 1] - b[1]) - (c[1] - b[1]) * (q[:, 0] - b[0])
+            d3 = (a[0] - c[0]) * (q[:, 1] - c[1]) - (a[1] - c[1]) * (q[:, 0] - c[0])
+            ear = not np.any((d1 > -eps) & (d2 > -eps) & (d3 > -eps))
+        if ear:
+            tris.append((ia, ib, ic))
+            idx.pop(i % k)
+            i = (i - 1) % len(idx)
+            misses = 0
+            continue
+        misses += 1
+        if misses > k:  # a full round without an ear: the outline crosses itself
+            raise InputError("cannot triangulate a cap: its outline is degenerate or intersects "
+                             "itself")
+        i = (i + 1) % k
+    tris.append((idx[0], idx[1], idx[2]))
+    return np.array(tris, np.int64)
+
+
+def _inside(pt: np.ndarray, poly: np.ndarray) -> bool:
+    """Even-odd test of a 2-D point against a polygon (n, 2)."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    cross = (a[:, 1] > pt[1]) != (b[:, 1] > pt[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = a[:, 0] + (pt[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.sum(cross & (x > pt[0])) % 2)
+
+
+def _crosses(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether segment p-q properly crosses each segment a[i]-b[i] (2-D; shared ends do not
+    count)."""
+    def orient(x, y, z):
+        return (y[..., 0] - x[..., 0]) * (z[..., 1] - x[..., 1]) - \
+            (y[..., 1] - x[..., 1]) * (z[..., 0] - x[..., 0])
+    d1, d2 = orient(a, b, p[None]), orient(a, b, q[None])
+    d3, d4 = orient(p[None], q[None], a), orient(p[None], q[None], b)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+def bridged_outlines(uv: list[np.ndarray]) -> list[np.ndarray]:
+    """Group 2-D loops into outer outlines and the holes inside them (even-odd nesting) and join
+    each hole to its outline by a bridge (two coincident edges from the hole's vertex of largest
+    u to the nearest outline vertex the segment reaches without crossing an edge): one polygon
+    per outline, as indices (into the concatenated loops) that ear clipping can triangulate."""
+    starts = np.cumsum([0] + [len(x) for x in uv])
+    depth = [sum(_inside(uv[i][0], uv[j]) for j in range(len(uv)) if j != i)
+             for i in range(len(uv))]
+    out = []
+    for i in [k for k in range(len(uv)) if depth[k] % 2 == 0]:
+        holes = [k for k in range(len(uv)) if depth[k] == depth[i] + 1
+                 and _inside(uv[k][0], uv[i])]
+        poly = list(range(starts[i], starts[i + 1]))
+        pts = np.vstack(uv)
+        for k in sorted(holes, key=lambda k: -uv[k][:, 0].max()):
+            hole = list(range(starts[k], starts[k + 1]))
+            m = int(np.argmax(uv[k][:, 0]))
+            M = pts[hole[m]]
+            edges_a = np.vstack([pts[poly], *[uv[h] for h in holes]])
+            edges_b = np.vstack([pts[np.roll(poly, -1)], *[np.roll(uv[h], -1, axis=0)
+                                                           for h in holes]])
+            order = np.argsort(np.linalg.norm(pts[poly] - M, axis=1))
+            j = int(order[0])
+            for j in order.tolist():
+                if not np.any(_crosses(M, pts[poly[j]], edges_a, edges_b)):
+                    break
+            ring = hole[m:] + hole[:m]
+            poly = poly[:j + 1] + ring + [ring[0]] + poly[j:]
+        out.append(np.asarray(poly, np.int64))
+    return out
+
+
+def cap_loops(vertices: np.ndarray, faces: np.ndarray, loops: Sequence[np.ndarray],
+              normal: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Vertices and faces plus flat caps over ``loops`` that lie in a plane of the given
+    ``normal`` (holes inside an outline are bridged to it: a flat torus's cut is an annulus; cap
+    faces run against the loops, so every open edge gets its twin), and how many outlines were
+    closed by fans around their loops' centroids instead: an outline that ear clipping cannot
+    triangulate (degenerate or crossing itself) still gets a closed cap."""
+    u, v = _plane_basis(np.asarray(normal, float))
+    loops = [np.asarray(lp, np.int64) for lp in loops]
+    if not loops:
+        return vertices, faces, 0
+    uv = [np.stack([vertices[lp] @ u, vertices[lp] @ v], axis=1) for lp in loops]
+    ids = np.concatenate(loops)
+    pts = np.vstack(uv)
+    caps = [faces]
+    fans: list[np.ndarray] = []
+    starts = np.cumsum([0] + [len(x) for x in loops])
+    for poly in bridged_outlines(uv):
+        try:
+            caps.append(ids[poly][ear_clip(pts[poly])][:, ::-1])
+        except InputError:
+            fans += [loops[i] for i in range(len(loops)) if np.isin(starts[i], poly)]
+    faces = np.vstack(caps)
+    if fans:
+        vertices, faces = fan_caps(vertices, faces, fans)
+    return vertices, faces, len(fans)
+
+
 def fan_caps(vertices: np.ndarray, faces: np.ndarray,
              loops: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Close each loop with a fan around a new vertex at its centroid (any outline, planar or
@@ -540,15 +672,64 @@ def fan_caps(vertices: np.ndarray, faces: np.ndarray,
     return np.vstack(new_v), np.vstack(new_f)
 
 
+def cut_at_plane(vertices: np.ndarray, faces: np.ndarray,
+                 plane: Plane) -> tuple[np.ndarray, np.ndarray, int]:
+    """Keep the part above the support plane and close each cut with a flat cap on the plane
+    (cap_loops: ear clipping, a fan where that fails); returns vertices, faces and the number
+    of fans. Other open boundaries are left as they are."""
+    import trimesh  # noqa: PLC0415
+    from trimesh.intersections import slice_faces_plane  # noqa: PLC0415 (pure numpy)
+
+    origin = -plane.offset * plane.normal
+    v, f, _ = slice_faces_plane(np.asarray(vertices, float), np.asarray(faces, np.int64),
+                                plane_normal=plane.normal, plane_origin=origin)
+    if len(f) == 0:
+        raise InputError("the reconstructed object lies entirely below the support plane")
+    m = trimesh.Trimesh(v, f, process=True)  # welds the cut points shared by two faces
+    v, f = np.asarray(m.vertices), simple_boundary(np.asarray(m.faces, np.int64))
+    tol = 1e-7 * max(float(np.max(np.ptp(v, axis=0))), 1e-9)
+    on_plane = [lp for lp in boundary_loops(f) if np.all(np.abs(plane.height(v[lp])) < tol)]
+    return cap_loops(v, f, on_plane, plane.normal)
+
+
 def decimate(vertices: np.ndarray, faces: np.ndarray,
              max_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadric-error decimation to at most ``max_faces`` faces (unchanged if already below): the
-    target is 5 % lower, for the library's overshoot and the repairs after it."""
+    """Quadric-error decimation to at most ``max_faces`` faces (unchanged if already below), by
+    open3d: on a mug scan fast_simplification's result (prepare.quadric_decimate) gave a solid
+    homology basis that could not be verified, open3d's did on that scan and two others."""
     if max_faces <= 0 or len(faces) <= max_faces:
         return vertices, faces
-    from .prepare import quadric_decimate  # noqa: PLC0415
+    o3d = import_open3d()
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(vertices),
+                                  o3d.utility.Vector3iVector(faces.astype(np.int32)))
+    m = m.simplify_quadric_decimation(target_number_of_triangles=int(max_faces))
+    m.remove_degenerate_triangles()
+    m.remove_duplicated_triangles()
+    m.remove_unreferenced_vertices()
+    return np.asarray(m.vertices), np.asarray(m.triangles, np.int64)
 
-    return quadric_decimate(vertices, faces, int(0.95 * max_faces))
+
+def _closed_and_oriented(faces: np.ndarray) -> bool:
+    """True when every half-edge of ``faces`` has exactly one twin running the other way, no
+    face is degenerate and the faces form one connected piece."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    f = np.asarray(faces, np.int64)
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+        return False
+    n = int(f.max()) + 1
+    a = f.reshape(-1)
+    b = f[:, [1, 2, 0]].reshape(-1)
+    key = a * n + b
+    if len(np.unique(key)) != len(key):
+        return False
+    if not np.all(np.isin(b * n + a, key)):
+        return False
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+    used = np.unique(a)
+    count, label = connected_components(g, directed=False)
+    return len(np.unique(label[used])) == 1
 
 
 def closed_manifold(vertices: np.ndarray, faces: np.ndarray
@@ -559,6 +740,12 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
     import trimesh  # noqa: PLC0415
 
     notes: list[str] = []
+    if len(faces) and _closed_and_oriented(faces):  # the usual case after Poisson: nothing to do
+        v = np.asarray(vertices, np.float64)
+        f = np.asarray(faces, np.int64)
+        tri = v[f]
+        volume = float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])))
+        return v, (f if volume > 0 else f[:, ::-1].copy()), notes
     m = trimesh.Trimesh(vertices, faces, process=True, validate=True)
     if len(m.faces) == 0:
         raise InputError("reconstruction produced no faces")
@@ -789,8 +976,9 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     nrm = normals
     if plane is not None:
         with _timed(steps, "bottom"):
+            below = 2.0 * max(cell, p["perception.plane_distance"])
             extra_p, extra_n = bottom_closure(pts, normals, plane, p["perception.bottom_band"],
-                                              min(cell, spacing * 1.5))
+                                              below, min(cell, spacing * 1.5))
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
     method = p["perception.method"]
     with _timed(steps, "reconstruct"):
@@ -799,13 +987,21 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
+    fans = 0
+    if plane is not None:
+        with _timed(steps, "cut"):
+            v, f, fans = cut_at_plane(v, f, plane)
     with _timed(steps, "decimate"):
         v, f = decimate(v, f, p["perception.max_faces"])
-    if plane is not None:
-        with _timed(steps, "flatten"):
-            v = flatten_bottom(v, plane, 0.5 * cell)
+        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
+            h = plane.height(v)
+            near = np.abs(h) < 0.25 * cell
+            v[near] -= h[near, None] * plane.normal
     with _timed(steps, "check"):
         v, f, notes = closed_manifold(v, f)
+    if fans:
+        notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping could "
+                     f"not triangulate (degenerate or crossing themselves), with fans")
     observed = Observed(points, p["perception.observed_distance"] or
                         max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
     with _timed(steps, "topology"):

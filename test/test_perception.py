@@ -122,7 +122,7 @@ def test_bottle_from_three_views_is_a_closed_manifold_with_its_neck(bottle, bott
     assert section_radius(m, 0.05) == pytest.approx(md["radius"], rel=0.05)
     for step in ("crop", "downsample", "plane", "outliers", "cluster"):
         assert res.steps[step] >= 0.0
-    for step in ("noise", "normals", "smooth", "bottom", "reconstruct", "flatten", "decimate",
+    for step in ("noise", "normals", "smooth", "bottom", "reconstruct", "cut", "decimate",
                  "check", "topology", "observed"):
         assert obj.steps[step] >= 0.0
     assert obj.method == "poisson"
@@ -408,6 +408,8 @@ def test_a_genus_0_object_gets_no_topological_cage(name, fused_scans):
 
 @pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_single_view_certifies_nothing_across_its_unseen_side(name):
+    """The bottle's neck ring is a cage on its mesh and crosses the unseen back: withdrawn. The
+    mug's handle, seen from one side, is no handle of the reconstruction: nothing to withdraw."""
     scan = scan_object(OBJECTS[name], 1, noise=0.002, seed=13)
     obj_points = scan.points[scan.labels == 0]
     (plan,) = P.plan_cloud(scan.points, {"cage.keep_all": True}, camera=scan.cameras[0].eye)
@@ -420,8 +422,39 @@ def test_single_view_certifies_nothing_across_its_unseen_side(name):
             assert np.all((d < tol) | low), (r.cage.kind, float(np.max(d)))
     # around the whole object (its neck, its handle's tube) the ring crosses the unseen back
     withdrawn = [r for r in plan.rings if r.cage is not None and r.cage.reason == "unobserved"]
-    assert withdrawn and plan.cage_stats["unobserved"] == len(withdrawn)
-    assert any("did not observe" in m for m in plan.messages)
+    if name == "bottle":
+        assert withdrawn and plan.cage_stats["unobserved"] == len(withdrawn)
+        assert any("did not observe" in m for m in plan.messages)
+    assert not any(r.cage.kind == "topological" for r in plan.rings)
+    assert any("not observed" in m for m in plan.messages)
     assert plan.input["unobserved"]["fraction"] > 0.3
     assert {g.ring_id for g in plan.grasps} <= {r.id for r in plan.rings
                                               if r.cage.kind != "none"}
+
+
+def test_a_cut_with_a_hole_is_capped_as_an_annulus():
+    # a flat torus cut 5 mm above its bottom: the section is an annulus (outer and inner loop)
+    m = shapes.torus()
+    plane = P.Plane(np.array([0.0, 0.0, 1.0]), -0.005, 0)
+    v, f, fans = P.cut_at_plane(np.asarray(m.vertices), np.asarray(m.faces), plane)
+    assert fans == 0
+    cut = trimesh.Trimesh(v, f)
+    assert cut.is_watertight and cut.is_winding_consistent
+    assert genus(cut) == 1
+    R, r = m.metadata["R"], m.metadata["r"]
+    half = np.sqrt(r * r - (r - 0.005) ** 2)  # half-width of the section's ring
+    annulus = np.pi * ((R + half) ** 2 - (R - half) ** 2)
+    flat = trimesh.Trimesh(v, f[np.all(np.abs(v[f][:, :, 2] - 0.005) < 1e-9, axis=1)])
+    assert flat.area == pytest.approx(annulus, rel=0.05)
+
+
+def test_an_outline_ear_clipping_refuses_still_gets_a_cap():
+    # a degenerate outline: its points lie on a line
+    v = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], float)
+    loop = np.array([0, 1, 2, 3])
+    v2, f2, fans = P.cap_loops(v, np.zeros((0, 3), np.int64), [loop], np.array([0, 0, 1.0]))
+    assert fans == 1 and len(f2) == 4 and len(v2) == 5
+    he = {(int(a), int(b)) for a, b in np.concatenate([f2[:, [0, 1]], f2[:, [1, 2]],
+                                                       f2[:, [2, 0]]])}
+    for a, b in zip(loop, np.roll(loop, -1)):  # every loop edge, against the loop
+        assert (int(b), int(a)) in he

@@ -5,14 +5,14 @@
     python bench/bench_cloud.py --scans         # every test object, 1/2/3 mm, fused and one view
     python bench/bench_cloud.py --scans --objects mug cup --noise 0.002 --views 3
 
-Timing clouds: a shape from rope_caging.shapes on a table, scanned by 3 virtual depth cameras
+Timing clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 virtual depth cameras
 with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
 are passed, as a calibrated multi-camera rig would. ``--methods`` also compares screened Poisson
 with ball pivoting on the same object points (time, faces, open edges). Target: 20k points ->
 grasps in <= 1 s, a table scan in <= 2 s, one core.
 
-``--scans``: the objects of synthetic.household_objects (waisted and flat bottles, mug, cup,
-pitcher, flat torus, genus 2 and 3), each scanned on its table (synthetic.scan_object: 3 views
+``--scans``: the objects of objects.synthetic.household_objects (waisted and flat bottles, mug, cup,
+pitcher, flat torus, genus 2 and 3), each scanned on its table (scan_object: 3 views
 fused, or 1) at each noise level, planned from the cloud and compared with the plan on the
 object's own mesh: reconstructed genus against the true one, handles removed / kept /
 unresolved, cages (kind and length [mm]; a mesh cage is matched by a scan cage of the same kind
@@ -30,10 +30,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging import perception as P  # noqa: E402
-from rope_caging import shapes  # noqa: E402
-from rope_caging.params import Params  # noqa: E402
-from rope_caging.synthetic import ring_cameras, scan_full, subsample  # noqa: E402
+from rope_caging.perception import cloud as P  # noqa: E402
+from rope_caging.objects import shapes  # noqa: E402
+from rope_caging.model.params import Params  # noqa: E402
+from rope_caging.objects.synthetic import ring_cameras, scan_full, subsample  # noqa: E402
 
 
 def make_cloud(shape: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -113,7 +113,7 @@ def matched(want: list[tuple[str, float]], got: list[tuple[str, float]]) -> int:
 def scans(objects: list[str], noises: list[float], views: list[int]) -> None:
     """Plan every object's scans and compare them with the plan on its mesh (see --scans)."""
     from rope_caging.pipeline import plan_mesh
-    from rope_caging.synthetic import household_objects, scan_object
+    from rope_caging.objects.synthetic import household_objects, scan_object
 
     def fmt(cs: list[tuple[str, float]]) -> str:
         return " ".join(f"{k[0]}{1000 * x:.0f}" for k, x in cs) or "-"
@@ -173,7 +173,7 @@ def main() -> int:
     ap.add_argument("--methods", action="store_true", help="compare Poisson and ball pivoting")
     args = ap.parse_args()
     if args.scans:
-        from rope_caging.synthetic import household_objects
+        from rope_caging.objects.synthetic import household_objects
         scans(args.objects or list(household_objects()), args.noise, args.views)
         return 0
     try:

@@ -31,9 +31,9 @@ from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .errors import InputError, RopeCagingError
-from .field import unit
-from .params import UNIT_SCALE, Params, as_params
+from ..model.errors import InputError, RopeCagingError
+from ..mesh.field import unit
+from ..model.params import UNIT_SCALE, Params, as_params
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
@@ -784,8 +784,8 @@ def as_surface(vertices: np.ndarray, faces: np.ndarray) -> Any:
     """The planner's Surface of a reconstructed mesh [m] (prepare.prepare_mesh without a face
     budget: pinch vertices, where separate sheets touch, are split); InputError if it is no closed
     2-manifold."""
-    from .errors import MeshError  # noqa: PLC0415
-    from .prepare import prepare_mesh  # noqa: PLC0415
+    from ..model.errors import MeshError  # noqa: PLC0415
+    from ..mesh.prepare import prepare_mesh  # noqa: PLC0415
 
     try:
         surface, _ = prepare_mesh(vertices, faces, Params().replace(max_faces=0))
@@ -858,7 +858,7 @@ def shortest_loops(surface: Any, roots: int = 16) -> list[tuple[float, np.ndarra
     the shortest loop of non-zero class in H1(surface; Z2), i.e. the shortest lasso
     root ~> u -> v ~> root over the edges uv outside homology.tree_cotree's shortest-path tree
     that cross one of its dual loops (after Erickson & Har-Peled), with its tail dropped."""
-    from .homology import simple_cycle, tree_cotree  # noqa: PLC0415
+    from ..cage.homology import simple_cycle, tree_cotree  # noqa: PLC0415
 
     V, E = surface.vertices, surface.edges
     w = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
@@ -1122,7 +1122,7 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     ``plan.input`` describes the cloud and the meshing; ``plan.timing_s`` gains the perception
     steps as ``perception.<step>`` (and its ``total``, if any, includes them). ``camera``: as for
     :func:`cloud_to_meshes`; when None, ``perception.viewpoint`` = 'origin' puts it at (0, 0, 0)."""
-    from .pipeline import plan_mesh  # noqa: PLC0415 (perception stays importable on its own)
+    from ..pipeline import plan_mesh  # noqa: PLC0415 (perception stays importable on its own)
 
     p = as_params(params)
     if camera is None and p["perception.viewpoint"] == "origin":
@@ -1204,7 +1204,7 @@ def _table_support(plane: Plane | None) -> Any:
     """The table plane as the grasps' support obstacle (None without a plane)."""
     if plane is None:
         return None
-    from .grasps import Support  # noqa: PLC0415
+    from ..grasp.grasps import Support  # noqa: PLC0415
 
     return Support(normal=np.asarray(plane.normal, float), height=-float(plane.offset), source="table")
 

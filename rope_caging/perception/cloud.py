@@ -5,12 +5,16 @@ the point budget (``perception.max_points``: a seeded random subset), statistica
 removal, support plane (RANSAC; its normal, pointing to the side the camera and the objects are
 on, is ``up`` only when the 'up' parameter / the request's up is zero: a given up wins), plane
 removal, Euclidean clustering (DBSCAN); then per object:
+noise and spacing (cloud_noise: they set the reconstruction cell and the Poisson depth),
 normals (PCA, oriented towards the camera that saw each point, else along a spanning tree),
-smoothing (each point moved onto the plane of its neighbours on the same side of a thin wall),
-closing the bottom (the footprint on the table is filled and the walls extended a little below
-it), screened Poisson (or ball pivoting), the cut at the table plane with a flat cap (that contact
-is the planner's AGD ground), decimation to a face budget and a check that the result is one
-closed, consistently oriented 2-manifold.
+smoothing (each point moved onto the local quadric of its neighbours on the same side of a thin
+wall), closing the bottom (the footprint on the table, filled where the object covers it, and the
+walls extended a little below it), screened Poisson (or ball pivoting), the cut at the table
+plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
+planner's AGD ground), decimation to a face budget, a check that the result is one closed,
+consistently oriented 2-manifold, the removal of tunnels shorter than the noise allows a handle
+to be (short_handles) and the parts the cloud did not observe (unobserved_parts). plan_cloud
+then withdraws the cages the cloud does not support (certify_observed).
 
 Cameras: a cloud from one sensor should come with the sensor position (``camera``, e.g. the
 origin for a cloud in the camera's optical frame); clouds merged from several views may give one

@@ -11,38 +11,17 @@ import json
 import sys
 import threading
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
+from helpers import ListLogger  # test/ is the script's own directory
 
-import numpy as np  # noqa: E402
-
-from rope_caging.objects import shapes  # noqa: E402
-from rope_caging.model.params import Params  # noqa: E402
-from rope_caging.ros import conversions as C  # noqa: E402
-from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.service import planning as L  # noqa: E402
+from rope_caging.objects import shapes
+from rope_caging.model.params import Params
+from rope_caging.ros import conversions as C
+from rope_caging.ros import interfaces as I
+from rope_caging.service import planning as L
 
 PARAMS = Params({"num_isovalues": 20, "samples_per_ring": 8, "publish_service_results": False})
-
-
-class Log:
-    def __init__(self) -> None:
-        self.lines: list[tuple[str, str]] = []
-        self._lock = threading.Lock()
-
-    def _add(self, level: str, msg: str) -> None:
-        with self._lock:
-            self.lines.append((level, msg))
-
-    def info(self, msg: str) -> None:
-        self._add("info", msg)
-
-    def warning(self, msg: str) -> None:
-        self._add("warning", msg)
-
-    def error(self, msg: str) -> None:
-        self._add("error", msg)
 
 
 def main(rounds: int = 6) -> int:
@@ -64,7 +43,7 @@ def main(rounds: int = 6) -> int:
 
     base = L.default_planners()
     published: list[int] = []
-    log = Log()
+    log = ListLogger()
 
     # the service and the worker share one PlannerCore, as in the node; which thread a plan
     # runs in tells the two apart
@@ -110,7 +89,7 @@ def main(rounds: int = 6) -> int:
         "service_messages": sorted({a[2] for a in answers if not a[0]}),
         "topic_plans": len(top), "published": len(published),
         "overlapping_pairs": overlaps,
-        "errors": [m for lvl, m in log.lines if lvl == "error"],
+        "errors": log.errors(),
         "seconds": round(time.monotonic() - t0, 2),
     }
     print(json.dumps(report))

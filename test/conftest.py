@@ -1,11 +1,6 @@
 import os
-import sys
-from pathlib import Path
 
-import pytest
 from hypothesis import HealthCheck, settings
-
-sys.path.insert(0, str(Path(__file__).parent))
 
 # Property-based tests (test_fuzz.py): each test gives its own max_examples; the profile fixes the
 # rest. "ci" (default) is derandomised (the same examples every run: no flaky CI), without a
@@ -18,13 +13,3 @@ settings.register_profile(
     "dev", deadline=None, print_blob=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-
-
-
-
-from planning_cache import KEEP_ALL, planned  # noqa: E402,F401 (re-exported for the fixture)
-
-
-@pytest.fixture
-def plan_of():
-    return planned

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Protocol, Sequence
 
 import numpy as np
+from helpers import ListLogger
 
 from rope_caging.model.errors import ParameterError, RopeCagingError
 from rope_caging.model.params import SPEC_BY_NAME, SPECS, Params
@@ -618,28 +619,6 @@ def check_params(case: Case) -> None:
 
 
 # --- stand-in planner and service requests --------------------------------------------------------
-
-class ListLogger:
-    """A logger that keeps its records (errors are what a crash leaves behind)."""
-
-    def __init__(self) -> None:
-        self.records: list[tuple[str, str]] = []
-
-    def info(self, m: str) -> None:
-        self.records.append(("info", m))
-
-    def warning(self, m: str) -> None:
-        self.records.append(("warning", m))
-
-    def error(self, m: str) -> None:
-        self.records.append(("error", m))
-
-    def errors(self) -> list[str]:
-        return [m for lv, m in self.records if lv == "error"]
-
-    def clear(self) -> None:
-        self.records.clear()
-
 
 class StandInPlanners:
     """Fast planners for the conversion layer: check the arrays they get like the real ones

@@ -191,7 +191,6 @@ def test_a_waist_without_stability_evidence_is_no_cage(bottle_with_lip, monkeypa
 
 
 def test_flat_torus_meridian_is_topological_and_not_its_inner_equator():
-    pytest.importorskip("rope_caging.cage.linking")
     from checks import gauss_linking
 
     R, r = 0.05, 0.015
@@ -212,7 +211,6 @@ def test_flat_torus_meridian_is_topological_and_not_its_inner_equator():
 
 
 def test_upright_torus_returns_a_handful_of_rings():
-    pytest.importorskip("rope_caging.cage.linking")
     p = plan(shapes.torus(faces_hint=4000, upright=True))
     assert 1 <= len(p.rings) <= 3
     assert all(r.cage.kind == "topological" for r in p.rings)
@@ -221,7 +219,6 @@ def test_upright_torus_returns_a_handful_of_rings():
 @pytest.mark.parametrize("shape,genus", [("torus", 1), ("mug", 1), ("genus2", 2), ("genus3", 3)])
 @pytest.mark.parametrize("up", [[0, 0, 1], [1, 0, 0], [0, 0.6, 0.8]])
 def test_genus_g_gets_g_topological_cages_in_any_pose(shape, genus, up):
-    pytest.importorskip("rope_caging.cage.linking")
     mesh = shapes.SHAPES[shape](faces_hint=4000)
     p = plan(mesh, up=up)
     topo = [r for r in p.rings if r.cage.kind == "topological"]

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ListLogger
 
 from rope_caging.objects import shapes
 from rope_caging.mesh.field import compute_field
@@ -28,7 +29,9 @@ def test_service_and_topic_plans_overlap_in_threads_without_aborting():
     """Under numba's workqueue layer (not threadsafe: concurrent entry aborts the process with
     exit 134) two service threads and the topic worker plan at the same time; every plan must
     succeed. A subprocess, because an abort would take pytest down with it."""
-    env = dict(os.environ, NUMBA_THREADING_LAYER="workqueue")
+    # the script imports this tree's rope_caging, whatever is installed
+    path = os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH")) if p)
+    env = dict(os.environ, NUMBA_THREADING_LAYER="workqueue", PYTHONPATH=path)
     proc = subprocess.run([sys.executable, str(HERE / "concurrent_plans.py"), "3"], env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
@@ -50,14 +53,10 @@ def test_threading_layer_is_reported():
 
 
 def test_plannercore_logs_the_threading_layer_at_start():
-    class Log:
-        lines: list = []
-        info = warning = error = lambda self, m: self.lines.append(m)  # noqa: E731
-
-    log = Log()
+    log = ListLogger()
     core = L.PlannerCore({}, Params, lambda m: None, log, L.Planners(None, None)).start()
     core.stop()
-    assert any(m.startswith("numba threading layer: ") for m in log.lines)
+    assert any(m.startswith("numba threading layer: ") for m in log.messages())
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 5, 8, 13, 64, 100])

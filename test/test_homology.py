@@ -10,11 +10,11 @@ import pytest
 import trimesh
 
 from checks import certificate_error, core_loops, gauss_linking
+from helpers import mesh_of, planned
 from rope_caging.cage.homology import homology_loops
 from rope_caging.cage.linking import homology_seeds, is_linked, ring_linking, solid_basis
 from rope_caging.pipeline import plan_mesh
 from rope_caging.mesh.prepare import prepare_mesh
-from rope_caging.objects.shapes import SHAPES
 from rope_caging.mesh.stretch import CONVERGED, sleeve_polyline, stretch
 from rope_caging.mesh.surface import build_surface
 
@@ -24,18 +24,15 @@ SOLIDS = [("torus", ()), ("torus", (("upright", True),)), ("genus2", ()),
           ("mug", ()), ("chair", ())]
 
 
-@functools.lru_cache(maxsize=None)
 def shape(name, kw=()):
-    return SHAPES[name](faces_hint=3000, **dict(kw))
+    return mesh_of(name, 3000, **dict(kw))
 
 
-@functools.lru_cache(maxsize=None)
-def planned(name, kw=(), up=(0.0, 0.0, 1.0), seeds=True, keep_all=True):
+def homology_plan(name, kw=(), up=(0.0, 0.0, 1.0), seeds=True, keep_all=True):
     """Every certified ring (``cage.keep_all``: these tests are about the seeds and the linking,
-    not about which rings the cage stage returns)."""
-    m = shape(name, kw)
-    return plan_mesh(m.vertices, m.faces, {"homology_seeds": seeds, "cage.keep_all": keep_all},
-                     up=list(up), grasps=False)
+    not about which rings the cage stage returns); planned once per session (helpers.planned)."""
+    params = (("homology_seeds", seeds), ("cage.keep_all", keep_all))
+    return planned(name, 3000, params=params, up=tuple(up), **dict(kw))[1]
 
 
 def cuts_apart(mesh, loop):
@@ -88,7 +85,7 @@ def test_homology_loops_are_closed_simple_non_separating_edge_paths(name, kw):
 def test_every_handle_gets_a_linked_ring_in_any_pose(name, kw, up):
     m = shape(name, kw)
     g = m.metadata["genus"]
-    plan = planned(name, kw, tuple(up))
+    plan = homology_plan(name, kw, tuple(up))
     cores = core_loops(m.metadata)
     M = checker_linking(plan, cores) if g else np.zeros((len(plan.rings), 0), dtype=int)
     linked = np.any(M != 0, axis=1)
@@ -113,10 +110,10 @@ def test_flat_torus_gets_its_meridian_and_the_inner_equator_is_not_linked():
     m = shape("torus")
     R, r = m.metadata["R"], m.metadata["r"]
     core = core_loops(m.metadata)
-    without = planned("torus", seeds=False)
+    without = homology_plan("torus", seeds=False)
     # the gap the seeds close: from the ground, no isocurve runs around the tube
     assert not np.any(checker_linking(without, core))
-    plan = planned("torus")
+    plan = homology_plan("torus")
     M = checker_linking(plan, core)[:, 0]
     lengths = np.array([x.length for x in plan.rings])
     meridian = np.abs(lengths - 2 * math.pi * r) < 0.03 * 2 * math.pi * r
@@ -132,7 +129,7 @@ def test_flat_torus_gets_its_meridian_and_the_inner_equator_is_not_linked():
         if inn:
             assert not is_linked(lk)
     # what reaches the robot: the meridian as a topological cage, never the inner equator
-    cages = planned("torus", keep_all=False).rings
+    cages = homology_plan("torus", keep_all=False).rings
     assert any(x.cage.kind == "topological" and abs(x.length - 2 * math.pi * r) < 0.03 * 2 * math.pi * r
                for x in cages)
     assert not any(abs(x.length - 2 * math.pi * (R - r)) < 0.03 * 2 * math.pi * (R - r) for x in cages)
@@ -141,7 +138,7 @@ def test_flat_torus_gets_its_meridian_and_the_inner_equator_is_not_linked():
 @pytest.mark.parametrize("up", [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
 def test_mug_on_its_side_gets_a_ring_around_the_handle(up):
     m = shape("mug")
-    plan = planned("mug", (), tuple(up))
+    plan = homology_plan("mug", (), tuple(up))
     M = checker_linking(plan, core_loops(m.metadata))[:, 0]
     lengths = np.array([x.length for x in plan.rings])
     tube = 2 * math.pi * m.metadata["handle_tube"]
@@ -153,7 +150,7 @@ def test_mug_on_its_side_gets_a_ring_around_the_handle(up):
 def test_homology_seeds_survive_merging(name, kw):
     """Each seed, stretched alone, is one of the returned rings (merged or not)."""
     m = shape(name, kw)
-    plan = planned(name, kw)
+    plan = homology_plan(name, kw)
     surf = build_surface(plan.vertices, plan.faces)
     seeds = homology_seeds(surf)
     assert len(seeds) == m.metadata["genus"] == plan.stats["homology_seeds"]

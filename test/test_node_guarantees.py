@@ -7,46 +7,28 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_ros_fixtures import make_plan, torus_mesh  # noqa: E402
+from helpers import ListLogger
+from test_ros_fixtures import make_plan, torus_mesh
 
-from rope_caging import pipeline  # noqa: E402
-from rope_caging.perception import cloud as perception  # noqa: E402
-from rope_caging.objects import shapes  # noqa: E402
-from rope_caging.mesh import stretch  # noqa: E402
-from rope_caging.model.errors import MeshError  # noqa: E402
-from rope_caging.model.params import Params  # noqa: E402
-from rope_caging.pipeline import plan_mesh  # noqa: E402
-from rope_caging.ros import conversions as C  # noqa: E402
-from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.service import planning as L  # noqa: E402
+from rope_caging import pipeline
+from rope_caging.perception import cloud as perception
+from rope_caging.objects import shapes
+from rope_caging.mesh import stretch
+from rope_caging.model.errors import MeshError
+from rope_caging.model.params import Params
+from rope_caging.pipeline import plan_mesh
+from rope_caging.ros import conversions as C
+from rope_caging.ros import interfaces as I
+from rope_caging.service import planning as L
 
 TS = I.get_typestore()
 T = TS.types
 FAST = {"num_isovalues": 20, "samples_per_ring": 8}
-
-
-class Log:
-    def __init__(self):
-        self.lines = []
-
-    def info(self, m):
-        self.lines.append(("info", m))
-
-    def warning(self, m):
-        self.lines.append(("warning", m))
-
-    def error(self, m):
-        self.lines.append(("error", m))
-
-    def text(self):
-        return "\n".join(m for _, m in self.lines)
 
 
 def roundtrip(msg, name):
@@ -69,7 +51,7 @@ def test_a_bottle_in_millimetres_gets_answers_in_millimetres(bottle):
     v, f, md = bottle
     published = []
     params = Params({**FAST, "mesh_units": "mm"})
-    core = L.PlannerCore(T, lambda: params, published.append, Log())
+    core = L.PlannerCore(T, lambda: params, published.append, ListLogger())
     header = C.make_header(T, "bottle_mm", (3, 4))
     req = C.plan_grasps_request(T, header, vertices=v * 1000.0, faces=f)
     resp = roundtrip(core.handle_request(req), I.PLAN_GRASPS_RESPONSE)
@@ -140,7 +122,7 @@ def test_request_up_reaches_the_cloud_planner_and_zero_keeps_the_parameter():
         return [make_plan(n_rings=1, grasps_per_ring=1)]
 
     params = Params({"up": [0.0, 0.0, 0.0]})
-    core = L.PlannerCore(T, lambda: params, lambda m: None, Log(), L.Planners(None, cloud))
+    core = L.PlannerCore(T, lambda: params, lambda m: None, ListLogger(), L.Planners(None, cloud))
     pts = np.random.default_rng(0).normal(size=(50, 3))
     for up in ((0, 2, 0), (0, 0, 0)):
         req = C.plan_grasps_request(T, C.make_header(T, "cam", (1, 2)), points=pts, up=up)
@@ -274,7 +256,7 @@ def _mesh_request(timeout):
 
 def test_service_answers_at_its_deadline_even_if_planning_goes_on():
     slow = Blocking()
-    log = Log()
+    log = ListLogger()
     core = L.PlannerCore(T, Params, lambda m: None, log, L.Planners(slow.mesh, None))
     t0 = time.monotonic()
     resp = core.handle_request(_mesh_request(0.05))
@@ -287,7 +269,7 @@ def test_service_answers_at_its_deadline_even_if_planning_goes_on():
     assert not busy.success and busy.message.startswith("busy: 2 earlier plans")
     slow.release.set()
     for _ in range(1200):
-        if core._overdue == 0 and len([m for _, m in log.lines if "result dropped" in m]) == 2:
+        if core._overdue == 0 and len([m for _, m in log.records if "result dropped" in m]) == 2:
             break
         time.sleep(0.05)
     assert core._overdue == 0
@@ -304,7 +286,7 @@ def test_planning_timeout_parameter_reaches_the_planner_and_zero_means_none():
 
     for timeout in (30.0, 0.0):
         p = Params({"planning_timeout": timeout})
-        core = L.PlannerCore(T, lambda: p, lambda m: None, Log(), L.Planners(mesh, None))
+        core = L.PlannerCore(T, lambda: p, lambda m: None, ListLogger(), L.Planners(mesh, None))
         assert core.handle_request(_mesh_request(0.0)).success
         core.start()
         v, f = torus_mesh(nu=8, nv=4)
@@ -315,7 +297,7 @@ def test_planning_timeout_parameter_reaches_the_planner_and_zero_means_none():
 
 
 def test_bad_request_timeout_is_refused():
-    core = L.PlannerCore(T, Params, lambda m: None, Log(), L.Planners(None, None))
+    core = L.PlannerCore(T, Params, lambda m: None, ListLogger(), L.Planners(None, None))
     resp = core.handle_request(_mesh_request(-1.0))
     assert not resp.success and "timeout must be" in resp.message
 

@@ -4,42 +4,23 @@ from __future__ import annotations
 import array
 import logging
 import re
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_ros_fixtures import make_plan, torus_mesh  # noqa: E402
+from helpers import ListLogger
+from test_ros_fixtures import make_plan, torus_mesh
 
-from rope_caging.model.errors import InputError, MeshError  # noqa: E402
-from rope_caging.model.params import SPECS, Params  # noqa: E402
-from rope_caging.ros import conversions as C  # noqa: E402
-from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.service import planning as L  # noqa: E402
+from rope_caging.model.errors import InputError, MeshError
+from rope_caging.model.params import SPECS, Params
+from rope_caging.ros import conversions as C
+from rope_caging.ros import interfaces as I
+from rope_caging.service import planning as L
 
 TS = I.get_typestore()
 T = TS.types
-
-
-class ListLogger:
-    def __init__(self):
-        self.records: list[tuple[str, str]] = []
-
-    def info(self, m):
-        self.records.append(("info", m))
-
-    def warning(self, m):
-        self.records.append(("warning", m))
-
-    def error(self, m):
-        self.records.append(("error", m))
-
-    def text(self, level=None):
-        return "\n".join(m for lv, m in self.records if level in (None, lv))
 
 
 class FakePlanners:

@@ -4,7 +4,7 @@ import pytest
 import trimesh
 
 from checks import certificate_error, consecutive_share_a_face, separates, winding_number
-from planning_cache import KEEP_ALL, planned
+from helpers import KEEP_ALL, planned
 
 
 def test_bottle_gets_a_separating_ring_at_its_neck():

@@ -49,9 +49,11 @@ def test_every_reeb_arc_gets_a_ring(shape):
     surf, _ = prepare_mesh(m.vertices, m.faces)
     f = compute_field(surf, np.array([0, 0, 1.0]), 0.002)
     cps = critical_points(surf, f)
+    assert cps, "no critical point: nothing to check"  # the loop below would check nothing
     rings = initial_rings(surf, f.values, cps, 50)
     levels = np.array(sorted({r.isovalue for r in rings}))
     cv = np.unique([0.0] + [c.value for c in cps])
     cv = cv[np.concatenate([[True], np.diff(cv) > 1e-9 * f.g_max])]  # tied values: one level
+    assert len(cv) >= 2
     for lo, hi in zip(cv[:-1], cv[1:]):
         assert np.any((levels > lo) & (levels < hi)), (lo, hi)

@@ -2,19 +2,14 @@
 recorded pace, and its messages turned into planner inputs (no ROS needed)."""
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
+import bag_replay  # test/launch (pytest pythonpath, setup.cfg)
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent / "launch"))
-import bag_replay  # noqa: E402
-
-from rope_caging.model.errors import InputError  # noqa: E402
-from rope_caging.pipeline import plan_mesh  # noqa: E402
-from rope_caging.ros import interfaces  # noqa: E402
-from rope_caging.service import planning as L  # noqa: E402
+from rope_caging.model.errors import InputError
+from rope_caging.pipeline import plan_mesh
+from rope_caging.ros import interfaces
+from rope_caging.service import planning as L
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])

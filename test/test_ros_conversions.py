@@ -10,12 +10,11 @@ from types import ModuleType, SimpleNamespace
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_ros_fixtures import circle_ring, make_plan, torus_mesh  # noqa: E402
+from test_ros_fixtures import circle_ring, make_plan, torus_mesh
 
-from rope_caging.model.errors import InputError  # noqa: E402
-from rope_caging.ros import conversions as C  # noqa: E402
-from rope_caging.ros import interfaces as I  # noqa: E402
+from rope_caging.model.errors import InputError
+from rope_caging.ros import conversions as C
+from rope_caging.ros import interfaces as I
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = I.get_typestore()

@@ -7,20 +7,19 @@ from __future__ import annotations
 import importlib
 import sys
 import types as pytypes
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_ros_fixtures import make_plan, torus_mesh  # noqa: E402
+from helpers import ListLogger
+from test_ros_fixtures import make_plan, torus_mesh
 
-from rope_caging.model.errors import ParameterError  # noqa: E402
-from rope_caging.model.params import SPECS  # noqa: E402
-from rope_caging.ros import conversions as C  # noqa: E402
-from rope_caging.ros import interfaces as I  # noqa: E402
-from rope_caging.service import planning as L  # noqa: E402
+from rope_caging.model.errors import ParameterError
+from rope_caging.model.params import SPECS
+from rope_caging.ros import conversions as C
+from rope_caging.ros import interfaces as I
+from rope_caging.service import planning as L
 
 T = I.message_types()
 
@@ -32,14 +31,6 @@ class Kw:
         self.__dict__.update(kw)
 
 
-class FakeLogger:
-    def __init__(self):
-        self.lines = []
-
-    def __getattr__(self, level):
-        return lambda msg: self.lines.append((level, msg))
-
-
 OVERRIDES: dict = {}
 RUN = SimpleNamespace(spin_raises=KeyboardInterrupt, inits=0, shutdowns=0)
 
@@ -49,7 +40,7 @@ class FakeNode:
         self.name = name
         self.params, self.descriptors, self.on_set = {}, {}, []
         self.pubs, self.subs, self.services, self.timers = {}, {}, {}, []
-        self.logger = FakeLogger()
+        self.logger = ListLogger()
         self.destroyed = False
 
     def declare_parameter(self, name, value, descriptor):
@@ -147,7 +138,7 @@ def node_module(monkeypatch):
                                          MutuallyExclusiveCallbackGroup=object),
         "rclpy.executors": _module("rclpy.executors", MultiThreadedExecutor=FakeExecutor,
                                    ExternalShutdownException=type("ESE", (Exception,), {})),
-        "rclpy.logging": _module("rclpy.logging", get_logger=lambda n: FakeLogger()),
+        "rclpy.logging": _module("rclpy.logging", get_logger=lambda n: ListLogger()),
         "rcl_interfaces": _module("rcl_interfaces"),
         "rcl_interfaces.msg": _module("rcl_interfaces.msg", FloatingPointRange=Kw,
                                       IntegerRange=Kw, ParameterDescriptor=Kw,
@@ -221,7 +212,7 @@ def test_topics_qos_and_service(node_module):
         assert node.subs["mesh"].cls is T[I.STAMPED_MESH] and node.subs["mesh_plain"].cls is T[C.MESH]
         assert node.subs["mesh"].qos.reliability == "reliable"
         assert set(node.pubs) == set(L.OUTPUT_TOPICS) - {"moveit_grasps"}  # no moveit_msgs here
-        assert sum("moveit_grasps' topic is off" in m for _, m in node.logger.lines) == 1
+        assert sum("moveit_grasps' topic is off" in m for _, m in node.logger.records) == 1
         for pub in node.pubs.values():
             assert (pub.qos.reliability, pub.qos.durability, pub.qos.depth) == (
                 "reliable", "transient_local", 1)
@@ -238,7 +229,7 @@ def test_warm_up_at_start(node_module):
     try:
         assert node.core.worker.wait_idle(5)
         assert calls == [288]  # the warm-up torus
-        assert any("warm-up plan" in m for lv, m in node.logger.lines if lv == "info")
+        assert any("warm-up plan" in m for lv, m in node.logger.records if lv == "info")
     finally:
         node.destroy_node()
     calls.clear()
@@ -269,11 +260,11 @@ def test_topic_input_is_planned_off_the_callback_and_published(node_module):
         bad = C.points_to_cloud(T, np.full((3, 3), np.nan), C.make_header(T, "cam"))
         node.subs["cloud"].cb(bad)  # logged, not fatal
         assert node.core.worker.wait_idle(5)
-        assert any("no finite point" in m for lv, m in node.logger.lines if lv == "warning")
+        assert any("no finite point" in m for lv, m in node.logger.records if lv == "warning")
         node._log_stats()
-        assert sum("planned 2, failed 1" in m for _, m in node.logger.lines) == 1
+        assert sum("planned 2, failed 1" in m for _, m in node.logger.records) == 1
         node._log_stats()  # nothing new: no repeated line
-        assert sum("planned 2, failed 1" in m for _, m in node.logger.lines) == 1
+        assert sum("planned 2, failed 1" in m for _, m in node.logger.records) == 1
     finally:
         node.destroy_node()
 
@@ -304,7 +295,7 @@ def test_parameter_changes_are_validated(node_module):
             "min_object_size")].default
         res = node.set_parameters({"samples_per_ring": 4, "use_sim_time": True})
         assert res.successful and node.current_params()["samples_per_ring"] == 4
-        assert any("refused" in m for lv, m in node.logger.lines if lv == "warning")
+        assert any("refused" in m for lv, m in node.logger.records if lv == "warning")
     finally:
         node.destroy_node()
 

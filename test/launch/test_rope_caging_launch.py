@@ -6,11 +6,10 @@ call the PlanGrasps service with good and bad requests and try a refused paramet
 Needs rclpy, launch_testing and the built workspace (rope_caging and rope_caging_interfaces
 sourced). Run with ``colcon test --packages-select rope_caging`` or
 ``python3 -m pytest test/launch/test_rope_caging_launch.py`` (launch_testing's pytest plugin);
-without ROS it is skipped with the reason below.
+without ROS it is skipped with the reason (a failure when ROPE_CAGING_REQUIRE_ROS=1).
 """
 from __future__ import annotations
 
-import sys
 import tempfile
 import time
 import unittest
@@ -18,11 +17,12 @@ from pathlib import Path
 
 import pytest
 
-REASON = ("needs ROS 2 Jazzy: source /opt/ros/jazzy/setup.bash and the workspace where "
-          "rope_caging and rope_caging_interfaces are built")
-rclpy = pytest.importorskip("rclpy", reason=REASON)
-launch_testing = pytest.importorskip("launch_testing", reason=REASON)
-pytest.importorskip("rope_caging_interfaces.srv", reason=REASON)
+import ros_harness  # test/ros_real, on the pytest pythonpath (setup.cfg)
+
+# without ROS: skipped with the reason, or a failure when ROPE_CAGING_REQUIRE_ROS=1 (.ci/ros-tests)
+ros_harness.skip_without_ros()
+rclpy = ros_harness.require("rclpy")
+launch_testing = ros_harness.require("launch_testing")
 
 import launch  # noqa: E402
 import launch_testing.actions  # noqa: E402
@@ -38,7 +38,6 @@ from rope_caging_interfaces.msg import CagingPlan, StampedMesh  # noqa: E402
 from rope_caging_interfaces.srv import PlanGrasps  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).parent))
 import bag_replay  # noqa: E402
 
 from rope_caging.ros import conversions as conv  # noqa: E402

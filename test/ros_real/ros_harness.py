@@ -54,8 +54,20 @@ def _missing_ros() -> str | None:
 def skip_without_ros() -> None:
     """Skip the calling test module (at import) unless real ROS 2 and our packages are there."""
     why = _missing_ros()
-    if why is None:
-        return
+    if why is not None:
+        _give_up(why)
+
+
+def require(module: str) -> Any:
+    """``module`` imported (e.g. ``launch_testing``), or the calling test module skipped as by
+    :func:`skip_without_ros`."""
+    try:
+        return importlib.import_module(module)
+    except Exception as exc:  # noqa: BLE001 - ImportError, or a broken extension module
+        _give_up(f"{module} is not importable ({type(exc).__name__}: {exc})")
+
+
+def _give_up(why: str) -> None:
     if os.environ.get("ROPE_CAGING_REQUIRE_ROS"):  # CI's real-ROS run: testing nothing is a failure
         pytest.fail(f"ROPE_CAGING_REQUIRE_ROS is set but {why}", pytrace=False)
     pytest.skip(f"{REASON}; here {why}", allow_module_level=True)

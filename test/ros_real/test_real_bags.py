@@ -4,7 +4,6 @@ the node's outputs reads back with rope_caging's own reader (rope_caging.service
 rosbags typestore of msg_defs/), and replaying its input gives the node's plan again."""
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -16,8 +15,7 @@ from ros_harness import client  # noqa: F401  (the fixture)
 
 h.skip_without_ros()
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "launch"))
-import bag_replay  # noqa: E402  (test/launch: writes a small input bag with rosbags)
+import bag_replay  # noqa: E402  (test/launch, on the pytest pythonpath: writes a small input bag)
 
 NS = "rc_real_bags"
 STORAGES = ("mcap", "sqlite3")

@@ -3,6 +3,7 @@ across modules, no module importing a layer above its own (README, "Layers")."""
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "rope_caging"
@@ -189,3 +190,23 @@ def test_no_module_attaches_state_with_object_setattr():
                         and node.func.value.id == "object"):
                     bad.append(f"{m}:{node.lineno} in {fn.name}")
     assert not bad, bad
+
+
+def test_the_readme_map_matches_the_tree():
+    """Every subpackage and top-level module is in the README's Layers table, and every module
+    a row names exists in that row's package."""
+    text = (PKG.parent / "README.md").read_text()
+    table = text.split("## Layers", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    first = {}
+    for row in rows:
+        cells = row.split("|")
+        for name in re.findall(r"`([a-z_]+(?:/|\.py))`", cells[1]):
+            first[name] = cells[2]
+    packages = {p.name + "/" for p in PKG.iterdir() if (p / "__init__.py").exists()}
+    top = {p.name for p in PKG.glob("*.py") if p.name != "__init__.py"}
+    assert packages | top == set(first), (sorted(packages | top), sorted(first))
+    for name, job in first.items():
+        if name.endswith("/"):
+            for mod in re.findall(r"`([a-z_]+\.py)`", job):
+                assert (PKG / name / mod).exists() or (PKG / mod).exists(), f"{name}{mod}"

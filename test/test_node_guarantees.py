@@ -21,6 +21,7 @@ from rope_caging.objects import shapes
 from rope_caging.mesh import stretch
 from rope_caging.model.errors import MeshError
 from rope_caging.model.params import Params
+from rope_caging.model.results import scale_lengths
 from rope_caging.pipeline import plan_mesh
 from rope_caging.ros import conversions as C
 from rope_caging.ros import interfaces as I
@@ -93,12 +94,12 @@ def test_a_bottle_in_millimetres_gets_answers_in_millimetres(bottle):
     assert rings and np.isclose(rings[0].scale.x, 1000 * params["marker_line_width"])
 
 
-def test_scale_plan_scales_lengths_and_positions_only():
+def test_scale_lengths_scales_lengths_and_positions_only():
     plan = make_plan(n_rings=1, grasps_per_ring=1)
     r, g = plan.rings[0], plan.grasps[0]
     before = (r.points.copy(), r.normals.copy(), r.length, g.position.copy(), g.orientation.copy(),
               g.fingertips.copy(), g.width)
-    L.scale_plan(plan, 1000.0)
+    scale_lengths(plan, 1000.0)
     assert np.allclose(r.points, 1000 * before[0]) and np.allclose(r.normals, before[1])
     assert np.isclose(r.length, 1000 * before[2])
     assert np.allclose(g.position, 1000 * before[3]) and np.allclose(g.orientation, before[4])

@@ -1,15 +1,29 @@
 """Data classes for the planner's results, and their JSON form (schema ``rope_caging.plan/1``).
 
 Coordinates are in the input frame, lengths in metres (after ``mesh_units`` scaling).
+
+Every field holding numbers other than counts declares its unit kind in its metadata
+(``field(metadata=M)``): :data:`M` lengths and positions [m], :data:`ONE` dimensionless
+(directions, orientations, scores in [0, 1], indices), :data:`S` seconds, :data:`RAW` records kept
+as given (the parameters, the input's description), or a mapping key -> kind for a dict whose
+entries differ. :func:`scale_lengths` converts a plan to other length units from these alone.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, Mapping, Union
 
 import numpy as np
 
 SCHEMA = "rope_caging.plan/1"
+
+UnitKind = Literal["m", "1", "s", "raw"]
+M: dict[str, Any] = {"unit": "m"}
+ONE: dict[str, Any] = {"unit": "1"}
+S: dict[str, Any] = {"unit": "s"}
+RAW: dict[str, Any] = {"unit": "raw"}
+Unit = Union[UnitKind, Mapping[str, UnitKind]]
 
 
 @dataclass
@@ -21,7 +35,7 @@ class MeshInfo:
     components: int  # connected components of the input, before one object was kept
     genus: int
     watertight: bool
-    bbox_diagonal: float
+    bbox_diagonal: float = field(metadata=M)
     repairs: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -34,11 +48,11 @@ class MeshInfo:
 class Field:
     """Approximate geodesic distance from the ground, one value per vertex [m]."""
 
-    values: np.ndarray  # (V,) float64
-    sources: np.ndarray  # (S,) vertex indices on the ground
+    values: np.ndarray = field(metadata=M)  # (V,) float64
+    sources: np.ndarray = field(metadata=ONE)  # (S,) vertex indices on the ground
     ground_regions: int  # connected components of the ground region G
     ground_euler: int  # chi(G) = V - E + F of the subcomplex spanned by the sources
-    order: np.ndarray  # (V,) rank of each vertex in the total order (value, index)
+    order: np.ndarray = field(metadata=ONE)  # (V,) rank of each vertex in the order (value, index)
 
     @property
     def g_max(self) -> float:
@@ -48,7 +62,7 @@ class Field:
 @dataclass
 class CriticalPoint:
     vertex: int
-    value: float
+    value: float = field(metadata=M)
     kind: str  # "split" | "merge" | "tail"
     multiplicity: int = 1
 
@@ -67,17 +81,19 @@ class Cage:
     Lengths in metres; ``escape_length`` and ``margin`` are None for a topological cage."""
 
     kind: str
-    length: float
-    escape_length: float | None = None
-    margin: float | None = None  # escape_length - length [m]
-    escape_route: dict[str, Any] = field(default_factory=dict)  # how and past which side
+    length: float = field(metadata=M)
+    escape_length: float | None = field(default=None, metadata=M)
+    margin: float | None = field(default=None, metadata=M)  # escape_length - length [m]
+    # how and past which side (directions, angles in degrees, counts)
+    escape_route: dict[str, Any] = field(default_factory=dict, metadata=ONE)
     stable: bool = True
     linking: list[int] = field(default_factory=list)  # with the solid's H1 basis
-    family_extent: float = 0.0  # [m] extent of the neutral family this ring represents
+    # [m] extent of the neutral family this ring represents
+    family_extent: float = field(default=0.0, metadata=M)
     reason: str | None = None
     # [m] smallest width of the sections an escape must pass (min over the same routes): a rigid
     # hole narrower than this (the closed hand) holds the object; None when not computed
-    escape_width: float | None = None
+    escape_width: float | None = field(default=None, metadata=M)
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "length": self.length, "escape_length": self.escape_length,
@@ -95,20 +111,23 @@ class Ring:
     ``edge_b == -1`` and ``edge_t == 0``. The first point is not repeated at the end."""
 
     id: int
-    points: np.ndarray  # (n, 3)
-    normals: np.ndarray  # (n, 3) inward unit normals
-    edge_a: np.ndarray  # (n,) int
-    edge_b: np.ndarray  # (n,) int, -1 for a vertex point
-    edge_t: np.ndarray  # (n,) float
-    length: float
-    initial_length: float
+    points: np.ndarray = field(metadata=M)  # (n, 3)
+    normals: np.ndarray = field(metadata=ONE)  # (n, 3) inward unit normals
+    edge_a: np.ndarray = field(metadata=ONE)  # (n,) int
+    edge_b: np.ndarray = field(metadata=ONE)  # (n,) int, -1 for a vertex point
+    edge_t: np.ndarray = field(metadata=ONE)  # (n,) float
+    length: float = field(metadata=M)
+    initial_length: float = field(metadata=M)
     support: int = 1
-    score: float = 0.0  # ranking score in [0, 1]: rank.cage_score (1 topological, 1 - length/escape)
+    # ranking score in [0, 1]: rank.cage_score (1 topological, 1 - length/escape)
+    score: float = field(default=0.0, metadata=ONE)
     separating: bool = False
-    isovalue: float = 0.0
-    initial_points: np.ndarray | None = None  # (m, 3) the isocurve it was stretched from
+    isovalue: float = field(default=0.0, metadata=M)  # the field's value it was drawn at [m]
+    # (m, 3) the isocurve it was stretched from
+    initial_points: np.ndarray | None = field(default=None, metadata=M)
     cage: Cage | None = None  # filled by the cage stage
-    moved: float = 0.0  # [m] how far stretching moved it from its isocurve (the paper's score)
+    # [m] how far stretching moved it from its isocurve (the paper's score)
+    moved: float = field(default=0.0, metadata=M)
     source: str = "isocurve"  # the seed it was first stretched from: "isocurve" | "homology"
 
     def where(self) -> list[dict[str, Any]]:
@@ -131,20 +150,27 @@ class Grasp:
     """A hand configuration caging one ring: frame columns (x, y, z), position and finger tips."""
 
     ring_id: int
-    score: float
-    position: np.ndarray  # (3,) hand origin p_g
-    rotation: np.ndarray  # (3, 3) columns x (approach, inward normal), y (ring tangent), z = x * y
-    orientation: np.ndarray  # (4,) quaternion [x, y, z, w] of rotation @ tool correction
-    fingertips: np.ndarray  # (2, 3)
-    sample: np.ndarray  # (3,) the ring point p_r
-    width: float = 0.0  # ring extent along y [m]
-    margins: dict[str, Any] = field(default_factory=dict)  # see rope_caging.grasp.grasps [m]
-    pre_grasp_position: np.ndarray | None = None  # (3,) hand origin before the approach
-    approach: np.ndarray | None = None  # (3,) unit approach direction (= x)
-    approach_distance: float = 0.0  # [m] from the pre-grasp to the grasp pose
-    retreat: np.ndarray | None = None  # (3,) unit retreat direction after grasping (up)
-    open_width: float = 0.0  # [m] between the finger tips of the open hand (= root spacing)
-    closing_width: float = 0.0  # [m] between the finger tips in the cage configuration
+    score: float = field(metadata=M)  # the grasp's smallest margin [m]
+    position: np.ndarray = field(metadata=M)  # (3,) hand origin p_g
+    # (3, 3) columns x (approach, inward normal), y (ring tangent), z = x * y
+    rotation: np.ndarray = field(metadata=ONE)
+    # (4,) quaternion [x, y, z, w] of rotation @ tool correction
+    orientation: np.ndarray = field(metadata=ONE)
+    fingertips: np.ndarray = field(metadata=M)  # (2, 3)
+    sample: np.ndarray = field(metadata=M)  # (3,) the ring point p_r
+    width: float = field(default=0.0, metadata=M)  # ring extent along y [m]
+    # see rope_caging.grasp.grasps [m]
+    margins: dict[str, Any] = field(default_factory=dict, metadata=M)
+    # (3,) hand origin before the approach
+    pre_grasp_position: np.ndarray | None = field(default=None, metadata=M)
+    approach: np.ndarray | None = field(default=None, metadata=ONE)  # (3,) unit approach (= x)
+    approach_distance: float = field(default=0.0, metadata=M)  # [m] pre-grasp to grasp pose
+    # (3,) unit retreat direction after grasping (up)
+    retreat: np.ndarray | None = field(default=None, metadata=ONE)
+    # [m] between the finger tips of the open hand (= root spacing)
+    open_width: float = field(default=0.0, metadata=M)
+    # [m] between the finger tips in the cage configuration
+    closing_width: float = field(default=0.0, metadata=M)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -169,24 +195,27 @@ class Plan:
     """Everything one planning call produced."""
 
     mesh: MeshInfo
-    up: np.ndarray
-    params: dict[str, Any]
+    up: np.ndarray = dataclasses.field(metadata=ONE)
+    params: dict[str, Any] = dataclasses.field(metadata=RAW)  # as used (lengths in metres)
     field: Field
     critical_points: list[CriticalPoint]
     initial_rings: int
     rings: list[Ring]
-    timing_s: dict[str, float]
-    vertices: np.ndarray  # prepared mesh the rings refer to
-    faces: np.ndarray
+    timing_s: dict[str, float] = dataclasses.field(metadata=S)
+    # prepared mesh the rings refer to
+    vertices: np.ndarray = dataclasses.field(metadata=M)
+    faces: np.ndarray = dataclasses.field(metadata=ONE)
     grasps: list[Grasp] = field(default_factory=list)
     rejected_grasps: int = 0
     rejections: dict[str, int] = field(default_factory=dict)
-    input: dict[str, Any] = field(default_factory=dict)
+    input: dict[str, Any] = dataclasses.field(default_factory=dict, metadata=RAW)
     messages: list[str] = field(default_factory=list)
     stats: dict[str, int] = field(default_factory=dict)  # what became of the initial rings
     complete: bool = True  # False: a deadline stopped planning early (messages say where)
     cage_stats: dict[str, int] = field(default_factory=dict)  # the cage stage's counts
-    support: dict[str, Any] | None = None  # support plane the grasps avoid (grasps.Support)
+    # support plane the grasps avoid (grasps.Support.to_dict)
+    support: dict[str, Any] | None = dataclasses.field(
+        default=None, metadata={"unit": {"normal": "1", "height": "m", "source": "raw"}})
 
     def critical_counts(self) -> dict[str, int]:
         counts = {"split": 0, "merge": 0, "tail": 0}
@@ -223,3 +252,39 @@ class Plan:
         if self.messages:
             out["messages"] = list(self.messages)
         return out
+
+
+def scale_lengths(result: Any, k: float) -> Any:
+    """Multiply every length of ``result`` (a :class:`Plan` or another result above, with the
+    results nested in it) by ``k`` in place, e.g. metres -> input units; the fields to scale are
+    the ones whose metadata says ``"m"``, nothing else changes. Returns ``result``."""
+    if k != 1.0:
+        _scale(result, float(k))
+    return result
+
+
+def _scale(obj: Any, k: float) -> None:
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if "unit" in f.metadata:
+            setattr(obj, f.name, _scaled(v, f.metadata["unit"], k))
+        elif dataclasses.is_dataclass(v):
+            _scale(v, k)
+        elif isinstance(v, list):
+            for x in v:
+                if dataclasses.is_dataclass(x):
+                    _scale(x, k)
+
+
+def _scaled(v: Any, unit: Unit, k: float) -> Any:
+    if v is None:
+        return None
+    if isinstance(unit, Mapping):  # a dict whose entries have kinds of their own
+        return {key: _scaled(x, unit.get(key, "raw"), k) for key, x in v.items()}
+    if unit != "m":
+        return v
+    if isinstance(v, dict):  # every number in it is a length
+        return {key: x * k if isinstance(x, float) else x for key, x in v.items()}
+    if isinstance(v, (np.ndarray, list, tuple)):
+        return np.asarray(v, dtype=np.float64) * k
+    return v * k

@@ -16,6 +16,7 @@ import numpy as np
 from ..model.errors import InputError, ParameterError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
+from ..model.results import scale_lengths
 from ..ros import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
@@ -209,39 +210,6 @@ def deadline_of(inp: PlanInput, params: Params, start: float) -> float | None:
     return (inp.received if inp.received is not None else start) + float(timeout)
 
 
-def scale_plan(plan: Any, k: float) -> Any:
-    """Multiply every length and position of a Plan by ``k`` in place (metres -> input units);
-    directions, orientations, counts and the rings' dimensionless score are unchanged."""
-    if k == 1.0:
-        return plan
-    plan.vertices = np.asarray(plan.vertices, dtype=np.float64) * k
-    for r in plan.rings:
-        r.points = np.asarray(r.points, dtype=np.float64) * k
-        if getattr(r, "initial_points", None) is not None:
-            r.initial_points = np.asarray(r.initial_points, dtype=np.float64) * k
-        r.length, r.initial_length, r.moved = r.length * k, r.initial_length * k, r.moved * k
-        cage = getattr(r, "cage", None)
-        if cage is not None:
-            cage.length *= k
-            cage.family_extent *= k
-            for name in ("escape_length", "margin", "escape_width"):
-                if getattr(cage, name) is not None:
-                    setattr(cage, name, getattr(cage, name) * k)
-    for g in plan.grasps:
-        g.position = np.asarray(g.position, dtype=np.float64) * k
-        g.fingertips = np.asarray(g.fingertips, dtype=np.float64) * k
-        g.sample = np.asarray(g.sample, dtype=np.float64) * k
-        if g.pre_grasp_position is not None:
-            g.pre_grasp_position = np.asarray(g.pre_grasp_position, dtype=np.float64) * k
-        g.score, g.width = g.score * k, g.width * k  # the grasp score is a margin [m]
-        g.approach_distance *= k
-        g.open_width, g.closing_width = g.open_width * k, g.closing_width * k
-        g.margins = {key: v * k if isinstance(v, float) else v for key, v in g.margins.items()}
-    if plan.support is not None:
-        plan.support = {**plan.support, "height": plan.support["height"] * k}
-    return plan
-
-
 def run_plan(inp: PlanInput, params: Params, planners: Planners,
              logger: Logger | None = None) -> Outcome:
     """Call the planner for one input. RopeCagingError -> success=False with its text; any other
@@ -273,7 +241,7 @@ def run_plan(inp: PlanInput, params: Params, planners: Planners,
         limit = int(p["max_grasps"])
         if limit > 0 and len(plan.grasps) > limit:
             plan.grasps = list(plan.grasps)[:limit]
-        out.plan = scale_plan(plan, 1.0 / UNIT_SCALE[p["mesh_units"]])
+        out.plan = scale_lengths(plan, 1.0 / UNIT_SCALE[p["mesh_units"]])
         out.success = True
     except RopeCagingError as exc:
         out.message = str(exc) or type(exc).__name__

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from rope_caging.shapes import SHAPES
+from rope_caging.objects.shapes import SHAPES
 
 # objects whose grasp stage is cheap enough to run here; the others plan without grasps
 WITH_GRASPS = {"bottle"}

@@ -18,6 +18,12 @@ import numpy as np
 
 SCHEMA = "rope_caging.plan/1"
 
+CriticalKind = Literal["split", "merge", "tail"]
+CageKind = Literal["topological", "geometric", "none"]
+NoCageReason = Literal["unstable", "neutral", "no_margin", "duplicate_family", "unclassified",
+                       "unverified"]
+RingSource = Literal["isocurve", "homology"]
+
 UnitKind = Literal["m", "1", "s", "raw"]
 M: dict[str, Any] = {"unit": "m"}
 ONE: dict[str, Any] = {"unit": "1"}
@@ -63,7 +69,7 @@ class Field:
 class CriticalPoint:
     vertex: int
     value: float = field(metadata=M)
-    kind: str  # "split" | "merge" | "tail"
+    kind: CriticalKind
     multiplicity: int = 1
 
     def to_dict(self) -> dict[str, Any]:
@@ -80,7 +86,7 @@ class Cage:
     ``cage.keep_all``; ``reason`` says why: unstable, neutral, no_margin, duplicate_family).
     Lengths in metres; ``escape_length`` and ``margin`` are None for a topological cage."""
 
-    kind: str
+    kind: CageKind
     length: float = field(metadata=M)
     escape_length: float | None = field(default=None, metadata=M)
     margin: float | None = field(default=None, metadata=M)  # escape_length - length [m]
@@ -90,7 +96,7 @@ class Cage:
     linking: list[int] = field(default_factory=list)  # with the solid's H1 basis
     # [m] extent of the neutral family this ring represents
     family_extent: float = field(default=0.0, metadata=M)
-    reason: str | None = None
+    reason: NoCageReason | None = None
     # [m] smallest width of the sections an escape must pass (min over the same routes): a rigid
     # hole narrower than this (the closed hand) holds the object; None when not computed
     escape_width: float | None = field(default=None, metadata=M)
@@ -128,7 +134,7 @@ class Ring:
     cage: Cage | None = None  # filled by the cage stage
     # [m] how far stretching moved it from its isocurve (the paper's score)
     moved: float = field(default=0.0, metadata=M)
-    source: str = "isocurve"  # the seed it was first stretched from: "isocurve" | "homology"
+    source: RingSource = "isocurve"  # the seed it was first stretched from
 
     def where(self) -> list[dict[str, Any]]:
         out: list[dict[str, Any]] = []

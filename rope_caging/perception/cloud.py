@@ -27,13 +27,17 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import UNIT_SCALE, Params, as_params
+
+if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage and the pipeline
+    from ..grasp.grasps import Support
+    from ..model.results import Plan
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
@@ -735,7 +739,7 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
 def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
                all_objects: bool = False, near: Sequence[float] | None = None,
                camera: Any = None, grasps: bool = True,
-               deadline: float | None = None) -> list[Any]:
+               deadline: float | None = None) -> list[Plan]:
     """Plans for the objects in a cloud: the largest object (or the one nearest ``near``), or
     every object, largest first, with ``all_objects``. Each plan's ``up`` is ``params['up']``,
     or the table normal when that is zero; ``deadline`` (``time.monotonic()``) bounds the
@@ -779,7 +783,7 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     return plans
 
 
-def _table_support(plane: Plane | None) -> Any:
+def _table_support(plane: Plane | None) -> Support | None:
     """The table plane as the grasps' support obstacle (None without a plane)."""
     if plane is None:
         return None

@@ -22,6 +22,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from ..model.errors import InputError
+from ..model.results import Grasp, Plan, Ring
 
 # ROS 2 type names used by the builders ------------------------------------------------------------
 TIME = "builtin_interfaces/msg/Time"
@@ -350,13 +351,13 @@ def make_stamped_mesh(types: Mapping[str, Any], header: Any, vertices: np.ndarra
 
 # --- plan -> messages ----------------------------------------------------------------------------
 
-def hand_poses(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
+def hand_poses(types: Mapping[str, Any], plan: Plan, header: Any) -> Any:
     """PoseArray of the plan's hand poses, in grasp order (best first)."""
     return make_pose_array(types, header, [
         make_pose(types, g.position, g.orientation) for g in plan.grasps])
 
 
-def finger_tips(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
+def finger_tips(types: Mapping[str, Any], plan: Plan, header: Any) -> Any:
     """PoseArray of finger tips: two per grasp in grasp order, orientation = hand orientation."""
     poses = []
     for g in plan.grasps:
@@ -376,7 +377,7 @@ def _frame(x: np.ndarray, tangent: np.ndarray) -> np.ndarray:
     return np.column_stack([x, y, np.cross(x, y)])
 
 
-def ring_sample_poses(types: Mapping[str, Any], plan: Any, header: Any, samples_per_ring: int) -> Any:
+def ring_sample_poses(types: Mapping[str, Any], plan: Plan, header: Any, samples_per_ring: int) -> Any:
     """PoseArray of ring samples for a rope end-effector: ``samples_per_ring`` per ring (ring
     order, then along the ring), x axis along the inward normal, y along the ring."""
     from ..grasp.grasps import sample_ring as sampler  # noqa: PLC0415 (the one ring sampler)
@@ -399,7 +400,7 @@ def ring_sample_poses(types: Mapping[str, Any], plan: Any, header: Any, samples_
     return make_pose_array(types, header, poses)
 
 
-def planning_time(plan: Any) -> float:
+def planning_time(plan: Plan) -> float:
     """Total planning time [s] from ``plan.timing_s`` (its 'total' entry, else the sum)."""
     timing = dict(getattr(plan, "timing_s", {}) or {})
     if "total" in timing:
@@ -407,7 +408,7 @@ def planning_time(plan: Any) -> float:
     return float(sum(float(v) for v in timing.values()))
 
 
-def ring_message(types: Mapping[str, Any], ring: Any) -> Any:
+def ring_message(types: Mapping[str, Any], ring: Ring) -> Any:
     return types[RING](
         id=int(ring.id),
         points=[make_point(types, p) for p in np.asarray(ring.points, dtype=float).reshape(-1, 3)],
@@ -428,23 +429,23 @@ def cage_fields(cage: Any) -> dict[str, Any]:
     return dict(cage_kind=str(cage.kind), escape_length=esc, margin=mar, stable=bool(cage.stable))
 
 
-def _margin(grasp: Any, key: str) -> float:
+def _margin(grasp: Grasp, key: str) -> float:
     v = (getattr(grasp, "margins", None) or {}).get(key)
     return float("nan") if v is None else float(v)
 
 
-def pre_grasp_position(grasp: Any) -> np.ndarray:
+def pre_grasp_position(grasp: Grasp) -> np.ndarray:
     """The grasp's pre-grasp hand origin (its hand origin when it has none)."""
     pre = getattr(grasp, "pre_grasp_position", None)
     return np.asarray(grasp.position if pre is None else pre, dtype=np.float64).reshape(3)
 
 
-def _direction(grasp: Any, name: str, default: Sequence[float]) -> np.ndarray:
+def _direction(grasp: Grasp, name: str, default: Sequence[float]) -> np.ndarray:
     v = getattr(grasp, name, None)
     return np.asarray(default if v is None else v, dtype=np.float64).reshape(3)
 
 
-def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
+def grasp_message(types: Mapping[str, Any], grasp: Grasp) -> Any:
     tips = np.asarray(grasp.fingertips, dtype=np.float64).reshape(2, 3)
     margins = getattr(grasp, "margins", None) or {}
     return types[GRASP](
@@ -468,7 +469,7 @@ def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
         reach_margin=_margin(grasp, "reach"), table_margin=_margin(grasp, "table"))
 
 
-def pre_grasp_poses(types: Mapping[str, Any], plan: Any, header: Any) -> Any:
+def pre_grasp_poses(types: Mapping[str, Any], plan: Plan, header: Any) -> Any:
     """PoseArray of the plan's pre-grasp hand poses (open hand, ``approach_distance`` back along
     -x), in grasp order (best first)."""
     return make_pose_array(types, header, [
@@ -526,7 +527,7 @@ def _translation(types: Mapping[str, Any], header: Any, direction: Sequence[floa
                                              min_distance=float(minimum))
 
 
-def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapping[str, Any],
+def moveit_grasps(types: Mapping[str, Any], plan: Plan, header: Any, params: Mapping[str, Any],
                   units_per_metre: float = 1.0) -> list[Any]:
     """One ``moveit_msgs/msg/Grasp`` per grasp, in grasp order (best first): ``id`` "grasp_<k>",
     ``grasp_pose`` the hand pose in the input frame, ``pre_grasp_approach`` along the hand's x
@@ -564,7 +565,7 @@ def moveit_grasps(types: Mapping[str, Any], plan: Any, header: Any, params: Mapp
     return out
 
 
-def caging_plan(types: Mapping[str, Any], plan: Any, header: Any,
+def caging_plan(types: Mapping[str, Any], plan: Plan | None, header: Any,
                 planning_time_s: float | None = None) -> Any:
     """``rope_caging_interfaces/CagingPlan`` of a Plan (``plan=None`` gives an empty one)."""
     if plan is None:
@@ -633,7 +634,7 @@ def make_marker(types: Mapping[str, Any], header: Any, ns: str, id: int, type: i
         mesh_use_embedded_materials=False)
 
 
-def markers(types: Mapping[str, Any], plan: Any, header: Any, *, line_width: float = 0.002,
+def markers(types: Mapping[str, Any], plan: Plan, header: Any, *, line_width: float = 0.002,
             axis_length: float = 0.03, tip_diameter: float = 0.008,
             include_mesh: bool = True, metres_per_unit: float = 1.0) -> Any:
     """MarkerArray for RViz: DELETEALL first, then the object (``object``, TRIANGLE_LIST), rings

@@ -16,7 +16,7 @@ import numpy as np
 from ..model.errors import InputError, ParameterError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
-from ..model.results import scale_lengths
+from ..model.results import Plan, scale_lengths
 from ..ros import conversions as conv
 
 PLAN_GRASPS_RESPONSE = "rope_caging_interfaces/srv/PlanGrasps_Response"
@@ -164,7 +164,7 @@ class Outcome:
     message: str
     frame_id: str
     stamp: tuple[int, int]
-    plan: Any = None
+    plan: Plan | None = None
     elapsed_s: float = 0.0
     objects: int = 0  # objects found (cloud input)
     input: str = ""
@@ -255,7 +255,7 @@ def run_plan(inp: PlanInput, params: Params, planners: Planners,
     return out
 
 
-def rejection_text(plan: Any) -> str:
+def rejection_text(plan: Plan) -> str:
     """'N rejected: reason k, ...' (every rejected candidate, by reason, most frequent first)."""
     reasons = dict(getattr(plan, "rejections", {}) or {})
     total = int(plan.rejected_grasps)

@@ -26,10 +26,13 @@ from pathlib import Path
 from struct import unpack_from
 
 import numpy as np
-from typing import Any, Iterator, Mapping, Sequence, TextIO
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence, TextIO
 
 from ..model.errors import InputError, RopeCagingError
 from ..model.params import DEFAULT_NAMESPACE, Params, as_params  # the namespace is the launch file's default too
+
+if TYPE_CHECKING:  # the service and the ROS interfaces are imported when a replay starts
+    from .planning import Planners
 
 PLANNABLE = {
     "sensor_msgs/msg/PointCloud2": "cloud",
@@ -361,7 +364,7 @@ def _copy_connection(writer: Any, typestore: Any, c: SourceConnection) -> Any:
 def replay(in_bag: str | Path, out_bag: str | Path, topics: Sequence[str] | None = None,
            params: Params | Mapping[str, Any] | None = None, progress: bool = True,
            storage: str | None = None, namespace: str = DEFAULT_NAMESPACE,
-           planners: Any = None, stream: TextIO | None = None) -> ReplayReport:
+           planners: Planners | None = None, stream: TextIO | None = None) -> ReplayReport:
     """Plan for every cloud / mesh message of ``in_bag`` on ``topics`` (default: every topic of a
     plannable type) and write ``out_bag`` (``storage`` 'mcap' or 'sqlite3', default: the
     input's) with the inputs and the node's outputs under ``namespace``. Progress lines go to
@@ -427,7 +430,7 @@ def _choose(conns: list[SourceConnection], topics: Sequence[str] | None,
 
 def _run(source: BagSource, conns: list[SourceConnection], chosen: list[SourceConnection],
          out_path: Path, report: ReplayReport, p: Params, typestore: Any, types: Any,
-         logic: Any, planners: Any, progress: bool, stream: TextIO) -> None:
+         logic: Any, planners: Planners, progress: bool, stream: TextIO) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
 
     plugin = StoragePlugin.MCAP if report.storage == "mcap" else StoragePlugin.SQLITE3
@@ -505,7 +508,7 @@ def _run(source: BagSource, conns: list[SourceConnection], chosen: list[SourceCo
 
 
 def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: Any,
-              types: Any, logic: Any, planners: Any) -> tuple[MessageTiming, dict[str, Any]]:
+              types: Any, logic: Any, planners: Planners) -> tuple[MessageTiming, dict[str, Any]]:
     """Plan one input message; returns its timing and the output messages (empty ones with the
     input's header when it cannot be planned)."""
     from ..ros import conversions as conv  # noqa: PLC0415

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -18,11 +18,14 @@ from .model.params import Params, as_params
 from .mesh.prepare import load_mesh, prepare_mesh
 from .cage.classify import classify
 from .cage.rank import finish_rings, rank_rings
-from .model.results import MeshInfo, Plan
+from .model.results import MeshInfo, Plan, Ring
 from .mesh.rings import initial_rings
 from .mesh.stretch import COLLAPSED, CONVERGED, stretch_all
 from .mesh.surface import Surface
 from .mesh.topology import critical_points
+
+if TYPE_CHECKING:  # the grasp stage is imported when grasps are planned
+    from .grasp.grasps import GraspResult, Support
 
 
 def mesh_up(params: Params) -> np.ndarray:
@@ -32,11 +35,13 @@ def mesh_up(params: Params) -> np.ndarray:
 
 
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
-              up: Any = None, *, grasps: bool = True, input_info: dict[str, Any] | None = None,
-              deadline: float | None = None, support: Any = None) -> Plan:
+              up: Sequence[float] | np.ndarray | None = None, *, grasps: bool = True,
+              input_info: dict[str, Any] | None = None, deadline: float | None = None,
+              support: Support | None = None) -> Plan:
     """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
 
-    ``up`` overrides ``params['up']``. ``deadline`` (a ``time.monotonic()`` value) makes the
+    ``up`` overrides ``params['up']``; the unit up direction is made here, once, and handed to
+    every stage (the field, the grasps and their support plane). ``deadline`` (a ``time.monotonic()`` value) makes the
     plan anytime: see :func:`plan_surface`. ``support`` (a ``grasps.Support``, e.g. the
     cloud's table plane) replaces the lowest point along up as the obstacle under the object. Raises a RopeCagingError subclass on bad input."""
     params = as_params(params)
@@ -74,7 +79,7 @@ def _late(deadline: float | None) -> bool:
 
 def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarray,
                  timing: dict[str, float], *, grasps: bool = True,
-                 deadline: float | None = None, support: Any = None) -> Plan:
+                 deadline: float | None = None, support: Support | None = None) -> Plan:
     """The stages after 'prepare', on a prepared Surface.
 
     With a ``deadline`` (``time.monotonic()``) rings are stretched in batches until it passes
@@ -159,7 +164,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     if grasps:
         t = time.perf_counter()
         cage_rings = [r for r in rings if r.cage is None or r.cage.kind != "none"]
-        res, planned = _grasps(surface, cage_rings, params, deadline, support)
+        res, planned = _grasps(surface, cage_rings, params, deadline, support, up)
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
         plan.support = res.support.to_dict() if res.support is not None else None
         timing["grasps"] = time.perf_counter() - t
@@ -176,15 +181,16 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     return plan
 
 
-def _grasps(surface: Surface, rings: list, params: Params, deadline: float | None,
-            support: Any = None) -> tuple[Any, int]:
+def _grasps(surface: Surface, rings: list[Ring], params: Params, deadline: float | None,
+            support: Support | None, up: np.ndarray) -> tuple[GraspResult, int]:
     """plan_grasps on all rings; with a deadline on chunks of 1, 2, 4, ... rings, best first,
     while time is left (each call builds its own collision BVH: doubling keeps the calls few).
     Returns (GraspResult with the grasps sorted best first, number of rings planned)."""
     from .grasp.grasps import GraspResult, plan_grasps
 
     if deadline is None or not rings:
-        return plan_grasps(surface.vertices, surface.faces, rings, params, table=support), len(rings)
+        return (plan_grasps(surface.vertices, surface.faces, rings, params, table=support, up=up),
+                len(rings))
     cap = int(params["max_grasps"])
     out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
     planned, chunk = 0, 1
@@ -193,7 +199,7 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
             break
         p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
         res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p,
-                          table=support)
+                          table=support, up=up)
         out.grasps += res.grasps
         out.support = res.support
         out.rejected += res.rejected
@@ -218,8 +224,8 @@ def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:
     return f"no collision-free caging grasp: every candidate was rejected ({parts})"
 
 
-def plan_file(path: str | Path, params: Params | Mapping[str, Any] | None = None, up: Any = None,
-              *, grasps: bool = True) -> Plan:
+def plan_file(path: str | Path, params: Params | Mapping[str, Any] | None = None,
+              up: Sequence[float] | np.ndarray | None = None, *, grasps: bool = True) -> Plan:
     """Load a mesh file and plan on it."""
     V, F = load_mesh(path)
     return plan_mesh(V, F, params, up, grasps=grasps,

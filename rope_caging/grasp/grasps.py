@@ -66,7 +66,7 @@ from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
-from ..model.params import as_params
+from ..model.params import Params
 from ..model.results import Grasp, Ring
 
 _EPS = 1e-12
@@ -209,17 +209,22 @@ def tool_rotation(quat: Any) -> np.ndarray:
     return Rotation.from_quat(qs / np.linalg.norm(qs)).as_matrix()
 
 
-def support_plane(vertices: np.ndarray, params: Mapping[str, Any] | None = None,
-                  table: Support | None = None) -> Support | None:
+def plan_up(params: Params, up: np.ndarray | None = None) -> np.ndarray:
+    """``up`` when the caller has it (the pipeline's, normalised once), else the unit direction
+    of ``params['up']`` (+z for the zero vector), for callers of the grasp stage alone."""
+    return up_or_z(params["up"]) if up is None else up
+
+
+def support_plane(vertices: np.ndarray, params: Params, table: Support | None = None,
+                  up: np.ndarray | None = None) -> Support | None:
     """The support plane the grasps must stay above: None with ``support_plane: none``, else
     ``table`` if given (the cloud path's table plane), else the plane through the lowest vertex
-    along ``up``."""
-    p = as_params(params)
-    if p["support_plane"] == "none":
+    along ``up`` (a unit vector; None: ``params['up']``)."""
+    if params["support_plane"] == "none":
         return None
     if table is not None:
         return table
-    up = up_or_z(p["up"])
+    up = plan_up(params, up)
     return Support(normal=up, height=float((np.asarray(vertices, float) @ up).min()), source="lowest")
 
 
@@ -379,40 +384,43 @@ def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,
                  closing_width=float(np.linalg.norm(h.tips[i, 0] - h.tips[i, 1])))
 
 
-def grasp_candidates(ring: Ring, params: Mapping[str, Any] | None = None,
+def grasp_candidates(ring: Ring, params: Params | None = None,
                      geom: GripperGeometry | None = None,
-                     support: Support | None = None) -> list[GraspCandidate]:
+                     support: Support | None = None,
+                     up: np.ndarray | None = None) -> list[GraspCandidate]:
     """Every sample's hand configuration for one ring, with its geometric verdict (no mesh; the
-    table check only when a ``support`` plane is given)."""
-    p = as_params(params)
+    table check only when a ``support`` plane is given; ``up`` as for :func:`plan_grasps`)."""
+    p = Params() if params is None else params
     geom = geom or GripperGeometry.from_params(p)
     d = float(p["approach_distance"])
     b = _ring_batch(ring, geom, int(p["samples_per_ring"]), tool_rotation(p["tool_frame_rotation"]),
                     support, d, float(p["table_clearance"]))
     h = b.hands
-    up = up_or_z(p["up"])
+    up = plan_up(p, up)
     return [GraspCandidate(grasp=_grasp(ring, b, i, d, up), roots=h.roots[i].copy(),
                            knuckles=h.knuckles[i].copy(), opening=float(h.opening[i]),
                            reach=h.reach[i].copy(), reason=b.reasons[i]) for i in range(len(h))]
 
 
 def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
-                params: Mapping[str, Any] | None = None,
-                geom: GripperGeometry | None = None, table: Support | None = None) -> GraspResult:
+                params: Params | None = None,
+                geom: GripperGeometry | None = None, table: Support | None = None,
+                up: np.ndarray | None = None) -> GraspResult:
     """Collision-free caging grasps for ranked rings on the prepared mesh, best first.
 
     Every candidate of every ring is checked; the survivors get their margins and score (module
     docstring) and are sorted best first across rings; ``max_grasps`` > 0 keeps the best that
     many. ``geom`` overrides the gripper parameters (e.g. to select ``finger_shape='straight'``);
-    ``table`` is the cloud path's table plane (else the lowest point along ``up``)."""
+    ``table`` is the cloud path's table plane (else the lowest point along ``up``). ``up`` is the
+    plan's unit up direction as the pipeline normalised it (None: from ``params['up']``)."""
     t0 = time.perf_counter()
-    p = as_params(params)
+    p = Params() if params is None else params
     geom = geom or GripperGeometry.from_params(p)
     n = int(p["samples_per_ring"])
     cap = int(p["max_grasps"])
     d = float(p["approach_distance"])
-    up = up_or_z(p["up"])
-    support = support_plane(vertices, p, table)
+    up = plan_up(p, up)
+    support = support_plane(vertices, p, table, up)
     tool = tool_rotation(p["tool_frame_rotation"])
     collider: MeshCollider | None = None
     shapes = GripperShapes(geom)

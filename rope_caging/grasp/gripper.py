@@ -42,10 +42,12 @@ The hand model (what the collision checker tests, and what a grasp's pose and ti
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Iterator, Mapping
+from typing import Iterator
 
 import fcl
 import numpy as np
+
+from ..model.params import Params
 
 FINGER_SHAPES = ("hook", "straight")
 
@@ -70,11 +72,9 @@ class GripperGeometry:
             raise ValueError(f"finger_shape must be one of {FINGER_SHAPES}, got {self.finger_shape!r}")
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any], finger_shape: str = "hook") -> "GripperGeometry":
+    def from_params(cls, params: Params, finger_shape: str = "hook") -> GripperGeometry:
         """Read the grasp-section parameters (``gripper.*``, ``tau_*``, ``collision_margin``)."""
-        from ..model.params import as_params
-
-        p = as_params(params)
+        p = params
         return cls(palm_size=tuple(float(v) for v in p["gripper.palm_size"]),
                    palm_offset=tuple(float(v) for v in p["gripper.palm_offset"]),
                    finger_length=float(p["gripper.finger_length"]),
@@ -84,10 +84,8 @@ class GripperGeometry:
                    margin=float(p["collision_margin"]), finger_shape=finger_shape)
 
     @classmethod
-    def default(cls) -> "GripperGeometry":
+    def default(cls) -> GripperGeometry:
         """The geometry of the default parameters."""
-        from ..model.params import Params
-
         return cls.from_params(Params())
 
     @property

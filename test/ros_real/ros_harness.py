@@ -382,8 +382,14 @@ def wait_until(cond: Callable[[], bool], timeout: float = TIMEOUT, step: float =
 # --- messages ------------------------------------------------------------------------------------
 
 def stamp_of(msg: Any) -> tuple[int, int]:
-    """Header stamp; a MarkerArray's is its last marker's (it has no header of its own)."""
-    h = msg.markers[-1].header if hasattr(msg, "markers") else msg.header
+    """Header stamp; a MarkerArray's is its last marker's and a moveit_msgs/Grasp's its grasp
+    pose's (neither has a header of its own)."""
+    if hasattr(msg, "markers"):
+        h = msg.markers[-1].header
+    elif hasattr(msg, "grasp_pose"):
+        h = msg.grasp_pose.header
+    else:
+        h = msg.header
     return int(h.stamp.sec), int(h.stamp.nanosec)
 
 

@@ -54,8 +54,20 @@ def _missing_ros() -> str | None:
 def skip_without_ros() -> None:
     """Skip the calling test module (at import) unless real ROS 2 and our packages are there."""
     why = _missing_ros()
-    if why is None:
-        return
+    if why is not None:
+        _give_up(why)
+
+
+def require(module: str) -> Any:
+    """``module`` imported (e.g. ``launch_testing``), or the calling test module skipped as by
+    :func:`skip_without_ros`."""
+    try:
+        return importlib.import_module(module)
+    except Exception as exc:  # noqa: BLE001 - ImportError, or a broken extension module
+        _give_up(f"{module} is not importable ({type(exc).__name__}: {exc})")
+
+
+def _give_up(why: str) -> None:
     if os.environ.get("ROPE_CAGING_REQUIRE_ROS"):  # CI's real-ROS run: testing nothing is a failure
         pytest.fail(f"ROPE_CAGING_REQUIRE_ROS is set but {why}", pytrace=False)
     pytest.skip(f"{REASON}; here {why}", allow_module_level=True)
@@ -370,8 +382,14 @@ def wait_until(cond: Callable[[], bool], timeout: float = TIMEOUT, step: float =
 # --- messages ------------------------------------------------------------------------------------
 
 def stamp_of(msg: Any) -> tuple[int, int]:
-    """Header stamp; a MarkerArray's is its last marker's (it has no header of its own)."""
-    h = msg.markers[-1].header if hasattr(msg, "markers") else msg.header
+    """Header stamp; a MarkerArray's is its last marker's and a moveit_msgs/Grasp's its grasp
+    pose's (neither has a header of its own)."""
+    if hasattr(msg, "markers"):
+        h = msg.markers[-1].header
+    elif hasattr(msg, "grasp_pose"):
+        h = msg.grasp_pose.header
+    else:
+        h = msg.header
     return int(h.stamp.sec), int(h.stamp.nanosec)
 
 

@@ -5,12 +5,16 @@ the point budget (``perception.max_points``: a seeded random subset), statistica
 removal, support plane (RANSAC; its normal, pointing to the side the camera and the objects are
 on, is ``up`` only when the 'up' parameter / the request's up is zero: a given up wins), plane
 removal, Euclidean clustering (DBSCAN); then per object:
+noise and spacing (cloud_noise: they set the reconstruction cell and the Poisson depth),
 normals (PCA, oriented towards the camera that saw each point, else along a spanning tree),
-smoothing (each point moved onto the plane of its neighbours on the same side of a thin wall),
-closing the bottom (the footprint on the table is filled and the walls extended a little below
-it), screened Poisson (or ball pivoting), the cut at the table plane with a flat cap (that contact
-is the planner's AGD ground), decimation to a face budget and a check that the result is one
-closed, consistently oriented 2-manifold.
+smoothing (each point moved onto the local quadric of its neighbours on the same side of a thin
+wall), closing the bottom (the footprint on the table, filled where the object covers it, and the
+walls extended a little below it), screened Poisson (or ball pivoting), the cut at the table
+plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
+planner's AGD ground), decimation to a face budget, a check that the result is one closed,
+consistently oriented 2-manifold, the removal of tunnels shorter than the noise allows a handle
+to be (short_handles) and the parts the cloud did not observe (unobserved_parts). plan_cloud
+then withdraws the cages the cloud does not support (certify_observed).
 
 Cameras: a cloud from one sensor should come with the sensor position (``camera``, e.g. the
 origin for a cloud in the camera's optical frame); clouds merged from several views may give one
@@ -27,13 +31,17 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import UNIT_SCALE, Params, as_params
+
+if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage and the pipeline
+    from ..grasp.grasps import Support
+    from ..model.results import Plan
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
@@ -83,11 +91,19 @@ class MeshedObject:
     method: str  # "poisson" | "ball_pivoting"
     points: np.ndarray | None = None  # (n, 3) the object's points, for pictures
     messages: list[str] = field(default_factory=list)
+    noise: float = 0.0  # [m] estimated depth noise of the points (cloud_noise)
+    spacing: float = 0.0  # [m] median distance between neighbouring points
+    cell: float = 0.0  # [m] reconstruction cell size
+    handles: list["Handle"] = field(default_factory=list)  # tunnels removed, handles kept / unresolved
+    unobserved: dict[str, Any] = field(default_factory=dict)  # unobserved_parts
+    observed: "Observed | None" = None  # which places the cloud saw
 
     def to_dict(self) -> dict[str, Any]:
         return {"points": self.n_points, "centroid": [float(x) for x in self.centroid],
                 "vertices": int(len(self.vertices)), "faces": int(len(self.faces)),
-                "method": self.method, "steps": dict(self.steps)}
+                "method": self.method, "steps": dict(self.steps), "noise": float(self.noise),
+                "spacing": float(self.spacing), "cell": float(self.cell),
+                "handles": [h.to_dict() for h in self.handles], "unobserved": self.unobserved}
 
 
 @dataclass
@@ -305,9 +321,13 @@ def estimate_normals(points: np.ndarray, radius: float, max_nn: int,
 
 def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
                   min_cos: float = 0.7) -> np.ndarray:
-    """Move each point along its normal onto the plane through the mean of its ``neighbors``
-    nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks while the
-    two sides of a thin wall, whose normals are opposite, stay apart. Unchanged if neighbors < 2."""
+    """Move each point along its normal onto the quadric height field h(u, v) = a + b u + c v
+    + d u^2 + e u v + f v^2 fitted (least squares, in the tangent frame of its normal) to its
+    ``neighbors`` nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks,
+    a curved surface does not (a plane through the neighbours' mean would cut a thin tube's
+    radius by its sagitta), and the two sides of a thin wall, whose normals are opposite, stay
+    apart. Points with fewer than 8 agreeing neighbours use the plane through their mean.
+    Unchanged if neighbors < 2."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     k = min(int(neighbors), len(points))
@@ -316,8 +336,26 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     _, idx = cKDTree(points).query(points, k)
     agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
     w = agree.astype(np.float64)
-    centre = np.einsum("ik,ikj->ij", w, points[idx]) / w.sum(axis=1, keepdims=True)
-    return points - np.einsum("ij,ij->i", points - centre, normals)[:, None] * normals
+    d = points[idx] - points[:, None, :]  # (N, k, 3) neighbours relative to the point
+    h = np.einsum("ikj,ij->ik", d, normals)
+    plane = np.einsum("ik,ik->i", w, h) / w.sum(axis=1)  # the mean's height: the plane fit
+    a = np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)
+    t = np.zeros_like(normals)
+    t[np.arange(len(t)), a] = 1.0
+    eu = np.cross(normals, t)
+    eu /= np.linalg.norm(eu, axis=1, keepdims=True)
+    ev = np.cross(normals, eu)
+    u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
+    scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / w.sum(axis=1))[:, None] + 1e-12
+    u, v = u / scale, v / scale  # well-conditioned normal equations
+    design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
+    ata = np.einsum("ik,ikp,ikq->ipq", w, design, design)
+    atb = np.einsum("ik,ikp,ik->ip", w, design, h)
+    offset = plane.copy()
+    quad = (w.sum(axis=1) >= 8) & (np.linalg.cond(ata) < 1e8)
+    if quad.any():
+        offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
+    return points + offset[:, None] * normals
 
 
 def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -327,9 +365,12 @@ def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(normal, u)
 
 
-def footprint_cells(uv: np.ndarray, cell: float, close_cells: int) -> np.ndarray:
+def footprint_cells(uv: np.ndarray, cell: float, close_cells: int,
+                    cover: np.ndarray | None = None) -> np.ndarray:
     """Centres (K, 2) [m] of a footprint: the grid cells (edge ``cell``) holding 2-D points
-    ``uv``, morphologically closed over ``close_cells`` cells, with enclosed holes filled."""
+    ``uv``, morphologically closed over ``close_cells`` cells, with enclosed holes filled where
+    ``cover`` (2-D points: the whole object seen from above) lies over them (all holes without
+    ``cover``). A hole nothing covers is seen through (a torus lying flat) and stays open."""
     from scipy import ndimage  # noqa: PLC0415
 
     pad = close_cells + 2
@@ -339,16 +380,24 @@ def footprint_cells(uv: np.ndarray, cell: float, close_cells: int) -> np.ndarray
     grid[ij[:, 0], ij[:, 1]] = True
     if close_cells > 0:
         grid = ndimage.binary_closing(grid, iterations=close_cells)
-    grid = ndimage.binary_fill_holes(grid)
-    return (np.argwhere(grid) + 0.5) * cell + origin
+    filled = ndimage.binary_fill_holes(grid)
+    if cover is not None:
+        cij = np.floor((cover - origin) / cell).astype(np.int64)
+        cij = cij[np.all((cij >= 0) & (cij < grid.shape), axis=1)]
+        over = np.zeros_like(grid)
+        over[cij[:, 0], cij[:, 1]] = True
+        over = ndimage.binary_closing(over, iterations=max(close_cells, 1))
+        filled = grid | (filled & over)
+    return (np.argwhere(filled) + 0.5) * cell + origin
 
 
 def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: float,
                    depth: float, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """Oriented points that close an object where it stands on the table: its footprint (points
-    within ``band`` [m] above the plane, projected, closed and filled) as a cap
-    ``depth`` [m] below the plane facing down, and the low walls (points in the band with a
-    mostly horizontal normal) extended down to the cap, ``cell`` [m] apart."""
+    within ``band`` [m] above the plane, projected, closed and filled where the object covers it)
+    as a cap ``depth`` [m] below the plane facing down, and the low walls (points in the band
+    with a mostly horizontal normal) extended down to the cap, ``cell`` [m] apart. The
+    reconstruction closes the object there and the cut at the plane keeps what is above."""
     up = plane.normal
     h = plane.height(points)
     low = h <= band
@@ -357,7 +406,8 @@ def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: 
     u, v = _plane_basis(up)
     base = points[low] - h[low, None] * up  # projections onto the plane
     centres = footprint_cells(np.stack([base @ u, base @ v], axis=1), cell,
-                              close_cells=max(1, int(round(band / cell))))
+                              close_cells=max(1, int(round(band / cell))),
+                              cover=np.stack([points @ u, points @ v], axis=1))
     on_plane = -plane.offset * up  # the plane point nearest the origin: orthogonal to u and v
     out_p = [on_plane + centres[:, :1] * u + centres[:, 1:] * v - depth * up]
     out_n = [np.tile(-up, (len(centres), 1))]
@@ -371,6 +421,41 @@ def bottom_closure(points: np.ndarray, normals: np.ndarray, plane: Plane, band: 
             out_p.append(pb[sel] + s * up)
             out_n.append(nb[sel])
     return np.vstack(out_p), np.vstack(out_n)
+
+
+def cloud_noise(points: np.ndarray, groups: np.ndarray | None = None,
+                neighbors: int = 16, samples: int = 2000) -> tuple[float, float]:
+    """(noise, spacing) [m] of an object's points: the median RMS distance of each point's
+    ``neighbors`` nearest points of the same view from their least-squares plane (the depth noise
+    left after voxel averaging; the two sides of a thin wall come from different views and do
+    not inflate it), and the median distance to the nearest point; over at most ``samples``
+    points per view."""
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    g = np.zeros(len(points), np.int64) if groups is None else np.asarray(groups)
+    rms, nn = [], []
+    for k in np.unique(g):
+        p = points[g == k]
+        if len(p) <= neighbors:
+            continue
+        q = p[point_budget(len(p), samples)]  # a median needs no more
+        d, idx = cKDTree(p).query(q, neighbors)
+        q = p[idx] - p[idx].mean(axis=1, keepdims=True)
+        cov = np.einsum("nki,nkj->nij", q, q) / neighbors
+        rms.append(np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 0], 0.0)))
+        nn.append(d[:, 1])
+    if not rms:
+        return 0.0, 0.0
+    return float(np.median(np.concatenate(rms))), float(np.median(np.concatenate(nn)))
+
+
+def reconstruction_cell(noise: float, spacing: float, extent: float, params: Params) -> float:
+    """Poisson cell size [m]: ``perception.resolution`` when non-zero, else from the cloud (as
+    fine as its point spacing supports and no finer than its noise resolves: the larger of 1.5 x
+    spacing and 1.5 x noise); never finer than the object's ``extent`` [m] / 2^poisson_depth."""
+    fixed = float(params["perception.resolution"])
+    cell = fixed if fixed > 0 else max(1.5 * spacing, 1.5 * noise, 1e-4)
+    return max(cell, 1.1 * extent / 2 ** int(params["perception.poisson_depth"]))
 
 
 def poisson_depth(points: np.ndarray, resolution: float, max_depth: int) -> int:
@@ -501,16 +586,84 @@ def ear_clip(uv: np.ndarray) -> np.ndarray:
     return np.array(tris, np.int64)
 
 
+def _inside(pt: np.ndarray, poly: np.ndarray) -> bool:
+    """Even-odd test of a 2-D point against a polygon (n, 2)."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    cross = (a[:, 1] > pt[1]) != (b[:, 1] > pt[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = a[:, 0] + (pt[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.sum(cross & (x > pt[0])) % 2)
+
+
+def _crosses(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether segment p-q properly crosses each segment a[i]-b[i] (2-D; shared ends do not
+    count)."""
+    def orient(x, y, z):
+        return (y[..., 0] - x[..., 0]) * (z[..., 1] - x[..., 1]) - \
+            (y[..., 1] - x[..., 1]) * (z[..., 0] - x[..., 0])
+    d1, d2 = orient(a, b, p[None]), orient(a, b, q[None])
+    d3, d4 = orient(p[None], q[None], a), orient(p[None], q[None], b)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+def bridged_outlines(uv: list[np.ndarray]) -> list[np.ndarray]:
+    """Group 2-D loops into outer outlines and the holes inside them (even-odd nesting) and join
+    each hole to its outline by a bridge (two coincident edges from the hole's vertex of largest
+    u to the nearest outline vertex the segment reaches without crossing an edge): one polygon
+    per outline, as indices (into the concatenated loops) that ear clipping can triangulate."""
+    starts = np.cumsum([0] + [len(x) for x in uv])
+    depth = [sum(_inside(uv[i][0], uv[j]) for j in range(len(uv)) if j != i)
+             for i in range(len(uv))]
+    out = []
+    for i in [k for k in range(len(uv)) if depth[k] % 2 == 0]:
+        holes = [k for k in range(len(uv)) if depth[k] == depth[i] + 1
+                 and _inside(uv[k][0], uv[i])]
+        poly = list(range(starts[i], starts[i + 1]))
+        pts = np.vstack(uv)
+        for k in sorted(holes, key=lambda k: -uv[k][:, 0].max()):
+            hole = list(range(starts[k], starts[k + 1]))
+            m = int(np.argmax(uv[k][:, 0]))
+            M = pts[hole[m]]
+            edges_a = np.vstack([pts[poly], *[uv[h] for h in holes]])
+            edges_b = np.vstack([pts[np.roll(poly, -1)], *[np.roll(uv[h], -1, axis=0)
+                                                           for h in holes]])
+            order = np.argsort(np.linalg.norm(pts[poly] - M, axis=1))
+            j = int(order[0])
+            for j in order.tolist():
+                if not np.any(_crosses(M, pts[poly[j]], edges_a, edges_b)):
+                    break
+            ring = hole[m:] + hole[:m]
+            poly = poly[:j + 1] + ring + [ring[0]] + poly[j:]
+        out.append(np.asarray(poly, np.int64))
+    return out
+
+
 def cap_loops(vertices: np.ndarray, faces: np.ndarray, loops: Sequence[np.ndarray],
-              normal: np.ndarray) -> np.ndarray:
-    """Faces plus flat caps over ``loops`` that lie in a plane of the given ``normal``; cap
-    faces run against the loop so every open edge gets its twin."""
+              normal: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Vertices and faces plus flat caps over ``loops`` that lie in a plane of the given
+    ``normal`` (holes inside an outline are bridged to it: a flat torus's cut is an annulus; cap
+    faces run against the loops, so every open edge gets its twin), and how many outlines were
+    closed by fans around their loops' centroids instead: an outline that ear clipping cannot
+    triangulate (degenerate or crossing itself) still gets a closed cap."""
     u, v = _plane_basis(np.asarray(normal, float))
+    loops = [np.asarray(lp, np.int64) for lp in loops]
+    if not loops:
+        return vertices, faces, 0
+    uv = [np.stack([vertices[lp] @ u, vertices[lp] @ v], axis=1) for lp in loops]
+    ids = np.concatenate(loops)
+    pts = np.vstack(uv)
     caps = [faces]
-    for loop in loops:
-        pts = vertices[loop]
-        caps.append(loop[ear_clip(np.stack([pts @ u, pts @ v], axis=1))][:, ::-1])
-    return np.vstack(caps)
+    fans: list[np.ndarray] = []
+    starts = np.cumsum([0] + [len(x) for x in loops])
+    for poly in bridged_outlines(uv):
+        try:
+            caps.append(ids[poly][ear_clip(pts[poly])][:, ::-1])
+        except InputError:
+            fans += [loops[i] for i in range(len(loops)) if np.isin(starts[i], poly)]
+    faces = np.vstack(caps)
+    if fans:
+        vertices, faces = fan_caps(vertices, faces, fans)
+    return vertices, faces, len(fans)
 
 
 def fan_caps(vertices: np.ndarray, faces: np.ndarray,
@@ -528,9 +681,10 @@ def fan_caps(vertices: np.ndarray, faces: np.ndarray,
 
 
 def cut_at_plane(vertices: np.ndarray, faces: np.ndarray,
-                 plane: Plane) -> tuple[np.ndarray, np.ndarray]:
-    """Keep the part above the support plane and close each cut with a flat cap on the plane.
-    Other open boundaries are left as they are."""
+                 plane: Plane) -> tuple[np.ndarray, np.ndarray, int]:
+    """Keep the part above the support plane and close each cut with a flat cap on the plane
+    (cap_loops: ear clipping, a fan where that fails); returns vertices, faces and the number
+    of fans. Other open boundaries are left as they are."""
     import trimesh  # noqa: PLC0415
     from trimesh.intersections import slice_faces_plane  # noqa: PLC0415 (pure numpy)
 
@@ -543,12 +697,14 @@ def cut_at_plane(vertices: np.ndarray, faces: np.ndarray,
     v, f = np.asarray(m.vertices), simple_boundary(np.asarray(m.faces, np.int64))
     tol = 1e-7 * max(float(np.max(np.ptp(v, axis=0))), 1e-9)
     on_plane = [lp for lp in boundary_loops(f) if np.all(np.abs(plane.height(v[lp])) < tol)]
-    return v, cap_loops(v, f, on_plane, plane.normal)
+    return cap_loops(v, f, on_plane, plane.normal)
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray,
              max_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadric-error decimation to at most ``max_faces`` faces (unchanged if already below)."""
+    """Quadric-error decimation to at most ``max_faces`` faces (unchanged if already below), by
+    open3d: on a mug scan fast_simplification's result (prepare.quadric_decimate) gave a solid
+    homology basis that could not be verified, open3d's did on that scan and two others."""
     if max_faces <= 0 or len(faces) <= max_faces:
         return vertices, faces
     o3d = import_open3d()
@@ -561,6 +717,29 @@ def decimate(vertices: np.ndarray, faces: np.ndarray,
     return np.asarray(m.vertices), np.asarray(m.triangles, np.int64)
 
 
+def _closed_and_oriented(faces: np.ndarray) -> bool:
+    """True when every half-edge of ``faces`` has exactly one twin running the other way, no
+    face is degenerate and the faces form one connected piece."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    f = np.asarray(faces, np.int64)
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+        return False
+    n = int(f.max()) + 1
+    a = f.reshape(-1)
+    b = f[:, [1, 2, 0]].reshape(-1)
+    key = a * n + b
+    if len(np.unique(key)) != len(key):
+        return False
+    if not np.all(np.isin(b * n + a, key)):
+        return False
+    g = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+    used = np.unique(a)
+    count, label = connected_components(g, directed=False)
+    return len(np.unique(label[used])) == 1
+
+
 def closed_manifold(vertices: np.ndarray, faces: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Weld, drop degenerate faces, keep the largest component, close planar holes, orient
@@ -569,6 +748,12 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
     import trimesh  # noqa: PLC0415
 
     notes: list[str] = []
+    if len(faces) and _closed_and_oriented(faces):  # the usual case after Poisson: nothing to do
+        v = np.asarray(vertices, np.float64)
+        f = np.asarray(faces, np.int64)
+        tri = v[f]
+        volume = float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])))
+        return v, (f if volume > 0 else f[:, ::-1].copy()), notes
     m = trimesh.Trimesh(vertices, faces, process=True, validate=True)
     if len(m.faces) == 0:
         raise InputError("reconstruction produced no faces")
@@ -598,21 +783,186 @@ def closed_manifold(vertices: np.ndarray, faces: np.ndarray
         problems.append("its faces cannot be oriented consistently")
     if problems:
         raise InputError("reconstructed mesh is unusable: " + " and ".join(problems))
-    o3d = import_open3d()
-    om = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(m.vertices),
-                                   o3d.utility.Vector3iVector(np.asarray(m.faces, np.int32)))
-    if not om.is_vertex_manifold():
-        bad = len(om.get_non_manifold_vertices())
-        raise InputError(f"reconstructed mesh is not a 2-manifold: {bad} vertices join separate "
-                         "sheets of surface")
     if m.volume < 0:
         m.invert()
     return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64), notes
 
 
-# ------------------------------------------------------------------------------------------------
-# whole cloud
+def as_surface(vertices: np.ndarray, faces: np.ndarray) -> Any:
+    """The planner's Surface of a reconstructed mesh [m] (prepare.prepare_mesh without a face
+    budget: pinch vertices, where separate sheets touch, are split); InputError if it is no closed
+    2-manifold."""
+    from ..model.errors import MeshError  # noqa: PLC0415
+    from ..mesh.prepare import prepare_mesh  # noqa: PLC0415
 
+    try:
+        surface, _ = prepare_mesh(vertices, faces, Params().replace(max_faces=0))
+    except MeshError as exc:
+        raise InputError(f"reconstructed mesh is unusable: {exc}; try a larger "
+                         f"perception.resolution or perception.voxel_size") from None
+    return surface
+
+
+# ------------------------------------------------------------------------------------------------
+# topology: tunnels the noise allows, handles the cloud shows, parts it did not see
+
+
+@dataclass
+class Handle:
+    """One handle of the reconstruction: its shortest non-separating loop (``length`` [m],
+    ``centre`` [m]) and what was decided: "removed" (shorter than the noise allows a real handle
+    to be: cut along the loop and filled), "kept", or "unresolved" (the cloud does not show it:
+    part of its loop was not observed)."""
+
+    length: float
+    centre: np.ndarray
+    status: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"loop_length": float(self.length), "centre": [float(x) for x in self.centre],
+                "status": self.status}
+
+
+def cut_and_fill(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray,
+                 shift: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Cut a closed oriented manifold along a simple edge loop (vertex ids in order) and close
+    both sides with fans: a non-separating loop's handle is removed (genus - 1). The faces left
+    of the loop get copies of the loop's vertices; each side's loop vertex moves ``shift`` of the
+    way to the centroid of its side's faces around it, so the two sides stay apart (a weld would
+    join them again)."""
+    n = len(vertices)
+    loop = np.asarray(loop, np.int64)
+    he_face = {}
+    for k in range(3):
+        for f, (a, b) in enumerate(zip(faces[:, k].tolist(), faces[:, (k + 1) % 3].tolist())):
+            he_face[(a, b)] = f
+    new_faces = faces.copy()
+    v = np.vstack([vertices, vertices[loop]])
+    centres = vertices[faces].mean(axis=1)
+    m = len(loop)
+    for i in range(m):
+        prev, cur, nxt = int(loop[i - 1]), int(loop[i]), int(loop[(i + 1) % m])
+        f = he_face[(cur, nxt)]
+        left = []
+        for _ in range(len(faces)):
+            row = faces[f]
+            j = int(np.flatnonzero(row == cur)[0])
+            new_faces[f, j] = n + i
+            left.append(f)
+            incoming = int(row[(j + 2) % 3])  # the face's half-edge incoming -> cur
+            if incoming == prev:
+                break
+            f = he_face[(cur, incoming)]
+        around = np.flatnonzero((faces == cur).any(axis=1))
+        right = np.setdiff1d(around, left)
+        v[n + i] += shift * (centres[left].mean(axis=0) - vertices[cur])
+        v[cur] += shift * (centres[right].mean(axis=0) - vertices[cur])
+    return fan_caps(v, new_faces, boundary_loops(new_faces))
+
+
+def shortest_loops(surface: Any, roots: int = 16) -> list[tuple[float, np.ndarray]]:
+    """Short non-separating edge loops (length [m], vertex ids), shortest first, at most one per
+    root: through each of ``roots`` vertices spread over the surface (farthest-point sampling),
+    the shortest loop of non-zero class in H1(surface; Z2), i.e. the shortest lasso
+    root ~> u -> v ~> root over the edges uv outside homology.tree_cotree's shortest-path tree
+    that cross one of its dual loops (after Erickson & Har-Peled), with its tail dropped."""
+    from ..cage.homology import simple_cycle, tree_cotree  # noqa: PLC0415
+
+    V, E = surface.vertices, surface.edges
+    w = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    far = np.full(len(V), np.inf)
+    root = int(np.argmax(np.linalg.norm(V - V.mean(axis=0), axis=1)))
+    found: dict[bytes, tuple[float, np.ndarray]] = {}
+    for _ in range(min(roots, len(V))):
+        tc = tree_cotree(surface, root)
+        cand = np.flatnonzero(tc.code.any(axis=1))
+        if len(cand) == 0:
+            break
+        e = int(cand[np.argmin(tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand])])
+        cyc = np.asarray(simple_cycle(tc.pred, int(E[e, 0]), int(E[e, 1])), np.int64)
+        length = float(np.linalg.norm(V[cyc] - V[np.roll(cyc, -1)], axis=1).sum())
+        key = np.sort(cyc).tobytes()
+        found.setdefault(key, (length, cyc))
+        far = np.minimum(far, np.linalg.norm(V - V[root], axis=1))
+        root = int(np.argmax(far))
+    return sorted(found.values(), key=lambda t: t[0])
+
+
+def short_handles(surface: Any, noise_loop: float, observed: Any, roots: int = 16
+                  ) -> tuple[np.ndarray, np.ndarray, list[Handle]]:
+    """Remove the handles whose shortest non-separating loop (:func:`shortest_loops`) is shorter
+    than ``noise_loop`` [m], one at a time (each cut changes the others), and judge the handles
+    left by their shortest loops: "unresolved" when ``observed(points) -> bool mask`` is false
+    somewhere on the loop, else "kept". Returns the vertices, faces and the handles."""
+    v, f = surface.vertices, surface.faces
+    handles: list[Handle] = []
+    loops: list[tuple[float, np.ndarray]] = []
+    while surface.genus > 0:
+        loops = shortest_loops(surface, roots)
+        if not loops or loops[0][0] >= noise_loop:
+            break
+        length, cyc = loops[0]
+        handles.append(Handle(length, v[cyc].mean(axis=0), "removed"))
+        v, f = cut_and_fill(v, f, cyc)
+        surface = as_surface(v, f)
+        v, f = surface.vertices, surface.faces
+    if surface.genus > 0:
+        for length, cyc in loops[:surface.genus]:
+            status = "kept" if bool(np.all(observed(v[cyc]))) else "unresolved"
+            handles.append(Handle(length, v[cyc].mean(axis=0), status))
+    return v, f, handles
+
+
+class Observed:
+    """Which places the cloud saw: a point is observed when an object point lies within
+    ``tolerance`` [m] of it (a reconstruction's guess over an unseen side lies farther), or when
+    it lies within ``tolerance`` of the support ``plane`` (the bottom the object stands on: the
+    table hides it, and the table is where it is)."""
+
+    def __init__(self, points: np.ndarray, tolerance: float, plane: Plane | None = None) -> None:
+        from scipy.spatial import cKDTree  # noqa: PLC0415
+
+        self.tree = cKDTree(points)
+        self.tolerance = float(tolerance)
+        self.plane = plane
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        q = np.asarray(points, np.float64).reshape(-1, 3)
+        d, _ = self.tree.query(q, distance_upper_bound=self.tolerance)
+        seen = np.isfinite(d)
+        if self.plane is not None:
+            seen |= self.plane.height(q) < self.tolerance
+        return seen
+
+
+def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
+                     ) -> dict[str, Any]:
+    """Area fraction of the mesh whose faces have a vertex the cloud did not see, and those
+    parts' connected pieces (centre [m], area [m^2], largest first, at most 5)."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    seen = observed(vertices)
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    bad = ~seen[faces].all(axis=1)
+    total = float(area.sum())
+    parts = []
+    if bad.any():
+        fb = faces[bad]
+        rows = np.concatenate([fb[:, 0], fb[:, 1], fb[:, 2]])
+        cols = np.concatenate([fb[:, 1], fb[:, 2], fb[:, 0]])
+        g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(vertices),) * 2)
+        _, label = connected_components(g, directed=False)
+        lab = label[fb[:, 0]]
+        for k in np.unique(lab):
+            sel = lab == k
+            a = float(area[bad][sel].sum())
+            parts.append({"centre": [float(x) for x in tri[bad][sel].mean(axis=(0, 1))],
+                          "area": a})
+        parts.sort(key=lambda q: -q["area"])
+    return {"fraction": float(area[bad].sum() / total) if total > 0 else 0.0,
+            "tolerance": observed.tolerance, "parts": parts[:5]}
 
 
 def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
@@ -621,34 +971,71 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     """One object's closed mesh from its points [m] (see the module docstring for the steps)."""
     p = params
     steps: dict[str, float] = {}
-    spacing = max(p["perception.voxel_size"], 1e-3)
+    with _timed(steps, "noise"):
+        noise, spacing = cloud_noise(points, groups)
+        spacing = max(spacing, 0.5 * p["perception.voxel_size"], 1e-4)
     with _timed(steps, "normals"):
         normals = estimate_normals(points, p["perception.normal_radius"],
                                    p["perception.normal_neighbors"], groups, views)
     with _timed(steps, "smooth"):
         pts = smooth_points(points, normals, p["perception.smooth_neighbors"])
+    extent = float(np.max(np.ptp(points, axis=0)))
+    cell = reconstruction_cell(noise, spacing, extent, p)
     nrm = normals
     if plane is not None:
         with _timed(steps, "bottom"):
-            below = 2.0 * max(spacing, p["perception.plane_distance"])
+            below = 2.0 * max(cell, p["perception.plane_distance"])
             extra_p, extra_n = bottom_closure(pts, normals, plane, p["perception.bottom_band"],
-                                              below, spacing)
+                                              below, min(cell, spacing * 1.5))
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
     method = p["perception.method"]
     with _timed(steps, "reconstruct"):
         if method == "poisson":
-            depth = poisson_depth(pts, p["perception.resolution"], p["perception.poisson_depth"])
+            depth = poisson_depth(pts, cell, p["perception.poisson_depth"])
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
+    fans = 0
     if plane is not None:
         with _timed(steps, "cut"):
-            v, f = cut_at_plane(v, f, plane)
+            v, f, fans = cut_at_plane(v, f, plane)
     with _timed(steps, "decimate"):
         v, f = decimate(v, f, p["perception.max_faces"])
+        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
+            h = plane.height(v)
+            near = np.abs(h) < 0.25 * cell
+            v[near] -= h[near, None] * plane.normal
     with _timed(steps, "check"):
         v, f, notes = closed_manifold(v, f)
-    return MeshedObject(v, f, len(points), points.mean(axis=0), steps, method, points, notes)
+    if fans:
+        notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping could "
+                     f"not triangulate (degenerate or crossing themselves), with fans")
+    observed = Observed(points, p["perception.observed_distance"] or
+                        max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
+    with _timed(steps, "topology"):
+        noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
+        handles: list[Handle] = []
+        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
+            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
+    removed = [h for h in handles if h.status == "removed"]
+    if removed:
+        notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "
+                     f"({', '.join(f'{1000 * h.length:.0f}' for h in removed)} mm) is shorter than "
+                     f"the {1000 * noise_loop:.0f} mm a real handle needs at "
+                     f"{1000 * noise:.1f} mm noise (perception.min_handle_loop)")
+    unresolved = [h for h in handles if h.status == "unresolved"]
+    if unresolved:
+        notes.append(f"{len(unresolved)} handles of the reconstruction are unresolved (their "
+                     f"loops cross parts the cloud did not see): no topological cage is certified")
+    with _timed(steps, "observed"):
+        unseen = unobserved_parts(v, f, observed)
+    if unseen["fraction"] > 0.02:
+        notes.append(f"{100 * unseen['fraction']:.0f} % of the surface was not observed (more than "
+                     f"{1000 * observed.tolerance:.0f} mm from every point; largest part around "
+                     f"{np.round(unseen['parts'][0]['centre'], 3).tolist()} m): no ring through "
+                     f"it is certified")
+    return MeshedObject(v, f, len(points), points.mean(axis=0), steps, method, points, notes,
+                        noise, spacing, cell, handles, unseen, observed)
 
 
 def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = None,
@@ -735,7 +1122,7 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
 def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
                all_objects: bool = False, near: Sequence[float] | None = None,
                camera: Any = None, grasps: bool = True,
-               deadline: float | None = None) -> list[Any]:
+               deadline: float | None = None) -> list[Plan]:
     """Plans for the objects in a cloud: the largest object (or the one nearest ``near``), or
     every object, largest first, with ``all_objects``. Each plan's ``up`` is ``params['up']``,
     or the table normal when that is zero; ``deadline`` (``time.monotonic()``) bounds the
@@ -770,7 +1157,10 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
         if "total" in timing:
             timing["total"] = float(timing["total"]) + meshing["seconds"]
         plan.timing_s = timing
+        plan.input["handles"] = [h.to_dict() for h in obj.handles]
+        plan.input["unobserved"] = obj.unobserved
         plan.messages = res.messages + obj.messages + list(plan.messages)
+        certify_observed(plan, obj)
         plans.append(plan)
     if not plans:
         raise InputError("no object could be planned: " + "; ".join(failures))
@@ -779,7 +1169,46 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     return plans
 
 
-def _table_support(plane: Plane | None) -> Any:
+def certify_observed(plan: Plan, obj: MeshedObject) -> None:
+    """Withdraw, in place, the cages a cloud does not support: a ring through a part the cloud
+    did not observe (a reconstruction's guess: single views see half an object) is no cage
+    (reason "unobserved"), nor is a topological ring while a handle is unresolved (reason
+    "unresolved_handle": the linking it rests on may be an artefact); their grasps go too, and the
+    plan's cage counts and messages say so."""
+    if obj.observed is None:
+        return
+    unresolved = any(h.status == "unresolved" for h in obj.handles)
+    kept, withdrawn = [], {"unobserved": 0, "unresolved_handle": 0}
+    for ring in plan.rings:
+        kind = ring.cage.kind if ring.cage is not None else "none"
+        pts = np.asarray(ring.points)
+        mids = 0.5 * (pts + np.roll(pts, -1, axis=0))
+        if kind != "none" and not np.all(obj.observed(np.vstack([pts, mids]))):
+            reason = "unobserved"
+        elif kind == "topological" and unresolved:
+            reason = "unresolved_handle"
+        else:
+            kept.append(ring)
+            continue
+        withdrawn[reason] += 1
+        plan.cage_stats[kind] = plan.cage_stats.get(kind, 1) - 1
+        plan.cage_stats[reason] = plan.cage_stats.get(reason, 0) + 1
+        ring.cage.kind, ring.cage.reason, ring.score = "none", reason, 0.0
+        if plan.params.get("cage", {}).get("keep_all"):
+            kept.append(ring)
+    if not any(withdrawn.values()):
+        return
+    caging = {r.id for r in kept if r.cage is None or r.cage.kind != "none"}
+    before = len(plan.grasps)
+    plan.grasps = [g for g in plan.grasps if g.ring_id in caging]
+    plan.rings = kept
+    plan.messages.append(
+        f"withdrew {withdrawn['unobserved']} cages through parts the cloud did not observe and "
+        f"{withdrawn['unresolved_handle']} topological cages around unresolved handles, with "
+        f"their {before - len(plan.grasps)} grasps")
+
+
+def _table_support(plane: Plane | None) -> Support | None:
     """The table plane as the grasps' support obstacle (None without a plane)."""
     if plane is None:
         return None

@@ -57,12 +57,17 @@ from .params import Params
 from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
 from .results import Cage, Ring
 from .rings import Sleeve, _link_loops
+from .routes import crossing_pairs, geodesic_barrier
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from .surface import Surface
 from .tolerances import TOL
 
 TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4
+MORE_TILTS_DEG = (75.0, 45.0, 15.0)  # a second grid, between the first one's azimuths
+MORE_AZIMUTHS = 8
+EDGE_TILTS_DEG = (0.0, 10.0, -10.0)  # from the plane of the side's two largest principal axes
+EDGE_AZIMUTHS = 12
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
 FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
@@ -148,14 +153,34 @@ def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt
 
 
-def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray) -> list[tuple[float, float, np.ndarray]]:
+def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.ndarray | None = None
+                ) -> list[tuple[float, float, np.ndarray]]:
+    """(tilt [deg], azimuth [deg], unit direction) of the plane sweeps over one side: the ring's
+    normal ``axis`` (into the side), tilts of ``TILTS_DEG`` at ``AZIMUTHS`` azimuths, then the
+    finer ``MORE_TILTS_DEG`` x ``MORE_AZIMUTHS`` grid, then, with the side's principal axes
+    (rows, largest spread first), directions in the plane of its two largest axes and tilted
+    from it by ``EDGE_TILTS_DEG`` (a thin plate at any angle to the neck is passed edgewise)."""
     out = [(0.0, 0.0, axis)]
-    for tilt in sorted(TILTS_DEG, reverse=True):  # edgewise first: it wins past flanges
+    grid = [(t, k, AZIMUTHS, 0.0) for t in sorted(TILTS_DEG, reverse=True) for k in range(AZIMUTHS)]
+    grid += [(t, k, MORE_AZIMUTHS, 0.5) for t in MORE_TILTS_DEG for k in range(MORE_AZIMUTHS)]
+    for tilt, k, n_az, shift in grid:  # edgewise first: it wins past flanges
         t = math.radians(tilt)
-        for k in range(AZIMUTHS):
-            phi = 2 * math.pi * k / AZIMUTHS
-            d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
-            out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+        phi = 2 * math.pi * (k + shift) / n_az
+        d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
+        out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+    if side_axes is not None:
+        e1, e2, e3 = side_axes
+        for tilt in EDGE_TILTS_DEG:
+            for k in range(EDGE_AZIMUTHS):
+                phi = math.pi * k / EDGE_AZIMUTHS
+                t = math.radians(tilt)
+                d = math.cos(t) * (math.cos(phi) * e1 + math.sin(phi) * e2) + math.sin(t) * e3
+                if d @ axis < 0:
+                    d = -d
+                if d @ axis < 1e-3:
+                    continue  # parallel to the ring's plane: the ring's own sweep covers none of it
+                c = float(np.clip(d @ axis, -1.0, 1.0))
+                out.append((math.degrees(math.acos(c)), float("nan"), d))
     return out
 
 
@@ -172,16 +197,8 @@ def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarr
                ) -> tuple[np.ndarray, np.ndarray]:
     """Points where the segments P[pairs[:, 0]] -> P[pairs[:, 1]] (heights h) cross the sorted
     levels, and the level index of each."""
-    ha, hb = h[pairs[:, 0]], h[pairs[:, 1]]
-    lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
-    i0 = np.searchsorted(levels, lo, side="right")
-    k = np.maximum(np.searchsorted(levels, hi, side="left") - i0, 0)
-    sel = np.flatnonzero(k)
-    k = k[sel]
-    idx = np.repeat(sel, k)
-    lev = np.repeat(i0[sel], k) + (np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k))
+    idx, lev, t = crossing_pairs(h, levels, pairs)
     a, b = pairs[idx, 0], pairs[idx, 1]
-    t = (levels[lev] - h[a]) / (h[b] - h[a])  # h[a] != h[b]: a level lies strictly between
     return P[a] + t[:, None] * (P[b] - P[a]), lev
 
 
@@ -308,6 +325,7 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     normal, u, w = axes[2], axes[0], axes[1]
     best, route, swept = math.inf, {}, 0
     best_w = math.inf
+    cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
     sides = []
     for side in (0, 1):
         inside = labels == side
@@ -316,18 +334,27 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             continue
         local = np.cumsum(inside) - 1
         VS, ES = V[inside], local[e]
+        boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+        # routes that follow the side's shape: the Reeb branches of the distance from the ring
+        gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, _PERIM_LOW, _DIRS, _width_low)
+        swept += 1
+        best_w = min(best_w, gw)
+        if gb < best:
+            best, route = gb, groute
         if len(ES) > MAX_SIDE_EDGES:
             # a regular subset of the edges: every section keeps points about stride edges apart;
             # hulls of subsets are shorter, so this only ever lowers the estimate
             ES = ES[::int(math.ceil(len(ES) / MAX_SIDE_EDGES))]
         centre = VS.mean(axis=0)
         ax = normal if (centre - c) @ normal >= 0 else -normal
-        sides.append((side, VS, ES, ax))
+        sides.append((side, VS, ES, ax, _frame(VS)[1]))
     # the smaller side first: it is usually the way out (a cap) and is cheap to slice
     sides.sort(key=lambda x: len(x[1]))
-    done = False
+    done = best <= length + give_up_below
     reach = float(np.linalg.norm(ring_points - c, axis=1).max())
-    for side, VS, ES, ax in sides:
+    for side, VS, ES, ax, side_axes in sides:
+        if done:
+            break
         near = None
         if math.isfinite(best):
             # the sections of the side's part near the ring are subsets of the full sections, so
@@ -338,7 +365,7 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
             if len(en) < 0.7 * len(ES):
                 near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
-        for tilt, az, d in _directions(ax, u, w):
+        for tilt, az, d in _directions(ax, u, w, side_axes):
             swept += 1
             h_mean = surface.mean_edge_length
             if near is not None and not any(map(math.isfinite, _route_barrier(
@@ -349,12 +376,11 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             if b < best:
                 best = b
                 route = {"how": "plane_sweep", "side_vertices": int(len(VS)),
-                         "direction": [float(x) for x in d], "tilt_deg": tilt, "azimuth_deg": az}
+                         "direction": [float(x) for x in d], "tilt_deg": tilt,
+                         "azimuth_deg": None if math.isnan(az) else az}
             if best <= length + give_up_below:
                 done = True
                 break
-        if done:
-            break
     if not math.isfinite(best):
         best = length
     if not math.isfinite(best_w):

@@ -57,7 +57,7 @@ from .params import Params
 from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
 from .results import Cage, Ring
 from .rings import Sleeve, _link_loops
-from .routes import crossing_pairs, geodesic_barrier
+from .routes import _DIRS, _PERIM_LOW, _width_low, crossing_pairs, geodesic_barrier, hull_min_width
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from .surface import Surface
 from .tolerances import TOL
@@ -184,15 +184,6 @@ def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.nd
     return out
 
 
-# Hull perimeters from support values h_k in K directions: for a convex set with support point x_k
-# in direction k, h(theta) >= x_k . u(theta), and integrating over each direction's arc (the
-# perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
-# within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
-_K = 48
-_DIRS = np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K), np.sin(2 * np.pi * np.arange(_K) / _K)])
-_PERIM_LOW = 2.0 * math.sin(math.pi / _K)
-
-
 def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """Points where the segments P[pairs[:, 0]] -> P[pairs[:, 1]] (heights h) cross the sorted
@@ -279,36 +270,6 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
             math.inf if want_w and running_w > stop_width else running_w)
 
 
-def hull_min_width(points: np.ndarray) -> float:
-    """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
-    smallest across some hull edge), 0 for degenerate sets."""
-    pts = np.unique(np.asarray(points, float), axis=0)
-    if len(pts) < 3:
-        return 0.0
-    try:
-        hull = ConvexHull(pts)
-    except QhullError:  # collinear: no area, no width
-        return 0.0
-    hv = pts[hull.vertices]
-    e = np.roll(hv, -1, axis=0) - hv
-    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
-    dist = np.einsum("ik,ijk->ij", n, hv[None, :, :] - hv[:, None, :])  # edge i to vertex j
-    return float(np.abs(dist).max(axis=1).min())
-
-
-def _width_low(sup: np.ndarray) -> np.ndarray:
-    """Lower bounds [m] of the smallest width of convex sets from their support values
-    ``sup`` (K, m) in the K directions of _DIRS. The widths w_k = h_k + h_(k+K/2) are sampled
-    every 2*delta (delta = pi/K); between samples the support function drops by at most
-    |x| sin(delta) for a support point x at distance |x| <= diameter from a point of the set, so
-    w(theta) >= w_k cos(delta) - 2 diameter sin(delta), and diameter <= max_k w_k / cos(delta)."""
-    half = _K // 2
-    w = sup[:half] + sup[half:]
-    delta = math.pi / _K
-    low = w.min(axis=0) * math.cos(delta) - 2.0 * math.tan(delta) * w.max(axis=0)
-    return np.maximum(low, 0.0)
-
-
 def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,
                   give_up_below: float = 0.0) -> tuple[float, dict, int, float]:
     """(escape length [m], escape route, routes swept, escape width [m]) of a separating ring
@@ -336,7 +297,12 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         VS, ES = V[inside], local[e]
         boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
         # routes that follow the side's shape: the Reeb branches of the distance from the ring
-        gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, _PERIM_LOW, _DIRS, _width_low)
+        h_mean = surface.mean_edge_length
+
+        def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
+            return _route_barrier(vs, es, ring, d, h_mean, stop, False, stop_w)
+
+        gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, sweep, best, best_w)
         swept += 1
         best_w = min(best_w, gw)
         if gb < best:
@@ -365,13 +331,15 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
             if len(en) < 0.7 * len(ES):
                 near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
-        for tilt, az, d in _directions(ax, u, w, side_axes):
+        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, side_axes)):
             swept += 1
             h_mean = surface.mean_edge_length
+            # widths from the first grid only: the others are there for lengths past plates
+            sw = best_w if i <= len(TILTS_DEG) * AZIMUTHS else -1.0
             if near is not None and not any(map(math.isfinite, _route_barrier(
-                    near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, best_w))):
+                    near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, sw))):
                 continue  # lower bounds above the best route's: this one cannot win
-            b, bw = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0, best_w)
+            b, bw = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0, sw)
             best_w = min(best_w, bw)
             if b < best:
                 best = b

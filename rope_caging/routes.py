@@ -35,10 +35,54 @@ import math
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
-from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-LEVELS = 64  # uniform levels of the distance field on a side
+LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
+LEVEL_STEP_EDGES = 1.0
+WIDTH_EXACT = 8  # levels per tree whose width is computed exactly
+JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
+SKELETON_PASSES = 1  # fields from the previous tree's skeleton (each one's centroids lie nearer
+# the tube's centre line, so its sections are nearer right angles to the tube)
+
+
+# Hull perimeters from support values h_k in K directions: for a convex set with support point x_k
+# in direction k, h(theta) >= x_k . u(theta), and integrating over each direction's arc (the
+# perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
+# within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
+_K = 48
+_DIRS = np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K), np.sin(2 * np.pi * np.arange(_K) / _K)])
+_PERIM_LOW = 2.0 * math.sin(math.pi / _K)
+
+
+def hull_min_width(points: np.ndarray) -> float:
+    """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
+    smallest across some hull edge), 0 for degenerate sets."""
+    pts = np.unique(np.asarray(points, float), axis=0)
+    if len(pts) < 3:
+        return 0.0
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:  # collinear: no area, no width
+        return 0.0
+    hv = pts[hull.vertices]
+    e = np.roll(hv, -1, axis=0) - hv
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+    dist = n @ hv.T - np.einsum("ij,ij->i", n, hv)[:, None]  # edge i's line to vertex j
+    return float(np.abs(dist).max(axis=1).min())
+
+
+def _width_low(sup: np.ndarray) -> np.ndarray:
+    """Lower bounds [m] of the smallest width of convex sets from their support values
+    ``sup`` (K, m) in the K directions of _DIRS. The widths w_k = h_k + h_(k+K/2) are sampled
+    every 2*delta (delta = pi/K); between samples the support function drops by at most
+    |x| sin(delta) for a support point x at distance |x| <= diameter from a point of the set, so
+    w(theta) >= w_k cos(delta) - 2 diameter sin(delta), and diameter <= max_k w_k / cos(delta)."""
+    half = _K // 2
+    w = sup[:half] + sup[half:]
+    delta = math.pi / _K
+    low = w.min(axis=0) * math.cos(delta) - 2.0 * math.tan(delta) * w.max(axis=0)
+    return np.maximum(low, 0.0)
 
 
 def crossing_pairs(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray
@@ -141,35 +185,39 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
     return f
 
 
-def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
-                     perim_low: float, dirs: np.ndarray, width_low) -> tuple[float, float, dict]:
-    """(barrier [m], width [m], route) of the side (vertices VS, local edges ES) by the Reeb
-    branches of the distance from the ring (module docstring). ``perim_low`` and ``dirs`` are the
-    support-value perimeter factor and directions, ``width_low`` the width bound, of cage.py."""
-    if not len(ES) or not len(boundary):
-        return math.inf, math.inf, {}
-    f = side_field(VS, ES, ring, boundary)
+def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
+          stop_w: float = math.inf, exact_widths: bool = False) -> dict | None:
+    """The sampled Reeb tree of field f over the side: per group (a component of a level's
+    superlevel set) its level, parent group (-1 at the bottom), centroid, rope and width bounds,
+    and the cost and width of the best branch above it (max along it, min over branches).
+
+    With ``sweep`` (cage's plane sweep: (vertices, edges, ring, direction, stop, stop_width) ->
+    (barrier, width)), the groups ``JUMP_BELOW_TIP`` section radii below each tip also get a way off by planes: the
+    plane of the group's section, swept along its direction over the superlevel component beyond
+    it (a tube's end cap, where the field's levels bend over the rim, is passed straight)."""
     finite = np.isfinite(f)
-    fmax = float(f[finite].max()) if finite.any() else 0.0
+    if not finite.any():
+        return None
+    fmax = float(f[finite].max())
     if fmax <= 0.0:
-        return math.inf, math.inf, {}
+        return None
     f = np.where(finite, f, fmax)
-    levels = fmax * (np.arange(LEVELS) + 0.5) / LEVELS
+    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
+    n_lev = int(np.clip(math.ceil(fmax / (LEVEL_STEP_EDGES * h)), *LEVELS))
+    levels = fmax * (np.arange(n_lev) + 0.5) / n_lev
     eidx, lev, t = crossing_pairs(f, levels, ES)
     if not len(eidx):
-        return math.inf, math.inf, {}
+        return None
     order_c = np.argsort(lev, kind="stable")
     eidx, lev, t = eidx[order_c], lev[order_c], t[order_c]
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
-    lev_ptr = np.searchsorted(lev, np.arange(LEVELS + 1))
+    lev_ptr = np.searchsorted(lev, np.arange(n_lev + 1)).astype(np.int64)
     ptr, idx = _csr(len(VS), ES)
-    order_v = np.argsort(-f, kind="stable")
-    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, order_v, LEVELS, levels,
-                                                   lev_ptr.astype(np.int64), up.astype(np.int64))
+    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
+                                                   n_lev, levels, lev_ptr, up.astype(np.int64))
     nv = len(VS)
-    key = lev.astype(np.int64) * nv + root
-    ukey, g = np.unique(key, return_inverse=True)
+    ukey, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
     G = len(ukey)
     P = VS[a] + t[:, None] * (VS[b] - VS[a])
     D = VS[up] - VS[np.where(up == a, b, a)]
@@ -187,42 +235,144 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
     gn = np.linalg.norm(grad, axis=1, keepdims=True)
     n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
-    val = np.full(G, math.inf)
-    wid = np.full(G, math.inf)
-    for N in (n_fit, n_grad):
-        sup = _support(Q, g, G, N, dirs)
-        val = np.minimum(val, perim_low * sup.sum(axis=1))
-        wid = np.minimum(wid, width_low(sup.T))
     # the tree: each group's parent group at the level below
     glev = ukey // nv
     par = np.full(G, -1, dtype=np.int64)
     ck = c_lev * nv + c_root
     pk = (c_lev - 1) * nv + p_root
-    ci = np.searchsorted(ukey, ck)
-    pi = np.searchsorted(ukey, pk)
-    ok = (ci < G) & (pi < G)
-    ok[ok] &= (ukey[ci[ok]] == ck[ok]) & (ukey[pi[ok]] == pk[ok])
+    ci = np.minimum(np.searchsorted(ukey, ck), G - 1)
+    pi = np.minimum(np.searchsorted(ukey, pk), G - 1)
+    ok = (ukey[ci] == ck) & (ukey[pi] == pk)
     par[ci[ok]] = pi[ok]
+    val_n, wid_n = [], []
+    for N in (n_fit, n_grad):
+        sup = _support(Q, g, G, N, _DIRS)
+        val_n.append(_PERIM_LOW * sup.sum(axis=1))
+        wid_n.append(_width_low(sup.T))
+    val, wid = np.minimum(*val_n), np.minimum(*wid_n)
+    N_best = np.where((val_n[0] <= val_n[1])[:, None], n_fit, n_grad)
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    ends = np.r_[starts[1:], len(g)]
+    for j in np.argsort(-wid)[:WIDTH_EXACT if exact_widths else 0]:
+        # the exact smallest width of the widest levels (the support-value bound is 13 % low on a
+        # circle): still each level's true width in a projection, so still a lower bound
+        ex = math.inf
+        for N in (n_fit[j], n_grad[j]):
+            a3 = np.array([1.0, 0.0, 0.0]) if abs(N[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            u = np.cross(N, a3)
+            u /= np.linalg.norm(u)
+            ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
+        wid[j] = max(wid[j], ex)
     cost, cost_w = val.copy(), wid.copy()
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
+    if sweep is not None:
+        rep = up[order_g][starts]
+        N = N_best.copy()
+        N *= np.where(np.einsum("ij,ij->i", N, n_grad) < 0, -1.0, 1.0)[:, None]
+        # from a few levels below each tip (a leaf: no group above it)
+        is_leaf = np.ones(G, dtype=bool)
+        is_leaf[par[par >= 0]] = False
+        jumps = set()
+        spacing = levels[1] - levels[0]
+        for leaf in np.flatnonzero(is_leaf):
+            j, want = leaf, list(JUMP_BELOW_TIP)
+            while par[j] >= 0 and want:
+                j = par[j]
+                if (glev[leaf] - glev[j]) * spacing >= want[0] * val[j] / (2 * math.pi):
+                    jumps.add(int(j))
+                    want.pop(0)
+        for k in sorted({int(glev[j]) for j in jumps}):
+            sel = [j for j in jumps if glev[j] == k]
+            keep = f >= levels[k]
+            sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
+            _, lab = connected_components(sp.coo_matrix((np.ones(len(sub)), (sub[:, 0], sub[:, 1])),
+                                                        shape=(nv, nv)), directed=False)
+            for j in sel:
+                comp = keep & (lab == lab[rep[j]])
+                loc = np.cumsum(comp) - 1
+                es = loc[sub[comp[sub[:, 0]]]]
+                K = P[starts[j]:ends[j]]
+                b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], stop, stop_w)
+                child[j], child_w[j] = min(child[j], b), min(child_w[j], w)
     leaves = 0
-    for k in range(LEVELS - 1, -1, -1):  # from the tips down: cost = max(own, best child)
+    for k in range(n_lev - 1, -1, -1):  # from the tips down: cost = max(own, best child)
         sel = np.flatnonzero(glev == k)
         if not len(sel):
             continue
-        leaf = ~np.isfinite(child[sel])
-        leaves += int(leaf.sum())
-        cost[sel] = np.where(leaf, val[sel], np.maximum(val[sel], child[sel]))
-        cost_w[sel] = np.where(~np.isfinite(child_w[sel]), wid[sel], np.maximum(wid[sel], child_w[sel]))
+        leaves += int((~np.isfinite(child[sel])).sum())
+        cost[sel] = np.where(np.isfinite(child[sel]), np.maximum(val[sel], child[sel]), val[sel])
+        cost_w[sel] = np.where(np.isfinite(child_w[sel]), np.maximum(wid[sel], child_w[sel]), wid[sel])
         p = par[sel]
         has = p >= 0
         np.minimum.at(child, p[has], cost[sel][has])
         np.minimum.at(child_w, p[has], cost_w[sel][has])
-    roots = par < 0
-    best = float(cost[roots].min())
-    best_w = float(cost_w[roots].min())
-    return best, best_w, {"how": "geodesic_sweep", "side_vertices": int(len(VS)),
-                          "levels": LEVELS, "branches": leaves, "field_max": fmax}
+    return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
+            "levels": n_lev,
+            "leaves": leaves, "field_max": fmax}
+
+
+def _by_angle(K: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Points ordered by their angle about their centroid in the plane at right angles to n (a
+    level section as a closed polygon, to close plane sections across the level)."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, a)
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+    Q = K - K.mean(axis=0)
+    return K[np.argsort(np.arctan2(Q @ w, Q @ u))]
+
+
+def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
+    """Arc length [m] along the Reeb tree's embedding (group centroids joined to their parents)
+    of each vertex's nearest skeleton point: on a tube the levels of this field are the tube's
+    cross-sections at right angles to its centre line, also where a bend tilts the geodesic
+    levels."""
+    c, par = tree["centre"], tree["parent"]
+    s = np.zeros(len(c))
+    for k in np.unique(tree["level"]):  # parents are one level below: fill level by level
+        sel = np.flatnonzero((tree["level"] == k) & (par >= 0))
+        s[sel] = s[par[sel]] + np.linalg.norm(c[sel] - c[par[sel]], axis=1)
+    child = np.flatnonzero(par >= 0)
+    a, b = c[par[child]], c[child]
+    n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64), 1)
+    seg = np.repeat(np.arange(len(child)), n)
+    u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
+    sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
+    _, j = cKDTree(pts).query(VS)
+    return sv[j]
+
+
+def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
+                     sweep=None,
+                     stop: float = math.inf, stop_w: float = math.inf) -> tuple[float, float, dict]:
+    """(barrier [m], width [m], route) of the side (vertices VS, local edges ES) by the Reeb
+    branches of the distance from the ring, and of the arc length along that tree's skeleton
+    (``SKELETON_PASSES`` times, each from the previous tree), the last one also with plane sweeps
+    from its levels (``_reeb``'s ``sweep``, stopped above ``stop`` / ``stop_w``): the smallest of
+    the values."""
+    if not len(ES) or not len(boundary):
+        return math.inf, math.inf, {}
+    best, best_w, route = math.inf, math.inf, {}
+    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
+    f = side_field(VS, ES, ring, boundary)
+    fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
+    for i, field in enumerate(fields):
+        last = i == len(fields) - 1
+        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last)
+        if tree is None:
+            break
+        roots = tree["parent"] < 0
+        b = float(tree["cost"][roots].min())
+        if last:  # the width of the last field's routes (the nearest to cross-sections) only
+            best_w = float(tree["width"][roots].min())
+        if b < best:
+            best = b
+            route = {"how": f"{field}_sweep", "side_vertices": int(len(VS)), "levels": int(tree["levels"]),
+                     "branches": int(tree["leaves"])}
+        if not last:
+            f = _skeleton_field(VS, tree, 0.5 * h)
+    return best, best_w, route
 
 
 def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ import numpy as np
 import trimesh
 
 __all__ = ["bottle", "mug", "torus", "genus2", "genus3", "chair", "sphere", "ellipsoid", "SHAPES",
-           "rhombus_bar", "flat_bottle"]
+           "rhombus_bar", "flat_bottle", "tube", "bent_spout", "coiled_neck", "tilted_plate"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -539,6 +539,143 @@ def flat_bottle(faces_hint: int = 6000, height: float = 0.2, body: tuple[float, 
     return _finish(v, f, {"name": "flat_bottle", "genus": 0, "ground_regions": 1, "ground_euler": 1,
                           "neck_z": float(z_neck), "neck_radius": float(neck_radius),
                           "body": [float(body[0]), float(body[1])], "height": float(height)})
+
+
+# ---------------------------------------------------------------------------------------------
+# tubes along a curve (held-out escape routes: the rope follows the tube's cross-sections)
+
+
+def _arc_resample(points: np.ndarray, h: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.linspace(0.0, s[-1], max(int(math.ceil(s[-1] / h)), 2) + 1)
+    return np.column_stack([np.interp(t, s, points[:, i]) for i in range(points.shape[1])])
+
+
+def tube(centreline: np.ndarray, radius: Callable[[np.ndarray], np.ndarray], faces_hint: int = 12000,
+         name: str = "tube", k: int = 48) -> trimesh.Trimesh:
+    """A solid tube [m] of circular sections (``k`` points each) centred on a polyline, at right
+    angles to it, with radius ``radius(s)`` at arc length s [m] from its start; flat end caps.
+    Sections carry rotation-minimising frames (no twist). Raises ValueError where the tube would
+    cut itself (a bend tighter than its radius, or two parts of the curve closer than their radii).
+
+    ``metadata['sections']``: centres (L, 3), unit tangents (L, 3) and radii (L,) of the sections,
+    whose polygons are the mesh's vertices (for the tests' own explicit routes)."""
+    C = np.asarray(centreline, float)
+    length = float(np.sum(np.linalg.norm(np.diff(C, axis=0), axis=1)))
+    C = _arc_resample(C, max(length * 2.0 * k / max(int(faces_hint), 4 * k), 1e-6))
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(C, axis=0), axis=1))])
+    r = np.asarray(radius(s), float)
+    T = np.gradient(C, s, axis=0)
+    T /= np.linalg.norm(T, axis=1, keepdims=True)
+    curv = np.linalg.norm(np.gradient(T, s, axis=0), axis=1)
+    if np.any(curv * r >= 0.9):
+        raise ValueError(f"tube {name!r}: a bend is tighter than the tube's radius")
+    far = np.abs(s[:, None] - s[None, :]) > 4.0 * r.max()
+    gap = np.linalg.norm(C[:, None] - C[None], axis=2) - r[:, None] - r[None, :]
+    if np.any(far & (gap < 0.1 * r.min())):
+        raise ValueError(f"tube {name!r}: two parts of the curve are closer than their radii")
+    a = np.array([1.0, 0.0, 0.0]) if abs(T[0, 0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    U = np.empty_like(T)
+    U[0] = np.cross(T[0], a)
+    U[0] /= np.linalg.norm(U[0])
+    for i in range(1, len(T)):  # parallel transport of the normal
+        u = U[i - 1] - (U[i - 1] @ T[i]) * T[i]
+        U[i] = u / np.linalg.norm(u)
+    W = np.cross(T, U)
+    th = 2.0 * np.pi * np.arange(k) / k
+    ring = np.cos(th)[None, :, None] * U[:, None, :] + np.sin(th)[None, :, None] * W[:, None, :]
+    sections = C[:, None, :] + r[:, None, None] * ring
+    v, f = _loft(sections)
+    z0 = float(v[:, 2].min())
+    mesh = _finish(v, f, {"name": name, "genus": 0, "ground_regions": 1, "ground_euler": 1})
+    mesh.metadata["sections"] = {"centres": (C - [0.0, 0.0, z0]).tolist(), "tangents": T.tolist(),
+                                 "radii": r.tolist()}
+    return mesh
+
+
+def _eased(s: np.ndarray, knots: list[tuple[float, float]]) -> np.ndarray:
+    """Piecewise radius through (s, r) knots, eased (zero slope) between consecutive knots."""
+    ks = np.array([x for x, _ in knots])
+    kr = np.array([y for _, y in knots])
+    i = np.clip(np.searchsorted(ks, s, side="right") - 1, 0, len(ks) - 2)
+    u = _smooth((s - ks[i]) / (ks[i + 1] - ks[i]))
+    return kr[i] + (kr[i + 1] - kr[i]) * u
+
+
+def bent_spout(faces_hint: int = 12000, body_radius: float = 0.025, neck_radius: float = 0.0096,
+               spout_radius: float = 0.010, bend_radius: float = 0.03, spout_length: float = 0.04
+               ) -> trimesh.Trimesh:
+    """A bottle [m] whose neck (a strict waist ``neck_radius`` at ``metadata['neck_s']`` along the
+    centreline) widens into a spout of ``spout_radius`` that bends 90 degrees (a constant-radius
+    bend of ``bend_radius`` about its centreline) and runs ``spout_length`` sideways."""
+    z_body, z_neck, z_bend = 0.06, 0.09, 0.11
+    straight = np.column_stack([np.zeros(200), np.zeros(200), np.linspace(0.0, z_bend, 200)])
+    a = np.linspace(0.0, 0.5 * math.pi, 200)[1:]
+    bend = np.column_stack([bend_radius * (1 - np.cos(a)), np.zeros_like(a), z_bend + bend_radius * np.sin(a)])
+    out = bend[-1] + np.outer(np.linspace(0.0, spout_length, 100)[1:], [1.0, 0.0, 0.0])
+    knots = [(0.0, body_radius), (z_body, body_radius), (z_neck, neck_radius),
+             (z_neck + 0.012, spout_radius), (1.0, spout_radius)]
+    mesh = tube(np.vstack([straight, bend, out]), lambda s: _eased(s, knots), faces_hint,
+                name="bent_spout")
+    mesh.metadata.update(neck_s=z_neck, neck_radius=neck_radius, spout_radius=spout_radius,
+                         constant_from_s=z_neck + 0.012)
+    return mesh
+
+
+def coiled_neck(faces_hint: int = 16000, body_radius: float = 0.025, neck_radius: float = 0.008,
+                tube_radius: float = 0.011, turns: float = 1.25, coil_radius: float = 0.03,
+                pitch: float = 0.04) -> trimesh.Trimesh:
+    """A bottle [m] whose neck (a strict waist ``neck_radius``) widens into a tube of
+    ``tube_radius`` that leans over and coils ``turns`` times (a helix of ``coil_radius`` and
+    ``pitch``) before it ends."""
+    z_body, z_neck, z_coil = 0.06, 0.09, 0.105
+    straight = np.column_stack([np.zeros(200), np.zeros(200), np.linspace(0.0, z_coil, 200)])
+    # a quarter turn of radius coil_radius leans the tube over into the helix's tangent
+    th = np.linspace(0.0, 2 * math.pi * turns, int(400 * turns))
+    slope = pitch / (2 * math.pi * coil_radius)
+    tilt = math.atan2(1.0, slope)  # the helix's tangent from vertical
+    bend_r = 2.0 * tube_radius
+    b = np.linspace(0.0, tilt, 100)[1:]
+    lean = np.column_stack([np.zeros_like(b), bend_r * (1 - np.cos(b)), z_coil + bend_r * np.sin(b)])
+    # the helix starts at the lean's end, along its tangent (0, sin tilt, cos tilt)
+    p0 = lean[-1]
+    helix = np.column_stack([p0[0] - coil_radius * (1.0 - np.cos(th)), p0[1] + coil_radius * np.sin(th),
+                             p0[2] + pitch * th / (2 * math.pi)])
+    knots = [(0.0, body_radius), (z_body, body_radius), (z_neck, neck_radius),
+             (z_neck + 0.012, tube_radius), (10.0, tube_radius)]
+    mesh = tube(np.vstack([straight, lean, helix[1:]]), lambda s: _eased(s, knots), faces_hint,
+                name="coiled_neck")
+    mesh.metadata.update(neck_s=z_neck, neck_radius=neck_radius, tube_radius=tube_radius,
+                         constant_from_s=z_neck + 0.012)
+    return mesh
+
+
+def tilted_plate(faces_hint: int = 12000, body_radius: float = 0.025, neck_radius: float = 0.008,
+                 plate_radius: float = 0.03, plate_thickness: float = 0.002, tilt_deg: float = 45.0
+                 ) -> trimesh.Trimesh:
+    """A bottle [m] whose neck (a strict waist ``neck_radius`` at ``metadata['neck_z']``) carries
+    a thin round plate (``plate_radius`` x ``plate_thickness``) centred on its axis and tilted by
+    ``tilt_deg`` about +y: a loop passes it edgewise, at that angle to the neck."""
+    z_neck, top = 0.09, 0.105
+    pieces = [np.array([[0.0, 0.0], [body_radius, 0.0]]), np.array([[body_radius, 0.0], [body_radius, 0.06]]),
+              np.column_stack([body_radius + (neck_radius - body_radius) * _smooth(np.linspace(0, 1, 60)),
+                               np.linspace(0.06, z_neck, 60)]),
+              np.column_stack([neck_radius + 0.002 * _smooth(np.linspace(0, 1, 40)),
+                               np.linspace(z_neck, top, 40)]),
+              np.array([[neck_radius + 0.002, top], [0.0, top]])]
+    h = _edge_for(2 * math.pi * body_radius * 0.12 + 2 * math.pi * plate_radius ** 2, faces_hint)
+    body = trimesh.Trimesh(*_revolve(_profile(pieces, h), max(int(2 * math.pi * body_radius / h), 24)))
+    plate = trimesh.creation.cylinder(radius=plate_radius, height=plate_thickness,
+                                      sections=max(int(2 * math.pi * plate_radius / h), 32))
+    plate.apply_transform(trimesh.transformations.rotation_matrix(math.radians(tilt_deg), [0, 1, 0]))
+    plate.apply_translation([0.0, 0.0, top - 0.002])
+    v, f = _from_manifold(_refined(_to_manifold(body) + _to_manifold(plate), faces_hint))
+    return _finish(v, f, {"name": "tilted_plate", "genus": 0, "ground_regions": 1, "ground_euler": 1,
+                          "neck_z": z_neck, "neck_radius": neck_radius, "plate_radius": plate_radius,
+                          "plate_normal": [math.sin(math.radians(tilt_deg)), 0.0,
+                                           math.cos(math.radians(tilt_deg))],
+                          "plate_centre": [0.0, 0.0, top - 0.002]})
 
 
 SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {

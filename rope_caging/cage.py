@@ -57,7 +57,7 @@ from .params import Params
 from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
 from .results import Cage, Ring
 from .rings import Sleeve, _link_loops
-from .routes import _DIRS, _PERIM_LOW, _width_low, crossing_pairs, geodesic_barrier, hull_min_width
+from .routes import _DIRS, _PERIM_LOW, _support_kernel, _width_low, crossing_pairs, geodesic_barrier, hull_min_width
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from .surface import Surface
 from .tolerances import TOL
@@ -66,7 +66,7 @@ TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4
 MORE_TILTS_DEG = (75.0, 45.0, 15.0)  # a second grid, between the first one's azimuths
 MORE_AZIMUTHS = 8
-EDGE_TILTS_DEG = (0.0, 10.0, -10.0)  # from the plane of the side's two largest principal axes
+EDGE_TILTS_DEG = (0.0, 15.0, -15.0)  # from the plane of the side's two largest principal axes
 EDGE_AZIMUTHS = 12
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
 FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
@@ -248,9 +248,10 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         lev = np.concatenate([el, rl[m] - c0]).astype(np.uint8)  # < chunk: radix sort
         order = np.argsort(lev, kind="stable")
         lev = lev[order]
-        proj = _DIRS.T @ (np.column_stack([u, w]).T @ pts[order].T)  # (K, n) support values
         starts = np.flatnonzero(np.r_[True, lev[1:] != lev[:-1]])
-        sup = np.maximum.reduceat(proj, starts, axis=1)  # (K, levels)
+        rank = np.cumsum(np.r_[False, lev[1:] != lev[:-1]])  # 0.. for the levels present
+        sup = _support_kernel(pts[order] @ u, pts[order] @ w, rank, len(starts),
+                              _DIRS[0], _DIRS[1]).T  # (K, levels) support values
         per = _PERIM_LOW * sup.sum(axis=0)
         wid = _width_low(sup) if want_w else np.zeros(len(per))
         for j, (val, wv) in enumerate(zip(per, wid)):  # outward from the ring
@@ -287,40 +288,39 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     best, route, swept = math.inf, {}, 0
     best_w = math.inf
     cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
+    h_mean = surface.mean_edge_length
+
+    def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
+        return _route_barrier(vs, es, ring, d, h_mean, stop, False, stop_w)
+
+    reach = float(np.linalg.norm(ring_points - c, axis=1).max())
+    # the smaller side first: it is usually the way out (a cap) and is cheap to slice
     sides = []
-    for side in (0, 1):
+    for side in sorted((0, 1), key=lambda k: int(np.count_nonzero(labels == k))):
         inside = labels == side
         e = E[inside[E[:, 0]] & inside[E[:, 1]]]
         if not len(e):
             continue
         local = np.cumsum(inside) - 1
         VS, ES = V[inside], local[e]
-        boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+        sides.append((VS, ES))
+        if best <= length + give_up_below:
+            continue
         # routes that follow the side's shape: the Reeb branches of the distance from the ring
-        h_mean = surface.mean_edge_length
-
-        def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
-            return _route_barrier(vs, es, ring, d, h_mean, stop, False, stop_w)
-
+        boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
         gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, sweep, best, best_w)
         swept += 1
         best_w = min(best_w, gw)
         if gb < best:
             best, route = gb, groute
+    for VS, ES in sides:  # then the plane sweeps
+        if best <= length + give_up_below:
+            break
         if len(ES) > MAX_SIDE_EDGES:
             # a regular subset of the edges: every section keeps points about stride edges apart;
             # hulls of subsets are shorter, so this only ever lowers the estimate
             ES = ES[::int(math.ceil(len(ES) / MAX_SIDE_EDGES))]
-        centre = VS.mean(axis=0)
-        ax = normal if (centre - c) @ normal >= 0 else -normal
-        sides.append((side, VS, ES, ax, _frame(VS)[1]))
-    # the smaller side first: it is usually the way out (a cap) and is cheap to slice
-    sides.sort(key=lambda x: len(x[1]))
-    done = best <= length + give_up_below
-    reach = float(np.linalg.norm(ring_points - c, axis=1).max())
-    for side, VS, ES, ax, side_axes in sides:
-        if done:
-            break
+        ax = normal if (VS.mean(axis=0) - c) @ normal >= 0 else -normal
         near = None
         if math.isfinite(best):
             # the sections of the side's part near the ring are subsets of the full sections, so
@@ -331,11 +331,14 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
             if len(en) < 0.7 * len(ES):
                 near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
-        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, side_axes)):
+        done = False
+        first = len(TILTS_DEG) * AZIMUTHS
+        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, _frame(VS)[1])):
+            if i > first and route.get("how") != "plane_sweep":
+                break  # the finer grids only where plane sweeps are the way off (flanges, plates)
             swept += 1
-            h_mean = surface.mean_edge_length
             # widths from the first grid only: the others are there for lengths past plates
-            sw = best_w if i <= len(TILTS_DEG) * AZIMUTHS else -1.0
+            sw = best_w if i <= first else -1.0
             if near is not None and not any(map(math.isfinite, _route_barrier(
                     near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, sw))):
                 continue  # lower bounds above the best route's: this one cannot win
@@ -349,6 +352,8 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             if best <= length + give_up_below:
                 done = True
                 break
+        if done:
+            break
     if not math.isfinite(best):
         best = length
     if not math.isfinite(best_w):

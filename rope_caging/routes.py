@@ -39,9 +39,10 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
-LEVEL_STEP_EDGES = 1.0
+LEVEL_STEP_EDGES = 2.0
 WIDTH_EXACT = 8  # levels per tree whose width is computed exactly
 JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
+SKELETON_SKIP = 1.5  # no skeleton field when the geodesic one gave this much more than the best
 SKELETON_PASSES = 1  # fields from the previous tree's skeleton (each one's centroids lie nearer
 # the tube's centre line, so its sections are nearer right angles to the tube)
 
@@ -51,7 +52,8 @@ SKELETON_PASSES = 1  # fields from the previous tree's skeleton (each one's cent
 # perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
 # within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
 _K = 48
-_DIRS = np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K), np.sin(2 * np.pi * np.arange(_K) / _K)])
+_DIRS = np.ascontiguousarray(np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K),
+                                        np.sin(2 * np.pi * np.arange(_K) / _K)]))
 _PERIM_LOW = 2.0 * math.sin(math.pi / _K)
 
 
@@ -156,17 +158,26 @@ def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
 def _support(P: np.ndarray, g: np.ndarray, n_groups: int, N: np.ndarray, dirs: np.ndarray
              ) -> np.ndarray:
     """Support values (G, K) of each group's points projected along its unit vector N[g] onto a
-    plane, in the K in-plane directions ``dirs`` (2, K). P is sorted by group g."""
+    plane, in the K in-plane directions ``dirs`` (2, K); -inf for a group without points."""
     a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
     u = np.cross(N, a)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     w = np.cross(N, u)
     x = np.einsum("ij,ij->i", P, u[g])
     y = np.einsum("ij,ij->i", P, w[g])
-    proj = x[:, None] * dirs[0][None, :] + y[:, None] * dirs[1][None, :]
-    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
-    out = np.full((n_groups, dirs.shape[1]), -np.inf)
-    out[g[starts]] = np.maximum.reduceat(proj, starts, axis=0)
+    return _support_kernel(x, y, g, n_groups, dirs[0], dirs[1])
+
+
+@njit(cache=True)
+def _support_kernel(x, y, g, n_groups, cs, sn):
+    K = len(cs)
+    out = np.full((n_groups, K), -np.inf)
+    for i in range(len(x)):
+        row = g[i]
+        for k in range(K):
+            v = x[i] * cs[k] + y[i] * sn[k]
+            if v > out[row, k]:
+                out[row, k] = v
     return out
 
 
@@ -244,6 +255,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     pi = np.minimum(np.searchsorted(ukey, pk), G - 1)
     ok = (ukey[ci] == ck) & (ukey[pi] == pk)
     par[ci[ok]] = pi[ok]
+    lstart = np.searchsorted(glev, np.arange(n_lev + 1))  # a level's groups are consecutive
     val_n, wid_n = [], []
     for N in (n_fit, n_grad):
         sup = _support(Q, g, G, N, _DIRS)
@@ -281,6 +293,19 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
                 if (glev[leaf] - glev[j]) * spacing >= want[0] * val[j] / (2 * math.pi):
                     jumps.add(int(j))
                     want.pop(0)
+        # a jump only helps where the tip above it holds the branch's largest rope: find, per
+        # candidate, the largest rope below it (root to it) and above it (to its tip)
+        below = val.copy()
+        for k in range(1, n_lev):
+            j0, j1 = lstart[k], lstart[k + 1]
+            p = par[j0:j1]
+            below[j0:j1] = np.where(p >= 0, np.maximum(val[j0:j1], below[np.maximum(p, 0)]), val[j0:j1])
+        above = val.copy()
+        for k in range(n_lev - 1, 0, -1):
+            j0, j1 = lstart[k], lstart[k + 1]
+            p = par[j0:j1]
+            np.maximum.at(above, p[p >= 0], above[j0:j1][p >= 0])
+        jumps = {j for j in jumps if above[j] > below[j] * (1 + 1e-3)}
         for k in sorted({int(glev[j]) for j in jumps}):
             sel = [j for j in jumps if glev[j] == k]
             keep = f >= levels[k]
@@ -292,7 +317,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
                 loc = np.cumsum(comp) - 1
                 es = loc[sub[comp[sub[:, 0]]]]
                 K = P[starts[j]:ends[j]]
-                b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], stop, stop_w)
+                # worth it only below the tip's largest rope (and the best route so far)
+                b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], min(stop, above[j]), stop_w)
                 child[j], child_w[j] = min(child[j], b), min(child_w[j], w)
     leaves = 0
     for k in range(n_lev - 1, -1, -1):  # from the tips down: cost = max(own, best child)
@@ -371,6 +397,8 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
             route = {"how": f"{field}_sweep", "side_vertices": int(len(VS)), "levels": int(tree["levels"]),
                      "branches": int(tree["leaves"])}
         if not last:
+            if b > SKELETON_SKIP * min(stop, best):
+                break  # bends make geodesic levels at most this much longer than sections
             f = _skeleton_field(VS, tree, 0.5 * h)
     return best, best_w, route
 

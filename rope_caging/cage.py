@@ -68,6 +68,8 @@ MORE_TILTS_DEG = (75.0, 45.0, 15.0)  # a second grid, between the first one's az
 MORE_AZIMUTHS = 8
 EDGE_TILTS_DEG = (0.0, 15.0, -15.0)  # from the plane of the side's two largest principal axes
 EDGE_AZIMUTHS = 12
+FLAT = 0.5  # a side is flat (a plate, a flange) when its smallest principal spread is below this
+# fraction of the middle one: then it gets the finer plane grids whatever the first one found
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
 FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
@@ -333,9 +335,11 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
                 near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
         done = False
         first = len(TILTS_DEG) * AZIMUTHS
+        spread = np.linalg.svd(VS - VS.mean(axis=0), full_matrices=False, compute_uv=False)
+        flat = spread[2] < FLAT * spread[1]
         for i, (tilt, az, d) in enumerate(_directions(ax, u, w, _frame(VS)[1])):
-            if i > first and route.get("how") != "plane_sweep":
-                break  # the finer grids only where plane sweeps are the way off (flanges, plates)
+            if i > first and not flat and route.get("how") != "plane_sweep":
+                break  # the finer grids only past plates or where plane sweeps are the way off
             swept += 1
             # widths from the first grid only: the others are there for lengths past plates
             sw = best_w if i <= first else -1.0

@@ -43,7 +43,7 @@ LEVEL_STEP_EDGES = 2.0
 WIDTH_EXACT = 8  # levels per tree whose width is computed exactly
 JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
 SKELETON_SKIP = 1.5  # no skeleton field when the geodesic one gave this much more than the best
-SKELETON_PASSES = 1  # fields from the previous tree's skeleton (each one's centroids lie nearer
+SKELETON_PASSES = 2  # fields from the previous tree's skeleton (each one's centroids lie nearer
 # the tube's centre line, so its sections are nearer right angles to the tube)
 
 

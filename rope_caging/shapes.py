@@ -657,25 +657,25 @@ def tilted_plate(faces_hint: int = 12000, body_radius: float = 0.025, neck_radiu
     """A bottle [m] whose neck (a strict waist ``neck_radius`` at ``metadata['neck_z']``) carries
     a thin round plate (``plate_radius`` x ``plate_thickness``) centred on its axis and tilted by
     ``tilt_deg`` about +y: a loop passes it edgewise, at that angle to the neck."""
-    z_neck, top = 0.09, 0.105
-    pieces = [np.array([[0.0, 0.0], [body_radius, 0.0]]), np.array([[body_radius, 0.0], [body_radius, 0.06]]),
+    z_neck, top = 0.08, 0.11
+    pieces = [np.array([[0.0, 0.0], [body_radius, 0.0]]), np.array([[body_radius, 0.0], [body_radius, 0.05]]),
               np.column_stack([body_radius + (neck_radius - body_radius) * _smooth(np.linspace(0, 1, 60)),
-                               np.linspace(0.06, z_neck, 60)]),
-              np.column_stack([neck_radius + 0.002 * _smooth(np.linspace(0, 1, 40)),
+                               np.linspace(0.05, z_neck, 60)]),
+              np.column_stack([neck_radius + 0.0015 * _smooth(np.linspace(0, 1, 40)),
                                np.linspace(z_neck, top, 40)]),
-              np.array([[neck_radius + 0.002, top], [0.0, top]])]
+              np.array([[neck_radius + 0.0015, top], [0.0, top]])]
     h = _edge_for(2 * math.pi * body_radius * 0.12 + 2 * math.pi * plate_radius ** 2, faces_hint)
     body = trimesh.Trimesh(*_revolve(_profile(pieces, h), max(int(2 * math.pi * body_radius / h), 24)))
     plate = trimesh.creation.cylinder(radius=plate_radius, height=plate_thickness,
                                       sections=max(int(2 * math.pi * plate_radius / h), 32))
     plate.apply_transform(trimesh.transformations.rotation_matrix(math.radians(tilt_deg), [0, 1, 0]))
-    plate.apply_translation([0.0, 0.0, top - 0.002])
+    plate.apply_translation([0.0, 0.0, top - 0.003])
     v, f = _from_manifold(_refined(_to_manifold(body) + _to_manifold(plate), faces_hint))
     return _finish(v, f, {"name": "tilted_plate", "genus": 0, "ground_regions": 1, "ground_euler": 1,
                           "neck_z": z_neck, "neck_radius": neck_radius, "plate_radius": plate_radius,
                           "plate_normal": [math.sin(math.radians(tilt_deg)), 0.0,
                                            math.cos(math.radians(tilt_deg))],
-                          "plate_centre": [0.0, 0.0, top - 0.002]})
+                          "plate_centre": [0.0, 0.0, top - 0.003]})
 
 
 SHAPES: dict[str, Callable[..., trimesh.Trimesh]] = {

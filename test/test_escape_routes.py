@@ -1,0 +1,149 @@
+"""Escape routes that follow the object (issue 16): bent spouts, coiled necks and tilted plates
+with known ways off, computed here from the objects' own construction - the tube's cross-sections
+along the way (each checked to hold no other part of the solid), and this file's own plane
+sweeps - never with the planner's functions."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from rope_caging import shapes
+from rope_caging.pipeline import plan_mesh
+
+from test_cage import route_barrier
+
+REL = 1.05  # no claimed escape length above an explicit route by more than 5 %
+
+
+def plan(mesh, **params):
+    return plan_mesh(mesh.vertices, mesh.faces, {"cage.keep_all": True, **params}, grasps=False)
+
+
+def _sections(mesh):
+    sec = mesh.metadata["sections"]
+    return np.array(sec["centres"]), np.array(sec["tangents"]), np.array(sec["radii"])
+
+
+def _loop_lengths(mesh):
+    """Per section: the perimeter and smallest width of the convex hull of its polygon (the mesh's
+    own vertices nearest to it, projected into its plane): the loop that surrounds the tube there.
+    Also checks that no other part of the solid comes inside that loop's disk."""
+    C, T, r = _sections(mesh)
+    V = np.asarray(mesh.vertices)
+    step = float(np.median(np.linalg.norm(np.diff(C, axis=0), axis=1)))
+    per, wid = np.empty(len(C)), np.empty(len(C))
+    for i in range(len(C)):
+        a = np.array([1.0, 0, 0]) if abs(T[i, 0]) < 0.9 else np.array([0, 1.0, 0])
+        u = np.cross(T[i], a)
+        u /= np.linalg.norm(u)
+        w = np.cross(T[i], u)
+        q = V - C[i]
+        along = q @ T[i]
+        flat = np.column_stack([q @ u, q @ w])
+        rad = np.linalg.norm(flat, axis=1)
+        own = (np.abs(along) < 0.25 * step) & (rad > 0.9 * r[i]) & (rad < 1.1 * r[i])
+        hull = ConvexHull(flat[own])
+        per[i] = hull.area
+        hv = flat[own][hull.vertices]
+        e = np.roll(hv, -1, axis=0) - hv
+        n = np.column_stack([-e[:, 1], e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
+        wid[i] = np.abs(n @ hv.T - np.einsum("ij,ij->i", n, hv)[:, None]).max(axis=1).min()
+        if 0 < i < len(C) - 1:  # the end caps lie in the end sections' own planes
+            inside = (np.abs(along) < 0.5 * step) & (rad < 0.8 * r[i])
+            assert not inside.any(), f"section {i}: another part of the solid inside the loop"
+    return per, wid
+
+
+def _explicit(mesh, ring, per, wid):
+    """(barrier, width) of this file's route off the tube from the section the ring surrounds:
+    along the tube to whichever end needs the shorter largest loop."""
+    C, _, r = _sections(mesh)
+    c = ring.points.mean(axis=0)
+    i = int(np.argmin(np.linalg.norm(C - c, axis=1)))
+    assert np.linalg.norm(C[i] - c) < 0.3 * r[i], "the ring does not surround the tube"
+    up, down = per[i:].max(), per[:i + 1].max()
+    return min(up, down), (wid[i:].max() if up <= down else wid[:i + 1].max()), i
+
+
+def _claims(p):
+    return [x for x in p.rings if x.cage.escape_length is not None and x.cage.reason != "duplicate_family"]
+
+
+TUBES = {
+    "spout-10": lambda: shapes.bent_spout(spout_radius=0.010),
+    "spout-13": lambda: shapes.bent_spout(spout_radius=0.013),
+    "coil-11": lambda: shapes.coiled_neck(tube_radius=0.011),
+    "coil-9.5": lambda: shapes.coiled_neck(tube_radius=0.0095),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(TUBES))
+def tube(request):
+    mesh = TUBES[request.param]()
+    per, wid = _loop_lengths(mesh)
+    return request.param, mesh, plan(mesh), per, wid
+
+
+def test_no_escape_length_exceeds_the_tubes_own_route(tube):
+    name, mesh, p, per, wid = tube
+    claims = _claims(p)
+    assert claims, p.messages
+    for ring in claims:
+        explicit, _, _ = _explicit(mesh, ring, per, wid)
+        assert ring.cage.escape_length <= REL * explicit, (name, ring.length, explicit)
+
+
+def test_no_ring_on_the_constant_radius_tube_is_a_cage(tube):
+    name, mesh, p, per, wid = tube
+    C, _, r = _sections(mesh)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(C, axis=0), axis=1))])
+    on_tube = 0
+    for ring in p.rings:
+        i = int(np.argmin(np.linalg.norm(C - ring.points.mean(axis=0), axis=1)))
+        if s[i] >= mesh.metadata["constant_from_s"] + r[i]:
+            on_tube += 1
+            assert ring.cage.kind == "none", (name, ring.length, ring.cage.escape_length)
+    assert on_tube, "no ring on the tube: nothing was checked"
+
+
+def test_the_neck_is_a_cage_where_the_tube_is_wider_than_its_margin(tube):
+    name, mesh, p, per, wid = tube
+    cages = [x for x in p.rings if x.cage.kind == "geometric"]
+    neck = 2 * math.pi * mesh.metadata["neck_radius"]
+    wide = 2 * math.pi * mesh.metadata.get("spout_radius", mesh.metadata.get("tube_radius"))
+    if wide - neck > 1.5 * 0.006:  # the default cage.min_margin, with room for the bounds
+        assert len(cages) == 1 and cages[0].length == pytest.approx(neck, rel=0.02)
+    elif wide - neck < 0.006:
+        assert not cages
+
+
+def test_escape_width_is_no_wider_than_the_tube_along_the_way(tube):
+    name, mesh, p, per, wid = tube
+    for ring in _claims(p):
+        _, width, _ = _explicit(mesh, ring, per, wid)
+        assert ring.cage.escape_width is not None
+        assert ring.cage.escape_width <= width * 1.001, (name, ring.length, width)
+
+
+@pytest.mark.parametrize("tilt", [45.0, 30.0])
+def test_tilted_plate_no_longer_than_its_own_edgewise_sweeps(tilt):
+    mesh = shapes.tilted_plate(plate_radius=0.017, tilt_deg=tilt)
+    p = plan(mesh)
+    neck = [x for x in p.rings if abs(x.points[:, 2].mean() - mesh.metadata["neck_z"]) < 0.004]
+    assert neck and neck[0].cage.escape_length is not None
+    ring = neck[0]
+    # planes at right angles to the plate, turned about its normal, and tilted from it
+    n = np.array(mesh.metadata["plate_normal"])
+    e1 = np.cross(n, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    best = math.inf
+    for phi in np.radians(np.arange(0, 180, 30)):
+        for lean in np.radians([0.0, 20.0]):
+            d = math.cos(lean) * (math.cos(phi) * e1 + math.sin(phi) * e2) + math.sin(lean) * n
+            if d[2] < 0:
+                d = -d
+            if d[2] > 0.05:
+                best = min(best, route_barrier(mesh, ring.points, True, d, n=150))
+    assert ring.cage.escape_length <= REL * best, (ring.cage.escape_length, best)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from rope_caging import shapes
+from rope_caging.objects import shapes
 from rope_caging.pipeline import plan_mesh
 
 from test_cage import route_barrier

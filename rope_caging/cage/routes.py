@@ -1,0 +1,412 @@
+"""Escape routes that follow the object (DESIGN §6): sweeps of one side of a ring by the level
+sets of the geodesic distance from the ring, over every branch of that field's Reeb graph.
+
+On a bent spout or a coiled neck the levels of the distance from the ring along the surface are the
+tube's cross-sections, wherever the tube goes; plane sweeps cut such a tube obliquely and find only
+long loops (DESIGN §6 and issue 16: a 62.8 mm way off a bent spout reported as 96.4 mm).
+
+The field f is the graph distance (Dijkstra over the side's edges) from the ring, started at the
+side's vertices next to the ring with their distance to the ring's nearest point. At level t the
+superlevel set {f >= t} of the side falls into components (found for all levels in one sweep of a
+union-find, from the top down); a component C of level t+1 lies in one component of level t, so the
+components form a tree: the side's Reeb graph sampled at the levels. Each root-to-leaf path is a
+way off (a leaf is a maximum of f: a tip the rope slides over). The rope at level t on a branch must
+surround C's boundary section K (the crossing points of the level curve on the edges into C).
+
+The bound used for that rope, and why it is sound: for a unit vector n, let K_n be K projected
+along n onto a plane. Any closed curve whose projection along n winds around K_n is at least as long
+as the perimeter of conv(K_n): projection along n does not lengthen a curve, and a closed planar
+curve that encloses a set is at least as long as the perimeter of that set's convex hull. (The
+perimeter of the hull of K in a plane fitted to K without projecting, or of the 3-D hull, is no
+such bound: a loop can pass inside those hulls' outlines where K is not planar.) The rope is taken
+as the smaller of two such bounds, with n = the normal of K's best-fitting plane and n = the mean
+direction in which f grows across K (on a tube both are its axis; where a level is tilted across a
+bend, the second is). A perimeter is the support-value lower bound of cage.py (within 0.07 %), a
+width the lower bound ``cage.width_low``; levels are discrete samples of the route, so a route's
+barrier (its largest rope) and width are never over-estimated. A branch's cost is its largest
+rope; the side's geodesic barrier is the smallest over its branches (each branch taken alone:
+passing one branch may need the rope to clear the others too, so this is a lower bound of what
+these routes need, never more).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
+LEVEL_STEP_EDGES = 2.0
+WIDTH_EXACT = 8  # levels per tree whose width is computed exactly
+JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
+SKELETON_SKIP = 1.5  # no skeleton field when the geodesic one gave this much more than the best
+SKELETON_PASSES = 2  # fields from the previous tree's skeleton (each one's centroids lie nearer
+# the tube's centre line, so its sections are nearer right angles to the tube)
+
+
+# Hull perimeters from support values h_k in K directions: for a convex set with support point x_k
+# in direction k, h(theta) >= x_k . u(theta), and integrating over each direction's arc (the
+# perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
+# within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
+K_DIRS = 48
+DIRS = np.ascontiguousarray(np.vstack([np.cos(2 * np.pi * np.arange(K_DIRS) / K_DIRS),
+                                        np.sin(2 * np.pi * np.arange(K_DIRS) / K_DIRS)]))
+PERIM_LOW = 2.0 * math.sin(math.pi / K_DIRS)
+
+
+def hull_min_width(points: np.ndarray) -> float:
+    """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
+    smallest across some hull edge), 0 for degenerate sets."""
+    pts = np.unique(np.asarray(points, float), axis=0)
+    if len(pts) < 3:
+        return 0.0
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:  # collinear: no area, no width
+        return 0.0
+    hv = pts[hull.vertices]
+    e = np.roll(hv, -1, axis=0) - hv
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+    dist = n @ hv.T - np.einsum("ij,ij->i", n, hv)[:, None]  # edge i's line to vertex j
+    return float(np.abs(dist).max(axis=1).min())
+
+
+def width_low(sup: np.ndarray) -> np.ndarray:
+    """Lower bounds [m] of the smallest width of convex sets from their support values
+    ``sup`` (K, m) in the K directions of DIRS. The widths w_k = h_k + h_(k+K/2) are sampled
+    every 2*delta (delta = pi/K); between samples the support function drops by at most
+    |x| sin(delta) for a support point x at distance |x| <= diameter from a point of the set, so
+    w(theta) >= w_k cos(delta) - 2 diameter sin(delta), and diameter <= max_k w_k / cos(delta)."""
+    half = K_DIRS // 2
+    w = sup[:half] + sup[half:]
+    delta = math.pi / K_DIRS
+    low = w.min(axis=0) * math.cos(delta) - 2.0 * math.tan(delta) * w.max(axis=0)
+    return np.maximum(low, 0.0)
+
+
+def crossing_pairs(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the segments ``pairs`` (indices into h) and the sorted ``levels``: (segment index,
+    level index, parameter t along the segment) of every crossing of a level strictly inside a
+    segment."""
+    ha, hb = h[pairs[:, 0]], h[pairs[:, 1]]
+    lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
+    i0 = np.searchsorted(levels, lo, side="right")
+    k = np.maximum(np.searchsorted(levels, hi, side="left") - i0, 0)
+    sel = np.flatnonzero(k)
+    k = k[sel]
+    idx = np.repeat(sel, k)
+    lev = np.repeat(i0[sel], k) + (np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k))
+    a, b = pairs[idx, 0], pairs[idx, 1]
+    t = (levels[lev] - h[a]) / (h[b] - h[a])  # h[a] != h[b]: a level lies strictly between
+    return idx, lev, t
+
+
+@njit(cache=True)
+def _find(parent, v):
+    while parent[v] != v:
+        parent[v] = parent[parent[v]]
+        v = parent[v]
+    return v
+
+
+@njit(cache=True)
+def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
+    """Union-find over the vertices in decreasing f. For each crossing (sorted by level, CSR
+    ``lev_ptr``; ``upper`` = its endpoint with f >= level) the root of its superlevel component;
+    for each (level k+1, root r) seen, the root at level k that contains it."""
+    nv = len(f)
+    parent = np.arange(nv)
+    added = np.zeros(nv, dtype=np.bool_)
+    mark = np.full(nv, -1, dtype=np.int64)
+    root = np.empty(len(upper), dtype=np.int64)
+    n_out = len(upper)
+    c_level = np.empty(n_out, dtype=np.int64)
+    c_root = np.empty(n_out, dtype=np.int64)
+    p_root = np.empty(n_out, dtype=np.int64)
+    m = 0
+    pos = 0
+    for k in range(n_levels - 1, -1, -1):
+        t = levels[k]
+        while pos < nv and f[order[pos]] >= t:
+            v = order[pos]
+            added[v] = True
+            for p in range(ptr[v], ptr[v + 1]):
+                u = idx[p]
+                if added[u]:
+                    ru, rv = _find(parent, u), _find(parent, v)
+                    if ru != rv:
+                        parent[ru] = rv
+            pos += 1
+        if k + 1 < n_levels:  # where the previous level's components went
+            for j in range(lev_ptr[k + 1], lev_ptr[k + 2]):
+                r = root[j]
+                if mark[r] != k + 1:
+                    mark[r] = k + 1
+                    c_level[m] = k + 1
+                    c_root[m] = r
+                    p_root[m] = _find(parent, r)
+                    m += 1
+        for j in range(lev_ptr[k], lev_ptr[k + 1]):
+            root[j] = _find(parent, upper[j])
+    return root, c_level[:m], c_root[:m], p_root[:m]
+
+
+def _support(P: np.ndarray, g: np.ndarray, n_groups: int, N: np.ndarray, dirs: np.ndarray
+             ) -> np.ndarray:
+    """Support values (G, K) of each group's points projected along its unit vector N[g] onto a
+    plane, in the K in-plane directions ``dirs`` (2, K); -inf for a group without points."""
+    a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    u = np.cross(N, a)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    w = np.cross(N, u)
+    x = np.einsum("ij,ij->i", P, u[g])
+    y = np.einsum("ij,ij->i", P, w[g])
+    return support_kernel(x, y, g, n_groups, dirs[0], dirs[1])
+
+
+@njit(cache=True)
+def support_kernel(x, y, g, n_groups, cs, sn):
+    K = len(cs)
+    out = np.full((n_groups, K), -np.inf)
+    for i in range(len(x)):
+        row = g[i]
+        for k in range(K):
+            v = x[i] * cs[k] + y[i] * sn[k]
+            if v > out[row, k]:
+                out[row, k] = v
+    return out
+
+
+def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray) -> np.ndarray:
+    """Graph distance [m] over the side's edges from the ring: sources are the ``boundary``
+    vertices (local ids) at their distance to the ring's nearest point."""
+    n = len(VS)
+    w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+    d0, _ = cKDTree(ring).query(VS[boundary])
+    # one virtual source joined to every boundary vertex by its distance to the ring
+    rows = np.concatenate([ES[:, 0], ES[:, 1], np.full(len(boundary), n)])
+    cols = np.concatenate([ES[:, 1], ES[:, 0], boundary])
+    vals = np.concatenate([w, w, np.maximum(d0, 1e-300)])
+    g = sp.csr_matrix((vals, (rows, cols)), shape=(n + 1, n + 1))
+    f = dijkstra(g, directed=True, indices=n)[:n]
+    return f
+
+
+def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
+          stop_w: float = math.inf, exact_widths: bool = False) -> dict | None:
+    """The sampled Reeb tree of field f over the side: per group (a component of a level's
+    superlevel set) its level, parent group (-1 at the bottom), centroid, rope and width bounds,
+    and the cost and width of the best branch above it (max along it, min over branches).
+
+    With ``sweep`` (cage's plane sweep: (vertices, edges, ring, direction, stop, stop_width) ->
+    (barrier, width)), the groups ``JUMP_BELOW_TIP`` section radii below each tip also get a way off by planes: the
+    plane of the group's section, swept along its direction over the superlevel component beyond
+    it (a tube's end cap, where the field's levels bend over the rim, is passed straight)."""
+    finite = np.isfinite(f)
+    if not finite.any():
+        return None
+    fmax = float(f[finite].max())
+    if fmax <= 0.0:
+        return None
+    f = np.where(finite, f, fmax)
+    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
+    n_lev = int(np.clip(math.ceil(fmax / (LEVEL_STEP_EDGES * h)), *LEVELS))
+    levels = fmax * (np.arange(n_lev) + 0.5) / n_lev
+    eidx, lev, t = crossing_pairs(f, levels, ES)
+    if not len(eidx):
+        return None
+    order_c = np.argsort(lev, kind="stable")
+    eidx, lev, t = eidx[order_c], lev[order_c], t[order_c]
+    a, b = ES[eidx, 0], ES[eidx, 1]
+    up = np.where(f[b] >= levels[lev], b, a)
+    lev_ptr = np.searchsorted(lev, np.arange(n_lev + 1)).astype(np.int64)
+    ptr, idx = _csr(len(VS), ES)
+    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
+                                                   n_lev, levels, lev_ptr, up.astype(np.int64))
+    nv = len(VS)
+    ukey, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
+    G = len(ukey)
+    P = VS[a] + t[:, None] * (VS[b] - VS[a])
+    D = VS[up] - VS[np.where(up == a, b, a)]
+    D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+    order_g = np.argsort(g, kind="stable")
+    g, P, D = g[order_g], P[order_g], D[order_g]
+    cnt = np.bincount(g, minlength=G).astype(float)
+    c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
+    Q = P - c[g]
+    cov = np.zeros((G, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
+    n_fit = np.linalg.eigh(cov)[1][:, :, 0]
+    grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
+    gn = np.linalg.norm(grad, axis=1, keepdims=True)
+    n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
+    # the tree: each group's parent group at the level below
+    glev = ukey // nv
+    par = np.full(G, -1, dtype=np.int64)
+    ck = c_lev * nv + c_root
+    pk = (c_lev - 1) * nv + p_root
+    ci = np.minimum(np.searchsorted(ukey, ck), G - 1)
+    pi = np.minimum(np.searchsorted(ukey, pk), G - 1)
+    ok = (ukey[ci] == ck) & (ukey[pi] == pk)
+    par[ci[ok]] = pi[ok]
+    lstart = np.searchsorted(glev, np.arange(n_lev + 1))  # a level's groups are consecutive
+    val_n, wid_n = [], []
+    for N in (n_fit, n_grad):
+        sup = _support(Q, g, G, N, DIRS)
+        val_n.append(PERIM_LOW * sup.sum(axis=1))
+        wid_n.append(width_low(sup.T))
+    val, wid = np.minimum(*val_n), np.minimum(*wid_n)
+    N_best = np.where((val_n[0] <= val_n[1])[:, None], n_fit, n_grad)
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    ends = np.r_[starts[1:], len(g)]
+    for j in np.argsort(-wid)[:WIDTH_EXACT if exact_widths else 0]:
+        # the exact smallest width of the widest levels (the support-value bound is 13 % low on a
+        # circle): still each level's true width in a projection, so still a lower bound
+        ex = math.inf
+        for N in (n_fit[j], n_grad[j]):
+            a3 = np.array([1.0, 0.0, 0.0]) if abs(N[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            u = np.cross(N, a3)
+            u /= np.linalg.norm(u)
+            ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
+        wid[j] = max(wid[j], ex)
+    cost, cost_w = val.copy(), wid.copy()
+    child, child_w = np.full(G, math.inf), np.full(G, math.inf)
+    if sweep is not None:
+        rep = up[order_g][starts]
+        N = N_best.copy()
+        N *= np.where(np.einsum("ij,ij->i", N, n_grad) < 0, -1.0, 1.0)[:, None]
+        # from a few levels below each tip (a leaf: no group above it)
+        is_leaf = np.ones(G, dtype=bool)
+        is_leaf[par[par >= 0]] = False
+        jumps = set()
+        spacing = levels[1] - levels[0]
+        for leaf in np.flatnonzero(is_leaf):
+            j, want = leaf, list(JUMP_BELOW_TIP)
+            while par[j] >= 0 and want:
+                j = par[j]
+                if (glev[leaf] - glev[j]) * spacing >= want[0] * val[j] / (2 * math.pi):
+                    jumps.add(int(j))
+                    want.pop(0)
+        # a jump only helps where the tip above it holds the branch's largest rope: find, per
+        # candidate, the largest rope below it (root to it) and above it (to its tip)
+        below = val.copy()
+        for k in range(1, n_lev):
+            j0, j1 = lstart[k], lstart[k + 1]
+            p = par[j0:j1]
+            below[j0:j1] = np.where(p >= 0, np.maximum(val[j0:j1], below[np.maximum(p, 0)]), val[j0:j1])
+        above = val.copy()
+        for k in range(n_lev - 1, 0, -1):
+            j0, j1 = lstart[k], lstart[k + 1]
+            p = par[j0:j1]
+            np.maximum.at(above, p[p >= 0], above[j0:j1][p >= 0])
+        jumps = {j for j in jumps if above[j] > below[j] * (1 + 1e-3)}
+        for k in sorted({int(glev[j]) for j in jumps}):
+            sel = [j for j in jumps if glev[j] == k]
+            keep = f >= levels[k]
+            sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
+            _, lab = connected_components(sp.coo_matrix((np.ones(len(sub)), (sub[:, 0], sub[:, 1])),
+                                                        shape=(nv, nv)), directed=False)
+            for j in sel:
+                comp = keep & (lab == lab[rep[j]])
+                loc = np.cumsum(comp) - 1
+                es = loc[sub[comp[sub[:, 0]]]]
+                K = P[starts[j]:ends[j]]
+                # worth it only below the tip's largest rope (and the best route so far)
+                b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], min(stop, above[j]), stop_w)
+                child[j], child_w[j] = min(child[j], b), min(child_w[j], w)
+    leaves = 0
+    for k in range(n_lev - 1, -1, -1):  # from the tips down: cost = max(own, best child)
+        sel = np.flatnonzero(glev == k)
+        if not len(sel):
+            continue
+        leaves += int((~np.isfinite(child[sel])).sum())
+        cost[sel] = np.where(np.isfinite(child[sel]), np.maximum(val[sel], child[sel]), val[sel])
+        cost_w[sel] = np.where(np.isfinite(child_w[sel]), np.maximum(wid[sel], child_w[sel]), wid[sel])
+        p = par[sel]
+        has = p >= 0
+        np.minimum.at(child, p[has], cost[sel][has])
+        np.minimum.at(child_w, p[has], cost_w[sel][has])
+    return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
+            "levels": n_lev,
+            "leaves": leaves, "field_max": fmax}
+
+
+def _by_angle(K: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Points ordered by their angle about their centroid in the plane at right angles to n (a
+    level section as a closed polygon, to close plane sections across the level)."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, a)
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+    Q = K - K.mean(axis=0)
+    return K[np.argsort(np.arctan2(Q @ w, Q @ u))]
+
+
+def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
+    """Arc length [m] along the Reeb tree's embedding (group centroids joined to their parents)
+    of each vertex's nearest skeleton point: on a tube the levels of this field are the tube's
+    cross-sections at right angles to its centre line, also where a bend tilts the geodesic
+    levels."""
+    c, par = tree["centre"], tree["parent"]
+    s = np.zeros(len(c))
+    for k in np.unique(tree["level"]):  # parents are one level below: fill level by level
+        sel = np.flatnonzero((tree["level"] == k) & (par >= 0))
+        s[sel] = s[par[sel]] + np.linalg.norm(c[sel] - c[par[sel]], axis=1)
+    child = np.flatnonzero(par >= 0)
+    a, b = c[par[child]], c[child]
+    n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64), 1)
+    seg = np.repeat(np.arange(len(child)), n)
+    u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+    pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
+    sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
+    _, j = cKDTree(pts).query(VS)
+    return sv[j]
+
+
+def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
+                     sweep=None,
+                     stop: float = math.inf, stop_w: float = math.inf) -> tuple[float, float, dict]:
+    """(barrier [m], width [m], route) of the side (vertices VS, local edges ES) by the Reeb
+    branches of the distance from the ring, and of the arc length along that tree's skeleton
+    (``SKELETON_PASSES`` times, each from the previous tree), the last one also with plane sweeps
+    from its levels (``_reeb``'s ``sweep``, stopped above ``stop`` / ``stop_w``): the smallest of
+    the values."""
+    if not len(ES) or not len(boundary):
+        return math.inf, math.inf, {}
+    best, best_w, route = math.inf, math.inf, {}
+    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
+    f = side_field(VS, ES, ring, boundary)
+    fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
+    for i, field in enumerate(fields):
+        last = i == len(fields) - 1
+        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last)
+        if tree is None:
+            break
+        roots = tree["parent"] < 0
+        b = float(tree["cost"][roots].min())
+        if last:  # the width of the last field's routes (the nearest to cross-sections) only
+            best_w = float(tree["width"][roots].min())
+        if b < best:
+            best = b
+            route = {"how": f"{field}_sweep", "side_vertices": int(len(VS)), "levels": int(tree["levels"]),
+                     "branches": int(tree["leaves"])}
+        if not last:
+            if b > SKELETON_SKIP * min(stop, best):
+                break  # bends make geodesic levels at most this much longer than sections
+            f = _skeleton_field(VS, tree, 0.5 * h)
+    return best, best_w, route
+
+
+def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    src = np.concatenate([E[:, 0], E[:, 1]])
+    dst = np.concatenate([E[:, 1], E[:, 0]])
+    order = np.argsort(src, kind="stable")
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(ptr, src + 1, 1)
+    return np.cumsum(ptr), dst[order].astype(np.int64)

@@ -1,0 +1,513 @@
+"""Collision checking of hand configurations against the prepared mesh (lengths in metres).
+
+Two tests, because FCL meshes are surfaces only:
+
+- surface: python-fcl, the mesh's BVH (built once) against the palm box and the finger capsules;
+  ``MeshCollider.restrict`` replaces it, for queries inside given boxes (the candidates' hands
+  and approaches, grown), by a BVH of only the faces meeting those boxes: the same answers
+  (a distance is taken from it only when the nearest face is nearer than the box's edge), at a
+  fraction of the build cost on a large mesh;
+- approach: the swept volume of the open hand (``gripper.swept_open_hand``: a lengthened palm
+  box and one capsule per straight finger, exact for the straight-line approach) against the
+  BVH (``check_sweeps``); no containment test is needed there, because the swept volume is
+  connected to the palm, which the grasp check already found outside the solid;
+- clearance: fcl distances from the closed hand and from the swept open hand to the mesh
+  (``clearances``), for the grasps' margins;
+- containment: whether query points (palm centre and corners, points along each finger) lie inside
+  the closed mesh, by ray parity. A configuration that does not touch the surface is either wholly
+  outside or wholly inside the solid (the hand is one connected body), so the containment test
+  catches a hand that sits entirely inside the object.
+
+Containment casts axis-aligned rays in a few fixed, generic rotated frames (so rays through the
+symmetric points of test meshes do not graze edges); a uniform grid over the triangles' projections
+gives the candidates, and points whose ray passes within round-off of an edge are re-cast in the
+next frame. Vectorised over all query points.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+import fcl
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..model.errors import MeshError
+from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, z_to
+
+# generic fixed frames for the containment rays (rotation vectors, radians)
+_RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))
+_BARY_TOL = 1e-9  # barycentric round-off band treated as "on an edge": re-cast
+
+
+@dataclass
+class _RayGrid:
+    """Triangles projected along the x axis of one rotated frame, bucketed in a (u, v) grid."""
+
+    rot: np.ndarray  # (3, 3) rows: world -> frame
+    tri_x: np.ndarray  # (F, 3) x coordinate of each triangle corner in the frame
+    tri_uv: np.ndarray  # (F, 3, 2)
+    area2: np.ndarray  # (F,) twice the signed projected area
+    lo: np.ndarray  # (2,) grid origin
+    cell: np.ndarray  # (2,) cell size
+    shape: tuple[int, int]
+    ptr: np.ndarray  # (cells + 1,) CSR offsets into tri
+    tri: np.ndarray  # triangle indices per cell
+
+
+def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float],
+                rotated: np.ndarray | None = None) -> _RayGrid:
+    """The ray grid of the triangles ``faces`` (all of the mesh, or the subset that can cover
+    some query points); ``rotated`` = ``vertices`` already in the frame, if at hand."""
+    rot = Rotation.from_rotvec(rotvec).as_matrix()
+    v = vertices @ rot.T if rotated is None else rotated
+    t = v[faces]  # (F, 3, 3)
+    uv = t[:, :, 1:]
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    keep = np.flatnonzero(area2 != 0.0)  # edge-on triangles: neighbours decide (and flag) the ray
+    if len(faces):
+        lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
+    else:
+        lo, hi = np.zeros(2), np.ones(2)
+    hi = hi + 1e-9 * np.maximum(hi - lo, 1e-12)  # a point on the far side falls in the last cell
+    n = max(1, int(np.sqrt(max(len(keep), 1) / 2.0)))
+    shape = (min(n, 1024), min(n, 1024))
+    cell = np.maximum((hi - lo) / np.array(shape), 1e-12)
+    tri, cells = _raster(uv[keep], lo, cell, shape)
+    order = np.argsort(cells, kind="stable")
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(cells, minlength=shape[0] * shape[1]))])
+    return _RayGrid(rot=rot, tri_x=t[:, :, 0], tri_uv=uv, area2=area2, lo=lo, cell=cell,
+                    shape=shape, ptr=ptr, tri=keep[tri[order]])
+
+
+def _raster(uv: np.ndarray, lo: np.ndarray, cell: np.ndarray, shape: tuple[int, int]
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(triangle, cell) pairs for the grid cells each 2-D triangle (F, 3, 2) overlaps.
+
+    Strip by strip along u: the triangle's v range inside a strip comes from its corners in the
+    strip and its edges' crossings of the strip's sides (slightly widened: conservative)."""
+    top = np.array(shape) - 1
+    i0 = np.clip(np.floor((uv[:, :, 0].min(axis=1) - lo[0]) / cell[0]).astype(np.int64), 0, top[0])
+    i1 = np.clip(np.floor((uv[:, :, 0].max(axis=1) - lo[0]) / cell[0]).astype(np.int64), 0, top[0])
+    ns = i1 - i0 + 1
+    k = np.repeat(np.arange(len(uv)), ns)
+    strip = i0[k] + np.arange(ns.sum()) - np.repeat(np.cumsum(ns) - ns, ns)
+    eps = 1e-9 * cell[0]
+    ua = lo[0] + strip * cell[0] - eps
+    ub = lo[0] + (strip + 1) * cell[0] + eps
+    t = uv[k]  # (P, 3, 2)
+    u, v = t[:, :, 0], t[:, :, 1]
+    vmin = np.full(len(k), np.inf)
+    vmax = np.full(len(k), -np.inf)
+    inside = (u >= ua[:, None]) & (u <= ub[:, None])
+    vmin = np.minimum(vmin, np.where(inside, v, np.inf).min(axis=1))
+    vmax = np.maximum(vmax, np.where(inside, v, -np.inf).max(axis=1))
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        du = u[:, b] - u[:, a]
+        for c in (ua, ub):
+            cross = ((u[:, a] - c) * (u[:, b] - c) <= 0.0) & (du != 0.0)
+            s = np.clip((c - u[:, a]) / np.where(du != 0.0, du, 1.0), 0.0, 1.0)
+            vc = v[:, a] + s * (v[:, b] - v[:, a])
+            vmin = np.where(cross, np.minimum(vmin, vc), vmin)
+            vmax = np.where(cross, np.maximum(vmax, vc), vmax)
+    ok = vmin <= vmax
+    k, strip, vmin, vmax = k[ok], strip[ok], vmin[ok], vmax[ok]
+    veps = 1e-9 * cell[1]
+    j0 = np.clip(np.floor((vmin - veps - lo[1]) / cell[1]).astype(np.int64), 0, top[1])
+    j1 = np.clip(np.floor((vmax + veps - lo[1]) / cell[1]).astype(np.int64), 0, top[1])
+    nj = j1 - j0 + 1
+    r = np.repeat(np.arange(len(k)), nj)
+    j = j0[r] + np.arange(nj.sum()) - np.repeat(np.cumsum(nj) - nj, nj)
+    return k[r], strip[r] * shape[1] + j
+
+
+def _cast(grid: _RayGrid, points: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ray parity along +x of the grid's frame: (inside (m,) bool, ambiguous (m,) bool).
+
+    A point within ``tol`` of the surface along its ray counts as inside."""
+    p = points @ grid.rot.T
+    m = len(p)
+    ij = np.floor((p[:, 1:] - grid.lo) / grid.cell).astype(np.int64)
+    ok = np.all((ij >= 0) & (ij < np.array(grid.shape)), axis=1)
+    cell = np.where(ok, ij[:, 0] * grid.shape[1] + ij[:, 1], 0)
+    start, stop = grid.ptr[cell], grid.ptr[cell + 1]
+    cnt = np.where(ok, stop - start, 0)
+    q = np.repeat(np.arange(m), cnt)
+    idx = np.repeat(start - (np.cumsum(cnt) - cnt), cnt) + np.arange(cnt.sum())
+    t = grid.tri[idx]
+    uv, a2 = grid.tri_uv[t], grid.area2[t]
+    pu = p[q, 1:]
+
+    def edge(i: int, j: int) -> np.ndarray:
+        a, b = uv[:, i], uv[:, j]
+        return ((b[:, 0] - a[:, 0]) * (pu[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (pu[:, 0] - a[:, 0])) / a2
+
+    lam = np.stack([edge(1, 2), edge(2, 0), edge(0, 1)], axis=1)  # barycentric of corners 0, 1, 2
+    lmin = lam.min(axis=1)
+    covered = lmin > _BARY_TOL
+    edgy = (lmin >= -_BARY_TOL) & ~covered
+    xh = np.einsum("ij,ij->i", lam, grid.tri_x[t])
+    px = p[q, 0]
+    on_surface = (covered | edgy) & (np.abs(xh - px) <= tol)
+    hit = covered & (xh > px + tol)
+    ambiguous = edgy & (xh > px - tol)
+    inside = (np.bincount(q[hit], minlength=m) % 2).astype(bool)
+    inside |= np.bincount(q[on_surface], minlength=m).astype(bool)
+    amb = np.bincount(q[ambiguous & ~on_surface], minlength=m).astype(bool)
+    return inside, amb & ~np.bincount(q[on_surface], minlength=m).astype(bool)
+
+
+class MeshCollider:
+    """The prepared mesh as an fcl BVH plus a containment index; built once, queried many times."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise MeshError("collision mesh needs (V, 3) vertices and (F, 3) faces")
+        if f.min() < 0 or f.max() >= len(v):
+            raise MeshError("collision mesh faces index missing vertices")
+        self.vertices, self.faces = v, f
+        self._object: fcl.CollisionObject | None = None  # the whole mesh's BVH, built on demand
+        self._local: fcl.CollisionObject | None = None  # BVH of the faces meeting the regions
+        self._regions: np.ndarray | None = None  # (K, 2, 3) lo, hi of each region box
+        self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
+        self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
+        self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+        self._grids: list[_RayGrid] = []
+        # per ray frame: the rotated vertices and the triangles' (u, v) boxes, for local grids
+        self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    @property
+    def object(self) -> fcl.CollisionObject:
+        """The whole mesh as an fcl object (its BVH is built on first use)."""
+        if self._object is None:
+            self._object = _bvh_object(self.vertices, self.faces)
+        return self._object
+
+    def restrict(self, lo: np.ndarray, hi: np.ndarray) -> int:
+        """Answer queries that lie in one of the boxes [lo_k, hi_k] (K, 3) each [m] from a BVH
+        of only the faces meeting those boxes: a face outside every box can neither touch such
+        a query nor be its nearest face when the nearest face is nearer than the box's edge (the
+        queries check that, and fall back to the whole mesh otherwise). Skipped when the boxes
+        meet most of the mesh. Returns the number of faces in the local BVH (0: not restricted)."""
+        lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
+        if len(lo) == 0:
+            return 0
+        tri = self.vertices[self.faces]
+        flo, fhi = tri.min(axis=1).T.copy(), tri.max(axis=1).T.copy()  # (3, F) each
+        ulo, uhi = lo.min(axis=0), hi.max(axis=0)
+        cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
+                              & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
+        clo, chi = flo[:, cand], fhi[:, cand]
+        meet = np.zeros(len(cand), bool)
+        for a, b in zip(lo, hi):
+            meet |= ((clo[0] <= b[0]) & (chi[0] >= a[0]) & (clo[1] <= b[1]) & (chi[1] >= a[1])
+                     & (clo[2] <= b[2]) & (chi[2] >= a[2]))
+        sel = cand[meet]
+        if 5 * len(sel) > 3 * len(self.faces):
+            return 0  # most of the mesh: the whole BVH costs about the same
+        self._regions = np.stack([lo, hi], axis=1)
+        self._local = _bvh_object(self.vertices, self.faces[sel]) if len(sel) else None
+        return len(sel)
+
+    def _within(self, box: tuple[np.ndarray, np.ndarray] | None, grow: float = 0.0) -> bool:
+        """Whether the query box, grown by ``grow`` [m], lies in one of the regions."""
+        if self._regions is None or box is None:
+            return False
+        lo, hi = np.asarray(box[0], float) - grow, np.asarray(box[1], float) + grow
+        r = self._regions
+        return bool(np.any(np.all((r[:, 0] <= lo) & (r[:, 1] >= hi), axis=1)))
+
+    def distance(self, obj: fcl.CollisionObject,
+                 box: tuple[np.ndarray, np.ndarray] | None = None) -> float:
+        """Distance [m] between one fcl object and the mesh surface (0 if they touch).
+        ``box`` (lo, hi): a world box containing the object, to allow the local BVH."""
+        if self._within(box):
+            if self._local is None:
+                d = np.inf  # no face meets the regions
+            else:
+                d = max(float(fcl.distance(obj, self._local, self._dist_request,
+                                           fcl.DistanceResult())), 0.0)
+            if self._within(box, d):  # every face nearer than d meets the box grown by d
+                return d
+        d = fcl.distance(obj, self.object, self._dist_request, fcl.DistanceResult())
+        return max(float(d), 0.0)
+
+    def collides(self, obj: fcl.CollisionObject,
+                 box: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
+        """Whether one fcl object touches the mesh surface. ``box`` (lo, hi): a world box
+        containing the object, to allow the local BVH."""
+        if self._within(box):
+            return self._local is not None and fcl.collide(
+                obj, self._local, self._request, fcl.CollisionResult()) > 0
+        return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
+
+    def contains(self, points: np.ndarray, local: bool = True) -> np.ndarray:
+        """(m,) bool: points inside the closed mesh (points on the surface count as inside).
+
+        ``local``: the rays are cast against a grid of only the triangles whose projected box
+        overlaps the query points' box (slightly widened), when that is under half of the mesh.
+        Only triangles whose projection covers a point can cross its ray, so the answer is the
+        same as with the whole mesh's grid (``local=False``), at a fraction of the cost when the
+        points lie close together (one ring's hands on a large mesh)."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        inside = np.zeros(len(pts), bool)
+        todo = np.arange(len(pts))
+        for i, rv in enumerate(_RAY_FRAMES):
+            if len(todo) == 0:
+                break
+            grid = self._local_grid(i, pts[todo]) if local else None
+            if grid is None:
+                if i == len(self._grids):
+                    self._grids.append(_build_grid(self.vertices, self.faces, rv))
+                grid = self._grids[i]
+            ins, amb = _cast(grid, pts[todo], self._tol)
+            inside[todo] = ins
+            todo = todo[amb]
+        inside[todo] = True  # still ambiguous after every frame: on an edge, count as touching
+        return inside
+
+    def _local_grid(self, i: int, pts: np.ndarray) -> _RayGrid | None:
+        """Ray grid of frame i over the triangles that can cover ``pts``, or None when that is
+        most of the mesh (then the whole mesh's grid, built once, is cheaper)."""
+        if i < len(self._grids):
+            return None  # the whole grid exists already
+        while len(self._frames) <= i:
+            rot = Rotation.from_rotvec(_RAY_FRAMES[len(self._frames)]).as_matrix()
+            v = self.vertices @ rot.T
+            uv = v[self.faces][:, :, 1:]
+            self._frames.append((v, uv.min(axis=1), uv.max(axis=1)))
+        v, tlo, thi = self._frames[i]
+        rot = Rotation.from_rotvec(_RAY_FRAMES[i]).as_matrix()
+        q = pts @ rot.T
+        pad = 1e3 * self._tol + 1e-12  # far beyond the barycentric round-off band
+        qlo, qhi = q[:, 1:].min(axis=0) - pad, q[:, 1:].max(axis=0) + pad
+        sel = np.flatnonzero(np.all((tlo <= qhi) & (thi >= qlo), axis=1))
+        if 2 * len(sel) > len(self.faces):
+            return None
+        return _build_grid(self.vertices, self.faces[sel], _RAY_FRAMES[i], rotated=v)
+
+
+def _bvh_object(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:
+    used, f = np.unique(faces, return_inverse=True)
+    v = np.ascontiguousarray(vertices[used])
+    f = np.ascontiguousarray(f.reshape(-1, 3), dtype=np.int64)
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(v), len(f))
+    bvh.addSubModel(v, f)
+    bvh.endModel()
+    return fcl.CollisionObject(bvh, fcl.Transform())
+
+
+def _box_corners(centre: np.ndarray, rotation: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """(n, 8, 3) corners of boxes (centre (n, 3), rotation (n, 3, 3), size (3,))."""
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    local = 0.5 * signs * np.asarray(size, float)
+    return centre[:, None, :] + np.einsum("nij,kj->nki", rotation, local)
+
+
+def hand_boxes(geom: GripperGeometry, hands: Hands | None = None,
+               sweep: Sweep | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) lo, (n, 3) hi: world boxes containing the closed hand's collision shapes (palm
+    box and finger capsules, with the margin) and / or the swept open hand's [m]."""
+    m = geom.margin
+    r = geom.finger_radius + m
+    boxes = []
+    if hands is not None:
+        palm = _box_corners(hands.palm_centre(geom), hands.rotation,
+                            np.asarray(geom.palm_size, float) + 2.0 * m)
+        f = hands.fingers().reshape(len(hands), -1, 3)
+        boxes.append((np.minimum(palm.min(axis=1), f.min(axis=1) - r),
+                      np.maximum(palm.max(axis=1), f.max(axis=1) + r)))
+    if sweep is not None:
+        palm = _box_corners(sweep.palm_centre, sweep.rotation, sweep.palm_size + 2.0 * m)
+        f = np.concatenate([sweep.finger_a, sweep.finger_b], axis=1)
+        boxes.append((np.minimum(palm.min(axis=1), f.min(axis=1) - r),
+                      np.maximum(palm.max(axis=1), f.max(axis=1) + r)))
+    lo = np.minimum.reduce([b[0] for b in boxes])
+    hi = np.maximum.reduce([b[1] for b in boxes])
+    return lo, hi
+
+
+def query_points(hands: Hands, geom: GripperGeometry, per_segment: int = 2) -> np.ndarray:
+    """(n, k, 3) points whose containment is tested: palm centre and 8 corners, and along each
+    finger polyline its root, knuckle, tip and ``per_segment`` interior points per segment."""
+    palm = np.concatenate([hands.palm_centre(geom)[:, None], hands.palm_corners(geom)], axis=1)
+    poly = hands.fingers()  # (n, 2, 3, 3)
+    s = np.linspace(0.0, 1.0, per_segment + 2)
+    a, b = poly[:, :, :-1, None, :], poly[:, :, 1:, None, :]
+    seg = a + (b - a) * s[None, None, None, :, None]  # (n, 2, 2, per+2, 3)
+    fingers = seg.reshape(len(hands), -1, 3)
+    return np.concatenate([palm, fingers], axis=1)
+
+
+def check_hands(collider: MeshCollider, geom: GripperGeometry, hands: Hands,
+                shapes: GripperShapes | None = None) -> list[str | None]:
+    """Collision verdict per configuration: None (free), ``"palm_collision"``,
+    ``"finger_collision"`` (fcl surface contact) or ``"inside"`` (hand inside the solid)."""
+    shapes = shapes or GripperShapes(geom)
+    out: list[str | None] = []
+    lo, hi = hand_boxes(geom, hands)
+    for i, (palm, fingers) in enumerate(shapes.posed(hands)):
+        box = (lo[i], hi[i])
+        if collider.collides(palm, box):
+            out.append("palm_collision")
+        elif any(collider.collides(c, box) for c in fingers):
+            out.append("finger_collision")
+        else:
+            out.append(None)
+    free = np.array([r is None for r in out], bool)
+    if free.any():
+        pts = query_points(hands, geom)[free]
+        inside = collider.contains(pts.reshape(-1, 3)).reshape(pts.shape[:2]).any(axis=1)
+        for i, bad in zip(np.flatnonzero(free), inside):
+            if bad:
+                out[i] = "inside"
+    return out
+
+
+class _Shapes:
+    """Reusable fcl objects, one per slot, resized and re-posed in place: python-fcl leaks about
+    32 bytes per CollisionObject it ever made (see gripper.GripperShapes), and the approach and
+    clearance tests would otherwise make several per candidate for the node's whole life. An
+    object is valid until its slot is asked for again."""
+
+    def __init__(self) -> None:
+        self._slots: dict[str, tuple[Any, fcl.CollisionObject]] = {}
+
+    def get(self, slot: str, kind: str, dims: tuple[float, ...], rot: np.ndarray | None,
+            pos: np.ndarray) -> fcl.CollisionObject:
+        """kind "capsule" (radius, length; a sphere when the length is 0) or "box" (sizes)."""
+        if kind == "capsule" and dims[1] < 1e-12:
+            kind, dims = "sphere", dims[:1]
+        key = f"{slot}:{kind}"
+        cached = self._slots.get(key)
+        if cached is None:
+            g = (fcl.Box(*dims) if kind == "box" else fcl.Capsule(*dims) if kind == "capsule"
+                 else fcl.Sphere(dims[0]))
+            obj = fcl.CollisionObject(g, fcl.Transform())
+            self._slots[key] = (g, obj)
+        else:
+            g, obj = cached
+            if kind == "box":
+                g.side = np.asarray(dims, dtype=np.float64)
+            elif kind == "capsule":
+                g.radius, g.lz = float(dims[0]), float(dims[1])
+            else:
+                g.radius = float(dims[0])
+            g.computeLocalAABB()
+        obj.setTransform(fcl.Transform(pos) if rot is None else fcl.Transform(rot, pos))
+        return obj
+
+
+_SHAPES = threading.local()
+
+
+def _shapes() -> _Shapes:
+    """This thread's reusable objects (a service plan may run beside a topic plan)."""
+    if not hasattr(_SHAPES, "pool"):
+        _SHAPES.pool = _Shapes()
+    return _SHAPES.pool
+
+
+def sweep_objects(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
+    """fcl objects (swept palm box, swept finger 0, swept finger 1; inflated by the collision
+    margin) of configuration i of a sweep."""
+    m = geom.margin
+    palm = _shapes().get("sweep_palm", "box", tuple(float(v) + 2.0 * m for v in sweep.palm_size),
+                         sweep.rotation[i], sweep.palm_centre[i])
+    return [palm] + _swept_fingers(sweep, geom, i)
+
+
+def _swept_fingers(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.CollisionObject]:
+    # the straight fingers run along the hand's x: the capsule's axis is x, rotation (y, z, x)
+    R = sweep.rotation[i]
+    rot = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
+    r = geom.finger_radius + geom.margin
+    out = []
+    for k in range(2):
+        a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
+        out.append(_shapes().get(f"sweep_finger{k}", "capsule", (r, float(np.linalg.norm(b - a))),
+                                 rot, 0.5 * (a + b)))
+    return out
+
+
+def check_sweeps(collider: MeshCollider, geom: GripperGeometry, sweep: Sweep) -> list[str | None]:
+    """Per configuration: None if the open hand's approach is free, else ``"approach_collision"``."""
+    out: list[str | None] = []
+    lo, hi = hand_boxes(geom, sweep=sweep)
+    for i in range(len(sweep.palm_centre)):
+        hit = any(collider.collides(o, (lo[i], hi[i])) for o in sweep_objects(sweep, geom, i))
+        out.append("approach_collision" if hit else None)
+    return out
+
+
+def _free_within(collider: MeshCollider, kind: str, dims: tuple[float, ...], rot: np.ndarray,
+                 pos: np.ndarray, delta: float, box: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> bool:
+    """True if the shape grown by ``delta`` does not touch the mesh (so its distance >= delta).
+    ``box`` contains the ungrown shape."""
+    if kind == "capsule":
+        grown = (dims[0] + delta, dims[1])
+        grow = delta
+    else:
+        grown = tuple(d + 2.0 * delta for d in dims)
+        grow = np.sqrt(3.0) * delta  # a corner moves by delta along each box axis
+    if box is not None:
+        box = (box[0] - grow, box[1] + grow)
+    return not collider.collides(_shapes().get("grown", kind, grown, rot, pos), box)
+
+
+def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
+               shapes: GripperShapes | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) clearance [m] of the closed hand and (n,) of the open hand's swept approach, from
+    fcl distances of the margin-inflated shapes to the mesh (0 means touching).
+
+    The approach clearance is the distance of the swept volume (palm box lengthened back,
+    straight fingers). The closed hand's palm and the straight (proximal) parts of its fingers
+    lie inside that volume, so their distance is at least the approach clearance; the closed
+    hand's clearance is therefore taken as min(distance of the curled finger ends, approach
+    clearance): a lower bound of the true distance, exact whenever the curled ends or the
+    approach are the nearest. A part is only measured when it can be nearer than the minimum
+    found so far: an fcl collision test of the part grown by that minimum decides (free: the
+    part is farther, and the minimum stands), which saves most of the slow distance queries."""
+    shapes = shapes or GripperShapes(geom)
+    m = geom.margin
+    r = geom.finger_radius + m
+    grasp = np.empty(len(hands))
+    approach = np.empty(len(hands))
+    poly = hands.fingers()  # (n, 2, 3, 3)
+    seg = poly[:, :, 2] - poly[:, :, 1]  # the curled ends, knuckle -> tip
+    seg_len = np.linalg.norm(seg, axis=2)
+    seg_rot = z_to(np.where((seg_len > 1e-12)[..., None], seg, [0.0, 0.0, 1.0]))
+    seg_mid = 0.5 * (poly[:, :, 1] + poly[:, :, 2])
+    lo, hi = hand_boxes(geom, hands, sweep)
+    for i in range(len(hands)):
+        box = (lo[i], hi[i])
+        R = sweep.rotation[i]
+        along_x = np.column_stack([R[:, 1], R[:, 2], R[:, 0]])
+        parts = []
+        for k in range(2):
+            a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
+            parts.append(("capsule", (r, float(np.linalg.norm(b - a))), along_x, 0.5 * (a + b)))
+        parts.append(("box", tuple(float(v) + 2.0 * m for v in sweep.palm_size), R,
+                      sweep.palm_centre[i]))
+        best = _measure(collider, parts, np.inf, box)
+        approach[i] = best
+        distal = [("capsule", (r, float(seg_len[i, k])), seg_rot[i, k], seg_mid[i, k]) for k in range(2)]
+        grasp[i] = _measure(collider, distal, best, box)
+    return grasp, approach
+
+
+def _measure(collider: MeshCollider, parts: list, best: float,
+             box: tuple[np.ndarray, np.ndarray] | None = None) -> float:
+    """min(best, distance of each part), skipping parts that a grown-shape test shows are
+    farther than the running minimum. ``box`` contains every part."""
+    for kind, dims, rot, pos in parts:
+        if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best, box):
+            continue
+        best = min(best, collider.distance(_shapes().get("measured", kind, dims, rot, pos), box))
+    return float(best)

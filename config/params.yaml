@@ -35,6 +35,8 @@ rope_caging_node:
       keep_all: false
       # Stability test: each ring is pushed this many mean edge lengths sideways along the surface (both sides) and re-stretched. (range [0.1, 100.0])
       perturbation: 2.0
+      # Radius of the rope the cages are certified for [m]: a ring where a ball of this radius cannot sit clear of the solid along it (a groove narrower than the rope, a hole it cannot thread), or a waist that loses its margin because the rope cannot reach its bottom, is no cage (reason rope_too_thick); 0 = a rope of no thickness. (range [0.0, 1.0])
+      rope_radius: 0.002
     # Grasp samples per ring, evenly spaced by arc length. (range [1, 10000])
     samples_per_ring: 16
     # Return at most this many grasps, best first (0 = all). (range [0, 1000000])

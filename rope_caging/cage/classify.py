@@ -56,6 +56,7 @@ from ..model.params import Params
 from .rank import dense as _dense, hausdorff as _hausdorff
 from ..model.results import Cage, Ring
 from ..mesh.rings import Sleeve, link_loops
+from .thickness import rope_fit
 from .routes import (DIRS, PERIM_LOW, crossing_pairs, geodesic_barrier, hull_min_width, support_kernel,
                      width_low)
 from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
@@ -75,7 +76,7 @@ FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbe
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
 
 
-REJECTION_REASONS = ("unstable", "unverified", "neutral", "no_margin", "duplicate_family",
+REJECTION_REASONS = ("unstable", "unverified", "neutral", "no_margin", "rope_too_thick", "duplicate_family",
                      "unclassified")
 """Why a certified ring is no cage (``Cage.reason``), in the order the stage decides."""
 
@@ -93,6 +94,7 @@ class CageStats:
     duplicate_family: int = 0
     unclassified: int = 0
     unverified: int = 0  # waists whose perturbations gave no evidence of stability
+    rope_too_thick: int = 0  # cages of a zero-thickness rope that a rope of cage.rope_radius misses
     routes: int = 0  # escape routes swept
     restretched: int = 0  # perturbed rings stretched
 
@@ -579,6 +581,25 @@ def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) ->
     return [find(i) for i in range(n)]
 
 
+def _thick_rope(surface: Surface, ring: Ring, cage: Cage, rho: float, min_margin: float) -> str | None:
+    """"rope_too_thick" when a rope of radius rho [m] does not fit along the ring, or (a waist)
+    loses its margin by not reaching the ring's bottom (cage.thickness); None when it still cages.
+    The rope's figures go into the escape route."""
+    fits, centre, push = rope_fit(surface.vertices, surface.faces, ring.points, ring.normals, rho)
+    blocked = int(np.count_nonzero(push < 0))
+    info = {"radius": rho, "fits": fits, "blocked_points": blocked}
+    reason = None
+    if not fits:
+        reason = "rope_too_thick"
+    elif cage.kind == "geometric" and cage.margin is not None:
+        excess = max(0.0, polyline_length(centre) - ring.length - 2.0 * math.pi * rho)
+        info.update(excess=excess, margin=cage.margin - excess)
+        if cage.margin - excess < min_margin:
+            reason = "rope_too_thick"
+    cage.escape_route["rope"] = info
+    return reason
+
+
 # family members whose stability is tested (the shortest ones): enough to find one a rope rests on
 TESTED_PER_FAMILY = 3
 
@@ -667,6 +688,8 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
             if cage.margin < min_margin:
                 # a sliding family without margin is reported as neutral: the rope slides off
                 reason = "neutral" if st == "neutral" else "no_margin"
+        if reason is None and params["cage.rope_radius"] > 0.0:
+            reason = _thick_rope(surface, r, cage, params["cage.rope_radius"], min_margin)
         if reason is not None:
             setattr(stats, reason, getattr(stats, reason) + 1)
             cage.reason = reason

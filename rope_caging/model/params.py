@@ -144,6 +144,12 @@ SPECS: tuple[ParamSpec, ...] = (
               "grasps."),
     ParamSpec("cage.perturbation", 2.0, "Stability test: each ring is pushed this many mean edge "
               "lengths sideways along the surface (both sides) and re-stretched.", min=0.1, max=100.0),
+    # --- cage: the rope's thickness (rope_caging/cage/thickness.py) ---------------------------------
+    ParamSpec("cage.rope_radius", 0.002, "Radius of the rope the cages are certified for [m]: a ring "
+              "where a ball of this radius cannot sit clear of the solid along it (a groove narrower "
+              "than the rope, a hole it cannot thread), or a waist that loses its margin because the "
+              "rope cannot reach its bottom, is no cage (reason rope_too_thick); 0 = a rope of no "
+              "thickness.", min=0.0, max=1.0),
     # --- grasps --------------------------------------------------------------------------------
     ParamSpec("samples_per_ring", 16, "Grasp samples per ring, evenly spaced by arc length.",
               min=1, max=10000, section="grasps"),

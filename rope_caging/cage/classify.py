@@ -312,7 +312,8 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             continue
         # routes that follow the side's shape: the Reeb branches of the distance from the ring
         boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
-        gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, sweep, best, best_w)
+        gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, sweep, best, best_w,
+                                          length + give_up_below)
         swept += 1
         best_w = min(best_w, gw)
         if gb < best:
@@ -581,6 +582,30 @@ def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) ->
     return [find(i) for i in range(n)]
 
 
+def _family_ends(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], ms: list[int],
+                 rep: int, cage: Cage, min_margin: float, stats: CageStats) -> None:
+    """A neutral family slides along the surface at no cost: its cage holds only if the escape
+    from where the sliding ends keeps the margin too. The escape from the family's two ends (the
+    members whose centres are farthest apart) replaces the representative's where it is
+    smaller (the ring's own length kept: the family's members are of one length)."""
+    cs = np.array([rings[k].points.mean(axis=0) for k in ms])
+    a = int(np.argmax(np.linalg.norm(cs - cs[ms.index(rep)], axis=1)))
+    b = int(np.argmax(np.linalg.norm(cs - cs[a], axis=1)))
+    for k in {ms[a], ms[b]} - {rep}:
+        labels = side_labels(surface, sleeves[k]) if rings[k].separating else None
+        if labels is None:
+            continue
+        esc, route, n, width = escape_length(surface, rings[k].points, labels, rings[k].length,
+                                             give_up_below=min_margin)
+        stats.routes += n
+        margin = float(esc - rings[k].length)
+        if margin < cage.margin:
+            cage.escape_length, cage.margin = float(cage.length + margin), margin
+            cage.escape_route.update(route, family_end=int(rings[k].id))
+        if width < (cage.escape_width if cage.escape_width is not None else math.inf):
+            cage.escape_width = width
+
+
 def _thick_rope(surface: Surface, ring: Ring, cage: Cage, rho: float, min_margin: float) -> str | None:
     """"rope_too_thick" when a rope of radius rho [m] does not fit along the ring, or (a waist)
     loses its margin by not reaching the ring's bottom (cage.thickness); None when it still cages.
@@ -685,6 +710,8 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
                 cage.escape_length, cage.margin = float(esc), float(esc - r.length)
                 cage.escape_width = width
                 cage.escape_route.update(route)
+                if st == "neutral" and cage.margin >= min_margin and len(members[f]) > 1:
+                    _family_ends(surface, rings, sleeves, members[f], i, cage, min_margin, stats)
             if cage.margin < min_margin:
                 # a sliding family without margin is reported as neutral: the rope slides off
                 reason = "neutral" if st == "neutral" else "no_margin"

@@ -40,7 +40,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
 LEVEL_STEP_EDGES = 2.0
-WIDTH_EXACT = 8  # levels per tree whose width is computed exactly
+WIDTH_EXACT = 3  # levels per tree whose width is computed exactly
+MAX_JUMPS = 6  # plane sweeps from levels per tree
 JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
 SKELETON_SKIP = 1.5  # no skeleton field when the geodesic one gave this much more than the best
 SKELETON_PASSES = 2  # fields from the previous tree's skeleton (each one's centroids lie nearer
@@ -305,7 +306,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             j0, j1 = lstart[k], lstart[k + 1]
             p = par[j0:j1]
             np.maximum.at(above, p[p >= 0], above[j0:j1][p >= 0])
-        jumps = {j for j in jumps if above[j] > below[j] * (1 + 1e-3)}
+        # the most promising first (the lowest rope below them), at most MAX_JUMPS
+        jumps = sorted((j for j in jumps if above[j] > below[j] * (1 + 1e-3)), key=lambda j: below[j])
+        jumps = set(jumps[:MAX_JUMPS])
         for k in sorted({int(glev[j]) for j in jumps}):
             sel = [j for j in jumps if glev[j] == k]
             keep = f >= levels[k]
@@ -370,13 +373,13 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
 
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
-                     sweep=None,
-                     stop: float = math.inf, stop_w: float = math.inf) -> tuple[float, float, dict]:
+                     sweep=None, stop: float = math.inf, stop_w: float = math.inf,
+                     enough: float = 0.0) -> tuple[float, float, dict]:
     """(barrier [m], width [m], route) of the side (vertices VS, local edges ES) by the Reeb
     branches of the distance from the ring, and of the arc length along that tree's skeleton
     (``SKELETON_PASSES`` times, each from the previous tree), the last one also with plane sweeps
     from its levels (``_reeb``'s ``sweep``, stopped above ``stop`` / ``stop_w``): the smallest of
-    the values."""
+    the values. Stops after a field whose barrier is at most ``enough``."""
     if not len(ES) or not len(boundary):
         return math.inf, math.inf, {}
     best, best_w, route = math.inf, math.inf, {}
@@ -397,6 +400,8 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
             route = {"how": f"{field}_sweep", "side_vertices": int(len(VS)), "levels": int(tree["levels"]),
                      "branches": int(tree["leaves"])}
         if not last:
+            if best <= enough:
+                break  # already no cage: the caller gives up below this
             if b > SKELETON_SKIP * min(stop, best):
                 break  # bends make geodesic levels at most this much longer than sections
             f = _skeleton_field(VS, tree, 0.5 * h)

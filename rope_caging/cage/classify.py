@@ -211,6 +211,8 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
     a lower bound of its hull's smallest width (``width_low``); each is inf once it exceeds its
     stop value (``stop_width`` < 0: the width is not wanted), and the sweep ends when both are."""
     want_w = stop_width >= 0.0
+    if not len(VS):
+        return 0.0, 0.0
     hv = VS @ d
     hr = ring @ d
     s0 = float(hr.mean())
@@ -334,7 +336,7 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             dv = np.linalg.norm(VS - c, axis=1)
             vnear = dv <= reach + 0.5 * best
             en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
-            if len(en) < 0.7 * len(ES):
+            if 0 < len(en) < 0.7 * len(ES):
                 near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
         done = False
         first = len(TILTS_DEG) * AZIMUTHS

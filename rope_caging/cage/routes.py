@@ -38,6 +38,8 @@ from numba import njit
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from ..mesh.topology import find_root
+
 LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
 LEVEL_STEP_EDGES = 2.0
 WIDTH_EXACT = 3  # levels per tree whose width is computed exactly
@@ -107,14 +109,6 @@ def crossing_pairs(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray
 
 
 @njit(cache=True)
-def _find(parent, v):
-    while parent[v] != v:
-        parent[v] = parent[parent[v]]
-        v = parent[v]
-    return v
-
-
-@njit(cache=True)
 def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
     """Union-find over the vertices in decreasing f. For each crossing (sorted by level, CSR
     ``lev_ptr``; ``upper`` = its endpoint with f >= level) the root of its superlevel component;
@@ -138,7 +132,7 @@ def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
             for p in range(ptr[v], ptr[v + 1]):
                 u = idx[p]
                 if added[u]:
-                    ru, rv = _find(parent, u), _find(parent, v)
+                    ru, rv = find_root(parent, u), find_root(parent, v)
                     if ru != rv:
                         parent[ru] = rv
             pos += 1
@@ -149,10 +143,10 @@ def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
                     mark[r] = k + 1
                     c_level[m] = k + 1
                     c_root[m] = r
-                    p_root[m] = _find(parent, r)
+                    p_root[m] = find_root(parent, r)
                     m += 1
         for j in range(lev_ptr[k], lev_ptr[k + 1]):
-            root[j] = _find(parent, upper[j])
+            root[j] = find_root(parent, upper[j])
     return root, c_level[:m], c_root[:m], p_root[:m]
 
 

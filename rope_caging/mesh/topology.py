@@ -42,7 +42,7 @@ def link_classes(surface: Surface, order: np.ndarray, is_source: np.ndarray
 
 
 @njit(cache=True)
-def _find(parent, x):
+def find_root(parent, x):
     """Root of x, halving the path on the way."""
     while parent[x] != x:
         parent[x] = parent[parent[x]]
@@ -64,7 +64,7 @@ def _sweep(sorted_vertices, rank, nbr_ptr, nbr_idx, query):
             u = nbr_idx[p]
             if rank[u] >= rank[v]:
                 continue
-            ru = _find(parent, u)
+            ru = find_root(parent, u)
             if query[v]:
                 new = True
                 for q in range(nr):
@@ -83,8 +83,8 @@ def _sweep(sorted_vertices, rank, nbr_ptr, nbr_idx, query):
         for p in range(nbr_ptr[v], nbr_ptr[v + 1]):
             u = nbr_idx[p]
             if rank[u] < rank[v]:
-                ru = _find(parent, u)
-                rv = _find(parent, v)
+                ru = find_root(parent, u)
+                rv = find_root(parent, v)
                 if ru != rv:
                     parent[ru] = rv
     return out

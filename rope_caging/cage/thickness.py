@@ -120,9 +120,14 @@ def _march(P, N, V, F, lo, cell, dims, ptr, ids, rho, step, n_steps, slack):
     nx, ny, nz = dims[0], dims[1], dims[2]
     out = np.full(len(P), -1.0)
     q = np.empty(3)
+    first = int(round(rho / step))
     for i in range(len(P)):
-        for s in range(1, n_steps + 1):
-            t = s * step
+        for s in range(0, n_steps + 1):
+            # one radius off first: a clear ball there also clears the segment to the surface
+            # (it lies inside the ball), so the march below it is only for the points that fail
+            if s == first:
+                continue
+            t = (first if s == 0 else s) * step
             for d in range(3):
                 q[d] = P[i, d] - t * N[i, d]
             r = rho
@@ -143,6 +148,11 @@ def _march(P, N, V, F, lo, cell, dims, ptr, ids, rho, step, n_steps, slack):
                             if d2 < best:
                                 best = d2
             dist = math.sqrt(best)
+            if s == 0:
+                if dist >= rho * (1.0 - slack):
+                    out[i] = t
+                    break
+                continue
             if dist < 0.5 * step:  # the normal runs into the solid: blocked
                 break
             if t >= rho * (1.0 - 1e-9) and dist >= rho * (1.0 - slack):

@@ -26,7 +26,14 @@ cage, ``stable`` false). The others get ``kind = "none"`` and a ``reason``: ``un
 ``unclassified`` (a non-separating ring on a handled object when no linking routine is there).
 
 Escape length (metres). A rope escaping past one side S of a separating ring must slide over S.
-We follow explicit escape routes: plane sweeps. A route is a unit direction d pointing into S; the
+We follow explicit escape routes: first the routes that follow S's shape (``routes.py``: levels of
+the distance from the ring and of the arc length along its skeleton, over every branch of the
+field's Reeb tree, with plane sweeps from just below each tip), then plane sweeps, described here;
+``escape_length`` is the smallest barrier over both kinds. A neutral family with margin keeps it
+only if the escape from its two ends does (``_family_ends``). With ``cage.rope_radius`` every cage
+is checked against a rope of that radius (``thickness.py``: reason ``rope_too_thick``).
+
+Plane sweeps. A route is a unit direction d pointing into S; the
 rope at level s is the boundary of the convex hull of the section of S by the plane d·x = s (a real
 rope bridges concavities), closed across the cut by the ring's own crossings with that plane; the
 route starts at the ring's plane and ends where the plane leaves S. Its barrier is the longest hull

@@ -63,7 +63,7 @@ from ..model.params import Params
 from .rank import dense as _dense, hausdorff as _hausdorff
 from ..model.results import Cage, Ring
 from ..mesh.rings import Sleeve, link_loops
-from .thickness import rope_fit
+from .thickness import rope_fit, triangle_boxes
 from .routes import (DIRS, PERIM_LOW, crossing_pairs, geodesic_barrier, hull_min_width, support_kernel,
                      width_low)
 from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
@@ -615,11 +615,15 @@ def _family_ends(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], ms:
             cage.escape_width = width
 
 
-def _thick_rope(surface: Surface, ring: Ring, cage: Cage, rho: float, min_margin: float) -> str | None:
+def _thick_rope(surface: Surface, ring: Ring, cage: Cage, rho: float, min_margin: float,
+                boxes: dict) -> str | None:
     """"rope_too_thick" when a rope of radius rho [m] does not fit along the ring, or (a waist)
     loses its margin by not reaching the ring's bottom (cage.thickness); None when it still cages.
     The rope's figures go into the escape route."""
-    fits, centre, push = rope_fit(surface.vertices, surface.faces, ring.points, ring.normals, rho)
+    if "boxes" not in boxes:  # the triangles' bounding boxes, once per stage
+        boxes["boxes"] = triangle_boxes(surface.vertices, surface.faces)
+    fits, centre, push = rope_fit(surface.vertices, surface.faces, ring.points, ring.normals, rho,
+                                  boxes["boxes"])
     blocked = int(np.count_nonzero(push < 0))
     info = {"radius": rho, "fits": fits, "blocked_points": blocked}
     reason = None
@@ -689,6 +693,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
         cs = np.array([rings[i].points.mean(axis=0) for i in ms])
         extent[f] = float(np.max(np.linalg.norm(cs[:, None] - cs[None], axis=2))) if len(cs) > 1 else 0.0
     keep: list[Ring] = []
+    boxes: dict = {}
     for i, r in enumerate(rings):
         st, what = stab.get(i, ("untested", []))
         f = fam[i]
@@ -725,7 +730,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
                 # a sliding family without margin is reported as neutral: the rope slides off
                 reason = "neutral" if st == "neutral" else "no_margin"
         if reason is None and params["cage.rope_radius"] > 0.0:
-            reason = _thick_rope(surface, r, cage, params["cage.rope_radius"], min_margin)
+            reason = _thick_rope(surface, r, cage, params["cage.rope_radius"], min_margin, boxes)
         if reason is not None:
             setattr(stats, reason, getattr(stats, reason) + 1)
             cage.reason = reason

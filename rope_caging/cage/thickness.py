@@ -161,16 +161,23 @@ def _march(P, N, V, F, lo, cell, dims, ptr, ids, rho, step, n_steps, slack):
     return out
 
 
+def triangle_boxes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per triangle its bounding box (lower, upper corners), for ``rope_fit``'s ``boxes``."""
+    T = vertices[faces]
+    return T.min(axis=1), T.max(axis=1)
+
+
 def rope_fit(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray,
-             rho: float) -> tuple[bool, np.ndarray, np.ndarray]:
+             rho: float, boxes: tuple[np.ndarray, np.ndarray] | None = None
+             ) -> tuple[bool, np.ndarray, np.ndarray]:
     """(fits, centre line (n, 3), push per point [m], -1 where blocked) of a rope of radius rho
-    [m] laid along the ring ``points`` with inward unit ``normals`` (module docstring)."""
+    [m] laid along the ring ``points`` with inward unit ``normals`` (module docstring); ``boxes``
+    from ``triangle_boxes`` when several rings are checked on one mesh."""
     P = np.ascontiguousarray(points, float)
     N = np.ascontiguousarray(normals, float)
     reach = (MAX_PUSH + 1.0) * rho + rho
     lo, hi = P.min(axis=0) - reach, P.max(axis=0) + reach
-    T = vertices[faces]
-    tlo, thi = T.min(axis=1), T.max(axis=1)
+    tlo, thi = boxes if boxes is not None else triangle_boxes(vertices, faces)
     near = np.all((thi >= lo) & (tlo <= hi), axis=1)
     F = np.ascontiguousarray(faces[near], dtype=np.int64)
     tlo, thi = np.ascontiguousarray(tlo[near]), np.ascontiguousarray(thi[near])

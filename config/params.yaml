@@ -114,14 +114,18 @@ rope_caging_node:
       method: poisson
       # Smoothing: each point is moved onto the plane of this many neighbours whose normals agree (0 = off). (range [0, 1000])
       smooth_neighbors: 20
-      # Screened Poisson target cell size: the octree depth is the smallest whose cells are this fine over the object [m]. (range [1e-05, 1.0])
-      resolution: 0.002
+      # Screened Poisson target cell size: the octree depth is the smallest whose cells are this fine over the object (0 = from the cloud: 1.5 x the larger of its point spacing and its noise) [m]. (range [0.0, 1.0])
+      resolution: 0.0
       # Largest screened Poisson octree depth. (range [5, 12])
       poisson_depth: 9
       # Trim Poisson vertices whose density is below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks the surface guessed behind a single-view scan. (range [0.0, 0.5])
       density_quantile: 0.0
       # Points up to this height above the support plane outline the object's footprint, which is filled to close the bottom [m]. (range [0.0, 1.0])
       bottom_band: 0.01
+      # Tunnels of the reconstruction whose shortest non-separating loop is shorter are noise: cut along the loop and filled (0 = from the cloud: 2 pi x the larger of 1.5 x its noise and the reconstruction cell) [m]. (range [0.0, 1.0])
+      min_handle_loop: 0.0
+      # A surface point farther than this from every cloud point was not observed; no ring through it is certified (0 = from the cloud: the largest of 5 x spacing, 3 x (noise + spacing) and 1.5 x the cell) [m]. (range [0.0, 1.0])
+      observed_distance: 0.0
       # Decimate each object mesh to at most this many faces (0 = no limit). (range [0, 10000000])
       max_faces: 8000
       # Point budget: after voxel down-sampling, a cloud with more points is thinned to this many (a seeded random subset), and the plan says so (0 = no limit). (range [0, 100000000])

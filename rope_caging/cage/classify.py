@@ -26,7 +26,14 @@ cage, ``stable`` false). The others get ``kind = "none"`` and a ``reason``: ``un
 ``unclassified`` (a non-separating ring on a handled object when no linking routine is there).
 
 Escape length (metres). A rope escaping past one side S of a separating ring must slide over S.
-We follow explicit escape routes: plane sweeps. A route is a unit direction d pointing into S; the
+We follow explicit escape routes: first the routes that follow S's shape (``routes.py``: levels of
+the distance from the ring and of the arc length along its skeleton, over every branch of the
+field's Reeb tree, with plane sweeps from just below each tip), then plane sweeps, described here;
+``escape_length`` is the smallest barrier over both kinds. A neutral family with margin keeps it
+only if the escape from its two ends does (``_family_ends``). With ``cage.rope_radius`` every cage
+is checked against a rope of that radius (``thickness.py``: reason ``rope_too_thick``).
+
+Plane sweeps. A route is a unit direction d pointing into S; the
 rope at level s is the boundary of the convex hull of the section of S by the plane d·x = s (a real
 rope bridges concavities), closed across the cut by the ring's own crossings with that plane; the
 route starts at the ring's plane and ends where the plane leaves S. Its barrier is the longest hull
@@ -48,7 +55,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 from numba import njit
 from scipy.spatial import cKDTree
 
@@ -57,18 +63,27 @@ from ..model.params import Params
 from .rank import dense as _dense, hausdorff as _hausdorff
 from ..model.results import Cage, Ring
 from ..mesh.rings import Sleeve, link_loops
+from .thickness import rope_fit, triangle_boxes
+from .routes import (DIRS, PERIM_LOW, crossing_pairs, geodesic_barrier, hull_min_width, support_kernel,
+                     width_low)
 from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from ..mesh.surface import Surface
 from ..model.tolerances import TOL
 
 TILTS_DEG = (30.0, 60.0, 86.0)
 AZIMUTHS = 4
+MORE_TILTS_DEG = (75.0, 45.0, 15.0)  # a second grid, between the first one's azimuths
+MORE_AZIMUTHS = 8
+EDGE_TILTS_DEG = (0.0, 15.0, -15.0)  # from the plane of the side's two largest principal axes
+EDGE_AZIMUTHS = 12
+FLAT = 0.5  # a side is flat (a plate, a flange) when its smallest principal spread is below this
+# fraction of the middle one: then it gets the finer plane grids whatever the first one found
 FAMILY_REL_LENGTH = TOL["family_chain_rel"]
 FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
 MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
 
 
-REJECTION_REASONS = ("unstable", "unverified", "neutral", "no_margin", "duplicate_family",
+REJECTION_REASONS = ("unstable", "unverified", "neutral", "no_margin", "rope_too_thick", "duplicate_family",
                      "unclassified")
 """Why a certified ring is no cage (``Cage.reason``), in the order the stage decides."""
 
@@ -86,6 +101,7 @@ class CageStats:
     duplicate_family: int = 0
     unclassified: int = 0
     unverified: int = 0  # waists whose perturbations gave no evidence of stability
+    rope_too_thick: int = 0  # cages of a zero-thickness rope that a rope of cage.rope_radius misses
     routes: int = 0  # escape routes swept
     restretched: int = 0  # perturbed rings stretched
 
@@ -148,40 +164,43 @@ def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt
 
 
-def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray) -> list[tuple[float, float, np.ndarray]]:
+def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.ndarray | None = None
+                ) -> list[tuple[float, float, np.ndarray]]:
+    """(tilt [deg], azimuth [deg], unit direction) of the plane sweeps over one side: the ring's
+    normal ``axis`` (into the side), tilts of ``TILTS_DEG`` at ``AZIMUTHS`` azimuths, then the
+    finer ``MORE_TILTS_DEG`` x ``MORE_AZIMUTHS`` grid, then, with the side's principal axes
+    (rows, largest spread first), directions in the plane of its two largest axes and tilted
+    from it by ``EDGE_TILTS_DEG`` (a thin plate at any angle to the neck is passed edgewise)."""
     out = [(0.0, 0.0, axis)]
-    for tilt in sorted(TILTS_DEG, reverse=True):  # edgewise first: it wins past flanges
+    grid = [(t, k, AZIMUTHS, 0.0) for t in sorted(TILTS_DEG, reverse=True) for k in range(AZIMUTHS)]
+    grid += [(t, k, MORE_AZIMUTHS, 0.5) for t in MORE_TILTS_DEG for k in range(MORE_AZIMUTHS)]
+    for tilt, k, n_az, shift in grid:  # edgewise first: it wins past flanges
         t = math.radians(tilt)
-        for k in range(AZIMUTHS):
-            phi = 2 * math.pi * k / AZIMUTHS
-            d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
-            out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+        phi = 2 * math.pi * (k + shift) / n_az
+        d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
+        out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+    if side_axes is not None:
+        e1, e2, e3 = side_axes
+        for tilt in EDGE_TILTS_DEG:
+            for k in range(EDGE_AZIMUTHS):
+                phi = math.pi * k / EDGE_AZIMUTHS
+                t = math.radians(tilt)
+                d = math.cos(t) * (math.cos(phi) * e1 + math.sin(phi) * e2) + math.sin(t) * e3
+                if d @ axis < 0:
+                    d = -d
+                if d @ axis < 1e-3:
+                    continue  # parallel to the ring's plane: the ring's own sweep covers none of it
+                c = float(np.clip(d @ axis, -1.0, 1.0))
+                out.append((math.degrees(math.acos(c)), float("nan"), d))
     return out
-
-
-# Hull perimeters from support values h_k in K directions: for a convex set with support point x_k
-# in direction k, h(theta) >= x_k . u(theta), and integrating over each direction's arc (the
-# perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
-# within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
-_K = 48
-_DIRS = np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K), np.sin(2 * np.pi * np.arange(_K) / _K)])
-_PERIM_LOW = 2.0 * math.sin(math.pi / _K)
 
 
 def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """Points where the segments P[pairs[:, 0]] -> P[pairs[:, 1]] (heights h) cross the sorted
     levels, and the level index of each."""
-    ha, hb = h[pairs[:, 0]], h[pairs[:, 1]]
-    lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
-    i0 = np.searchsorted(levels, lo, side="right")
-    k = np.maximum(np.searchsorted(levels, hi, side="left") - i0, 0)
-    sel = np.flatnonzero(k)
-    k = k[sel]
-    idx = np.repeat(sel, k)
-    lev = np.repeat(i0[sel], k) + (np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k))
+    idx, lev, t = crossing_pairs(h, levels, pairs)
     a, b = pairs[idx, 0], pairs[idx, 1]
-    t = (levels[lev] - h[a]) / (h[b] - h[a])  # h[a] != h[b]: a level lies strictly between
     return P[a] + t[:, None] * (P[b] - P[a]), lev
 
 
@@ -196,9 +215,11 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
     upright sweep) is stepped over; tilted sweeps meet such a feature over a wide range of levels.
 
     Returns (largest hull perimeter, largest hull width) along the sweep, where a level's width is
-    a lower bound of its hull's smallest width (``_width_low``); each is inf once it exceeds its
+    a lower bound of its hull's smallest width (``width_low``); each is inf once it exceeds its
     stop value (``stop_width`` < 0: the width is not wanted), and the sweep ends when both are."""
     want_w = stop_width >= 0.0
+    if not len(VS):
+        return 0.0, 0.0
     hv = VS @ d
     hr = ring @ d
     s0 = float(hr.mean())
@@ -240,11 +261,12 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         lev = np.concatenate([el, rl[m] - c0]).astype(np.uint8)  # < chunk: radix sort
         order = np.argsort(lev, kind="stable")
         lev = lev[order]
-        proj = _DIRS.T @ (np.column_stack([u, w]).T @ pts[order].T)  # (K, n) support values
         starts = np.flatnonzero(np.r_[True, lev[1:] != lev[:-1]])
-        sup = np.maximum.reduceat(proj, starts, axis=1)  # (K, levels)
-        per = _PERIM_LOW * sup.sum(axis=0)
-        wid = _width_low(sup) if want_w else np.zeros(len(per))
+        rank = np.cumsum(np.r_[False, lev[1:] != lev[:-1]])  # 0.. for the levels present
+        sup = support_kernel(pts[order] @ u, pts[order] @ w, rank, len(starts),
+                              DIRS[0], DIRS[1]).T  # (K, levels) support values
+        per = PERIM_LOW * sup.sum(axis=0)
+        wid = width_low(sup) if want_w else np.zeros(len(per))
         for j, (val, wv) in enumerate(zip(per, wid)):  # outward from the ring
             running = max(running, float(val))
             if wv > running_w:
@@ -260,36 +282,6 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         running_w = max(running_w, hull_min_width(widest))
     return (math.inf if running > stop_above else running,
             math.inf if want_w and running_w > stop_width else running_w)
-
-
-def hull_min_width(points: np.ndarray) -> float:
-    """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
-    smallest across some hull edge), 0 for degenerate sets."""
-    pts = np.unique(np.asarray(points, float), axis=0)
-    if len(pts) < 3:
-        return 0.0
-    try:
-        hull = ConvexHull(pts)
-    except QhullError:  # collinear: no area, no width
-        return 0.0
-    hv = pts[hull.vertices]
-    e = np.roll(hv, -1, axis=0) - hv
-    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
-    dist = np.einsum("ik,ijk->ij", n, hv[None, :, :] - hv[:, None, :])  # edge i to vertex j
-    return float(np.abs(dist).max(axis=1).min())
-
-
-def _width_low(sup: np.ndarray) -> np.ndarray:
-    """Lower bounds [m] of the smallest width of convex sets from their support values
-    ``sup`` (K, m) in the K directions of _DIRS. The widths w_k = h_k + h_(k+K/2) are sampled
-    every 2*delta (delta = pi/K); between samples the support function drops by at most
-    |x| sin(delta) for a support point x at distance |x| <= diameter from a point of the set, so
-    w(theta) >= w_k cos(delta) - 2 diameter sin(delta), and diameter <= max_k w_k / cos(delta)."""
-    half = _K // 2
-    w = sup[:half] + sup[half:]
-    delta = math.pi / _K
-    low = w.min(axis=0) * math.cos(delta) - 2.0 * math.tan(delta) * w.max(axis=0)
-    return np.maximum(low, 0.0)
 
 
 def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,
@@ -308,26 +300,41 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     normal, u, w = axes[2], axes[0], axes[1]
     best, route, swept = math.inf, {}, 0
     best_w = math.inf
+    cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
+    h_mean = surface.mean_edge_length
+
+    def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
+        return _route_barrier(vs, es, ring, d, h_mean, stop, False, stop_w)
+
+    reach = float(np.linalg.norm(ring_points - c, axis=1).max())
+    # the smaller side first: it is usually the way out (a cap) and is cheap to slice
     sides = []
-    for side in (0, 1):
+    for side in sorted((0, 1), key=lambda k: int(np.count_nonzero(labels == k))):
         inside = labels == side
         e = E[inside[E[:, 0]] & inside[E[:, 1]]]
         if not len(e):
             continue
         local = np.cumsum(inside) - 1
         VS, ES = V[inside], local[e]
+        sides.append((VS, ES))
+        if best <= length + give_up_below:
+            continue
+        # routes that follow the side's shape: the Reeb branches of the distance from the ring
+        boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+        gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, sweep, best, best_w,
+                                          length + give_up_below)
+        swept += 1
+        best_w = min(best_w, gw)
+        if gb < best:
+            best, route = gb, groute
+    for VS, ES in sides:  # then the plane sweeps
+        if best <= length + give_up_below:
+            break
         if len(ES) > MAX_SIDE_EDGES:
             # a regular subset of the edges: every section keeps points about stride edges apart;
             # hulls of subsets are shorter, so this only ever lowers the estimate
             ES = ES[::int(math.ceil(len(ES) / MAX_SIDE_EDGES))]
-        centre = VS.mean(axis=0)
-        ax = normal if (centre - c) @ normal >= 0 else -normal
-        sides.append((side, VS, ES, ax))
-    # the smaller side first: it is usually the way out (a cap) and is cheap to slice
-    sides.sort(key=lambda x: len(x[1]))
-    done = False
-    reach = float(np.linalg.norm(ring_points - c, axis=1).max())
-    for side, VS, ES, ax in sides:
+        ax = normal if (VS.mean(axis=0) - c) @ normal >= 0 else -normal
         near = None
         if math.isfinite(best):
             # the sections of the side's part near the ring are subsets of the full sections, so
@@ -336,20 +343,28 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             dv = np.linalg.norm(VS - c, axis=1)
             vnear = dv <= reach + 0.5 * best
             en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
-            if len(en) < 0.7 * len(ES):
+            if 0 < len(en) < 0.7 * len(ES):
                 near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
-        for tilt, az, d in _directions(ax, u, w):
+        done = False
+        first = len(TILTS_DEG) * AZIMUTHS
+        spread = np.linalg.svd(VS - VS.mean(axis=0), full_matrices=False, compute_uv=False)
+        flat = spread[2] < FLAT * spread[1]
+        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, _frame(VS)[1])):
+            if i > first and not flat and route.get("how") != "plane_sweep":
+                break  # the finer grids only past plates or where plane sweeps are the way off
             swept += 1
-            h_mean = surface.mean_edge_length
+            # widths from the first grid only: the others are there for lengths past plates
+            sw = best_w if i <= first else -1.0
             if near is not None and not any(map(math.isfinite, _route_barrier(
-                    near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, best_w))):
+                    near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, sw))):
                 continue  # lower bounds above the best route's: this one cannot win
-            b, bw = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0, best_w)
+            b, bw = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0, sw)
             best_w = min(best_w, bw)
             if b < best:
                 best = b
                 route = {"how": "plane_sweep", "side_vertices": int(len(VS)),
-                         "direction": [float(x) for x in d], "tilt_deg": tilt, "azimuth_deg": az}
+                         "direction": [float(x) for x in d], "tilt_deg": tilt,
+                         "azimuth_deg": None if math.isnan(az) else az}
             if best <= length + give_up_below:
                 done = True
                 break
@@ -576,6 +591,53 @@ def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) ->
     return [find(i) for i in range(n)]
 
 
+def _family_ends(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], ms: list[int],
+                 rep: int, cage: Cage, min_margin: float, stats: CageStats) -> None:
+    """A neutral family slides along the surface at no cost: its cage holds only if the escape
+    from where the sliding ends keeps the margin too. The escape from the family's two ends (the
+    members whose centres are farthest apart) replaces the representative's where it is
+    smaller (the ring's own length kept: the family's members are of one length)."""
+    cs = np.array([rings[k].points.mean(axis=0) for k in ms])
+    a = int(np.argmax(np.linalg.norm(cs - cs[ms.index(rep)], axis=1)))
+    b = int(np.argmax(np.linalg.norm(cs - cs[a], axis=1)))
+    for k in {ms[a], ms[b]} - {rep}:
+        labels = side_labels(surface, sleeves[k]) if rings[k].separating else None
+        if labels is None:
+            continue
+        esc, route, n, width = escape_length(surface, rings[k].points, labels, rings[k].length,
+                                             give_up_below=min_margin)
+        stats.routes += n
+        margin = float(esc - rings[k].length)
+        if margin < cage.margin:
+            cage.escape_length, cage.margin = float(cage.length + margin), margin
+            cage.escape_route.update(route, family_end=int(rings[k].id))
+        if width < (cage.escape_width if cage.escape_width is not None else math.inf):
+            cage.escape_width = width
+
+
+def _thick_rope(surface: Surface, ring: Ring, cage: Cage, rho: float, min_margin: float,
+                boxes: dict) -> str | None:
+    """"rope_too_thick" when a rope of radius rho [m] does not fit along the ring, or (a waist)
+    loses its margin by not reaching the ring's bottom (cage.thickness); None when it still cages.
+    The rope's figures go into the escape route."""
+    if "boxes" not in boxes:  # the triangles' bounding boxes, once per stage
+        boxes["boxes"] = triangle_boxes(surface.vertices, surface.faces)
+    fits, centre, push = rope_fit(surface.vertices, surface.faces, ring.points, ring.normals, rho,
+                                  boxes["boxes"])
+    blocked = int(np.count_nonzero(push < 0))
+    info = {"radius": rho, "fits": fits, "blocked_points": blocked}
+    reason = None
+    if not fits:
+        reason = "rope_too_thick"
+    elif cage.kind == "geometric" and cage.margin is not None:
+        excess = max(0.0, polyline_length(centre) - ring.length - 2.0 * math.pi * rho)
+        info.update(excess=excess, margin=cage.margin - excess)
+        if cage.margin - excess < min_margin:
+            reason = "rope_too_thick"
+    cage.escape_route["rope"] = info
+    return reason
+
+
 # family members whose stability is tested (the shortest ones): enough to find one a rope rests on
 TESTED_PER_FAMILY = 3
 
@@ -631,6 +693,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
         cs = np.array([rings[i].points.mean(axis=0) for i in ms])
         extent[f] = float(np.max(np.linalg.norm(cs[:, None] - cs[None], axis=2))) if len(cs) > 1 else 0.0
     keep: list[Ring] = []
+    boxes: dict = {}
     for i, r in enumerate(rings):
         st, what = stab.get(i, ("untested", []))
         f = fam[i]
@@ -661,9 +724,13 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
                 cage.escape_length, cage.margin = float(esc), float(esc - r.length)
                 cage.escape_width = width
                 cage.escape_route.update(route)
+                if st == "neutral" and cage.margin >= min_margin and len(members[f]) > 1:
+                    _family_ends(surface, rings, sleeves, members[f], i, cage, min_margin, stats)
             if cage.margin < min_margin:
                 # a sliding family without margin is reported as neutral: the rope slides off
                 reason = "neutral" if st == "neutral" else "no_margin"
+        if reason is None and params["cage.rope_radius"] > 0.0:
+            reason = _thick_rope(surface, r, cage, params["cage.rope_radius"], min_margin, boxes)
         if reason is not None:
             setattr(stats, reason, getattr(stats, reason) + 1)
             cage.reason = reason

@@ -640,7 +640,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
         st, what = stab.get(i, ("untested", []))
         f = fam[i]
         cage = Cage(kind=kinds[i], length=float(r.length), stable=(st == "stable"),
-                    linking=list(links[i] or []), family_extent=extent[f])
+                    linking=list(links[i] or []), family_extent=extent[f], family=int(f))
         cage.escape_route = {"candidate": kinds[i] if linked[i] is not None else "unknown",
                              "stability": st, "perturbed": what, "family_size": len(members[f])}
         reason = None

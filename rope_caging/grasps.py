@@ -53,6 +53,7 @@ first, across rings (ties keep ring rank, then sample order).
 """
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -61,12 +62,15 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import soft_hand as soft
+from .cage import hull_min_width
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes
+from .collision import _shapes as collision_shapes
 from .errors import ParameterError
 from .field import up_or_z
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
-from .params import as_params
+from .params import Params, as_params
 from .results import Grasp, Ring
 
 _EPS = 1e-12
@@ -398,8 +402,13 @@ def grasp_candidates(ring: Ring, params: Mapping[str, Any] | None = None,
 
 def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 params: Mapping[str, Any] | None = None,
-                geom: GripperGeometry | None = None, table: Support | None = None) -> GraspResult:
+                geom: GripperGeometry | None = None, table: Support | None = None,
+                families: Mapping[int, list[Ring]] | None = None) -> GraspResult:
     """Collision-free caging grasps for ranked rings on the prepared mesh, best first.
+
+    ``gripper.model: soft`` (the default, unless a rigid ``geom`` is given) plans the soft hand
+    (``plan_soft_grasps``; ``families``: ring id -> the other members of its topological family,
+    tried when the ring itself gives no grasp); ``rigid`` the two straight fingers below.
 
     Every candidate of every ring is checked; the survivors get their margins and score (module
     docstring) and are sorted best first across rings; ``max_grasps`` > 0 keeps the best that
@@ -407,6 +416,8 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     ``table`` is the cloud path's table plane (else the lowest point along ``up``)."""
     t0 = time.perf_counter()
     p = as_params(params)
+    if geom is None and p["gripper.model"] == "soft":
+        return plan_soft_grasps(vertices, faces, rings, p, table, families)
     geom = geom or GripperGeometry.from_params(p)
     n = int(p["samples_per_ring"])
     cap = int(p["max_grasps"])
@@ -460,6 +471,283 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         for v in verdicts:
             if v is not None:
                 rejections[v] += 1
+    found.sort(key=lambda t: (-t[0], t[1], t[2]))
+    grasps = [t[3] for t in found]
+    if cap and len(grasps) > cap:
+        grasps = grasps[:cap]
+    return GraspResult(grasps=grasps, rejected=int(sum(rejections.values())),
+                       rejections=dict(sorted(rejections.items())),
+                       seconds=time.perf_counter() - t0, support=support)
+
+
+# --- the soft hand (gripper.model: soft; geometry in soft_hand.py) -------------------------------
+
+SOFT_REASONS = ("degenerate_frame", "tip_gap", "not_enclosing", "loop_too_long", "table",
+                "palm_collision", "approach_collision", "inside", "finger_collision",
+                "closing_collision")
+"""Rejection reasons of the soft hand, in the order its checks run."""
+
+
+@dataclass
+class _SoftBatch:
+    """All samples of one ring for the soft hand (vectorised)."""
+
+    ring: Ring
+    points: np.ndarray  # (m, 3) the ring whose section the hand encloses
+    samples: np.ndarray  # (n, 3)
+    position: np.ndarray  # (n, 3)
+    rotation: np.ndarray  # (n, 3, 3)
+    quat: np.ndarray  # (n, 4)
+    width: np.ndarray  # (n,)
+    conf: soft.SoftConfig
+    reasons: list[str | None]
+    margins: dict[str, np.ndarray]
+    loop: np.ndarray  # (n,) hull perimeter of the free hole [m]
+    hole: np.ndarray  # (n,) upper bound of the hole's smallest width [m]
+    tilt: float
+    member: int
+
+
+def _tilted(R: np.ndarray, tilt: float) -> np.ndarray:
+    """Frames turned by ``tilt`` [rad] about their z (the approach stays in the ring's plane)."""
+    if tilt == 0.0:
+        return R
+    c, s = math.cos(tilt), math.sin(tilt)
+    x, y = R[:, :, 0], R[:, :, 1]
+    return np.stack([c * x + s * y, -s * x + c * y, R[:, :, 2]], axis=2)
+
+
+def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.SoftGeometry,
+                n: int, tool: np.ndarray, support: Support | None, approach_distance: float,
+                table_clearance: float, tilt: float = 0.0, member: int = 0) -> _SoftBatch:
+    """Soft-hand configurations of n samples of one ring (or of a member of its family)."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    pr, nr, tr = _sample(pts, normals, n)
+    R, ok = ring_frames(nr, tr)
+    R = _tilted(R, tilt)
+    x = R[:, :, 0]
+    pg = pr - geom.tau_g * x
+    q = np.einsum("nmk,nkj->nmj", pts[None] - pg[:, None], R[:, :, :2])  # (n, m, 2) hand plane
+    width = q[:, :, 1].max(axis=1) - q[:, :, 1].min(axis=1)
+    # a section reaching farther from the roots than the fingers cannot be enclosed
+    roots = np.array([geom.root(1.0), geom.root(-1.0)])
+    far = (np.linalg.norm(q[:, :, None, :] - roots, axis=-1).min(axis=-1).max(axis=1)
+           > geom.finger_length + geom.root_spacing)
+    conf = soft.configure(geom, q, ~far)
+    quat = Rotation.from_matrix(R @ tool).as_quat()
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    fr = geom.finger_radius
+    gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * fr
+    section_w = np.array([hull_min_width(q[i]) for i in range(n)])
+    inside = np.array([soft.inside_polygon(q[i], conf.loop[i]).all() for i in range(n)])
+    enclosure = np.minimum(
+        soft.arc_distance(geom, 1.0, conf.k_cage[:, 0], q).min(axis=1),
+        soft.arc_distance(geom, -1.0, conf.k_cage[:, 1], q).min(axis=1)) - geom.body
+    factor = soft.chord_factor(geom)
+    loop = np.array([soft.hull_perimeter(h) for h in conf.hole]) * factor
+    sag = geom.min_bend_radius * (1.0 - 1.0 / factor)
+    hole = np.array([hull_min_width(h) for h in conf.hole]) + 2.0 * sag
+    cage = ring.cage
+    too_long = np.zeros(n, bool)
+    if cage is not None and cage.kind == "geometric" and cage.escape_length is not None:
+        too_long = loop >= cage.escape_length
+        if cage.escape_width is not None:
+            too_long &= hole >= cage.escape_width
+    margins: dict[str, np.ndarray] = {"enclosure": enclosure}
+    low_table = np.zeros(n, bool)
+    if support is not None:
+        up = support.normal
+        boxes = [soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance)]
+        low = np.full(n, np.inf)
+        for lo, hi in boxes:
+            corners = to_world_box(pg, R, lo, hi)
+            low = np.minimum(low, (corners @ up).min(axis=1))
+        outline = soft.to_world(pg, R, soft.curl_outline(geom, conf.k_grasp))
+        low = np.minimum(low, (outline @ up).min(axis=1) - geom.body)
+        margins["table"] = low - support.height - table_clearance
+        low_table = margins["table"] < 0.0
+    checks = [("degenerate_frame", ~ok), ("not_enclosing", far), ("tip_gap", gap >= section_w),
+              ("not_enclosing", ~inside | ~(enclosure >= 0.0)), ("loop_too_long", too_long),
+              ("table", low_table)]
+    reasons: list[str | None] = [None] * n
+    for name, bad in reversed(checks):
+        for i in np.flatnonzero(bad):
+            reasons[i] = name
+    return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
+                      width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
+                      hole=hole, tilt=tilt, member=member)
+
+
+def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n, 8, 3) world corners of the hand-coordinate box [lo, hi] of each hand."""
+    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+    return pg[:, None, :] + np.einsum("nij,kj->nki", R, corners)
+
+
+def _world_aabb(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    c = to_world_box(pg[None], R[None], lo, hi)[0]
+    return c.min(axis=0), c.max(axis=0)
+
+
+def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """A reusable fcl box of the hand-coordinate box [lo, hi], and its world AABB."""
+    centre = pg + R @ (0.5 * (lo + hi))
+    obj = collision_shapes().get(slot, "box", tuple(float(v) for v in hi - lo), R, centre)
+    return obj, _world_aabb(pg, R, lo, hi)
+
+
+def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch, idx: list[int],
+                 samples: np.ndarray, approach_distance: float
+                 ) -> dict[int, tuple[str | None, dict[str, float]]]:
+    """Collision verdicts of the candidates ``idx`` and their clearances, cheap tests first:
+    palm and the open hand's approach (fcl boxes), containment (one ray test for all), then the
+    cage fingers and their closing sweep (the exact swept region against the surface samples)."""
+    out: dict[int, tuple[str | None, dict[str, float]]] = {}
+    plo, phi = soft.palm_box(geom)
+    sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
+    todo = []
+    for i in idx:
+        pg, R = b.position[i], b.rotation[i]
+        palm, box = _box_object("soft_palm", pg, R, plo, phi)
+        if collider.collides(palm, box):
+            out[i] = ("palm_collision", {})
+        elif any(collider.collides(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))
+                 for k, (lo, hi) in enumerate(sweeps)):
+            out[i] = ("approach_collision", {})
+        else:
+            todo.append(i)
+    if not todo:
+        return out
+    t = np.linspace(0.0, geom.finger_length, 8)
+    sel = np.array(todo)
+    fingers = np.concatenate([soft.arc_points(geom, 1.0, b.conf.k_cage[sel, 0], t),
+                              soft.arc_points(geom, -1.0, b.conf.k_cage[sel, 1], t)], axis=1)
+    key = np.concatenate([soft.to_world(b.position[sel], b.rotation[sel], fingers),
+                          to_world_box(b.position[sel], b.rotation[sel], plo, phi)], axis=1)
+    inside = collider.contains(key.reshape(-1, 3)).reshape(key.shape[:2]).any(axis=1)
+    slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
+    h = soft.SAMPLE_SPACING
+    for i, bad in zip(todo, inside):
+        if bad:
+            out[i] = ("inside", {})
+            continue
+        pg, R = b.position[i], b.rotation[i]
+        local = (samples - pg) @ R
+        local = local[np.all((local >= slo) & (local <= shi), axis=1)]
+        cage_d, sweep_d = soft.finger_clearance(geom, b.conf.k_cage[i], local)
+        if cage_d - h < 0.0:
+            out[i] = ("finger_collision", {})
+        elif sweep_d - h < 0.0:
+            out[i] = ("closing_collision", {})
+        else:
+            palm, box = _box_object("soft_palm", pg, R, plo, phi)
+            approach = min(collider.distance(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))
+                           for k, (lo, hi) in enumerate(sweeps))
+            out[i] = (None, {"clearance": float(min(collider.distance(palm, box), cage_d - h)),
+                             "approach": float(approach)})
+    return out
+
+
+def _soft_grasp(b: _SoftBatch, i: int, geom: soft.SoftGeometry, approach_distance: float,
+                up: np.ndarray, extra: Mapping[str, float]) -> Grasp:
+    pg, R = b.position[i], b.rotation[i]
+    margins: dict[str, Any] = {k: float(v[i]) for k, v in b.margins.items()}
+    margins.setdefault("table", None)
+    margins.update({"tip_depth": None, "opening": None, "reach": None})
+    margins["loop_length"] = float(b.loop[i])
+    margins["hole_width"] = float(b.hole[i])
+    margins.update(_cage_margins(b.ring, float(b.loop[i]), float(b.hole[i])))
+    margins.update(extra)
+    tips = soft.to_world(pg[None], R[None], b.conf.tips[i:i + 1])[0]
+    open_tips = np.array([geom.root(s) + geom.finger_length * geom.frame(s)[0] for s in (1.0, -1.0)])
+    x = R[:, 0]
+    return Grasp(ring_id=int(b.ring.id), score=grasp_score(margins), position=pg.copy(),
+                 rotation=R.copy(), orientation=b.quat[i].copy(), fingertips=tips,
+                 sample=b.samples[i].copy(), width=float(b.width[i]), margins=margins,
+                 pre_grasp_position=pg - approach_distance * x, approach=x.copy(),
+                 approach_distance=float(approach_distance), retreat=np.asarray(up, float).copy(),
+                 open_width=float(np.linalg.norm(open_tips[0] - open_tips[1])),
+                 closing_width=float(np.linalg.norm(tips[0] - tips[1])),
+                 stroke={"open": [0.0, 0.0],
+                         "cage": [float(v) for v in geom.stroke(b.conf.k_cage[i])],
+                         "grasp": [float(v) for v in geom.stroke(b.conf.k_grasp[i])]},
+                 model="soft", tilt=float(b.tilt), family_member=int(b.member),
+                 ring_points=b.points)
+
+
+def _tilts(geom: soft.SoftGeometry) -> list[float]:
+    """Approach tilts tried after the untilted samples of a ring all failed: +-15 deg steps up
+    to max_tilt, smallest first."""
+    step = math.radians(15.0)
+    out = []
+    k = 1
+    while k * step <= geom.max_tilt + 1e-12:
+        out += [k * step, -k * step]
+        k += 1
+    if geom.max_tilt > 0.0 and (not out or abs(out[-2]) < geom.max_tilt - 1e-9):
+        out += [geom.max_tilt, -geom.max_tilt]
+    return out
+
+
+def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring], p: Params,
+                     table: Support | None = None,
+                     families: Mapping[int, list[Ring]] | None = None) -> GraspResult:
+    """Collision-free caging grasps of the soft hand, best first (``plan_grasps`` with
+    ``gripper.model: soft``). Per ring: its samples along the inward normal; if none survives,
+    approaches tilted within the ring's plane (``_tilts``); if still none and ``families`` holds
+    other members of the ring's topological family (linked rings around the same handle), those,
+    nearest the reported ring first, until one gives grasps. Rejections count every candidate
+    tried."""
+    t0 = time.perf_counter()
+    geom = soft.SoftGeometry.from_params(p)
+    n = int(p["samples_per_ring"])
+    cap = int(p["max_grasps"])
+    d = float(p["approach_distance"])
+    clear = float(p["table_clearance"])
+    up = up_or_z(p["up"])
+    support = support_plane(vertices, p, table)
+    tool = tool_rotation(p["tool_frame_rotation"])
+    collider = MeshCollider(vertices, faces)
+    found: list[tuple[float, int, int, Grasp]] = []
+    rejections: Counter[str] = Counter()
+
+    def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
+                rank: int) -> int:
+        b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
+        idx = [i for i, v in enumerate(b.reasons) if v is None]
+        got = 0
+        if idx:
+            slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
+            corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
+            samples = soft.surface_samples(collider.vertices, collider.faces,
+                                           corners.min(axis=0), corners.max(axis=0))
+            for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
+                if verdict is None:
+                    g = _soft_grasp(b, i, geom, d, up, extra)
+                    found.append((g.score, rank, len(found), g))
+                    got += 1
+                else:
+                    b.reasons[i] = verdict
+        for v in b.reasons:
+            if v is not None:
+                rejections[v] += 1
+        return got
+
+    for rank, ring in enumerate(rings):
+        pts, nrm = np.asarray(ring.points, float), np.asarray(ring.normals, float)
+        if attempt(ring, pts, nrm, 0.0, 0, rank):
+            continue
+        if any(attempt(ring, pts, nrm, tilt, 0, rank) for tilt in _tilts(geom)):
+            continue
+        members = list((families or {}).get(int(ring.id), []))
+        centre = pts.mean(axis=0)
+        members.sort(key=lambda r: float(np.linalg.norm(np.asarray(r.points).mean(axis=0) - centre)))
+        for k, m in enumerate(members, start=1):
+            mp, mn = np.asarray(m.points, float), np.asarray(m.normals, float)
+            if attempt(ring, mp, mn, 0.0, k, rank) or any(
+                    attempt(ring, mp, mn, tilt, k, rank) for tilt in _tilts(geom)):
+                break
     found.sort(key=lambda t: (-t[0], t[1], t[2]))
     grasps = [t[3] for t in found]
     if cap and len(grasps) > cap:

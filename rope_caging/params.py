@@ -162,6 +162,10 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("tool_frame_rotation", [0.0, 0.0, 0.0, 1.0], "Fixed tool-frame correction applied "
               "to every published hand orientation, as a quaternion [x, y, z, w].", length=4,
               section="grasps"),
+    ParamSpec("gripper.model", "soft", "Hand model: 'soft' = the seed's soft hand (two fingers "
+              "a cable curls at constant curvature; gripper.soft.*), 'rigid' = two straight "
+              "fingers on an opening palm that hook in (gripper.finger_length, max_opening).",
+              choices=("soft", "rigid"), section="grasps"),
     ParamSpec("gripper.palm_size", [0.03, 0.09, 0.04], "Palm box size along the hand x, y, z "
               "axes [m].", length=3, min=0.0, max=10.0, section="grasps"),
     ParamSpec("gripper.palm_offset", [-0.015, 0.0, 0.0], "Palm box centre relative to the hand "
@@ -174,6 +178,34 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-5, max=1.0, section="grasps"),
     ParamSpec("gripper.max_opening", 0.14, "Largest distance between the two finger roots the "
               "hand can open to [m].", min=1e-4, max=10.0, section="grasps"),
+    # --- the soft hand (gripper.model: soft; see rope_caging/soft_hand.py) ---
+    ParamSpec("gripper.soft.finger_length", 0.05, "Centre-line length of each soft finger, from "
+              "its root to its tip [m]; a finger wraps a section of radius up to about "
+              "finger_length / pi - finger_radius - cage_clearance with its tips meeting.",
+              min=1e-4, max=10.0, section="grasps"),
+    ParamSpec("gripper.soft.root_depth", 0.011, "Hand x of the finger roots, on a mount in front "
+              "of the palm [m]; the ring's near side is tau_g out: the fingers' inner side starts "
+              "tau_g - root_depth - finger_radius from it (the default: cage_clearance).",
+              min=-10.0, max=10.0, section="grasps"),
+    ParamSpec("gripper.soft.root_spacing", 0.0, "Distance between the two finger roots along the "
+              "hand y axis [m] (0: both fingers leave one mount, in opposite directions).",
+              min=0.0, max=10.0, section="grasps"),
+    ParamSpec("gripper.soft.root_angle", 1.5707963267948966, "Angle of the open (straight) "
+              "fingers from the approach axis towards their side [rad]: pi/2 = they stand out "
+              "sideways, 0 = they point along the approach.", min=0.0, max=3.14159,
+              section="grasps"),
+    ParamSpec("gripper.soft.min_bend_radius", 0.012, "Smallest bending radius of a finger (its "
+              "tightest constant-curvature curl, at full cable stroke) [m].", min=1e-4, max=10.0,
+              section="grasps"),
+    ParamSpec("gripper.soft.cable_offset", 0.004, "Distance of the cable from the finger's "
+              "centre-line [m]: the stroke that bends a finger by the angle theta is "
+              "cable_offset * theta.", min=1e-5, max=1.0, section="grasps"),
+    ParamSpec("gripper.soft.cage_clearance", 0.002, "In the cage configuration each finger stops "
+              "this far from the ring's section (in the hand plane) [m].", min=0.0, max=1.0,
+              section="grasps"),
+    ParamSpec("gripper.soft.max_tilt", 0.5235987755982988, "Largest tilt of the approach from "
+              "the inward normal, within the ring's plane, tried at a ring whose untilted "
+              "samples all fail [rad] (0: none).", min=0.0, max=1.5, section="grasps"),
     ParamSpec("collision_margin", 0.0, "Extra clearance required between gripper and object [m].",
               min=0.0, max=1.0, section="grasps"),
     ParamSpec("approach_distance", 0.1, "Pre-grasp stand-off: the open hand starts this far back "

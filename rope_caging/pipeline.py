@@ -127,6 +127,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     t = time.perf_counter()
     certified = len(rings)
     step = field.g_max / (params["num_isovalues"] + 1)
+    classified = list(rings)
     rings, cstats = classify(surface, rings, ring_sleeves, params, step)
     rings = rank_rings(rings, params["max_rings"])
     timing["cage"] = time.perf_counter() - t
@@ -160,7 +161,8 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     if grasps:
         t = time.perf_counter()
         cage_rings = [r for r in rings if r.cage is None or r.cage.kind != "none"]
-        res, planned = _grasps(surface, cage_rings, params, deadline, support)
+        res, planned = _grasps(surface, cage_rings, params, deadline, support,
+                               topological_families(classified, cage_rings))
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
         plan.support = res.support.to_dict() if res.support is not None else None
         timing["grasps"] = time.perf_counter() - t
@@ -177,15 +179,28 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     return plan
 
 
+def topological_families(classified: list, reported: list) -> dict[int, list]:
+    """Ring id -> the other members (``duplicate_family``) of each reported topological ring's
+    family: linked rings around the same handle, any of which cages it."""
+    out: dict[int, list] = {}
+    for r in reported:
+        if r.cage is None or r.cage.kind != "topological" or r.cage.family is None:
+            continue
+        out[int(r.id)] = [m for m in classified if m is not r and m.cage is not None
+                          and m.cage.family == r.cage.family and m.cage.reason == "duplicate_family"]
+    return out
+
+
 def _grasps(surface: Surface, rings: list, params: Params, deadline: float | None,
-            support: Any = None) -> tuple[Any, int]:
+            support: Any = None, families: Mapping[int, list] | None = None) -> tuple[Any, int]:
     """plan_grasps on all rings; with a deadline on chunks of 1, 2, 4, ... rings, best first,
     while time is left (each call builds its own collision BVH: doubling keeps the calls few).
     Returns (GraspResult with the grasps sorted best first, number of rings planned)."""
     from .grasps import GraspResult, plan_grasps
 
     if deadline is None or not rings:
-        return plan_grasps(surface.vertices, surface.faces, rings, params, table=support), len(rings)
+        return (plan_grasps(surface.vertices, surface.faces, rings, params, table=support,
+                            families=families), len(rings))
     cap = int(params["max_grasps"])
     out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
     planned, chunk = 0, 1
@@ -194,7 +209,7 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
             break
         p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
         res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p,
-                          table=support)
+                          table=support, families=families)
         out.grasps += res.grasps
         out.support = res.support
         out.rejected += res.rejected

@@ -78,6 +78,9 @@ class Cage:
     # [m] smallest width of the sections an escape must pass (min over the same routes): a rigid
     # hole narrower than this (the closed hand) holds the object; None when not computed
     escape_width: float | None = None
+    # index of the ring's family within its plan (cage.classify; not in the JSON): the grasp
+    # stage tries the other members of a topological family when the reported one fails
+    family: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "length": self.length, "escape_length": self.escape_length,
@@ -145,6 +148,12 @@ class Grasp:
     retreat: np.ndarray | None = None  # (3,) unit retreat direction after grasping (up)
     open_width: float = 0.0  # [m] between the finger tips of the open hand (= root spacing)
     closing_width: float = 0.0  # [m] between the finger tips in the cage configuration
+    # [m] cable stroke per finger (soft hand): {"open": [s0, s1], "cage": [...], "grasp": [...]}
+    stroke: dict[str, list[float]] | None = None
+    model: str = "rigid"  # the hand model that planned it: "soft" | "rigid"
+    tilt: float = 0.0  # [rad] approach turned from the inward normal, within the ring's plane
+    family_member: int = 0  # 0: on the reported ring; k: on the k-th other member of its family
+    ring_points: np.ndarray | None = None  # (m, 3) the ring whose section the hand encloses
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -160,6 +169,11 @@ class Grasp:
             out["retreat"] = {"direction": np.asarray(self.retreat).tolist()}
         out["open_width"] = self.open_width
         out["closing_width"] = self.closing_width
+        out["stroke"] = None if self.stroke is None else {k: [float(x) for x in v]
+                                                          for k, v in self.stroke.items()}
+        out["model"] = self.model
+        out["tilt_deg"] = float(np.degrees(self.tilt))
+        out["family_member"] = int(self.family_member)
         out["margins"] = dict(self.margins)
         return out
 

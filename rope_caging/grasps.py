@@ -506,6 +506,7 @@ class _SoftBatch:
     hole: np.ndarray  # (n,) upper bound of the hole's smallest width [m]
     tilt: float
     member: int
+    reachable: bool = True  # some sample's section lies within the fingers' reach
 
 
 def _tilted(R: np.ndarray, tilt: float) -> np.ndarray:
@@ -529,53 +530,57 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     pg = pr - geom.tau_g * x
     q = np.einsum("nmk,nkj->nmj", pts[None] - pg[:, None], R[:, :, :2])  # (n, m, 2) hand plane
     width = q[:, :, 1].max(axis=1) - q[:, :, 1].min(axis=1)
+    reasons = np.array([None] * n, dtype=object)
+    reasons[~ok] = "degenerate_frame"
     # a section reaching farther from the roots than the fingers cannot be enclosed
     roots = np.array([geom.root(1.0), geom.root(-1.0)])
     far = (np.linalg.norm(q[:, :, None, :] - roots, axis=-1).min(axis=-1).max(axis=1)
            > geom.finger_length + geom.root_spacing)
-    conf = soft.configure(geom, q, ~far)
+    reasons[(reasons == None) & far] = "not_enclosing"  # noqa: E711
+    margins: dict[str, np.ndarray] = {"enclosure": np.full(n, np.nan)}
+    low = np.full(n, np.inf)
+    if support is not None:  # the open hand's approach first: it needs no curl
+        for lo, hi in (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance)):
+            low = np.minimum(low, (to_world_box(pg, R, lo, hi) @ support.normal).min(axis=1))
+        low_table = low - support.height - table_clearance < 0.0
+        reasons[(reasons == None) & low_table] = "table"  # noqa: E711
+    conf = soft.configure(geom, q, reasons == None)  # noqa: E711
     quat = Rotation.from_matrix(R @ tool).as_quat()
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    fr = geom.finger_radius
-    gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * fr
-    section_w = np.array([hull_min_width(q[i]) for i in range(n)])
-    inside = np.array([soft.inside_polygon(q[i], conf.loop[i]).all() for i in range(n)])
-    enclosure = np.minimum(
-        soft.arc_distance(geom, 1.0, conf.k_cage[:, 0], q).min(axis=1),
-        soft.arc_distance(geom, -1.0, conf.k_cage[:, 1], q).min(axis=1)) - geom.body
+    gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * geom.finger_radius
+    for i in np.flatnonzero(reasons == None):  # noqa: E711
+        if gap[i] >= hull_min_width(q[i]):
+            reasons[i] = "tip_gap"
+    live = np.flatnonzero(reasons == None)  # noqa: E711
+    if len(live):
+        enc = np.minimum(soft.arc_distance(geom, 1.0, conf.k_cage[live, 0], q[live]).min(axis=1),
+                         soft.arc_distance(geom, -1.0, conf.k_cage[live, 1], q[live]).min(axis=1))
+        margins["enclosure"][live] = enc - geom.body
+        for i, e in zip(live, enc):
+            if not (e >= geom.body and soft.inside_polygon(q[i], conf.loop[i]).all()):
+                reasons[i] = "not_enclosing"
     factor = soft.chord_factor(geom)
-    loop = np.array([soft.hull_perimeter(h) for h in conf.hole]) * factor
     sag = geom.min_bend_radius * (1.0 - 1.0 / factor)
-    hole = np.array([hull_min_width(h) for h in conf.hole]) + 2.0 * sag
+    loop, hole = np.full(n, np.nan), np.full(n, np.nan)
     cage = ring.cage
-    too_long = np.zeros(n, bool)
-    if cage is not None and cage.kind == "geometric" and cage.escape_length is not None:
-        too_long = loop >= cage.escape_length
-        if cage.escape_width is not None:
-            too_long &= hole >= cage.escape_width
-    margins: dict[str, np.ndarray] = {"enclosure": enclosure}
-    low_table = np.zeros(n, bool)
+    geometric = cage is not None and cage.kind == "geometric" and cage.escape_length is not None
+    for i in np.flatnonzero(reasons == None):  # noqa: E711
+        loop[i] = soft.hull_perimeter(conf.hole[i]) * factor
+        hole[i] = hull_min_width(conf.hole[i]) + 2.0 * sag
+        if geometric and loop[i] >= cage.escape_length and (
+                cage.escape_width is None or hole[i] >= cage.escape_width):
+            reasons[i] = "loop_too_long"
     if support is not None:
-        up = support.normal
-        boxes = [soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance)]
-        low = np.full(n, np.inf)
-        for lo, hi in boxes:
-            corners = to_world_box(pg, R, lo, hi)
-            low = np.minimum(low, (corners @ up).min(axis=1))
-        outline = soft.to_world(pg, R, soft.curl_outline(geom, conf.k_grasp))
-        low = np.minimum(low, (outline @ up).min(axis=1) - geom.body)
+        live = np.flatnonzero(reasons == None)  # noqa: E711
+        if len(live):  # the closing and wrapping fingers
+            outline = soft.to_world(pg[live], R[live], soft.curl_outline(geom, conf.k_grasp[live]))
+            low[live] = np.minimum(low[live], (outline @ support.normal).min(axis=1) - geom.body)
         margins["table"] = low - support.height - table_clearance
-        low_table = margins["table"] < 0.0
-    checks = [("degenerate_frame", ~ok), ("not_enclosing", far), ("tip_gap", gap >= section_w),
-              ("not_enclosing", ~inside | ~(enclosure >= 0.0)), ("loop_too_long", too_long),
-              ("table", low_table)]
-    reasons: list[str | None] = [None] * n
-    for name, bad in reversed(checks):
-        for i in np.flatnonzero(bad):
-            reasons[i] = name
+        reasons[(reasons == None) & (margins["table"] < 0.0)] = "table"  # noqa: E711
+    reasons = list(reasons)
     return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
                       width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
-                      hole=hole, tilt=tilt, member=member)
+                      hole=hole, tilt=tilt, member=member, reachable=bool((~far).any()))
 
 
 def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -598,11 +603,12 @@ def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np
 
 
 def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch, idx: list[int],
-                 samples: np.ndarray, approach_distance: float
+                 samples: tuple[np.ndarray, np.ndarray], approach_distance: float
                  ) -> dict[int, tuple[str | None, dict[str, float]]]:
     """Collision verdicts of the candidates ``idx`` and their clearances, cheap tests first:
     palm and the open hand's approach (fcl boxes), containment (one ray test for all), then the
-    cage fingers and their closing sweep (the exact swept region against the surface samples)."""
+    cage fingers and their closing sweep (the exact swept region against surface samples of the
+    faces ``samples`` = (vertices, faces) near the candidates)."""
     out: dict[int, tuple[str | None, dict[str, float]]] = {}
     plo, phi = soft.palm_box(geom)
     sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
@@ -626,25 +632,29 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     key = np.concatenate([soft.to_world(b.position[sel], b.rotation[sel], fingers),
                           to_world_box(b.position[sel], b.rotation[sel], plo, phi)], axis=1)
     inside = collider.contains(key.reshape(-1, 3)).reshape(key.shape[:2]).any(axis=1)
-    slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
     h = soft.SAMPLE_SPACING
+    slo, shi = soft.finger_slab(geom, h)
     for i, bad in zip(todo, inside):
         if bad:
             out[i] = ("inside", {})
             continue
         pg, R = b.position[i], b.rotation[i]
-        local = (samples - pg) @ R
-        local = local[np.all((local >= slo) & (local <= shi), axis=1)]
-        cage_d, sweep_d = soft.finger_clearance(geom, b.conf.k_cage[i], local)
-        if cage_d - h < 0.0:
+        verts, faces = samples
+        # the faces meeting the fingers' box, sampled in hand coordinates
+        local = soft.surface_samples((verts - pg) @ R, faces, slo, shi, h)[0]
+        # every surface point is within h of a sample: clearances less h are lower bounds
+        cage_d, sweep_d = soft.clearance_minima(geom, b.conf.k_cage[i], local)
+        cage_d, sweep_d = cage_d - h, sweep_d - h
+        cage_d, sweep_d = cage_d - geom.body, sweep_d - geom.body  # surface clearances
+        if cage_d < 0.0:
             out[i] = ("finger_collision", {})
-        elif sweep_d - h < 0.0:
+        elif sweep_d < 0.0:
             out[i] = ("closing_collision", {})
         else:
             palm, box = _box_object("soft_palm", pg, R, plo, phi)
             approach = min(collider.distance(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))
                            for k, (lo, hi) in enumerate(sweeps))
-            out[i] = (None, {"clearance": float(min(collider.distance(palm, box), cage_d - h)),
+            out[i] = (None, {"clearance": float(min(collider.distance(palm, box), cage_d)),
                              "approach": float(approach)})
     return out
 
@@ -713,15 +723,19 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     rejections: Counter[str] = Counter()
 
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
-                rank: int) -> int:
+                rank: int) -> tuple[int, bool]:
+        """(grasps found, whether some candidate's section was within the fingers' reach)."""
         b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
         idx = [i for i, v in enumerate(b.reasons) if v is None]
         got = 0
         if idx:
             slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
             corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
-            samples = soft.surface_samples(collider.vertices, collider.faces,
-                                           corners.min(axis=0), corners.max(axis=0))
+            lo, hi = corners.min(axis=0), corners.max(axis=0)
+            tri = collider.vertices[collider.faces]
+            near = np.all((tri.min(axis=1) <= hi) & (tri.max(axis=1) >= lo), axis=1)
+            used, inv = np.unique(collider.faces[near], return_inverse=True)
+            samples = (collider.vertices[used], inv.reshape(-1, 3))
             for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
                 if verdict is None:
                     g = _soft_grasp(b, i, geom, d, up, extra)
@@ -732,22 +746,26 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         for v in b.reasons:
             if v is not None:
                 rejections[v] += 1
-        return got
+        return got, b.reachable
 
     for rank, ring in enumerate(rings):
-        pts, nrm = np.asarray(ring.points, float), np.asarray(ring.normals, float)
-        if attempt(ring, pts, nrm, 0.0, 0, rank):
-            continue
-        if any(attempt(ring, pts, nrm, tilt, 0, rank) for tilt in _tilts(geom)):
-            continue
-        members = list((families or {}).get(int(ring.id), []))
-        centre = pts.mean(axis=0)
-        members.sort(key=lambda r: float(np.linalg.norm(np.asarray(r.points).mean(axis=0) - centre)))
-        for k, m in enumerate(members, start=1):
-            mp, mn = np.asarray(m.points, float), np.asarray(m.normals, float)
-            if attempt(ring, mp, mn, 0.0, k, rank) or any(
-                    attempt(ring, mp, mn, tilt, k, rank) for tilt in _tilts(geom)):
+        members = sorted((families or {}).get(int(ring.id), []), key=lambda r: float(
+            np.linalg.norm(np.asarray(r.points).mean(axis=0) - np.asarray(ring.points).mean(axis=0))))
+        # the reported ring, then the other members nearest first; untilted, then tilted
+        tries = [(0, ring)] + list(enumerate(members, start=1))
+        reachable = []
+        for k, m in tries:
+            got, near = attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
+                                0.0, k, rank)
+            if got:
                 break
+            if near:
+                reachable.append((k, m))
+        else:
+            for k, m in reachable:
+                if any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
+                               tilt, k, rank)[0] for tilt in _tilts(geom)):
+                    break
     found.sort(key=lambda t: (-t[0], t[1], t[2]))
     grasps = [t[3] for t in found]
     if cap and len(grasps) > cap:

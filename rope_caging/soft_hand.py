@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+from numba import njit
 
 CURL_STEPS = 40
 """Curvature grid of the cage search (the chosen curl is refined by bisection)."""
@@ -225,25 +226,34 @@ def _polylines(geom: SoftGeometry, k: np.ndarray) -> np.ndarray:
     return np.stack([arc_points(geom, 1.0, k[:, 0], t), arc_points(geom, -1.0, k[:, 1], t)], axis=1)
 
 
-def finger_gap(geom: SoftGeometry, k: np.ndarray) -> np.ndarray:
-    """(n,) smallest distance between the two fingers' centre-lines (points nearer each other
-    along the fingers than 2·body from the roots excluded: there the fingers meet at the mount)."""
-    poly = _polylines(geom, k)
-    t = np.linspace(0.0, geom.finger_length, ARC_POINTS)
+GAP_POINTS = 24
+"""Points per finger of the finger-finger distance (the fingers' gap is kept with a margin of
+the chord sag, see ``separate``)."""
+
+
+def finger_gap(geom: SoftGeometry, k: np.ndarray, near: float) -> np.ndarray:
+    """(n,) smallest distance between the two fingers' centre-lines (pairs of points less than
+    ``near`` apart along the fingers and the mount excluded: there the fingers leave the mount),
+    from GAP_POINTS points per finger: within half a sample step of the true distance."""
+    t = np.linspace(0.0, geom.finger_length, GAP_POINTS)
+    poly = np.stack([arc_points(geom, 1.0, k[:, 0], t), arc_points(geom, -1.0, k[:, 1], t)], axis=1)
     d = np.linalg.norm(poly[:, 0, :, None, :] - poly[:, 1, None, :, :], axis=-1)
-    near_root = (t[:, None] + t[None, :] + geom.root_spacing) < 2.0 * geom.body + 1e-12
+    near_root = (t[:, None] + t[None, :] + geom.root_spacing) < near
     return np.where(near_root[None], np.inf, d).min(axis=(1, 2))
 
 
 def separate(geom: SoftGeometry, k: np.ndarray, gap: float) -> np.ndarray:
-    """Curvatures (n, 2) scaled back together, from k (n, 2), until the fingers keep ``gap``."""
+    """Curvatures (n, 2) scaled back together, from k (n, 2), until the fingers keep ``gap``
+    (plus half a sample step of ``finger_gap``)."""
+    gap = gap + 0.5 * geom.finger_length / (GAP_POINTS - 1)
     out = np.array(k, float)
-    bad = np.flatnonzero(finger_gap(geom, out) < gap)
+    near = 1.5 * gap
+    bad = np.flatnonzero(finger_gap(geom, out, near) < gap)
     if len(bad):
         lo, hi = np.zeros(len(bad)), np.ones(len(bad))
         for _ in range(8):
             mid = 0.5 * (lo + hi)
-            good = finger_gap(geom, out[bad] * mid[:, None]) >= gap
+            good = finger_gap(geom, out[bad] * mid[:, None], near) >= gap
             lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)
         out[bad] *= lo[:, None]
     return out
@@ -318,25 +328,26 @@ swept fingers to stay this much farther away (conservative)."""
 
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                    h: float = SAMPLE_SPACING) -> np.ndarray:
-    """(m, 3) points of the faces meeting the box [lo, hi] such that every point of those faces
-    is within ``h`` of one: each face on a barycentric grid of ceil(longest edge / h) steps (its
-    sub-triangles have edges of at most h)."""
+                    h: float = SAMPLE_SPACING) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 3) points of the faces meeting the box [lo, hi] and (m,) their face indices, such
+    that every point of those faces is within ``h`` of one of its own face's points: each face on
+    a barycentric grid of ceil(longest edge / h) steps (its sub-triangles have edges of at most h)."""
     tri = vertices[faces]
     tlo, thi = tri.min(axis=1), tri.max(axis=1)
-    sel = np.all((tlo <= hi) & (thi >= lo), axis=1)
-    tri = tri[sel]
+    fid = np.flatnonzero(np.all((tlo <= hi) & (thi >= lo), axis=1))
+    tri = tri[fid]
     if len(tri) == 0:
-        return np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros(0, int)
     edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
     steps = np.maximum(1, np.ceil(edge / h).astype(int))
-    out = [tri.reshape(-1, 3)]
+    pts, ids = [tri.reshape(-1, 3)], [np.repeat(fid, 3)]
     for m in np.unique(steps[steps > 1]):
         ij = np.array([(i, j) for i in range(m + 1) for j in range(m + 1 - i)], float) / m
         w = np.column_stack([1.0 - ij.sum(axis=1), ij])  # (P, 3) barycentric
-        t = tri[steps == m]
-        out.append(np.einsum("pk,fkj->fpj", w, t).reshape(-1, 3))
-    return np.vstack(out)
+        sel = steps == m
+        pts.append(np.einsum("pk,fkj->fpj", w, tri[sel]).reshape(-1, 3))
+        ids.append(np.repeat(fid[sel], len(w)))
+    return np.vstack(pts), np.concatenate(ids)
 
 
 def finger_slab(geom: SoftGeometry, pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -407,26 +418,111 @@ def inside_polygon(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return (np.count_nonzero(straddle & (qx < xc), axis=1) % 2).astype(bool)
 
 
-def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray
-                     ) -> tuple[float, float]:
-    """(distance of the cage fingers and the mount, distance of the closing sweep) [m] from the
-    points ``local`` (M, 3) in hand coordinates, centre-line distances less body (lower bounds
-    of the surface distances once the sample spacing is subtracted by the caller)."""
+def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """(M, 2) distances [m] of the points ``local`` (M, 3, hand coordinates) from the centre-lines
+    of the cage fingers and the mount (column 0) and from the region the centre-lines sweep
+    while closing, the cage fingers included (column 1); lower bounds where ``fan_distance`` is."""
+    out = np.full((len(local), 2), np.inf)
+    if len(local) == 0:
+        return out
+    q = local[None, :, :2]
+    c2 = local[:, 2] ** 2
+    for i, side in enumerate((1.0, -1.0)):
+        kc = np.asarray(k_cage, float)[i:i + 1]
+        out[:, 0] = np.minimum(out[:, 0], np.sqrt(arc_distance(geom, side, kc, q)[0] ** 2 + c2))
+        out[:, 1] = np.minimum(out[:, 1], np.sqrt(fan_distance(geom, side, kc, q)[0] ** 2 + c2))
+    a0, a1 = sorted((geom.palm_front, geom.root_depth))  # the mount, palm face -> roots
+    mount = np.sqrt((np.clip(local[:, 0], a0, a1) - local[:, 0]) ** 2
+                    + np.maximum(np.abs(local[:, 1]) - 0.5 * geom.root_spacing, 0.0) ** 2 + c2)
+    out[:, 0] = np.minimum(out[:, 0], mount)
+    out[:, 1] = np.minimum(out[:, 1], out[:, 0])
+    return out
+
+
+@njit(cache=True)
+def _arc_d(ue: float, un: float, k: float, L: float, tx: float, ty: float) -> float:
+    """Distance of the point (ue, un) [root frame: e, n] to the arc of curvature k, length L,
+    whose tip is (tx, ty) in the same frame (see ``arc_distance``)."""
+    if k < 1e-9:
+        a = min(max(ue, 0.0), L)
+        return math.hypot(a - ue, un)
+    rho = 1.0 / k
+    wx, wy = ue, un - rho
+    phi = math.atan2(wx, -wy)
+    if phi < 0.0:
+        phi += 2.0 * math.pi
+    if phi <= k * L:
+        return abs(math.hypot(wx, wy) - rho)
+    return min(math.hypot(ue, un), math.hypot(ue - tx, un - ty))
+
+
+@njit(cache=True)
+def _tip(k: float, L: float) -> tuple[float, float]:
+    kt = k * L
+    if abs(kt) < 1e-6:
+        return L - k * L ** 3 / 6.0, k * L * L / 2.0
+    return math.sin(kt) / k, (1.0 - math.cos(kt)) / k
+
+
+@njit(cache=True)
+def _clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
+                      kc: np.ndarray, L: float, mount: np.ndarray, path_points: int
+                      ) -> tuple[float, float]:
+    """min over the points of the distance to the cage fingers + mount, and to the closing
+    region (``centre_line_distance``, reduced to its two minima)."""
+    best_cage = np.inf
+    best_sweep = np.inf
+    paths = np.empty((2, path_points, 2))
+    slack = np.empty(2)
+    tips = np.empty((2, 2))
+    for f in range(2):
+        tips[f, 0], tips[f, 1] = _tip(kc[f], L)
+        for j in range(path_points):
+            paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
+        slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
+    for i in range(local.shape[0]):
+        a, b, c = local[i, 0], local[i, 1], local[i, 2]
+        c2 = c * c
+        aa = min(max(a, mount[0]), mount[1])
+        bb = max(abs(b) - mount[2], 0.0)
+        d_cage = math.sqrt((aa - a) ** 2 + bb * bb + c2)
+        d_sweep = d_cage
+        for f in range(2):
+            ux, uy = a - roots[f, 0], b - roots[f, 1]
+            ue = ux * es[f, 0] + uy * es[f, 1]
+            un = ux * ns[f, 0] + uy * ns[f, 1]
+            dc = _arc_d(ue, un, kc[f], L, tips[f, 0], tips[f, 1])
+            d_cage = min(d_cage, math.sqrt(dc * dc + c2))
+            uu = ue * ue + un * un
+            kq = 2.0 * un / max(uu, 1e-300)
+            inside = False
+            if kq > 1e-9:
+                inside = kq <= kc[f] and 2.0 * math.atan2(un, ue) / kq <= L
+            if inside:
+                d2 = 0.0
+            else:
+                d2 = min(dc, _arc_d(ue, un, 0.0, L, L, 0.0))
+                if c2 < best_sweep * best_sweep:  # else the tip's path cannot beat the minimum
+                    dp = np.inf
+                    for j in range(path_points):
+                        dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
+                    d2 = min(d2, max(dp - slack[f], 0.0))
+            d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
+        d_sweep = min(d_sweep, d_cage)
+        best_cage = min(best_cage, d_cage)
+        best_sweep = min(best_sweep, d_sweep)
+    return best_cage, best_sweep
+
+
+def clearance_minima(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) -> tuple[float, float]:
+    """The column minima of ``centre_line_distance`` (compiled; same definitions)."""
     if len(local) == 0:
         return math.inf, math.inf
-    q = local[None, :, :2]
-    c = local[:, 2]
-    cage = np.inf
-    sweep = np.inf
-    for i, side in enumerate((1.0, -1.0)):
-        kc = k_cage[i:i + 1]
-        d_arc = arc_distance(geom, side, kc, q)[0]
-        d_fan = fan_distance(geom, side, kc, q)[0]
-        cage = min(cage, float(np.sqrt(d_arc ** 2 + c ** 2).min()))
-        sweep = min(sweep, float(np.sqrt(d_fan ** 2 + c ** 2).min()))
-    # the mount: the segment from the palm's front face to the roots' middle
+    roots = np.array([geom.root(1.0), geom.root(-1.0)])
+    es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
+    ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
     a0, a1 = sorted((geom.palm_front, geom.root_depth))
-    mount = np.sqrt((np.clip(local[:, 0], a0, a1) - local[:, 0]) ** 2
-                    + np.maximum(np.abs(local[:, 1]) - 0.5 * geom.root_spacing, 0.0) ** 2 + c ** 2)
-    cage = min(cage, float(mount.min()))
-    return cage - geom.body, min(sweep, cage + geom.body) - geom.body
+    mount = np.array([a0, a1, 0.5 * geom.root_spacing])
+    return _clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
+                             np.asarray(k_cage, float), float(geom.finger_length), mount,
+                             TIP_PATH_POINTS)

@@ -48,6 +48,8 @@ rope_caging_node:
     # Fixed tool-frame correction applied to every published hand orientation, as a quaternion [x, y, z, w].
     tool_frame_rotation: [0.0, 0.0, 0.0, 1.0]
     gripper:
+      # Hand model: 'soft' = the seed's soft hand (two fingers a cable curls at constant curvature; gripper.soft.*), 'rigid' = two straight fingers on an opening palm that hook in (gripper.finger_length, max_opening). (one of soft, rigid)
+      model: soft
       # Palm box size along the hand x, y, z axes [m]. (range [0.0, 10.0])
       palm_size: [0.03, 0.09, 0.04]
       # Palm box centre relative to the hand position, in hand axes [m]. (range [-10.0, 10.0])
@@ -58,6 +60,23 @@ rope_caging_node:
       finger_radius: 0.006
       # Largest distance between the two finger roots the hand can open to [m]. (range [0.0001, 10.0])
       max_opening: 0.14
+      soft:
+        # Centre-line length of each soft finger, from its root to its tip [m]; a finger wraps a section of radius up to about finger_length / pi - finger_radius - cage_clearance with its tips meeting. (range [0.0001, 10.0])
+        finger_length: 0.05
+        # Hand x of the finger roots, on a mount in front of the palm [m]; the ring's near side is tau_g out: the fingers' inner side starts tau_g - root_depth - finger_radius from it (the default: cage_clearance). (range [-10.0, 10.0])
+        root_depth: 0.011
+        # Distance between the two finger roots along the hand y axis [m] (0: both fingers leave one mount, in opposite directions). (range [0.0, 10.0])
+        root_spacing: 0.0
+        # Angle of the open (straight) fingers from the approach axis towards their side [rad]: pi/2 = they stand out sideways, 0 = they point along the approach. (range [0.0, 3.14159])
+        root_angle: 1.5707963267948966
+        # Smallest bending radius of a finger (its tightest constant-curvature curl, at full cable stroke) [m]. (range [0.0001, 10.0])
+        min_bend_radius: 0.012
+        # Distance of the cable from the finger's centre-line [m]: the stroke that bends a finger by the angle theta is cable_offset * theta. (range [1e-05, 1.0])
+        cable_offset: 0.004
+        # In the cage configuration each finger stops this far from the ring's section (in the hand plane) [m]. (range [0.0, 1.0])
+        cage_clearance: 0.002
+        # Largest tilt of the approach from the inward normal, within the ring's plane, tried at a ring whose untilted samples all fail [rad] (0: none). (range [0.0, 1.5])
+        max_tilt: 0.5235987755982988
     # Extra clearance required between gripper and object [m]. (range [0.0, 1.0])
     collision_margin: 0.0
     # Pre-grasp stand-off: the open hand starts this far back along -x from the grasp pose and moves straight in; the swept open hand must be collision-free [m]. (range [0.0, 10.0])

@@ -486,6 +486,9 @@ SOFT_REASONS = ("degenerate_frame", "tip_gap", "not_enclosing", "loop_too_long",
                 "palm_collision", "approach_collision", "inside", "finger_collision",
                 "closing_collision")
 """Rejection reasons of the soft hand, in the order its checks run."""
+TILT_FIXABLE = ("table", "palm_collision", "approach_collision", "inside", "finger_collision",
+                "closing_collision")
+"""Rejections that another approach direction may avoid (the others depend on the section)."""
 
 
 @dataclass
@@ -506,7 +509,6 @@ class _SoftBatch:
     hole: np.ndarray  # (n,) upper bound of the hole's smallest width [m]
     tilt: float
     member: int
-    reachable: bool = True  # some sample's section lies within the fingers' reach
 
 
 def _tilted(R: np.ndarray, tilt: float) -> np.ndarray:
@@ -580,7 +582,7 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     reasons = list(reasons)
     return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
                       width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
-                      hole=hole, tilt=tilt, member=member, reachable=bool((~far).any()))
+                      hole=hole, tilt=tilt, member=member)
 
 
 def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -718,13 +720,17 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     up = up_or_z(p["up"])
     support = support_plane(vertices, p, table)
     tool = tool_rotation(p["tool_frame_rotation"])
-    collider = MeshCollider(vertices, faces)
     found: list[tuple[float, int, int, Grasp]] = []
+    if not rings:
+        return GraspResult(grasps=[], rejected=0, rejections={},
+                           seconds=time.perf_counter() - t0, support=support)
+    collider = MeshCollider(vertices, faces)
     rejections: Counter[str] = Counter()
 
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
                 rank: int) -> tuple[int, bool]:
-        """(grasps found, whether some candidate's section was within the fingers' reach)."""
+        """(grasps found, whether a tilt might help: some candidate failed on what the approach
+        direction changes - the table, a collision - rather than on its section's shape)."""
         b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
         idx = [i for i, v in enumerate(b.reasons) if v is None]
         got = 0
@@ -736,6 +742,11 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             near = np.all((tri.min(axis=1) <= hi) & (tri.max(axis=1) >= lo), axis=1)
             used, inv = np.unique(collider.faces[near], return_inverse=True)
             samples = (collider.vertices[used], inv.reshape(-1, 3))
+            # fcl sees only the palm and the approach boxes: a BVH of the faces near them
+            boxes = [to_world_box(b.position[idx], b.rotation[idx], lo_, hi_)
+                     for lo_, hi_ in (soft.palm_box(geom, d), soft.open_finger_box(geom, d))]
+            box = np.concatenate(boxes, axis=1)
+            collider.restrict(box.min(axis=1) - _REGION_PAD, box.max(axis=1) + _REGION_PAD)
             for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
                 if verdict is None:
                     g = _soft_grasp(b, i, geom, d, up, extra)
@@ -746,7 +757,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         for v in b.reasons:
             if v is not None:
                 rejections[v] += 1
-        return got, b.reachable
+        return got, any(v in TILT_FIXABLE for v in b.reasons)
 
     for rank, ring in enumerate(rings):
         members = sorted((families or {}).get(int(ring.id), []), key=lambda r: float(
@@ -755,13 +766,15 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         tries = [(0, ring)] + list(enumerate(members, start=1))
         reachable = []
         for k, m in tries:
-            got, near = attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
-                                0.0, k, rank)
+            got, fixable = attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
+                                   0.0, k, rank)
             if got:
                 break
-            if near:
+            if fixable:
                 reachable.append((k, m))
         else:
+            if ring.cage is None or ring.cage.kind != "topological":
+                continue  # tilts are for handles (a waist's samples already go all round it)
             for k, m in reachable:
                 if any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
                                tilt, k, rank)[0] for tilt in _tilts(geom)):

@@ -37,9 +37,10 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
-from numba import njit
 
 CURL_STEPS = 40
+SECTION_POINTS = 48
+"""Section points the curl search uses (spread evenly along the ring)."""
 """Curvature grid of the cage search (the chosen curl is refined by bisection)."""
 ARC_POINTS = 48
 """Points per finger centre-line for the loop and the finger-finger test."""
@@ -202,22 +203,26 @@ def _first_blocked(ok: np.ndarray) -> np.ndarray:
     return first - 1
 
 
-def closing_curl(geom: SoftGeometry, side: float, q: np.ndarray, clearance: float) -> np.ndarray:
-    """(n,) the largest curvature [1/m] the finger reaches while closing (k rising from 0) with
-    every section point q (n, M, 2) at least ``clearance`` from its centre-line; 0 when even the
-    open finger is closer (the grid step is refined by bisection)."""
+def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tuple[float, ...]
+                  ) -> list[np.ndarray]:
+    """Per clearance: (n,) the largest curvature [1/m] the finger reaches while closing (k rising
+    from 0) with every section point q (n, M, 2) at least that far from its centre-line; 0 when
+    even the open finger is closer (grid of CURL_STEPS, refined by bisection)."""
     ks = np.linspace(0.0, geom.k_max, CURL_STEPS + 1)
     n = len(q)
     dist = arc_distance(geom, side, np.broadcast_to(ks, (n, len(ks))),
                         q[:, None, :, :]).min(axis=-1)  # (n, K)
-    j = _first_blocked(dist >= clearance)
-    lo = ks[np.maximum(j, 0)]
-    hi = np.where(j + 1 < len(ks), ks[np.minimum(j + 1, len(ks) - 1)], lo)
-    for _ in range(8):
-        mid = 0.5 * (lo + hi)
-        ok = arc_distance(geom, side, mid, q).min(axis=-1) >= clearance
-        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-    return np.where(j >= 0, lo, 0.0)
+    out = []
+    for clearance in clearances:
+        j = _first_blocked(dist >= clearance)
+        lo = ks[np.maximum(j, 0)]
+        hi = np.where(j + 1 < len(ks), ks[np.minimum(j + 1, len(ks) - 1)], lo)
+        for _ in range(8):
+            mid = 0.5 * (lo + hi)
+            ok = arc_distance(geom, side, mid, q).min(axis=-1) >= clearance
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        out.append(np.where(j >= 0, lo, 0.0))
+    return out
 
 
 def _polylines(geom: SoftGeometry, k: np.ndarray) -> np.ndarray:
@@ -277,13 +282,13 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
     sel = np.arange(n) if todo is None else np.flatnonzero(todo)
     k_cage, k_grasp = np.zeros((n, 2)), np.zeros((n, 2))
     if len(sel):
-        qs = q[sel]
-        c_cage = geom.body + geom.cage_clearance
-        kc = np.stack([closing_curl(geom, 1.0, qs, c_cage), closing_curl(geom, -1.0, qs, c_cage)],
-                      axis=1)
-        kc = separate(geom, kc, 2.0 * geom.body)
-        kt = np.stack([closing_curl(geom, 1.0, qs, geom.finger_radius),
-                       closing_curl(geom, -1.0, qs, geom.finger_radius)], axis=1)
+        # the curl search on at most SECTION_POINTS of the section (the enclosure and collision
+        # checks use every point and the whole surface)
+        qs = q[sel][:, np.unique(np.linspace(0, q.shape[1] - 1, SECTION_POINTS).round().astype(int))]
+        both = (geom.body + geom.cage_clearance, geom.finger_radius)
+        (c0, t0), (c1, t1) = closing_curls(geom, 1.0, qs, both), closing_curls(geom, -1.0, qs, both)
+        kc = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
+        kt = np.stack([t0, t1], axis=1)
         kg = np.maximum(separate(geom, np.maximum(kt, kc), 2.0 * geom.finger_radius), kc)
         k_cage[sel], k_grasp[sel] = kc, kg
     poly = _polylines(geom, k_cage)
@@ -439,81 +444,6 @@ def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarr
     return out
 
 
-@njit(cache=True)
-def _arc_d(ue: float, un: float, k: float, L: float, tx: float, ty: float) -> float:
-    """Distance of the point (ue, un) [root frame: e, n] to the arc of curvature k, length L,
-    whose tip is (tx, ty) in the same frame (see ``arc_distance``)."""
-    if k < 1e-9:
-        a = min(max(ue, 0.0), L)
-        return math.hypot(a - ue, un)
-    rho = 1.0 / k
-    wx, wy = ue, un - rho
-    phi = math.atan2(wx, -wy)
-    if phi < 0.0:
-        phi += 2.0 * math.pi
-    if phi <= k * L:
-        return abs(math.hypot(wx, wy) - rho)
-    return min(math.hypot(ue, un), math.hypot(ue - tx, un - ty))
-
-
-@njit(cache=True)
-def _tip(k: float, L: float) -> tuple[float, float]:
-    kt = k * L
-    if abs(kt) < 1e-6:
-        return L - k * L ** 3 / 6.0, k * L * L / 2.0
-    return math.sin(kt) / k, (1.0 - math.cos(kt)) / k
-
-
-@njit(cache=True)
-def _clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
-                      kc: np.ndarray, L: float, mount: np.ndarray, path_points: int
-                      ) -> tuple[float, float]:
-    """min over the points of the distance to the cage fingers + mount, and to the closing
-    region (``centre_line_distance``, reduced to its two minima)."""
-    best_cage = np.inf
-    best_sweep = np.inf
-    paths = np.empty((2, path_points, 2))
-    slack = np.empty(2)
-    tips = np.empty((2, 2))
-    for f in range(2):
-        tips[f, 0], tips[f, 1] = _tip(kc[f], L)
-        for j in range(path_points):
-            paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
-        slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
-    for i in range(local.shape[0]):
-        a, b, c = local[i, 0], local[i, 1], local[i, 2]
-        c2 = c * c
-        aa = min(max(a, mount[0]), mount[1])
-        bb = max(abs(b) - mount[2], 0.0)
-        d_cage = math.sqrt((aa - a) ** 2 + bb * bb + c2)
-        d_sweep = d_cage
-        for f in range(2):
-            ux, uy = a - roots[f, 0], b - roots[f, 1]
-            ue = ux * es[f, 0] + uy * es[f, 1]
-            un = ux * ns[f, 0] + uy * ns[f, 1]
-            dc = _arc_d(ue, un, kc[f], L, tips[f, 0], tips[f, 1])
-            d_cage = min(d_cage, math.sqrt(dc * dc + c2))
-            uu = ue * ue + un * un
-            kq = 2.0 * un / max(uu, 1e-300)
-            inside = False
-            if kq > 1e-9:
-                inside = kq <= kc[f] and 2.0 * math.atan2(un, ue) / kq <= L
-            if inside:
-                d2 = 0.0
-            else:
-                d2 = min(dc, _arc_d(ue, un, 0.0, L, L, 0.0))
-                if c2 < best_sweep * best_sweep:  # else the tip's path cannot beat the minimum
-                    dp = np.inf
-                    for j in range(path_points):
-                        dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
-                    d2 = min(d2, max(dp - slack[f], 0.0))
-            d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
-        d_sweep = min(d_sweep, d_cage)
-        best_cage = min(best_cage, d_cage)
-        best_sweep = min(best_sweep, d_sweep)
-    return best_cage, best_sweep
-
-
 def clearance_minima(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) -> tuple[float, float]:
     """The column minima of ``centre_line_distance`` (compiled; same definitions)."""
     if len(local) == 0:
@@ -523,6 +453,8 @@ def clearance_minima(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) 
     ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
     a0, a1 = sorted((geom.palm_front, geom.root_depth))
     mount = np.array([a0, a1, 0.5 * geom.root_spacing])
-    return _clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
+    from .soft_kernels import clearance_kernel
+
+    return clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
                              np.asarray(k_cage, float), float(geom.finger_length), mount,
                              TIP_PATH_POINTS)

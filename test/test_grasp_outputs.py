@@ -85,12 +85,19 @@ def test_grasp_message_carries_margins_pre_grasp_and_widths(plan):
     assert np.allclose([pre.x, pre.y, pre.z], g.position - 0.1 * g.rotation[:, 0])
     assert m.approach_distance == 0.1 and m.open_width == g.open_width
     assert m.closing_width == g.closing_width < m.open_width
-    assert m.clearance == g.margins["clearance"] and m.reach_margin == g.margins["reach"]
+    assert m.clearance == g.margins["clearance"]
     assert m.cage_kind == g.margins["cage_kind"] != "unknown"  # the cage stage ran
-    for field, key in (("cage_margin", "cage"), ("loop_margin", "loop")):
+    # the default soft hand has no finger reach (a rigid hand's margin): NaN, like other Nones
+    for field, key in (("cage_margin", "cage"), ("loop_margin", "loop"), ("reach_margin", "reach")):
         v = g.margins[key]
         assert math.isnan(getattr(m, field)) if v is None else getattr(m, field) == v
     assert np.allclose([m.retreat_direction.x, m.retreat_direction.y, m.retreat_direction.z], [0, 0, 1])
+    # the linear motors' set-points: open, cage, grasp per finger [m], in the message as planned
+    assert m.hand_model == g.model == "soft"
+    for key in ("open", "cage", "grasp"):
+        assert np.array_equal(getattr(m, f"stroke_{key}"), g.stroke[key])
+    assert np.all(np.asarray(m.stroke_open) == 0.0)
+    assert np.all((0.0 < np.asarray(m.stroke_cage)) & (np.asarray(m.stroke_cage) <= m.stroke_grasp))
 
 
 def test_outputs_have_pre_grasp_poses_in_grasp_order_and_best_marker(plan):

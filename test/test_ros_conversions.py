@@ -429,7 +429,8 @@ def test_builders_give_rclpy_exact_python_types():
     for msg in msgs:
         for path, v in _walk(msg):
             ok = type(v) in (float, int, bool, str, array.array) or (
-                isinstance(v, np.ndarray) and path.endswith("vertex_indices"))
+                isinstance(v, np.ndarray) and (path.endswith("vertex_indices")  # fixed-size
+                                               or ".stroke_" in path))
             assert ok, f"{path}: {type(v).__name__}"
     cloud = msgs[5]
     assert isinstance(cloud.data, array.array) and cloud.data.typecode == "B"

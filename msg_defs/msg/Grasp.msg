@@ -25,6 +25,14 @@ geometry_msgs/Vector3 retreat_direction
 # Distance between the finger tips of the open hand, and in the cage configuration [m].
 float64 open_width
 float64 closing_width
+# Hand model that planned the grasp: soft (cable-driven fingers) | rigid.
+string hand_model
+# Cable stroke of finger 0 and finger 1 [m] (soft hand; NaN for the rigid hand): open (0),
+# cage (the closed hand around the ring, not touching) and grasp (wrapped onto the ring);
+# in metres whatever the input's units (they drive the linear motors).
+float64[2] stroke_open
+float64[2] stroke_cage
+float64[2] stroke_grasp
 # Margins [m]; NaN = not applicable or unknown (see rope_caging.grasps).
 # cage_kind: topological | geometric | none | unknown (no cage record).
 string cage_kind

@@ -444,6 +444,13 @@ def _direction(grasp: Any, name: str, default: Sequence[float]) -> np.ndarray:
     return np.asarray(default if v is None else v, dtype=np.float64).reshape(3)
 
 
+def _stroke(types: Mapping[str, Any], grasp: Any, key: str) -> Any:
+    """float64[2] cable strokes of one configuration [m] (NaN without a soft-hand stroke); the
+    motor's own length, in metres whatever the input's units."""
+    v = (getattr(grasp, "stroke", None) or {}).get(key)
+    return np.array([math.nan, math.nan] if v is None else [float(x) for x in v], dtype=np.float64)
+
+
 def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
     tips = np.asarray(grasp.fingertips, dtype=np.float64).reshape(2, 3)
     margins = getattr(grasp, "margins", None) or {}
@@ -459,6 +466,9 @@ def grasp_message(types: Mapping[str, Any], grasp: Any) -> Any:
         retreat_direction=make_vector3(types, _direction(grasp, "retreat", (0.0, 0.0, 1.0))),
         open_width=float(getattr(grasp, "open_width", 0.0)),
         closing_width=float(getattr(grasp, "closing_width", 0.0)),
+        hand_model=str(getattr(grasp, "model", "rigid")),
+        stroke_open=_stroke(types, grasp, "open"), stroke_cage=_stroke(types, grasp, "cage"),
+        stroke_grasp=_stroke(types, grasp, "grasp"),
         cage_kind=str(margins.get("cage_kind", "unknown")),
         cage_margin=_margin(grasp, "cage"), loop_margin=_margin(grasp, "loop"),
         loop_length=_margin(grasp, "loop_length"), clearance=_margin(grasp, "clearance"),

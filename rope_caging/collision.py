@@ -173,6 +173,7 @@ class MeshCollider:
         self._object: fcl.CollisionObject | None = None  # the whole mesh's BVH, built on demand
         self._local: fcl.CollisionObject | None = None  # BVH of the faces meeting the regions
         self._regions: np.ndarray | None = None  # (K, 2, 3) lo, hi of each region box
+        self._bounds: tuple[np.ndarray, np.ndarray] | None = None  # per-face boxes
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
         self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
@@ -196,8 +197,7 @@ class MeshCollider:
         lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
         if len(lo) == 0:
             return 0
-        tri = self.vertices[self.faces]
-        flo, fhi = tri.min(axis=1).T.copy(), tri.max(axis=1).T.copy()  # (3, F) each
+        flo, fhi = (b.T for b in self.face_bounds())  # (3, F) each
         ulo, uhi = lo.min(axis=0), hi.max(axis=0)
         cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
                               & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
@@ -212,6 +212,13 @@ class MeshCollider:
         self._regions = np.stack([lo, hi], axis=1)
         self._local = _bvh_object(self.vertices, self.faces[sel]) if len(sel) else None
         return len(sel)
+
+    def face_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(F, 3) lower and upper corners of each face's box [m] (computed once)."""
+        if self._bounds is None:
+            tri = self.vertices[self.faces]
+            self._bounds = (tri.min(axis=1), tri.max(axis=1))
+        return self._bounds
 
     def _within(self, box: tuple[np.ndarray, np.ndarray] | None, grow: float = 0.0) -> bool:
         """Whether the query box, grown by ``grow`` [m], lies in one of the regions."""

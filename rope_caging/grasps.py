@@ -738,8 +738,8 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
             corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
             lo, hi = corners.min(axis=0), corners.max(axis=0)
-            tri = collider.vertices[collider.faces]
-            near = np.all((tri.min(axis=1) <= hi) & (tri.max(axis=1) >= lo), axis=1)
+            flo, fhi = collider.face_bounds()
+            near = np.all((flo <= hi) & (fhi >= lo), axis=1)
             used, inv = np.unique(collider.faces[near], return_inverse=True)
             samples = (collider.vertices[used], inv.reshape(-1, 3))
             # fcl sees only the palm and the approach boxes: a BVH of the faces near them
@@ -786,3 +786,41 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     return GraspResult(grasps=grasps, rejected=int(sum(rejections.values())),
                        rejections=dict(sorted(rejections.items())),
                        seconds=time.perf_counter() - t0, support=support)
+
+
+HINTS = {
+    "tip_gap": "the fingers' tips stay too far apart to close round the ring's section: longer "
+               "fingers (gripper.soft.finger_length; rigid: a smaller tau_tip) would close it",
+    "tips_cross": "the ring is narrower than 2 * tau_tip: a smaller tau_tip",
+    "not_enclosing": "the ring's section is larger than the fingers can wrap: longer fingers "
+                     "(gripper.soft.finger_length, or gripper.finger_length for the rigid hand)",
+    "loop_too_long": "the closed hand's hole is not shorter than the ring's escape length (nor "
+                     "narrower than its escape width): thinner fingers (gripper.finger_radius), a "
+                     "smaller gripper.soft.cage_clearance, or a waist with a larger margin",
+    "opening": "the ring is wider than the hand opens: a larger gripper.max_opening",
+    "reach": "the fingers are too short to reach past the ring: a longer gripper.finger_length",
+    "table": "the hand or its approach comes down to the support plane: support_plane: none "
+             "for an object held in the air, a smaller gripper.palm_size or approach_distance",
+    "palm_collision": "the palm hits the object: a larger tau_g or a smaller gripper.palm_size",
+    "approach_collision": "the open hand's approach hits the object: a smaller approach_distance "
+                          "or shorter fingers",
+    "finger_collision": "the curled fingers hit the object: a larger gripper.soft.cage_clearance "
+                        "or thinner fingers (gripper.finger_radius)",
+    "closing_collision": "the fingers hit the object while curling in (they swing out before "
+                         "they close): shorter fingers (gripper.soft.finger_length)",
+    "inside": "the hand would lie inside the object",
+    "degenerate_frame": "the ring's samples have no well-defined frame (a degenerate ring)",
+}
+"""What to change, by rejection reason, when a plan ends without a grasp."""
+
+
+def no_grasp_reason(rejections: Mapping[str, int]) -> str:
+    """One line for a plan whose every candidate was rejected: the counts, and what would change
+    the two commonest verdicts."""
+    if not rejections:
+        return "no grasps"
+    top = sorted(rejections.items(), key=lambda kv: -kv[1])
+    parts = ", ".join(f"{k}: {v}" for k, v in top)
+    hints = "; ".join(f"{k}: {HINTS[k]}" for k, _ in top[:2] if k in HINTS)
+    return f"no collision-free caging grasp: every candidate was rejected ({parts})" + (
+        f" - {hints}" if hints else "")

@@ -228,10 +228,9 @@ def _grasps(surface: Surface, rings: list, params: Params, deadline: float | Non
 def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:
     if not rings:
         return ("no grasps: no caging ring (no handle, and no waist deeper than cage.min_margin)")
-    if not rejections:
-        return "no grasps"
-    parts = ", ".join(f"{k}: {v}" for k, v in sorted(rejections.items(), key=lambda kv: -kv[1]))
-    return f"no collision-free caging grasp: every candidate was rejected ({parts})"
+    from .grasps import no_grasp_reason
+
+    return no_grasp_reason(rejections)
 
 
 def plan_file(path: str | Path, params: Params | Mapping[str, Any] | None = None, up: Any = None,

@@ -291,13 +291,19 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
         kt = np.stack([t0, t1], axis=1)
         kg = np.maximum(separate(geom, np.maximum(kt, kc), 2.0 * geom.finger_radius), kc)
         k_cage[sel], k_grasp[sel] = kc, kg
-    poly = _polylines(geom, k_cage)
     t = np.linspace(0.0, geom.finger_length, ARC_POINTS)
-    inner = poly + geom.finger_radius * np.stack(
-        [arc_inner_normals(geom, 1.0, k_cage[:, 0], t), arc_inner_normals(geom, -1.0, k_cage[:, 1], t)],
-        axis=1)
-    loops = [np.vstack([poly[i, 0], poly[i, 1, ::-1]]) for i in range(n)]
-    holes = [np.vstack([inner[i, 0], inner[i, 1]]) for i in range(n)]
+    poly = np.zeros((n, 2, ARC_POINTS, 2))
+    poly[:] = _polylines(geom, np.zeros((1, 2)))
+    loops: list[np.ndarray] = [np.zeros((0, 2))] * n
+    holes: list[np.ndarray] = [np.zeros((0, 2))] * n
+    if len(sel):
+        poly[sel] = _polylines(geom, k_cage[sel])
+        inner = poly[sel] + geom.finger_radius * np.stack(
+            [arc_inner_normals(geom, 1.0, k_cage[sel, 0], t),
+             arc_inner_normals(geom, -1.0, k_cage[sel, 1], t)], axis=1)
+        for j, i in enumerate(sel):
+            loops[i] = np.vstack([poly[i, 0], poly[i, 1, ::-1]])
+            holes[i] = np.vstack([inner[j, 0], inner[j, 1]])
     return SoftConfig(k_cage=k_cage, k_grasp=k_grasp, tips=poly[:, :, -1], loop=loops, hole=holes)
 
 

@@ -24,8 +24,17 @@ from rope_caging import shapes
 from rope_caging.grasps import (GraspResult, Support, grasp_candidates, plan_grasps, ring_frames,
                                 sample_ring)
 from rope_caging.gripper import GripperGeometry
-from rope_caging.params import Params
+from rope_caging.params import Params as _Params
 from rope_caging.results import Cage, Plan, Ring
+
+RIGID = {"gripper.model": "rigid"}
+
+
+def Params(values=None) -> _Params:  # noqa: N802 - stands in for the class
+    """The rigid hand's parameters: this file checks the rigid model (``gripper.model: rigid``,
+    the hook-shaped straight fingers); the soft hand, the default, is in test_soft_hand.py."""
+    return _Params({**RIGID, **dict(values or {})})
+
 
 # --------------------------------------------------------------------------------------------
 # meshes and rings built in code

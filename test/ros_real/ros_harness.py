@@ -370,8 +370,10 @@ def wait_until(cond: Callable[[], bool], timeout: float = TIMEOUT, step: float =
 # --- messages ------------------------------------------------------------------------------------
 
 def stamp_of(msg: Any) -> tuple[int, int]:
-    """Header stamp; a MarkerArray's is its last marker's (it has no header of its own)."""
-    h = msg.markers[-1].header if hasattr(msg, "markers") else msg.header
+    """Header stamp; a MarkerArray's is its last marker's, a moveit_msgs/Grasp's its grasp
+    pose's (they have no header of their own)."""
+    h = (msg.markers[-1].header if hasattr(msg, "markers")
+         else msg.grasp_pose.header if hasattr(msg, "grasp_pose") else msg.header)
     return int(h.stamp.sec), int(h.stamp.nanosec)
 
 

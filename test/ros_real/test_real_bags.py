@@ -76,7 +76,7 @@ def test_replay_output_plays_in_ros2_bag_play(storage, client, tmp_path):
     assert set(types.values()) >= {"geometry_msgs/msg/PoseArray",
                                    "rope_caging_interfaces/msg/CagingPlan",
                                    "visualization_msgs/msg/MarkerArray"}, types
-    # moveit_msgs is optional (the bundle has none): its topic is played only where it is installed
+    # moveit_msgs is optional (the bundle has it): its topic is played only where it is installed
     types = {t: ty for t, ty in types.items() if _importable(ty)}
     # volatile: compatible with the bag's inputs (no QoS recorded) and its transient-local outputs
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

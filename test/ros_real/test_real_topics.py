@@ -127,3 +127,32 @@ def test_bad_inputs_are_logged_and_the_node_keeps_serving(node, io):
     wait_outputs(out, stamp)
     h.check_outputs(out, "bottle_frame", stamp, samples_per_ring=SAMPLES)
     assert node.alive()
+
+
+def test_moveit_grasps_and_strokes_reach_a_real_graph(node, io, client):
+    """One moveit_msgs/Grasp per grasp on 'moveit_grasps' (the bundle has moveit_msgs), in grasp
+    order, in the input's frame and stamp; the plan's grasps carry the soft hand's strokes."""
+    from moveit_msgs.msg import Grasp as MoveItGrasp
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    topic = client.find(node, "publishers", "moveit_msgs/msg/Grasp", suffix="moveit_grasps")
+    got = client.collect(MoveItGrasp, topic, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    assert h.wait_until(lambda: client.node.count_publishers(topic) >= 1, 30.0)
+    time.sleep(1.0)  # discovery: our subscription matched before the plan is published
+    pubs, out = io
+    stamp = (1040, 125)
+    pubs["stamped"].publish(h.stamped_mesh("moveit_frame", stamp))
+    wait_outputs(out, stamp)
+    plan = h.with_stamp(out["plan"], stamp)[-1]
+    assert len(plan.grasps) > 0
+    assert h.wait_until(lambda: len(h.with_stamp(got, stamp)) >= len(plan.grasps), h.TIMEOUT)
+    mine = h.with_stamp(got, stamp)
+    assert [m.id for m in mine] == [f"grasp_{k}" for k in range(len(plan.grasps))]
+    for m, g in zip(mine, plan.grasps):
+        assert m.grasp_pose.header.frame_id == "moveit_frame"
+        p, q = m.grasp_pose.pose.position, g.hand_pose.position
+        assert np.allclose([p.x, p.y, p.z], [q.x, q.y, q.z])
+        assert m.grasp_quality == pytest.approx(g.score)
+        assert g.hand_model == "soft"
+        assert np.all(np.asarray(g.stroke_open) == 0.0)
+        assert np.all((0.0 < np.asarray(g.stroke_cage)) & (np.asarray(g.stroke_cage) <= g.stroke_grasp))

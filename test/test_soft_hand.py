@@ -1,0 +1,271 @@
+"""The default soft hand on the paper's kind of objects (containers with a waist or a handle).
+
+Every accepted grasp is checked here with geometry of this file's own, from the documented model
+(rope_caging/soft_hand.py docstring and config/params.yaml), never with the planner's functions:
+- the fingers are rebuilt from the grasp's pose and its cable strokes (curvature =
+  stroke / (cable_offset * finger_length)), each sampled at 400 points;
+- the closing loop (finger 0, the gap, finger 1) encloses the ring's section in the hand plane
+  (matplotlib's point-in-polygon), a finger radius clear of the centre-lines;
+- its free hole (the centre-lines moved a radius inwards, by discrete normals) has a convex hull
+  shorter than the cage's escape length, or narrower than its escape width;
+- the closing motion, sampled at 120 strokes from open to cage, the palm and the open hand's
+  approach stay clear of dense samples of the object's surface (a k-d tree) and outside the
+  solid, and above the table together with the wrapped fingers."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+from matplotlib.path import Path as MplPath
+from scipy.spatial import ConvexHull, cKDTree
+
+from rope_caging import shapes
+from rope_caging.params import Params
+from rope_caging.pipeline import plan_mesh
+from test_grasps import winding
+
+P = Params()
+
+
+# --------------------------------------------------------------------------------------------
+# objects built here
+
+
+def _ease(z0: float, z1: float, r0: float, r1: float, n: int = 40) -> np.ndarray:
+    z = np.linspace(z0, z1, n)
+    u = 0.5 - 0.5 * np.cos(np.pi * (z - z0) / (z1 - z0))
+    return np.column_stack([r0 + (r1 - r0) * u, z])
+
+
+def spray_bottle() -> trimesh.Trimesh:
+    """A trigger-sprayer-like bottle: body r 3 cm, a 2 cm tall neck of r 1.3 cm, a wide head
+    (r 2.6 cm) above it."""
+    pieces = [np.array([[0, 0], [0.03, 0]]), np.array([[0.03, 0], [0.03, 0.12]]),
+              _ease(0.12, 0.15, 0.03, 0.013), np.array([[0.013, 0.15], [0.013, 0.17]]),
+              _ease(0.17, 0.185, 0.013, 0.026), np.array([[0.026, 0.185], [0.026, 0.225]]),
+              np.array([[0.026, 0.225], [0, 0.225]])]
+    return shapes.revolved(pieces, 6000, name="spray")
+
+
+def cup_without_handle() -> trimesh.Trimesh:
+    pieces = [np.array([[0, 0], [0.04, 0]]), np.array([[0.04, 0], [0.04, 0.095]]),
+              np.array([[0.04, 0.095], [0.035, 0.095]]), np.array([[0.035, 0.095], [0.035, 0.008]]),
+              np.array([[0.035, 0.008], [0, 0.008]])]
+    return shapes.revolved(pieces, 6000, name="cup")
+
+
+GRASPED = {
+    "waisted bottle": lambda: shapes.bottle(),
+    "flat bottle": lambda: shapes.flat_bottle(),
+    "spray bottle": spray_bottle,
+    "cup with a handle": lambda: shapes.mug(radius=0.045, height=0.1),
+    "mug 3k": lambda: shapes.mug(faces_hint=3000),
+    "mug 6k": lambda: shapes.mug(faces_hint=6000),
+    "mug 12k": lambda: shapes.mug(faces_hint=12000),
+}
+NOT_GRASPED = {
+    "cylinder": lambda: trimesh.creation.cylinder(radius=0.03, height=0.15, sections=64),
+    "ellipsoid": lambda: shapes.ellipsoid(),
+    "cup without a handle": cup_without_handle,
+}
+
+
+# --------------------------------------------------------------------------------------------
+# the documented hand, rebuilt
+
+
+def finger_lines(stroke: np.ndarray, t_points: int = 400) -> np.ndarray:
+    """(2, T, 2) centre-lines of both fingers in the hand plane for per-finger strokes [m]."""
+    L, d = P["gripper.soft.finger_length"], P["gripper.soft.cable_offset"]
+    a, s, ad = P["gripper.soft.root_depth"], P["gripper.soft.root_spacing"], P["gripper.soft.root_angle"]
+    t = np.linspace(0.0, L, t_points)
+    out = []
+    for side, st in zip((1.0, -1.0), stroke):
+        k = st / (d * L)
+        e = np.array([math.cos(ad), side * math.sin(ad)])
+        n = np.array([math.sin(ad), -side * math.cos(ad)])
+        heading = k * t  # the tangent turns from e towards n at rate k
+        tan = np.outer(np.cos(heading), e) + np.outer(np.sin(heading), n)
+        seg = np.diff(t)[:, None] * 0.5 * (tan[1:] + tan[:-1])
+        pts = np.vstack([[0.0, 0.0], np.cumsum(seg, axis=0)]) + [a, side * s / 2]
+        out.append(pts)
+    return np.array(out)
+
+
+def to_world(g, pts2: np.ndarray) -> np.ndarray:
+    return g.position + pts2[..., 0, None] * g.rotation[:, 0] + pts2[..., 1, None] * g.rotation[:, 1]
+
+
+def in_plane(g, pts: np.ndarray) -> np.ndarray:
+    return (np.asarray(pts) - g.position) @ g.rotation[:, :2]
+
+
+def seg_dist2(q: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distances of 2-D points q (m, 2) to a polyline (k, 2)."""
+    a, b = line[:-1], line[1:]
+    d = b - a
+    t = np.clip(np.einsum("mkj,kj->mk", q[:, None] - a, d) / np.maximum((d * d).sum(1), 1e-300), 0, 1)
+    return np.linalg.norm(q[:, None] - (a + t[..., None] * d), axis=2).min(axis=1)
+
+
+def hole_points(lines: np.ndarray) -> np.ndarray:
+    """The centre-lines moved a finger radius towards the loop's inside (discrete normals)."""
+    r = P["gripper.finger_radius"]
+    loop = np.vstack([lines[0], lines[1][::-1]])
+    centre = loop.mean(axis=0)
+    out = []
+    for line in lines:
+        tan = np.gradient(line, axis=0)
+        nrm = np.column_stack([-tan[:, 1], tan[:, 0]]) / np.linalg.norm(tan, axis=1)[:, None]
+        nrm *= np.sign(((centre - line) * nrm).sum(axis=1))[:, None]  # towards the inside
+        out.append(line + r * nrm)
+    return np.vstack(out)
+
+
+def hull_width(pts: np.ndarray) -> float:
+    hv = pts[ConvexHull(pts).vertices]
+    e = np.roll(hv, -1, axis=0) - hv
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
+    return float(np.abs(np.einsum("ik,jk->ij", n, hv) - np.einsum("ik,ik->i", n, hv)[:, None]).max(axis=1).min())
+
+
+def box_points(g, lo, hi, steps: int = 9) -> np.ndarray:
+    axes = [np.linspace(lo[i], hi[i], steps) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return g.position + grid @ g.rotation.T
+
+
+def violations(mesh: trimesh.Trimesh, tree: cKDTree, g, ring_points: np.ndarray, cage,
+               table: float) -> list[str]:
+    """What is wrong with one grasp, from this file's own geometry."""
+    out = []
+    r = P["gripper.finger_radius"]
+    s = {k: np.asarray(v, float) for k, v in g.stroke.items()}
+    if not (np.all(s["open"] == 0) and np.all(s["cage"] > 0) and np.all(s["cage"] <= s["grasp"])):
+        out.append(f"strokes not open 0 < cage <= grasp: {g.stroke}")
+    cage_lines = finger_lines(s["cage"])
+    if not np.allclose(to_world(g, cage_lines[:, -1]), g.fingertips, atol=1e-4):
+        out.append("tips are not where the curled fingers end")
+    # enclosure: the section inside the loop finger 0 -> gap -> finger 1, clear of the fingers
+    q = in_plane(g, ring_points)
+    loop = np.vstack([cage_lines[0], cage_lines[1][::-1]])
+    if not MplPath(loop, closed=False).contains_points(q).all():
+        out.append("ring section outside the closing loop")
+    if min(seg_dist2(q, line).min() for line in cage_lines) < r:
+        out.append("ring section within a finger's radius")
+    gap = np.linalg.norm(cage_lines[0, -1] - cage_lines[1, -1]) - 2 * r
+    if gap > 0 and gap >= hull_width(q):
+        out.append("the section could slip out between the tips")
+    # the cage certificate of the hole
+    hole = hole_points(cage_lines)
+    hull = ConvexHull(hole)
+    if cage.kind == "geometric":
+        short = hull.area < cage.escape_length  # 2-D: 'area' is the perimeter
+        narrow = cage.escape_width is not None and hull_width(hole) < cage.escape_width
+        if not (short or narrow):
+            out.append(f"hole {hull.area:.4f} m around, escape {cage.escape_length:.4f} m")
+    # the closing motion, sampled densely, and the cage fingers: clear of the object
+    pts = []
+    for f in np.linspace(0.0, 1.0, 120):
+        pts.append(to_world(g, finger_lines(f * s["cage"], 160)).reshape(-1, 3))
+    pts = np.vstack(pts)
+    if tree.query(pts)[0].min() < r:
+        out.append("closing fingers touch the object")
+    if np.any(winding(mesh.vertices, mesh.faces, to_world(g, cage_lines[:, ::20]).reshape(-1, 3)) > 0.5):
+        out.append("fingers inside the object")
+    size, off = np.asarray(P["gripper.palm_size"]), np.asarray(P["gripper.palm_offset"])
+    palm = box_points(g, off - size / 2, off + size / 2)
+    d = P["approach_distance"]
+    sweep = box_points(g, off - size / 2 - [d, 0, 0], off + size / 2, steps=15)
+    local = (tree.data - g.position) @ g.rotation  # surface samples in hand coordinates
+    # the open fingers stand along their unbent direction; swept back along -x by d
+    L, ad = P["gripper.soft.finger_length"], P["gripper.soft.root_angle"]
+    open_pts = []
+    for side in (1.0, -1.0):
+        line = finger_lines(np.zeros(2))[0 if side > 0 else 1]
+        for back in np.linspace(0.0, d, 60):
+            open_pts.append(to_world(g, line[::8] - [back, 0.0]))
+    open_pts = np.vstack(open_pts)
+    if np.all(np.abs(local - off) < size / 2, axis=1).any() or np.any(
+            winding(mesh.vertices, mesh.faces, palm[::50]) > 0.5):
+        out.append("object in the palm")
+    swept = np.all(np.abs(local - off + [d / 2, 0, 0]) < (size + [d, 0, 0]) / 2, axis=1)
+    if swept.any() or tree.query(open_pts)[0].min() < r:
+        out.append("the open hand's approach touches the object")
+    # the table: everything above it, the wrapped fingers too
+    wrap = np.vstack([to_world(g, finger_lines(f * s["grasp"], 80)).reshape(-1, 3)
+                      for f in np.linspace(0.0, 1.0, 40)])
+    low = min(palm[:, 2].min(), sweep[:, 2].min(), open_pts[:, 2].min() - r, wrap[:, 2].min() - r)
+    if low < table + P["table_clearance"] - 1e-9:
+        out.append(f"hand {table + P['table_clearance'] - low:.4f} m too low")
+    return out
+
+
+def surface_tree(mesh: trimesh.Trimesh) -> cKDTree:
+    pts, _ = trimesh.sample.sample_surface_even(mesh, 200000, seed=3)
+    return cKDTree(np.vstack([pts, mesh.vertices]))
+
+
+@pytest.fixture(scope="module")
+def planned():
+    out = {}
+    for name, make in {**GRASPED, **NOT_GRASPED}.items():
+        m = make()
+        out[name] = (m, plan_mesh(m.vertices, m.faces, P))
+    return out
+
+
+@pytest.mark.parametrize("name", list(GRASPED))
+def test_the_soft_hand_grasps_waists_and_handles(planned, name):
+    mesh, plan = planned[name]
+    assert plan.grasps, (plan.rejections, plan.messages[-1])
+    rings = {r.id: r for r in plan.rings}
+    tree = surface_tree(mesh)
+    table = float(mesh.vertices[:, 2].min())
+    good = 0
+    for g in plan.grasps:
+        assert g.model == "soft" and g.stroke is not None
+        ring = rings[g.ring_id]
+        points = g.ring_points if g.ring_points is not None else ring.points
+        bad = violations(mesh, tree, g, points, ring.cage, table)
+        assert bad == [], (name, g.family_member, g.tilt, bad)
+        good += 1
+    assert good >= 1
+
+
+@pytest.mark.parametrize("name", list(NOT_GRASPED))
+def test_no_cage_no_grasp_and_the_reason_says_so(planned, name):
+    mesh, plan = planned[name]
+    assert plan.grasps == []
+    assert "no caging ring" in plan.messages[-1]
+
+
+def test_the_handle_by_the_table_is_grasped_along_the_handle(planned):
+    """The mug's reported handle ring is low, by the table: the grasp comes from other members
+    of its family (linked rings around the same handle), each a cage on its own."""
+    mesh, plan = planned["mug 6k"]
+    g = plan.grasps[0]
+    ring = {r.id: r for r in plan.rings}[g.ring_id]
+    assert ring.cage.kind == "topological"
+    if g.family_member:
+        assert g.ring_points is not None and not np.allclose(g.ring_points.mean(0), ring.points.mean(0))
+    assert g.position[2] > float(mesh.vertices[:, 2].min()) + P["table_clearance"]
+
+
+def test_strokes_and_model_are_in_the_json(planned):
+    _, plan = planned["waisted bottle"]
+    d = plan.to_dict()["grasps"][0]
+    assert d["model"] == "soft" and set(d["stroke"]) == {"open", "cage", "grasp"}
+    assert all(len(v) == 2 for v in d["stroke"].values())
+    # cable strokes are the fingers' bending angles times the cable offset: at most the
+    # tightest curl, finger_length / min_bend_radius radians
+    top = P["gripper.soft.cable_offset"] * P["gripper.soft.finger_length"] / P["gripper.soft.min_bend_radius"]
+    assert 0 < max(d["stroke"]["grasp"]) <= top + 1e-12
+
+
+def test_the_rigid_hand_stays_available(planned):
+    mesh, _ = planned["waisted bottle"]
+    plan = plan_mesh(mesh.vertices, mesh.faces, P.replace(**{"gripper.model": "rigid"}))
+    assert all(g.model == "rigid" and g.stroke is None for g in plan.grasps)

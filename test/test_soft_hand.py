@@ -21,8 +21,8 @@ import trimesh
 from matplotlib.path import Path as MplPath
 from scipy.spatial import ConvexHull, cKDTree
 
-from rope_caging import shapes
-from rope_caging.params import Params
+from rope_caging.objects import shapes
+from rope_caging.model.params import Params
 from rope_caging.pipeline import plan_mesh
 from test_grasps import winding
 
@@ -40,12 +40,12 @@ def _ease(z0: float, z1: float, r0: float, r1: float, n: int = 40) -> np.ndarray
 
 
 def spray_bottle() -> trimesh.Trimesh:
-    """A trigger-sprayer-like bottle: body r 3 cm, a 2 cm tall neck of r 1.3 cm, a wide head
-    (r 2.6 cm) above it."""
+    """A trigger-sprayer-like bottle: body r 3 cm, a 2.5 cm tall neck narrowing to r 1.3 cm in its
+    middle, a wide head (r 2.6 cm) above it."""
     pieces = [np.array([[0, 0], [0.03, 0]]), np.array([[0.03, 0], [0.03, 0.12]]),
-              _ease(0.12, 0.15, 0.03, 0.013), np.array([[0.013, 0.15], [0.013, 0.17]]),
-              _ease(0.17, 0.185, 0.013, 0.026), np.array([[0.026, 0.185], [0.026, 0.225]]),
-              np.array([[0.026, 0.225], [0, 0.225]])]
+              _ease(0.12, 0.15, 0.03, 0.014), _ease(0.15, 0.1625, 0.014, 0.013),
+              _ease(0.1625, 0.175, 0.013, 0.014), _ease(0.175, 0.19, 0.014, 0.026),
+              np.array([[0.026, 0.19], [0.026, 0.23]]), np.array([[0.026, 0.23], [0, 0.23]])]
     return shapes.revolved(pieces, 6000, name="spray")
 
 

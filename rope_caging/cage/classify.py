@@ -1,0 +1,676 @@
+"""Stage 'cage' (DESIGN §6): classify certified rings into cages, with how much each one holds.
+
+For every certified, merged ring this stage decides
+
+- **linked?** A ring linked with the solid (a non-zero linking number with the solid's H1 basis,
+  ``rope_caging.cage.linking``) is a *topological* cage. A separating ring bounds a piece of the surface,
+  so pushed outward it bounds in the complement: it is never linked and needs no linking test.
+- **families**: rings of one kind and linking class, lengths within 2 % of each other, chained
+  by neighbours closer than a few isovalue steps, are one family (linked rings of one class and
+  length: wherever they lie, they go around the same handle). One representative is reported:
+  where a rope rests (stable, else neutral), then the shortest; the others are
+  ``duplicate_family``; ``family_extent`` is the spread of the family's centres [m].
+- **stable?** The shortest few members of each family are pushed sideways along the surface by
+  ``cage.perturbation`` mean edge lengths on both sides (the loops of the isocurve at that distance
+  from the ring) and re-stretched with the rope engine. Shorter or collapsed: *unstable* (a rope
+  slips off it). Back onto the ring: *stable*. A loop of the same length elsewhere: *neutral* (a
+  family of equal-length translates: cylinder circles, torus meridians).
+- **escape length** of a representative that is not linked (a *geometric* cage candidate), see
+  below. A non-separating unlinked ring (a tunnel loop, a torus's inner equator) gets escape
+  length = its length, margin 0: a flexible rope slides out of the hole.
+
+A ring is a cage when it is topological (and not unstable), or geometric with margin >=
+``cage.min_margin`` (a neutral family with margin is a sliding waist between two wider parts: a
+cage, ``stable`` false). The others get ``kind = "none"`` and a ``reason``: ``unstable``,
+``neutral`` (a family without margin: the rope slides off), ``no_margin``, ``duplicate_family``, or
+``unclassified`` (a non-separating ring on a handled object when no linking routine is there).
+
+Escape length (metres). A rope escaping past one side S of a separating ring must slide over S.
+We follow explicit escape routes: plane sweeps. A route is a unit direction d pointing into S; the
+rope at level s is the boundary of the convex hull of the section of S by the plane d·x = s (a real
+rope bridges concavities), closed across the cut by the ring's own crossings with that plane; the
+route starts at the ring's plane and ends where the plane leaves S. Its barrier is the longest hull
+perimeter along it. Routes: the ring's own normal, and tilts of ``TILTS_DEG`` from it at
+``AZIMUTHS`` azimuths (a loop passes a thin flange edgewise), on both sides. ``escape_length`` =
+max(length, smallest barrier over the routes). Soundness: every number computed is a lower bound of
+the exact barrier of its route — hull perimeters from support values (below), sections of sides
+with more than ``MAX_SIDE_EDGES`` edges from a regular subset of the edges, discrete levels — so
+the estimate never exceeds the barrier of the routes tried; a route the sweep does not contain (a
+non-planar loop, e.g. one that tips over a head's ears one at a time) may be shorter, and the
+tilted sweeps are what keeps that gap small for flanges. Levels sit at uniform steps plus between
+consecutive distinct vertex heights on the upright route (thin features are never stepped over);
+a route stops as soon as its running maximum exceeds the best route so far, and a lower bound from
+the part of the side near the ring rules most routes over a large side out cheaply.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+from numba import njit
+from scipy.spatial import cKDTree
+
+from .linking import is_linked, ring_linking, solid_basis
+from ..model.params import Params
+from .rank import dense as _dense, hausdorff as _hausdorff
+from ..model.results import Cage, Ring
+from ..mesh.rings import Sleeve, link_loops
+from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
+from ..mesh.surface import Surface
+from ..model.tolerances import TOL
+
+TILTS_DEG = (30.0, 60.0, 86.0)
+AZIMUTHS = 4
+FAMILY_REL_LENGTH = TOL["family_chain_rel"]
+FIRST_ROUNDS = 40  # stability: rounds of the first re-stretch of every perturbed ring
+MAX_SIDE_EDGES = 30000  # larger sides are swept over a regular subset of their edges
+
+
+REJECTION_REASONS = ("unstable", "unverified", "neutral", "no_margin", "duplicate_family",
+                     "unclassified")
+"""Why a certified ring is no cage (``Cage.reason``), in the order the stage decides."""
+
+
+@dataclass
+class CageStats:
+    """What the stage did, for Plan.stats['cage']."""
+
+    rings: int = 0
+    topological: int = 0
+    geometric: int = 0
+    unstable: int = 0
+    neutral: int = 0
+    no_margin: int = 0
+    duplicate_family: int = 0
+    unclassified: int = 0
+    unverified: int = 0  # waists whose perturbations gave no evidence of stability
+    routes: int = 0  # escape routes swept
+    restretched: int = 0  # perturbed rings stretched
+
+    def to_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+    def rejections(self) -> dict[str, int]:
+        return {k: getattr(self, k) for k in REJECTION_REASONS if getattr(self, k)}
+
+
+# ---------------------------------------------------------------------------------------------
+# sides
+
+
+def side_labels(surface: Surface, sleeve: Sleeve) -> np.ndarray | None:
+    """Side (0/1) of each vertex after cutting along the ring, or None when the ring does not
+    separate the surface. Side 0 is what a flood from the first crossed edge's first vertex reaches
+    without crossing the ring (edges crossed an odd number of times)."""
+    odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
+    if not odd.any():
+        return None
+    ptr, idx, eid = surface.adjacency
+    a, b = surface.edges[np.flatnonzero(odd)[0]]
+    reached = _flood(ptr, idx, eid, odd, int(a))
+    if reached[b]:
+        return None
+    return (~reached).astype(np.int8)
+
+
+@njit(cache=True)
+def _flood(ptr, idx, eid, blocked, start):
+    nv = len(ptr) - 1
+    seen = np.zeros(nv, dtype=np.bool_)
+    queue = np.empty(nv, dtype=np.int64)
+    seen[start] = True
+    queue[0] = start
+    head, tail = 0, 1
+    while head < tail:
+        v = queue[head]
+        head += 1
+        for p in range(ptr[v], ptr[v + 1]):
+            if blocked[eid[p]]:
+                continue
+            u = idx[p]
+            if not seen[u]:
+                seen[u] = True
+                queue[tail] = u
+                tail += 1
+    return seen
+
+
+# ---------------------------------------------------------------------------------------------
+# escape length by plane sweeps
+
+
+def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and principal axes (rows; the last is the ring plane's normal)."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    return c, vt
+
+
+def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray) -> list[tuple[float, float, np.ndarray]]:
+    out = [(0.0, 0.0, axis)]
+    for tilt in sorted(TILTS_DEG, reverse=True):  # edgewise first: it wins past flanges
+        t = math.radians(tilt)
+        for k in range(AZIMUTHS):
+            phi = 2 * math.pi * k / AZIMUTHS
+            d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
+            out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+    return out
+
+
+# Hull perimeters from support values h_k in K directions: for a convex set with support point x_k
+# in direction k, h(theta) >= x_k . u(theta), and integrating over each direction's arc (the
+# perimeter is the integral of h, Cauchy) gives perimeter >= 2 sin(pi/K) sum_k h_k: a lower bound,
+# within (pi/K)^2 / 6 of the truth (0.07 % for K = 48), so hull rounding never overclaims.
+_K = 48
+_DIRS = np.vstack([np.cos(2 * np.pi * np.arange(_K) / _K), np.sin(2 * np.pi * np.arange(_K) / _K)])
+_PERIM_LOW = 2.0 * math.sin(math.pi / _K)
+
+
+def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Points where the segments P[pairs[:, 0]] -> P[pairs[:, 1]] (heights h) cross the sorted
+    levels, and the level index of each."""
+    ha, hb = h[pairs[:, 0]], h[pairs[:, 1]]
+    lo, hi = np.minimum(ha, hb), np.maximum(ha, hb)
+    i0 = np.searchsorted(levels, lo, side="right")
+    k = np.maximum(np.searchsorted(levels, hi, side="left") - i0, 0)
+    sel = np.flatnonzero(k)
+    k = k[sel]
+    idx = np.repeat(sel, k)
+    lev = np.repeat(i0[sel], k) + (np.arange(len(idx)) - np.repeat(np.cumsum(k) - k, k))
+    a, b = pairs[idx, 0], pairs[idx, 1]
+    t = (levels[lev] - h[a]) / (h[b] - h[a])  # h[a] != h[b]: a level lies strictly between
+    return P[a] + t[:, None] * (P[b] - P[a]), lev
+
+
+def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarray,
+                   h_mean: float, stop_above: float, thin_levels: bool,
+                   stop_width: float = -1.0) -> tuple[float, float]:
+    """Largest hull perimeter [m] along the sweep in direction d over one side (its vertices VS
+    and edges ES, local ids), or inf once it exceeds ``stop_above`` (this route cannot beat the
+    best one so far). Levels are handled in chunks outward from the ring so that a route that
+    loses early costs little. ``thin_levels`` adds levels between consecutive distinct vertex
+    heights, so that no feature thinner than the uniform step (a flange seen edge-on by the
+    upright sweep) is stepped over; tilted sweeps meet such a feature over a wide range of levels.
+
+    Returns (largest hull perimeter, largest hull width) along the sweep, where a level's width is
+    a lower bound of its hull's smallest width (``_width_low``); each is inf once it exceeds its
+    stop value (``stop_width`` < 0: the width is not wanted), and the sweep ends when both are."""
+    want_w = stop_width >= 0.0
+    hv = VS @ d
+    hr = ring @ d
+    s0 = float(hr.mean())
+    s1 = float(hv.max())
+    if s1 <= s0:
+        return 0.0, 0.0
+    step = (s1 - s0) / 32.0
+    levels = [s0 + step * (np.arange(32) + 0.5)]
+    if thin_levels:
+        q = 1e-3 * h_mean
+        hs = np.unique(np.round(hv[hv > s0] / q)) * q
+        mids = 0.5 * (hs[1:] + hs[:-1])
+        if len(mids) > 64:
+            mids = mids[np.linspace(0, len(mids) - 1, 64).round().astype(np.int64)]
+        levels.append(mids)
+    levels = np.unique(np.concatenate(levels))
+    levels = levels[(levels > s0) & (levels < s1)]
+    if not len(levels):
+        return 0.0, 0.0
+    u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(d, u)
+    n = len(ring)
+    ring_pairs = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+    # the ring closes the section across the cut where a plane meets it
+    rp, rl = _crossings(hr, levels, ring_pairs, ring)
+    elo = np.minimum(hv[ES[:, 0]], hv[ES[:, 1]])
+    ehi = np.maximum(hv[ES[:, 0]], hv[ES[:, 1]])
+    running, running_w = 0.0, 0.0
+    chunk = 16
+    for c0 in range(0, len(levels), chunk):
+        lv = levels[c0:c0 + chunk]
+        near = ES[(ehi > lv[0]) & (elo < lv[-1])]
+        ep, el = _crossings(hv, lv, near, VS)
+        m = (rl >= c0) & (rl < c0 + len(lv))
+        pts = np.vstack([ep, rp[m]])
+        if not len(pts):
+            continue
+        lev = np.concatenate([el, rl[m] - c0]).astype(np.uint8)  # < chunk: radix sort
+        order = np.argsort(lev, kind="stable")
+        lev = lev[order]
+        proj = _DIRS.T @ (np.column_stack([u, w]).T @ pts[order].T)  # (K, n) support values
+        starts = np.flatnonzero(np.r_[True, lev[1:] != lev[:-1]])
+        sup = np.maximum.reduceat(proj, starts, axis=1)  # (K, levels)
+        per = _PERIM_LOW * sup.sum(axis=0)
+        wid = _width_low(sup) if want_w else np.zeros(len(per))
+        for j, (val, wv) in enumerate(zip(per, wid)):  # outward from the ring
+            running = max(running, float(val))
+            if wv > running_w:
+                running_w = float(wv)
+                a = starts[j]
+                b = starts[j + 1] if j + 1 < len(starts) else len(lev)
+                widest = (np.column_stack([u, w]).T @ pts[order[a:b]].T).T  # (m, 2) in-plane
+            if running > stop_above and (not want_w or running_w > stop_width):
+                return math.inf, math.inf
+    if want_w and running_w > 0.0:
+        # the exact smallest width of the level whose bound is largest: still one level's true
+        # width, so still at most the route's largest width, and tighter than the bound
+        running_w = max(running_w, hull_min_width(widest))
+    return (math.inf if running > stop_above else running,
+            math.inf if want_w and running_w > stop_width else running_w)
+
+
+def hull_min_width(points: np.ndarray) -> float:
+    """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
+    smallest across some hull edge), 0 for degenerate sets."""
+    pts = np.unique(np.asarray(points, float), axis=0)
+    if len(pts) < 3:
+        return 0.0
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:  # collinear: no area, no width
+        return 0.0
+    hv = pts[hull.vertices]
+    e = np.roll(hv, -1, axis=0) - hv
+    n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
+    dist = np.einsum("ik,ijk->ij", n, hv[None, :, :] - hv[:, None, :])  # edge i to vertex j
+    return float(np.abs(dist).max(axis=1).min())
+
+
+def _width_low(sup: np.ndarray) -> np.ndarray:
+    """Lower bounds [m] of the smallest width of convex sets from their support values
+    ``sup`` (K, m) in the K directions of _DIRS. The widths w_k = h_k + h_(k+K/2) are sampled
+    every 2*delta (delta = pi/K); between samples the support function drops by at most
+    |x| sin(delta) for a support point x at distance |x| <= diameter from a point of the set, so
+    w(theta) >= w_k cos(delta) - 2 diameter sin(delta), and diameter <= max_k w_k / cos(delta)."""
+    half = _K // 2
+    w = sup[:half] + sup[half:]
+    delta = math.pi / _K
+    low = w.min(axis=0) * math.cos(delta) - 2.0 * math.tan(delta) * w.max(axis=0)
+    return np.maximum(low, 0.0)
+
+
+def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,
+                  give_up_below: float = 0.0) -> tuple[float, dict, int, float]:
+    """(escape length [m], escape route, routes swept, escape width [m]) of a separating ring
+    with side labels.
+
+    The escape width is the same min over routes of the largest section along the route, with
+    the section measured by (a lower bound of) its hull's smallest width instead of its
+    perimeter: a rigid planar hole narrower than it cannot slide off the object along these
+    routes (a closed hand is such a hole; ``grasps`` uses it beside the escape length).
+    The search stops early once a route's barrier is within ``give_up_below`` of the ring's length
+    (the ring cannot be a cage): the returned values are then upper bounds."""
+    V, E = surface.vertices, surface.edges
+    c, axes = _frame(ring_points)
+    normal, u, w = axes[2], axes[0], axes[1]
+    best, route, swept = math.inf, {}, 0
+    best_w = math.inf
+    sides = []
+    for side in (0, 1):
+        inside = labels == side
+        e = E[inside[E[:, 0]] & inside[E[:, 1]]]
+        if not len(e):
+            continue
+        local = np.cumsum(inside) - 1
+        VS, ES = V[inside], local[e]
+        if len(ES) > MAX_SIDE_EDGES:
+            # a regular subset of the edges: every section keeps points about stride edges apart;
+            # hulls of subsets are shorter, so this only ever lowers the estimate
+            ES = ES[::int(math.ceil(len(ES) / MAX_SIDE_EDGES))]
+        centre = VS.mean(axis=0)
+        ax = normal if (centre - c) @ normal >= 0 else -normal
+        sides.append((side, VS, ES, ax))
+    # the smaller side first: it is usually the way out (a cap) and is cheap to slice
+    sides.sort(key=lambda x: len(x[1]))
+    done = False
+    reach = float(np.linalg.norm(ring_points - c, axis=1).max())
+    for side, VS, ES, ax in sides:
+        near = None
+        if math.isfinite(best):
+            # the sections of the side's part near the ring are subsets of the full sections, so
+            # their hulls give a lower bound on a route's barrier that already rules most routes
+            # out, at the cost of the near part only
+            dv = np.linalg.norm(VS - c, axis=1)
+            vnear = dv <= reach + 0.5 * best
+            en = ES[vnear[ES[:, 0]] & vnear[ES[:, 1]]]
+            if len(en) < 0.7 * len(ES):
+                near = (VS[vnear], (np.cumsum(vnear) - 1)[en])
+        for tilt, az, d in _directions(ax, u, w):
+            swept += 1
+            h_mean = surface.mean_edge_length
+            if near is not None and not any(map(math.isfinite, _route_barrier(
+                    near[0], near[1], ring_points, d, h_mean, best, tilt == 0.0, best_w))):
+                continue  # lower bounds above the best route's: this one cannot win
+            b, bw = _route_barrier(VS, ES, ring_points, d, h_mean, best, tilt == 0.0, best_w)
+            best_w = min(best_w, bw)
+            if b < best:
+                best = b
+                route = {"how": "plane_sweep", "side_vertices": int(len(VS)),
+                         "direction": [float(x) for x in d], "tilt_deg": tilt, "azimuth_deg": az}
+            if best <= length + give_up_below:
+                done = True
+                break
+        if done:
+            break
+    if not math.isfinite(best):
+        best = length
+    if not math.isfinite(best_w):
+        best_w = 0.0
+    esc = max(length, best)
+    if route:
+        route["barrier"] = float(best)
+    return esc, route, swept, float(best_w)
+
+
+# ---------------------------------------------------------------------------------------------
+# stability
+
+
+def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | None]:
+    """The ring pushed by ``delta`` [m] along the surface to each side (two sleeves; None where no
+    closed offset loop was found): loops of the isocurve at distance ``delta`` from the ring, told
+    apart by the side of the ring's binormal (inward normal x tangent) they lie on."""
+    P = ring.points
+    D = _dense(P, delta / 4)
+    T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
+    T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
+    _, nn = cKDTree(P).query(D)
+    B = np.cross(ring.normals[nn], T)
+    B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
+    V = surface.vertices
+    rho = 2.0 * delta
+    near = _in_box(surface, D.min(axis=0) - rho, D.max(axis=0) + rho)
+    tree = cKDTree(D)
+    dist, _ = tree.query(V[near], distance_upper_bound=rho)
+    best: list[Sleeve | None] = [None, None]
+    best_n = [0, 0]
+    for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
+        q = s.points(surface)
+        d, j = tree.query(q)
+        if d.max() > 2.0 * delta:
+            continue
+        side = np.einsum("ij,ij->i", q - D[j], B[j])
+        k = 0 if np.all(side > 0) else 1 if np.all(side < 0) else -1
+        if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
+            best[k], best_n[k] = s, len(s.edges)
+    return best
+
+
+def _in_box(surface: Surface, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Indices of the vertices inside the box [lo, hi] (vertices sorted by x once per surface)."""
+    order, xs = surface.x_order
+    cand = order[np.searchsorted(xs, lo[0], side="left"):np.searchsorted(xs, hi[0], side="right")]
+    P = surface.vertices[cand]
+    return cand[np.all((P[:, 1:] >= lo[1:]) & (P[:, 1:] <= hi[1:]), axis=1)]
+
+
+def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: float
+                    ) -> list[Sleeve]:
+    """Loops of the isocurve ``value == c`` of a function given on the ``near`` vertices only and
+    larger than c everywhere else (so only edges at near vertices can cross it); the same loops
+    as rings.isocurve_sleeves on the whole function, at the cost of the near part."""
+    if not len(near):
+        return []
+    f = np.full(surface.n_vertices, max(1e3 * abs(c), float(values.max())))
+    f[near] = values
+    span = float(values.max() - values.min()) or 1.0
+    eps = 1e-9 * span  # keep c off vertex values: every crossing strictly inside its edge
+    for _ in range(8):
+        if not np.any(np.abs(values - c) < eps):
+            break
+        c += 3.1 * eps
+    ptr, _, eid = surface.adjacency
+    k = ptr[near + 1] - ptr[near]
+    idx = np.repeat(ptr[near], k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
+    cand = eid[idx]
+    E = surface.edges
+    ea, eb = f[E[cand, 0]], f[E[cand, 1]]
+    crossed = np.zeros(len(E), dtype=np.bool_)
+    crossed[cand[(ea < c) != (eb < c)]] = True
+    if not crossed.any():
+        return []
+    out_e, out_f, lp = link_loops(crossed, surface.edge_faces, surface.face_edges)
+    fa, fb = f[E[out_e, 0]], f[E[out_e, 1]]
+    t = (c - fa) / (fb - fa)
+    return [Sleeve(out_e[lp[i]:lp[i + 1]].copy(), t[lp[i]:lp[i + 1]].copy(),
+                   out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
+
+
+def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats
+              ) -> list[tuple[str, list[str]]]:
+    """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did)."""
+    h = surface.mean_edge_length
+    delta = params["cage.perturbation"] * h
+    jobs, owner = [], []
+    for i, r in enumerate(rings):
+        for s in offset_sleeves(surface, r, delta):
+            if s is not None:
+                jobs.append(s)
+                owner.append(i)
+    # two stages: a few rounds first, which already settle the rings that roll off (the rope never
+    # gets longer, so once it is shorter than the ring the verdict is in), then the rest in full
+    results = list(stretch_all(surface, jobs, FIRST_ROUNDS)[0]) if jobs else []
+    again = []
+    for k, ((status, out), i) in enumerate(zip(results, owner)):
+        if status not in (CONVERGED, COLLAPSED) and \
+                polyline_length(sleeve_polyline(surface, out)[0]) >= \
+                rings[i].length * (1 - TOL["family_length_rel"]):
+            again.append(k)
+    if again:
+        more, _ = stretch_all(surface, [results[k][1] for k in again], params["max_stretch_rounds"])
+        for k, res in zip(again, more):
+            results[k] = res
+    stats.restretched += len(jobs)
+    sides: list[list[str]] = [[] for _ in rings]
+    spacing = h / 4
+    for i, (status, out) in zip(owner, results):
+        r = rings[i]
+        tol_len = TOL["family_length_rel"] * r.length
+        if status == COLLAPSED:
+            sides[i].append("collapse")
+            continue
+        pts = sleeve_polyline(surface, out)[0]
+        L = polyline_length(pts)
+        if L < r.length - tol_len:
+            sides[i].append("shorter")
+            continue
+        if status != CONVERGED:
+            sides[i].append("unconverged")
+            continue
+        d = _hausdorff(_dense(r.points, spacing), _dense(pts, spacing))
+        if d <= max(params["merge_tolerance"] * h, 0.5 * delta):
+            sides[i].append("returns")
+        elif L <= r.length + tol_len:
+            sides[i].append("translate")
+        else:
+            sides[i].append("longer_elsewhere")
+    out: list[tuple[str, list[str]]] = []
+    for s in sides:
+        if any(x in ("collapse", "shorter") for x in s):
+            out.append(("unstable", s))
+        elif "translate" in s:
+            out.append(("neutral", s))
+        elif any(x in ("returns", "longer_elsewhere") for x in s):
+            out.append(("stable", s))
+        else:
+            out.append(("unknown", s))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# linking
+
+
+def _linking(surface: Surface, rings: list[Ring], need: list[bool]) -> list[list[int] | None]:
+    """Linking numbers with the solid's H1 basis for the rings that need them (None: unknown)."""
+    out: list[list[int] | None] = [None] * len(rings)
+    if surface.genus == 0:
+        return [[] for _ in rings]
+    basis = solid_basis(surface)
+    if not basis.verified:  # no proof that the loops span H1 of the solid: linking unknown
+        return out
+    for i, r in enumerate(rings):
+        if need[i]:
+            out[i] = [int(x) for x in np.asarray(ring_linking(surface, r.points, r.normals, basis))]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the stage
+
+
+def _linking_class(lk: list[int] | None) -> tuple[int, ...] | None:
+    """Linking vector up to the ring's direction (first non-zero entry positive)."""
+    if lk is None:
+        return None
+    v = [int(x) for x in lk]
+    first = next((x for x in v if x), 0)
+    return tuple(-x for x in v) if first < 0 else tuple(v)
+
+
+def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) -> list[int]:
+    """Family id per ring: same kind and linking class, lengths within FAMILY_REL_LENGTH, and
+    chained by neighbours closer than ``reach`` [m] (symmetric Hausdorff distance). Linked rings
+    of one class and length are one family wherever they lie: they go around the same handle
+    (a torus's meridians), so one of them is enough."""
+    n = len(rings)
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    lo = [r.points.min(axis=0) for r in rings]
+    hi = [r.points.max(axis=0) for r in rings]
+    trees: dict[int, cKDTree] = {}
+
+    def within(i: int, j: int) -> bool:
+        for x, y in ((i, j), (j, i)):
+            t = trees.get(y) or trees.setdefault(y, cKDTree(rings[y].points))
+            d, _ = t.query(rings[x].points, distance_upper_bound=reach)
+            if not np.all(np.isfinite(d)):
+                return False
+        return True
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if kinds[i] != kinds[j] or links[i] != links[j] or rings[i].separating != rings[j].separating:
+                continue
+            li, lj = rings[i].length, rings[j].length
+            if abs(li - lj) > FAMILY_REL_LENGTH * max(li, lj):
+                continue
+            if find(i) == find(j):
+                continue
+            if kinds[i] == "topological" and links[i] is not None and any(links[i]):
+                parent[find(i)] = find(j)
+                continue
+            if np.any(lo[i] - hi[j] > reach) or np.any(lo[j] - hi[i] > reach):
+                continue
+            if within(i, j):
+                parent[find(i)] = find(j)
+    return [find(i) for i in range(n)]
+
+
+# family members whose stability is tested (the shortest ones): enough to find one a rope rests on
+TESTED_PER_FAMILY = 3
+
+
+def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params: Params,
+             isovalue_step: float) -> tuple[list[Ring], CageStats]:
+    """Fill ``ring.cage`` for every ring; return the rings that cage (all with ``cage.keep_all``,
+    the others with kind "none") and the stage's counts.
+
+    Order of work (cheap first): linking of non-separating rings, families, stability of a few
+    members per family, escape length of each family's representative only."""
+    stats = CageStats(rings=len(rings))
+    if not rings:
+        return [], stats
+    min_margin = params["cage.min_margin"]
+    links = _linking(surface, rings, [not r.separating for r in rings])
+    linked: list[bool | None] = []
+    for r, lk in zip(rings, links):
+        linked.append(False if r.separating else (None if lk is None else is_linked(np.asarray(lk))))
+    kinds = ["topological" if lk else "geometric" for lk in linked]
+    reach = 3.0 * isovalue_step + 4.0 * params["cage.perturbation"] * surface.mean_edge_length
+    fam = _families(rings, kinds, [_linking_class(x) for x in links], reach)
+    members: dict[int, list[int]] = {}
+    for i, f in enumerate(fam):
+        members.setdefault(f, []).append(i)
+    tested = []
+    for f, ms in members.items():
+        ms.sort(key=lambda i: (rings[i].length, -rings[i].support))
+        tested.extend(ms[:TESTED_PER_FAMILY])
+    stab: dict[int, tuple[str, list[str]]] = dict(
+        zip(tested, stability(surface, [rings[i] for i in tested], params, stats)))
+    # representative of each family: where a rope rests (stable, else neutral), then the shortest,
+    # then the best supported
+    pref = {"stable": 0, "neutral": 1, "unknown": 2, "unstable": 3}
+    rep: dict[int, int] = {}
+    for f, ms in members.items():
+        rep[f] = min((i for i in ms if i in stab),
+                     key=lambda i: (pref[stab[i][0]], rings[i].length, -rings[i].support))
+        if kinds[rep[f]] == "topological" and len(ms) > 2:
+            # every member cages (linked, whatever its length): report the middle of the family
+            # (a handle's meridian half-way along it, not one at its foot by the table) - the
+            # member nearest the members' mean centre among those within 2 % of the shortest
+            cs = np.array([rings[i].points.mean(axis=0) for i in ms])
+            short = min(rings[i].length for i in ms)
+            near = [k for k, i in enumerate(ms) if rings[i].length <= (1.0 + FAMILY_REL_LENGTH) * short]
+            mid = ms[min(near, key=lambda k: float(np.linalg.norm(cs[k] - cs.mean(axis=0))))]
+            if mid not in stab:
+                stab[mid] = stability(surface, [rings[mid]], params, stats)[0]
+            if stab[mid][0] != "unstable":
+                rep[f] = mid
+    extent: dict[int, float] = {}
+    for f, ms in members.items():
+        cs = np.array([rings[i].points.mean(axis=0) for i in ms])
+        extent[f] = float(np.max(np.linalg.norm(cs[:, None] - cs[None], axis=2))) if len(cs) > 1 else 0.0
+    keep: list[Ring] = []
+    for i, r in enumerate(rings):
+        st, what = stab.get(i, ("untested", []))
+        f = fam[i]
+        cage = Cage(kind=kinds[i], length=float(r.length), stable=(st == "stable"),
+                    linking=list(links[i] or []), family_extent=extent[f], family=int(f))
+        cage.escape_route = {"candidate": kinds[i] if linked[i] is not None else "unknown",
+                             "stability": st, "perturbed": what, "family_size": len(members[f])}
+        reason = None
+        if rep[f] != i:
+            reason = "duplicate_family"
+        elif linked[i] is None:
+            reason = "unclassified"
+        elif st == "unstable":
+            reason = "unstable"
+        elif kinds[i] == "geometric" and st not in ("stable", "neutral"):
+            # a waist is a cage only where a rope rests: no perturbation came back with evidence
+            # (no offset loop on either side, or none converged), so nothing shows that it does
+            reason = "unverified"
+        elif kinds[i] == "geometric":
+            labels = side_labels(surface, sleeves[i]) if r.separating else None
+            if labels is None:  # a tunnel loop: the rope slides out of the hole
+                cage.escape_length, cage.margin = float(r.length), 0.0
+                cage.escape_route.update(how="tunnel", note="non-separating and not linked")
+            else:
+                esc, route, n, width = escape_length(surface, r.points, labels, r.length,
+                                                     give_up_below=min_margin)
+                stats.routes += n
+                cage.escape_length, cage.margin = float(esc), float(esc - r.length)
+                cage.escape_width = width
+                cage.escape_route.update(route)
+            if cage.margin < min_margin:
+                # a sliding family without margin is reported as neutral: the rope slides off
+                reason = "neutral" if st == "neutral" else "no_margin"
+        if reason is not None:
+            setattr(stats, reason, getattr(stats, reason) + 1)
+            cage.reason = reason
+            cage.kind = "none"
+        else:
+            setattr(stats, cage.kind, getattr(stats, cage.kind) + 1)
+        r.cage = cage
+        if reason is None or params["cage.keep_all"]:
+            keep.append(r)
+    return keep, stats

@@ -1,0 +1,970 @@
+"""Stage 'stretch' (paper §III-C): shorten each initial ring to a locally shortest loop.
+
+A rope is held as a *sleeve*: the cyclic list of edges it crosses (``se``, with the crossing
+parameter ``st`` in [0, 1] along ``edges[e, 0] -> edges[e, 1]``) and of the faces between
+consecutive crossings (``sf[i]`` holds crossings i and i+1). Every segment therefore lies in one
+triangle, so the rope never leaves the surface.
+
+For a fixed sleeve the rope length is a convex function of the crossing parameters (a sum of norms
+of affine maps), and the paper's *edge operator* (equal-angle condition after unfolding) is exact
+coordinate descent on it. We minimise it exactly with a projected Newton method whose Hessian is
+cyclic tridiagonal (O(n) per step), which reaches the equal-angle condition at every free crossing
+to machine precision. Where crossings are clamped to a vertex v the rope passes through v; the
+*node operator* then compares the surface angles on both sides of the rope at v: if the side the
+sleeve runs on is smaller than pi the rope is released inside that fan, if the other side is smaller
+than pi the sleeve is re-routed around v through the other fan (both strictly shorten the rope).
+A sleeve that enters and leaves a face through the same edge is cut back. The loop ends when every
+vertex the rope touches has both surface angles >= pi (up to ``ANGLE_EPS``) and Newton has converged:
+this is the geodesic certificate of DESIGN.md.
+
+The hot loops are compiled with numba (``cache=True``); with NUMBA_DISABLE_JIT=1 the same code runs
+as plain Python, which is how bench/ measures what compiling buys.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+import numba
+from numba import njit, prange
+
+from ..model.tolerances import ANGLE_EPS, SNAP, STALL, TOL, VTOL  # noqa: E402 (the one tolerance table)
+
+# status codes of stretch_sleeve
+CONVERGED = 0
+COLLAPSED = 1
+MAX_ROUNDS = 2
+OVERFLOW = 3  # stretch_many only: the result did not fit its slot
+
+
+@njit(cache=True)
+def _vangle(ax, ay, az, bx, by, bz):
+    cx = ay * bz - az * by
+    cy = az * bx - ax * bz
+    cz = ax * by - ay * bx
+    return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ax * bx + ay * by + az * bz)
+
+
+@njit(cache=True)
+def _corner(faces, corner, f, v):
+    for k in range(3):
+        if faces[f, k] == v:
+            return corner[f, k]
+    return -1.0
+
+
+@njit(cache=True)
+def _shared_edge(face_edges, f, g):
+    for i in range(3):
+        for j in range(3):
+            if face_edges[f, i] == face_edges[g, j]:
+                return face_edges[f, i]
+    return -1
+
+
+@njit(cache=True)
+def _point(V, edges, e, t, out):
+    a = edges[e, 0]
+    b = edges[e, 1]
+    for k in range(3):
+        out[k] = (1.0 - t) * V[a, k] + t * V[b, k]
+
+
+@njit(cache=True)
+def _length(V, edges, se, st, n):
+    """Rope length of a sleeve (no allocation: called in every line-search step)."""
+    a = edges[se[n - 1], 0]
+    b = edges[se[n - 1], 1]
+    t = st[n - 1]
+    px = (1.0 - t) * V[a, 0] + t * V[b, 0]
+    py = (1.0 - t) * V[a, 1] + t * V[b, 1]
+    pz = (1.0 - t) * V[a, 2] + t * V[b, 2]
+    L = 0.0
+    for i in range(n):
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        t = st[i]
+        x = (1.0 - t) * V[a, 0] + t * V[b, 0]
+        y = (1.0 - t) * V[a, 1] + t * V[b, 1]
+        z = (1.0 - t) * V[a, 2] + t * V[b, 2]
+        L += math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+        px, py, pz = x, y, z
+    return L
+
+
+@njit(cache=True)
+def _solve_cyclic(a, b, rhs, n):
+    """Solve the symmetric cyclic tridiagonal system diag a, off-diagonal b[i] = H[i, i+1 mod n]."""
+    x = np.empty(n)
+    if n == 1:
+        x[0] = rhs[0] / a[0]
+        return x
+    if n == 2:
+        h01 = b[0] + b[1]
+        det = a[0] * a[1] - h01 * h01
+        x[0] = (a[1] * rhs[0] - h01 * rhs[1]) / det
+        x[1] = (a[0] * rhs[1] - h01 * rhs[0]) / det
+        return x
+    c = b[n - 1]
+    gamma = -a[0]
+    d = a.copy()
+    d[0] -= gamma
+    d[n - 1] -= c * c / gamma
+    u = np.zeros(n)
+    u[0] = gamma
+    u[n - 1] = c
+    # Thomas algorithm on two right-hand sides at once
+    cp = np.empty(n)
+    y = rhs.copy()
+    z = u
+    cp[0] = b[0] / d[0]
+    y[0] = y[0] / d[0]
+    z[0] = z[0] / d[0]
+    for i in range(1, n):
+        off = b[i - 1]
+        m = d[i] - off * cp[i - 1]
+        cp[i] = b[i] / m if i < n - 1 else 0.0
+        y[i] = (y[i] - off * y[i - 1]) / m
+        z[i] = (z[i] - off * z[i - 1]) / m
+    for i in range(n - 2, -1, -1):
+        y[i] -= cp[i] * y[i + 1]
+        z[i] -= cp[i] * z[i + 1]
+    fac = (y[0] + c * y[n - 1] / gamma) / (1.0 + z[0] + c * z[n - 1] / gamma)
+    for i in range(n):
+        x[i] = y[i] - fac * z[i]
+    return x
+
+
+@njit(cache=True)
+def newton_sleeve(V, edges, se, st, n, gtol, max_iter):
+    """Minimise the rope length over the crossing parameters of a fixed sleeve (in place).
+
+    Returns (length, converged). Crossings whose neighbouring segment has zero length (several
+    crossings clamped at one vertex) are held fixed: the node operator decides about them."""
+    A = np.empty((n, 3))
+    D = np.empty((n, 3))
+    for i in range(n):
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        for k in range(3):
+            A[i, k] = V[a, k]
+            D[i, k] = V[b, k] - V[a, k]
+    X = np.empty((n, 3))
+    U = np.empty((n, 3))
+    ln = np.empty(n)
+    g = np.empty(n)
+    diag = np.empty(n)
+    off = np.empty(n)
+    free = np.zeros(n, dtype=np.bool_)
+    push = np.zeros(n)
+    tnew = np.empty(n)
+    tiny = 1e-14
+    L = 0.0
+    converged = False
+    iters = 0
+    for it in range(max_iter):
+        iters += 1
+        for i in range(n):
+            for k in range(3):
+                X[i, k] = A[i, k] + st[i] * D[i, k]
+        L = 0.0
+        for i in range(n):
+            j = (i + 1) % n
+            s = 0.0
+            for k in range(3):
+                U[i, k] = X[j, k] - X[i, k]
+                s += U[i, k] * U[i, k]
+            s = math.sqrt(s)
+            ln[i] = s
+            L += s
+            if s > 0:
+                for k in range(3):
+                    U[i, k] /= s
+        scale = L / n + tiny
+        gmax = 0.0
+        for i in range(n):
+            p = (i - 1) % n
+            free[i] = False
+            g[i] = 0.0
+            push[i] = 0.0
+            if ln[p] <= tiny * scale or ln[i] <= tiny * scale:
+                continue
+            gi = 0.0
+            for k in range(3):
+                gi += (U[p, k] - U[i, k]) * D[i, k]
+            g[i] = gi
+            # epsilon-active set (Bertsekas): a crossing next to a vertex that the gradient pushes
+            # onto it goes straight to the vertex (Newton alone crawls there: its Hessian ~ 1/l)
+            if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
+                push[i] = -1.0 if gi > 0.0 else 1.0
+                if abs(gi) > gmax:
+                    gmax = abs(gi)
+                continue
+            push[i] = 0.0
+            if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
+                free[i] = True
+                if abs(gi) > gmax:
+                    gmax = abs(gi)
+        if gmax <= gtol:
+            converged = True
+            break
+        # Hessian: segment i couples crossings i and i+1 through P_i = (I - u u^T) / l_i
+        for i in range(n):
+            diag[i] = 0.0
+            off[i] = 0.0
+        for i in range(n):
+            j = (i + 1) % n
+            if ln[i] <= tiny * scale:
+                continue
+            inv = 1.0 / ln[i]
+            ud_i = U[i, 0] * D[i, 0] + U[i, 1] * D[i, 1] + U[i, 2] * D[i, 2]
+            ud_j = U[i, 0] * D[j, 0] + U[i, 1] * D[j, 1] + U[i, 2] * D[j, 2]
+            dd_ii = D[i, 0] * D[i, 0] + D[i, 1] * D[i, 1] + D[i, 2] * D[i, 2]
+            dd_jj = D[j, 0] * D[j, 0] + D[j, 1] * D[j, 1] + D[j, 2] * D[j, 2]
+            dd_ij = D[i, 0] * D[j, 0] + D[i, 1] * D[j, 1] + D[i, 2] * D[j, 2]
+            diag[i] += (dd_ii - ud_i * ud_i) * inv
+            diag[j] += (dd_jj - ud_j * ud_j) * inv
+            off[i] = -(dd_ij - ud_i * ud_j) * inv
+        dmean = 0.0
+        for i in range(n):
+            dmean += diag[i]
+        lam = 1e-10 * dmean / n + 1e-300
+        rhs = np.empty(n)
+        for i in range(n):
+            if free[i]:
+                diag[i] += lam
+                rhs[i] = -g[i]
+            else:
+                diag[i] = 1.0
+                rhs[i] = 0.0
+                off[i] = 0.0
+                off[(i - 1) % n] = 0.0
+        step = _solve_cyclic(diag, off, rhs, n)
+        slope = 0.0
+        for i in range(n):
+            slope += g[i] * step[i]
+        if slope >= 0.0:  # not a descent direction (ill-conditioned): fall back to gradient
+            for i in range(n):
+                step[i] = rhs[i] / diag[i]
+        alpha = 1.0
+        accepted = False
+        for i in range(n):
+            if push[i] != 0.0:
+                step[i] = push[i]
+                slope += g[i] * push[i]
+        for ls in range(40):
+            for i in range(n):
+                v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
+                tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+            Lnew = _length(V, edges, se, tnew, n)
+            if Lnew < L:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            converged = True  # no decrease possible at working precision
+            break
+        for i in range(n):
+            st[i] = tnew[i]
+    return _length(V, edges, se, st, n), converged, iters
+
+
+@njit(cache=True)
+def _clamped_vertex(edges, se, st, i):
+    if st[i] <= 0.0:
+        return edges[se[i], 0]
+    if st[i] >= 1.0:
+        return edges[se[i], 1]
+    return -1
+
+
+@njit(cache=True)
+def _fan_pos(fan_ptr, fan_faces, v, f):
+    for i in range(fan_ptr[v], fan_ptr[v + 1]):
+        if fan_faces[i] == f:
+            return i - fan_ptr[v]
+    return -1
+
+
+@njit(cache=True)
+def _wedge(V, edges, faces, corner, v, p, q, wfaces, spokes, m, theta):
+    """Unfolded angles of a fan wedge at v from direction p to direction q.
+
+    wfaces[0..m] are the faces, spokes[0..m-1] the edges between consecutive faces (from v).
+    Fills theta[:m] with the angle of each spoke and returns the total angle at q."""
+    px, py, pz = p[0] - V[v, 0], p[1] - V[v, 1], p[2] - V[v, 2]
+    qx, qy, qz = q[0] - V[v, 0], q[1] - V[v, 1], q[2] - V[v, 2]
+    if m == 0:
+        return _vangle(px, py, pz, qx, qy, qz)
+    acc = 0.0
+    for i in range(m):
+        e = spokes[i]
+        w = edges[e, 1] if edges[e, 0] == v else edges[e, 0]
+        sx, sy, sz = V[w, 0] - V[v, 0], V[w, 1] - V[v, 1], V[w, 2] - V[v, 2]
+        if i == 0:
+            acc = _vangle(px, py, pz, sx, sy, sz)
+        else:
+            acc += _corner(faces, corner, wfaces[i], v)
+        theta[i] = acc
+    e = spokes[m - 1]
+    w = edges[e, 1] if edges[e, 0] == v else edges[e, 0]
+    sx, sy, sz = V[w, 0] - V[v, 0], V[w, 1] - V[v, 1], V[w, 2] - V[v, 2]
+    return acc + _vangle(sx, sy, sz, qx, qy, qz)
+
+
+@njit(cache=True)
+def _run_start(cv):
+    """Index where a run of crossings at one vertex begins (cv: vertex per crossing, -1 inside an
+    edge), so that scanning from it no run wraps around the end."""
+    n = len(cv)
+    for i in range(n):
+        if cv[i] != cv[(i - 1) % n]:
+            return i
+    return 0
+
+
+@njit(cache=True)
+def _run_end(cv, start, i):
+    """One past the last scan position of the run that starts at scan position i."""
+    n = len(cv)
+    v = cv[(start + i) % n]
+    j = i
+    while j < n and cv[(start + j) % n] == v:
+        j += 1
+    return j
+
+
+@njit(cache=True)
+def _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, theta):
+    """The wedge at vertex v of the run of m crossings starting at r0: neighbours p, q of the run
+    into pa, pb, its faces and spokes into wf, spk, spoke angles into theta; returns its angle."""
+    n = len(se)
+    ip = (r0 - 1) % n
+    iq = (r0 + m) % n
+    _point(V, edges, se[ip], st[ip], pa)
+    _point(V, edges, se[iq], st[iq], pb)
+    wf[0] = sf[ip]
+    for r in range(m):
+        spk[r] = se[(r0 + r) % n]
+        wf[r + 1] = sf[(r0 + r) % n]
+    return _wedge(V, edges, faces, corner, v, pa, pb, wf, spk, m, theta)
+
+
+@njit(cache=True)
+def _straight_in_wedge(V, edges, faces, v, p, q, wfaces, spokes, theta, total, m, out_t):
+    """Pull the rope off vertex v inside a wedge whose unfolded angle ``total`` is below pi.
+
+    The corner p' - v - q' (p', q' on the rope's segments at distance rho from v) is replaced by
+    the straight segment p'-q' of the unfolding; rho stays inside every wedge face, so the new
+    crossings lie strictly inside their spokes and the rope gets strictly shorter."""
+    rp = math.sqrt((p[0] - V[v, 0]) ** 2 + (p[1] - V[v, 1]) ** 2 + (p[2] - V[v, 2]) ** 2)
+    rq = math.sqrt((q[0] - V[v, 0]) ** 2 + (q[1] - V[v, 1]) ** 2 + (q[2] - V[v, 2]) ** 2)
+    rho = min(rp, rq)
+    for i in range(m + 1):
+        f = wfaces[i]
+        a = -1
+        b = -1
+        for k in range(3):
+            if faces[f, k] != v:
+                if a < 0:
+                    a = faces[f, k]
+                else:
+                    b = faces[f, k]
+        ex, ey, ez = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
+        wx, wy, wz = V[v, 0] - V[a, 0], V[v, 1] - V[a, 1], V[v, 2] - V[a, 2]
+        cx, cy, cz = ey * wz - ez * wy, ez * wx - ex * wz, ex * wy - ey * wx
+        height = math.sqrt(cx * cx + cy * cy + cz * cz) / math.sqrt(ex * ex + ey * ey + ez * ez)
+        if height < rho:
+            rho = height
+    rho *= 0.5
+    Px, Py = rho, 0.0
+    Qx, Qy = rho * math.cos(total), rho * math.sin(total)
+    dx, dy = Qx - Px, Qy - Py
+    for i in range(m):
+        wx2, wy2 = math.cos(theta[i]), math.sin(theta[i])
+        den = wx2 * dy - wy2 * dx
+        num = Px * dy - Py * dx
+        r = num / den if den != 0.0 else 0.0
+        e = spokes[i]
+        a = edges[e, 0]
+        b = edges[e, 1]
+        elen = math.sqrt((V[b, 0] - V[a, 0]) ** 2 + (V[b, 1] - V[a, 1]) ** 2 + (V[b, 2] - V[a, 2]) ** 2)
+        s_ = r / elen
+        if s_ < 1e-12:
+            s_ = 1e-12
+        if s_ > 1.0 - 1e-12:
+            s_ = 1.0 - 1e-12
+        out_t[i] = s_ if a == v else 1.0 - s_
+
+
+@njit(cache=True)
+def _cut_backtracks(se, st, sf):
+    """Remove pairs of consecutive crossings of the same edge (the rope entered a face and left it
+    through that edge again). Returns the shortened sleeve."""
+    n = len(se)
+    while n >= 2:
+        hit = -1
+        for i in range(n):
+            if se[i] == se[(i + 1) % n]:
+                hit = i
+                break
+        if hit < 0:
+            break
+        i = hit
+        j = (i + 1) % n
+        keep_face = sf[(i - 1) % n]  # other face of the edge: now holds crossings i-1 and j+1
+        m = n - 2
+        nse = np.empty(m, dtype=np.int64)
+        nst = np.empty(m)
+        nsf = np.empty(m, dtype=np.int64)
+        for r in range(m):
+            idx = (j + 1 + r) % n
+            nse[r] = se[idx]
+            nst[r] = st[idx]
+            nsf[r] = sf[idx]
+        if m > 0:
+            nsf[m - 1] = keep_face
+        se, st, sf, n = nse, nst, nsf, m
+    return se, st, sf
+
+
+@njit(cache=True)
+def _fan_walk(fan_ptr, fan_faces, face_edges, v, fx, fy, direction, wf, spokes):
+    """Walk around v from face fx to face fy in ``direction`` (+1 counter-clockwise): fills
+    wf[0..m] with the faces (wf[0] = fx) and spokes[0..m-1] with the edges crossed; returns m."""
+    deg = fan_ptr[v + 1] - fan_ptr[v]
+    cur = _fan_pos(fan_ptr, fan_faces, v, fx)
+    end = _fan_pos(fan_ptr, fan_faces, v, fy)
+    wf[0] = fx
+    m = 0
+    while cur != end:
+        nx = (cur + direction) % deg
+        spokes[m] = _shared_edge(face_edges, fan_faces[fan_ptr[v] + cur], fan_faces[fan_ptr[v] + nx])
+        wf[m + 1] = fan_faces[fan_ptr[v] + nx]
+        cur = nx
+        m += 1
+    return m
+
+
+@njit(cache=True)
+def _fan_path(fan_ptr, fan_faces, face_edges, v, fx, fy):
+    """Spokes and faces (after each spoke) around v from face fx to face fy, the shorter way."""
+    deg = fan_ptr[v + 1] - fan_ptr[v]
+    fwd = (_fan_pos(fan_ptr, fan_faces, v, fy) - _fan_pos(fan_ptr, fan_faces, v, fx)) % deg
+    wf = np.empty(deg + 1, dtype=np.int64)
+    spokes = np.empty(deg, dtype=np.int64)
+    m = _fan_walk(fan_ptr, fan_faces, face_edges, v, fx, fy, 1 if fwd <= deg - fwd else -1, wf, spokes)
+    return spokes[:m].copy(), wf[1:m + 1].copy()
+
+
+@njit(cache=True)
+def _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv):
+    """If the rope passes through one vertex twice (a spike or a figure eight), keep the larger
+    of its two loops, closed through that vertex. Returns (changed, se, st, sf)."""
+    n = len(se)
+    # fast exit: no vertex starts two runs
+    starts = np.empty(n, dtype=np.int64)
+    ns = 0
+    for i in range(n):
+        if cv[i] >= 0 and cv[i] != cv[(i - 1) % n]:
+            starts[ns] = cv[i]
+            ns += 1
+    if ns < 2:
+        return False, se, st, sf
+    srt = np.sort(starts[:ns])
+    dup = False
+    for i in range(1, ns):
+        if srt[i] == srt[i - 1]:
+            dup = True
+            break
+    if not dup:
+        return False, se, st, sf
+    for i in range(n):
+        v = cv[i]
+        if v < 0 or cv[(i + 1) % n] == v:
+            continue
+        # i ends a run at v; look for the next run at v after a gap
+        j = (i + 1) % n
+        gap = 0
+        while cv[j] != v and gap < n:
+            j = (j + 1) % n
+            gap += 1
+        a0 = i
+        while cv[(a0 - 1) % n] == v and (a0 - 1) % n != i:
+            a0 = (a0 - 1) % n
+        if gap == 0 or j == a0:  # came back to the same run: v is visited once
+            continue
+        # loop 1: crossings i+1 .. j-1 (gap of them); loop 2: the rest minus the runs
+        k = j
+        while cv[(k + 1) % n] == v and (k + 1) % n != i:
+            k = (k + 1) % n
+        rest = n - gap - ((k - i) % n + 1)
+        if gap >= rest:
+            first, count, fx, fy = (i + 1) % n, gap, sf[(j - 1) % n], sf[i]
+        else:
+            first, count, fx, fy = (k + 1) % n, rest, sf[(i - 1) % n], sf[k]
+            # loop 2 runs from after the second visit to before the first
+            j2 = i
+            while cv[(j2 - 1) % n] == v:
+                j2 = (j2 - 1) % n
+            fx = sf[(j2 - 1) % n]
+            count = (j2 - first) % n
+        if count < 2:
+            return True, se[:0].copy(), st[:0].copy(), sf[:0].copy()
+        spokes, wf = _fan_path(fan_ptr, fan_faces, face_edges, v, fx, fy)
+        m = len(spokes)
+        nse = np.empty(count + m, dtype=np.int64)
+        nst = np.empty(count + m)
+        nsf = np.empty(count + m, dtype=np.int64)
+        for r in range(count):
+            idx = (first + r) % n
+            nse[r] = se[idx]
+            nst[r] = st[idx]
+            nsf[r] = sf[idx]
+        nsf[count - 1] = fx
+        for r in range(m):
+            e = spokes[r]
+            nse[count + r] = e
+            nst[count + r] = 0.0 if edges[e, 0] == v else 1.0
+            nsf[count + r] = wf[r]
+        return True, nse, nst, nsf
+    return False, se, st, sf
+
+
+@njit(cache=True)
+def _common_vertex(faces, sf, n):
+    for k in range(3):
+        v = faces[sf[0], k]
+        common = True
+        for i in range(1, n):
+            f = sf[i]
+            if faces[f, 0] != v and faces[f, 1] != v and faces[f, 2] != v:
+                common = False
+                break
+        if common:
+            return v
+    return -1
+
+
+@njit(cache=True)
+def _clamp_to_vertices(edges, fan_ptr, se, st):
+    """Pass 1 of a round: crossings within VTOL of a vertex are put at the vertex (run analysis
+    needs a clean picture of where the rope touches vertices; moving it changes length by <= VTOL*l).
+    Returns the vertex of each crossing (-1 inside an edge) and a bound on the re-routed length."""
+    n = len(se)
+    cv = np.empty(n, dtype=np.int64)
+    bound = n
+    for i in range(n):
+        if st[i] < VTOL:
+            st[i] = 0.0
+        elif st[i] > 1.0 - VTOL:
+            st[i] = 1.0
+        cv[i] = _clamped_vertex(edges, se, st, i)
+        if cv[i] >= 0:
+            bound += fan_ptr[cv[i] + 1] - fan_ptr[cv[i]]
+    return cv, bound
+
+
+@njit(cache=True)
+def _on_one_vertex(cv):
+    if cv[0] < 0:
+        return False
+    for i in range(len(cv)):
+        if cv[i] != cv[0]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _node_operator(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                   se, st, sf, cv, bound, pa, pb):
+    """Pass 3 of a round: at every run of crossings clamped at one vertex v, compare the surface
+    angles on both sides of the rope; release it inside its own fan, or re-route the sleeve
+    through the other fan, where that side is below pi. Returns (changed, new se, st, sf)."""
+    n = len(se)
+    start = _run_start(cv)
+    nse = np.empty(bound, dtype=np.int64)
+    nst = np.empty(bound)
+    nsf = np.empty(bound, dtype=np.int64)
+    scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
+    for i in range(n):
+        if cv[i] >= 0:
+            d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
+            if n + d > scratch:
+                scratch = n + d
+    wf_buf = np.empty(scratch, dtype=np.int64)
+    spk_buf = np.empty(scratch, dtype=np.int64)
+    owf_buf = np.empty(scratch, dtype=np.int64)
+    osp_buf = np.empty(scratch, dtype=np.int64)
+    th_buf = np.empty(scratch)
+    tt_buf = np.empty(scratch)
+    k = 0
+    changed = False
+    i = 0
+    while i < n:
+        idx = (start + i) % n
+        v = cv[idx]
+        if v < 0:
+            nse[k] = se[idx]
+            nst[k] = st[idx]
+            nsf[k] = sf[idx]
+            k += 1
+            i += 1
+            continue
+        j = _run_end(cv, start, i)
+        m = j - i
+        r0 = (start + i) % n
+        wf = wf_buf[: m + 1]
+        spk = spk_buf[:m]
+        side = _run_wedge(V, edges, faces, corner, se, st, sf, r0, m, v, pa, pb, wf, spk, th_buf)
+        other = angle_sum[v] - side
+        if side < math.pi - ANGLE_EPS:
+            # the rope can leave v inside its own fan: straight segment in the unfolding
+            done = True
+            mm = m
+            owf, osp = wf, spk
+        elif other < math.pi - ANGLE_EPS:
+            # node operator: route the sleeve around v through the other fan
+            done = True
+            direction = -1 if fan_faces[fan_ptr[v] + (_fan_pos(fan_ptr, fan_faces, v, wf[0]) + 1)
+                                        % (fan_ptr[v + 1] - fan_ptr[v])] == wf[1] else 1
+            mm = _fan_walk(fan_ptr, fan_faces, face_edges, v, wf[0], wf[m], direction,
+                           owf_buf, osp_buf)
+            owf, osp = owf_buf[: mm + 1], osp_buf[:mm]
+            if mm > 0:
+                side = _wedge(V, edges, faces, corner, v, pa, pb, owf, osp, mm, th_buf)
+        else:
+            done = False
+            mm = m
+            owf, osp = wf, spk
+        tt = tt_buf[:mm]
+        if done:
+            if mm > 0:
+                _straight_in_wedge(V, edges, faces, v, pa, pb, owf, osp, th_buf, side, mm, tt)
+        else:
+            for r in range(m):
+                tt[r] = st[(r0 + r) % n]
+        for r in range(mm):
+            nse[k] = osp[r]
+            nst[k] = tt[r]
+            nsf[k] = owf[r + 1]
+            k += 1
+        changed = changed or done
+        i = j
+    return changed, nse[:k].copy(), nst[:k].copy(), nsf[:k].copy()
+
+
+@njit(cache=True)
+def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                   se, st, sf, max_rounds, gtol):
+    """Stretch one ring to a locally shortest loop: rounds of (cut back-tracks, collapse checks,
+    Newton on the crossing parameters, clamp to vertices, resolve pinches, node operator) until
+    the rope stops getting shorter.
+
+    Returns (status, se, st, sf, rounds, Newton iterations, Newton work = sum of iterations * n)."""
+    se = se.copy()
+    st = st.copy()
+    sf = sf.copy()
+    pa = np.empty(3)
+    pb = np.empty(3)
+    status = MAX_ROUNDS
+    rounds = 0
+    prev_L = -1.0
+    iters = 0
+    work = 0
+    rerouting = False
+    best_L = np.inf
+    stall = 0
+    for rnd in range(max_rounds):
+        rounds = rnd + 1
+        se, st, sf = _cut_backtracks(se, st, sf)
+        n = len(se)
+        if n < 3:
+            status = COLLAPSED
+            break
+        if _common_vertex(faces, sf, n) >= 0:  # the rope only encircles one vertex: shrinks onto it
+            status = COLLAPSED
+            break
+        # while the node operator is still re-routing, a few Newton steps per round suffice;
+        # convergence is only demanded once the sleeve has settled
+        was_rerouting = rerouting
+        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100)
+        iters += it
+        work += it * n
+        # the node operator only acts where it shortens the rope; if nothing got shorter for
+        # STALL rounds the changes are below round-off: the rope is as short as it can be made
+        if L < best_L - 1e-13 * L:
+            best_L = L
+            stall = 0
+        else:
+            stall += 1
+            if stall > STALL:
+                status = CONVERGED
+                break
+        cv, bound = _clamp_to_vertices(edges, fan_ptr, se, st)
+        if _on_one_vertex(cv):  # the rope shrank onto one vertex
+            status = COLLAPSED
+            break
+        pinched, se, st, sf = _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv)
+        if pinched:
+            rerouting = True
+            continue
+        changed, nse, nst, nsf = _node_operator(V, edges, faces, face_edges, corner, angle_sum,
+                                                fan_ptr, fan_faces, se, st, sf, cv, bound, pa, pb)
+        rerouting = changed
+        if changed:
+            if len(nse) < 3:
+                status = COLLAPSED
+                break
+            se, st, sf = nse, nst, nsf
+            continue
+        if conv or (not was_rerouting and abs(prev_L - L) <= 1e-14 * L):  # or no progress at all
+            status = CONVERGED
+            break
+        prev_L = L
+    return status, se, st, sf, rounds, iters, work
+
+
+@njit(cache=True)
+def sleeve_certificate(V, edges, faces, corner, angle_sum, se, st, sf):
+    """Largest violation [rad] of the locally-shortest conditions on a stretched sleeve: the
+    equal-angle condition at every crossing strictly inside its edge, and both surface angles
+    >= pi wherever the rope runs through a vertex."""
+    n = len(se)
+    pa = np.empty(3)
+    pb = np.empty(3)
+    x = np.empty(3)
+    err = 0.0
+    cv = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cv[i] = _clamped_vertex(edges, se, st, i)
+    start = _run_start(cv)
+    i = 0
+    while i < n:
+        idx = (start + i) % n
+        v = cv[idx]
+        if v < 0:
+            _point(V, edges, se[(idx - 1) % n], st[(idx - 1) % n], pa)
+            _point(V, edges, se[(idx + 1) % n], st[(idx + 1) % n], pb)
+            _point(V, edges, se[idx], st[idx], x)
+            a = edges[se[idx], 0]
+            b = edges[se[idx], 1]
+            dx, dy, dz = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
+            s1 = _vangle(pa[0] - x[0], pa[1] - x[1], pa[2] - x[2], dx, dy, dz)
+            s2 = _vangle(pb[0] - x[0], pb[1] - x[1], pb[2] - x[2], dx, dy, dz)
+            e = abs(s1 + s2 - math.pi)
+            if e > err:
+                err = e
+            i += 1
+            continue
+        j = _run_end(cv, start, i)
+        m = j - i
+        side = _run_wedge(V, edges, faces, corner, se, st, sf, (start + i) % n, m, v, pa, pb,
+                          np.empty(m + 1, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m))
+        worst = min(side, angle_sum[v] - side)
+        if math.pi - worst > err:
+            err = math.pi - worst
+        i = j
+    return err
+
+
+@njit(cache=True, parallel=True)
+def stretch_many(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                 ptr, se_all, st_all, sf_all, max_rounds, gtol):
+    """stretch_sleeve for many rings at once, in parallel threads (rings are independent).
+
+    Ring i comes as se_all[ptr[i]:ptr[i+1]] etc. Results go to arrays with room for 4 n + 64
+    crossings per ring; a ring needing more is marked OVERFLOW and stretched again alone."""
+    m = len(ptr) - 1
+    cap = np.empty(m + 1, dtype=np.int64)
+    cap[0] = 0
+    for i in range(m):
+        cap[i + 1] = cap[i] + 4 * (ptr[i + 1] - ptr[i]) + 64
+    out_e = np.empty(cap[m], dtype=np.int64)
+    out_t = np.empty(cap[m])
+    out_f = np.empty(cap[m], dtype=np.int64)
+    out_n = np.zeros(m, dtype=np.int64)
+    status = np.empty(m, dtype=np.int64)
+    stats = np.zeros((m, 3), dtype=np.int64)
+    for i in prange(m):
+        a, b = ptr[i], ptr[i + 1]
+        st_, e, t, f, rounds, iters, work = stretch_sleeve(
+            V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+            se_all[a:b], st_all[a:b], sf_all[a:b], max_rounds, gtol)
+        stats[i, 0] = rounds
+        stats[i, 1] = iters
+        stats[i, 2] = work
+        if len(e) > cap[i + 1] - cap[i]:
+            status[i] = OVERFLOW
+            continue
+        status[i] = st_
+        out_n[i] = len(e)
+        out_e[cap[i]:cap[i] + len(e)] = e
+        out_t[cap[i]:cap[i] + len(e)] = t
+        out_f[cap[i]:cap[i] + len(e)] = f
+    return status, cap, out_n, out_e, out_t, out_f, stats
+
+
+# ---------------------------------------------------------------------------------------------
+# Python layer: sleeves in, Ring objects out
+
+# numba's workqueue threading layer aborts the process ("Concurrent access has been detected")
+# when two threads enter a parallel kernel at once (a service plan beside a topic plan); the
+# parallel kernel is entered by one thread at a time. Kept under the threadsafe omp / tbb layers
+# too: two kernels at once would only oversubscribe the cores. stretch_many is the project's
+# only parallel=True kernel (besides _layer_probe); fcl and open3d objects are built per plan.
+_PARALLEL_LOCK = threading.Lock()
+
+
+def _numba_surface_args(surface):
+    return (surface.vertices, surface.edges, surface.faces, surface.face_edges,
+            surface.corner_angles, surface.angle_sum, surface.fan_ptr, surface.fan_faces)
+
+
+def certificate(surface, sleeve) -> float:
+    """Geodesic certificate error [rad] of a stretched Sleeve (0 for an exact locally shortest loop)."""
+    return float(sleeve_certificate(surface.vertices, surface.edges, surface.faces,
+                                    surface.corner_angles, surface.angle_sum,
+                                    sleeve.edges, sleeve.t, sleeve.faces))
+
+
+def stretch(surface, sleeve, max_rounds: int = 2000):
+    """Stretch one Sleeve; returns (status, Sleeve) with status CONVERGED, COLLAPSED or MAX_ROUNDS."""
+    from .rings import Sleeve
+
+    gtol = TOL["newton_gradient"] * surface.mean_edge_length
+    status, se, st, sf, _, _, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
+                                           sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
+                                           int(max_rounds), gtol)
+    return int(status), Sleeve(se, st, sf, sleeve.isovalue)
+
+
+def _stretch_batch(surface, sleeves, max_rounds: int, gtol: float):
+    """One call of the parallel kernel on ``sleeves`` (the caller holds _PARALLEL_LOCK)."""
+    from .rings import Sleeve
+
+    # neighbouring rings cost alike (a limb's rings all travel far); prange hands each thread a
+    # contiguous block, so deal the rings out cyclically to balance the threads
+    threads = numba.get_num_threads()
+    order = np.argsort(np.arange(len(sleeves)) % threads, kind="stable")
+    todo = [sleeves[i] for i in order]
+    lens = np.array([len(s.edges) for s in todo], dtype=np.int64)
+    ptr = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+    se = np.concatenate([s.edges for s in todo]).astype(np.int64)
+    st = np.concatenate([s.t for s in todo]).astype(np.float64)
+    sf = np.concatenate([s.faces for s in todo]).astype(np.int64)
+    status, cap, out_n, oe, ot, of, stats = stretch_many(
+        *_numba_surface_args(surface), ptr, se, st, sf, int(max_rounds), gtol)
+    out: list = [None] * len(sleeves)
+    for j, i in enumerate(order):
+        s = sleeves[i]
+        if status[j] == OVERFLOW:
+            out[i] = stretch(surface, s, max_rounds)
+            continue
+        a = cap[j]
+        b = a + out_n[j]
+        out[i] = (int(status[j]), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(), s.isovalue))
+    return out, stats.sum(axis=0)
+
+
+def coarse_to_fine(n: int) -> np.ndarray:
+    """A permutation of range(n) that visits the range evenly at every prefix (bit-reversed
+    order: 0, n/2, n/4, 3n/4, ...), so that rings stretched before a deadline span the object."""
+    if n <= 1:
+        return np.arange(n)
+    bits = int(n - 1).bit_length()
+    idx = np.arange(1 << bits)
+    rev = np.zeros_like(idx)
+    for b in range(bits):
+        rev |= ((idx >> b) & 1) << (bits - 1 - b)
+    return rev[rev < n]
+
+
+def stretch_all(surface, sleeves, max_rounds: int = 2000, deadline: float | None = None,
+                batch: int | None = None):
+    """Stretch many Sleeves in parallel; returns [(status, Sleeve)] in the same order, and the
+    summed (rounds, Newton iterations, Newton work).
+
+    ``deadline`` (a ``time.monotonic()`` value) makes it anytime: the rings are stretched in
+    batches of ``batch`` (default 2 per thread; doubled while the time left is more than 16
+    batches of the last one's duration), in :func:`coarse_to_fine` order of their
+    position in ``sleeves``; no batch starts after the deadline, nor when less time is left than
+    the previous batch took (waiting for another plan's batch counts as time spent); the entries
+    of rings not stretched are None."""
+    if not sleeves:
+        return [], np.zeros(3, dtype=np.int64)
+    gtol = TOL["newton_gradient"] * surface.mean_edge_length
+    if deadline is None:
+        with _PARALLEL_LOCK:
+            return _stretch_batch(surface, sleeves, max_rounds, gtol)
+    size = max(int(batch or 2 * numba.get_num_threads()), 1)
+    order = coarse_to_fine(len(sleeves))
+    out: list = [None] * len(sleeves)
+    work = np.zeros(3, dtype=np.int64)
+    last = 0.0
+    k = 0
+    while k < len(order):
+        left = deadline - time.monotonic()
+        if left <= last or not _PARALLEL_LOCK.acquire(timeout=left):
+            break
+        try:
+            t0 = time.monotonic()
+            idx = order[k:k + size]
+            res, w = _stretch_batch(surface, [sleeves[i] for i in idx], max_rounds, gtol)
+            last = time.monotonic() - t0
+        finally:
+            _PARALLEL_LOCK.release()
+        for i, r in zip(idx, res):
+            out[i] = r
+        work += w
+        k += len(idx)
+        # small batches leave threads idle behind their slowest ring: grow them while the
+        # time left is many batches long, so a far deadline costs about what one call does
+        if deadline - time.monotonic() > 8.0 * last * 2:
+            size *= 2
+    return out, work
+
+
+@njit(cache=True, parallel=True)
+def _layer_probe(n):
+    s = 0
+    for i in prange(n):
+        s += i
+    return s
+
+
+def threading_layer() -> tuple[str, bool, int]:
+    """numba's threading layer (started here if no parallel kernel ran yet), whether it is safe
+    to enter from several threads at once, and the number of threads of the parallel kernel."""
+    with _PARALLEL_LOCK:  # a parallel kernel like any other: one thread at a time
+        _layer_probe(2)
+    name = str(numba.threading_layer())
+    return name, name in ("tbb", "omp"), int(numba.get_num_threads())
+
+
+def sleeve_polyline(surface, sleeve):
+    """Points of a stretched sleeve with crossings clamped at one vertex merged into a vertex point.
+
+    Returns (points (n,3), a (n,), b (n,) with -1 for vertex points, t (n,))."""
+    E = surface.edges
+    e, t = sleeve.edges, sleeve.t
+    cv = np.where(t <= 0.0, E[e, 0], np.where(t >= 1.0, E[e, 1], -1))
+    n = len(e)
+    keep = np.ones(n, dtype=bool)
+    prev = np.roll(cv, 1)
+    keep &= ~((cv >= 0) & (cv == prev))
+    if not keep.any():  # all on one vertex
+        keep[0] = True
+    a = np.where(cv >= 0, cv, E[e, 0])[keep]
+    b = np.where(cv >= 0, -1, E[e, 1])[keep]
+    tt = np.where(cv >= 0, 0.0, t)[keep]
+    V = surface.vertices
+    pts = np.where((b < 0)[:, None], V[a], V[a] * (1 - tt)[:, None] + V[np.maximum(b, 0)] * tt[:, None])
+    return pts, a, b, tt
+
+
+def polyline_length(points: np.ndarray) -> float:
+    return float(np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1).sum())

@@ -64,7 +64,7 @@ from scipy.spatial.transform import Rotation
 
 from . import soft_hand as soft
 from ..cage.classify import hull_min_width
-from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes
+from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,

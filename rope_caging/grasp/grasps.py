@@ -399,6 +399,14 @@ def grasp_candidates(ring: Ring, params: Mapping[str, Any] | None = None,
                            reach=h.reach[i].copy(), reason=b.reasons[i]) for i in range(len(h))]
 
 
+def _settings(p: Params, vertices: np.ndarray, table: Support | None
+              ) -> tuple[int, int, float, np.ndarray, Support | None, np.ndarray]:
+    """(samples per ring, max grasps, approach distance, up, support plane, tool rotation)."""
+    return (int(p["samples_per_ring"]), int(p["max_grasps"]), float(p["approach_distance"]),
+            up_or_z(p["up"]), support_plane(vertices, p, table),
+            tool_rotation(p["tool_frame_rotation"]))
+
+
 def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 params: Mapping[str, Any] | None = None,
                 geom: GripperGeometry | None = None, table: Support | None = None,
@@ -418,12 +426,7 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     if geom is None and p["gripper.model"] == "soft":
         return plan_soft_grasps(vertices, faces, rings, p, table, families)
     geom = geom or GripperGeometry.from_params(p)
-    n = int(p["samples_per_ring"])
-    cap = int(p["max_grasps"])
-    d = float(p["approach_distance"])
-    up = up_or_z(p["up"])
-    support = support_plane(vertices, p, table)
-    tool = tool_rotation(p["tool_frame_rotation"])
+    n, cap, d, up, support, tool = _settings(p, vertices, table)
     collider: MeshCollider | None = None
     shapes = GripperShapes(geom)
     found: list[tuple[float, int, int, Grasp]] = []
@@ -470,6 +473,12 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         for v in verdicts:
             if v is not None:
                 rejections[v] += 1
+    return _result(found, cap, rejections, t0, support)
+
+
+def _result(found: list[tuple[float, int, int, Grasp]], cap: int, rejections: Counter[str],
+            t0: float, support: Support | None) -> GraspResult:
+    """The grasps best first (score, then ring rank, then sample order), at most ``cap``."""
     found.sort(key=lambda t: (-t[0], t[1], t[2]))
     grasps = [t[3] for t in found]
     if cap and len(grasps) > cap:
@@ -712,13 +721,8 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     tried."""
     t0 = time.perf_counter()
     geom = soft.SoftGeometry.from_params(p)
-    n = int(p["samples_per_ring"])
-    cap = int(p["max_grasps"])
-    d = float(p["approach_distance"])
+    n, cap, d, up, support, tool = _settings(p, vertices, table)
     clear = float(p["table_clearance"])
-    up = up_or_z(p["up"])
-    support = support_plane(vertices, p, table)
-    tool = tool_rotation(p["tool_frame_rotation"])
     found: list[tuple[float, int, int, Grasp]] = []
     if not rings:
         return GraspResult(grasps=[], rejected=0, rejections={},
@@ -778,13 +782,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 if any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
                                tilt, k, rank)[0] for tilt in _tilts(geom)):
                     break
-    found.sort(key=lambda t: (-t[0], t[1], t[2]))
-    grasps = [t[3] for t in found]
-    if cap and len(grasps) > cap:
-        grasps = grasps[:cap]
-    return GraspResult(grasps=grasps, rejected=int(sum(rejections.values())),
-                       rejections=dict(sorted(rejections.items())),
-                       seconds=time.perf_counter() - t0, support=support)
+    return _result(found, cap, rejections, t0, support)
 
 
 HINTS = {

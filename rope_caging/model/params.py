@@ -178,7 +178,7 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-5, max=1.0, section="grasps"),
     ParamSpec("gripper.max_opening", 0.14, "Largest distance between the two finger roots the "
               "hand can open to [m].", min=1e-4, max=10.0, section="grasps"),
-    # --- the soft hand (gripper.model: soft; see rope_caging/soft_hand.py) ---
+    # --- the soft hand (gripper.model: soft; see rope_caging/grasp/soft_hand.py) ---
     ParamSpec("gripper.soft.finger_length", 0.05, "Centre-line length of each soft finger, from "
               "its root to its tip [m]; a finger wraps a section of radius up to about "
               "finger_length / pi - finger_radius - cage_clearance with its tips meeting.",

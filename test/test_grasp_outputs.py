@@ -138,6 +138,12 @@ def test_replayed_bag_has_pre_grasp_poses_and_moveit_grasps(tmp_path):
     assert [g.id for g in got[out["moveit_grasps"]]] == [f"grasp_{k}" for k in range(n)]
     qualities = [g.grasp_quality for g in got[out["moveit_grasps"]]]
     assert qualities == sorted(qualities, reverse=True)
+    # the plan in the bag carries each grasp's cable strokes: open 0 < cage <= grasp [m]
+    plan = got[out["plan"]][0]
+    assert len(plan.grasps) == n
+    for g in plan.grasps:
+        assert g.hand_model == "soft" and np.all(np.asarray(g.stroke_open) == 0.0)
+        assert np.all((0.0 < np.asarray(g.stroke_cage)) & (np.asarray(g.stroke_cage) <= g.stroke_grasp))
 
 
 def test_node_refuses_moveit_postures_that_do_not_match_the_joints():

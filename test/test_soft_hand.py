@@ -269,3 +269,18 @@ def test_the_rigid_hand_stays_available(planned):
     mesh, _ = planned["waisted bottle"]
     plan = plan_mesh(mesh.vertices, mesh.faces, P.replace(**{"gripper.model": "rigid"}))
     assert all(g.model == "rigid" and g.stroke is None for g in plan.grasps)
+
+
+def test_no_grasp_says_which_hand_parameter_would_change_it(planned):
+    """Fingers too short to close round the neck: the plan's last message names the rejection
+    and the parameter (gripper.soft.finger_length); an object without a cage says so."""
+    from rope_caging.grasp.grasps import no_grasp_reason, plan_grasps
+
+    _, plan = planned["waisted bottle"]
+    short = P.replace(**{"gripper.soft.finger_length": 0.025})
+    res = plan_grasps(plan.vertices, plan.faces, plan.rings, short)
+    assert res.grasps == [] and res.rejections
+    why = no_grasp_reason(res.rejections)
+    assert max(res.rejections, key=res.rejections.get) in why and "gripper.soft.finger_length" in why
+    _, flat = planned["cylinder"]
+    assert "no caging ring" in flat.messages[-1]

@@ -131,6 +131,7 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     t = time.perf_counter()
     certified = len(rings)
     step = field.g_max / (params["num_isovalues"] + 1)
+    classified = list(rings)
     rings, cstats = classify(surface, rings, ring_sleeves, params, step)
     rings = rank_rings(rings, params["max_rings"])
     timing["cage"] = time.perf_counter() - t
@@ -164,7 +165,8 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     if grasps:
         t = time.perf_counter()
         cage_rings = [r for r in rings if r.cage is None or r.cage.kind != "none"]
-        res, planned = _grasps(surface, cage_rings, params, deadline, support, up)
+        res, planned = _grasps(surface, cage_rings, params, deadline, support, up,
+                               topological_families(classified, cage_rings))
         plan.grasps, plan.rejected_grasps, plan.rejections = res.grasps, res.rejected, dict(res.rejections)
         plan.support = res.support.to_dict() if res.support is not None else None
         timing["grasps"] = time.perf_counter() - t
@@ -181,16 +183,29 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     return plan
 
 
+def topological_families(classified: list[Ring], reported: list[Ring]) -> dict[int, list[Ring]]:
+    """Ring id -> the other members (``duplicate_family``) of each reported topological ring's
+    family: linked rings around the same handle, any of which cages it."""
+    out: dict[int, list[Ring]] = {}
+    for r in reported:
+        if r.cage is None or r.cage.kind != "topological" or r.cage.family is None:
+            continue
+        out[int(r.id)] = [m for m in classified if m is not r and m.cage is not None
+                          and m.cage.family == r.cage.family and m.cage.reason == "duplicate_family"]
+    return out
+
+
 def _grasps(surface: Surface, rings: list[Ring], params: Params, deadline: float | None,
-            support: Support | None, up: np.ndarray) -> tuple[GraspResult, int]:
+            support: Support | None, up: np.ndarray,
+            families: Mapping[int, list[Ring]] | None = None) -> tuple[GraspResult, int]:
     """plan_grasps on all rings; with a deadline on chunks of 1, 2, 4, ... rings, best first,
     while time is left (each call builds its own collision BVH: doubling keeps the calls few).
     Returns (GraspResult with the grasps sorted best first, number of rings planned)."""
     from .grasp.grasps import GraspResult, plan_grasps
 
     if deadline is None or not rings:
-        return (plan_grasps(surface.vertices, surface.faces, rings, params, table=support, up=up),
-                len(rings))
+        return (plan_grasps(surface.vertices, surface.faces, rings, params, table=support, up=up,
+                            families=families), len(rings))
     cap = int(params["max_grasps"])
     out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
     planned, chunk = 0, 1
@@ -199,7 +214,7 @@ def _grasps(surface: Surface, rings: list[Ring], params: Params, deadline: float
             break
         p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
         res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p,
-                          table=support, up=up)
+                          table=support, up=up, families=families)
         out.grasps += res.grasps
         out.support = res.support
         out.rejected += res.rejected
@@ -218,10 +233,9 @@ def _grasps(surface: Surface, rings: list[Ring], params: Params, deadline: float
 def _no_grasp_reason(rings: list, rejections: Mapping[str, int]) -> str:
     if not rings:
         return ("no grasps: no caging ring (no handle, and no waist deeper than cage.min_margin)")
-    if not rejections:
-        return "no grasps"
-    parts = ", ".join(f"{k}: {v}" for k, v in sorted(rejections.items(), key=lambda kv: -kv[1]))
-    return f"no collision-free caging grasp: every candidate was rejected ({parts})"
+    from .grasp.grasps import no_grasp_reason
+
+    return no_grasp_reason(rejections)
 
 
 def plan_file(path: str | Path, params: Params | Mapping[str, Any] | None = None,

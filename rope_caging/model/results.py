@@ -21,7 +21,7 @@ SCHEMA = "rope_caging.plan/1"
 CriticalKind = Literal["split", "merge", "tail"]
 CageKind = Literal["topological", "geometric", "none"]
 NoCageReason = Literal["unstable", "neutral", "no_margin", "duplicate_family", "unclassified",
-                       "unverified"]
+                       "unverified", "rope_too_thick", "unobserved", "unresolved_handle"]
 RingSource = Literal["isocurve", "homology"]
 
 UnitKind = Literal["m", "1", "s", "raw"]
@@ -100,6 +100,9 @@ class Cage:
     # [m] smallest width of the sections an escape must pass (min over the same routes): a rigid
     # hole narrower than this (the closed hand) holds the object; None when not computed
     escape_width: float | None = field(default=None, metadata=M)
+    # index of the ring's family within its plan (cage.classify; not in the JSON): the grasp
+    # stage tries the other members of a topological family when the reported one fails
+    family: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "length": self.length, "escape_length": self.escape_length,
@@ -177,6 +180,15 @@ class Grasp:
     open_width: float = field(default=0.0, metadata=M)
     # [m] between the finger tips in the cage configuration
     closing_width: float = field(default=0.0, metadata=M)
+    # [m] cable stroke per finger (soft hand): {"open": [s0, s1], "cage": [...], "grasp": [...]};
+    # the motor's own length: metres whatever the input's units (not scaled)
+    stroke: dict[str, list[float]] | None = field(default=None, metadata=RAW)
+    model: str = "rigid"  # the hand model that planned it: "soft" | "rigid"
+    # [rad] approach turned from the inward normal, within the ring's plane
+    tilt: float = field(default=0.0, metadata=ONE)
+    family_member: int = 0  # 0: on the reported ring; k: on the k-th other member of its family
+    # (m, 3) the ring whose section the hand encloses
+    ring_points: np.ndarray | None = field(default=None, metadata=M)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -192,6 +204,11 @@ class Grasp:
             out["retreat"] = {"direction": np.asarray(self.retreat).tolist()}
         out["open_width"] = self.open_width
         out["closing_width"] = self.closing_width
+        out["stroke"] = None if self.stroke is None else {k: [float(x) for x in v]
+                                                          for k, v in self.stroke.items()}
+        out["model"] = self.model
+        out["tilt_deg"] = float(np.degrees(self.tilt))
+        out["family_member"] = int(self.family_member)
         out["margins"] = dict(self.margins)
         return out
 

@@ -54,7 +54,7 @@ from scipy.spatial import cKDTree
 
 from .linking import is_linked, ring_linking, solid_basis
 from .params import Params
-from .rank import _adjacency, dense as _dense, hausdorff as _hausdorff
+from .rank import _adjacency, dense as _dense, finish_rings, hausdorff as _hausdorff, inward_normals
 from .results import Cage, Ring
 from .rings import Sleeve, _link_loops
 from .stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
@@ -444,9 +444,21 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
                    out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
 
 
-def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats
+def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats,
+              links: list | None = None, shorter: dict | None = None
               ) -> list[tuple[str, list[str]]]:
-    """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did)."""
+    """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did).
+
+    ``links``: per ring its linking numbers with the solid basis (None: unlinked). A perturbation
+    of a linked ring is a homotopy on the surface: it keeps the linking class and cannot
+    collapse. A perturbed loop that collapses or stretches into another class crossed a feature
+    narrower than the perturbation (a thin handle beside large triangles, whose mean edge length
+    sets the distance): ``jumped``, no evidence either way. ``shorter`` (filled when given): ring
+    index -> the converged sleeve of the shortest loop of the ring's class its perturbations
+    reached, for a linked ring that is unstable."""
+    links = links if links is not None else [None] * len(rings)
+    linked = [lk is not None and is_linked(np.asarray(lk)) for lk in links]
+    basis = solid_basis(surface) if any(linked) else None
     h = surface.mean_edge_length
     delta = params["cage.perturbation"] * h
     jobs, owner = [], []
@@ -460,9 +472,10 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
     results = list(stretch_all(surface, jobs, FIRST_ROUNDS)[0]) if jobs else []
     again = []
     for k, ((status, out), i) in enumerate(zip(results, owner)):
-        if status not in (CONVERGED, COLLAPSED) and \
-                polyline_length(sleeve_polyline(surface, out)[0]) >= \
-                rings[i].length * (1 - TOL["family_length_rel"]):
+        # a linked ring's shorter loop is stretched in full too: it is where the rope goes
+        if status not in (CONVERGED, COLLAPSED) and (linked[i] or
+                polyline_length(sleeve_polyline(surface, out)[0]) >=
+                rings[i].length * (1 - TOL["family_length_rel"])):
             again.append(k)
     if again:
         more, _ = stretch_all(surface, [results[k][1] for k in again], params["max_stretch_rounds"])
@@ -475,12 +488,20 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
         r = rings[i]
         tol_len = TOL["family_length_rel"] * r.length
         if status == COLLAPSED:
-            sides[i].append("collapse")
+            sides[i].append("jumped" if linked[i] else "collapse")
             continue
-        pts = sleeve_polyline(surface, out)[0]
+        pts, a, b, t = sleeve_polyline(surface, out)
+        if linked[i] and _linking_class(ring_linking(surface, pts, inward_normals(surface, a, b, t),
+                                                     basis)) != _linking_class(links[i]):
+            sides[i].append("jumped")
+            continue
         L = polyline_length(pts)
         if L < r.length - tol_len:
             sides[i].append("shorter")
+            if shorter is not None and linked[i] and status == CONVERGED and \
+                    L < min(polyline_length(sleeve_polyline(surface, shorter[i])[0])
+                            if i in shorter else np.inf, r.length):
+                shorter[i] = out
             continue
         if status != CONVERGED:
             sides[i].append("unconverged")
@@ -583,6 +604,37 @@ def _families(rings: list[Ring], kinds: list[str], links: list, reach: float) ->
 
 # family members whose stability is tested (the shortest ones): enough to find one a rope rests on
 TESTED_PER_FAMILY = 3
+SLIDES = 8  # an unstable linked ring follows its shorter perturbations at most this often
+
+
+def _slide(surface: Surface, ring: Ring, sleeve: Sleeve, out: Sleeve, params: Params,
+           stats: CageStats) -> tuple[Ring, Sleeve, list[int], tuple[str, list[str]], int]:
+    """A rope on an unstable linked ring slides to the shorter loop of its class that a
+    perturbation reached (``out``, converged) and stays linked: the handle's cage is there, not
+    lost. Follow the slides (each shortens the ring) while the new ring, certified like every
+    ring, is unstable too. Returns (ring, sleeve, linking, stability, slides made)."""
+    basis = solid_basis(surface)
+    lk = [int(x) for x in ring_linking(surface, ring.points, ring.normals, basis)]
+    verdict = ("unstable", ["shorter"])
+    slides = 0
+    while slides < SLIDES:
+        new, _, new_sleeves = finish_rings(surface, [(sleeve, out)], params)
+        if not new:  # the shorter loop fails the geodesic certificate: keep the verdict
+            break
+        r, slides = new[0], slides + 1
+        r.id, r.support, r.source, r.isovalue = ring.id, ring.support, ring.source, ring.isovalue
+        r.initial_points, r.initial_length = ring.initial_points, ring.initial_length
+        if ring.initial_points is not None:
+            h2 = 0.5 * surface.mean_edge_length
+            r.moved = _hausdorff(_dense(ring.initial_points, h2), _dense(r.points, h2))
+        ring, sleeve = r, new_sleeves[0]
+        lk = [int(x) for x in ring_linking(surface, ring.points, ring.normals, basis)]
+        found: dict[int, Sleeve] = {}
+        verdict = stability(surface, [ring], params, stats, [lk], found)[0]
+        if verdict[0] != "unstable" or 0 not in found:
+            break
+        out = found[0]
+    return ring, sleeve, lk, verdict, slides
 
 
 def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params: Params,
@@ -610,8 +662,16 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
     for f, ms in members.items():
         ms.sort(key=lambda i: (rings[i].length, -rings[i].support))
         tested.extend(ms[:TESTED_PER_FAMILY])
-    stab: dict[int, tuple[str, list[str]]] = dict(
-        zip(tested, stability(surface, [rings[i] for i in tested], params, stats)))
+    topo_links = [links[i] if kinds[i] == "topological" else None for i in tested]
+    shorter: dict[int, Sleeve] = {}
+    stab: dict[int, tuple[str, list[str]]] = dict(zip(tested, stability(
+        surface, [rings[i] for i in tested], params, stats, topo_links, shorter)))
+    slid: dict[int, int] = {}
+    for k, out in shorter.items():
+        i = tested[k]
+        if stab[i][0] == "unstable":
+            rings[i], sleeves[i], links[i], stab[i], slid[i] = _slide(
+                surface, rings[i], sleeves[i], out, params, stats)
     # representative of each family: where a rope rests (stable, else neutral), then the shortest,
     # then the best supported
     pref = {"stable": 0, "neutral": 1, "unknown": 2, "unstable": 3}
@@ -628,7 +688,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
             near = [k for k, i in enumerate(ms) if rings[i].length <= (1.0 + FAMILY_REL_LENGTH) * short]
             mid = ms[min(near, key=lambda k: float(np.linalg.norm(cs[k] - cs.mean(axis=0))))]
             if mid not in stab:
-                stab[mid] = stability(surface, [rings[mid]], params, stats)[0]
+                stab[mid] = stability(surface, [rings[mid]], params, stats, [links[mid]])[0]
             if stab[mid][0] != "unstable":
                 rep[f] = mid
     extent: dict[int, float] = {}
@@ -643,6 +703,8 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
                     linking=list(links[i] or []), family_extent=extent[f])
         cage.escape_route = {"candidate": kinds[i] if linked[i] is not None else "unknown",
                              "stability": st, "perturbed": what, "family_size": len(members[f])}
+        if slid.get(i):
+            cage.escape_route["slid"] = slid[i]
         reason = None
         if rep[f] != i:
             reason = "duplicate_family"

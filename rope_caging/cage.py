@@ -445,7 +445,7 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
 
 
 def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats,
-              links: list | None = None, shorter: dict | None = None
+              links: list | None = None, shorter: dict | None = None, scale: float = 1.0
               ) -> list[tuple[str, list[str]]]:
     """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did).
 
@@ -455,12 +455,12 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
     narrower than the perturbation (a thin handle beside large triangles, whose mean edge length
     sets the distance): ``jumped``, no evidence either way. ``shorter`` (filled when given): ring
     index -> the converged sleeve of the shortest loop of the ring's class its perturbations
-    reached, for a linked ring that is unstable."""
+    reached, for a linked ring that is unstable. ``scale``: of the perturbation distance."""
     links = links if links is not None else [None] * len(rings)
     linked = [lk is not None and is_linked(np.asarray(lk)) for lk in links]
     basis = solid_basis(surface) if any(linked) else None
     h = surface.mean_edge_length
-    delta = params["cage.perturbation"] * h
+    delta = scale * params["cage.perturbation"] * h
     jobs, owner = [], []
     for i, r in enumerate(rings):
         for s in offset_sleeves(surface, r, delta):
@@ -607,6 +607,20 @@ TESTED_PER_FAMILY = 3
 SLIDES = 8  # an unstable linked ring follows its shorter perturbations at most this often
 
 
+def _closer(surface: Surface, ring: Ring, link: list[int], params: Params, stats: CageStats
+            ) -> tuple[tuple[str, list[str]], Sleeve | None]:
+    """Stability of a linked ring by perturbations a quarter and a sixteenth as far, for one
+    whose perturbations all jumped to another class (a handle thinner than the distance).
+    Returns (verdict, the shorter loop of its class reached or None)."""
+    verdict: tuple[str, list[str]] = ("unknown", ["jumped"])
+    for scale in (0.25, 0.0625):
+        found: dict[int, Sleeve] = {}
+        verdict = stability(surface, [ring], params, stats, [link], found, scale)[0]
+        if verdict[1] and any(x != "jumped" for x in verdict[1]):
+            return verdict, found.get(0)
+    return verdict, None
+
+
 def _slide(surface: Surface, ring: Ring, sleeve: Sleeve, out: Sleeve, params: Params,
            stats: CageStats) -> tuple[Ring, Sleeve, list[int], tuple[str, list[str]], int]:
     """A rope on an unstable linked ring slides to the shorter loop of its class that a
@@ -666,12 +680,29 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
     shorter: dict[int, Sleeve] = {}
     stab: dict[int, tuple[str, list[str]]] = dict(zip(tested, stability(
         surface, [rings[i] for i in tested], params, stats, topo_links, shorter)))
+    for k, i in enumerate(tested):
+        if k not in shorter and "jumped" in stab[i][1]:
+            # a linked ring's perturbations all crossed the handle: closer ones tell
+            stab[i], more = _closer(surface, rings[i], links[i], params, stats)
+            if more is not None:
+                shorter[k] = more
     slid: dict[int, int] = {}
     for k, out in shorter.items():
         i = tested[k]
         if stab[i][0] == "unstable":
             rings[i], sleeves[i], links[i], stab[i], slid[i] = _slide(
                 surface, rings[i], sleeves[i], out, params, stats)
+    if slid:  # slid rings may have met others of their class: families again
+        fam = _families(rings, kinds, [_linking_class(x) for x in links], reach)
+        members = {}
+        for i, f in enumerate(fam):
+            members.setdefault(f, []).append(i)
+        for f, ms in members.items():
+            ms.sort(key=lambda i: (rings[i].length, -rings[i].support))
+            if not any(i in stab for i in ms):
+                stab.update(zip(ms[:TESTED_PER_FAMILY], stability(
+                    surface, [rings[i] for i in ms[:TESTED_PER_FAMILY]], params, stats,
+                    [links[i] for i in ms[:TESTED_PER_FAMILY]])))
     # representative of each family: where a rope rests (stable, else neutral), then the shortest,
     # then the best supported
     pref = {"stable": 0, "neutral": 1, "unknown": 2, "unstable": 3}

@@ -141,18 +141,34 @@ class TreeCotree:
     leftover: np.ndarray
 
 
-def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
-    """Shortest-path tree (edge lengths) from ``root`` (default: the vertex farthest from the
-    centroid), BFS spanning tree of the dual across the other edges, and the dual loops' codes."""
+def _weights(surface: Surface, avoid: np.ndarray | None) -> np.ndarray:
+    """Edge lengths [m], plus the total length of all edges on each edge at an ``avoid`` vertex:
+    a path through such a vertex is longer than every simple path around it, so shortest paths
+    (and the loops made of them) pass there only where the surface leaves no other way."""
+    w = _lengths(surface)
+    if avoid is None or not np.any(avoid):
+        return w
+    E = surface.edges
+    return w + float(w.sum()) * (avoid[E[:, 0]] | avoid[E[:, 1]])
+
+
+def tree_cotree(surface: Surface, root: int | None = None, avoid: np.ndarray | None = None
+                ) -> TreeCotree:
+    """Shortest-path tree (edge lengths; see _weights for the ``avoid`` vertex mask) from
+    ``root`` (default: the vertex farthest from the centroid, not avoided), BFS spanning tree of
+    the dual across the other edges, and the dual loops' codes."""
     E = surface.edges
     nv = surface.n_vertices
     g2 = 2 * surface.genus
     words = max(1, -(-g2 // 64))
-    w = _lengths(surface)
+    w = _weights(surface, avoid)
     graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(nv, nv))
     if root is None:
         c = surface.vertices.mean(axis=0)
-        root = int(np.argmax(np.linalg.norm(surface.vertices - c, axis=1)))
+        far = np.linalg.norm(surface.vertices - c, axis=1)
+        if avoid is not None and not np.all(avoid):
+            far[avoid] = -1.0
+        root = int(np.argmax(far))
     d, pred = dijkstra(graph, directed=False, indices=root, return_predecessors=True)
     if not np.isfinite(d).all():
         raise ValueError("surface is not connected")
@@ -173,22 +189,25 @@ def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
 MAX_REFUSED = 6  # candidates of one class tried when ``accept`` refuses them
 
 
-def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
+def homology_loops(surface: Surface, accept=None, avoid: np.ndarray | None = None
+                   ) -> list[HomologyLoop]:
     """Loops in greedy order (shortest first), each independent over Z2 of the ones before it:
     2g loops for genus g (none for a sphere), fewer if ``accept`` refuses too many.
 
     Candidates: for every edge uv outside the shortest-path tree of tree_cotree, the loop
     root ~> u -> v ~> root (lasso length d(u) + |uv| + d(v)); the shortest of each class is the
     one greedy takes (the next few when ``accept`` refuses it), and Z2 elimination decides. ``accept(vertices) -> bool``: an extra condition
-    on a loop (when it returns False the loop is skipped and its class left to later ones)."""
+    on a loop (when it returns False the loop is skipped and its class left to later ones).
+    ``avoid``: a vertex mask the loops keep away from wherever they can (see _weights)."""
     if surface.genus <= 0:
         return []
     g2 = 2 * surface.genus
-    tc = tree_cotree(surface)
+    tc = tree_cotree(surface, avoid=avoid)
     E = surface.edges
     w = _lengths(surface)
+    wt = _weights(surface, avoid)
     cand = np.flatnonzero(tc.code.any(axis=1))  # only edges on some dual loop have a class
-    lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand]
+    lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + wt[cand]
     srt = np.argsort(lasso, kind="stable")
     cand, lasso = cand[srt], lasso[srt]
     done: set[bytes] = set()  # classes taken or dependent on the taken ones
@@ -270,3 +289,41 @@ def homology_seeds(surface: Surface, basis=None) -> list[Sleeve]:
         if len(taken) == surface.genus:
             break
     return out
+
+
+def handle_coverage(genus: int, verified: bool, seeds: dict[str, int] | None, rings: list
+                    ) -> str | None:
+    """A plan message when the topological cages go around fewer than ``genus`` handles, saying
+    why; None when every handle has its cage.
+
+    ``verified``: whether the solid's basis passed its rank check; ``seeds``: how many homology
+    seeds did not become rings, by why (collapsed, unconverged, failed_certificate,
+    not_stretched; None: seeding is off);
+    ``rings``: every classified ring (with ``cage``). The handles caged are the rank of the
+    topological cages' linking vectors: H1 of the complement has rank g, and rings around
+    different handles have independent linking numbers."""
+    if genus <= 0:
+        return None
+    lks = [r.cage.linking for r in rings if r.cage is not None and r.cage.kind == "topological"]
+    caged = int(np.linalg.matrix_rank(np.array(lks, dtype=float))) if lks else 0
+    if caged >= genus:
+        return None
+    head = f"genus {genus}: topological cages around {caged} of {genus} handles"
+    if not verified:
+        return (head + ": no verified homology basis of the solid (no push of its loops passed "
+                "the linking check: the mesh is too coarse or too degenerate around the handles "
+                "for a certificate), so no homology seeds and no ring certified as linked")
+    if seeds is None:
+        why = ["homology_seeds is off"]
+    else:
+        how = {"collapsed": "collapsed", "unconverged": "did not converge",
+               "failed_certificate": "failed the geodesic certificate",
+               "not_stretched": "were not stretched before the deadline"}
+        why = [f"{n} homology seeds {how[k]}" for k, n in seeds.items() if n]
+    rejected: dict[str, int] = {}
+    for r in rings:
+        c = r.cage
+        if c is not None and c.kind == "none" and any(c.linking):
+            rejected[c.reason] = rejected.get(c.reason, 0) + 1
+    why += [f"{n} linked rings rejected as {k}" for k, n in sorted(rejected.items())]
+    return head + (": " + ", ".join(why) if why else "")

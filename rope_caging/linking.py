@@ -304,6 +304,19 @@ def _route(surface: Surface, loop: np.ndarray):
     return base, direc, face_a, edge_a
 
 
+def flat_faces(surface: Surface) -> np.ndarray:
+    """Faces (bool mask) without a normal of their own: twice the area at most 1e-8 of the
+    longest edge squared. A point inside a face is inside the solid once pushed along the face
+    normal; these faces have no reliable normal, so no push starts in one."""
+    cached = getattr(surface, "_flat_faces", None)
+    if cached is None:
+        tri = surface.vertices[surface.faces]
+        longest = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
+        cached = 2.0 * surface.face_areas <= 1e-8 * longest ** 2
+        object.__setattr__(surface, "_flat_faces", cached)
+    return cached
+
+
 def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
                 ) -> tuple[np.ndarray, float] | None:
     """The closed edge path ``loop`` (vertex ids) pushed strictly into the solid, along the route
@@ -318,13 +331,10 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
     ef = surface.edge_faces[np.maximum(edges, 0)]
     used, inv = np.unique(np.concatenate([np.maximum(face, 0), ef[:, 0], ef[:, 1]]),
                           return_inverse=True)
-    tri = V[F[used]]
-    lens = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2)  # (used, 3)
-    # a point inside a face is inside the solid once pushed along the face normal: that needs a
-    # face with a normal of its own (not a sliver)
-    if np.any(2.0 * surface.face_areas[used] <= 1e-8 * lens.max(axis=1) ** 2):
+    if np.any(flat_faces(surface)[used]):
         return None
-    fmin = lens.min(axis=1)
+    tri = V[F[used]]
+    fmin = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).min(axis=1)
     k = len(face)
     i_face, i_a, i_b = inv[:k], inv[k:2 * k], inv[2 * k:]
     cap = np.where(face >= 0, fraction * fmin[i_face], fraction * np.minimum(fmin[i_a], fmin[i_b]))
@@ -554,7 +564,10 @@ def _pushed_basis(surface: Surface, fraction: float) -> SolidBasis | None:
             pushed.append((cyc, p[0], p[1]))
         return p is not None
 
-    homology_loops(surface, accept=accept)
+    # loops at vertices of flat faces cannot be pushed: keep the loops away from them
+    avoid = np.zeros(surface.n_vertices, dtype=bool)
+    avoid[surface.faces[flat_faces(surface)].ravel()] = True
+    homology_loops(surface, accept=accept, avoid=avoid)
     if len(pushed) != 2 * surface.genus:
         return None
     return SolidBasis(tuple(p[1] for p in pushed), tuple(p[0] for p in pushed),

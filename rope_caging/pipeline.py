@@ -13,7 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .field import compute_field, up_or_z
-from .homology import homology_seeds
+from .homology import handle_coverage, homology_seeds
 from .linking import solid_basis
 from .params import Params, as_params
 from .prepare import load_mesh, prepare_mesh
@@ -100,25 +100,30 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
         t = time.perf_counter()
         sleeves = sleeves + homology_seeds(surface)
         timing["homology"] = time.perf_counter() - t
-        if not solid_basis(surface).verified:
-            notes.append("no verified homology basis of the solid: no homology seeds, and no ring "
-                         "can be certified as linked")
 
     t = time.perf_counter()
     stretched, stats = [], {"converged": 0, "collapsed": 0, "unconverged": 0}
     results, work = stretch_all(surface, sleeves, params["max_stretch_rounds"], deadline=deadline)
     skipped = sum(r is None for r in results)
-    for s, res in zip(sleeves, results):
+    # how the homology seeds that did not become rings ended
+    seeds = dict.fromkeys(("collapsed", "unconverged", "failed_certificate", "not_stretched"), 0)
+    for k, (s, res) in enumerate(zip(sleeves, results)):
+        seed = k >= n_iso
         if res is None:
+            seeds["not_stretched"] += seed
             continue
         status, out = res
         if status == CONVERGED:
             stats["converged"] += 1
             stretched.append((s, out))
+            if seed and not finish_rings(surface, [(s, out)], params)[0]:
+                seeds["failed_certificate"] += 1
         elif status == COLLAPSED:
             stats["collapsed"] += 1
+            seeds["collapsed"] += seed
         else:
             stats["unconverged"] += 1
+            seeds["unconverged"] += seed
     rings, dropped, ring_sleeves = finish_rings(surface, stretched, params)
     stats["failed_certificate"] = dropped
     stats["homology_seeds"] = len(sleeves) - n_iso
@@ -127,7 +132,12 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     t = time.perf_counter()
     certified = len(rings)
     step = field.g_max / (params["num_isovalues"] + 1)
+    classified = rings
     rings, cstats = classify(surface, rings, ring_sleeves, params, step)
+    handles = handle_coverage(surface.genus, solid_basis(surface).verified,
+                              seeds if params["homology_seeds"] else None, classified)
+    if handles:
+        notes.append(handles)
     rings = rank_rings(rings, params["max_rings"])
     timing["cage"] = time.perf_counter() - t
 

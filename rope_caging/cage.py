@@ -615,9 +615,9 @@ def _closer(surface: Surface, ring: Ring, link: list[int], params: Params, stats
     verdict: tuple[str, list[str]] = ("unknown", ["jumped"])
     for scale in (0.25, 0.0625):
         found: dict[int, Sleeve] = {}
-        verdict = stability(surface, [ring], params, stats, [link], found, scale)[0]
-        if verdict[1] and any(x != "jumped" for x in verdict[1]):
-            return verdict, found.get(0)
+        v = stability(surface, [ring], params, stats, [link], found, scale)[0]
+        if any(x != "jumped" for x in v[1]):
+            return v, found.get(0)
     return verdict, None
 
 
@@ -681,7 +681,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
     stab: dict[int, tuple[str, list[str]]] = dict(zip(tested, stability(
         surface, [rings[i] for i in tested], params, stats, topo_links, shorter)))
     for k, i in enumerate(tested):
-        if k not in shorter and "jumped" in stab[i][1]:
+        if stab[i][1] and all(x == "jumped" for x in stab[i][1]):
             # a linked ring's perturbations all crossed the handle: closer ones tell
             stab[i], more = _closer(surface, rings[i], links[i], params, stats)
             if more is not None:

@@ -14,7 +14,7 @@ import pytest
 import trimesh
 
 from checks import core_loops, gauss_linking
-from rope_caging import shapes
+from rope_caging.objects import shapes
 from rope_caging.pipeline import plan_mesh
 
 SIZES = (400, 800, 2000, 5000, 20000, 100000)
@@ -235,7 +235,7 @@ def test_zero_area_faces_never_lose_a_handle_silently(name, faces):
 
 
 def test_without_a_certificate_the_plan_says_which_handles_are_not_caged(monkeypatch):
-    import rope_caging.linking as linking
+    import rope_caging.cage.linking as linking
 
     monkeypatch.setattr(linking, "push_inward", lambda *a, **k: None)  # no loop can be pushed in
     m = shapes.torus(faces_hint=1000, upright=True)

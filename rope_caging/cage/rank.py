@@ -4,7 +4,7 @@ Each stretched ring is checked against the geodesic certificate (equal-angle con
 points, both surface angles >= pi at vertex points) and rings that converged onto the same loop
 are merged (``support`` counts them); ``moved`` records how far each moved from its initial
 isocurve (symmetric Hausdorff distance, metres: the paper's ranking score). After the cage stage
-(rope_caging/cage.py) :func:`rank_rings` orders them: topological cages first, then geometric ones
+(rope_caging/cage/classify.py) :func:`rank_rings` orders them: topological cages first, then geometric ones
 by margin relative to length, then support, then ``moved``.
 """
 from __future__ import annotations
@@ -13,12 +13,12 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from .params import Params
-from .results import Ring
-from .rings import Sleeve
-from .stretch import certificate, polyline_length, sleeve_polyline
-from .surface import Surface
-from .tolerances import CERTIFICATE_TOL
+from ..model.params import Params
+from ..model.results import Ring
+from ..mesh.rings import Sleeve
+from ..mesh.stretch import certificate, polyline_length, sleeve_polyline
+from ..mesh.surface import Surface
+from ..model.tolerances import CERTIFICATE_TOL
 
 
 
@@ -37,27 +37,12 @@ def separating(surface: Surface, sleeve: Sleeve) -> bool:
     The rope, pushed infinitesimally into its sleeve, crosses exactly the sleeve's edges; it
     separates the surface exactly when the two ends of a crossed edge cannot be joined through
     edges it does not cross (an odd number of times)."""
-    ptr, idx, eid = _adjacency(surface)
+    ptr, idx, eid = surface.adjacency
     odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
     if not odd.any():
         return False
     a, b = surface.edges[np.flatnonzero(odd)[0]]
     return not _joined(ptr, idx, eid, odd, int(a), int(b))
-
-
-def _adjacency(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    cached = getattr(surface, "_adjacency_cache", None)
-    if cached is None:
-        e = surface.edges
-        src = np.concatenate([e[:, 0], e[:, 1]])
-        dst = np.concatenate([e[:, 1], e[:, 0]])
-        eid = np.concatenate([np.arange(len(e)), np.arange(len(e))])
-        order = np.argsort(src, kind="stable")
-        ptr = np.zeros(surface.n_vertices + 1, dtype=np.int64)
-        np.add.at(ptr, src + 1, 1)
-        cached = (np.cumsum(ptr), dst[order].astype(np.int64), eid[order].astype(np.int64))
-        object.__setattr__(surface, "_adjacency_cache", cached)
-    return cached
 
 
 @njit(cache=True)

@@ -1,5 +1,6 @@
-"""Homology of the surface: short closed edge loops whose classes form a basis of H1(surface),
-and seeds from them that reach every handle whatever the object's pose (DESIGN §6).
+"""Homology of the surface: short closed edge loops whose classes form a basis of H1(surface);
+the seeds built from them (:func:`rope_caging.cage.linking.homology_seeds`) reach every handle
+whatever the object's pose (DESIGN §6).
 
 The isocurves of the field from the ground miss a handle whose meridian is no isocurve (a torus
 lying flat). Every handle, however, carries loops of the surface's first homology, and the rope
@@ -31,8 +32,7 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.csgraph import dijkstra
 
-from .rings import Sleeve, sleeve_from_vertex_loop
-from .surface import Surface
+from ..mesh.surface import Surface
 
 
 @dataclass(frozen=True)
@@ -97,35 +97,6 @@ def _cocycle_codes(leftover, edge_faces, parent, via, depth, ne, words):
     return code
 
 
-def _edge_ids(surface: Surface, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Edge ids of vertex pairs (ValueError if one is no edge)."""
-    nv = surface.n_vertices
-    cached = getattr(surface, "_edge_key_index", None)
-    if cached is None:
-        keys = surface.edges[:, 0] * nv + surface.edges[:, 1]
-        # build_surface sorts edges by lo * V + hi; do not rely on it
-        order = np.arange(len(keys)) if np.all(keys[1:] > keys[:-1]) else np.argsort(keys)
-        cached = (keys[order], order)
-        object.__setattr__(surface, "_edge_key_index", cached)
-    keys, order = cached
-    k = np.minimum(a, b) * nv + np.maximum(a, b)
-    i = np.minimum(np.searchsorted(keys, k), len(keys) - 1)
-    if np.any(keys[i] != k):
-        raise ValueError("vertex pairs that are not edges")
-    return order[i]
-
-
-def _lengths(surface: Surface) -> np.ndarray:
-    """Edge lengths [m] (cached on the surface)."""
-    w = getattr(surface, "_edge_lengths", None)
-    if w is None:
-        V, E = surface.vertices, surface.edges
-        d = V[E[:, 1]] - V[E[:, 0]]
-        w = np.sqrt(np.einsum("ij,ij->i", d, d))
-        object.__setattr__(surface, "_edge_lengths", w)
-    return w
-
-
 @dataclass(frozen=True)
 class TreeCotree:
     """A tree-cotree decomposition whose tree is a shortest-path tree from ``root``.
@@ -145,7 +116,7 @@ def _weights(surface: Surface, avoid: np.ndarray | None) -> np.ndarray:
     """Edge lengths [m], plus the total length of all edges on each edge at an ``avoid`` vertex:
     a path through such a vertex is longer than every simple path around it, so shortest paths
     (and the loops made of them) pass there only where the surface leaves no other way."""
-    w = _lengths(surface)
+    w = surface.edge_lengths
     if avoid is None or not np.any(avoid):
         return w
     E = surface.edges
@@ -176,7 +147,7 @@ def tree_cotree(surface: Surface, root: int | None = None, avoid: np.ndarray | N
     pred[pred < 0] = -1
     has = pred >= 0
     tree = np.zeros(len(E), dtype=bool)
-    tree[_edge_ids(surface, np.flatnonzero(has), pred[has])] = True
+    tree[surface.edge_ids(np.flatnonzero(has), pred[has])] = True
     parent, via, depth, cotree = _dual_tree(surface.face_edges, surface.edge_faces, tree)
     leftover = np.flatnonzero(~tree & ~cotree)
     if len(leftover) != g2 or np.any(depth < 0):
@@ -204,7 +175,7 @@ def homology_loops(surface: Surface, accept=None, avoid: np.ndarray | None = Non
     g2 = 2 * surface.genus
     tc = tree_cotree(surface, avoid=avoid)
     E = surface.edges
-    w = _lengths(surface)
+    w = surface.edge_lengths
     wt = _weights(surface, avoid)
     cand = np.flatnonzero(tc.code.any(axis=1))  # only edges on some dual loop have a class
     lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + wt[cand]
@@ -236,7 +207,7 @@ def homology_loops(surface: Surface, accept=None, avoid: np.ndarray | None = Non
             continue
         done.add(cls)
         pivots[x.bit_length() - 1] = x
-        length = float(w[_edge_ids(surface, cyc, np.roll(cyc, -1))].sum())
+        length = float(w[surface.edge_ids(cyc, np.roll(cyc, -1))].sum())
         out.append(HomologyLoop(cyc, length, tc.code[e].copy()))
         if len(out) == g2:
             break
@@ -255,75 +226,3 @@ def simple_cycle(pred: np.ndarray, u: int, v: int) -> list[int]:
     lca = up_v[-1]
     # lca ... u, then v ... (child of lca on v's side)
     return up_u[: pos[lca] + 1][::-1] + up_v[:-1]
-
-
-def homology_seeds(surface: Surface, basis=None) -> list[Sleeve]:
-    """Seeds for stretch.stretch_all: g homology loops linked with the solid, one per handle.
-
-    Of the solid basis's surface loops (shortest first), a loop is taken when its linking numbers
-    with the basis (its image in H1(complement; Q)) are independent of those taken before. The
-    images of a basis of H1(surface) span H1(complement), of rank g, so g loops are taken; a
-    stretch is a homotopy on the surface and keeps the class, so every taken loop stretches into
-    a linked ring (a collapse is impossible) and the g rings span: a ring around every handle.
-    Tunnel loops (a torus's inner equator: zero linking) are never topological cages and are not
-    seeded. An unverified basis (see linking.solid_basis) gives no seeds."""
-    from .linking import ring_linking, solid_basis
-
-    if surface.genus <= 0:
-        return []
-    if basis is None:
-        basis = solid_basis(surface)
-    taken: list[np.ndarray] = []
-    out: list[Sleeve] = []
-    for vl in basis.vertex_loops:
-        lk = ring_linking(surface, surface.vertices[vl], -surface.vertex_normals[vl], basis)
-        if not np.any(lk != 0):
-            continue
-        trial = np.array(taken + [lk], dtype=float)
-        if np.linalg.matrix_rank(trial) <= len(taken):
-            continue
-        taken.append(lk)
-        s = sleeve_from_vertex_loop(surface, [int(x) for x in vl])
-        s.source = "homology"
-        out.append(s)
-        if len(taken) == surface.genus:
-            break
-    return out
-
-
-def handle_coverage(genus: int, verified: bool, seeds: dict[str, int] | None, rings: list
-                    ) -> str | None:
-    """A plan message when the topological cages go around fewer than ``genus`` handles, saying
-    why; None when every handle has its cage.
-
-    ``verified``: whether the solid's basis passed its rank check; ``seeds``: how many homology
-    seeds did not become rings, by why (collapsed, unconverged, failed_certificate,
-    not_stretched; None: seeding is off);
-    ``rings``: every classified ring (with ``cage``). The handles caged are the rank of the
-    topological cages' linking vectors: H1 of the complement has rank g, and rings around
-    different handles have independent linking numbers."""
-    if genus <= 0:
-        return None
-    lks = [r.cage.linking for r in rings if r.cage is not None and r.cage.kind == "topological"]
-    caged = int(np.linalg.matrix_rank(np.array(lks, dtype=float))) if lks else 0
-    if caged >= genus:
-        return None
-    head = f"genus {genus}: topological cages around {caged} of {genus} handles"
-    if not verified:
-        return (head + ": no verified homology basis of the solid (no push of its loops passed "
-                "the linking check: the mesh is too coarse or too degenerate around the handles "
-                "for a certificate), so no homology seeds and no ring certified as linked")
-    if seeds is None:
-        why = ["homology_seeds is off"]
-    else:
-        how = {"collapsed": "collapsed", "unconverged": "did not converge",
-               "failed_certificate": "failed the geodesic certificate",
-               "not_stretched": "were not stretched before the deadline"}
-        why = [f"{n} homology seeds {how[k]}" for k, n in seeds.items() if n]
-    rejected: dict[str, int] = {}
-    for r in rings:
-        c = r.cage
-        if c is not None and c.kind == "none" and any(c.linking):
-            rejected[c.reason] = rejected.get(c.reason, 0) + 1
-    why += [f"{n} linked rings rejected as {k}" for k, n in sorted(rejected.items())]
-    return head + (": " + ", ".join(why) if why else "")

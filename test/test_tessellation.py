@@ -182,7 +182,9 @@ def skinniest(mesh: trimesh.Trimesh) -> float:
     return float((2.0 * mesh.area_faces / longest ** 2).min())
 
 
-@pytest.mark.parametrize("faces", (400, 2000, 6000, 20000))
+# 8100: the 770-face mug of issue 15 (manifold3d 4; the shapes' budget split of then), whose
+# handle was lost: perturbations of 2 mean edge lengths (0.024 m) jumped off the 0.041 m handle
+@pytest.mark.parametrize("faces", (400, 800, 2000, 5000, 6000, 8100, 20000))
 def test_the_boolean_mug_without_refinement_has_its_handle_caged(faces):
     m = boolean_mug(faces)
     plan = planned_no_grasps(m)

@@ -35,6 +35,8 @@ rope_caging_node:
       keep_all: false
       # Stability test: each ring is pushed this many mean edge lengths sideways along the surface (both sides) and re-stretched. (range [0.1, 100.0])
       perturbation: 2.0
+      # Radius of the rope the cages are certified for [m]: a ring where a ball of this radius cannot sit clear of the solid along it (a groove narrower than the rope, a hole it cannot thread), or a waist that loses its margin because the rope cannot reach its bottom, is no cage (reason rope_too_thick); 0 = a rope of no thickness. (range [0.0, 1.0])
+      rope_radius: 0.002
     # Grasp samples per ring, evenly spaced by arc length. (range [1, 10000])
     samples_per_ring: 16
     # Return at most this many grasps, best first (0 = all). (range [0, 1000000])
@@ -48,6 +50,8 @@ rope_caging_node:
     # Fixed tool-frame correction applied to every published hand orientation, as a quaternion [x, y, z, w].
     tool_frame_rotation: [0.0, 0.0, 0.0, 1.0]
     gripper:
+      # Hand model: 'soft' = the seed's soft hand (two fingers a cable curls at constant curvature; gripper.soft.*), 'rigid' = two straight fingers on an opening palm that hook in (gripper.finger_length, max_opening). (one of soft, rigid)
+      model: soft
       # Palm box size along the hand x, y, z axes [m]. (range [0.0, 10.0])
       palm_size: [0.03, 0.09, 0.04]
       # Palm box centre relative to the hand position, in hand axes [m]. (range [-10.0, 10.0])
@@ -58,6 +62,23 @@ rope_caging_node:
       finger_radius: 0.006
       # Largest distance between the two finger roots the hand can open to [m]. (range [0.0001, 10.0])
       max_opening: 0.14
+      soft:
+        # Centre-line length of each soft finger, from its root to its tip [m]; a finger wraps a section of radius up to about finger_length / pi - finger_radius - cage_clearance with its tips meeting. (range [0.0001, 10.0])
+        finger_length: 0.05
+        # Hand x of the finger roots, on a mount in front of the palm [m]; the ring's near side is tau_g out: the fingers' inner side starts tau_g - root_depth - finger_radius from it (the default: cage_clearance). (range [-10.0, 10.0])
+        root_depth: 0.011
+        # Distance between the two finger roots along the hand y axis [m] (0: both fingers leave one mount, in opposite directions). (range [0.0, 10.0])
+        root_spacing: 0.0
+        # Angle of the open (straight) fingers from the approach axis towards their side [rad]: pi/2 = they stand out sideways, 0 = they point along the approach. (range [0.0, 3.14159])
+        root_angle: 1.5707963267948966
+        # Smallest bending radius of a finger (its tightest constant-curvature curl, at full cable stroke) [m]. (range [0.0001, 10.0])
+        min_bend_radius: 0.012
+        # Distance of the cable from the finger's centre-line [m]: the stroke that bends a finger by the angle theta is cable_offset * theta. (range [1e-05, 1.0])
+        cable_offset: 0.004
+        # In the cage configuration each finger stops this far from the ring's section (in the hand plane) [m]. (range [0.0, 1.0])
+        cage_clearance: 0.002
+        # Largest tilt of the approach from the inward normal, within the ring's plane, tried at a ring whose untilted samples all fail [rad] (0: none). (range [0.0, 1.5])
+        max_tilt: 0.5235987755982988
     # Extra clearance required between gripper and object [m]. (range [0.0, 1.0])
     collision_margin: 0.0
     # Pre-grasp stand-off: the open hand starts this far back along -x from the grasp pose and moves straight in; the swept open hand must be collision-free [m]. (range [0.0, 10.0])
@@ -112,14 +133,18 @@ rope_caging_node:
       method: poisson
       # Smoothing: each point is moved onto the plane of this many neighbours whose normals agree (0 = off). (range [0, 1000])
       smooth_neighbors: 20
-      # Screened Poisson target cell size: the octree depth is the smallest whose cells are this fine over the object [m]. (range [1e-05, 1.0])
-      resolution: 0.002
+      # Screened Poisson target cell size: the octree depth is the smallest whose cells are this fine over the object (0 = from the cloud: 1.5 x the larger of its point spacing and its noise) [m]. (range [0.0, 1.0])
+      resolution: 0.0
       # Largest screened Poisson octree depth. (range [5, 12])
       poisson_depth: 9
       # Trim Poisson vertices whose density is below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks the surface guessed behind a single-view scan. (range [0.0, 0.5])
       density_quantile: 0.0
       # Points up to this height above the support plane outline the object's footprint, which is filled to close the bottom [m]. (range [0.0, 1.0])
       bottom_band: 0.01
+      # Tunnels of the reconstruction whose shortest non-separating loop is shorter are noise: cut along the loop and filled (0 = from the cloud: 2 pi x the larger of 1.5 x its noise and the reconstruction cell) [m]. (range [0.0, 1.0])
+      min_handle_loop: 0.0
+      # A surface point farther than this from every cloud point was not observed; no ring through it is certified (0 = from the cloud: the largest of 5 x spacing, 3 x (noise + spacing) and 1.5 x the cell) [m]. (range [0.0, 1.0])
+      observed_distance: 0.0
       # Decimate each object mesh to at most this many faces (0 = no limit). (range [0, 10000000])
       max_faces: 8000
       # Point budget: after voxel down-sampling, a cloud with more points is thinned to this many (a seeded random subset), and the plan says so (0 = no limit). (range [0, 100000000])

@@ -173,6 +173,7 @@ class MeshCollider:
         self._object: fcl.CollisionObject | None = None  # the whole mesh's BVH, built on demand
         self._local: fcl.CollisionObject | None = None  # BVH of the faces meeting the regions
         self._regions: np.ndarray | None = None  # (K, 2, 3) lo, hi of each region box
+        self._bounds: tuple[np.ndarray, np.ndarray] | None = None  # per-face boxes
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
         self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
@@ -196,8 +197,7 @@ class MeshCollider:
         lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
         if len(lo) == 0:
             return 0
-        tri = self.vertices[self.faces]
-        flo, fhi = tri.min(axis=1).T.copy(), tri.max(axis=1).T.copy()  # (3, F) each
+        flo, fhi = (b.T for b in self.face_bounds())  # (3, F) each
         ulo, uhi = lo.min(axis=0), hi.max(axis=0)
         cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
                               & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
@@ -212,6 +212,13 @@ class MeshCollider:
         self._regions = np.stack([lo, hi], axis=1)
         self._local = _bvh_object(self.vertices, self.faces[sel]) if len(sel) else None
         return len(sel)
+
+    def face_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(F, 3) lower and upper corners of each face's box [m] (computed once)."""
+        if self._bounds is None:
+            tri = self.vertices[self.faces]
+            self._bounds = (tri.min(axis=1), tri.max(axis=1))
+        return self._bounds
 
     def _within(self, box: tuple[np.ndarray, np.ndarray] | None, grow: float = 0.0) -> bool:
         """Whether the query box, grown by ``grow`` [m], lies in one of the regions."""
@@ -406,7 +413,7 @@ class _Shapes:
 _SHAPES = threading.local()
 
 
-def _shapes() -> _Shapes:
+def shapes_pool() -> _Shapes:
     """This thread's reusable objects (a service plan may run beside a topic plan)."""
     if not hasattr(_SHAPES, "pool"):
         _SHAPES.pool = _Shapes()
@@ -417,7 +424,7 @@ def sweep_objects(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.Colli
     """fcl objects (swept palm box, swept finger 0, swept finger 1; inflated by the collision
     margin) of configuration i of a sweep."""
     m = geom.margin
-    palm = _shapes().get("sweep_palm", "box", tuple(float(v) + 2.0 * m for v in sweep.palm_size),
+    palm = shapes_pool().get("sweep_palm", "box", tuple(float(v) + 2.0 * m for v in sweep.palm_size),
                          sweep.rotation[i], sweep.palm_centre[i])
     return [palm] + _swept_fingers(sweep, geom, i)
 
@@ -430,7 +437,7 @@ def _swept_fingers(sweep: Sweep, geom: GripperGeometry, i: int) -> list[fcl.Coll
     out = []
     for k in range(2):
         a, b = sweep.finger_a[i, k], sweep.finger_b[i, k]
-        out.append(_shapes().get(f"sweep_finger{k}", "capsule", (r, float(np.linalg.norm(b - a))),
+        out.append(shapes_pool().get(f"sweep_finger{k}", "capsule", (r, float(np.linalg.norm(b - a))),
                                  rot, 0.5 * (a + b)))
     return out
 
@@ -458,7 +465,7 @@ def _free_within(collider: MeshCollider, kind: str, dims: tuple[float, ...], rot
         grow = np.sqrt(3.0) * delta  # a corner moves by delta along each box axis
     if box is not None:
         box = (box[0] - grow, box[1] + grow)
-    return not collider.collides(_shapes().get("grown", kind, grown, rot, pos), box)
+    return not collider.collides(shapes_pool().get("grown", kind, grown, rot, pos), box)
 
 
 def clearances(collider: MeshCollider, geom: GripperGeometry, hands: Hands, sweep: Sweep,
@@ -509,5 +516,5 @@ def _measure(collider: MeshCollider, parts: list, best: float,
     for kind, dims, rot, pos in parts:
         if np.isfinite(best) and _free_within(collider, kind, dims, rot, pos, best, box):
             continue
-        best = min(best, collider.distance(_shapes().get("measured", kind, dims, rot, pos), box))
+        best = min(best, collider.distance(shapes_pool().get("measured", kind, dims, rot, pos), box))
     return float(best)

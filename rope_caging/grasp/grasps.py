@@ -53,6 +53,7 @@ first, across rings (ties keep ring rank, then sample order).
 """
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -61,12 +62,14 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes
+from . import soft_hand as soft
+from ..cage.classify import hull_min_width
+from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
-from ..model.params import as_params
+from ..model.params import Params
 from ..model.results import Grasp, Ring
 
 _EPS = 1e-12
@@ -209,17 +212,22 @@ def tool_rotation(quat: Any) -> np.ndarray:
     return Rotation.from_quat(qs / np.linalg.norm(qs)).as_matrix()
 
 
-def support_plane(vertices: np.ndarray, params: Mapping[str, Any] | None = None,
-                  table: Support | None = None) -> Support | None:
+def plan_up(params: Params, up: np.ndarray | None = None) -> np.ndarray:
+    """``up`` when the caller has it (the pipeline's, normalised once), else the unit direction
+    of ``params['up']`` (+z for the zero vector), for callers of the grasp stage alone."""
+    return up_or_z(params["up"]) if up is None else up
+
+
+def support_plane(vertices: np.ndarray, params: Params, table: Support | None = None,
+                  up: np.ndarray | None = None) -> Support | None:
     """The support plane the grasps must stay above: None with ``support_plane: none``, else
     ``table`` if given (the cloud path's table plane), else the plane through the lowest vertex
-    along ``up``."""
-    p = as_params(params)
-    if p["support_plane"] == "none":
+    along ``up`` (a unit vector; None: ``params['up']``)."""
+    if params["support_plane"] == "none":
         return None
     if table is not None:
         return table
-    up = up_or_z(p["up"])
+    up = plan_up(params, up)
     return Support(normal=up, height=float((np.asarray(vertices, float) @ up).min()), source="lowest")
 
 
@@ -379,41 +387,54 @@ def _grasp(ring: Ring, b: _Batch, i: int, approach_distance: float = 0.0,
                  closing_width=float(np.linalg.norm(h.tips[i, 0] - h.tips[i, 1])))
 
 
-def grasp_candidates(ring: Ring, params: Mapping[str, Any] | None = None,
+def grasp_candidates(ring: Ring, params: Params | None = None,
                      geom: GripperGeometry | None = None,
-                     support: Support | None = None) -> list[GraspCandidate]:
+                     support: Support | None = None,
+                     up: np.ndarray | None = None) -> list[GraspCandidate]:
     """Every sample's hand configuration for one ring, with its geometric verdict (no mesh; the
-    table check only when a ``support`` plane is given)."""
-    p = as_params(params)
+    table check only when a ``support`` plane is given; ``up`` as for :func:`plan_grasps`)."""
+    p = Params() if params is None else params
     geom = geom or GripperGeometry.from_params(p)
     d = float(p["approach_distance"])
     b = _ring_batch(ring, geom, int(p["samples_per_ring"]), tool_rotation(p["tool_frame_rotation"]),
                     support, d, float(p["table_clearance"]))
     h = b.hands
-    up = up_or_z(p["up"])
+    up = plan_up(p, up)
     return [GraspCandidate(grasp=_grasp(ring, b, i, d, up), roots=h.roots[i].copy(),
                            knuckles=h.knuckles[i].copy(), opening=float(h.opening[i]),
                            reach=h.reach[i].copy(), reason=b.reasons[i]) for i in range(len(h))]
 
 
+def _settings(p: Params, vertices: np.ndarray, table: Support | None, up: np.ndarray | None
+              ) -> tuple[int, int, float, np.ndarray, Support | None, np.ndarray]:
+    """(samples per ring, max grasps, approach distance, up, support plane, tool rotation)."""
+    up = plan_up(p, up)
+    return (int(p["samples_per_ring"]), int(p["max_grasps"]), float(p["approach_distance"]),
+            up, support_plane(vertices, p, table, up), tool_rotation(p["tool_frame_rotation"]))
+
+
 def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
-                params: Mapping[str, Any] | None = None,
-                geom: GripperGeometry | None = None, table: Support | None = None) -> GraspResult:
+                params: Params | None = None,
+                geom: GripperGeometry | None = None, table: Support | None = None,
+                up: np.ndarray | None = None,
+                families: Mapping[int, list[Ring]] | None = None) -> GraspResult:
     """Collision-free caging grasps for ranked rings on the prepared mesh, best first.
+
+    ``gripper.model: soft`` (the default, unless a rigid ``geom`` is given) plans the soft hand
+    (``plan_soft_grasps``; ``families``: ring id -> the other members of its topological family,
+    tried when the ring itself gives no grasp); ``rigid`` the two straight fingers below.
 
     Every candidate of every ring is checked; the survivors get their margins and score (module
     docstring) and are sorted best first across rings; ``max_grasps`` > 0 keeps the best that
     many. ``geom`` overrides the gripper parameters (e.g. to select ``finger_shape='straight'``);
-    ``table`` is the cloud path's table plane (else the lowest point along ``up``)."""
+    ``table`` is the cloud path's table plane (else the lowest point along ``up``). ``up`` is the
+    plan's unit up direction as the pipeline normalised it (None: from ``params['up']``)."""
     t0 = time.perf_counter()
-    p = as_params(params)
+    p = Params() if params is None else params
+    if geom is None and p["gripper.model"] == "soft":
+        return plan_soft_grasps(vertices, faces, rings, p, table, families, up)
     geom = geom or GripperGeometry.from_params(p)
-    n = int(p["samples_per_ring"])
-    cap = int(p["max_grasps"])
-    d = float(p["approach_distance"])
-    up = up_or_z(p["up"])
-    support = support_plane(vertices, p, table)
-    tool = tool_rotation(p["tool_frame_rotation"])
+    n, cap, d, up, support, tool = _settings(p, vertices, table, up)
     collider: MeshCollider | None = None
     shapes = GripperShapes(geom)
     found: list[tuple[float, int, int, Grasp]] = []
@@ -460,6 +481,12 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         for v in verdicts:
             if v is not None:
                 rejections[v] += 1
+    return _result(found, cap, rejections, t0, support)
+
+
+def _result(found: list[tuple[float, int, int, Grasp]], cap: int, rejections: Counter[str],
+            t0: float, support: Support | None) -> GraspResult:
+    """The grasps best first (score, then ring rank, then sample order), at most ``cap``."""
     found.sort(key=lambda t: (-t[0], t[1], t[2]))
     grasps = [t[3] for t in found]
     if cap and len(grasps) > cap:
@@ -467,3 +494,339 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     return GraspResult(grasps=grasps, rejected=int(sum(rejections.values())),
                        rejections=dict(sorted(rejections.items())),
                        seconds=time.perf_counter() - t0, support=support)
+
+
+# --- the soft hand (gripper.model: soft; geometry in soft_hand.py) -------------------------------
+
+SOFT_REASONS = ("degenerate_frame", "tip_gap", "not_enclosing", "loop_too_long", "table",
+                "palm_collision", "approach_collision", "inside", "finger_collision",
+                "closing_collision")
+"""Rejection reasons of the soft hand, in the order its checks run."""
+TILT_FIXABLE = ("table", "palm_collision", "approach_collision", "inside", "finger_collision",
+                "closing_collision")
+"""Rejections that another approach direction may avoid (the others depend on the section)."""
+
+
+@dataclass
+class _SoftBatch:
+    """All samples of one ring for the soft hand (vectorised)."""
+
+    ring: Ring
+    points: np.ndarray  # (m, 3) the ring whose section the hand encloses
+    samples: np.ndarray  # (n, 3)
+    position: np.ndarray  # (n, 3)
+    rotation: np.ndarray  # (n, 3, 3)
+    quat: np.ndarray  # (n, 4)
+    width: np.ndarray  # (n,)
+    conf: soft.SoftConfig
+    reasons: list[str | None]
+    margins: dict[str, np.ndarray]
+    loop: np.ndarray  # (n,) hull perimeter of the free hole [m]
+    hole: np.ndarray  # (n,) upper bound of the hole's smallest width [m]
+    tilt: float
+    member: int
+
+
+def _tilted(R: np.ndarray, tilt: float) -> np.ndarray:
+    """Frames turned by ``tilt`` [rad] about their z (the approach stays in the ring's plane)."""
+    if tilt == 0.0:
+        return R
+    c, s = math.cos(tilt), math.sin(tilt)
+    x, y = R[:, :, 0], R[:, :, 1]
+    return np.stack([c * x + s * y, -s * x + c * y, R[:, :, 2]], axis=2)
+
+
+def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.SoftGeometry,
+                n: int, tool: np.ndarray, support: Support | None, approach_distance: float,
+                table_clearance: float, tilt: float = 0.0, member: int = 0) -> _SoftBatch:
+    """Soft-hand configurations of n samples of one ring (or of a member of its family)."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    pr, nr, tr = _sample(pts, normals, n)
+    R, ok = ring_frames(nr, tr)
+    R = _tilted(R, tilt)
+    x = R[:, :, 0]
+    pg = pr - geom.tau_g * x
+    q = np.einsum("nmk,nkj->nmj", pts[None] - pg[:, None], R[:, :, :2])  # (n, m, 2) hand plane
+    width = q[:, :, 1].max(axis=1) - q[:, :, 1].min(axis=1)
+    reasons = np.array([None] * n, dtype=object)
+    reasons[~ok] = "degenerate_frame"
+    # a section reaching farther from the roots than the fingers cannot be enclosed
+    roots = np.array([geom.root(1.0), geom.root(-1.0)])
+    far = (np.linalg.norm(q[:, :, None, :] - roots, axis=-1).min(axis=-1).max(axis=1)
+           > geom.finger_length + geom.root_spacing)
+    reasons[(reasons == None) & far] = "not_enclosing"  # noqa: E711
+    margins: dict[str, np.ndarray] = {"enclosure": np.full(n, np.nan)}
+    low = np.full(n, np.inf)
+    if support is not None:  # the open hand's approach first: it needs no curl
+        for lo, hi in (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance)):
+            low = np.minimum(low, (to_world_box(pg, R, lo, hi) @ support.normal).min(axis=1))
+        low_table = low - support.height - table_clearance < 0.0
+        reasons[(reasons == None) & low_table] = "table"  # noqa: E711
+    conf = soft.configure(geom, q, reasons == None)  # noqa: E711
+    quat = Rotation.from_matrix(R @ tool).as_quat()
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * geom.finger_radius
+    for i in np.flatnonzero(reasons == None):  # noqa: E711
+        if gap[i] >= hull_min_width(q[i]):
+            reasons[i] = "tip_gap"
+    live = np.flatnonzero(reasons == None)  # noqa: E711
+    if len(live):
+        enc = np.minimum(soft.arc_distance(geom, 1.0, conf.k_cage[live, 0], q[live]).min(axis=1),
+                         soft.arc_distance(geom, -1.0, conf.k_cage[live, 1], q[live]).min(axis=1))
+        margins["enclosure"][live] = enc - geom.body
+        for i, e in zip(live, enc):
+            if not (e >= geom.body and soft.inside_polygon(q[i], conf.loop[i]).all()):
+                reasons[i] = "not_enclosing"
+    factor = soft.chord_factor(geom)
+    sag = geom.min_bend_radius * (1.0 - 1.0 / factor)
+    loop, hole = np.full(n, np.nan), np.full(n, np.nan)
+    cage = ring.cage
+    geometric = cage is not None and cage.kind == "geometric" and cage.escape_length is not None
+    for i in np.flatnonzero(reasons == None):  # noqa: E711
+        loop[i] = soft.hull_perimeter(conf.hole[i]) * factor
+        hole[i] = hull_min_width(conf.hole[i]) + 2.0 * sag
+        if geometric and loop[i] >= cage.escape_length and (
+                cage.escape_width is None or hole[i] >= cage.escape_width):
+            reasons[i] = "loop_too_long"
+    if support is not None:
+        live = np.flatnonzero(reasons == None)  # noqa: E711
+        if len(live):  # the closing and wrapping fingers
+            outline = soft.to_world(pg[live], R[live], soft.curl_outline(geom, conf.k_grasp[live]))
+            low[live] = np.minimum(low[live], (outline @ support.normal).min(axis=1) - geom.body)
+        margins["table"] = low - support.height - table_clearance
+        reasons[(reasons == None) & (margins["table"] < 0.0)] = "table"  # noqa: E711
+    reasons = list(reasons)
+    return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
+                      width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
+                      hole=hole, tilt=tilt, member=member)
+
+
+def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n, 8, 3) world corners of the hand-coordinate box [lo, hi] of each hand."""
+    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+    return pg[:, None, :] + np.einsum("nij,kj->nki", R, corners)
+
+
+def _world_aabb(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    c = to_world_box(pg[None], R[None], lo, hi)[0]
+    return c.min(axis=0), c.max(axis=0)
+
+
+def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """A reusable fcl box of the hand-coordinate box [lo, hi], and its world AABB."""
+    centre = pg + R @ (0.5 * (lo + hi))
+    obj = shapes_pool().get(slot, "box", tuple(float(v) for v in hi - lo), R, centre)
+    return obj, _world_aabb(pg, R, lo, hi)
+
+
+def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch, idx: list[int],
+                 samples: tuple[np.ndarray, np.ndarray], approach_distance: float
+                 ) -> dict[int, tuple[str | None, dict[str, float]]]:
+    """Collision verdicts of the candidates ``idx`` and their clearances, cheap tests first:
+    palm and the open hand's approach (fcl boxes), containment (one ray test for all), then the
+    cage fingers and their closing sweep (the exact swept region against surface samples of the
+    faces ``samples`` = (vertices, faces) near the candidates)."""
+    out: dict[int, tuple[str | None, dict[str, float]]] = {}
+    plo, phi = soft.palm_box(geom)
+    sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
+    todo = []
+    for i in idx:
+        pg, R = b.position[i], b.rotation[i]
+        palm, box = _box_object("soft_palm", pg, R, plo, phi)
+        if collider.collides(palm, box):
+            out[i] = ("palm_collision", {})
+        elif any(collider.collides(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))
+                 for k, (lo, hi) in enumerate(sweeps)):
+            out[i] = ("approach_collision", {})
+        else:
+            todo.append(i)
+    if not todo:
+        return out
+    t = np.linspace(0.0, geom.finger_length, 8)
+    sel = np.array(todo)
+    fingers = np.concatenate([soft.arc_points(geom, 1.0, b.conf.k_cage[sel, 0], t),
+                              soft.arc_points(geom, -1.0, b.conf.k_cage[sel, 1], t)], axis=1)
+    key = np.concatenate([soft.to_world(b.position[sel], b.rotation[sel], fingers),
+                          to_world_box(b.position[sel], b.rotation[sel], plo, phi)], axis=1)
+    inside = collider.contains(key.reshape(-1, 3)).reshape(key.shape[:2]).any(axis=1)
+    h = soft.SAMPLE_SPACING
+    slo, shi = soft.finger_slab(geom, h)
+    for i, bad in zip(todo, inside):
+        if bad:
+            out[i] = ("inside", {})
+            continue
+        pg, R = b.position[i], b.rotation[i]
+        verts, faces = samples
+        # the faces meeting the fingers' box, sampled in hand coordinates
+        local = soft.surface_samples((verts - pg) @ R, faces, slo, shi, h)[0]
+        # every surface point is within h of a sample: clearances less h are lower bounds
+        cage_d, sweep_d = soft.clearance_minima(geom, b.conf.k_cage[i], local)
+        cage_d, sweep_d = cage_d - h, sweep_d - h
+        cage_d, sweep_d = cage_d - geom.body, sweep_d - geom.body  # surface clearances
+        if cage_d < 0.0:
+            out[i] = ("finger_collision", {})
+        elif sweep_d < 0.0:
+            out[i] = ("closing_collision", {})
+        else:
+            palm, box = _box_object("soft_palm", pg, R, plo, phi)
+            approach = min(collider.distance(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))
+                           for k, (lo, hi) in enumerate(sweeps))
+            out[i] = (None, {"clearance": float(min(collider.distance(palm, box), cage_d)),
+                             "approach": float(approach)})
+    return out
+
+
+def _soft_grasp(b: _SoftBatch, i: int, geom: soft.SoftGeometry, approach_distance: float,
+                up: np.ndarray, extra: Mapping[str, float]) -> Grasp:
+    pg, R = b.position[i], b.rotation[i]
+    margins: dict[str, Any] = {k: float(v[i]) for k, v in b.margins.items()}
+    margins.setdefault("table", None)
+    margins.update({"tip_depth": None, "opening": None, "reach": None})
+    margins["loop_length"] = float(b.loop[i])
+    margins["hole_width"] = float(b.hole[i])
+    margins.update(_cage_margins(b.ring, float(b.loop[i]), float(b.hole[i])))
+    margins.update(extra)
+    tips = soft.to_world(pg[None], R[None], b.conf.tips[i:i + 1])[0]
+    open_tips = np.array([geom.root(s) + geom.finger_length * geom.frame(s)[0] for s in (1.0, -1.0)])
+    x = R[:, 0]
+    return Grasp(ring_id=int(b.ring.id), score=grasp_score(margins), position=pg.copy(),
+                 rotation=R.copy(), orientation=b.quat[i].copy(), fingertips=tips,
+                 sample=b.samples[i].copy(), width=float(b.width[i]), margins=margins,
+                 pre_grasp_position=pg - approach_distance * x, approach=x.copy(),
+                 approach_distance=float(approach_distance), retreat=np.asarray(up, float).copy(),
+                 open_width=float(np.linalg.norm(open_tips[0] - open_tips[1])),
+                 closing_width=float(np.linalg.norm(tips[0] - tips[1])),
+                 stroke={"open": [0.0, 0.0],
+                         "cage": [float(v) for v in geom.stroke(b.conf.k_cage[i])],
+                         "grasp": [float(v) for v in geom.stroke(b.conf.k_grasp[i])]},
+                 model="soft", tilt=float(b.tilt), family_member=int(b.member),
+                 ring_points=b.points)
+
+
+def _tilts(geom: soft.SoftGeometry) -> list[float]:
+    """Approach tilts tried after the untilted samples of a ring all failed: +-15 deg steps up
+    to max_tilt, smallest first."""
+    step = math.radians(15.0)
+    out = []
+    k = 1
+    while k * step <= geom.max_tilt + 1e-12:
+        out += [k * step, -k * step]
+        k += 1
+    if geom.max_tilt > 0.0 and (not out or abs(out[-2]) < geom.max_tilt - 1e-9):
+        out += [geom.max_tilt, -geom.max_tilt]
+    return out
+
+
+def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring], p: Params,
+                     table: Support | None = None,
+                     families: Mapping[int, list[Ring]] | None = None,
+                     up: np.ndarray | None = None) -> GraspResult:
+    """Collision-free caging grasps of the soft hand, best first (``plan_grasps`` with
+    ``gripper.model: soft``). Per ring: its samples along the inward normal; if none survives,
+    approaches tilted within the ring's plane (``_tilts``); if still none and ``families`` holds
+    other members of the ring's topological family (linked rings around the same handle), those,
+    nearest the reported ring first, until one gives grasps. Rejections count every candidate
+    tried."""
+    t0 = time.perf_counter()
+    geom = soft.SoftGeometry.from_params(p)
+    n, cap, d, up, support, tool = _settings(p, vertices, table, up)
+    clear = float(p["table_clearance"])
+    found: list[tuple[float, int, int, Grasp]] = []
+    if not rings:
+        return GraspResult(grasps=[], rejected=0, rejections={},
+                           seconds=time.perf_counter() - t0, support=support)
+    collider = MeshCollider(vertices, faces)
+    rejections: Counter[str] = Counter()
+
+    def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
+                rank: int) -> tuple[int, bool]:
+        """(grasps found, whether a tilt might help: some candidate failed on what the approach
+        direction changes - the table, a collision - rather than on its section's shape)."""
+        b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
+        idx = [i for i, v in enumerate(b.reasons) if v is None]
+        got = 0
+        if idx:
+            slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
+            corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
+            lo, hi = corners.min(axis=0), corners.max(axis=0)
+            flo, fhi = collider.face_bounds()
+            near = np.all((flo <= hi) & (fhi >= lo), axis=1)
+            used, inv = np.unique(collider.faces[near], return_inverse=True)
+            samples = (collider.vertices[used], inv.reshape(-1, 3))
+            # fcl sees only the palm and the approach boxes: a BVH of the faces near them
+            boxes = [to_world_box(b.position[idx], b.rotation[idx], lo_, hi_)
+                     for lo_, hi_ in (soft.palm_box(geom, d), soft.open_finger_box(geom, d))]
+            box = np.concatenate(boxes, axis=1)
+            collider.restrict(box.min(axis=1) - _REGION_PAD, box.max(axis=1) + _REGION_PAD)
+            for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
+                if verdict is None:
+                    g = _soft_grasp(b, i, geom, d, up, extra)
+                    found.append((g.score, rank, len(found), g))
+                    got += 1
+                else:
+                    b.reasons[i] = verdict
+        for v in b.reasons:
+            if v is not None:
+                rejections[v] += 1
+        return got, any(v in TILT_FIXABLE for v in b.reasons)
+
+    for rank, ring in enumerate(rings):
+        members = sorted((families or {}).get(int(ring.id), []), key=lambda r: float(
+            np.linalg.norm(np.asarray(r.points).mean(axis=0) - np.asarray(ring.points).mean(axis=0))))
+        # the reported ring, then the other members nearest first; untilted, then tilted
+        tries = [(0, ring)] + list(enumerate(members, start=1))
+        reachable = []
+        for k, m in tries:
+            got, fixable = attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
+                                   0.0, k, rank)
+            if got:
+                break
+            if fixable:
+                reachable.append((k, m))
+        else:
+            if ring.cage is None or ring.cage.kind != "topological":
+                continue  # tilts are for handles (a waist's samples already go all round it)
+            for k, m in reachable:
+                if any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
+                               tilt, k, rank)[0] for tilt in _tilts(geom)):
+                    break
+    return _result(found, cap, rejections, t0, support)
+
+
+HINTS = {
+    "tip_gap": "the fingers' tips stay too far apart to close round the ring's section: longer "
+               "fingers (gripper.soft.finger_length; rigid: a smaller tau_tip) would close it",
+    "tips_cross": "the ring is narrower than 2 * tau_tip: a smaller tau_tip",
+    "not_enclosing": "the ring's section is larger than the fingers can wrap: longer fingers "
+                     "(gripper.soft.finger_length, or gripper.finger_length for the rigid hand)",
+    "loop_too_long": "the closed hand's hole is not shorter than the ring's escape length (nor "
+                     "narrower than its escape width): thinner fingers (gripper.finger_radius), a "
+                     "smaller gripper.soft.cage_clearance, or a waist with a larger margin",
+    "opening": "the ring is wider than the hand opens: a larger gripper.max_opening",
+    "reach": "the fingers are too short to reach past the ring: a longer gripper.finger_length",
+    "table": "the hand or its approach comes down to the support plane: support_plane: none "
+             "for an object held in the air, a smaller gripper.palm_size or approach_distance",
+    "palm_collision": "the palm hits the object: a larger tau_g or a smaller gripper.palm_size",
+    "approach_collision": "the open hand's approach hits the object: a smaller approach_distance "
+                          "or shorter fingers",
+    "finger_collision": "the curled fingers hit the object: a larger gripper.soft.cage_clearance "
+                        "or thinner fingers (gripper.finger_radius)",
+    "closing_collision": "the fingers hit the object while curling in (they swing out before "
+                         "they close): shorter fingers (gripper.soft.finger_length)",
+    "inside": "the hand would lie inside the object",
+    "degenerate_frame": "the ring's samples have no well-defined frame (a degenerate ring)",
+}
+"""What to change, by rejection reason, when a plan ends without a grasp."""
+
+
+def no_grasp_reason(rejections: Mapping[str, int]) -> str:
+    """One line for a plan whose every candidate was rejected: the counts, and what would change
+    the two commonest verdicts."""
+    if not rejections:
+        return "no grasps"
+    top = sorted(rejections.items(), key=lambda kv: -kv[1])
+    parts = ", ".join(f"{k}: {v}" for k, v in top)
+    hints = "; ".join(f"{k}: {HINTS[k]}" for k, _ in top[:2] if k in HINTS)
+    return f"no collision-free caging grasp: every candidate was rejected ({parts})" + (
+        f" - {hints}" if hints else "")

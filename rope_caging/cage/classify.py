@@ -60,7 +60,7 @@ from scipy.spatial import cKDTree
 
 from .linking import is_linked, ring_linking, solid_basis
 from ..model.params import Params
-from .rank import dense as _dense, hausdorff as _hausdorff
+from .rank import dense as _dense, finish_rings, hausdorff as _hausdorff, inward_normals
 from ..model.results import Cage, Ring
 from ..mesh.rings import Sleeve, link_loops
 from .thickness import rope_fit, triangle_boxes
@@ -454,11 +454,23 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
                    out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
 
 
-def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats
+def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats,
+              links: list | None = None, shorter: dict | None = None, scale: float = 1.0
               ) -> list[tuple[str, list[str]]]:
-    """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did)."""
+    """Per ring: ("stable" | "neutral" | "unstable" | "unknown", what each side did).
+
+    ``links``: per ring its linking numbers with the solid basis (None: unlinked). A perturbation
+    of a linked ring is a homotopy on the surface: it keeps the linking class and cannot
+    collapse. A perturbed loop that collapses or stretches into another class crossed a feature
+    narrower than the perturbation (a thin handle beside large triangles, whose mean edge length
+    sets the distance): ``jumped``, no evidence either way. ``shorter`` (filled when given): ring
+    index -> the converged sleeve of the shortest loop of the ring's class its perturbations
+    reached, for a linked ring that is unstable. ``scale``: of the perturbation distance."""
+    links = links if links is not None else [None] * len(rings)
+    linked = [lk is not None and is_linked(np.asarray(lk)) for lk in links]
+    basis = solid_basis(surface) if any(linked) else None
     h = surface.mean_edge_length
-    delta = params["cage.perturbation"] * h
+    delta = scale * params["cage.perturbation"] * h
     jobs, owner = [], []
     for i, r in enumerate(rings):
         for s in offset_sleeves(surface, r, delta):
@@ -470,9 +482,10 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
     results = list(stretch_all(surface, jobs, FIRST_ROUNDS)[0]) if jobs else []
     again = []
     for k, ((status, out), i) in enumerate(zip(results, owner)):
-        if status not in (CONVERGED, COLLAPSED) and \
-                polyline_length(sleeve_polyline(surface, out)[0]) >= \
-                rings[i].length * (1 - TOL["family_length_rel"]):
+        # a linked ring's shorter loop is stretched in full too: it is where the rope goes
+        if status not in (CONVERGED, COLLAPSED) and (linked[i] or
+                polyline_length(sleeve_polyline(surface, out)[0]) >=
+                rings[i].length * (1 - TOL["family_length_rel"])):
             again.append(k)
     if again:
         more, _ = stretch_all(surface, [results[k][1] for k in again], params["max_stretch_rounds"])
@@ -485,12 +498,20 @@ def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageSt
         r = rings[i]
         tol_len = TOL["family_length_rel"] * r.length
         if status == COLLAPSED:
-            sides[i].append("collapse")
+            sides[i].append("jumped" if linked[i] else "collapse")
             continue
-        pts = sleeve_polyline(surface, out)[0]
+        pts, a, b, t = sleeve_polyline(surface, out)
+        if linked[i] and _linking_class(ring_linking(surface, pts, inward_normals(surface, a, b, t),
+                                                     basis)) != _linking_class(links[i]):
+            sides[i].append("jumped")
+            continue
         L = polyline_length(pts)
         if L < r.length - tol_len:
             sides[i].append("shorter")
+            if shorter is not None and linked[i] and status == CONVERGED and \
+                    L < min(polyline_length(sleeve_polyline(surface, shorter[i])[0])
+                            if i in shorter else np.inf, r.length):
+                shorter[i] = out
             continue
         if status != CONVERGED:
             sides[i].append("unconverged")
@@ -640,6 +661,51 @@ def _thick_rope(surface: Surface, ring: Ring, cage: Cage, rho: float, min_margin
 
 # family members whose stability is tested (the shortest ones): enough to find one a rope rests on
 TESTED_PER_FAMILY = 3
+SLIDES = 8  # an unstable linked ring follows its shorter perturbations at most this often
+
+
+def _closer(surface: Surface, ring: Ring, link: list[int], params: Params, stats: CageStats
+            ) -> tuple[tuple[str, list[str]], Sleeve | None]:
+    """Stability of a linked ring by perturbations a quarter and a sixteenth as far, for one
+    whose perturbations all jumped to another class (a handle thinner than the distance).
+    Returns (verdict, the shorter loop of its class reached or None)."""
+    verdict: tuple[str, list[str]] = ("unknown", ["jumped"])
+    for scale in (0.25, 0.0625):
+        found: dict[int, Sleeve] = {}
+        v = stability(surface, [ring], params, stats, [link], found, scale)[0]
+        if any(x != "jumped" for x in v[1]):
+            return v, found.get(0)
+    return verdict, None
+
+
+def _slide(surface: Surface, ring: Ring, sleeve: Sleeve, out: Sleeve, params: Params,
+           stats: CageStats) -> tuple[Ring, Sleeve, list[int], tuple[str, list[str]], int]:
+    """A rope on an unstable linked ring slides to the shorter loop of its class that a
+    perturbation reached (``out``, converged) and stays linked: the handle's cage is there, not
+    lost. Follow the slides (each shortens the ring) while the new ring, certified like every
+    ring, is unstable too. Returns (ring, sleeve, linking, stability, slides made)."""
+    basis = solid_basis(surface)
+    lk = [int(x) for x in ring_linking(surface, ring.points, ring.normals, basis)]
+    verdict = ("unstable", ["shorter"])
+    slides = 0
+    while slides < SLIDES:
+        new, _, new_sleeves = finish_rings(surface, [(sleeve, out)], params)
+        if not new:  # the shorter loop fails the geodesic certificate: keep the verdict
+            break
+        r, slides = new[0], slides + 1
+        r.id, r.support, r.source, r.isovalue = ring.id, ring.support, ring.source, ring.isovalue
+        r.initial_points, r.initial_length = ring.initial_points, ring.initial_length
+        if ring.initial_points is not None:
+            h2 = 0.5 * surface.mean_edge_length
+            r.moved = _hausdorff(_dense(ring.initial_points, h2), _dense(r.points, h2))
+        ring, sleeve = r, new_sleeves[0]
+        lk = [int(x) for x in ring_linking(surface, ring.points, ring.normals, basis)]
+        found: dict[int, Sleeve] = {}
+        verdict = stability(surface, [ring], params, stats, [lk], found)[0]
+        if verdict[0] != "unstable" or 0 not in found:
+            break
+        out = found[0]
+    return ring, sleeve, lk, verdict, slides
 
 
 def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params: Params,
@@ -667,8 +733,33 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
     for f, ms in members.items():
         ms.sort(key=lambda i: (rings[i].length, -rings[i].support))
         tested.extend(ms[:TESTED_PER_FAMILY])
-    stab: dict[int, tuple[str, list[str]]] = dict(
-        zip(tested, stability(surface, [rings[i] for i in tested], params, stats)))
+    topo_links = [links[i] if kinds[i] == "topological" else None for i in tested]
+    shorter: dict[int, Sleeve] = {}
+    stab: dict[int, tuple[str, list[str]]] = dict(zip(tested, stability(
+        surface, [rings[i] for i in tested], params, stats, topo_links, shorter)))
+    for k, i in enumerate(tested):
+        if stab[i][1] and all(x == "jumped" for x in stab[i][1]):
+            # a linked ring's perturbations all crossed the handle: closer ones tell
+            stab[i], more = _closer(surface, rings[i], links[i], params, stats)
+            if more is not None:
+                shorter[k] = more
+    slid: dict[int, int] = {}
+    for k, out in shorter.items():
+        i = tested[k]
+        if stab[i][0] == "unstable":
+            rings[i], sleeves[i], links[i], stab[i], slid[i] = _slide(
+                surface, rings[i], sleeves[i], out, params, stats)
+    if slid:  # slid rings may have met others of their class: families again
+        fam = _families(rings, kinds, [_linking_class(x) for x in links], reach)
+        members = {}
+        for i, f in enumerate(fam):
+            members.setdefault(f, []).append(i)
+        for f, ms in members.items():
+            ms.sort(key=lambda i: (rings[i].length, -rings[i].support))
+            if not any(i in stab for i in ms):
+                stab.update(zip(ms[:TESTED_PER_FAMILY], stability(
+                    surface, [rings[i] for i in ms[:TESTED_PER_FAMILY]], params, stats,
+                    [links[i] for i in ms[:TESTED_PER_FAMILY]])))
     # representative of each family: where a rope rests (stable, else neutral), then the shortest,
     # then the best supported
     pref = {"stable": 0, "neutral": 1, "unknown": 2, "unstable": 3}
@@ -685,7 +776,7 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
             near = [k for k, i in enumerate(ms) if rings[i].length <= (1.0 + FAMILY_REL_LENGTH) * short]
             mid = ms[min(near, key=lambda k: float(np.linalg.norm(cs[k] - cs.mean(axis=0))))]
             if mid not in stab:
-                stab[mid] = stability(surface, [rings[mid]], params, stats)[0]
+                stab[mid] = stability(surface, [rings[mid]], params, stats, [links[mid]])[0]
             if stab[mid][0] != "unstable":
                 rep[f] = mid
     extent: dict[int, float] = {}
@@ -701,6 +792,8 @@ def classify(surface: Surface, rings: list[Ring], sleeves: list[Sleeve], params:
                     linking=list(links[i] or []), family_extent=extent[f], family=int(f))
         cage.escape_route = {"candidate": kinds[i] if linked[i] is not None else "unknown",
                              "stability": st, "perturbed": what, "family_size": len(members[f])}
+        if slid.get(i):
+            cage.escape_route["slid"] = slid[i]
         reason = None
         if rep[f] != i:
             reason = "duplicate_family"

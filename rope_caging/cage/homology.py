@@ -112,18 +112,34 @@ class TreeCotree:
     leftover: np.ndarray
 
 
-def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
-    """Shortest-path tree (edge lengths) from ``root`` (default: the vertex farthest from the
-    centroid), BFS spanning tree of the dual across the other edges, and the dual loops' codes."""
+def _weights(surface: Surface, avoid: np.ndarray | None) -> np.ndarray:
+    """Edge lengths [m], plus the total length of all edges on each edge at an ``avoid`` vertex:
+    a path through such a vertex is longer than every simple path around it, so shortest paths
+    (and the loops made of them) pass there only where the surface leaves no other way."""
+    w = surface.edge_lengths
+    if avoid is None or not np.any(avoid):
+        return w
+    E = surface.edges
+    return w + float(w.sum()) * (avoid[E[:, 0]] | avoid[E[:, 1]])
+
+
+def tree_cotree(surface: Surface, root: int | None = None, avoid: np.ndarray | None = None
+                ) -> TreeCotree:
+    """Shortest-path tree (edge lengths; see _weights for the ``avoid`` vertex mask) from
+    ``root`` (default: the vertex farthest from the centroid, not avoided), BFS spanning tree of
+    the dual across the other edges, and the dual loops' codes."""
     E = surface.edges
     nv = surface.n_vertices
     g2 = 2 * surface.genus
     words = max(1, -(-g2 // 64))
-    w = surface.edge_lengths
+    w = _weights(surface, avoid)
     graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(nv, nv))
     if root is None:
         c = surface.vertices.mean(axis=0)
-        root = int(np.argmax(np.linalg.norm(surface.vertices - c, axis=1)))
+        far = np.linalg.norm(surface.vertices - c, axis=1)
+        if avoid is not None and not np.all(avoid):
+            far[avoid] = -1.0
+        root = int(np.argmax(far))
     d, pred = dijkstra(graph, directed=False, indices=root, return_predecessors=True)
     if not np.isfinite(d).all():
         raise ValueError("surface is not connected")
@@ -144,22 +160,25 @@ def tree_cotree(surface: Surface, root: int | None = None) -> TreeCotree:
 MAX_REFUSED = 6  # candidates of one class tried when ``accept`` refuses them
 
 
-def homology_loops(surface: Surface, accept=None) -> list[HomologyLoop]:
+def homology_loops(surface: Surface, accept=None, avoid: np.ndarray | None = None
+                   ) -> list[HomologyLoop]:
     """Loops in greedy order (shortest first), each independent over Z2 of the ones before it:
     2g loops for genus g (none for a sphere), fewer if ``accept`` refuses too many.
 
     Candidates: for every edge uv outside the shortest-path tree of tree_cotree, the loop
     root ~> u -> v ~> root (lasso length d(u) + |uv| + d(v)); the shortest of each class is the
     one greedy takes (the next few when ``accept`` refuses it), and Z2 elimination decides. ``accept(vertices) -> bool``: an extra condition
-    on a loop (when it returns False the loop is skipped and its class left to later ones)."""
+    on a loop (when it returns False the loop is skipped and its class left to later ones).
+    ``avoid``: a vertex mask the loops keep away from wherever they can (see _weights)."""
     if surface.genus <= 0:
         return []
     g2 = 2 * surface.genus
-    tc = tree_cotree(surface)
+    tc = tree_cotree(surface, avoid=avoid)
     E = surface.edges
     w = surface.edge_lengths
+    wt = _weights(surface, avoid)
     cand = np.flatnonzero(tc.code.any(axis=1))  # only edges on some dual loop have a class
-    lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand]
+    lasso = tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + wt[cand]
     srt = np.argsort(lasso, kind="stable")
     cand, lasso = cand[srt], lasso[srt]
     done: set[bytes] = set()  # classes taken or dependent on the taken ones

@@ -247,6 +247,19 @@ def _route(surface: Surface, loop: np.ndarray):
     return base, direc, face_a, edge_a
 
 
+def flat_faces(surface: Surface) -> np.ndarray:
+    """Faces (bool mask) without a normal of their own: twice the area at most 1e-8 of the
+    longest edge squared. A point inside a face is inside the solid once pushed along the face
+    normal; these faces have no reliable normal, so no push starts in one."""
+    return surface.cached("flat_faces", _flat_faces)
+
+
+def _flat_faces(surface: Surface) -> np.ndarray:
+    tri = surface.vertices[surface.faces]
+    longest = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).max(axis=1)
+    return 2.0 * surface.face_areas <= 1e-8 * longest ** 2
+
+
 def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
                 ) -> tuple[np.ndarray, float] | None:
     """The closed edge path ``loop`` (vertex ids) pushed strictly into the solid, along the route
@@ -261,13 +274,10 @@ def push_inward(surface: Surface, loop: np.ndarray, fraction: float = 0.25
     ef = surface.edge_faces[np.maximum(edges, 0)]
     used, inv = np.unique(np.concatenate([np.maximum(face, 0), ef[:, 0], ef[:, 1]]),
                           return_inverse=True)
-    tri = V[F[used]]
-    lens = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2)  # (used, 3)
-    # a point inside a face is inside the solid once pushed along the face normal: that needs a
-    # face with a normal of its own (not a sliver)
-    if np.any(2.0 * surface.face_areas[used] <= 1e-8 * lens.max(axis=1) ** 2):
+    if np.any(flat_faces(surface)[used]):
         return None
-    fmin = lens.min(axis=1)
+    tri = V[F[used]]
+    fmin = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).min(axis=1)
     k = len(face)
     i_face, i_a, i_b = inv[:k], inv[k:2 * k], inv[2 * k:]
     cap = np.where(face >= 0, fraction * fmin[i_face], fraction * np.minimum(fmin[i_a], fmin[i_b]))
@@ -495,7 +505,10 @@ def _pushed_basis(surface: Surface, fraction: float) -> SolidBasis | None:
             pushed.append((cyc, p[0], p[1]))
         return p is not None
 
-    homology_loops(surface, accept=accept)
+    # loops at vertices of flat faces cannot be pushed: keep the loops away from them
+    avoid = np.zeros(surface.n_vertices, dtype=bool)
+    avoid[surface.faces[flat_faces(surface)].ravel()] = True
+    homology_loops(surface, accept=accept, avoid=avoid)
     if len(pushed) != 2 * surface.genus:
         return None
     return SolidBasis(tuple(p[1] for p in pushed), tuple(p[0] for p in pushed),
@@ -566,3 +579,40 @@ def homology_seeds(surface: Surface, basis: SolidBasis | None = None) -> list[Sl
         if len(taken) == surface.genus:
             break
     return out
+
+
+def handle_coverage(genus: int, verified: bool, seeds: dict[str, int] | None, rings: list
+                    ) -> str | None:
+    """A plan message when the topological cages go around fewer than ``genus`` handles, saying
+    why; None when every handle has its cage.
+
+    ``verified``: whether the solid's basis passed its rank check; ``seeds``: how many homology
+    seeds did not become rings, by why (collapsed, unconverged, failed_certificate,
+    not_stretched; None: seeding is off); ``rings``: every classified ring (with ``cage``). The
+    handles caged are the rank of the topological cages' linking vectors: H1 of the complement
+    has rank g, and rings around different handles have independent linking numbers."""
+    if genus <= 0:
+        return None
+    lks = [r.cage.linking for r in rings if r.cage is not None and r.cage.kind == "topological"]
+    caged = int(np.linalg.matrix_rank(np.array(lks, dtype=float))) if lks else 0
+    if caged >= genus:
+        return None
+    head = f"genus {genus}: topological cages around {caged} of {genus} handles"
+    if not verified:
+        return (head + ": no verified homology basis of the solid (no push of its loops passed "
+                "the linking check: the mesh is too coarse or too degenerate around the handles "
+                "for a certificate), so no homology seeds and no ring certified as linked")
+    if seeds is None:
+        why = ["homology_seeds is off"]
+    else:
+        how = {"collapsed": "collapsed", "unconverged": "did not converge",
+               "failed_certificate": "failed the geodesic certificate",
+               "not_stretched": "were not stretched before the deadline"}
+        why = [f"{n} homology seeds {how[k]}" for k, n in seeds.items() if n]
+    rejected: dict[str, int] = {}
+    for r in rings:
+        c = r.cage
+        if c is not None and c.kind == "none" and any(c.linking):
+            rejected[c.reason] = rejected.get(c.reason, 0) + 1
+    why += [f"{n} linked rings rejected as {k}" for k, n in sorted(rejected.items())]
+    return head + (": " + ", ".join(why) if why else "")

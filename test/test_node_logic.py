@@ -188,7 +188,7 @@ def test_service_success_fills_every_field():
     assert resp.plan.planning_time > 0
     _, nv, nf, params, up = fake.calls[0]
     assert params["max_grasps"] == 4 and params["up"] == [1.0, 0.0, 0.0]
-    assert np.allclose(up, [1, 0, 0])
+    assert up is None  # one channel: the request's up reaches the planner in its parameters
     assert len(published) == 1 and set(published[0]) == set(L.OUTPUT_TOPICS)
     assert "[service]" in log.text("info")
 

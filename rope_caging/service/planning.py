@@ -133,7 +133,8 @@ def input_from_request(req: Any) -> PlanInput:
 
 @dataclass
 class Planners:
-    """The planner functions: ``mesh(vertices, faces, params=, up=) -> Plan`` and
+    """The planner functions: ``mesh(vertices, faces, params=) -> Plan`` (a requested up travels
+    in ``params['up']``, the one channel) and
     ``cloud(points, params) -> list[Plan]`` (objects, the one to plan for first); both also
     take ``deadline=`` (a ``time.monotonic()`` value) when a timeout applies."""
 
@@ -229,7 +230,7 @@ def run_plan(inp: PlanInput, params: Params, planners: Planners,
         p = params.replace(**overrides) if overrides else params
         extra = {} if deadline is None else {"deadline": deadline}
         if inp.kind == "mesh":
-            plan = planners.mesh(inp.vertices, inp.faces, params=p, up=inp.up, **extra)
+            plan = planners.mesh(inp.vertices, inp.faces, params=p, **extra)  # up: in p
             out.objects = 1
         else:
             result = planners.cloud(inp.points, p, **extra)  # a requested up travels in p['up']
@@ -613,7 +614,7 @@ class PlannerCore:
         v, f = warmup_mesh()
         t0 = time.perf_counter()
         try:
-            self.planners.mesh(v, f, params=params, up=None)
+            self.planners.mesh(v, f, params=params)
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not stop the node
             self.logger.warning(f"warm-up plan failed ({type(exc).__name__}: {exc})")
             return

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from enum import IntEnum
 
 import numpy as np
 
@@ -34,11 +35,20 @@ from numba import njit, prange
 from ..model.tolerances import (ACTIVE, ANGLE_EPS, CERTIFICATE_TOL, SNAP, STALL, TOL,  # noqa: E402
                                  VTOL)  # (the one tolerance table)
 
-# status codes of stretch_sleeve
-CONVERGED = 0
-COLLAPSED = 1
-MAX_ROUNDS = 2
-OVERFLOW = 3  # stretch_many only: the result did not fit its slot
+class Status(IntEnum):
+    """What stretching a ring ended in (the kernels return the plain ints below)."""
+
+    CONVERGED = 0  # a locally shortest loop that passes the certificate
+    COLLAPSED = 1  # shrank onto a vertex, into one triangle or back along itself: no cage
+    MAX_ROUNDS = 2  # did not converge (or stopped short of its certificate)
+    OVERFLOW = 3  # stretch_many only: the result did not fit its slot
+
+
+# the codes as plain ints for the numba kernels (an IntEnum member compares equal to its int)
+CONVERGED = int(Status.CONVERGED)
+COLLAPSED = int(Status.COLLAPSED)
+MAX_ROUNDS = int(Status.MAX_ROUNDS)
+OVERFLOW = int(Status.OVERFLOW)
 
 
 @njit(cache=True)
@@ -933,7 +943,7 @@ def stretch(surface, sleeve, max_rounds: int = 2000):
     status, se, st, sf, _, _, _ = stretch_sleeve(*_numba_surface_args(surface), sleeve.edges.astype(np.int64),
                                            sleeve.t.astype(np.float64), sleeve.faces.astype(np.int64),
                                            int(max_rounds), gtol, FAST)
-    return int(status), Sleeve(se, st, sf, sleeve.isovalue)
+    return Status(int(status)), Sleeve(se, st, sf, sleeve.isovalue)
 
 
 def _stretch_batch(surface, sleeves, max_rounds: int, gtol: float):
@@ -960,7 +970,8 @@ def _stretch_batch(surface, sleeves, max_rounds: int, gtol: float):
             continue
         a = cap[j]
         b = a + out_n[j]
-        out[i] = (int(status[j]), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(), s.isovalue))
+        out[i] = (Status(int(status[j])), Sleeve(oe[a:b].copy(), ot[a:b].copy(), of[a:b].copy(),
+                                                 s.isovalue))
     return out, stats.sum(axis=0)
 
 

@@ -50,9 +50,10 @@ def test_request_with_huge_up_reaches_the_planner_as_a_unit_vector():
     seen = []
     stand_in = S.StandInPlanners()
 
-    def mesh(v, f, params=None, up=None):
-        seen.append(up)
-        return stand_in.mesh(v, f, params=params, up=up)
+    def mesh(v, f, params=None, up=None, **kw):
+        assert up is None  # one channel: the request's up travels in the parameters
+        seen.append(params["up"])
+        return stand_in.mesh(v, f, params=params, **kw)
 
     h = S.CoreHarness(L.Planners(mesh, stand_in.cloud))
     try:
@@ -79,7 +80,8 @@ def test_plan_with_huge_tool_frame_rotation_equals_its_unit_version():
     v, f = S.small_torus(8, 4)
     # held in the air: on its table, a flat torus has no meridian grasp (the fingers would have
     # to pass under the tube)
-    air = {"support_plane": "none"}
+    # (the rigid hand: the soft hand's 5 cm fingers find no meridian grasp on this small torus)
+    air = {"support_plane": "none", "gripper.model": "rigid"}
     a = plan_mesh(v, f, params={**air, "tool_frame_rotation": [1e300, 0.0, 0.0, 1e300]})
     b = plan_mesh(v, f, params={**air, "tool_frame_rotation": [1.0, 0.0, 0.0, 1.0]})
     assert len(a.grasps) == len(b.grasps) > 0

@@ -408,8 +408,9 @@ def test_a_genus_0_object_gets_no_topological_cage(name, fused_scans):
 
 @pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_single_view_certifies_nothing_across_its_unseen_side(name):
-    """The bottle's neck ring is a cage on its mesh and crosses the unseen back: withdrawn. The
-    mug's handle, seen from one side, is no handle of the reconstruction: nothing to withdraw."""
+    """No cage of a single view crosses its unseen back (the bottle's neck ring, a cage on its
+    mesh, is withdrawn there or no cage already; the mug's handle, seen from one side, is no
+    handle of the reconstruction). The withdrawal itself: test_withdrawal_..."""
     scan = scan_object(OBJECTS[name], 1, noise=0.002, seed=13)
     obj_points = scan.points[scan.labels == 0]
     (plan,) = P.plan_cloud(scan.points, {"cage.keep_all": True}, camera=scan.cameras[0].eye)
@@ -422,14 +423,39 @@ def test_single_view_certifies_nothing_across_its_unseen_side(name):
             assert np.all((d < tol) | low), (r.cage.kind, float(np.max(d)))
     # around the whole object (its neck, its handle's tube) the ring crosses the unseen back
     withdrawn = [r for r in plan.rings if r.cage is not None and r.cage.reason == "unobserved"]
-    if name == "bottle":
-        assert withdrawn and plan.cage_stats["unobserved"] == len(withdrawn)
+    assert plan.cage_stats.get("unobserved", 0) == len(withdrawn)
+    if withdrawn:
         assert any("did not observe" in m for m in plan.messages)
     assert not any(r.cage.kind == "topological" for r in plan.rings)
     assert any("not observed" in m for m in plan.messages)
     assert plan.input["unobserved"]["fraction"] > 0.3
     assert {g.ring_id for g in plan.grasps} <= {r.id for r in plan.rings
                                               if r.cage.kind != "none"}
+
+
+def test_withdrawal_of_cages_through_unobserved_parts():
+    """certify_observed on the bottle's mesh plan, with its back (y > 0) unseen: the neck cage
+    goes round the back and is withdrawn with its grasps; seen whole, it stays."""
+    mesh = shapes.bottle(faces_hint=4000)
+    front = mesh.vertices[mesh.vertices[:, 1] < -0.002]  # the points a camera at -y saw
+
+    def meshed(observed):
+        return P.MeshedObject(vertices=mesh.vertices, faces=mesh.faces, n_points=len(front),
+                              centroid=front.mean(axis=0), steps={}, method="poisson",
+                              observed=observed)
+
+    plan = plan_mesh(mesh.vertices, mesh.faces)
+    cages = [r for r in plan.rings if r.cage is not None and r.cage.kind == "geometric"]
+    assert cages and plan.grasps
+    kinds = [r.cage.kind for r in plan.rings if r.cage is not None]
+    P.certify_observed(plan, meshed(P.Observed(front, 0.004)))
+    assert not any(r.cage is not None and r.cage.kind != "none" for r in plan.rings)
+    assert plan.grasps == [] and plan.cage_stats["unobserved"] == len(cages)
+    assert any("did not observe" in m for m in plan.messages)
+    whole = plan_mesh(mesh.vertices, mesh.faces)
+    n = len(whole.grasps)
+    P.certify_observed(whole, meshed(P.Observed(mesh.vertices, 0.004)))
+    assert len(whole.grasps) == n and [r.cage.kind for r in whole.rings if r.cage] == kinds
 
 
 def test_a_cut_with_a_hole_is_capped_as_an_annulus():

@@ -1,14 +1,12 @@
 #!/usr/bin/env python3
 """What the newest releases break, reported without failing CI.
 
-The README's test command installs the known-good versions of constraints.txt. This step makes a
-venv over that installation and upgrades in it everything to the newest releases that setup.py
-allows, runs a fast subset of the tests there
-(the demo objects and one plan per stage) and prints one line: either that the newest releases
-pass, or which package at which version broke which tests. To attribute a failure it installs
-the lock alone and upgrades one differing package at a time, re-running only the failed tests.
-Run it after the locked install (it reuses that site-packages).
-It always exits 0: the locked run is what decides CI.
+The README's test command installs the known-good versions of constraints.txt. Run after it, this
+step makes a venv over that installation, upgrades everything in it to the newest releases that
+setup.py allows, runs a fast subset of the tests (the demo objects and one test file per stage)
+and prints one line: that the newest releases pass, or which package at which version breaks
+which tests. To attribute a failure it takes the lock alone and upgrades one differing package at
+a time, re-running only the failed tests. It always exits 0: the locked run decides CI.
 
     python3 .ci/newest_releases.py [--venv DIR] [--budget SECONDS]
 """

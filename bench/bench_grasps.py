@@ -51,6 +51,16 @@ def _baseline_import(name: str):
         return importlib.import_module("rope_caging_baseline." + name.rsplit(".", 1)[-1])
 
 
+def _accepts(spec, value) -> bool:
+    """Whether the baseline's parameter spec accepts our value (else it keeps its own default:
+    e.g. a range that our revision widened)."""
+    try:
+        spec.validate(value)
+    except Exception:
+        return False
+    return True
+
+
 def _cached_plan(cache: Path | None, key: str, make):
     f = cache / (key + ".pkl") if cache else None
     if f is not None and f.exists():
@@ -173,7 +183,7 @@ def main() -> int:
             if cached is not None:
                 cached.parent.mkdir(parents=True, exist_ok=True)
                 cached.write_bytes(pickle.dumps(plan))
-        bparams = {k: v for k, v in params.items() if k in known}
+        bparams = {k: v for k, v in params.items() if k in known and _accepts(known[k], v)}
         if not args.same_hand:  # the baseline's own defaults
             for k in ("tau_g", "tau_f", "gripper.finger_length", "gripper.max_opening"):
                 bparams.pop(k, None)

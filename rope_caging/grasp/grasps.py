@@ -64,6 +64,7 @@ from scipy.spatial.transform import Rotation
 
 from . import soft_hand as soft
 from ..cage.classify import hull_min_width
+from ..cage.routes import DIRS, width_low
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
@@ -566,8 +567,11 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     quat = Rotation.from_matrix(R @ tool).as_quat()
     quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * geom.finger_radius
-    for i in np.flatnonzero(reasons == None):  # noqa: E711
-        if gap[i] >= hull_min_width(q[i]):
+    live = np.flatnonzero(reasons == None)  # noqa: E711
+    below, above = _width_bounds(q[live])
+    for i, lo_w, hi_w in zip(live, below, above):
+        # the exact hull width only where its bounds do not already decide
+        if gap[i] >= hi_w or (gap[i] >= lo_w and gap[i] >= hull_min_width(q[i])):
             reasons[i] = "tip_gap"
     live = np.flatnonzero(reasons == None)  # noqa: E711
     if len(live):
@@ -582,8 +586,14 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     loop, hole = np.full(n, np.nan), np.full(n, np.nan)
     cage = ring.cage
     geometric = cage is not None and cage.kind == "geometric" and cage.escape_length is not None
-    for i in np.flatnonzero(reasons == None):  # noqa: E711
+    live = np.flatnonzero(reasons == None)  # noqa: E711
+    below = _width_bounds(np.array([conf.hole[i] for i in live]).reshape(len(live), 2 * soft.ARC_POINTS, 2))[0]
+    for i, lo_w in zip(live, below + 2.0 * sag):
         loop[i] = soft.hull_perimeter(conf.hole[i]) * factor
+        if (geometric and loop[i] >= cage.escape_length and cage.escape_width is not None
+                and lo_w >= cage.escape_width):
+            reasons[i] = "loop_too_long"  # not narrower than the escape width by its lower bound
+            continue
         hole[i] = hull_min_width(conf.hole[i]) + 2.0 * sag
         if geometric and loop[i] >= cage.escape_length and (
                 cage.escape_width is None or hole[i] >= cage.escape_width):
@@ -599,6 +609,26 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
                       width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
                       hole=hole, tilt=tilt, member=member)
+
+
+_WIDTH_SLACK = 1e-9
+"""[m] (and relative) the width bounds are widened by this against round-off: only where they
+decide with that much to spare is the exact ``hull_min_width`` skipped."""
+
+
+def _width_bounds(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) lower and (n,) upper bounds [m] of ``hull_min_width`` of each point set q (n, M, 2):
+    ``width_low`` of the support values in the DIRS directions, and the smallest of those
+    directions' widths (each is the hull's width in that direction, not below the smallest),
+    both widened by ``_WIDTH_SLACK``."""
+    if len(q) == 0:
+        return np.zeros(0), np.zeros(0)
+    sup = (q @ DIRS).max(axis=1).T  # (K, n)
+    half = len(sup) // 2
+    above = (sup[:half] + sup[half:]).min(axis=0)
+    below = width_low(sup)
+    return (below * (1.0 - _WIDTH_SLACK) - _WIDTH_SLACK,
+            above * (1.0 + _WIDTH_SLACK) + _WIDTH_SLACK)
 
 
 def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

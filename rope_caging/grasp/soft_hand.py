@@ -39,9 +39,9 @@ from typing import Any, Mapping
 import numpy as np
 
 CURL_STEPS = 40
+"""Curvature grid of the cage search (the chosen curl is refined by bisection)."""
 SECTION_POINTS = 48
 """Section points the curl search uses (spread evenly along the ring)."""
-"""Curvature grid of the cage search (the chosen curl is refined by bisection)."""
 ARC_POINTS = 48
 """Points per finger centre-line for the loop and the finger-finger test."""
 TIP_PATH_POINTS = 96
@@ -203,13 +203,31 @@ def _first_blocked(ok: np.ndarray) -> np.ndarray:
     return first - 1
 
 
-def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tuple[float, ...]
-                  ) -> list[np.ndarray]:
+CURL_BISECTIONS = 8
+"""Bisection steps that refine the chosen curl (and the separation factor) after the grid."""
+
+
+def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tuple[float, ...],
+                  compiled: bool = True) -> list[np.ndarray]:
     """Per clearance: (n,) the largest curvature [1/m] the finger reaches while closing (k rising
     from 0) with every section point q (n, M, 2) at least that far from its centre-line; 0 when
-    even the open finger is closer (grid of CURL_STEPS, refined by bisection)."""
+    even the open finger is closer (grid of CURL_STEPS, refined by bisection).
+
+    ``compiled``: the same search as a compiled loop (``soft_kernels.curls_kernel``; it stops
+    at the first grid curvature that comes too close instead of evaluating the whole grid);
+    False runs the vectorised definition below (the tests compare the two)."""
     ks = np.linspace(0.0, geom.k_max, CURL_STEPS + 1)
     n = len(q)
+    if compiled:
+        from .soft_kernels import curls_kernel
+
+        e, nn = geom.frame(side)
+        if n == 0:
+            return [np.zeros(0) for _ in clearances]
+        out = curls_kernel(np.ascontiguousarray(q, float), geom.root(side), e, nn,
+                           float(geom.finger_length), ks, np.asarray(clearances, float),
+                           CURL_BISECTIONS)
+        return list(out)
     dist = arc_distance(geom, side, np.broadcast_to(ks, (n, len(ks))),
                         q[:, None, :, :]).min(axis=-1)  # (n, K)
     out = []
@@ -217,7 +235,7 @@ def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tu
         j = _first_blocked(dist >= clearance)
         lo = ks[np.maximum(j, 0)]
         hi = np.where(j + 1 < len(ks), ks[np.minimum(j + 1, len(ks) - 1)], lo)
-        for _ in range(8):
+        for _ in range(CURL_BISECTIONS):
             mid = 0.5 * (lo + hi)
             ok = arc_distance(geom, side, mid, q).min(axis=-1) >= clearance
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
@@ -247,16 +265,27 @@ def finger_gap(geom: SoftGeometry, k: np.ndarray, near: float) -> np.ndarray:
     return np.where(near_root[None], np.inf, d).min(axis=(1, 2))
 
 
-def separate(geom: SoftGeometry, k: np.ndarray, gap: float) -> np.ndarray:
+def separate(geom: SoftGeometry, k: np.ndarray, gap: float, compiled: bool = True) -> np.ndarray:
     """Curvatures (n, 2) scaled back together, from k (n, 2), until the fingers keep ``gap``
-    (plus half a sample step of ``finger_gap``)."""
+    (plus half a sample step of ``finger_gap``). ``compiled``: the same bisection as a compiled
+    loop (``soft_kernels.separate_kernel``); False: the vectorised definition below."""
     gap = gap + 0.5 * geom.finger_length / (GAP_POINTS - 1)
     out = np.array(k, float)
     near = 1.5 * gap
+    if compiled:
+        from .soft_kernels import separate_kernel
+
+        t = np.linspace(0.0, geom.finger_length, GAP_POINTS)
+        skip = (t[:, None] + t[None, :] + geom.root_spacing) < near
+        roots = np.array([geom.root(1.0), geom.root(-1.0)])
+        es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
+        ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
+        return separate_kernel(out.reshape(-1, 2), roots, es, ns, t, skip, float(gap),
+                               CURL_BISECTIONS).reshape(out.shape)
     bad = np.flatnonzero(finger_gap(geom, out, near) < gap)
     if len(bad):
         lo, hi = np.zeros(len(bad)), np.ones(len(bad))
-        for _ in range(8):
+        for _ in range(CURL_BISECTIONS):
             mid = 0.5 * (lo + hi)
             good = finger_gap(geom, out[bad] * mid[:, None], near) >= gap
             lo, hi = np.where(good, mid, lo), np.where(good, hi, mid)

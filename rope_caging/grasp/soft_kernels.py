@@ -81,3 +81,122 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
         best_cage = min(best_cage, d_cage)
         best_sweep = min(best_sweep, d_sweep)
     return best_cage, best_sweep
+
+
+@njit(cache=True)
+def _arc_xy(rx: float, ry: float, ex: float, ey: float, nx: float, ny: float, k: float,
+            t: float) -> tuple[float, float]:
+    """Centre-line point at arc length t of curvature k (``soft_hand.arc_points``, one point)."""
+    kt = k * t
+    if abs(kt) < 1e-6:
+        s = t - k * t ** 3 / 6.0
+        c = k * t ** 2 / 2.0
+    else:
+        s = math.sin(kt) / k
+        c = (1.0 - math.cos(kt)) / k
+    return rx + s * ex + c * nx, ry + s * ey + c * ny
+
+
+@njit(cache=True)
+def _section_distance(q: np.ndarray, rx: float, ry: float, ex: float, ey: float, nx: float,
+                      ny: float, k: float, L: float) -> float:
+    """min over the points q (M, 2) of their distance to the centre-line of curvature k
+    (``soft_hand.arc_distance``, reduced to its minimum)."""
+    tx, ty = _arc_xy(rx, ry, ex, ey, nx, ny, k, L)
+    best = np.inf
+    for m in range(q.shape[0]):
+        ux, uy = q[m, 0] - rx, q[m, 1] - ry
+        ue = ux * ex + uy * ey
+        un = ux * nx + uy * ny
+        if k < 1e-9:
+            d = math.hypot(min(max(ue, 0.0), L) - ue, un)
+        else:
+            rho = 1.0 / k
+            wy = un - rho
+            phi = math.atan2(ue, -wy)
+            if phi < 0.0:
+                phi += 2.0 * math.pi
+            if phi <= k * L:
+                d = abs(math.hypot(ue, wy) - rho)
+            else:
+                dx, dy = q[m, 0] - tx, q[m, 1] - ty
+                d = min(math.hypot(ue, un), math.sqrt(dx * dx + dy * dy))
+        best = min(best, d)
+    return best
+
+
+@njit(cache=True)
+def curls_kernel(q: np.ndarray, root: np.ndarray, e: np.ndarray, n: np.ndarray, L: float,
+                 ks: np.ndarray, clearances: np.ndarray, steps: int) -> np.ndarray:
+    """(C, N) ``soft_hand.closing_curls`` of the sections q (N, M, 2): per clearance the last
+    curvature of the leading run of the grid ks whose section distance is at least the
+    clearance, refined by ``steps`` bisections (0 when the open finger is already too close)."""
+    rx, ry, ex, ey, nx, ny = root[0], root[1], e[0], e[1], n[0], n[1]
+    K = ks.shape[0]
+    out = np.zeros((clearances.shape[0], q.shape[0]))
+    dist = np.empty(K)
+    cmin = clearances.min()
+    for i in range(q.shape[0]):
+        qi = q[i]
+        dist[:] = -np.inf  # beyond the first grid curvature blocked for every clearance
+        for j in range(K):
+            dist[j] = _section_distance(qi, rx, ry, ex, ey, nx, ny, ks[j], L)
+            if not dist[j] >= cmin:
+                break
+        for c in range(clearances.shape[0]):
+            cl = clearances[c]
+            j = -1
+            while j + 1 < K and dist[j + 1] >= cl:
+                j += 1
+            if j < 0:
+                continue
+            lo = ks[j]
+            hi = ks[j + 1] if j + 1 < K else lo
+            for _ in range(steps):
+                mid = 0.5 * (lo + hi)
+                if _section_distance(qi, rx, ry, ex, ey, nx, ny, mid, L) >= cl:
+                    lo = mid
+                else:
+                    hi = mid
+            out[c, i] = lo
+    return out
+
+
+@njit(cache=True)
+def _gap(k0: float, k1: float, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
+         t: np.ndarray, skip: np.ndarray) -> float:
+    """``soft_hand.finger_gap`` of one candidate (curvatures k0, k1)."""
+    T = t.shape[0]
+    p0 = np.empty((T, 2))
+    best = np.inf
+    for a in range(T):
+        p0[a, 0], p0[a, 1] = _arc_xy(roots[0, 0], roots[0, 1], es[0, 0], es[0, 1], ns[0, 0],
+                                     ns[0, 1], k0, t[a])
+    for b in range(T):
+        x1, y1 = _arc_xy(roots[1, 0], roots[1, 1], es[1, 0], es[1, 1], ns[1, 0], ns[1, 1], k1, t[b])
+        for a in range(T):
+            if not skip[a, b]:
+                dx, dy = p0[a, 0] - x1, p0[a, 1] - y1
+                best = min(best, math.sqrt(dx * dx + dy * dy))
+    return best
+
+
+@njit(cache=True)
+def separate_kernel(k: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
+                    t: np.ndarray, skip: np.ndarray, gap: float, steps: int) -> np.ndarray:
+    """``soft_hand.separate``: curvatures (N, 2) scaled back together by bisection on the
+    factor in [0, 1] until the fingers keep ``gap`` (skip: (T, T) pairs near the mount)."""
+    out = k.copy()
+    for i in range(k.shape[0]):
+        if _gap(k[i, 0], k[i, 1], roots, es, ns, t, skip) >= gap:
+            continue
+        lo, hi = 0.0, 1.0
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            if _gap(k[i, 0] * mid, k[i, 1] * mid, roots, es, ns, t, skip) >= gap:
+                lo = mid
+            else:
+                hi = mid
+        out[i, 0] = k[i, 0] * lo
+        out[i, 1] = k[i, 1] * lo
+    return out

@@ -284,3 +284,47 @@ def test_no_grasp_says_which_hand_parameter_would_change_it(planned):
     assert max(res.rejections, key=res.rejections.get) in why and "gripper.soft.finger_length" in why
     _, flat = planned["cylinder"]
     assert "no caging ring" in flat.messages[-1]
+
+
+# --------------------------------------------------------------------------------------------
+# the fast paths decide as the definitions do
+
+
+def _random_sections(rng, geom, n: int, m: int) -> np.ndarray:
+    centre = np.array([geom.tau_g + rng.uniform(0.0, 0.03), rng.uniform(-0.01, 0.01)])
+    return centre + rng.normal(size=(n, m, 2)) * rng.uniform(0.002, 0.02)
+
+
+def test_compiled_curls_and_separation_equal_the_vectorised_definitions():
+    """The compiled curl search and separation (the default) return exactly the curvatures of
+    the vectorised definitions (compiled=False) on random sections near the fingers."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(7)
+    clear = (geom.body + geom.cage_clearance, geom.finger_radius)
+    for _ in range(60):
+        q = _random_sections(rng, geom, int(rng.integers(1, 5)), int(rng.integers(3, 40)))
+        for side in (1.0, -1.0):
+            fast = soft.closing_curls(geom, side, q, clear)
+            slow = soft.closing_curls(geom, side, q, clear, compiled=False)
+            assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
+        k = rng.uniform(0.0, geom.k_max, size=(len(q), 2))
+        assert np.array_equal(soft.separate(geom, k, 2.0 * geom.body),
+                              soft.separate(geom, k, 2.0 * geom.body, compiled=False))
+
+
+def test_width_bounds_bracket_the_hull_width():
+    """The bounds that spare the exact hull width in the tip_gap and escape-width tests hold
+    on random point sets (a test of their own: brute force over every pair's direction)."""
+    from rope_caging.grasp.grasps import _width_bounds
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        pts = rng.normal(size=(1, int(rng.integers(3, 30)), 2)) * rng.uniform(0.001, 0.05, size=2)
+        hv = pts[0][ConvexHull(pts[0]).vertices]
+        e = np.roll(hv, -1, axis=0) - hv
+        nrm = np.column_stack([-e[:, 1], e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
+        width = np.ptp(nrm @ hv.T, axis=1).min()  # a convex polygon is narrowest across an edge
+        lo, hi = _width_bounds(pts)
+        assert lo[0] <= width <= hi[0]

@@ -328,3 +328,25 @@ def test_width_bounds_bracket_the_hull_width():
         width = np.ptp(nrm @ hv.T, axis=1).min()  # a convex polygon is narrowest across an edge
         lo, hi = _width_bounds(pts)
         assert lo[0] <= width <= hi[0]
+
+
+def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
+    """The collision test that skips the tip's path where it cannot matter gives the verdict
+    (and the cage clearance) of the test that measures every point against the whole path, on
+    random points scattered round the closing fingers, many of them near the verdict's edge."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(300):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        # a few points in the box of every curl: some within the verdict's distance
+        # (h + radius + margin) of the closing region, some not
+        lo, hi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
+        local = rng.uniform(lo, hi, size=(int(rng.integers(1, 4)), 3))
+        fast = soft.finger_clearance(geom, k, local, soft.SAMPLE_SPACING)
+        full = soft.finger_clearance(geom, k, local, soft.SAMPLE_SPACING, prune=False)
+        assert fast == full
+        hits += full[1]
+    assert 30 < hits < 270  # both verdicts are exercised

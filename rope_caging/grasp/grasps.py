@@ -691,12 +691,11 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
         # the faces meeting the fingers' box, sampled in hand coordinates
         local = soft.surface_samples((verts - pg) @ R, faces, slo, shi, h)[0]
         # every surface point is within h of a sample: clearances less h are lower bounds
-        cage_d, sweep_d = soft.clearance_minima(geom, b.conf.k_cage[i], local)
-        cage_d, sweep_d = cage_d - h, sweep_d - h
-        cage_d, sweep_d = cage_d - geom.body, sweep_d - geom.body  # surface clearances
+        cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h)
+        cage_d = (cage_d - h) - geom.body  # surface clearance
         if cage_d < 0.0:
             out[i] = ("finger_collision", {})
-        elif sweep_d < 0.0:
+        elif swept:
             out[i] = ("closing_collision", {})
         else:
             palm, box = _box_object("soft_palm", pg, R, plo, phi)

@@ -479,10 +479,16 @@ def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarr
     return out
 
 
-def clearance_minima(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) -> tuple[float, float]:
-    """The column minima of ``centre_line_distance`` (compiled; same definitions)."""
+def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, h: float,
+                     prune: bool = True) -> tuple[float, bool]:
+    """(the smallest distance [m] of the points ``local`` (M, 3, hand coordinates) from the cage
+    fingers' centre-lines and the mount, whether some point comes within h + radius + margin
+    of the region the centre-lines sweep while closing): ``centre_line_distance``'s column 0
+    minimum and the verdict on its column 1 (compiled; same definitions, and the same verdict
+    as from the column's minimum: ``(min - h) - body < 0``). ``prune`` False measures every
+    point against the tip's whole path (``soft_kernels.clearance_kernel``; for the tests)."""
     if len(local) == 0:
-        return math.inf, math.inf
+        return math.inf, False
     roots = np.array([geom.root(1.0), geom.root(-1.0)])
     es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
     ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
@@ -492,4 +498,4 @@ def clearance_minima(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) 
 
     return clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
                              np.asarray(k_cage, float), float(geom.finger_length), mount,
-                             TIP_PATH_POINTS)
+                             TIP_PATH_POINTS, float(h), float(geom.body), prune)

@@ -1,4 +1,4 @@
-"""Compiled loop of the soft hand's collision test (``soft_hand.clearance_minima``): kept apart so
+"""Compiled loop of the soft hand's collision test (``soft_hand.finger_clearance``): kept apart so
 that numba's cache survives edits of soft_hand.py. Lengths in metres."""
 from __future__ import annotations
 
@@ -35,20 +35,36 @@ def _tip(k: float, L: float) -> tuple[float, float]:
 
 @njit(cache=True)
 def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
-                      kc: np.ndarray, L: float, mount: np.ndarray, path_points: int
-                      ) -> tuple[float, float]:
-    """min over the points of the distance to the cage fingers + mount, and to the closing
-    region (``centre_line_distance``, reduced to its two minima)."""
+                      kc: np.ndarray, L: float, mount: np.ndarray, path_points: int, h: float,
+                      body: float, prune: bool = True) -> tuple[float, bool]:
+    """(min over the points of the distance to the cage fingers + mount, whether some point's
+    distance d to the closing region has (d - h) - body < 0) (``centre_line_distance``'s two
+    columns: the first as its minimum, the second as that verdict, which is the same verdict
+    as on the column's minimum).
+
+    The tip's path (the costly part) is measured only for points it could still bring within
+    h + body: not once a point is within, not when the point's distance out of the hand plane
+    or from the disc that holds the path (less the path's slack) is already farther
+    (``prune`` False: every point against the whole path, for the tests)."""
     best_cage = np.inf
-    best_sweep = np.inf
+    hit = False
+    safe = (h + body) * (1.0 + 1e-9) + 1e-12  # a bound this far out cannot change the verdict
+    safe2 = safe * safe
     paths = np.empty((2, path_points, 2))
     slack = np.empty(2)
     tips = np.empty((2, 2))
+    disc = np.empty((2, 3))  # centre (e, n) and radius of a disc holding each tip path
     for f in range(2):
         tips[f, 0], tips[f, 1] = _tip(kc[f], L)
         for j in range(path_points):
             paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
         slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
+        cx = 0.5 * (paths[f, :, 0].min() + paths[f, :, 0].max())
+        cy = 0.5 * (paths[f, :, 1].min() + paths[f, :, 1].max())
+        rad = 0.0
+        for j in range(path_points):
+            rad = max(rad, math.hypot(paths[f, j, 0] - cx, paths[f, j, 1] - cy))
+        disc[f, 0], disc[f, 1], disc[f, 2] = cx, cy, rad * (1.0 + 1e-9) + 1e-15
     for i in range(local.shape[0]):
         a, b, c = local[i, 0], local[i, 1], local[i, 2]
         c2 = c * c
@@ -62,6 +78,8 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
             un = ux * ns[f, 0] + uy * ns[f, 1]
             dc = _arc_d(ue, un, kc[f], L, tips[f, 0], tips[f, 1])
             d_cage = min(d_cage, math.sqrt(dc * dc + c2))
+            if hit and prune:
+                continue  # the verdict is in: only the cage distance is still needed
             uu = ue * ue + un * un
             kq = 2.0 * un / max(uu, 1e-300)
             inside = False
@@ -71,16 +89,21 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
                 d2 = 0.0
             else:
                 d2 = min(dc, _arc_d(ue, un, 0.0, L, L, 0.0))
-                if c2 < best_sweep * best_sweep:  # else the tip's path cannot beat the minimum
-                    dp = np.inf
-                    for j in range(path_points):
-                        dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
-                    d2 = min(d2, max(dp - slack[f], 0.0))
+                within = (math.sqrt(d2 * d2 + c2) - h) - body < 0.0
+                if not prune or (c2 < safe2 and not within):
+                    # else the point is already within, or out of the path's reach
+                    far = math.hypot(ue - disc[f, 0], un - disc[f, 1]) - disc[f, 2] - slack[f]
+                    if not prune or far <= 0.0 or far * far + c2 < safe2:
+                        dp = np.inf
+                        for j in range(path_points):
+                            dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
+                        d2 = min(d2, max(dp - slack[f], 0.0))
             d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
-        d_sweep = min(d_sweep, d_cage)
+        if not hit:
+            d_sweep = min(d_sweep, d_cage)
+            hit = (d_sweep - h) - body < 0.0
         best_cage = min(best_cage, d_cage)
-        best_sweep = min(best_sweep, d_sweep)
-    return best_cage, best_sweep
+    return best_cage, hit
 
 
 @njit(cache=True)

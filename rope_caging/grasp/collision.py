@@ -240,8 +240,21 @@ class MeshCollider:
                                            fcl.DistanceResult())), 0.0)
             if self._within(box, d):  # every face nearer than d meets the box grown by d
                 return d
+            if np.isfinite(d):
+                # d is the distance to some faces, so the nearest face is no farther: it meets
+                # the query box grown by d, and a BVH of the faces there answers exactly
+                sel = self._faces_meeting(np.asarray(box[0], float) - d, np.asarray(box[1], float) + d)
+                if 5 * len(sel) <= 3 * len(self.faces) and len(sel):
+                    near = _bvh_object(self.vertices, self.faces[sel])
+                    return max(float(fcl.distance(obj, near, self._dist_request,
+                                                  fcl.DistanceResult())), 0.0)
         d = fcl.distance(obj, self.object, self._dist_request, fcl.DistanceResult())
         return max(float(d), 0.0)
+
+    def _faces_meeting(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Indices of the faces whose boxes meet the box [lo, hi]."""
+        flo, fhi = self.face_bounds()
+        return np.flatnonzero(np.all((flo <= hi) & (fhi >= lo), axis=1))
 
     def collides(self, obj: fcl.CollisionObject,
                  box: tuple[np.ndarray, np.ndarray] | None = None) -> bool:

@@ -581,22 +581,22 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
         for i, e in zip(live, enc):
             if not (e >= geom.body and soft.inside_polygon(q[i], conf.loop[i]).all()):
                 reasons[i] = "not_enclosing"
-    factor = soft.chord_factor(geom)
-    sag = geom.min_bend_radius * (1.0 - 1.0 / factor)
     loop, hole = np.full(n, np.nan), np.full(n, np.nan)
     cage = ring.cage
     geometric = cage is not None and cage.kind == "geometric" and cage.escape_length is not None
-    live = np.flatnonzero(reasons == None)  # noqa: E711
+    # only a geometric cage's verdict needs the hole's measures; the others get them when
+    # they become grasps (_soft_grasp)
+    live = np.flatnonzero(reasons == None) if geometric else np.zeros(0, int)  # noqa: E711
+    sag = _hole_sag(geom)
     below = _width_bounds(np.array([conf.hole[i] for i in live]).reshape(len(live), 2 * soft.ARC_POINTS, 2))[0]
     for i, lo_w in zip(live, below + 2.0 * sag):
-        loop[i] = soft.hull_perimeter(conf.hole[i]) * factor
-        if (geometric and loop[i] >= cage.escape_length and cage.escape_width is not None
+        loop[i] = _soft_loop(conf.hole[i], geom)
+        if (loop[i] >= cage.escape_length and cage.escape_width is not None
                 and lo_w >= cage.escape_width):
             reasons[i] = "loop_too_long"  # not narrower than the escape width by its lower bound
             continue
-        hole[i] = hull_min_width(conf.hole[i]) + 2.0 * sag
-        if geometric and loop[i] >= cage.escape_length and (
-                cage.escape_width is None or hole[i] >= cage.escape_width):
+        hole[i] = _soft_hole(conf.hole[i], geom)
+        if loop[i] >= cage.escape_length and (cage.escape_width is None or hole[i] >= cage.escape_width):
             reasons[i] = "loop_too_long"
     if support is not None:
         live = np.flatnonzero(reasons == None)  # noqa: E711
@@ -609,6 +609,31 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
                       width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
                       hole=hole, tilt=tilt, member=member)
+
+
+def _hole_sag(geom: soft.SoftGeometry) -> float:
+    """[m] how far a curled finger's arc may bulge beyond the chords between its samples."""
+    return geom.min_bend_radius * (1.0 - 1.0 / soft.chord_factor(geom))
+
+
+def _soft_loop(hole: np.ndarray, geom: soft.SoftGeometry) -> float:
+    """[m] the free hole's hull perimeter (hole: its bounding points), enlarged to cover the arcs."""
+    return soft.hull_perimeter(hole) * soft.chord_factor(geom)
+
+
+def _soft_hole(hole: np.ndarray, geom: soft.SoftGeometry) -> float:
+    """[m] an upper bound of the free hole's smallest width (hole: its bounding points)."""
+    return hull_min_width(hole) + 2.0 * _hole_sag(geom)
+
+
+def _hole_measures(b: "_SoftBatch", i: int, geom: soft.SoftGeometry) -> tuple[float, float]:
+    """(loop, hole) [m] of candidate i, computed once (the batch computes them only where a
+    verdict needs them)."""
+    if np.isnan(b.loop[i]):
+        b.loop[i] = _soft_loop(b.conf.hole[i], geom)
+    if np.isnan(b.hole[i]):
+        b.hole[i] = _soft_hole(b.conf.hole[i], geom)
+    return float(b.loop[i]), float(b.hole[i])
 
 
 _WIDTH_SLACK = 1e-9
@@ -712,9 +737,10 @@ def _soft_grasp(b: _SoftBatch, i: int, geom: soft.SoftGeometry, approach_distanc
     margins: dict[str, Any] = {k: float(v[i]) for k, v in b.margins.items()}
     margins.setdefault("table", None)
     margins.update({"tip_depth": None, "opening": None, "reach": None})
-    margins["loop_length"] = float(b.loop[i])
-    margins["hole_width"] = float(b.hole[i])
-    margins.update(_cage_margins(b.ring, float(b.loop[i]), float(b.hole[i])))
+    loop, hole = _hole_measures(b, i, geom)
+    margins["loop_length"] = loop
+    margins["hole_width"] = hole
+    margins.update(_cage_margins(b.ring, loop, hole))
     margins.update(extra)
     tips = soft.to_world(pg[None], R[None], b.conf.tips[i:i + 1])[0]
     open_tips = np.array([geom.root(s) + geom.finger_length * geom.frame(s)[0] for s in (1.0, -1.0)])

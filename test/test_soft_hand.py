@@ -315,19 +315,23 @@ def test_compiled_curls_and_separation_equal_the_vectorised_definitions():
 
 
 def test_width_bounds_bracket_the_hull_width():
-    """The bounds that spare the exact hull width in the tip_gap and escape-width tests hold
-    on random point sets (a test of their own: brute force over every pair's direction)."""
-    from rope_caging.grasp.grasps import _width_bounds
+    """The bounds that spare the exact hull width and perimeter in the tip_gap, escape-length
+    and escape-width tests hold on random point sets, thin ones too (the hull's width across
+    each of its edges, its perimeter from its edges)."""
+    from rope_caging.grasp.grasps import _perimeter_low, _width_bounds
 
     rng = np.random.default_rng(11)
-    for _ in range(40):
+    for _ in range(200):
         pts = rng.normal(size=(1, int(rng.integers(3, 30)), 2)) * rng.uniform(0.001, 0.05, size=2)
+        a = rng.uniform(0.0, math.pi)
+        pts = pts @ np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
         hv = pts[0][ConvexHull(pts[0]).vertices]
         e = np.roll(hv, -1, axis=0) - hv
         nrm = np.column_stack([-e[:, 1], e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
         width = np.ptp(nrm @ hv.T, axis=1).min()  # a convex polygon is narrowest across an edge
         lo, hi = _width_bounds(pts)
         assert lo[0] <= width <= hi[0]
+        assert _perimeter_low(pts)[0] <= np.linalg.norm(np.roll(hv, -1, axis=0) - hv, axis=1).sum()
 
 
 def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():

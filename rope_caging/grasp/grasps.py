@@ -64,7 +64,7 @@ from scipy.spatial.transform import Rotation
 
 from . import soft_hand as soft
 from ..cage.classify import hull_min_width
-from ..cage.routes import DIRS, width_low
+from ..cage.routes import DIRS, PERIM_LOW, width_low
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
@@ -517,7 +517,7 @@ class _SoftBatch:
     samples: np.ndarray  # (n, 3)
     position: np.ndarray  # (n, 3)
     rotation: np.ndarray  # (n, 3, 3)
-    quat: np.ndarray  # (n, 4)
+    tool: np.ndarray  # (3, 3) tool-frame correction (orientations are made per grasp)
     width: np.ndarray  # (n,)
     conf: soft.SoftConfig
     reasons: list[str | None]
@@ -564,8 +564,6 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
         low_table = low - support.height - table_clearance < 0.0
         reasons[(reasons == None) & low_table] = "table"  # noqa: E711
     conf = soft.configure(geom, q, reasons == None)  # noqa: E711
-    quat = Rotation.from_matrix(R @ tool).as_quat()
-    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * geom.finger_radius
     live = np.flatnonzero(reasons == None)  # noqa: E711
     below, above = _width_bounds(q[live])
@@ -588,12 +586,18 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     # they become grasps (_soft_grasp)
     live = np.flatnonzero(reasons == None) if geometric else np.zeros(0, int)  # noqa: E711
     sag = _hole_sag(geom)
-    below = _width_bounds(np.array([conf.hole[i] for i in live]).reshape(len(live), 2 * soft.ARC_POINTS, 2))[0]
-    for i, lo_w in zip(live, below + 2.0 * sag):
+    pts_live = np.array([conf.hole[i] for i in live]).reshape(len(live), 2 * soft.ARC_POINTS, 2)
+    below = _width_bounds(pts_live)[0] + 2.0 * sag
+    long = _perimeter_low(pts_live) * soft.chord_factor(geom)
+    for i, lo_w, lo_p in zip(live, below, long):
+        # the exact measures only where their lower bounds do not already reject
+        if lo_p >= cage.escape_length and (cage.escape_width is None or lo_w >= cage.escape_width):
+            reasons[i] = "loop_too_long"
+            continue
         loop[i] = _soft_loop(conf.hole[i], geom)
         if (loop[i] >= cage.escape_length and cage.escape_width is not None
                 and lo_w >= cage.escape_width):
-            reasons[i] = "loop_too_long"  # not narrower than the escape width by its lower bound
+            reasons[i] = "loop_too_long"
             continue
         hole[i] = _soft_hole(conf.hole[i], geom)
         if loop[i] >= cage.escape_length and (cage.escape_width is None or hole[i] >= cage.escape_width):
@@ -606,7 +610,7 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
         margins["table"] = low - support.height - table_clearance
         reasons[(reasons == None) & (margins["table"] < 0.0)] = "table"  # noqa: E711
     reasons = list(reasons)
-    return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, quat=quat,
+    return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
                       width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
                       hole=hole, tilt=tilt, member=member)
 
@@ -654,6 +658,16 @@ def _width_bounds(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     below = width_low(sup)
     return (below * (1.0 - _WIDTH_SLACK) - _WIDTH_SLACK,
             above * (1.0 + _WIDTH_SLACK) + _WIDTH_SLACK)
+
+
+def _perimeter_low(q: np.ndarray) -> np.ndarray:
+    """(n,) lower bounds [m] of the hull perimeters of the point sets q (n, M, 2): PERIM_LOW
+    times the sum of the support values in the DIRS directions (Cauchy's formula), narrowed by
+    ``_WIDTH_SLACK``."""
+    if len(q) == 0:
+        return np.zeros(0)
+    low = PERIM_LOW * (q @ DIRS).max(axis=1).sum(axis=1)
+    return low * (1.0 - _WIDTH_SLACK) - _WIDTH_SLACK
 
 
 def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -731,6 +745,12 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     return out
 
 
+def _orientation(R: np.ndarray, tool: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion [x, y, z, w] of the frame R (1, 3, 3) corrected by ``tool``."""
+    quat = Rotation.from_matrix(R @ tool).as_quat()
+    return (quat / np.linalg.norm(quat, axis=1, keepdims=True))[0]
+
+
 def _soft_grasp(b: _SoftBatch, i: int, geom: soft.SoftGeometry, approach_distance: float,
                 up: np.ndarray, extra: Mapping[str, float]) -> Grasp:
     pg, R = b.position[i], b.rotation[i]
@@ -746,7 +766,8 @@ def _soft_grasp(b: _SoftBatch, i: int, geom: soft.SoftGeometry, approach_distanc
     open_tips = np.array([geom.root(s) + geom.finger_length * geom.frame(s)[0] for s in (1.0, -1.0)])
     x = R[:, 0]
     return Grasp(ring_id=int(b.ring.id), score=grasp_score(margins), position=pg.copy(),
-                 rotation=R.copy(), orientation=b.quat[i].copy(), fingertips=tips,
+                 rotation=R.copy(), orientation=_orientation(b.rotation[i:i + 1], b.tool),
+                 fingertips=tips,
                  sample=b.samples[i].copy(), width=float(b.width[i]), margins=margins,
                  pre_grasp_position=pg - approach_distance * x, approach=x.copy(),
                  approach_distance=float(approach_distance), retreat=np.asarray(up, float).copy(),

@@ -564,6 +564,11 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
         low_table = low - support.height - table_clearance < 0.0
         reasons[(reasons == None) & low_table] = "table"  # noqa: E711
     conf = soft.configure(geom, q, reasons == None)  # noqa: E711
+    loop, hole = np.full(n, np.nan), np.full(n, np.nan)
+    if not np.any(reasons == None):  # noqa: E711  every candidate is out already
+        return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
+                          width=width, conf=conf, reasons=list(reasons), margins=margins,
+                          loop=loop, hole=hole, tilt=tilt, member=member)
     gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * geom.finger_radius
     live = np.flatnonzero(reasons == None)  # noqa: E711
     below, above = _width_bounds(q[live])
@@ -579,7 +584,6 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
         for i, e in zip(live, enc):
             if not (e >= geom.body and soft.inside_polygon(q[i], conf.loop[i]).all()):
                 reasons[i] = "not_enclosing"
-    loop, hole = np.full(n, np.nan), np.full(n, np.nan)
     cage = ring.cage
     geometric = cage is not None and cage.kind == "geometric" and cage.escape_length is not None
     # only a geometric cage's verdict needs the hole's measures; the others get them when
@@ -812,7 +816,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     if not rings:
         return GraspResult(grasps=[], rejected=0, rejections={},
                            seconds=time.perf_counter() - t0, support=support)
-    collider = MeshCollider(vertices, faces)
+    colliders: list[MeshCollider] = []  # built when a first candidate needs it (as the rigid hand's)
     rejections: Counter[str] = Counter()
 
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
@@ -823,6 +827,9 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         idx = [i for i, v in enumerate(b.reasons) if v is None]
         got = 0
         if idx:
+            if not colliders:
+                colliders.append(MeshCollider(vertices, faces))
+            collider = colliders[0]
             slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
             corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
             lo, hi = corners.min(axis=0), corners.max(axis=0)

@@ -14,6 +14,7 @@ Every accepted grasp is checked here with geometry of this file's own, from the 
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -47,6 +48,16 @@ def spray_bottle() -> trimesh.Trimesh:
               _ease(0.1625, 0.175, 0.013, 0.014), _ease(0.175, 0.19, 0.014, 0.026),
               np.array([[0.026, 0.19], [0.026, 0.23]]), np.array([[0.026, 0.23], [0, 0.23]])]
     return shapes.revolved(pieces, 6000, name="spray")
+
+
+def thick_jar() -> trimesh.Trimesh:
+    """A jar with a 6 cm neck (body r 6 cm, neck r 3 cm, lid r 5.5 cm): beyond the default
+    fingers, within config/soft_long_fingers.yaml's."""
+    pieces = [np.array([[0, 0], [0.06, 0]]), np.array([[0.06, 0], [0.06, 0.14]]),
+              _ease(0.14, 0.18, 0.06, 0.032), _ease(0.18, 0.195, 0.032, 0.03),
+              _ease(0.195, 0.21, 0.03, 0.032), _ease(0.21, 0.235, 0.032, 0.055),
+              np.array([[0.055, 0.235], [0.055, 0.28]]), np.array([[0.055, 0.28], [0, 0.28]])]
+    return shapes.revolved(pieces, 6000, name="jar")
 
 
 def cup_without_handle() -> trimesh.Trimesh:
@@ -354,3 +365,25 @@ def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
         assert fast == full
         hits += full[1]
     assert 30 < hits < 270  # both verdicts are exercised
+
+
+def test_longer_fingers_from_config_grasp_a_thick_neck(monkeypatch):
+    """A 6 cm neck is too thick for the default 5 cm fingers (the message names
+    gripper.soft.finger_length); the documented long-finger configuration grasps it, and every
+    grasp passes this file's own check of that hand."""
+    from pathlib import Path
+
+    mesh = thick_jar()
+    plan = plan_mesh(mesh.vertices, mesh.faces, P)
+    assert plan.grasps == [] and "gripper.soft.finger_length" in plan.messages[-1]
+    long = Params.from_yaml(Path(__file__).resolve().parents[1] / "config" / "soft_long_fingers.yaml")
+    assert long["gripper.soft.finger_length"] > P["gripper.soft.finger_length"]
+    plan = plan_mesh(mesh.vertices, mesh.faces, long)
+    assert plan.grasps, plan.messages[-1]
+    monkeypatch.setattr(sys.modules[__name__], "P", long)  # the checks rebuild this hand
+    rings = {r.id: r for r in plan.rings}
+    tree = surface_tree(mesh)
+    for g in plan.grasps:
+        ring = rings[g.ring_id]
+        points = g.ring_points if g.ring_points is not None else ring.points
+        assert violations(mesh, tree, g, points, ring.cage, float(mesh.vertices[:, 2].min())) == []

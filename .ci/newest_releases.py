@@ -4,7 +4,8 @@
 The README's test command installs the known-good versions of constraints.txt. Run after it, this
 step makes a venv over that installation, upgrades everything in it to the newest releases that
 setup.py allows, runs a fast subset of the tests (the demo objects and one test file per stage)
-and prints one line: that the newest releases pass, or which package at which version breaks
+and prints one line: that the newest releases pass (or are the lock itself, when nothing runs
+beyond the locked run), or which package at which version breaks
 which tests. To attribute a failure it takes the lock alone and upgrades one differing package at
 a time, re-running only the failed tests. It always exits 0: the locked run decides CI.
 
@@ -86,6 +87,11 @@ def main() -> int:
                                 left()).stdout)
         moved = {n: (v0, newest[n]) for n, v0 in lock.items() if n in newest and newest[n] != v0}
         moved_txt = ", ".join(f"{n} {a} -> {b}" for n, (a, b) in sorted(moved.items()))
+        if not moved:
+            # the same versions as the locked run, which has just run the whole suite
+            print("newest releases: the same as the lock (nothing newer that setup.py allows); "
+                  "the locked run above stands for them")
+            return 0
         subset = [t for t in SUBSET if (REPO / t).exists()]
         ok, failed, tail = pytest_failures(py, subset, left())
         if ok:

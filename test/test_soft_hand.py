@@ -171,7 +171,7 @@ def violations(mesh: trimesh.Trimesh, tree: cKDTree, g, ring_points: np.ndarray,
     for f in np.linspace(0.0, 1.0, 120):
         pts.append(to_world(g, finger_lines(f * s["cage"], 160)).reshape(-1, 3))
     pts = np.vstack(pts)
-    if tree.query(pts)[0].min() < r:
+    if closer_than(tree, pts, r):
         out.append("closing fingers touch the object")
     if np.any(winding(mesh.vertices, mesh.faces, to_world(g, cage_lines[:, ::20]).reshape(-1, 3)) > 0.5):
         out.append("fingers inside the object")
@@ -192,7 +192,7 @@ def violations(mesh: trimesh.Trimesh, tree: cKDTree, g, ring_points: np.ndarray,
             winding(mesh.vertices, mesh.faces, palm[::50]) > 0.5):
         out.append("object in the palm")
     swept = np.all(np.abs(local - off + [d / 2, 0, 0]) < (size + [d, 0, 0]) / 2, axis=1)
-    if swept.any() or tree.query(open_pts)[0].min() < r:
+    if swept.any() or closer_than(tree, open_pts, r):
         out.append("the open hand's approach touches the object")
     # the table: everything above it, the wrapped fingers too
     wrap = np.vstack([to_world(g, finger_lines(f * s["grasp"], 80)).reshape(-1, 3)
@@ -201,6 +201,14 @@ def violations(mesh: trimesh.Trimesh, tree: cKDTree, g, ring_points: np.ndarray,
     if low < table + P["table_clearance"] - 1e-9:
         out.append(f"hand {table + P['table_clearance'] - low:.4f} m too low")
     return out
+
+
+def closer_than(tree: cKDTree, pts: np.ndarray, r: float) -> bool:
+    """Whether some surface sample of ``tree`` lies closer than ``r`` to some point of ``pts``:
+    the surface samples are looked up in a tree of the points, bounded by ``r`` (the same pairs as
+    querying every point against the surface, an order of magnitude faster for dense sweeps)."""
+    d = cKDTree(pts).query(tree.data, distance_upper_bound=r)[0]
+    return bool((d < r).any())
 
 
 def surface_tree(mesh: trimesh.Trimesh) -> cKDTree:

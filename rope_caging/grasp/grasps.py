@@ -667,7 +667,8 @@ def _width_bounds(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _perimeter_low(q: np.ndarray) -> np.ndarray:
     """(n,) lower bounds [m] of the hull perimeters of the point sets q (n, M, 2): PERIM_LOW
     times the sum of the support values in the DIRS directions (Cauchy's formula), narrowed by
-    ``_WIDTH_SLACK``."""
+    ``_WIDTH_SLACK``. (``hull_perimeter`` gives 0 only for collinear points: a hole of two
+    straight fingers in line, which encloses nothing, so never reaches the loop test.)"""
     if len(q) == 0:
         return np.zeros(0)
     low = PERIM_LOW * (q @ DIRS).max(axis=1).sum(axis=1)

@@ -16,6 +16,7 @@ the radius from the loop it wraps).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -23,7 +24,7 @@ import numpy as np
 
 from ..model.errors import RopeCagingError
 
-CHAIN = 40  # links per multibody
+CHAIN = 20  # links per multibody
 SIM_RADIUS = 0.1  # the rope's radius in the simulated world [sim units]
 G = 9.81  # [m/s^2], scaled with the world
 
@@ -56,16 +57,15 @@ class Shake:
     ``friction`` rope-object friction (0: caging is frictionless)."""
 
     directions: int = 14
-    phase_s: float = 0.6
+    phase_s: float = 0.3
     wobble: float = 0.35
     wobble_hz: float = 3.0
-    kick: float = 0.05
-    dt: float = 1.0 / 600.0
-    iterations: int = 60
-    damping: float = 0.6
+    pulse: float = 0.3
+    dt: float = 1.0 / 300.0
+    iterations: int = 20
+    damping: float = 2.0
+    erp: float = 0.8
     friction: float = 0.0
-    seed: int = 0
-    ccd: float = 0.9
 
     def __post_init__(self) -> None:
         if self.directions not in (6, 14):
@@ -95,7 +95,6 @@ class Trial:
     """One shaken rope: what became of it, when (physical seconds of the run) and where."""
 
     outcome: Outcome
-    factor: float  # rope length / ring length
     length: float  # the rope's length [plan units] (its centreline less 2π·radius)
     links: int
     sim_s: float  # physical seconds simulated
@@ -103,6 +102,7 @@ class Trial:
     wall_s: float = 0.0
     detail: str = ""
     inside: int = 0  # links found inside the solid
+    stretch: float = 1.0  # largest centreline length seen / the rope's own (joint drift)
     final: np.ndarray | None = field(default=None, repr=False)  # (links, 3) pivots at the end
 
 
@@ -167,7 +167,7 @@ class Scene:
         pb, cid, sh = self.pb, self.cid, self.shake
         pb.resetSimulation(physicsClientId=cid)
         pb.setPhysicsEngineParameter(fixedTimeStep=sh.dt, numSolverIterations=sh.iterations,
-                                     numSubSteps=1, deterministicOverlappingPairs=1,
+                                     numSubSteps=1, deterministicOverlappingPairs=1, erp=sh.erp,
                                      physicsClientId=cid)
         v, f = self._mesh
         col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v.tolist(),
@@ -256,62 +256,56 @@ class Scene:
                                                        physicsClientId=cid)]
         return np.asarray(out, float) / self.scale
 
-    def _samples(self, bodies: list[int]) -> np.ndarray:
-        """Points along every link's axis [plan units]: its two ends and middle."""
-        p = self._pivots(bodies)
-        q = np.roll(p, -1, axis=0)
-        return np.vstack([p, 0.5 * (p + q)])
-
-    def run(self, points: np.ndarray, inward: np.ndarray, length: float, factor: float,
-            links: int) -> Trial:
-        """Shake a rope of ``length`` [plan units] started around the ring ``points``."""
-        import time
-
+    def run(self, points: np.ndarray, inward: np.ndarray, length: float, links: int) -> Trial:
+        """Shake a rope of ``length`` [plan units] and ``links`` capsules started around the ring
+        ``points`` (with its inward unit ``normals``); see the module's docstring."""
         t0 = time.perf_counter()
         pb, cid, sh = self.pb, self.cid, self.shake
         piv = rope_start(points, inward, self.radius, length, links)
+        centre = _closed_length(piv)
         self._world()
         bodies = self._rope(piv)
-        rng = np.random.default_rng(sh.seed)
         steps = max(1, int(round(sh.phase_s / sh.dt)))
-        check = max(1, steps // 6)
+        check = max(1, steps // 5)
         g = G * self.scale
-        bad = self.inside(self._samples(bodies))
-        if bad.any():
-            return Trial("invalid", factor, length, links, 0.0, -1, time.perf_counter() - t0,
-                         "the rope starts inside the solid", int(bad.sum()))
-        sim = 0.0
+        sim, stretch = 0.0, 1.0
+
+        def done(outcome: Outcome, phase: int, detail: str = "", inside: int = 0,
+                 final: np.ndarray | None = None) -> Trial:
+            return Trial(outcome, float(length), links, sim, phase, time.perf_counter() - t0,
+                         detail, inside, stretch, final)
+
+        def look(phase: int) -> Trial | None:
+            nonlocal stretch
+            now = self._pivots(bodies)
+            stretch = max(stretch, _closed_length(now) / centre)
+            pts = np.vstack([now, 0.5 * (now + np.roll(now, -1, axis=0))])  # on the link axes
+            bad = self.inside(pts)
+            if bad.any():
+                return done("invalid", phase, "rope links ended up inside the solid",
+                            int(bad.sum()), now)
+            if ((pts < self.lo) | (pts > self.hi)).any(axis=1).all():
+                return done("escaped", phase, final=now)
+            return None
+
+        first = look(-1)
+        if first is not None:
+            first.detail = first.detail.replace("ended up", "start")
+            return first
         for ph, d in enumerate(self.dirs):
             a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
             e1 = np.cross(d, a)
             e1 /= np.linalg.norm(e1)
             e2 = np.cross(d, e1)
-            kicks = rng.normal(size=(len(piv), 3)) * (sh.kick * self.scale / sh.dt)  # m v / dt
             for s in range(steps):
                 w = 2.0 * np.pi * sh.wobble_hz * s * sh.dt
                 gv = d + sh.wobble * (np.cos(w) * e1 + np.sin(w) * e2)
-                gv *= g / np.linalg.norm(gv)
-                pb.setGravity(*gv.tolist(), physicsClientId=cid)
-                if s == 0:
-                    i = 0
-                    for body, m in zip(bodies, self._chains):
-                        for j in range(-1, m - 1):
-                            pb.applyExternalForce(body, j, kicks[i].tolist(), [0, 0, 0],
-                                                  pb.LINK_FRAME, physicsClientId=cid)
-                            i += 1
+                gs = g * (1.0 + sh.pulse * np.sin(2.0 * w)) / np.linalg.norm(gv)
+                pb.setGravity(*(gv * gs).tolist(), physicsClientId=cid)
                 pb.stepSimulation(physicsClientId=cid)
                 sim += sh.dt
                 if (s + 1) % check == 0 or s == steps - 1:
-                    pts = self._samples(bodies)
-                    bad = self.inside(pts)
-                    if bad.any():
-                        return Trial("invalid", factor, length, links, sim, ph,
-                                     time.perf_counter() - t0,
-                                     "rope links ended up inside the solid", int(bad.sum()),
-                                     self._pivots(bodies))
-                    out = ((pts < self.lo) | (pts > self.hi)).any(axis=1)
-                    if out.all():
-                        return Trial("escaped", factor, length, links, sim, ph,
-                                     time.perf_counter() - t0, "", 0, self._pivots(bodies))
-        return Trial("held", factor, length, links, sim, -1, time.perf_counter() - t0, "", 0,
-                     self._pivots(bodies))
+                    end = look(ph)
+                    if end is not None:
+                        return end
+        return done("held", -1, final=self._pivots(bodies))

@@ -1,4 +1,4 @@
-"""Command line: ``rope-caging plan | demo | replay | batch | bench``.
+"""Command line: ``rope-caging plan | demo | replay | batch | bench | verify``.
 
 Errors in the input are reported in one line naming the problem, with exit code 2; nothing is
 written for a failed plan.
@@ -81,6 +81,8 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("compile", help="compile the numba kernels into numba's cache now (once after "
                    "an install or an update; otherwise the first plan waits for it)")
 
+    _verify_parser(sub)
+
     b = sub.add_parser("bench", help="time the stages on generated meshes (and ../shared/meshes)")
     b.add_argument("--sizes", nargs="*", type=int, default=[5000, 20000, 100000],
                    help="generated bottles, mugs and genus-2 solids of about these face counts "
@@ -120,6 +122,25 @@ def _batch_parser(sub: Any) -> None:
     a.add_argument("--max-time-ratio", type=float, default=1.5,
                    help="median planning-time ratio B/A allowed")
     a.add_argument("--max-missing", type=int, default=0, help="inputs of A allowed to lack in B")
+
+
+def _verify_parser(sub: Any) -> None:
+    v = sub.add_parser("verify", help="a physics second opinion (pybullet; extra [verify]): shake a "
+                       "rope around each ring of a plan and compare with its certificate")
+    v.add_argument("plan", type=Path, help="plan JSON (rope-caging plan/demo --json)")
+    v.add_argument("mesh", type=Path, help="the mesh file it was planned on (or its --save-mesh)")
+    v.add_argument("--json", type=Path, help="write the verdicts as JSON")
+    v.add_argument("--rings", nargs="+", type=int, help="ring ids to check (default: all)")
+    v.add_argument("--radius", type=float, help="rope radius [m] (default: the plan's "
+                   "cage.rope_radius)")
+    v.add_argument("--factor", type=float, default=1.05, help="first rope length / ring length")
+    v.add_argument("--max-factor", type=float, default=2.0, help="longest rope tried / ring length")
+    v.add_argument("--steps", type=int, default=4, help="bisection steps on the length factor")
+    v.add_argument("--directions", type=int, choices=(6, 14), default=14,
+                   help="gravity directions (6 axes, or those and the 8 cube diagonals)")
+    v.add_argument("--phase", type=float, default=0.3, help="simulated seconds per direction")
+    v.add_argument("--links", type=int, help="capsules per rope (default: 2.5 radii each, 40-100)")
+    v.add_argument("--budget", type=float, help="wall-clock seconds for the whole check")
 
 
 def _shape_names() -> list[str]:
@@ -351,6 +372,23 @@ def cmd_batch(args: argparse.Namespace) -> int:
     return 130 if res.interrupted else 0
 
 
+def cmd_verify(args: argparse.Namespace) -> int:
+    from .verify.check import verify_files
+    from .verify.rope import Shake, import_pybullet
+
+    import_pybullet()  # before reading anything: say at once what is missing
+    if args.links is not None and not 3 <= args.links <= 400:
+        raise RopeCagingError(f"--links must be between 3 and 400, got {args.links}")
+    res = verify_files(args.plan, args.mesh, radius=args.radius, factor=args.factor,
+                       max_factor=args.max_factor, steps=args.steps, budget_s=args.budget,
+                       rings=args.rings, links=args.links,
+                       shake=Shake(directions=args.directions, phase_s=args.phase))
+    print(res.text())
+    if args.json:
+        args.json.write_text(json.dumps(res.to_dict()))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .benchmark import run
 
@@ -363,7 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         commands = {"plan": cmd_plan, "demo": cmd_demo, "replay": cmd_replay,
                     "example-bag": cmd_example_bag, "bench": cmd_bench, "compile": cmd_compile,
-                    "batch": cmd_batch}
+                    "batch": cmd_batch, "verify": cmd_verify}
         return commands[args.command](args)
     except RopeCagingError as exc:
         print(f"rope-caging: error: {exc}", file=sys.stderr)

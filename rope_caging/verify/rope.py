@@ -1,9 +1,11 @@
 """A closed rope of capsules shaken around a fixed object in pybullet: one trial at one length.
 
 The object is a static concave triangle mesh; the rope is ``links`` capsules of the rope's
-radius, each joined to the next by a point-to-point (ball) constraint, closing the loop. The rope
-starts around a ring, offset outward from the surface, and is shaken: gravity turns through a
-set of directions, wobbling about each, with seeded random kicks. The trial ends ``escaped``
+radius in chains of ball joints (pybullet multibodies: reduced coordinates, so a chain does not
+stretch under load), the chains joined end to end by point-to-point constraints, closing the
+loop. The rope starts around a ring, offset outward from the surface, and is shaken: gravity
+turns through a set of directions, wobbling about each and pulsing. Nothing is random: a run
+is a function of its inputs. The trial ends ``escaped``
 when the rope no longer touches the object's bounding box, ``invalid`` when a link's axis lies
 inside the solid (the rope went through the surface: the run says nothing), else ``held``.
 
@@ -37,11 +39,23 @@ class PhysicsMissing(RopeCagingError):
 
 def import_pybullet():
     """The pybullet module, or PhysicsMissing naming the extra to install."""
+    import os
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    sys.stdout.flush()
+    saved = os.dup(1)  # its import prints its build time on the C stdout: keep ours clean
     try:
-        import pybullet
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            import pybullet
     except ImportError:
         raise PhysicsMissing("verify needs pybullet: pip install 'rope_caging[verify]' "
                              "(or pip install pybullet)") from None
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
     return pybullet
 
 
@@ -51,10 +65,12 @@ class Shake:
 
     ``directions``: gravity directions (14: the 6 axes and 8 cube diagonals of the frame whose z is
     the plan's up; 6: the axes only); ``phase_s`` seconds per direction; gravity wobbles by
-    ``wobble`` (tangent of the cone's half-angle) at ``wobble_hz``; each phase starts with random
-    kicks of ``kick`` m/s per link; ``dt`` the time step, ``iterations`` solver iterations;
-    ``damping`` Bullet's linear and angular damping (keeps the rope slow against its radius);
-    ``friction`` rope-object friction (0: caging is frictionless)."""
+    ``wobble`` (tangent of the cone's half-angle) at ``wobble_hz`` and its magnitude pulses by
+    ± ``pulse`` at twice that; ``dt`` the time step, ``iterations`` solver iterations, ``erp``
+    the joints' error reduction (0.8: the chains' end-to-end constraints stay within about 1 %
+    under the load of a rope wedged on a shoulder; Bullet's default 0.2 let them stretch 20 %);
+    ``damping`` the multibodies' damping (2: a free rope falls at about 0.3 m/s, a third of its
+    radius per step); ``friction`` rope-object friction (0: caging is frictionless)."""
 
     directions: int = 14
     phase_s: float = 0.3

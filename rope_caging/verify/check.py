@@ -170,7 +170,8 @@ def object_for(doc: dict[str, Any], mesh_path: str | Path) -> tuple[np.ndarray, 
         surface, _ = prepare_mesh(V0, F0, p)
         V, F = np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int64)
         d = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-        tol = 1e-3 * d + 1e-9
+        tol = 5e-3 * d + 1e-9  # rings of a plan lie on its edges; 0.5 % lets a ring drawn on
+        # the smooth shape the mesh approximates in (the tests' own), and no other object
         if diag and abs(d - diag) > 0.02 * diag:
             best = min(best, math.inf)
             continue

@@ -38,8 +38,10 @@ setup(
         "perception": ["open3d>=0.18"],
         # batch runs (rope-caging batch): the engine (Dask.distributed) and Parquet output
         "batch": ["dask[distributed]>=2024.1", "pyarrow>=14"],
+        # rope-caging verify: the physics second opinion (a rope shaken around the object)
+        "verify": ["pybullet>=3.2"],
         "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18", "hypothesis>=6.100",
-                 "dask[distributed]>=2024.1", "pyarrow>=14"],
+                 "dask[distributed]>=2024.1", "pyarrow>=14", "pybullet>=3.2"],
     },
     zip_safe=True,
     maintainer="rope_caging developers",

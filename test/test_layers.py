@@ -23,6 +23,7 @@ LAYERS = {
     "rope_caging.service": 8,
     "rope_caging.ros.node": 9,
     "rope_caging.batch": 9,
+    "rope_caging.verify": 9,  # the physics second opinion: reads plans, uses grasp's collider
     "rope_caging.benchmark": 9,
     "rope_caging.cli": 10,
 }

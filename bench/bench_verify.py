@@ -29,6 +29,10 @@ OBJECTS = {
     "spout-10": lambda: shapes.bent_spout(spout_radius=0.010),
     "spout-13": lambda: shapes.bent_spout(spout_radius=0.013),
 }
+# the spouts' necks are no cage by default (margin under cage.min_margin): keep every ring, as
+# test_escape_routes.py does, and check the ones with a claimed escape length
+KEEP_ALL = {"spout-10", "spout-13"}
+MAX_RINGS = 3
 
 
 def main() -> int:
@@ -44,21 +48,27 @@ def main() -> int:
     for name in args.objects:
         mesh = OBJECTS[name]()
         t = time.perf_counter()
-        plan = plan_mesh(mesh.vertices, mesh.faces, grasps=False)
+        plan = plan_mesh(mesh.vertices, mesh.faces, {"cage.keep_all": name in KEEP_ALL},
+                         grasps=False)
         plan_s = time.perf_counter() - t
-        if not plan.rings:
-            print(f"{name}: no rings ({plan_s:.1f} s to plan)")
+        ids = [r.id for r in plan.rings if r.cage is not None and r.cage.reason != "duplicate_family"
+               and (r.cage.kind != "none" or r.cage.escape_length is not None)][:MAX_RINGS]
+        if not ids:
+            print(f"{name}: no rings to check ({plan_s:.1f} s to plan)")
             continue
         res = verify_plan(plan.to_dict(), np.asarray(plan.vertices), np.asarray(plan.faces),
-                          plan_name=name, mesh_name=name, shake=shake, steps=args.steps)
+                          plan_name=name, mesh_name=name, shake=shake, steps=args.steps,
+                          rings=ids)
         docs[name] = res.to_dict()
         print(f"{name}: {len(plan.faces)} faces, planned in {plan_s:.1f} s")
         for r in res.rings:
             ratio = (f"{r.escape_hi / r.claimed:.3f}" if r.escape_hi and r.claimed else "-")
             held = (f"{r.escape_lo / r.claimed:.3f}" if r.escape_lo and r.claimed else "-")
-            esc = "none up to 2x" if r.escape_hi is None else f"{r.escape_hi * 1000:.1f} mm"
+            esc = "-" if r.escape_hi is None else f"{r.escape_hi * 1000:.1f} mm"
+            why = next((x.cage.reason for x in plan.rings if x.id == r.ring), None)
             claim = ("topological" if r.kind == "topological"
-                     else f"{r.kind} {r.claimed * 1000:.1f} mm" if r.claimed else r.kind)
+                     else f"{r.kind}{' (' + why + ')' if why else ''} {r.claimed * 1000:.1f} mm"
+                     if r.claimed else r.kind)
             verdict = {True: "agrees", False: "DISAGREES", None: "inconclusive"}[r.agrees]
             print(f"  ring {r.ring}: {claim}, length {r.length * 1000:.1f} mm; {r.at_factor} at "
                   f"1.05x; escapes at {esc} (escape/claim {ratio}, held/claim {held}); {verdict}"

@@ -185,6 +185,35 @@ def object_for(doc: dict[str, Any], mesh_path: str | Path) -> tuple[np.ndarray, 
                      f"mesh_units {params['mesh_units']!r})")
 
 
+def link_crossings(collider: MeshCollider, radius: float):
+    """(n, 3) pivots -> (n,) bool: whether the capsule of half the rope's radius from pivot i to
+    pivot i+1 touches the mesh (fcl): a link across a wall, which its sampled axis can miss."""
+    import fcl
+
+    def crosses(piv: np.ndarray) -> np.ndarray:
+        a, b = piv, np.roll(piv, -1, axis=0)
+        out = np.zeros(len(piv), bool)
+        z = np.array([0.0, 0.0, 1.0])
+        for i in range(len(piv)):
+            d = b[i] - a[i]
+            ln = float(np.linalg.norm(d))
+            u = d / ln
+            axis = np.cross(z, u)
+            s, c = float(np.linalg.norm(axis)), float(u @ z)
+            if s < 1e-12:
+                rot = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+            else:
+                k = axis / s
+                K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+                rot = np.eye(3) + s * K + (1 - c) * K @ K
+            obj = fcl.CollisionObject(fcl.Capsule(0.5 * radius, ln),
+                                      fcl.Transform(rot, 0.5 * (a[i] + b[i])))
+            out[i] = collider.collides(obj)
+        return out
+
+    return crosses
+
+
 def default_links(length: float, radius: float) -> int:
     """Capsules for a rope of ``length``: about 2.5 radii per link, 40 to 100."""
     return int(np.clip(round((length + 2.0 * np.pi * radius) / (2.5 * radius)), 40, 100))
@@ -198,7 +227,7 @@ def _agreement(rc: RingCheck, max_factor: float) -> None:
     if rc.kind == "topological":
         if rc.escape_hi is not None:
             rc.agrees, rc.note = False, "a topological cage, yet the rope escaped"
-        elif rc.escape_lo is not None and rc.escape_lo >= 0.999 * max_factor * rc.length:
+        elif rc.escape_lo is not None and rc.escape_lo >= 0.99 * max_factor * rc.length:
             rc.agrees = True
         else:
             rc.agrees, rc.note = None, rc.note or "not run at every length"
@@ -263,7 +292,8 @@ def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,
     def over() -> bool:
         return budget_s is not None and time.perf_counter() - t0 > budget_s
 
-    with Scene(vertices, faces, radius, collider.contains, up, shake) as scene:
+    with Scene(vertices, faces, radius, collider.contains, up, shake,
+               crosses=link_crossings(collider, radius)) as scene:
         for r in chosen:
             cage = r.get("cage") or {}
             L = float(r["length"])
@@ -284,7 +314,7 @@ def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,
 
             def escaped_at(t: Trial) -> float:  # the rope's length with its stretch
                 c = t.length + 2.0 * np.pi * radius
-                return t.stretch * c - 2.0 * np.pi * radius
+                return float(t.stretch * c - 2.0 * np.pi * radius)
 
             first = trial(factor)
             rc.at_factor = first.outcome
@@ -296,17 +326,21 @@ def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,
                 top = max_factor
                 if rc.claimed:
                     top = min(max_factor, max(factor * 1.1, 1.15 * rc.claimed / L))
-                t = trial(top)
-                if t.outcome == "held":
-                    lo = top
-                elif t.outcome == "escaped":
-                    hi, rc.escape_hi = top, escaped_at(t)
-                if t.outcome == "held" and top < max_factor and not over():
-                    t = trial(max_factor)
+                tries = [top] + ([max_factor] if top < max_factor else [])
+                while tries and not over():
+                    f = tries.pop(0)
+                    t = trial(f)
                     if t.outcome == "held":
-                        lo = max_factor
+                        lo = f
                     elif t.outcome == "escaped":
-                        hi, rc.escape_hi = max_factor, escaped_at(t)
+                        hi, rc.escape_hi = f, escaped_at(t)
+                        break
+                    elif t.phase < 0 and f - factor > 0.1:  # cannot start: try a shorter rope
+                        rc.note = f"a rope of {f:.3g}x cannot start by the ring without crossing the solid"
+                        tries = [0.5 * (f + (lo or factor))]
+                    else:
+                        rc.note = f"the run at {f:.3g}x went invalid"
+                        break
             if hi is not None:
                 a = lo if lo is not None else 1.0
                 for _ in range(steps):
@@ -322,7 +356,12 @@ def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,
                     else:
                         rc.note = f"a run at {mid:.3f}× went invalid; bisection stopped there"
                         break
-            rc.escape_lo = None if lo is None else lo * L
+            held = [t.length for t in rc.trials if t.outcome == "held"]
+            gone = [escaped_at(t) for t in rc.trials if t.outcome == "escaped"]
+            rc.escape_lo = max(held) if held else None
+            rc.escape_hi = min(gone) if gone else None
+            if held and gone and rc.escape_lo > rc.escape_hi:
+                rc.note = (rc.note + "; " if rc.note else "") + "a longer rope held than one that escaped"
             _agreement(rc, max_factor)
             rc.wall_s = time.perf_counter() - t1
     out.wall_s = time.perf_counter() - t0

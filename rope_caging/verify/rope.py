@@ -70,7 +70,10 @@ class Shake:
     the joints' error reduction (0.8: the chains' end-to-end constraints stay within about 1 %
     under the load of a rope wedged on a shoulder; Bullet's default 0.2 let them stretch 20 %);
     ``damping`` the multibodies' damping (2: a free rope falls at about 0.3 m/s, a third of its
-    radius per step); ``friction`` rope-object friction (0: caging is frictionless)."""
+    radius per step); ``friction`` rope-object friction (0: caging is frictionless);
+    ``check_s`` how often the rope is tested for being inside the solid or off the object (every
+    other step, under 1 mm of travel: a link that tunnelled through a 5 mm wall between two looks
+    would pass for an escape)."""
 
     directions: int = 14
     phase_s: float = 0.3
@@ -82,6 +85,7 @@ class Shake:
     damping: float = 2.0
     erp: float = 0.8
     friction: float = 0.0
+    check_s: float = 1.0 / 150.0
 
     def __post_init__(self) -> None:
         if self.directions not in (6, 14):
@@ -136,16 +140,27 @@ def _resample_closed(p: np.ndarray, n: int) -> np.ndarray:
 
 
 def rope_start(points: np.ndarray, inward: np.ndarray, radius: float, length: float,
-               links: int) -> np.ndarray:
-    """(links, 3) pivots of a rope of ``length`` (zero-thickness equivalent) around a ring: the
-    ring offset outward by 1.1 radii along its normals, resampled, then scaled about its centroid
-    so that its centreline is ``length`` + 2π·radius long (never shrunk below the offset ring)."""
-    off = np.asarray(points, float) - 1.1 * radius * np.asarray(inward, float)
-    piv = _resample_closed(off, links)
+               links: int) -> tuple[np.ndarray, np.ndarray]:
+    """(pivots, sweep) of a rope of ``length`` (zero-thickness equivalent) around a ring: the
+    ring offset outward by 1.1 radii along its normals, resampled at ``links`` points, then
+    scaled about its centroid until its centreline is ``length`` + 2π·radius long (never
+    shrunk: a ring whose offset is already longer keeps that length). ``sweep`` (k, links, 3)
+    are the loops passed on the way, spaced so that no pivot moves more than half a radius
+    between two: Scene.run checks that none crosses the solid (scaling a loop up can carry it
+    across a handle, which its end state alone does not show). A zig-zag of the slack instead
+    keeps the rope by the ring but concentrates its load on the kinks, which pybullet's
+    triangle-mesh contacts let through the surface."""
+    P = np.asarray(points, float)
+    out = -np.asarray(inward, float)
+    out /= np.linalg.norm(out, axis=1)[:, None]
+    piv = _resample_closed(P + 1.1 * radius * out, links)
     target = length + 2.0 * np.pi * radius
     s = max(1.0, target / _closed_length(piv))
     c = piv.mean(axis=0)
-    return c + s * (piv - c)
+    reach = float(np.linalg.norm(piv - c, axis=1).max())
+    k = int(np.clip(np.ceil((s - 1.0) * reach / (0.5 * radius)), 1, 400)) + 1
+    sweep = c + np.linspace(1.0, s, k)[:, None, None] * (piv - c)[None]
+    return sweep[-1], sweep
 
 
 def _quat_z_to(d: np.ndarray) -> np.ndarray:
@@ -163,14 +178,17 @@ class Scene:
     """A pybullet world (DIRECT, no window) holding the fixed object; ropes come and go.
 
     ``vertices``/``faces``: the object [plan units]; ``radius``: the rope's [plan units];
-    ``inside``: a function (n, 3) plan-unit points -> (n,) bool, the solid's own inside test."""
+    ``inside``: a function (n, 3) plan-unit points -> (n,) bool, the solid's own inside test;
+    ``crosses``: optional, (n, 3) pivots -> (n,) bool, whether the link from pivot i to i+1
+    meets the solid (checked on the rope's start and the loops it was scaled through)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, radius: float, inside,
-                 up: np.ndarray, shake: Shake = Shake()) -> None:
+                 up: np.ndarray, shake: Shake = Shake(), crosses=None) -> None:
         if not radius > 0:
             raise RopeCagingError(f"the rope's radius must be positive, got {radius}")
         self.pb = import_pybullet()
         self.radius, self.inside, self.shake = float(radius), inside, shake
+        self.crosses = crosses
         self.scale = SIM_RADIUS / self.radius
         self.lo = vertices.min(axis=0) - 3.0 * radius
         self.hi = vertices.max(axis=0) + 3.0 * radius
@@ -277,12 +295,13 @@ class Scene:
         ``points`` (with its inward unit ``normals``); see the module's docstring."""
         t0 = time.perf_counter()
         pb, cid, sh = self.pb, self.cid, self.shake
-        piv = rope_start(points, inward, self.radius, length, links)
+        piv, sweep = rope_start(points, inward, self.radius, length, links)
         centre = _closed_length(piv)
+        length = centre - 2.0 * np.pi * self.radius  # the rope's own (a long offset ring keeps its)
         self._world()
         bodies = self._rope(piv)
         steps = max(1, int(round(sh.phase_s / sh.dt)))
-        check = max(1, steps // 5)
+        check = max(1, int(round(sh.check_s / sh.dt)))
         g = G * self.scale
         sim, stretch = 0.0, 1.0
 
@@ -304,6 +323,12 @@ class Scene:
                 return done("escaped", phase, final=now)
             return None
 
+        if self.crosses is not None:
+            for loop in sweep:
+                cut = self.crosses(loop)
+                if cut.any():
+                    return done("invalid", -1, "the rope cannot start there: the loop scaled up "
+                                "to this length crosses the solid", int(cut.sum()), loop)
         first = look(-1)
         if first is not None:
             first.detail = first.detail.replace("ended up", "start")

@@ -165,24 +165,25 @@ def object_for(doc: dict[str, Any], mesh_path: str | Path) -> tuple[np.ndarray, 
     tries = [("as planned", params)]
     if params["mesh_units"] != "m":
         tries.append(("as a mesh in metres", params.replace(mesh_units="m")))
-    best = math.inf
+    best, sizes = math.inf, []
     for how, p in tries:
         surface, _ = prepare_mesh(V0, F0, p)
         V, F = np.asarray(surface.vertices, float), np.asarray(surface.faces, np.int64)
         d = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-        tol = 5e-3 * d + 1e-9  # rings of a plan lie on its edges; 0.5 % lets a ring drawn on
-        # the smooth shape the mesh approximates in (the tests' own), and no other object
+        sizes.append(f"{d:.4g} read {how}")
         if diag and abs(d - diag) > 0.02 * diag:
-            best = min(best, math.inf)
-            continue
+            continue  # another object, or other units
+        # rings of a plan lie on its edges; 0.5 % lets in a ring drawn on the smooth shape the
+        # mesh approximates (the tests' own), and no other object
         gap = _surface_gap(MeshCollider(V, F), pts)
-        if gap <= tol:
+        if gap <= 5e-3 * d:
             return V, F, how
         best = min(best, gap)
-    size = f"bounding-box diagonal {diag:.4g}" if diag else "no recorded size"
-    raise InputError(f"the plan is not for this mesh ({mesh_path}): its rings do not lie on the "
-                     f"surface (largest gap {best:.3g}; the plan's mesh has {size}, "
-                     f"mesh_units {params['mesh_units']!r})")
+    what = (f"its rings lie up to {best:.3g} from the surface" if best < math.inf else
+            f"the plan's mesh has a bounding-box diagonal of {diag:.4g}, this one "
+            + " / ".join(sizes))
+    raise InputError(f"the plan is not for this mesh ({mesh_path}): {what} "
+                     f"(the plan's mesh_units: {params['mesh_units']!r})")
 
 
 def link_crossings(collider: MeshCollider, radius: float):

@@ -220,6 +220,12 @@ def default_links(length: float, radius: float) -> int:
     return int(np.clip(round((length + 2.0 * np.pi * radius) / (2.5 * radius)), 40, 100))
 
 
+def _held_beyond(rc: RingCheck) -> str:
+    return (f"held at {rc.escape_lo / rc.claimed:.3f} × the claimed escape length under these "
+            "shakes: the claim may be cautious, or the shakes missed the way off (a hold proves "
+            "no cage)")
+
+
 def _agreement(rc: RingCheck, max_factor: float) -> None:
     """Fill ``agrees`` and ``note`` from the runs."""
     if rc.at_factor == "invalid" and rc.escape_hi is None and rc.escape_lo is None:
@@ -239,8 +245,7 @@ def _agreement(rc: RingCheck, max_factor: float) -> None:
     lo_ok = rc.escape_lo is None or rc.escape_lo <= rc.claimed * (1 + TOLERANCE)
     if rc.escape_hi is None:
         if rc.escape_lo is not None and rc.escape_lo > rc.claimed * (1 + TOLERANCE):
-            rc.agrees, rc.note = False, (f"held at {rc.escape_lo / rc.claimed:.3f} × the claimed "
-                                         "escape length (the certificate is too cautious there)")
+            rc.agrees, rc.note = False, _held_beyond(rc)
         else:
             rc.agrees, rc.note = None, rc.note or "no escape found to compare"
         return
@@ -252,8 +257,7 @@ def _agreement(rc: RingCheck, max_factor: float) -> None:
         if rc.kind == "geometric" and rc.escape_hi <= rc.length * 1.05 + 1e-12:
             rc.note += "; no cage for this rope"
     elif not lo_ok:
-        rc.note = (f"held at {rc.escape_lo / rc.claimed:.3f} × the claimed escape length "
-                   "(the certificate is too cautious there)")
+        rc.note = _held_beyond(rc)
 
 
 def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,

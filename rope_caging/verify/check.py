@@ -341,7 +341,8 @@ def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,
                         hi, rc.escape_hi = f, escaped_at(t)
                         break
                     elif t.phase < 0 and f - factor > 0.1:  # cannot start: try a shorter rope
-                        rc.note = f"a rope of {f:.3g}x cannot start by the ring without crossing the solid"
+                        rc.note = (f"a rope of {f:.3g}x cannot start by the ring without "
+                                   "crossing the solid")
                         tries = [0.5 * (f + (lo or factor))]
                     else:
                         rc.note = f"the run at {f:.3g}x went invalid"
@@ -366,7 +367,8 @@ def verify_plan(doc: dict[str, Any], vertices: np.ndarray, faces: np.ndarray, *,
             rc.escape_lo = max(held) if held else None
             rc.escape_hi = min(gone) if gone else None
             if held and gone and rc.escape_lo > rc.escape_hi:
-                rc.note = (rc.note + "; " if rc.note else "") + "a longer rope held than one that escaped"
+                rc.note = ((rc.note + "; " if rc.note else "")
+                           + "a longer rope held than one that escaped")
             _agreement(rc, max_factor)
             rc.wall_s = time.perf_counter() - t1
     out.wall_s = time.perf_counter() - t0

@@ -44,6 +44,7 @@ if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage a
     from ..model.results import Plan
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
+POISSON_SLACK = 0.1  # a Poisson cell up to 10 % over the reconstruction cell saves a level
 
 
 def import_open3d() -> Any:
@@ -458,10 +459,18 @@ def reconstruction_cell(noise: float, spacing: float, extent: float, params: Par
     return max(cell, 1.1 * extent / 2 ** int(params["perception.poisson_depth"]))
 
 
-def poisson_depth(points: np.ndarray, resolution: float, max_depth: int) -> int:
-    """Octree depth whose cells are at most ``resolution`` [m] over the points' extent (x 1.1)."""
+def poisson_depth(points: np.ndarray, resolution: float, max_depth: int,
+                  slack: float = 0.0) -> int:
+    """Octree depth whose cells are at most ``resolution`` [m] over the points' extent (x 1.1);
+    with ``slack`` > 0 the depth one coarser is taken when its cell is at most (1 + slack) x
+    ``resolution`` (each level costs about 1.5 x the time: a cell a few per cent over the target
+    does not need one)."""
     extent = float(np.max(points.max(axis=0) - points.min(axis=0))) * 1.1
-    return int(min(max_depth, max(5, math.ceil(math.log2(max(extent / resolution, 1.0))))))
+    levels = math.log2(max(extent / resolution, 1.0))
+    depth = math.ceil(levels)
+    if depth - levels > 1.0 - math.log2(1.0 + slack):
+        depth -= 1
+    return int(min(max_depth, max(5, depth)))
 
 
 def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
@@ -991,7 +1000,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     method = p["perception.method"]
     with _timed(steps, "reconstruct"):
         if method == "poisson":
-            depth = poisson_depth(pts, cell, p["perception.poisson_depth"])
+            depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
         else:
             v, f = ball_pivoting(pts, nrm, spacing)

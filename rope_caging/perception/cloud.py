@@ -350,10 +350,12 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / w.sum(axis=1))[:, None] + 1e-12
     u, v = u / scale, v / scale  # well-conditioned normal equations
     design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
-    ata = np.einsum("ik,ikp,ikq->ipq", w, design, design)
-    atb = np.einsum("ik,ikp,ik->ip", w, design, h)
+    weighted = design * w[:, :, None]
+    ata = np.matmul(weighted.transpose(0, 2, 1), design)  # batched: far faster than einsum
+    atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
     offset = plane.copy()
-    quad = (w.sum(axis=1) >= 8) & (np.linalg.cond(ata) < 1e8)
+    eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
+    quad = (w.sum(axis=1) >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
     if quad.any():
         offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
     return points + offset[:, None] * normals

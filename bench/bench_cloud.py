@@ -9,7 +9,10 @@ Timing clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 
 with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
 are passed, as a calibrated multi-camera rig would. ``--methods`` also compares screened Poisson
 with ball pivoting on the same object points (time, faces, open edges). Target: 20k points ->
-grasps in <= 1 s, a table scan in <= 2 s, one core.
+grasps in <= 1 s, a table scan in <= 2 s, one core (the default: NUMBA_NUM_THREADS,
+OMP_NUM_THREADS and open3d's thread count set to 1; ``--all-cores`` lifts that). The machine
+may be shared: CPU time is the steadier figure, and a change is best judged by its ratio to a
+baseline run in the same session.
 
 ``--scans``: the objects of objects.synthetic.household_objects (waisted and flat bottles, mug, cup,
 pitcher, flat torus, genus 2 and 3), each scanned on its table (scan_object: 3 views
@@ -21,10 +24,15 @@ within 5 %), grasps, the fraction of the surface not observed, wall and CPU time
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
+
+if "--all-cores" not in sys.argv:  # one core, before numba and open3d start their pools
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
 
@@ -171,7 +179,12 @@ def main() -> int:
     ap.add_argument("--shape", default="bottle", choices=sorted(shapes.SHAPES))
     ap.add_argument("--mesh-only", action="store_true", help="skip the planner")
     ap.add_argument("--methods", action="store_true", help="compare Poisson and ball pivoting")
+    ap.add_argument("--all-cores", action="store_true",
+                    help="let numba and open3d use every core (default: one core)")
     args = ap.parse_args()
+    limit = getattr(P.import_open3d().utility, "set_max_threads", None)  # open3d >= 0.19
+    if limit is not None and not args.all_cores:
+        limit(1)
     if args.scans:
         from rope_caging.objects.synthetic import household_objects
         scans(args.objects or list(household_objects()), args.noise, args.views)

@@ -321,14 +321,20 @@ def estimate_normals(points: np.ndarray, radius: float, max_nn: int,
 
 
 def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
-                  min_cos: float = 0.7) -> np.ndarray:
+                  min_cos: float = 0.7, passes: int = 2) -> np.ndarray:
     """Move each point along its normal onto the quadric height field h(u, v) = a + b u + c v
     + d u^2 + e u v + f v^2 fitted (least squares, in the tangent frame of its normal) to its
     ``neighbors`` nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks,
     a curved surface does not (a plane through the neighbours' mean would cut a thin tube's
     radius by its sagitta), and the two sides of a thin wall, whose normals are opposite, stay
     apart. Points with fewer than 8 agreeing neighbours use the plane through their mean.
-    Unchanged if neighbors < 2."""
+
+    The heights h always come from the measured points; the tangent coordinates (u, v) of the
+    second and later ``passes`` from the previous pass's smoothed points. On a curved surface a
+    neighbour's noise along its normal also stretches its (u, v) (it sits on a larger or smaller
+    offset surface), and that correlation biases one pass inwards on convex parts by about
+    curvature x noise^2 (0.2 mm on a 6.5 mm tube at 1.2 mm noise); the smoothed coordinates no
+    longer carry the neighbour's own noise. Unchanged if neighbors < 2."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     k = min(int(neighbors), len(points))
@@ -337,28 +343,32 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     _, idx = cKDTree(points).query(points, k)
     agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
     w = agree.astype(np.float64)
-    d = points[idx] - points[:, None, :]  # (N, k, 3) neighbours relative to the point
-    h = np.einsum("ikj,ij->ik", d, normals)
-    plane = np.einsum("ik,ik->i", w, h) / w.sum(axis=1)  # the mean's height: the plane fit
+    count = w.sum(axis=1)
+    h = np.einsum("ikj,ij->ik", points[idx] - points[:, None, :], normals)
+    plane = np.einsum("ik,ik->i", w, h) / count  # the mean's height: the plane fit
     a = np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)
     t = np.zeros_like(normals)
     t[np.arange(len(t)), a] = 1.0
     eu = np.cross(normals, t)
     eu /= np.linalg.norm(eu, axis=1, keepdims=True)
     ev = np.cross(normals, eu)
-    u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
-    scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / w.sum(axis=1))[:, None] + 1e-12
-    u, v = u / scale, v / scale  # well-conditioned normal equations
-    design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
-    weighted = design * w[:, :, None]
-    ata = np.matmul(weighted.transpose(0, 2, 1), design)  # batched: far faster than einsum
-    atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
-    offset = plane.copy()
-    eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
-    quad = (w.sum(axis=1) >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
-    if quad.any():
-        offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
-    return points + offset[:, None] * normals
+    frame = points
+    for _ in range(max(int(passes), 1)):
+        d = frame[idx] - frame[:, None, :]  # (N, k, 3) neighbours relative to the point
+        u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
+        scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / count)[:, None] + 1e-12
+        u, v = u / scale, v / scale  # well-conditioned normal equations
+        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
+        weighted = design * w[:, :, None]
+        ata = np.matmul(weighted.transpose(0, 2, 1), design)  # batched: far faster than einsum
+        atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
+        offset = plane.copy()
+        eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
+        quad = (count >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
+        if quad.any():
+            offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
+        frame = points + offset[:, None] * normals
+    return frame
 
 
 def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -379,22 +379,35 @@ def cage_list(plan) -> list[tuple[str, float]]:
             if r.cage is not None and r.cage.kind != "none"]
 
 
-@pytest.mark.parametrize("name", [
-    "bottle",
-    # the scan's handle comes out about 7 % thinner where its underside is hidden (38 vs 40 mm
-    # meridian; the 251 mm loop through the handle matches): not yet within 5 %
-    pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="handle meridian 7 % short")),
-])
+@pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
     mesh = OBJECTS[name]
     want = cage_list(plan_mesh(mesh.vertices, mesh.faces, grasps=False))
     scan = fused_scans[name]
-    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints)
+    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints, grasps=False)
     got = cage_list(plan)
     assert want
     for kind, length in want:  # every cage of the mesh plan, same kind, length within 5 %
         assert any(k == kind and abs(g - length) <= 0.05 * length for k, g in got), (want, got)
     assert {k for k, _ in got} <= {k for k, _ in want}  # no kind the object does not have
+
+
+@pytest.mark.parametrize("name", [
+    "bottle",
+    # the cages match (the handle meridian 38 mm against 40), but the soft hand finds no grasp on
+    # the scan's handle rings: its candidates hit the table or do not enclose the section, where
+    # the mesh plan on the same table finds one on its 40 mm ring
+    pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="no grasp on the scan's "
+                                                                    "handle ring")),
+])
+def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
+    from rope_caging.grasp.grasps import Support
+
+    mesh = OBJECTS[name]
+    table = Support(normal=np.array([0.0, 0.0, 1.0]), height=0.0, source="table")
+    assert plan_mesh(mesh.vertices, mesh.faces, support=table).grasps
+    scan = fused_scans[name]
+    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints)
     assert plan.grasps
 
 

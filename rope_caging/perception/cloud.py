@@ -45,6 +45,10 @@ if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage a
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 POISSON_SLACK = 0.1  # a Poisson cell up to 10 % over the reconstruction cell saves a level
+# Poisson's cells are 0.8 x the reconstruction cell, by its cube's scale (poisson_scale): at the
+# depth's power of two they were up to 2 x finer; as coarse as the cell itself a fused pitcher
+# scan at 2 mm kept a spurious tunnel
+POISSON_CELL = 0.8
 
 
 def import_open3d() -> Any:
@@ -485,13 +489,24 @@ def poisson_depth(points: np.ndarray, resolution: float, max_depth: int,
     return int(min(max_depth, max(5, depth)))
 
 
+def poisson_scale(points: np.ndarray, resolution: float, depth: int) -> float:
+    """Poisson's ``scale`` (its cube's edge over the points' extent) whose cells at ``depth``
+    are ``resolution`` [m]; at least 1.1 (the cube holds the points with a margin). The depth
+    is a power of two: the cube, not a finer depth, takes up the rest, so the cells are the
+    reconstruction cell rather than up to 2 x finer (4 x the faces, for decimation to undo)."""
+    extent = float(np.max(points.max(axis=0) - points.min(axis=0)))
+    return max(1.1, resolution * 2 ** int(depth) / max(extent, 1e-12))
+
+
 def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
-            density_quantile: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Screened Poisson surface at octree ``depth``. With ``density_quantile`` > 0 the vertices
-    whose point density is below that quantile are trimmed (this opens the surface)."""
+            density_quantile: float = 0.0, scale: float = 1.1) -> tuple[np.ndarray, np.ndarray]:
+    """Screened Poisson surface at octree ``depth`` in a cube ``scale`` x the points' extent.
+    With ``density_quantile`` > 0 the vertices whose point density is below that quantile are
+    trimmed (this opens the surface)."""
     o3d = import_open3d()
     mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        _pcd(points, normals), depth=int(depth), scale=1.1, linear_fit=False, n_threads=1)
+        _pcd(points, normals), depth=int(depth), scale=float(scale), linear_fit=False,
+        n_threads=1)
     if density_quantile > 0:
         dens = np.asarray(dens)
         mesh.remove_vertices_by_mask(dens < np.quantile(dens, density_quantile))
@@ -1013,7 +1028,8 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     with _timed(steps, "reconstruct"):
         if method == "poisson":
             depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
-            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
+            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
+                           poisson_scale(pts, POISSON_CELL * cell, depth))
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
     fans = 0

@@ -5,10 +5,11 @@ the point budget (``perception.max_points``: a seeded random subset), statistica
 removal, support plane (RANSAC; its normal, pointing to the side the camera and the objects are
 on, is ``up`` only when the 'up' parameter / the request's up is zero: a given up wins), plane
 removal, Euclidean clustering (DBSCAN); then per object:
-noise and spacing (cloud_noise: they set the reconstruction cell and the Poisson depth),
+noise and spacing (cloud_noise: they set the reconstruction cell, and from it the Poisson
+octree's depth and cube),
 normals (PCA, oriented towards the camera that saw each point, else along a spanning tree),
 smoothing (each point moved onto the local quadric of its neighbours on the same side of a thin
-wall), closing the bottom (the footprint on the table, filled where the object covers it, and the
+wall; two passes, which keeps thin tubes from shrinking), closing the bottom (the footprint on the table, filled where the object covers it, and the
 walls extended a little below it), screened Poisson (or ball pivoting), the cut at the table
 plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
 planner's AGD ground), decimation to a face budget, a check that the result is one closed,

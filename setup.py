@@ -38,8 +38,9 @@ setup(
         "perception": ["open3d>=0.18"],
         # batch runs (rope-caging batch): the engine (Dask.distributed) and Parquet output
         "batch": ["dask[distributed]>=2024.1", "pyarrow>=14"],
-        "test": ["pytest>=7", "potpourri3d>=1.0", "open3d>=0.18", "hypothesis>=6.100",
-                 "dask[distributed]>=2024.1", "pyarrow>=14"],
+        # pytest-xdist: the README's test command runs the files in parallel (-n auto)
+        "test": ["pytest>=7", "pytest-xdist>=3.2", "potpourri3d>=1.0", "open3d>=0.18",
+                 "hypothesis>=6.100", "dask[distributed]>=2024.1", "pyarrow>=14"],
     },
     zip_safe=True,
     maintainer="rope_caging developers",

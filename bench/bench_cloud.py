@@ -2,6 +2,7 @@
 
     python bench/bench_cloud.py                 # 20k and 100k points, 5 runs each
     python bench/bench_cloud.py --points 20000 --runs 3 --shape mug --methods
+    python bench/bench_cloud.py --points 20000 --cpu  # the perception steps in CPU seconds
     python bench/bench_cloud.py --scans         # every test object, 1/2/3 mm, fused and one view
     python bench/bench_cloud.py --scans --objects mug cup --noise 0.002 --views 3
 
@@ -179,12 +180,16 @@ def main() -> int:
     ap.add_argument("--shape", default="bottle", choices=sorted(shapes.SHAPES))
     ap.add_argument("--mesh-only", action="store_true", help="skip the planner")
     ap.add_argument("--methods", action="store_true", help="compare Poisson and ball pivoting")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time the perception steps in CPU seconds (process time), not wall")
     ap.add_argument("--all-cores", action="store_true",
                     help="let numba and open3d use every core (default: one core)")
     args = ap.parse_args()
     limit = getattr(P.import_open3d().utility, "set_max_threads", None)  # open3d >= 0.19
     if limit is not None and not args.all_cores:
         limit(1)
+    if args.cpu:
+        P.STEP_CLOCK = time.process_time
     if args.scans:
         from rope_caging.objects.synthetic import household_objects
         scans(args.objects or list(household_objects()), args.noise, args.views)

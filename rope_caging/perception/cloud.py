@@ -130,13 +130,16 @@ class CloudResult:
         return {"method": obj.method, "steps": steps, "seconds": float(sum(steps.values()))}
 
 
+STEP_CLOCK = time.perf_counter  # the steps' clock [s]; bench_cloud.py --cpu sets process_time
+
+
 @contextmanager
 def _timed(steps: dict[str, float], name: str) -> Iterator[None]:
-    t0 = time.perf_counter()
+    t0 = STEP_CLOCK()
     try:
         yield
     finally:
-        steps[name] = steps.get(name, 0.0) + time.perf_counter() - t0
+        steps[name] = steps.get(name, 0.0) + STEP_CLOCK() - t0
 
 
 # ------------------------------------------------------------------------------------------------

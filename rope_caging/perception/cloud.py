@@ -5,10 +5,11 @@ the point budget (``perception.max_points``: a seeded random subset), statistica
 removal, support plane (RANSAC; its normal, pointing to the side the camera and the objects are
 on, is ``up`` only when the 'up' parameter / the request's up is zero: a given up wins), plane
 removal, Euclidean clustering (DBSCAN); then per object:
-noise and spacing (cloud_noise: they set the reconstruction cell and the Poisson depth),
+noise and spacing (cloud_noise: they set the reconstruction cell, and from it the Poisson
+octree's depth and cube),
 normals (PCA, oriented towards the camera that saw each point, else along a spanning tree),
 smoothing (each point moved onto the local quadric of its neighbours on the same side of a thin
-wall), closing the bottom (the footprint on the table, filled where the object covers it, and the
+wall; two passes, which keeps thin tubes from shrinking), closing the bottom (the footprint on the table, filled where the object covers it, and the
 walls extended a little below it), screened Poisson (or ball pivoting), the cut at the table
 plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
 planner's AGD ground), decimation to a face budget, a check that the result is one closed,
@@ -44,6 +45,11 @@ if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage a
     from ..model.results import Plan
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
+POISSON_SLACK = 0.1  # a Poisson cell up to 10 % over the reconstruction cell saves a level
+# Poisson's cells are 0.8 x the reconstruction cell, by its cube's scale (poisson_scale): at the
+# depth's power of two they were up to 2 x finer; as coarse as the cell itself a fused pitcher
+# scan at 2 mm kept a spurious tunnel
+POISSON_CELL = 0.8
 
 
 def import_open3d() -> Any:
@@ -124,13 +130,16 @@ class CloudResult:
         return {"method": obj.method, "steps": steps, "seconds": float(sum(steps.values()))}
 
 
+STEP_CLOCK = time.perf_counter  # the steps' clock [s]; bench_cloud.py --cpu sets process_time
+
+
 @contextmanager
 def _timed(steps: dict[str, float], name: str) -> Iterator[None]:
-    t0 = time.perf_counter()
+    t0 = STEP_CLOCK()
     try:
         yield
     finally:
-        steps[name] = steps.get(name, 0.0) + time.perf_counter() - t0
+        steps[name] = steps.get(name, 0.0) + STEP_CLOCK() - t0
 
 
 # ------------------------------------------------------------------------------------------------
@@ -320,14 +329,20 @@ def estimate_normals(points: np.ndarray, radius: float, max_nn: int,
 
 
 def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
-                  min_cos: float = 0.7) -> np.ndarray:
+                  min_cos: float = 0.7, passes: int = 2) -> np.ndarray:
     """Move each point along its normal onto the quadric height field h(u, v) = a + b u + c v
     + d u^2 + e u v + f v^2 fitted (least squares, in the tangent frame of its normal) to its
     ``neighbors`` nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks,
     a curved surface does not (a plane through the neighbours' mean would cut a thin tube's
     radius by its sagitta), and the two sides of a thin wall, whose normals are opposite, stay
     apart. Points with fewer than 8 agreeing neighbours use the plane through their mean.
-    Unchanged if neighbors < 2."""
+
+    The heights h always come from the measured points; the tangent coordinates (u, v) of the
+    second and later ``passes`` from the previous pass's smoothed points. On a curved surface a
+    neighbour's noise along its normal also stretches its (u, v) (it sits on a larger or smaller
+    offset surface), and that correlation biases one pass inwards on convex parts by about
+    curvature x noise^2 (0.2 mm on a 6.5 mm tube at 1.2 mm noise); the smoothed coordinates no
+    longer carry the neighbour's own noise. Unchanged if neighbors < 2."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     k = min(int(neighbors), len(points))
@@ -336,26 +351,32 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     _, idx = cKDTree(points).query(points, k)
     agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
     w = agree.astype(np.float64)
-    d = points[idx] - points[:, None, :]  # (N, k, 3) neighbours relative to the point
-    h = np.einsum("ikj,ij->ik", d, normals)
-    plane = np.einsum("ik,ik->i", w, h) / w.sum(axis=1)  # the mean's height: the plane fit
+    count = w.sum(axis=1)
+    h = np.einsum("ikj,ij->ik", points[idx] - points[:, None, :], normals)
+    plane = np.einsum("ik,ik->i", w, h) / count  # the mean's height: the plane fit
     a = np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)
     t = np.zeros_like(normals)
     t[np.arange(len(t)), a] = 1.0
     eu = np.cross(normals, t)
     eu /= np.linalg.norm(eu, axis=1, keepdims=True)
     ev = np.cross(normals, eu)
-    u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
-    scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / w.sum(axis=1))[:, None] + 1e-12
-    u, v = u / scale, v / scale  # well-conditioned normal equations
-    design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
-    ata = np.einsum("ik,ikp,ikq->ipq", w, design, design)
-    atb = np.einsum("ik,ikp,ik->ip", w, design, h)
-    offset = plane.copy()
-    quad = (w.sum(axis=1) >= 8) & (np.linalg.cond(ata) < 1e8)
-    if quad.any():
-        offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
-    return points + offset[:, None] * normals
+    frame = points
+    for _ in range(max(int(passes), 1)):
+        d = frame[idx] - frame[:, None, :]  # (N, k, 3) neighbours relative to the point
+        u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
+        scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / count)[:, None] + 1e-12
+        u, v = u / scale, v / scale  # well-conditioned normal equations
+        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
+        weighted = design * w[:, :, None]
+        ata = np.matmul(weighted.transpose(0, 2, 1), design)  # batched: far faster than einsum
+        atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
+        offset = plane.copy()
+        eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
+        quad = (count >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
+        if quad.any():
+            offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
+        frame = points + offset[:, None] * normals
+    return frame
 
 
 def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -458,19 +479,38 @@ def reconstruction_cell(noise: float, spacing: float, extent: float, params: Par
     return max(cell, 1.1 * extent / 2 ** int(params["perception.poisson_depth"]))
 
 
-def poisson_depth(points: np.ndarray, resolution: float, max_depth: int) -> int:
-    """Octree depth whose cells are at most ``resolution`` [m] over the points' extent (x 1.1)."""
+def poisson_depth(points: np.ndarray, resolution: float, max_depth: int,
+                  slack: float = 0.0) -> int:
+    """Octree depth whose cells are at most ``resolution`` [m] over the points' extent (x 1.1);
+    with ``slack`` > 0 the depth one coarser is taken when its cell is at most (1 + slack) x
+    ``resolution`` (each level costs about 1.5 x the time: a cell a few per cent over the target
+    does not need one)."""
     extent = float(np.max(points.max(axis=0) - points.min(axis=0))) * 1.1
-    return int(min(max_depth, max(5, math.ceil(math.log2(max(extent / resolution, 1.0))))))
+    levels = math.log2(max(extent / resolution, 1.0))
+    depth = math.ceil(levels)
+    if depth - levels > 1.0 - math.log2(1.0 + slack):
+        depth -= 1
+    return int(min(max_depth, max(5, depth)))
+
+
+def poisson_scale(points: np.ndarray, resolution: float, depth: int) -> float:
+    """Poisson's ``scale`` (its cube's edge over the points' extent) whose cells at ``depth``
+    are ``resolution`` [m]; at least 1.1 (the cube holds the points with a margin). The depth
+    is a power of two: the cube, not a finer depth, takes up the rest, so the cells are the
+    reconstruction cell rather than up to 2 x finer (4 x the faces, for decimation to undo)."""
+    extent = float(np.max(points.max(axis=0) - points.min(axis=0)))
+    return max(1.1, resolution * 2 ** int(depth) / max(extent, 1e-12))
 
 
 def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
-            density_quantile: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Screened Poisson surface at octree ``depth``. With ``density_quantile`` > 0 the vertices
-    whose point density is below that quantile are trimmed (this opens the surface)."""
+            density_quantile: float = 0.0, scale: float = 1.1) -> tuple[np.ndarray, np.ndarray]:
+    """Screened Poisson surface at octree ``depth`` in a cube ``scale`` x the points' extent.
+    With ``density_quantile`` > 0 the vertices whose point density is below that quantile are
+    trimmed (this opens the surface)."""
     o3d = import_open3d()
     mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        _pcd(points, normals), depth=int(depth), scale=1.1, linear_fit=False, n_threads=1)
+        _pcd(points, normals), depth=int(depth), scale=float(scale), linear_fit=False,
+        n_threads=1)
     if density_quantile > 0:
         dens = np.asarray(dens)
         mesh.remove_vertices_by_mask(dens < np.quantile(dens, density_quantile))
@@ -991,8 +1031,9 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     method = p["perception.method"]
     with _timed(steps, "reconstruct"):
         if method == "poisson":
-            depth = poisson_depth(pts, cell, p["perception.poisson_depth"])
-            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"])
+            depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
+            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
+                           poisson_scale(pts, POISSON_CELL * cell, depth))
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
     fans = 0

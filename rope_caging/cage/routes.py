@@ -46,6 +46,7 @@ WIDTH_EXACT = 3  # levels per tree whose width is computed exactly
 MAX_JUMPS = 6  # plane sweeps from levels per tree
 JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
 SKELETON_SKIP = 1.5  # no skeleton field when the geodesic one gave this much more than the best
+PRUNE_EDGES = 2.0  # young Reeb branches shorter than this many edge lengths are merged (_young_branches)
 SKELETON_PASSES = 2  # fields from the previous tree's skeleton (each one's centroids lie nearer
 # the tube's centre line, so its sections are nearer right angles to the tube)
 
@@ -270,6 +271,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             u /= np.linalg.norm(u)
             ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
         wid[j] = max(wid[j], ex)
+    spacing = levels[1] - levels[0]
+    young = _young_branches(par, glev, lstart, n_lev, spacing, PRUNE_EDGES * h)
     cost, cost_w = val.copy(), wid.copy()
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
     if sweep is not None:
@@ -277,10 +280,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         N = N_best.copy()
         N *= np.where(np.einsum("ij,ij->i", N, n_grad) < 0, -1.0, 1.0)[:, None]
         # from a few levels below each tip (a leaf: no group above it)
-        is_leaf = np.ones(G, dtype=bool)
+        is_leaf = ~young
         is_leaf[par[par >= 0]] = False
         jumps = set()
-        spacing = levels[1] - levels[0]
         for leaf in np.flatnonzero(is_leaf):
             j, want = leaf, list(JUMP_BELOW_TIP)
             while par[j] >= 0 and want:
@@ -322,16 +324,45 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         sel = np.flatnonzero(glev == k)
         if not len(sel):
             continue
-        leaves += int((~np.isfinite(child[sel])).sum())
+        leaves += int((~np.isfinite(child[sel]) & ~young[sel]).sum())
         cost[sel] = np.where(np.isfinite(child[sel]), np.maximum(val[sel], child[sel]), val[sel])
         cost_w[sel] = np.where(np.isfinite(child_w[sel]), np.maximum(wid[sel], child_w[sel]), wid[sel])
         p = par[sel]
-        has = p >= 0
+        has = (p >= 0) & ~young[sel]  # a young branch is no way off of its own
         np.minimum.at(child, p[has], cost[sel][has])
         np.minimum.at(child_w, p[has], cost_w[sel][has])
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+def _young_branches(par: np.ndarray, glev: np.ndarray, lstart: np.ndarray, n_lev: int,
+                    spacing: float, delta: float) -> np.ndarray:
+    """Per group: True where it lies in a young branch shorter than ``delta`` [m] (persistence
+    simplification of the sampled Reeb tree, elder rule): at a split, every child but the one
+    whose subtree reaches the highest level is young, and a young child whose subtree ends less
+    than ``delta`` above the split's level (measured up to the next level above its top, so never
+    under-estimated) is merged into the split; its descendants with it."""
+    G = len(par)
+    top = glev.copy()
+    for k in range(n_lev - 1, 0, -1):  # the highest level in each group's subtree
+        sel = np.arange(lstart[k], lstart[k + 1])
+        p = par[sel]
+        np.maximum.at(top, p[p >= 0], top[sel][p >= 0])
+    young = np.zeros(G, dtype=bool)
+    kids = np.flatnonzero(par >= 0)
+    if not len(kids):
+        return young
+    order = kids[np.lexsort((kids, -top[kids], par[kids]))]  # per parent: the elder first
+    first = np.r_[True, par[order][1:] != par[order][:-1]]
+    cand = order[~first]
+    short = (top[cand] + 1 - glev[par[cand]]) * spacing < delta
+    young[cand[short]] = True
+    for k in range(1, n_lev):  # descendants of a merged branch go with it
+        sel = np.arange(lstart[k], lstart[k + 1])
+        p = par[sel]
+        young[sel[p >= 0]] |= young[p[p >= 0]]
+    return young
 
 
 def _by_angle(K: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -118,10 +118,7 @@ def test_cloud_file_plans_like_a_mesh_and_honours_no_grasps(tmp_path, capsys):
     cloud = tmp_path / "scan.ply"
     save_cloud(cloud, scan(bottle(), ring_cameras(3), noise=0.002, seed=1))
     out = tmp_path / "plan.json"
-    # every certified ring (cage.keep_all): this is about the CLI's cloud path; whether a scan's
-    # neck is certified as a cage is test_perception's
-    assert main(["plan", str(cloud), "--no-grasps", "--set", "cage.keep_all=true",
-                 "--json", str(out)]) == 0
+    assert main(["plan", str(cloud), "--no-grasps", "--json", str(out)]) == 0
     plan = json.loads(out.read_text())
     assert plan["input"]["type"] == "cloud" and plan["rings"]
     assert "grasps" not in plan["timing_s"] and plan["grasps"] == []

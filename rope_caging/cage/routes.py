@@ -27,6 +27,24 @@ barrier (its largest rope) and width are never over-estimated. A branch's cost i
 rope; the side's geodesic barrier is the smallest over its branches (each branch taken alone:
 passing one branch may need the rope to clear the others too, so this is a lower bound of what
 these routes need, never more).
+
+Young branches (persistence simplification, ``_young_branches``). On a scanned, bumpy surface the
+fields have spurious local maxima: a patch of a few vertices whose superlevel set splits off a
+tube's section and ends a level or two higher. Taken alone, such a branch is a way off at the
+cost of the section where it splits (a scanned bottle's neck had margin 0). At every split the
+child whose subtree reaches the highest level (the elder) is kept; another child that ends less
+than ``PRUNE_EDGES`` median edge lengths above the split's level (its top counted up to the next
+level, so never short) is merged into the split: not a way off of its own. Why this removes no
+way off the tree keeps nothing shorter than: a rope that slides off the young part alone must
+still get past the elder part, which goes on beyond the young one's top - at least the elder's
+own branch, whose bound is kept unchanged (its sections are not enlarged by the young part's,
+so the kept bound is still below what a rope passing both needs); and the route over the elder
+passes the young part on its way (the young part ends within the levels the elder's branch
+sweeps from the split). The elder is never merged, so every subtree keeps a way off (a flat end
+cap split by noise into two tips keeps the higher one). Long young branches (a real Y or T)
+keep the relaxation above: taken alone, a lower bound. The scale is the mesh's resolution: a
+branch that short is a few vertices wide and high, below what the levels (at most
+``LEVEL_STEP_EDGES`` edges apart) can resolve as a tube.
 """
 from __future__ import annotations
 

@@ -64,8 +64,7 @@ from .rank import dense as _dense, finish_rings, hausdorff as _hausdorff, inward
 from ..model.results import Cage, Ring
 from ..mesh.rings import Sleeve, link_loops
 from .thickness import rope_fit, triangle_boxes
-from .routes import (DIRS, PERIM_LOW, crossing_pairs, geodesic_barrier, hull_min_width, support_kernel,
-                     width_low)
+from .routes import DIRS, PERIM_LOW, crossing_pairs, geodesic_barrier, hull_min_width
 from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from ..mesh.surface import Surface
 from ..model.tolerances import TOL
@@ -244,44 +243,86 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
     w = np.cross(d, u)
     n = len(ring)
     ring_pairs = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+    x, y = VS @ u, VS @ w
     # the ring closes the section across the cut where a plane meets it
-    rp, rl = _crossings(hr, levels, ring_pairs, ring)
-    elo = np.minimum(hv[ES[:, 0]], hv[ES[:, 1]])
-    ehi = np.maximum(hv[ES[:, 0]], hv[ES[:, 1]])
-    running, running_w = 0.0, 0.0
-    chunk = 16
-    for c0 in range(0, len(levels), chunk):
-        lv = levels[c0:c0 + chunk]
-        near = ES[(ehi > lv[0]) & (elo < lv[-1])]
-        ep, el = _crossings(hv, lv, near, VS)
-        m = (rl >= c0) & (rl < c0 + len(lv))
-        pts = np.vstack([ep, rp[m]])
-        if not len(pts):
-            continue
-        lev = np.concatenate([el, rl[m] - c0]).astype(np.uint8)  # < chunk: radix sort
-        order = np.argsort(lev, kind="stable")
-        lev = lev[order]
-        starts = np.flatnonzero(np.r_[True, lev[1:] != lev[:-1]])
-        rank = np.cumsum(np.r_[False, lev[1:] != lev[:-1]])  # 0.. for the levels present
-        sup = support_kernel(pts[order] @ u, pts[order] @ w, rank, len(starts),
-                              DIRS[0], DIRS[1]).T  # (K, levels) support values
-        per = PERIM_LOW * sup.sum(axis=0)
-        wid = width_low(sup) if want_w else np.zeros(len(per))
-        for j, (val, wv) in enumerate(zip(per, wid)):  # outward from the ring
-            running = max(running, float(val))
-            if wv > running_w:
-                running_w = float(wv)
-                a = starts[j]
-                b = starts[j + 1] if j + 1 < len(starts) else len(lev)
-                widest = (np.column_stack([u, w]).T @ pts[order[a:b]].T).T  # (m, 2) in-plane
-            if running > stop_above and (not want_w or running_w > stop_width):
-                return math.inf, math.inf
+    rx, ry = ring @ u, ring @ w
+    running, running_w, widest = _sweep_kernel(
+        hv, x, y, np.ascontiguousarray(ES, dtype=np.int64), hr, rx, ry, ring_pairs, levels,
+        float(stop_above), float(stop_width), want_w, DIRS[0], DIRS[1], PERIM_LOW)
+    if not math.isfinite(running):
+        return math.inf, math.inf
     if want_w and running_w > 0.0:
         # the exact smallest width of the level whose bound is largest: still one level's true
         # width, so still at most the route's largest width, and tighter than the bound
-        running_w = max(running_w, hull_min_width(widest))
+        lv = levels[widest:widest + 1]
+        pts = [_crossings(hv, lv, ES, np.column_stack([x, y]))[0],
+               _crossings(hr, lv, ring_pairs, np.column_stack([rx, ry]))[0]]
+        running_w = max(running_w, hull_min_width(np.vstack(pts)))
     return (math.inf if running > stop_above else running,
             math.inf if want_w and running_w > stop_width else running_w)
+
+
+@njit(cache=True)
+def _level_range(levels, a, b):
+    """Indices [i0, i1) of the sorted levels strictly between a and b."""
+    lo, hi = min(a, b), max(a, b)
+    return np.searchsorted(levels, lo, side="right"), np.searchsorted(levels, hi, side="left")
+
+
+@njit(cache=True)
+def _sweep_kernel(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop_width, want_w,
+                  cs, sn, perim_low):
+    """The plane sweep of _route_barrier over its levels in order (outward from the ring): per
+    level the support values of its crossing points (edges and the ring's own segments, in-plane
+    coordinates x, y), its hull-perimeter and width bounds; stops once the running maxima exceed
+    their stop values. Returns (largest perimeter or inf when stopped, largest width bound, level
+    of that width)."""
+    L = len(levels)
+    cnt = np.zeros(L + 1, dtype=np.int64)
+    for segs, h in ((ES, hv), (ring_pairs, hr)):
+        for e in range(len(segs)):
+            i0, i1 = _level_range(levels, h[segs[e, 0]], h[segs[e, 1]])
+            for k in range(i0, i1):
+                cnt[k + 1] += 1
+    ptr = np.cumsum(cnt)
+    fill = ptr[:-1].copy()
+    px = np.empty(ptr[-1])
+    py = np.empty(ptr[-1])
+    for segs, h, X, Y in ((ES, hv, x, y), (ring_pairs, hr, rx, ry)):
+        for e in range(len(segs)):
+            a, b = segs[e, 0], segs[e, 1]
+            i0, i1 = _level_range(levels, h[a], h[b])
+            for k in range(i0, i1):
+                t = (levels[k] - h[a]) / (h[b] - h[a])
+                px[fill[k]] = X[a] + t * (X[b] - X[a])
+                py[fill[k]] = Y[a] + t * (Y[b] - Y[a])
+                fill[k] += 1
+    K = len(cs)
+    half = K // 2
+    delta = np.pi / K
+    sup = np.empty(K)
+    running, running_w, widest = 0.0, 0.0, -1
+    for k in range(L):
+        if ptr[k + 1] == ptr[k]:
+            continue
+        sup[:] = -np.inf
+        for i in range(ptr[k], ptr[k + 1]):
+            for j in range(K):
+                v = px[i] * cs[j] + py[i] * sn[j]
+                if v > sup[j]:
+                    sup[j] = v
+        running = max(running, perim_low * sup.sum())
+        if want_w:
+            wmin, wmax = np.inf, -np.inf
+            for j in range(half):
+                wj = sup[j] + sup[j + half]
+                wmin, wmax = min(wmin, wj), max(wmax, wj)
+            wv = max(wmin * np.cos(delta) - 2.0 * np.tan(delta) * wmax, 0.0)
+            if wv > running_w:
+                running_w, widest = wv, k
+        if running > stop_above and (not want_w or running_w > stop_width):
+            return np.inf, np.inf, widest
+    return running, running_w, widest
 
 
 def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,

@@ -211,7 +211,8 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
 
 
 def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
-          stop_w: float = math.inf, exact_widths: bool = False) -> dict | None:
+          stop_w: float = math.inf, exact_widths: bool = False, h: float | None = None,
+          csr: tuple[np.ndarray, np.ndarray] | None = None) -> dict | None:
     """The sampled Reeb tree of field f over the side: per group (a component of a level's
     superlevel set) its level, parent group (-1 at the bottom), centroid, rope and width bounds,
     and the cost and width of the best branch above it (max along it, min over branches).
@@ -219,7 +220,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     With ``sweep`` (cage's plane sweep: (vertices, edges, ring, direction, stop, stop_width) ->
     (barrier, width)), the groups ``JUMP_BELOW_TIP`` section radii below each tip also get a way off by planes: the
     plane of the group's section, swept along its direction over the superlevel component beyond
-    it (a tube's end cap, where the field's levels bend over the rim, is passed straight)."""
+    it (a tube's end cap, where the field's levels bend over the rim, is passed straight).
+    ``h`` (the side's median edge length [m]) and ``csr`` (its vertex adjacency, ``_csr``): given
+    by a caller that builds several trees over one side, computed here otherwise."""
     finite = np.isfinite(f)
     if not finite.any():
         return None
@@ -227,7 +230,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     if fmax <= 0.0:
         return None
     f = np.where(finite, f, fmax)
-    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
+    if h is None:
+        h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
     n_lev = int(np.clip(math.ceil(fmax / (LEVEL_STEP_EDGES * h)), *LEVELS))
     levels = fmax * (np.arange(n_lev) + 0.5) / n_lev
     eidx, lev, t = crossing_pairs(f, levels, ES)
@@ -238,7 +242,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
     lev_ptr = np.searchsorted(lev, np.arange(n_lev + 1)).astype(np.int64)
-    ptr, idx = _csr(len(VS), ES)
+    ptr, idx = csr if csr is not None else _csr(len(VS), ES)
     root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
                                                    n_lev, levels, lev_ptr, up.astype(np.int64))
     nv = len(VS)
@@ -428,10 +432,11 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     best, best_w, route = math.inf, math.inf, {}
     h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
     f = side_field(VS, ES, ring, boundary)
+    csr = _csr(len(VS), ES)  # one adjacency and edge length for every tree over this side
     fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
     for i, field in enumerate(fields):
         last = i == len(fields) - 1
-        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last)
+        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last, h, csr)
         if tree is None:
             break
         roots = tree["parent"] < 0

@@ -294,7 +294,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
         wid[j] = max(wid[j], ex)
     spacing = levels[1] - levels[0]
-    young = _young_branches(par, glev, lstart, n_lev, spacing, PRUNE_EDGES * h)
+    young = _young_branches(par, glev, spacing, PRUNE_EDGES * h)
     cost, cost_w = val.copy(), wid.copy()
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
     if sweep is not None:
@@ -343,7 +343,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
                 child[j], child_w[j] = min(child[j], b), min(child_w[j], w)
     leaves = 0
     for k in range(n_lev - 1, -1, -1):  # from the tips down: cost = max(own, best child)
-        sel = np.flatnonzero(glev == k)
+        sel = np.arange(lstart[k], lstart[k + 1])  # a level's groups are consecutive
         if not len(sel):
             continue
         leaves += int((~np.isfinite(child[sel]) & ~young[sel]).sum())
@@ -358,32 +358,35 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             "leaves": leaves, "field_max": fmax}
 
 
-def _young_branches(par: np.ndarray, glev: np.ndarray, lstart: np.ndarray, n_lev: int,
-                    spacing: float, delta: float) -> np.ndarray:
+def _young_branches(par: np.ndarray, glev: np.ndarray, spacing: float, delta: float) -> np.ndarray:
     """Per group: True where it lies in a young branch shorter than ``delta`` [m] (persistence
     simplification of the sampled Reeb tree, elder rule): at a split, every child but the one
-    whose subtree reaches the highest level is young, and a young child whose subtree ends less
-    than ``delta`` above the split's level (measured up to the next level above its top, so never
-    under-estimated) is merged into the split; its descendants with it."""
+    whose subtree reaches the highest level (the first such child) is young, and a young child
+    whose subtree ends less than ``delta`` above the split's level (measured up to the next level
+    above its top, so never under-estimated) is merged into the split; its descendants with it.
+    Groups are sorted by level, each one's parent (``par``, -1 at the bottom) one level below."""
+    return _young_kernel(par.astype(np.int64), glev.astype(np.int64), float(spacing), float(delta))
+
+
+@njit(cache=True)
+def _young_kernel(par, glev, spacing, delta):
     G = len(par)
     top = glev.copy()
-    for k in range(n_lev - 1, 0, -1):  # the highest level in each group's subtree
-        sel = np.arange(lstart[k], lstart[k + 1])
-        p = par[sel]
-        np.maximum.at(top, p[p >= 0], top[sel][p >= 0])
-    young = np.zeros(G, dtype=bool)
-    kids = np.flatnonzero(par >= 0)
-    if not len(kids):
-        return young
-    order = kids[np.lexsort((kids, -top[kids], par[kids]))]  # per parent: the elder first
-    first = np.r_[True, par[order][1:] != par[order][:-1]]
-    cand = order[~first]
-    short = (top[cand] + 1 - glev[par[cand]]) * spacing < delta
-    young[cand[short]] = True
-    for k in range(1, n_lev):  # descendants of a merged branch go with it
-        sel = np.arange(lstart[k], lstart[k + 1])
-        p = par[sel]
-        young[sel[p >= 0]] |= young[p[p >= 0]]
+    for c in range(G - 1, -1, -1):  # children come after their parents: the highest level above
+        p = par[c]
+        if p >= 0 and top[c] > top[p]:
+            top[p] = top[c]
+    elder = np.full(G, -1, dtype=np.int64)
+    for c in range(G):
+        p = par[c]
+        if p >= 0 and (elder[p] < 0 or top[c] > top[elder[p]]):
+            elder[p] = c
+    young = np.zeros(G, dtype=np.bool_)
+    for c in range(G):
+        p = par[c]
+        if p >= 0:
+            if young[p] or (elder[p] != c and (top[c] + 1 - glev[p]) * spacing < delta):
+                young[c] = True
     return young
 
 

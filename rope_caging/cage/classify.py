@@ -251,9 +251,10 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         float(stop_above), float(stop_width), want_w, DIRS[0], DIRS[1], PERIM_LOW)
     if not math.isfinite(running):
         return math.inf, math.inf
-    if want_w and running_w > 0.0:
+    if want_w and 0.0 < running_w <= stop_width:
         # the exact smallest width of the level whose bound is largest: still one level's true
-        # width, so still at most the route's largest width, and tighter than the bound
+        # width, so still at most the route's largest width, and tighter than the bound (not
+        # needed once the bound is above the stop: the exact width is larger still)
         lv = levels[widest:widest + 1]
         pts = [_crossings(hv, lv, ES, np.column_stack([x, y]))[0],
                _crossings(hr, lv, ring_pairs, np.column_stack([rx, ry]))[0]]
@@ -279,20 +280,24 @@ def _sweep_kernel(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop
     of that width)."""
     L = len(levels)
     cnt = np.zeros(L + 1, dtype=np.int64)
+    rng = []  # per segment list: the level range it crosses
     for segs, h in ((ES, hv), (ring_pairs, hr)):
+        r = np.empty((len(segs), 2), dtype=np.int64)
         for e in range(len(segs)):
             i0, i1 = _level_range(levels, h[segs[e, 0]], h[segs[e, 1]])
+            r[e, 0], r[e, 1] = i0, i1
             for k in range(i0, i1):
                 cnt[k + 1] += 1
+        rng.append(r)
     ptr = np.cumsum(cnt)
     fill = ptr[:-1].copy()
     px = np.empty(ptr[-1])
     py = np.empty(ptr[-1])
-    for segs, h, X, Y in ((ES, hv, x, y), (ring_pairs, hr, rx, ry)):
+    for q, (segs, h, X, Y) in enumerate(((ES, hv, x, y), (ring_pairs, hr, rx, ry))):
+        r = rng[q]
         for e in range(len(segs)):
             a, b = segs[e, 0], segs[e, 1]
-            i0, i1 = _level_range(levels, h[a], h[b])
-            for k in range(i0, i1):
+            for k in range(r[e, 0], r[e, 1]):
                 t = (levels[k] - h[a]) / (h[b] - h[a])
                 px[fill[k]] = X[a] + t * (X[b] - X[a])
                 py[fill[k]] = Y[a] + t * (Y[b] - Y[a])

@@ -152,3 +152,45 @@ def test_tilted_plate_no_longer_than_its_own_edgewise_sweeps(tilt):
             if d[2] > 0.05:
                 best = min(best, route_barrier(mesh, ring.points, True, d, n=150))
     assert ring.cage.escape_length <= REL * best, (ring.cage.escape_length, best)
+
+
+def _t_head(bar=0.06, side=0.008, faces=12000):
+    """A neck (waist 8 mm at z = 0.10, 10 mm at its top z = 0.12) under a bar ``bar`` long with a
+    square section ``side`` across, built here with manifold3d: a T-shaped head."""
+    import manifold3d as mf
+    import trimesh
+
+    from rope_caging.objects.shapes import revolved
+    from test_cage import _ease
+
+    top = 0.12
+    body = revolved([np.array([[0, 0], [0.03, 0]]), np.array([[0.03, 0], [0.03, 0.07]]),
+                     _ease(0.07, 0.10, 0.03, 0.008), _ease(0.10, top, 0.008, 0.010),
+                     np.array([[0.010, top], [0, top]])], 4000)
+    solid = mf.Manifold(mf.Mesh64(vert_properties=np.ascontiguousarray(body.vertices, dtype=np.float64),
+                                  tri_verts=np.ascontiguousarray(body.faces, dtype=np.uint64)))
+    solid = solid + mf.Manifold.cube([bar, side, side], True).translate([0.0, 0.0, top + side / 2 - 0.001])
+    solid = solid.refine_to_length(math.sqrt(4 * solid.surface_area() / (math.sqrt(3) * faces)))
+    out = solid.to_mesh64()
+    mesh = trimesh.Trimesh(np.asarray(out.vert_properties[:, :3]), np.asarray(out.tri_verts, dtype=np.int64))
+    assert mesh.is_watertight
+    return mesh
+
+
+def test_t_shaped_head_no_longer_than_its_own_plane_routes():
+    """The Reeb tree of a T-shaped head splits at the bar into two long arms: both stay ways off
+    (neither is a young branch to merge), and the claim stays below this file's plane routes."""
+    mesh = _t_head()
+    p = plan(mesh)
+    neck = [x for x in p.rings if abs(x.points[:, 2].mean() - 0.10) < 0.004
+            and x.cage.reason != "duplicate_family"]
+    assert len(neck) == 1 and neck[0].cage.escape_length is not None
+    ring = neck[0]
+    assert ring.length == pytest.approx(2 * math.pi * 0.008, rel=0.02)
+    best = math.inf
+    for tilt in range(0, 90, 15):
+        for az in (0.0, 45.0, 90.0):
+            t, a = math.radians(tilt), math.radians(az)
+            d = [math.sin(t) * math.cos(a), math.sin(t) * math.sin(a), math.cos(t)]
+            best = min(best, route_barrier(mesh, ring.points, True, d, n=150))
+    assert ring.cage.escape_length <= REL * best, (ring.cage.escape_length, best)

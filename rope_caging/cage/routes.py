@@ -34,17 +34,17 @@ tube's section and ends a level or two higher. Taken alone, such a branch is a w
 cost of the section where it splits (a scanned bottle's neck had margin 0). At every split the
 child whose subtree reaches the highest level (the elder) is kept; another child that ends less
 than ``PRUNE_EDGES`` median edge lengths above the split's level (its top counted up to the next
-level, so never short) is merged into the split: not a way off of its own. Why this removes no
-way off the tree keeps nothing shorter than: a rope that slides off the young part alone must
-still get past the elder part, which goes on beyond the young one's top - at least the elder's
-own branch, whose bound is kept unchanged (its sections are not enlarged by the young part's,
-so the kept bound is still below what a rope passing both needs); and the route over the elder
-passes the young part on its way (the young part ends within the levels the elder's branch
-sweeps from the split). The elder is never merged, so every subtree keeps a way off (a flat end
-cap split by noise into two tips keeps the higher one). Long young branches (a real Y or T)
-keep the relaxation above: taken alone, a lower bound. The scale is the mesh's resolution: a
-branch that short is a few vertices wide and high, below what the levels (at most
-``LEVEL_STEP_EDGES`` edges apart) can resolve as a tube.
+level above it, so never short) is merged into the split: it is no way off of its own. Why that
+loses no way off shorter than one the tree keeps: a rope that slid off the young part alone would
+still have the elder part around it, which goes on beyond the young part's top, so it must get
+past the elder part too - at least what the elder's branch needs, and that branch's bound is kept
+unchanged (not enlarged by the young part's sections, so still below what passing both needs);
+and the route along the elder's branch passes the young part on its way, since the young part
+ends within the levels that branch sweeps from the split. The elder is never merged, so every
+subtree keeps a way off (a flat end cap split by noise into two tips keeps the higher one). Long
+young branches (a real Y or T) keep the relaxation above: each taken alone, a lower bound. The
+scale is the mesh's resolution: a branch that short is a few vertices across and high, below
+what the levels (at most ``LEVEL_STEP_EDGES`` edges apart) can resolve as a tube.
 """
 from __future__ import annotations
 

@@ -295,7 +295,7 @@ def test_scanned_bottle_returns_its_neck_and_no_reconstruction_bumps(bottle, bot
 def test_scanned_bottle_neck_keeps_the_mesh_plans_margin(bottle, bottle_scan, with_cameras):
     """The scan's bumps make spurious maxima of the skeleton field next to the neck (issue 16): a
     way off at no cost had the neck at margin 0 when the cloud came without its viewpoints. The
-    margin is a property of the bottle: the true mesh's plan, within a few per cent."""
+    margin is a property of the bottle: the true mesh's plan's."""
     from rope_caging.pipeline import plan_mesh
 
     md = bottle.metadata
@@ -305,8 +305,11 @@ def test_scanned_bottle_neck_keeps_the_mesh_plans_margin(bottle, bottle_scan, wi
     neck = [r for r in plan.rings if abs(np.mean(r.points[:, 2]) - md["neck_z"]) <= 0.05 * md["neck_z"]]
     assert len(neck) == 1 and neck[0].cage.kind == "geometric", [
         (float(np.mean(r.points[:, 2])), r.cage.kind, r.cage.margin) for r in plan.rings]
+    # each length within the reconstruction's few per cent; the margin, their difference, within
+    # 15 % (the regression was a margin of 0)
     assert neck[0].length == pytest.approx(want.length, rel=0.03)
-    assert neck[0].cage.margin == pytest.approx(want.cage.margin, rel=0.05)
+    assert neck[0].cage.escape_length == pytest.approx(want.cage.escape_length, rel=0.05)
+    assert neck[0].cage.margin == pytest.approx(want.cage.margin, rel=0.15)
 
 
 # --- topology, every object meshed, the mesh plan's cages, single views -------------------------

@@ -27,6 +27,24 @@ barrier (its largest rope) and width are never over-estimated. A branch's cost i
 rope; the side's geodesic barrier is the smallest over its branches (each branch taken alone:
 passing one branch may need the rope to clear the others too, so this is a lower bound of what
 these routes need, never more).
+
+Young branches (persistence simplification, ``_young_branches``). On a scanned, bumpy surface the
+fields have spurious local maxima: a patch of a few vertices whose superlevel set splits off a
+tube's section and ends a level or two higher. Taken alone, such a branch is a way off at the
+cost of the section where it splits (a scanned bottle's neck had margin 0). At every split the
+child whose subtree reaches the highest level (the elder) is kept; another child that ends less
+than ``PRUNE_EDGES`` median edge lengths above the split's level (its top counted up to the next
+level above it, so never short) is merged into the split: it is no way off of its own. Why that
+loses no way off shorter than one the tree keeps: a rope that slid off the young part alone would
+still have the elder part around it, which goes on beyond the young part's top, so it must get
+past the elder part too - at least what the elder's branch needs, and that branch's bound is kept
+unchanged (not enlarged by the young part's sections, so still below what passing both needs);
+and the route along the elder's branch passes the young part on its way, since the young part
+ends within the levels that branch sweeps from the split. The elder is never merged, so every
+subtree keeps a way off (a flat end cap split by noise into two tips keeps the higher one). Long
+young branches (a real Y or T) keep the relaxation above: each taken alone, a lower bound. The
+scale is the mesh's resolution: a branch that short is a few vertices across and high, below
+what the levels (at most ``LEVEL_STEP_EDGES`` edges apart) can resolve as a tube.
 """
 from __future__ import annotations
 
@@ -46,6 +64,7 @@ WIDTH_EXACT = 3  # levels per tree whose width is computed exactly
 MAX_JUMPS = 6  # plane sweeps from levels per tree
 JUMP_BELOW_TIP = (0.5, 1.0, 1.5, 3.0)  # plane sweeps start this many section radii below each tip
 SKELETON_SKIP = 1.5  # no skeleton field when the geodesic one gave this much more than the best
+PRUNE_EDGES = 2.0  # young Reeb branches shorter than this many edge lengths are merged (_young_branches)
 SKELETON_PASSES = 2  # fields from the previous tree's skeleton (each one's centroids lie nearer
 # the tube's centre line, so its sections are nearer right angles to the tube)
 
@@ -192,7 +211,8 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
 
 
 def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
-          stop_w: float = math.inf, exact_widths: bool = False) -> dict | None:
+          stop_w: float = math.inf, exact_widths: bool = False, h: float | None = None,
+          csr: tuple[np.ndarray, np.ndarray] | None = None) -> dict | None:
     """The sampled Reeb tree of field f over the side: per group (a component of a level's
     superlevel set) its level, parent group (-1 at the bottom), centroid, rope and width bounds,
     and the cost and width of the best branch above it (max along it, min over branches).
@@ -200,7 +220,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     With ``sweep`` (cage's plane sweep: (vertices, edges, ring, direction, stop, stop_width) ->
     (barrier, width)), the groups ``JUMP_BELOW_TIP`` section radii below each tip also get a way off by planes: the
     plane of the group's section, swept along its direction over the superlevel component beyond
-    it (a tube's end cap, where the field's levels bend over the rim, is passed straight)."""
+    it (a tube's end cap, where the field's levels bend over the rim, is passed straight).
+    ``h`` (the side's median edge length [m]) and ``csr`` (its vertex adjacency, ``_csr``): given
+    by a caller that builds several trees over one side, computed here otherwise."""
     finite = np.isfinite(f)
     if not finite.any():
         return None
@@ -208,7 +230,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     if fmax <= 0.0:
         return None
     f = np.where(finite, f, fmax)
-    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
+    if h is None:
+        h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
     n_lev = int(np.clip(math.ceil(fmax / (LEVEL_STEP_EDGES * h)), *LEVELS))
     levels = fmax * (np.arange(n_lev) + 0.5) / n_lev
     eidx, lev, t = crossing_pairs(f, levels, ES)
@@ -219,7 +242,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
     lev_ptr = np.searchsorted(lev, np.arange(n_lev + 1)).astype(np.int64)
-    ptr, idx = _csr(len(VS), ES)
+    ptr, idx = csr if csr is not None else _csr(len(VS), ES)
     root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
                                                    n_lev, levels, lev_ptr, up.astype(np.int64))
     nv = len(VS)
@@ -270,6 +293,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             u /= np.linalg.norm(u)
             ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
         wid[j] = max(wid[j], ex)
+    spacing = levels[1] - levels[0]
+    young = _young_branches(par, glev, spacing, PRUNE_EDGES * h)
     cost, cost_w = val.copy(), wid.copy()
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
     if sweep is not None:
@@ -277,10 +302,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         N = N_best.copy()
         N *= np.where(np.einsum("ij,ij->i", N, n_grad) < 0, -1.0, 1.0)[:, None]
         # from a few levels below each tip (a leaf: no group above it)
-        is_leaf = np.ones(G, dtype=bool)
+        is_leaf = ~young
         is_leaf[par[par >= 0]] = False
         jumps = set()
-        spacing = levels[1] - levels[0]
         for leaf in np.flatnonzero(is_leaf):
             j, want = leaf, list(JUMP_BELOW_TIP)
             while par[j] >= 0 and want:
@@ -319,19 +343,51 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
                 child[j], child_w[j] = min(child[j], b), min(child_w[j], w)
     leaves = 0
     for k in range(n_lev - 1, -1, -1):  # from the tips down: cost = max(own, best child)
-        sel = np.flatnonzero(glev == k)
+        sel = np.arange(lstart[k], lstart[k + 1])  # a level's groups are consecutive
         if not len(sel):
             continue
-        leaves += int((~np.isfinite(child[sel])).sum())
+        leaves += int((~np.isfinite(child[sel]) & ~young[sel]).sum())
         cost[sel] = np.where(np.isfinite(child[sel]), np.maximum(val[sel], child[sel]), val[sel])
         cost_w[sel] = np.where(np.isfinite(child_w[sel]), np.maximum(wid[sel], child_w[sel]), wid[sel])
         p = par[sel]
-        has = p >= 0
+        has = (p >= 0) & ~young[sel]  # a young branch is no way off of its own
         np.minimum.at(child, p[has], cost[sel][has])
         np.minimum.at(child_w, p[has], cost_w[sel][has])
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+def _young_branches(par: np.ndarray, glev: np.ndarray, spacing: float, delta: float) -> np.ndarray:
+    """Per group: True where it lies in a young branch shorter than ``delta`` [m] (persistence
+    simplification of the sampled Reeb tree, elder rule): at a split, every child but the one
+    whose subtree reaches the highest level (the first such child) is young, and a young child
+    whose subtree ends less than ``delta`` above the split's level (measured up to the next level
+    above its top, so never under-estimated) is merged into the split; its descendants with it.
+    Groups are sorted by level, each one's parent (``par``, -1 at the bottom) one level below."""
+    return _young_kernel(par.astype(np.int64), glev.astype(np.int64), float(spacing), float(delta))
+
+
+@njit(cache=True)
+def _young_kernel(par, glev, spacing, delta):
+    G = len(par)
+    top = glev.copy()
+    for c in range(G - 1, -1, -1):  # children come after their parents: the highest level above
+        p = par[c]
+        if p >= 0 and top[c] > top[p]:
+            top[p] = top[c]
+    elder = np.full(G, -1, dtype=np.int64)
+    for c in range(G):
+        p = par[c]
+        if p >= 0 and (elder[p] < 0 or top[c] > top[elder[p]]):
+            elder[p] = c
+    young = np.zeros(G, dtype=np.bool_)
+    for c in range(G):
+        p = par[c]
+        if p >= 0:
+            if young[p] or (elder[p] != c and (top[c] + 1 - glev[p]) * spacing < delta):
+                young[c] = True
+    return young
 
 
 def _by_angle(K: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -379,10 +435,11 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     best, best_w, route = math.inf, math.inf, {}
     h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
     f = side_field(VS, ES, ring, boundary)
+    csr = _csr(len(VS), ES)  # one adjacency and edge length for every tree over this side
     fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
     for i, field in enumerate(fields):
         last = i == len(fields) - 1
-        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last)
+        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last, h, csr)
         if tree is None:
             break
         roots = tree["parent"] < 0

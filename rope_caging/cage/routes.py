@@ -128,6 +128,36 @@ def crossing_pairs(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray
 
 
 @njit(cache=True)
+def _level_crossings(h, levels, pairs):
+    """``crossing_pairs`` sorted by level (then by segment): (segment index, level index,
+    parameter t, CSR pointer of the levels into them)."""
+    L, m = len(levels), len(pairs)
+    i0 = np.empty(m, dtype=np.int64)
+    i1 = np.empty(m, dtype=np.int64)
+    ptr = np.zeros(L + 1, dtype=np.int64)
+    for e in range(m):
+        ha, hb = h[pairs[e, 0]], h[pairs[e, 1]]
+        i0[e] = np.searchsorted(levels, min(ha, hb), side="right")
+        i1[e] = np.searchsorted(levels, max(ha, hb), side="left")
+        for k in range(i0[e], i1[e]):
+            ptr[k + 1] += 1
+    ptr = np.cumsum(ptr)
+    fill = ptr[:-1].copy()
+    n = ptr[-1]
+    idx = np.empty(n, dtype=np.int64)
+    lev = np.empty(n, dtype=np.int64)
+    t = np.empty(n)
+    for e in range(m):
+        a, b = pairs[e, 0], pairs[e, 1]
+        for k in range(i0[e], i1[e]):
+            q = fill[k]
+            idx[q], lev[q] = e, k
+            t[q] = (levels[k] - h[a]) / (h[b] - h[a])
+            fill[k] += 1
+    return idx, lev, t, ptr
+
+
+@njit(cache=True)
 def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
     """Union-find over the vertices in decreasing f. For each crossing (sorted by level, CSR
     ``lev_ptr``; ``upper`` = its endpoint with f >= level) the root of its superlevel component;
@@ -195,17 +225,22 @@ def support_kernel(x, y, g, n_groups, cs, sn):
     return out
 
 
-def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray) -> np.ndarray:
+def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
+               adjacency: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+               w: np.ndarray | None = None) -> np.ndarray:
     """Graph distance [m] over the side's edges from the ring: sources are the ``boundary``
-    vertices (local ids) at their distance to the ring's nearest point."""
+    vertices (local ids) at their distance to the ring's nearest point. ``adjacency``
+    (``_adjacency`` of the side) and ``w`` (its edge lengths [m]): given by a caller that has them."""
     n = len(VS)
-    w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+    if w is None:
+        w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+    ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
     d0, _ = cKDTree(ring).query(VS[boundary])
-    # one virtual source joined to every boundary vertex by its distance to the ring
-    rows = np.concatenate([ES[:, 0], ES[:, 1], np.full(len(boundary), n)])
-    cols = np.concatenate([ES[:, 1], ES[:, 0], boundary])
-    vals = np.concatenate([w, w, np.maximum(d0, 1e-300)])
-    g = sp.csr_matrix((vals, (rows, cols)), shape=(n + 1, n + 1))
+    # one virtual source (row n) joined to every boundary vertex by its distance to the ring
+    indptr = np.concatenate([ptr, [ptr[-1] + len(boundary)]])
+    indices = np.concatenate([idx, boundary])
+    data = np.concatenate([np.concatenate([w, w])[order], np.maximum(d0, 1e-300)])
+    g = sp.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
     f = dijkstra(g, directed=True, indices=n)[:n]
     return f
 
@@ -234,14 +269,11 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
     n_lev = int(np.clip(math.ceil(fmax / (LEVEL_STEP_EDGES * h)), *LEVELS))
     levels = fmax * (np.arange(n_lev) + 0.5) / n_lev
-    eidx, lev, t = crossing_pairs(f, levels, ES)
+    eidx, lev, t, lev_ptr = _level_crossings(f, levels, np.ascontiguousarray(ES, dtype=np.int64))
     if not len(eidx):
         return None
-    order_c = np.argsort(lev, kind="stable")
-    eidx, lev, t = eidx[order_c], lev[order_c], t[order_c]
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
-    lev_ptr = np.searchsorted(lev, np.arange(n_lev + 1)).astype(np.int64)
     ptr, idx = csr if csr is not None else _csr(len(VS), ES)
     root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
                                                    n_lev, levels, lev_ptr, up.astype(np.int64))
@@ -273,7 +305,6 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     pi = np.minimum(np.searchsorted(ukey, pk), G - 1)
     ok = (ukey[ci] == ck) & (ukey[pi] == pk)
     par[ci[ok]] = pi[ok]
-    lstart = np.searchsorted(glev, np.arange(n_lev + 1))  # a level's groups are consecutive
     val_n, wid_n = [], []
     for N in (n_fit, n_grad):
         sup = _support(Q, g, G, N, DIRS)
@@ -295,7 +326,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         wid[j] = max(wid[j], ex)
     spacing = levels[1] - levels[0]
     young = _young_branches(par, glev, spacing, PRUNE_EDGES * h)
-    cost, cost_w = val.copy(), wid.copy()
+    cost, cost_w = val.copy(), wid.copy()  # own values, then max(own, best child) (_branch_costs)
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
     if sweep is not None:
         rep = up[order_g][starts]
@@ -314,16 +345,7 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
                     want.pop(0)
         # a jump only helps where the tip above it holds the branch's largest rope: find, per
         # candidate, the largest rope below it (root to it) and above it (to its tip)
-        below = val.copy()
-        for k in range(1, n_lev):
-            j0, j1 = lstart[k], lstart[k + 1]
-            p = par[j0:j1]
-            below[j0:j1] = np.where(p >= 0, np.maximum(val[j0:j1], below[np.maximum(p, 0)]), val[j0:j1])
-        above = val.copy()
-        for k in range(n_lev - 1, 0, -1):
-            j0, j1 = lstart[k], lstart[k + 1]
-            p = par[j0:j1]
-            np.maximum.at(above, p[p >= 0], above[j0:j1][p >= 0])
+        below, above = _path_maxima(par, val)
         # the most promising first (the lowest rope below them), at most MAX_JUMPS
         jumps = sorted((j for j in jumps if above[j] > below[j] * (1 + 1e-3)), key=lambda j: below[j])
         jumps = set(jumps[:MAX_JUMPS])
@@ -341,21 +363,50 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
                 # worth it only below the tip's largest rope (and the best route so far)
                 b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], min(stop, above[j]), stop_w)
                 child[j], child_w[j] = min(child[j], b), min(child_w[j], w)
-    leaves = 0
-    for k in range(n_lev - 1, -1, -1):  # from the tips down: cost = max(own, best child)
-        sel = np.arange(lstart[k], lstart[k + 1])  # a level's groups are consecutive
-        if not len(sel):
-            continue
-        leaves += int((~np.isfinite(child[sel]) & ~young[sel]).sum())
-        cost[sel] = np.where(np.isfinite(child[sel]), np.maximum(val[sel], child[sel]), val[sel])
-        cost_w[sel] = np.where(np.isfinite(child_w[sel]), np.maximum(wid[sel], child_w[sel]), wid[sel])
-        p = par[sel]
-        has = (p >= 0) & ~young[sel]  # a young branch is no way off of its own
-        np.minimum.at(child, p[has], cost[sel][has])
-        np.minimum.at(child_w, p[has], cost_w[sel][has])
+    leaves = _branch_costs(par, young, cost, cost_w, child, child_w)
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+@njit(cache=True)
+def _path_maxima(par, val):
+    """Per group (sorted by level, each one's parent one level below, -1 at the bottom): the
+    largest ``val`` on the path from the bottom to it (itself included) and in its subtree."""
+    G = len(val)
+    below = val.copy()
+    for j in range(G):  # parents come first
+        p = par[j]
+        if p >= 0 and below[p] > below[j]:
+            below[j] = below[p]
+    above = val.copy()
+    for j in range(G - 1, -1, -1):  # children come last
+        p = par[j]
+        if p >= 0 and above[j] > above[p]:
+            above[p] = above[j]
+    return below, above
+
+
+@njit(cache=True)
+def _branch_costs(par, young, cost, cost_w, child, child_w):
+    """From the tips down (groups sorted by level, parents one level below): a group's cost and
+    width become max(own, best child's) where a child reached it (``child``, ``child_w``: inf
+    where none did; plane sweeps may have set some), then go to its parent unless the group is
+    young (no way off of its own). In place; returns the number of tips (groups no child reached
+    that are not young)."""
+    leaves = 0
+    for j in range(len(par) - 1, -1, -1):
+        if math.isfinite(child[j]):
+            cost[j] = max(cost[j], child[j])
+        elif not young[j]:
+            leaves += 1
+        if math.isfinite(child_w[j]):
+            cost_w[j] = max(cost_w[j], child_w[j])
+        p = par[j]
+        if p >= 0 and not young[j]:
+            child[p] = min(child[p], cost[j])
+            child_w[p] = min(child_w[p], cost_w[j])
+    return leaves
 
 
 def _young_branches(par: np.ndarray, glev: np.ndarray, spacing: float, delta: float) -> np.ndarray:
@@ -408,10 +459,10 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
     levels."""
     c, par = tree["centre"], tree["parent"]
     s = np.zeros(len(c))
-    for k in np.unique(tree["level"]):  # parents are one level below: fill level by level
-        sel = np.flatnonzero((tree["level"] == k) & (par >= 0))
-        s[sel] = s[par[sel]] + np.linalg.norm(c[sel] - c[par[sel]], axis=1)
     child = np.flatnonzero(par >= 0)
+    seg_len = np.linalg.norm(c[child] - c[par[child]], axis=1)
+    for j, length in zip(child.tolist(), seg_len.tolist()):  # groups sorted by level: parents first
+        s[j] = s[par[j]] + length
     a, b = c[par[child]], c[child]
     n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / spacing).astype(np.int64), 1)
     seg = np.repeat(np.arange(len(child)), n)
@@ -433,9 +484,11 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     if not len(ES) or not len(boundary):
         return math.inf, math.inf, {}
     best, best_w, route = math.inf, math.inf, {}
-    h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
-    f = side_field(VS, ES, ring, boundary)
-    csr = _csr(len(VS), ES)  # one adjacency and edge length for every tree over this side
+    w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+    h = float(np.median(w))
+    adjacency = _adjacency(len(VS), ES)  # one adjacency and edge length for every tree over this side
+    f = side_field(VS, ES, ring, boundary, adjacency, w)
+    csr = adjacency[:2]
     fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
     for i, field in enumerate(fields):
         last = i == len(fields) - 1
@@ -459,10 +512,16 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     return best, best_w, route
 
 
-def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _adjacency(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR vertex adjacency (ptr, neighbours) of the edges E over n vertices, and for each entry
+    its index into the edges' two directions (E then E reversed), to order per-edge values alike."""
     src = np.concatenate([E[:, 0], E[:, 1]])
     dst = np.concatenate([E[:, 1], E[:, 0]])
     order = np.argsort(src, kind="stable")
     ptr = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(ptr, src + 1, 1)
-    return np.cumsum(ptr), dst[order].astype(np.int64)
+    ptr[1:] = np.bincount(src, minlength=n)
+    return np.cumsum(ptr), dst[order].astype(np.int64), order
+
+
+def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return _adjacency(n, E)[:2]

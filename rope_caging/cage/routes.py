@@ -247,7 +247,7 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
 
 def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
           stop_w: float = math.inf, exact_widths: bool = False, h: float | None = None,
-          csr: tuple[np.ndarray, np.ndarray] | None = None) -> dict | None:
+          csr: tuple[np.ndarray, np.ndarray] | None = None, cap: float = math.inf) -> dict | None:
     """The sampled Reeb tree of field f over the side: per group (a component of a level's
     superlevel set) its level, parent group (-1 at the bottom), centroid, rope and width bounds,
     and the cost and width of the best branch above it (max along it, min over branches).
@@ -257,7 +257,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     plane of the group's section, swept along its direction over the superlevel component beyond
     it (a tube's end cap, where the field's levels bend over the rim, is passed straight).
     ``h`` (the side's median edge length [m]) and ``csr`` (its vertex adjacency, ``_csr``): given
-    by a caller that builds several trees over one side, computed here otherwise."""
+    by a caller that builds several trees over one side, computed here otherwise.
+    None also where every branch's largest rope exceeds ``cap`` [m] (``_all_above``; no sweeps)."""
     finite = np.isfinite(f)
     if not finite.any():
         return None
@@ -280,22 +281,6 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     nv = len(VS)
     ukey, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
     G = len(ukey)
-    P = VS[a] + t[:, None] * (VS[b] - VS[a])
-    D = VS[up] - VS[np.where(up == a, b, a)]
-    D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
-    order_g = np.argsort(g, kind="stable")
-    g, P, D = g[order_g], P[order_g], D[order_g]
-    cnt = np.bincount(g, minlength=G).astype(float)
-    c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
-    Q = P - c[g]
-    cov = np.zeros((G, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
-    n_fit = np.linalg.eigh(cov)[1][:, :, 0]
-    grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
-    gn = np.linalg.norm(grad, axis=1, keepdims=True)
-    n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
     # the tree: each group's parent group at the level below
     glev = ukey // nv
     par = np.full(G, -1, dtype=np.int64)
@@ -305,11 +290,15 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     pi = np.minimum(np.searchsorted(ukey, pk), G - 1)
     ok = (ukey[ci] == ck) & (ukey[pi] == pk)
     par[ci[ok]] = pi[ok]
-    val_n, wid_n = [], []
-    for N in (n_fit, n_grad):
-        sup = _support(Q, g, G, N, DIRS)
-        val_n.append(PERIM_LOW * sup.sum(axis=1))
-        wid_n.append(width_low(sup.T))
+    spacing = levels[1] - levels[0]
+    young = _young_branches(par, glev, spacing, PRUNE_EDGES * h)
+    order_g = np.argsort(g, kind="stable")
+    g = g[order_g]
+    a, b, t, up = a[order_g], b[order_g], t[order_g], up[order_g]
+    if math.isfinite(cap) and _all_above(VS, a, b, t, up, g, glev, par, young, lev_ptr, cap):
+        return None
+    P, D = _section_points(VS, a, b, t, up)
+    c, Q, n_fit, n_grad, val_n, wid_n = _group_bounds(P, D, g, G)
     val, wid = np.minimum(*val_n), np.minimum(*wid_n)
     N_best = np.where((val_n[0] <= val_n[1])[:, None], n_fit, n_grad)
     starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
@@ -324,12 +313,10 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             u /= np.linalg.norm(u)
             ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
         wid[j] = max(wid[j], ex)
-    spacing = levels[1] - levels[0]
-    young = _young_branches(par, glev, spacing, PRUNE_EDGES * h)
     cost, cost_w = val.copy(), wid.copy()  # own values, then max(own, best child) (_branch_costs)
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
     if sweep is not None:
-        rep = up[order_g][starts]
+        rep = up[starts]
         N = N_best.copy()
         N *= np.where(np.einsum("ij,ij->i", N, n_grad) < 0, -1.0, 1.0)[:, None]
         # from a few levels below each tip (a leaf: no group above it)
@@ -367,6 +354,78 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+def _section_points(VS: np.ndarray, a: np.ndarray, b: np.ndarray, t: np.ndarray, up: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The crossing points on the edges (a, b) at parameters t, and the unit directions in which
+    the field grows along them (towards ``up``)."""
+    P = VS[a] + t[:, None] * (VS[b] - VS[a])
+    D = VS[up] - VS[np.where(up == a, b, a)]
+    D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+    return P, D
+
+
+def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
+    """Per group of crossing points (``g`` sorted, 0..G-1): centroid, the points about it, the
+    normals of the best-fitting plane and of the field's mean growth, and per normal the rope
+    (hull perimeter) and width bounds. Each group's values depend on its own points only."""
+    cnt = np.bincount(g, minlength=G).astype(float)
+    c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
+    Q = P - c[g]
+    cov = np.zeros((G, 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
+    n_fit = np.linalg.eigh(cov)[1][:, :, 0]
+    grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
+    gn = np.linalg.norm(grad, axis=1, keepdims=True)
+    n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
+    val_n, wid_n = [], []
+    for N in (n_fit, n_grad):
+        sup = _support(Q, g, G, N, DIRS)
+        val_n.append(PERIM_LOW * sup.sum(axis=1))
+        wid_n.append(width_low(sup.T))
+    return c, Q, n_fit, n_grad, val_n, wid_n
+
+
+CAP_STEP = 12  # levels whose ropes _all_above computes at a time
+
+
+def _all_above(VS: np.ndarray, a: np.ndarray, b: np.ndarray, t: np.ndarray, up: np.ndarray,
+               g: np.ndarray, glev: np.ndarray, par: np.ndarray, young: np.ndarray,
+               lev_ptr: np.ndarray, cap: float) -> bool:
+    """True when every branch of the tree (root to a tip, through groups that are not young)
+    has a group whose rope exceeds ``cap`` [m], i.e. the tree's barrier is above cap. The ropes
+    are computed from the bottom up, ``CAP_STEP`` levels at a time (each group's from its own
+    points, so the values of the full tree), and only as far as a branch within cap reaches:
+    a branch within cap ends at a tip, so the answer is False once a tip is reached within cap,
+    True once no group within cap (its path from the root included) has children left above the
+    levels computed. Crossings sorted by group, groups by level."""
+    G = len(glev)
+    n_lev = len(lev_ptr) - 1
+    has_child = np.zeros(G, dtype=bool)
+    has_child[par[(par >= 0) & ~young]] = True
+    val = np.empty(0)
+    g0 = n0 = 0
+    for k in range(CAP_STEP, n_lev + CAP_STEP, CAP_STEP):
+        k = min(k, n_lev)
+        g1 = int(np.searchsorted(glev, k))  # the groups below level k, and their crossings
+        n1 = int(lev_ptr[k])
+        if g1 > g0:
+            P, D = _section_points(VS, a[n0:n1], b[n0:n1], t[n0:n1], up[n0:n1])
+            val_n = _group_bounds(P, D, g[n0:n1] - g0, g1 - g0)[4]
+            val = np.concatenate([val, np.minimum(*val_n)])
+        below = _path_maxima(par[:g1], val)[0]
+        reach = ~young[:g1] & (below <= cap)
+        if (reach & ~has_child[:g1]).any():
+            return False  # a tip within cap
+        if not (reach & (glev[:g1] == k - 1)).any():
+            return True  # every branch within cap so far stops below level k
+        if k == n_lev:
+            return False
+        g0, n0 = g1, n1
+    return False
 
 
 @njit(cache=True)
@@ -480,7 +539,10 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     branches of the distance from the ring, and of the arc length along that tree's skeleton
     (``SKELETON_PASSES`` times, each from the previous tree), the last one also with plane sweeps
     from its levels (``_reeb``'s ``sweep``, stopped above ``stop`` / ``stop_w``): the smallest of
-    the values. Stops after a field whose barrier is at most ``enough``."""
+    the values. Stops after a field whose barrier is at most ``enough``. A side whose first
+    field's branches all need more than ``SKELETON_SKIP`` * ``stop`` is given up at once: (inf,
+    inf, {}) (no field is tried after such a one, and the caller's best route, ``stop``, stays
+    the best; values above ``stop`` are bounds, never exact figures, as in the plane sweeps)."""
     if not len(ES) or not len(boundary):
         return math.inf, math.inf, {}
     best, best_w, route = math.inf, math.inf, {}
@@ -492,7 +554,9 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
     for i, field in enumerate(fields):
         last = i == len(fields) - 1
-        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last, h, csr)
+        # the first tree is dropped as soon as all its branches need more than the skip below
+        cap = SKELETON_SKIP * stop if i == 0 else math.inf
+        tree = _reeb(VS, ES, f, sweep if last else None, min(stop, best), stop_w, last, h, csr, cap)
         if tree is None:
             break
         roots = tree["parent"] < 0

@@ -96,3 +96,50 @@ def test_compile_command_leaves_a_fresh_kernel_cache(capsys):
     assert "numba kernels" in out and "cache:" in out
     assert stretch.kernels_cached() is True
     assert stretch.kernel_cache_dir()
+
+
+def test_capped_reeb_tree_is_dropped_only_when_every_branch_exceeds_the_cap():
+    """routes._reeb with a cap returns None exactly when the uncapped tree's barrier (its
+    cheapest branch's largest rope) is above the cap, and the uncapped tree otherwise."""
+    from rope_caging.cage import routes
+
+    surface, _ = prepare_mesh(shapes.bottle(faces_hint=3000).vertices,
+                              shapes.bottle(faces_hint=3000).faces, Params())
+    V, E = surface.vertices, surface.edges
+    seen = set()
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            h = sign * V[:, axis]
+            inside = h > h.min() + 0.1 * (h.max() - h.min())  # a side beyond a cut near one end
+            e = E[inside[E[:, 0]] & inside[E[:, 1]]]
+            local = np.cumsum(inside) - 1
+            VS, ES = V[inside], local[e]
+            cut = E[inside[E[:, 0]] != inside[E[:, 1]]]
+            boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+            ring = V[np.unique(np.where(inside[cut[:, 0]], cut[:, 1], cut[:, 0]))]
+            f = routes.side_field(VS, ES, ring, boundary)
+            full = routes._reeb(VS, ES, f)
+            assert full is not None
+            # the barrier by the tree's own definition: per tip, the largest rope on its path
+            par, val = full["parent"], full["val"]
+            barrier = full["cost"][par < 0].min()
+            for cap in barrier * np.array([0.5, 0.9, 0.999999, 1.000001, 1.1, 2.0]):
+                capped = routes._reeb(VS, ES, f, cap=float(cap))
+                if barrier > cap:
+                    assert capped is None, (axis, sign, cap, barrier)
+                    seen.add("dropped")
+                else:
+                    assert capped is not None, (axis, sign, cap, barrier)
+                    for k, v in full.items():
+                        assert np.array_equal(np.asarray(v), np.asarray(capped[k])), k
+                    seen.add("kept")
+            # the barrier is a largest rope on some root-to-tip path (checked here by walking up)
+            tips = np.setdiff1d(np.arange(len(par)), par[par >= 0])
+            path_max = []
+            for tip in tips:
+                j, m = tip, 0.0
+                while j >= 0:
+                    m, j = max(m, val[j]), par[j]
+                path_max.append(m)
+            assert min(path_max) <= barrier + 1e-12
+    assert seen == {"dropped", "kept"}

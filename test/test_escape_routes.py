@@ -194,3 +194,44 @@ def test_t_shaped_head_no_longer_than_its_own_plane_routes():
             d = [math.sin(t) * math.cos(a), math.sin(t) * math.sin(a), math.cos(t)]
             best = min(best, route_barrier(mesh, ring.points, True, d, n=150))
     assert ring.cage.escape_length <= REL * best, (ring.cage.escape_length, best)
+
+
+def test_young_branches_are_the_short_non_elder_ones():
+    """The persistence simplification of a sampled Reeb tree (routes' young-branch merge), on a
+    tree built here: a trunk of 12 levels; at level 1 a side branch that ends one level higher
+    (young: merged), with a child of its own (young with it); at level 4 a side branch that goes on
+    6 levels (a real arm: kept); at the trunk's top a split into two one-level tips, the higher
+    (the elder) kept and the other merged. The merge only ever takes non-elder children ending
+    within delta of their split."""
+    from rope_caging.cage.routes import _young_branches
+
+    par, glev = [-1], [0]
+
+    def add(parent: int) -> int:
+        par.append(parent)
+        glev.append(glev[parent] + 1)
+        return len(par) - 1
+
+    trunk = [0]
+    for _ in range(11):
+        trunk.append(add(trunk[-1]))
+    bump = add(trunk[1])  # level 2, splits off at level 1
+    bump_tip = add(bump)  # level 3
+    arm = [add(trunk[4])]
+    for _ in range(5):
+        arm.append(add(arm[-1]))  # levels 5..10
+    low_tip = add(trunk[11])  # level 12
+    high_tip = add(trunk[11])
+    high_top = add(high_tip)  # level 13: this tip reaches higher
+    order = np.argsort(glev, kind="stable")  # groups sorted by level, parents first
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    p = np.array([rank[q] if q >= 0 else -1 for q in np.asarray(par)[order]])
+    g = np.asarray(glev)[order]
+    spacing = 1e-3
+    young = _young_branches(p, g, spacing, delta=3.5 * spacing)[rank]
+    assert young[[bump, bump_tip, low_tip]].all()
+    assert not young[trunk].any() and not young[arm].any()
+    assert not young[[high_tip, high_top]].any()
+    # nothing is merged where every side branch is longer than delta
+    assert not _young_branches(p, g, spacing, delta=0.5 * spacing).any()

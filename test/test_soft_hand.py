@@ -40,24 +40,28 @@ def _ease(z0: float, z1: float, r0: float, r1: float, n: int = 40) -> np.ndarray
     return np.column_stack([r0 + (r1 - r0) * u, z])
 
 
+def _capped_neck(body_r: float, z: tuple[float, float, float, float, float], neck_r: float,
+                 waist_r: float, head_r: float, top: float, name: str) -> trimesh.Trimesh:
+    """A body of radius body_r up to z[0], easing into a neck of radius neck_r at z[1], a waist
+    waist_r at z[2], neck_r again at z[3], and out to a head of radius head_r from z[4] to top [m]."""
+    pieces = [np.array([[0, 0], [body_r, 0]]), np.array([[body_r, 0], [body_r, z[0]]]),
+              _ease(z[0], z[1], body_r, neck_r), _ease(z[1], z[2], neck_r, waist_r),
+              _ease(z[2], z[3], waist_r, neck_r), _ease(z[3], z[4], neck_r, head_r),
+              np.array([[head_r, z[4]], [head_r, top]]), np.array([[head_r, top], [0, top]])]
+    return shapes.revolved(pieces, 6000, name=name)
+
+
 def spray_bottle() -> trimesh.Trimesh:
     """A trigger-sprayer-like bottle: body r 3 cm, a 2.5 cm tall neck narrowing to r 1.3 cm in its
     middle, a wide head (r 2.6 cm) above it."""
-    pieces = [np.array([[0, 0], [0.03, 0]]), np.array([[0.03, 0], [0.03, 0.12]]),
-              _ease(0.12, 0.15, 0.03, 0.014), _ease(0.15, 0.1625, 0.014, 0.013),
-              _ease(0.1625, 0.175, 0.013, 0.014), _ease(0.175, 0.19, 0.014, 0.026),
-              np.array([[0.026, 0.19], [0.026, 0.23]]), np.array([[0.026, 0.23], [0, 0.23]])]
-    return shapes.revolved(pieces, 6000, name="spray")
+    return _capped_neck(0.03, (0.12, 0.15, 0.1625, 0.175, 0.19), 0.014, 0.013, 0.026, 0.23,
+                        "spray")
 
 
 def thick_jar() -> trimesh.Trimesh:
     """A jar with a 6 cm neck (body r 6 cm, neck r 3 cm, lid r 5.5 cm): beyond the default
     fingers, within config/soft_long_fingers.yaml's."""
-    pieces = [np.array([[0, 0], [0.06, 0]]), np.array([[0.06, 0], [0.06, 0.14]]),
-              _ease(0.14, 0.18, 0.06, 0.032), _ease(0.18, 0.195, 0.032, 0.03),
-              _ease(0.195, 0.21, 0.03, 0.032), _ease(0.21, 0.235, 0.032, 0.055),
-              np.array([[0.055, 0.235], [0.055, 0.28]]), np.array([[0.055, 0.28], [0, 0.28]])]
-    return shapes.revolved(pieces, 6000, name="jar")
+    return _capped_neck(0.06, (0.14, 0.18, 0.195, 0.21, 0.235), 0.032, 0.03, 0.055, 0.28, "jar")
 
 
 def cup_without_handle() -> trimesh.Trimesh:

@@ -24,6 +24,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..mesh.stretch import polyline_length
 from ..model.errors import RopeCagingError
 
 CHAIN = 20  # links per multibody
@@ -126,10 +127,6 @@ class Trial:
     final: np.ndarray | None = field(default=None, repr=False)  # (links, 3) pivots at the end
 
 
-def _closed_length(p: np.ndarray) -> float:
-    return float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
-
-
 def _resample_closed(p: np.ndarray, n: int) -> np.ndarray:
     """``n`` points at equal arc length along the closed polyline ``p``."""
     seg = np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1)
@@ -155,7 +152,7 @@ def rope_start(points: np.ndarray, inward: np.ndarray, radius: float, length: fl
     out /= np.linalg.norm(out, axis=1)[:, None]
     piv = _resample_closed(P + 1.1 * radius * out, links)
     target = length + 2.0 * np.pi * radius
-    s = max(1.0, target / _closed_length(piv))
+    s = max(1.0, target / polyline_length(piv))
     c = piv.mean(axis=0)
     reach = float(np.linalg.norm(piv - c, axis=1).max())
     k = int(np.clip(np.ceil((s - 1.0) * reach / (0.5 * radius)), 1, 400)) + 1
@@ -296,7 +293,7 @@ class Scene:
         t0 = time.perf_counter()
         pb, cid, sh = self.pb, self.cid, self.shake
         piv, sweep = rope_start(points, inward, self.radius, length, links)
-        centre = _closed_length(piv)
+        centre = polyline_length(piv)
         length = centre - 2.0 * np.pi * self.radius  # the rope's own (a long offset ring keeps its)
         self._world()
         bodies = self._rope(piv)
@@ -313,7 +310,7 @@ class Scene:
         def look(phase: int) -> Trial | None:
             nonlocal stretch
             now = self._pivots(bodies)
-            stretch = max(stretch, _closed_length(now) / centre)
+            stretch = max(stretch, polyline_length(now) / centre)
             pts = np.vstack([now, 0.5 * (now + np.roll(now, -1, axis=0))])  # on the link axes
             bad = self.inside(pts)
             if bad.any():

@@ -5,6 +5,7 @@
     python bench/bench_cloud.py --points 20000 --cpu  # the perception steps in CPU seconds
     python bench/bench_cloud.py --scans         # every test object, 1/2/3 mm, fused and one view
     python bench/bench_cloud.py --scans --objects mug cup --noise 0.002 --views 3
+    python bench/bench_cloud.py --table --runs 3  # table scans, ~20k object points, tilted frame
 
 Timing clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 virtual depth cameras
 with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
@@ -21,6 +22,12 @@ fused, or 1) at each noise level, planned from the cloud and compared with the p
 object's own mesh: reconstructed genus against the true one, handles removed / kept /
 unresolved, cages (kind and length [mm]; a mesh cage is matched by a scan cage of the same kind
 within 5 %), grasps, the fraction of the surface not observed, wall and CPU time [s].
+
+``--table``: table scans like a fused real one: each test object (``--objects``) ray-cast by 3
+cameras 30 degrees up at a resolution that puts about 20k points on the object, 2 mm depth
+noise, 1 % outliers, the table in view, and the whole cloud (points and viewpoints) moved into
+a tilted camera-like frame (rotated -110/5/30 degrees about x/y/z, shifted 0.7 m); per object
+the median CPU time of the whole plan and of perception, its steps, genus, cages and grasps.
 """
 from __future__ import annotations
 
@@ -60,6 +67,53 @@ def make_cloud(shape: str, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarra
         scale *= 1.1 * np.sqrt(n / len(r.points))
     both = subsample(np.hstack([r.points, r.viewpoints]), n, seed)
     return both[:, :3], both[:, 3:]
+
+
+def table_scan(mesh, n_object: int = 20000, noise: float = 0.002, seed: int = 7
+               ) -> tuple[np.ndarray, np.ndarray, int]:
+    """A fused 3-view table scan of ``mesh`` with about ``n_object`` points on the object, in a
+    tilted frame: (points, per-point viewpoints, points on the object)."""
+    from scipy.spatial.transform import Rotation
+
+    from rope_caging.objects.synthetic import scan_object
+
+    w, h = 320, 240
+    for _ in range(4):
+        s = scan_object(mesh, 3, noise=noise, seed=seed, width=w, height=h)
+        k = int(np.sum(s.labels == 0))
+        if abs(k - n_object) < 0.1 * n_object:
+            break
+        f = np.sqrt(n_object / k)
+        w, h = int(w * f), int(h * f)
+    rot = Rotation.from_euler("xyz", [-110.0, 5.0, 30.0], degrees=True).as_matrix()
+    shift = np.array([0.05, -0.1, 0.7])
+    return s.points @ rot.T + shift, s.viewpoints @ rot.T + shift, k
+
+
+def table_scans(objects: list[str], runs: int) -> None:
+    """Time the whole plan of each object's table scan (see --table); CPU seconds, medians."""
+    from rope_caging.objects.synthetic import household_objects
+
+    table = household_objects()
+    P.STEP_CLOCK = time.process_time
+    print(f"{'object':12s} {'points':>7s} {'object':>6s} {'cpu':>6s} {'percep':>6s} "
+          f"{'poisson':>7s} {'faces':>5s} {'g':>2s} {'cages':24s} {'grasps':>6s}  steps (s)")
+    for name in objects:
+        pts, cam, k = table_scan(table[name])
+        rows = []
+        for _ in range(runs):
+            c0 = time.process_time()
+            (plan,) = P.plan_cloud(pts, camera=cam)
+            rows.append((time.process_time() - c0, plan))
+        cpu = statistics.median(r[0] for r in rows)
+        steps = {s[11:]: statistics.median(r[1].timing_s[s] for r in rows)
+                 for s in rows[0][1].timing_s if s.startswith("perception.")}
+        plan = rows[-1][1]
+        cs = " ".join(f"{kd[0]}{1000 * x:.0f}" for kd, x in cages(plan)) or "-"
+        big = " ".join(f"{s} {t:.2f}" for s, t in steps.items() if t >= 0.02)
+        print(f"{name:12s} {len(pts):7d} {k:6d} {cpu:6.2f} {sum(steps.values()):6.2f} "
+              f"{steps.get('reconstruct', 0.0):7.2f} {plan.mesh.faces:5d} {plan.mesh.genus:2d} "
+              f"{cs:24s} {len(plan.grasps):6d}  {big}", flush=True)
 
 
 def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool
@@ -172,6 +226,8 @@ def scans(objects: list[str], noises: list[float], views: list[int]) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scans", action="store_true", help="scan and plan the test objects")
+    ap.add_argument("--table", action="store_true",
+                    help="time table scans of the test objects (~20k object points, tilted frame)")
     ap.add_argument("--objects", nargs="+", default=None, help="--scans: these objects only")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.001, 0.002, 0.003])
     ap.add_argument("--views", type=int, nargs="+", default=[3, 1])
@@ -190,6 +246,11 @@ def main() -> int:
         limit(1)
     if args.cpu:
         P.STEP_CLOCK = time.process_time
+    if args.table:
+        warm, warm_views = make_cloud("bottle", 5000, seed=99)
+        P.plan_cloud(warm, camera=warm_views)  # warm-up: imports and numba's compile
+        table_scans(args.objects or ["bottle", "mug", "cup", "pitcher"], args.runs)
+        return 0
     if args.scans:
         from rope_caging.objects.synthetic import household_objects
         scans(args.objects or list(household_objects()), args.noise, args.views)

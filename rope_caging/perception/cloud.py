@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
 from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
@@ -349,34 +350,154 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     if k < 2:
         return points
     _, idx = cKDTree(points).query(points, k)
-    agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
-    w = agree.astype(np.float64)
-    count = w.sum(axis=1)
-    h = np.einsum("ikj,ij->ik", points[idx] - points[:, None, :], normals)
-    plane = np.einsum("ik,ik->i", w, h) / count  # the mean's height: the plane fit
     a = np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)
     t = np.zeros_like(normals)
     t[np.arange(len(t)), a] = 1.0
     eu = np.cross(normals, t)
     eu /= np.linalg.norm(eu, axis=1, keepdims=True)
     ev = np.cross(normals, eu)
-    frame = points
-    for _ in range(max(int(passes), 1)):
-        d = frame[idx] - frame[:, None, :]  # (N, k, 3) neighbours relative to the point
-        u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
-        scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / count)[:, None] + 1e-12
-        u, v = u / scale, v / scale  # well-conditioned normal equations
-        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
-        weighted = design * w[:, :, None]
-        ata = np.matmul(weighted.transpose(0, 2, 1), design)  # batched: far faster than einsum
-        atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
-        offset = plane.copy()
-        eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
-        quad = (count >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
-        if quad.any():
-            offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
-        frame = points + offset[:, None] * normals
-    return frame
+    return _smooth_kernel(np.ascontiguousarray(points, np.float64),
+                          np.ascontiguousarray(normals, np.float64), eu, ev,
+                          np.ascontiguousarray(idx, np.int64), float(min_cos),
+                          max(int(passes), 1))
+
+
+@njit(cache=True)
+def _smooth_kernel(points: np.ndarray, normals: np.ndarray, eu: np.ndarray, ev: np.ndarray,
+                   idx: np.ndarray, min_cos: float, passes: int) -> np.ndarray:
+    """smooth_points' fits, point by point: the agreeing neighbours' heights h along the normal,
+    the plane offset (their mean), then per pass the quadric in (u, v) scaled to unit RMS
+    radius by least squares (normal equations, solved when at least 8 neighbours agree and
+    they are well conditioned: smallest eigenvalue > 1e-8 x the largest)."""
+    n, k = idx.shape
+    h = np.empty((n, k))
+    w = np.empty((n, k))
+    count = np.empty(n)
+    plane = np.empty(n)
+    for i in range(n):
+        c, sh = 0.0, 0.0
+        for j in range(k):
+            q = idx[i, j]
+            agree = (normals[q, 0] * normals[i, 0] + normals[q, 1] * normals[i, 1]
+                     + normals[q, 2] * normals[i, 2]) > min_cos
+            w[i, j] = 1.0 if agree else 0.0
+            h[i, j] = ((points[q, 0] - points[i, 0]) * normals[i, 0]
+                       + (points[q, 1] - points[i, 1]) * normals[i, 1]
+                       + (points[q, 2] - points[i, 2]) * normals[i, 2])
+            if agree:
+                c += 1.0
+                sh += h[i, j]
+        count[i] = c
+        plane[i] = sh / c
+    frame = points.copy()
+    out = points.copy()
+    u = np.empty(k)
+    v = np.empty(k)
+    ata = np.empty((6, 6))
+    atb = np.empty(6)
+    row = np.empty(6)
+    sym = np.empty((6, 6))
+    work = np.empty((6, 7))
+    for _ in range(passes):
+        for i in range(n):
+            offset = plane[i]
+            if count[i] >= 8:
+                r2 = 0.0
+                for j in range(k):
+                    q = idx[i, j]
+                    d0 = frame[q, 0] - frame[i, 0]
+                    d1 = frame[q, 1] - frame[i, 1]
+                    d2 = frame[q, 2] - frame[i, 2]
+                    u[j] = d0 * eu[i, 0] + d1 * eu[i, 1] + d2 * eu[i, 2]
+                    v[j] = d0 * ev[i, 0] + d1 * ev[i, 1] + d2 * ev[i, 2]
+                    r2 += w[i, j] * (u[j] * u[j] + v[j] * v[j])
+                scale = np.sqrt(r2 / count[i]) + 1e-12
+                ata[:] = 0.0
+                atb[:] = 0.0
+                for j in range(k):
+                    if w[i, j] == 0.0:
+                        continue
+                    uj, vj = u[j] / scale, v[j] / scale
+                    row[0], row[1], row[2] = 1.0, uj, vj
+                    row[3], row[4], row[5] = uj * uj, uj * vj, vj * vj
+                    for a in range(6):
+                        atb[a] += row[a] * h[i, j]
+                        for b in range(6):
+                            ata[a, b] += row[a] * row[b]
+                lo, hi = _eig_range(ata, sym)
+                if lo > 1e-8 * abs(hi):
+                    offset = _solve_first(ata, atb, work)
+            for c in range(3):
+                out[i, c] = points[i, c] + offset * normals[i, c]
+        frame[:] = out
+    return out
+
+
+@njit(cache=True)
+def _eig_range(a: np.ndarray, m: np.ndarray) -> tuple[float, float]:
+    """Smallest and largest eigenvalue of the symmetric 6 x 6 matrix ``a`` (cyclic Jacobi
+    rotations until the off-diagonal part is below 1e-15 of the matrix; ``m``: scratch)."""
+    m[:] = a
+    total = 0.0
+    for p in range(6):
+        for q in range(6):
+            total += m[p, q] * m[p, q]
+    for _ in range(50):
+        off = 0.0
+        for p in range(6):
+            for q in range(p + 1, 6):
+                off += m[p, q] * m[p, q]
+        if off <= 1e-30 * total:
+            break
+        for p in range(6):
+            for q in range(p + 1, 6):
+                if m[p, q] == 0.0:
+                    continue
+                theta = (m[q, q] - m[p, p]) / (2.0 * m[p, q])
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for r in range(6):  # columns p, q
+                    mrp, mrq = m[r, p], m[r, q]
+                    m[r, p] = c * mrp - s * mrq
+                    m[r, q] = s * mrp + c * mrq
+                for r in range(6):  # rows p, q
+                    mpr, mqr = m[p, r], m[q, r]
+                    m[p, r] = c * mpr - s * mqr
+                    m[q, r] = s * mpr + c * mqr
+    lo, hi = m[0, 0], m[0, 0]
+    for p in range(1, 6):
+        lo, hi = min(lo, m[p, p]), max(hi, m[p, p])
+    return lo, hi
+
+
+@njit(cache=True)
+def _solve_first(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> float:
+    """x[0] of a x = b for a 6 x 6 ``a`` (Gaussian elimination, partial pivoting; ``w``: 6 x 7
+    scratch)."""
+    for r in range(6):
+        for c in range(6):
+            w[r, c] = a[r, c]
+        w[r, 6] = b[r]
+    for c in range(6):
+        piv = c
+        for r in range(c + 1, 6):
+            if abs(w[r, c]) > abs(w[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(7):
+                w[c, j], w[piv, j] = w[piv, j], w[c, j]
+        for r in range(c + 1, 6):
+            f = w[r, c] / w[c, c]
+            for j in range(c, 7):
+                w[r, j] -= f * w[c, j]
+    x = np.zeros(6)
+    for r in range(5, -1, -1):
+        acc = w[r, 6]
+        for j in range(r + 1, 6):
+            acc -= w[r, j] * x[j]
+        x[r] = acc / w[r, r]
+    return x[0]
 
 
 def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -272,20 +272,108 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
 
 
 def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
-    """DBSCAN labels (-1 = noise), renumbered so that 0 is the largest cluster, 1 the next, ..."""
+    """DBSCAN labels (-1 = noise), renumbered so that 0 is the largest cluster, 1 the next, ...:
+    a point with at least ``min_points`` points (itself included) within ``eps`` [m] is a core
+    point, cores within ``eps`` of each other share a cluster, and a non-core point joins the
+    cluster of a core within ``eps`` (the first found), else it is noise."""
     if len(points) == 0:
         return np.zeros(0, np.int64)
-    labels = np.asarray(_pcd(points).cluster_dbscan(eps=float(eps), min_points=int(min_points)),
-                        np.int64)
+    p = np.ascontiguousarray(points, np.float64)
+    ijk = np.floor((p - p.min(axis=0)) / float(eps)).astype(np.int64)
+    dims = ijk.max(axis=0) + 3  # a margin of one cell on each side: neighbours never wrap
+    key = ((ijk[:, 0] + 1) * dims[1] + ijk[:, 1] + 1) * dims[2] + ijk[:, 2] + 1
+    order = np.argsort(key, kind="stable")
+    cells, start = np.unique(key[order], return_index=True)
+    start = np.append(start, len(order)).astype(np.int64)
+    labels = _grid_dbscan(p[order], key[order], cells, start, np.array([dims[1], dims[2]]),
+                          float(eps) ** 2, int(min_points))
+    out = np.empty_like(labels)
+    out[order] = labels
+    labels = out
     good = labels >= 0
     if not good.any():
         return labels
-    order = np.argsort(-np.bincount(labels[good]), kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
+    rank_of = np.argsort(-np.bincount(labels[good]), kind="stable")
+    rank = np.empty_like(rank_of)
+    rank[rank_of] = np.arange(len(rank_of))
     out = np.full_like(labels, -1)
     out[good] = rank[labels[good]]
     return out
+
+
+@njit(cache=True)
+def _grid_dbscan(p: np.ndarray, key: np.ndarray, cells: np.ndarray, start: np.ndarray,
+                 dims: np.ndarray, eps2: float, min_points: int) -> np.ndarray:
+    """DBSCAN over points sorted by their grid cell (edge eps; ``cells``: the sorted occupied
+    cell keys, ``start``: each cell's first point, then n), neighbours from the 27 cells around;
+    labels are cluster ids in order of the first core point, -1 for noise."""
+    n = len(p)
+    offsets = np.empty(27, np.int64)
+    m = 0
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for c in range(-1, 2):
+                offsets[m] = (a * dims[0] + b) * dims[1] + c
+                m += 1
+    near = np.full((len(cells), 27), -1, np.int64)  # each cell's occupied neighbour cells
+    for ci in range(len(cells)):
+        m = 0
+        for o in range(27):
+            cj = np.searchsorted(cells, cells[ci] + offsets[o])
+            if cj < len(cells) and cells[cj] == cells[ci] + offsets[o]:
+                near[ci, m] = cj
+                m += 1
+    count = np.zeros(n, np.int64)
+    for ci in range(len(cells)):
+        for i in range(start[ci], start[ci + 1]):
+            for cj in near[ci]:
+                if cj < 0:
+                    break
+                for j in range(start[cj], start[cj + 1]):
+                    d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
+                        count[i] += 1
+    core = count >= min_points
+    parent = np.arange(n)
+    attach = np.full(n, -1, np.int64)
+    for ci in range(len(cells)):
+        for i in range(start[ci], start[ci + 1]):
+            for cj in near[ci]:
+                if cj < 0:
+                    break
+                for j in range(start[cj], start[cj + 1]):
+                    if not core[j] or (core[i] and j <= i):
+                        continue
+                    d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
+                    if d0 * d0 + d1 * d1 + d2 * d2 > eps2:
+                        continue
+                    if not core[i]:
+                        if attach[i] < 0:
+                            attach[i] = j
+                        continue
+                    ra, rb = i, j  # union of two cores
+                    while parent[ra] != ra:
+                        parent[ra] = parent[parent[ra]]
+                        ra = parent[ra]
+                    while parent[rb] != rb:
+                        parent[rb] = parent[parent[rb]]
+                        rb = parent[rb]
+                    if ra != rb:
+                        parent[max(ra, rb)] = min(ra, rb)
+    labels = np.full(n, -1, np.int64)
+    ids = np.full(n, -1, np.int64)
+    next_id = 0
+    for i in range(n):
+        r = i if core[i] else attach[i]
+        if r < 0:
+            continue
+        while parent[r] != r:
+            r = parent[r]
+        if ids[r] < 0:
+            ids[r] = next_id
+            next_id += 1
+        labels[i] = ids[r]
+    return labels
 
 
 def nearest_cluster(points: np.ndarray, labels: np.ndarray, candidates: Sequence[int],
@@ -667,8 +755,13 @@ def ball_pivoting(points: np.ndarray, normals: np.ndarray,
 def open_half_edges(faces: np.ndarray) -> np.ndarray:
     """(K, 2) half-edges a->b of ``faces`` without a twin b->a (the boundary)."""
     he = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = int(faces.max()) + 1 if len(faces) else 0
-    return he[~np.isin(he[:, 0] * n + he[:, 1], he[:, 1] * n + he[:, 0])]
+    if len(he) == 0:
+        return he
+    n = int(faces.max()) + 1
+    keys = np.sort(he[:, 0] * n + he[:, 1])
+    twin = he[:, 1] * n + he[:, 0]
+    pos = np.minimum(np.searchsorted(keys, twin), len(keys) - 1)  # sorted: far faster than isin
+    return he[keys[pos] != twin]
 
 
 def simple_boundary(faces: np.ndarray, rounds: int = 10) -> np.ndarray:
@@ -714,37 +807,60 @@ def ear_clip(uv: np.ndarray) -> np.ndarray:
     p = uv * (1.0 if area2 >= 0 else -1.0, 1.0)  # mirrored to counter-clockwise if needed
     scale = float(np.max(np.ptp(p, axis=0))) or 1.0
     eps = 1e-12 * scale * scale
-    idx = list(range(n))
-    tris: list[tuple[int, int, int]] = []
+    tris = _ear_clip_kernel(np.ascontiguousarray(p, np.float64), eps)
+    if len(tris) == 0 and n >= 3:
+        raise InputError("cannot triangulate a cap: its outline is degenerate or intersects "
+                         "itself")
+    return tris
+
+
+@njit(cache=True)
+def _ear_clip_kernel(p: np.ndarray, eps: float) -> np.ndarray:
+    """ear_clip on a counter-clockwise polygon: each vertex in turn is cut off when it is a
+    convex corner (turn > ``eps``) whose triangle holds no other vertex of the polygon (vertices
+    at the corners' positions, a bridge's copies, do not count); (0, 3) when a full round finds
+    no ear."""
+    n = len(p)
+    idx = np.arange(n)
+    k = n
+    tris = np.empty((max(n - 2, 0), 3), np.int64)
+    t = 0
     misses = 0
     i = 0
-    while len(idx) > 3:
-        k = len(idx)
+    while k > 3:
         ia, ib, ic = idx[(i - 1) % k], idx[i % k], idx[(i + 1) % k]
-        a, b, c = p[ia], p[ib], p[ic]
-        ear = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > eps
+        ax, ay, bx, by, cx, cy = p[ia, 0], p[ia, 1], p[ib, 0], p[ib, 1], p[ic, 0], p[ic, 1]
+        ear = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) > eps
         if ear:
-            rest = np.array(idx, np.int64)
-            rest = rest[(rest != ia) & (rest != ib) & (rest != ic)]
-            q = p[rest]
-            q = q[np.any(q != a, axis=1) & np.any(q != b, axis=1) & np.any(q != c, axis=1)]
-            d1 = (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0])
-            d2 = (c[0] - b[0]) * (q[:, 1] - b[1]) - (c[1] - b[1]) * (q[:, 0] - b[0])
-            d3 = (a[0] - c[0]) * (q[:, 1] - c[1]) - (a[1] - c[1]) * (q[:, 0] - c[0])
-            ear = not np.any((d1 > -eps) & (d2 > -eps) & (d3 > -eps))
+            for m in range(k):
+                r = idx[m]
+                if r == ia or r == ib or r == ic:
+                    continue
+                qx, qy = p[r, 0], p[r, 1]
+                if (qx == ax and qy == ay) or (qx == bx and qy == by) or (qx == cx and qy == cy):
+                    continue
+                d1 = (bx - ax) * (qy - ay) - (by - ay) * (qx - ax)
+                d2 = (cx - bx) * (qy - by) - (cy - by) * (qx - bx)
+                d3 = (ax - cx) * (qy - cy) - (ay - cy) * (qx - cx)
+                if d1 > -eps and d2 > -eps and d3 > -eps:
+                    ear = False
+                    break
         if ear:
-            tris.append((ia, ib, ic))
-            idx.pop(i % k)
-            i = (i - 1) % len(idx)
+            tris[t, 0], tris[t, 1], tris[t, 2] = ia, ib, ic
+            t += 1
+            j = i % k
+            idx[j:k - 1] = idx[j + 1:k]
+            k -= 1
+            i = (i - 1) % k
             misses = 0
             continue
         misses += 1
         if misses > k:  # a full round without an ear: the outline crosses itself
-            raise InputError("cannot triangulate a cap: its outline is degenerate or intersects "
-                             "itself")
+            return np.empty((0, 3), np.int64)
         i = (i + 1) % k
-    tris.append((idx[0], idx[1], idx[2]))
-    return np.array(tris, np.int64)
+    if k == 3:
+        tris[t, 0], tris[t, 1], tris[t, 2] = idx[0], idx[1], idx[2]
+    return tris
 
 
 def _inside(pt: np.ndarray, poly: np.ndarray) -> bool:
@@ -890,10 +1006,11 @@ def _closed_and_oriented(faces: np.ndarray) -> bool:
     n = int(f.max()) + 1
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)
-    key = a * n + b
-    if len(np.unique(key)) != len(key):
+    key = np.sort(a * n + b)
+    if np.any(key[1:] == key[:-1]):
         return False
-    if not np.all(np.isin(b * n + a, key)):
+    twin = b * n + a
+    if not np.all(key[np.minimum(np.searchsorted(key, twin), len(key) - 1)] == twin):
         return False
     g = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
     used = np.unique(a)

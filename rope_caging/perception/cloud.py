@@ -178,10 +178,16 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
                          f"got shape {c.shape}")
     known = np.isfinite(c).all(axis=1)
     groups = np.full(n, -1, np.int64)
-    rows = np.ascontiguousarray(c[known]).view(np.dtype((np.void, 24))).reshape(-1)
+    ck = c[known]
+    if len(ck) == 0:
+        return groups, np.zeros((0, 3))
+    # a camera's points usually come in runs: the distinct viewpoints of the runs' first rows
+    run = np.concatenate([[True], np.any(ck[1:] != ck[:-1], axis=1)])
+    heads = np.ascontiguousarray(ck[run])
+    rows = heads.view(np.dtype((np.void, 24))).reshape(-1)
     _, first, inv = np.unique(rows, return_index=True, return_inverse=True)  # 1-D: fast
-    groups[known] = inv.reshape(-1)
-    return groups, c[known][first]
+    groups[known] = inv.reshape(-1)[np.cumsum(run) - 1]
+    return groups, heads[first]
 
 
 def cloud_up(given: Sequence[float], plane: Plane | None) -> np.ndarray:

@@ -416,8 +416,12 @@ def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
 @pytest.mark.parametrize("name", [
     "bottle",
     # the cages match (the handle meridian 38 mm against 40), but the soft hand finds no grasp on
-    # the scan's handle rings: its candidates hit the table or do not enclose the section, where
-    # the mesh plan on the same table finds one on its 40 mm ring
+    # the scan's handle rings. The mesh plan's one grasp (score 0.002) is the single surviving
+    # candidate of 16 on the family member at the handle's far point (z = 47 mm, where the tube is
+    # vertical and its meridian horizontal); below it the palm reaches the table, above it the
+    # fingers hit the handle's bend. The scan's stretched meridians settle at the reconstructed
+    # tube's girth minima either side of that point (z = 40 and 56 mm), where every candidate is
+    # rejected (table, palm, finger and approach collisions); no family member lies at the far point
     pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="no grasp on the scan's "
                                                                     "handle ring")),
 ])

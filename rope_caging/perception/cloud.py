@@ -736,6 +736,10 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     """The largest connected part of an open3d mesh, welded, with the faces of edges shared by
     more than two faces removed (the holes this leaves are capped later)."""
     mesh.remove_duplicated_vertices()
+    faces = np.asarray(mesh.triangles, np.int64)
+    if len(faces) and _closed_and_oriented(faces):  # Poisson's usual output: nothing to remove
+        mesh.remove_unreferenced_vertices()
+        return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
     mesh.remove_degenerate_triangles()
     mesh.remove_duplicated_triangles()
     labels, sizes, _ = mesh.cluster_connected_triangles()

@@ -308,6 +308,23 @@ def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarra
 
 
 @njit(cache=True)
+def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: float,
+            found: np.ndarray) -> int:
+    """How many points of the cells ``near`` (-1 ends the list) lie within sqrt(eps2) of point
+    i; their indices go to the front of ``found``."""
+    m = 0
+    for cj in near:
+        if cj < 0:
+            break
+        for j in range(start[cj], start[cj + 1]):
+            d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
+                found[m] = j
+                m += 1
+    return m
+
+
+@njit(cache=True)
 def _grid_dbscan(p: np.ndarray, key: np.ndarray, cells: np.ndarray, start: np.ndarray,
                  dims: np.ndarray, eps2: float, min_points: int) -> np.ndarray:
     """DBSCAN over points sorted by their grid cell (edge eps; ``cells``: the sorted occupied
@@ -329,43 +346,32 @@ def _grid_dbscan(p: np.ndarray, key: np.ndarray, cells: np.ndarray, start: np.nd
             if cj < len(cells) and cells[cj] == cells[ci] + offsets[o]:
                 near[ci, m] = cj
                 m += 1
+    found = np.empty(n, np.int64)
     count = np.zeros(n, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            for cj in near[ci]:
-                if cj < 0:
-                    break
-                for j in range(start[cj], start[cj + 1]):
-                    d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
-                        count[i] += 1
+            count[i] = _within(p, near[ci], start, i, eps2, found)
     core = count >= min_points
     parent = np.arange(n)
     attach = np.full(n, -1, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            for cj in near[ci]:
-                if cj < 0:
-                    break
-                for j in range(start[cj], start[cj + 1]):
-                    if not core[j] or (core[i] and j <= i):
-                        continue
-                    d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 > eps2:
-                        continue
-                    if not core[i]:
-                        if attach[i] < 0:
-                            attach[i] = j
-                        continue
-                    ra, rb = i, j  # union of two cores
-                    while parent[ra] != ra:
-                        parent[ra] = parent[parent[ra]]
-                        ra = parent[ra]
-                    while parent[rb] != rb:
-                        parent[rb] = parent[parent[rb]]
-                        rb = parent[rb]
-                    if ra != rb:
-                        parent[max(ra, rb)] = min(ra, rb)
+            for j in found[:_within(p, near[ci], start, i, eps2, found)]:
+                if not core[j] or (core[i] and j <= i):
+                    continue
+                if not core[i]:
+                    if attach[i] < 0:
+                        attach[i] = j
+                    continue
+                ra, rb = i, j  # union of two cores
+                while parent[ra] != ra:
+                    parent[ra] = parent[parent[ra]]
+                    ra = parent[ra]
+                while parent[rb] != rb:
+                    parent[rb] = parent[parent[rb]]
+                    rb = parent[rb]
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
     labels = np.full(n, -1, np.int64)
     ids = np.full(n, -1, np.int64)
     next_id = 0

@@ -289,7 +289,8 @@ def test_ctrl_c_keeps_what_finished_and_the_rerun_resumes(batch, tmp_path):
 
     d = batch["in"]
     lst = tmp_path / "stuck.txt"
-    lst.write_text(f"{d / 'torus.ply'}\n{d / 'hang.ply'} --fault hang\n")
+    # the timeout only matters if the Ctrl-C were lost: the test then fails instead of hanging
+    lst.write_text(f"{d / 'torus.ply'}\n{d / 'hang.ply'} --fault hang --timeout 300\n")
     out = tmp_path / "out"
     record = out / "items" / "torus.ply" / "record.json"
 

@@ -379,6 +379,31 @@ def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
     assert 30 < hits < 270  # both verdicts are exercised
 
 
+def test_compiled_clearance_is_the_vectorised_centre_line_distance():
+    """The compiled clearance test measures what ``centre_line_distance`` defines with numpy:
+    its cage clearance is that function's column-0 minimum and its verdict the column-1
+    minimum's ``(d - h) - body < 0``, on random points round the closing fingers."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(9)
+    h = soft.SAMPLE_SPACING
+    lo, hi = soft.finger_slab(geom, h)
+    hits = 0
+    for _ in range(200):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        local = rng.uniform(lo, hi, size=(int(rng.integers(1, 6)), 3))
+        d = soft.centre_line_distance(geom, k, local)
+        near = (d[:, 1].min() - h) - geom.body
+        if abs(near) < 1e-9:
+            continue  # a verdict on its edge may go either way in rounding
+        clearance, hit = soft.finger_clearance(geom, k, local, h, prune=False)
+        assert math.isclose(clearance, d[:, 0].min(), rel_tol=1e-9, abs_tol=1e-12)
+        assert hit == (near < 0)
+        hits += hit
+    assert 20 < hits < 180  # both verdicts are exercised
+
+
 def test_longer_fingers_from_config_grasp_a_thick_neck(monkeypatch):
     """A 6 cm neck is too thick for the default 5 cm fingers (the message names
     gripper.soft.finger_length); the documented long-finger configuration grasps it, and every

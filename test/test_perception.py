@@ -421,7 +421,9 @@ def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
     # vertical and its meridian horizontal); below it the palm reaches the table, above it the
     # fingers hit the handle's bend. The scan's stretched meridians settle at the reconstructed
     # tube's girth minima either side of that point (z = 40 and 56 mm), where every candidate is
-    # rejected (table, palm, finger and approach collisions); no family member lies at the far point
+    # rejected (table, palm, finger and approach collisions); no family member lies at the far
+    # point, where the reconstruction bulges by noise (horizontal sections 40-41 mm round against
+    # 38.5-39 mm either side; the true tube's are 39.8 mm from z = 44 to 52 mm)
     pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="no grasp on the scan's "
                                                                     "handle ring")),
 ])

@@ -172,6 +172,35 @@ def test_two_objects_are_meshed_largest_first_or_the_nearest(two_objects_scan):
     assert np.allclose(first.objects[0].centroid, res.objects[0].centroid, atol=0.005)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_clusters_are_dbscans_by_its_definition(seed):
+    """cluster_labels against DBSCAN by brute force: cores have min_points points (themselves
+    included) within eps, cores within eps of each other share a cluster, a non-core point takes
+    the cluster of some core within eps, else it is noise; 0 is the largest cluster."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial.distance import cdist
+
+    rng = np.random.default_rng(seed)
+    blobs = [rng.normal(c, s, (n, 3)) for c, s, n in
+             (((0, 0, 0), 0.004, 150), ((0.05, 0, 0), 0.006, 90), ((0, 0.04, 0.01), 0.003, 40))]
+    pts = np.vstack(blobs + [rng.uniform(-0.03, 0.08, (40, 3))])
+    eps, min_points = 0.006, 6
+    labels = P.cluster_labels(pts, eps, min_points)
+    near = cdist(pts, pts) <= eps
+    core = near.sum(axis=1) >= min_points
+    _, comp = connected_components(near[np.ix_(core, core)], directed=False)
+    truth = np.full(len(pts), -1)
+    truth[core] = comp
+    assert np.all((labels >= 0) == (core | (near[:, core].any(axis=1))))
+    for c in np.unique(comp):  # the cores of one component: one label, its own
+        assert len(np.unique(labels[np.flatnonzero(core)[comp == c]])) == 1
+    assert len(np.unique(labels[core])) == comp.max() + 1
+    for i in np.flatnonzero(~core & (labels >= 0)):  # a border point: the label of a near core
+        assert labels[i] in labels[core & near[i]]
+    sizes = np.bincount(labels[labels >= 0])
+    assert np.all(np.diff(sizes) <= 0)
+
+
 def test_ball_pivoting_gives_a_closed_manifold_or_a_clear_error(bottle_scan):
     params = {"perception.method": "ball_pivoting"}
     try:

@@ -287,6 +287,10 @@ def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarra
     p = np.ascontiguousarray(points, np.float64)
     ijk = np.floor((p - p.min(axis=0)) / float(eps)).astype(np.int64)
     dims = ijk.max(axis=0) + 3  # a margin of one cell on each side: neighbours never wrap
+    if float(np.prod(dims.astype(np.float64))) > 2.0 ** 62:
+        raise InputError(f"the cloud spans {np.ptp(p, axis=0).round(3).tolist()} m, too many "
+                         f"cells of perception.cluster_eps = {eps} m to cluster: crop it "
+                         f"(perception.crop_min/max) or raise cluster_eps")
     key = ((ijk[:, 0] + 1) * dims[1] + ijk[:, 1] + 1) * dims[2] + ijk[:, 2] + 1
     order = np.argsort(key, kind="stable")
     cells, start = np.unique(key[order], return_index=True)

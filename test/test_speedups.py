@@ -143,3 +143,34 @@ def test_capped_reeb_tree_is_dropped_only_when_every_branch_exceeds_the_cap():
                 path_max.append(m)
             assert min(path_max) <= barrier + 1e-12
     assert seen == {"dropped", "kept"}
+
+
+def test_all_isocurves_in_one_pass_give_the_same_sleeves():
+    """rings.all_isocurve_sleeves against isocurve_sleeves level by level, bit for bit: the
+    paper's levels, levels exactly at vertex values (nudged off them), equal levels, unsorted
+    levels, a level below and one above every value."""
+    from rope_caging.mesh.rings import all_isocurve_sleeves, isocurve_sleeves, isovalues
+
+    for mesh in (shapes.mug(faces_hint=2000), shapes.genus2(faces_hint=2000)):
+        surface, _ = prepare_mesh(mesh.vertices, mesh.faces, Params())
+        values = compute_field(surface, np.array([0.0, 0.0, 1.0]), 0.002).values
+        crit = np.array([c.value for c in critical_points(surface, compute_field(
+            surface, np.array([0.0, 0.0, 1.0]), 0.002))])
+        rng = np.random.default_rng(5)
+        at_vertices = values[rng.choice(len(values), 12, replace=False)]
+        levels = np.concatenate([isovalues(float(values.max()), crit, 50), at_vertices,
+                                 at_vertices[:3], [values.max() * 0.37] * 2,
+                                 [values.min() - 1.0, values.max() + 1.0]])
+        levels = levels[rng.permutation(len(levels))]
+        fast = all_isocurve_sleeves(surface, values, levels)
+        ref = [s for c in levels for s in isocurve_sleeves(surface, values, float(c))]
+        assert len(fast) == len(ref) > 60
+        for a, b in zip(fast, ref):
+            assert np.array_equal(a.edges, b.edges) and np.array_equal(a.faces, b.faces)
+            assert np.array_equal(a.t, b.t) and a.isovalue == b.isovalue
+            assert 0.0 < a.t.min() and a.t.max() < 1.0  # strictly inside the edges
+        # and the pipeline's entry point picks it with the speed-ups on
+        cps = critical_points(surface, compute_field(surface, np.array([0.0, 0.0, 1.0]), 0.002))
+        on = initial_rings(surface, values, cps, 50)
+        off = initial_rings(surface, values, cps, 50, fast=False)
+        assert [len(s.edges) for s in on] == [len(s.edges) for s in off]

@@ -91,15 +91,20 @@ def link_loops(crossed, edge_faces, face_edges):
     return out_e, out_f, ptr[: nloops + 1]
 
 
-def isocurve_sleeves(surface: Surface, values: np.ndarray, c: float) -> list[Sleeve]:
-    """Closed loops of the isocurve ``values == c`` as sleeves (crossings strictly inside edges)."""
-    span = float(values.max() - values.min()) or 1.0
-    # keep c off vertex values, so that every crossing lies strictly inside its edge
-    eps = 1e-9 * span
+def _off_vertex_values(values: np.ndarray, c: float, eps: float) -> float:
+    """Nudge c off the vertex values (by 3.1 eps, at most 8 times), so that every crossing of
+    the isocurve lies strictly inside its edge."""
     for _ in range(8):
         if not np.any(np.abs(values - c) < eps):
             break
         c += 3.1 * eps
+    return c
+
+
+def isocurve_sleeves(surface: Surface, values: np.ndarray, c: float) -> list[Sleeve]:
+    """Closed loops of the isocurve ``values == c`` as sleeves (crossings strictly inside edges)."""
+    span = float(values.max() - values.min()) or 1.0
+    c = _off_vertex_values(values, c, 1e-9 * span)
     below = values < c
     E = surface.edges
     crossed = below[E[:, 0]] != below[E[:, 1]]
@@ -112,6 +117,114 @@ def isocurve_sleeves(surface: Surface, values: np.ndarray, c: float) -> list[Sle
     for i in range(len(ptr) - 1):
         s = slice(ptr[i], ptr[i + 1])
         sleeves.append(Sleeve(out_e[s].copy(), t[s].copy(), out_f[s].copy(), float(c)))
+    return sleeves
+
+
+@njit(cache=True)
+def _link_all(lo, hi, cs, edge_faces, face_edges):
+    """link_loops for every isovalue cs[k] at once (cs sorted ascending): edge e is crossed by
+    cs[k] when lo[e] < cs[k] <= hi[e] (lo, hi = the smaller and larger end value), exactly the
+    edges whose ends lie on both sides of ``values < cs[k]``. Per isovalue only its crossed
+    edges are visited, in increasing order, as link_loops visits them.
+
+    Returns (edges, faces, loop offsets, first loop of each isovalue (len(cs) + 1))."""
+    ne = len(lo)
+    nc = len(cs)
+    first = np.empty(ne, dtype=np.int64)
+    last = np.empty(ne, dtype=np.int64)
+    count = np.zeros(nc + 1, dtype=np.int64)
+    for e in range(ne):
+        first[e] = np.searchsorted(cs, lo[e], side="right")  # cs[k] > lo
+        last[e] = np.searchsorted(cs, hi[e], side="right")  # cs[k] <= hi
+        for k in range(first[e], last[e]):
+            count[k + 1] += 1
+    for k in range(nc):
+        count[k + 1] += count[k]
+    bucket = np.empty(count[nc], dtype=np.int64)
+    fill = count[:nc].copy()
+    for e in range(ne):  # edges in increasing order within each isovalue
+        for k in range(first[e], last[e]):
+            bucket[fill[k]] = e
+            fill[k] += 1
+    crossed = np.zeros(ne, dtype=np.bool_)
+    seen = np.zeros(ne, dtype=np.bool_)
+    out_e = np.empty(count[nc], dtype=np.int64)
+    out_f = np.empty(count[nc], dtype=np.int64)
+    ptr = np.zeros(count[nc] + 1, dtype=np.int64)
+    loops_of = np.zeros(nc + 1, dtype=np.int64)
+    nloops = 0
+    k_out = 0
+    for k in range(nc):
+        for r in range(count[k], count[k + 1]):
+            crossed[bucket[r]] = True
+        for r in range(count[k], count[k + 1]):
+            e0 = bucket[r]
+            if seen[e0]:
+                continue
+            e = e0
+            f = edge_faces[e0, 0]
+            while True:
+                seen[e] = True
+                nxt = -1
+                for j in range(3):
+                    c = face_edges[f, j]
+                    if c != e and crossed[c]:
+                        nxt = c
+                out_e[k_out] = e
+                out_f[k_out] = f
+                k_out += 1
+                if nxt == e0 or nxt < 0:
+                    break
+                e = nxt
+                f = edge_faces[e, 1] if edge_faces[e, 0] == f else edge_faces[e, 0]
+            nloops += 1
+            ptr[nloops] = k_out
+        for r in range(count[k], count[k + 1]):
+            crossed[bucket[r]] = False
+            seen[bucket[r]] = False
+        loops_of[k + 1] = nloops
+    return out_e[:k_out], out_f[:k_out], ptr[: nloops + 1], loops_of
+
+
+def all_isocurve_sleeves(surface: Surface, values: np.ndarray, levels: np.ndarray
+                         ) -> list[Sleeve]:
+    """``isocurve_sleeves`` for every level in order, concatenated: the same sleeves (same
+    arrays, bit for bit), with one pass over the edges instead of one per level. Levels are
+    nudged off vertex values as there; the vertex values near a level are found in the sorted
+    values (``|values - c| < eps`` is monotone in each value, so only those near c can pass)."""
+    span = float(values.max() - values.min()) or 1.0
+    eps = 1e-9 * span
+    sv = np.sort(values)
+    cs = np.empty(len(levels))
+    for i, c in enumerate(levels):
+        c = float(c)
+        for _ in range(8):
+            a, b = np.searchsorted(sv, [c - 2 * eps, c + 2 * eps])
+            near = sv[max(a - 1, 0):b + 1]
+            if not np.any(np.abs(near - c) < eps):
+                break
+            c += 3.1 * eps
+        cs[i] = c
+    order = np.argsort(cs, kind="stable")
+    E = surface.edges
+    va, vb = values[E[:, 0]], values[E[:, 1]]
+    out_e, out_f, ptr, loops_of = _link_all(np.minimum(va, vb), np.maximum(va, vb), cs[order],
+                                            surface.edge_faces, surface.face_edges)
+    per = {}
+    for r, i in enumerate(order):
+        per[i] = range(loops_of[r], loops_of[r + 1])
+    sleeves = []
+    for i, c in enumerate(cs):
+        loops = per[i]
+        if not len(loops):
+            continue
+        a, b = ptr[loops[0]], ptr[loops[-1] + 1]
+        fa, fb = values[E[out_e[a:b], 0]], values[E[out_e[a:b], 1]]
+        t = (c - fa) / (fb - fa)
+        for L in loops:
+            s = slice(ptr[L] - a, ptr[L + 1] - a)
+            sleeves.append(Sleeve(out_e[a:b][s].copy(), t[s].copy(), out_f[a:b][s].copy(),
+                                  float(c)))
     return sleeves
 
 
@@ -134,14 +247,24 @@ def isovalues(g_max: float, critical_values: np.ndarray, k: int) -> np.ndarray:
     return np.sort(np.concatenate([uniform, mids]))
 
 
-def initial_rings(surface: Surface, values: np.ndarray, critical: list[CriticalPoint], k: int
-                  ) -> list[Sleeve]:
-    """All loops of all isocurves of eq. (1)-(2)."""
+def initial_rings(surface: Surface, values: np.ndarray, critical: list[CriticalPoint], k: int,
+                  fast: bool | None = None) -> list[Sleeve]:
+    """All loops of all isocurves of eq. (1)-(2). ``fast`` (default: stretch.FAST): all levels in
+    one pass (:func:`all_isocurve_sleeves`, the same sleeves); False: one level at a time."""
     cv = np.array([c.value for c in critical], dtype=float)
+    levels = isovalues(float(values.max()), cv, k)
+    if fast if fast is not None else _fast():
+        return all_isocurve_sleeves(surface, values, levels)
     out: list[Sleeve] = []
-    for c in isovalues(float(values.max()), cv, k):
+    for c in levels:
         out.extend(isocurve_sleeves(surface, values, float(c)))
     return out
+
+
+def _fast() -> bool:
+    from . import stretch
+
+    return stretch.FAST
 
 
 def sleeve_from_vertex_loop(surface: Surface, loop: list[int]) -> Sleeve:

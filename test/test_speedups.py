@@ -174,3 +174,29 @@ def test_all_isocurves_in_one_pass_give_the_same_sleeves():
         on = initial_rings(surface, values, cps, 50)
         off = initial_rings(surface, values, cps, 50, fast=False)
         assert [len(s.edges) for s in on] == [len(s.edges) for s in off]
+
+
+def test_separating_on_a_sphere_without_the_search(reference):
+    """rank.separating's genus-0 shortcut against the breadth-first search: on a bottle (genus
+    0) every ring with an odd crossing separates, on a mug and a genus-2 solid the search runs;
+    sleeves from every initial ring and its stretched loop, plus a sleeve crossing one edge twice."""
+    from rope_caging.cage.rank import is_sphere, separating
+
+    seen = set()
+    for mesh, sphere in ((shapes.bottle(faces_hint=1500), True), (shapes.mug(faces_hint=2000), False),
+                         (shapes.genus2(faces_hint=2000), False)):
+        surface, _ = prepare_mesh(mesh.vertices, mesh.faces, Params())
+        assert is_sphere(surface) is sphere
+        field = compute_field(surface, np.array([0.0, 0.0, 1.0]), 0.002)
+        sleeves = initial_rings(surface, field.values, critical_points(surface, field), 20)
+        sleeves += [stretch.stretch(surface, s)[1] for s in sleeves[::3]]
+        twice = type(sleeves[0])(np.array([sleeves[0].edges[0]] * 2), np.array([0.3, 0.6]),
+                                 np.array([sleeves[0].faces[0]] * 2))
+        for s in sleeves + [twice]:
+            if len(s.edges) == 0:
+                continue
+            fast = separating(surface, s, is_sphere(surface))
+            ref = reference(separating, surface, s, is_sphere(surface))
+            assert fast == ref
+            seen.add((sphere, ref))
+    assert {(True, True), (True, False), (False, True), (False, False)} <= seen

@@ -34,16 +34,49 @@ def inward_normals(surface: Surface, a: np.ndarray, b: np.ndarray, t: np.ndarray
     return -n / ln
 
 
-def separating(surface: Surface, sleeve: Sleeve) -> bool:
+def is_sphere(surface: Surface) -> bool:
+    """Whether the surface is one closed genus-0 component (Euler characteristic 2, connected)."""
+    if surface.euler != 2:
+        return False
+    ptr, idx, _ = surface.adjacency
+    return _reach_all(ptr, idx)
+
+
+@njit(cache=True)
+def _reach_all(ptr, idx):
+    nv = len(ptr) - 1
+    seen = np.zeros(nv, dtype=np.bool_)
+    queue = np.empty(nv, dtype=np.int64)
+    seen[0] = True
+    queue[0] = 0
+    head, tail = 0, 1
+    while head < tail:
+        v = queue[head]
+        head += 1
+        for p in range(ptr[v], ptr[v + 1]):
+            u = idx[p]
+            if not seen[u]:
+                seen[u] = True
+                queue[tail] = u
+                tail += 1
+    return tail == nv
+
+
+def separating(surface: Surface, sleeve: Sleeve, sphere: bool | None = None) -> bool:
     """Whether cutting the surface along the ring disconnects it.
 
     The rope, pushed infinitesimally into its sleeve, crosses exactly the sleeve's edges; it
     separates the surface exactly when the two ends of a crossed edge cannot be joined through
-    edges it does not cross (an odd number of times)."""
+    edges it does not cross (an odd number of times). ``sphere`` (:func:`is_sphere`, with
+    stretch.FAST): on a connected genus-0 surface every closed curve is null-homologous mod 2,
+    so the edges it crosses an odd number of times are the boundary of a set of vertices and
+    the search would find the ends of any of them apart: the answer is whether there is one."""
     ptr, idx, eid = surface.adjacency
     odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
     if not odd.any():
         return False
+    if sphere and stretch.FAST:
+        return True
     a, b = surface.edges[np.flatnonzero(odd)[0]]
     return not _joined(ptr, idx, eid, odd, int(a), int(b))
 
@@ -236,12 +269,13 @@ def finish_rings(surface: Surface, stretched: list[tuple[Sleeve, Sleeve]], param
         groups.append(g)
         by_key[key] = g
     rings, sleeves = [], []
+    sphere = is_sphere(surface) if groups and stretch.FAST else None
     for i, g in enumerate(groups):
         rings.append(Ring(
             id=i, points=g["pts"], normals=inward_normals(surface, g["a"], g["b"], g["t"]),
             edge_a=g["a"], edge_b=g["b"], edge_t=g["t"], length=g["length"],
             initial_length=g["initial_length"], support=g["support"], moved=g["score"],
-            separating=separating(surface, g["sleeve"]), isovalue=g["sleeve"].isovalue,
+            separating=separating(surface, g["sleeve"], sphere), isovalue=g["sleeve"].isovalue,
             initial_points=g["init"], source=g["source"]))
         sleeves.append(g["sleeve"])
     return rings, dropped, sleeves

@@ -20,6 +20,7 @@ from .cage.classify import classify
 from .cage.rank import finish_rings, rank_rings
 from .model.results import MeshInfo, Plan, Ring
 from .mesh.rings import initial_rings
+from .mesh import stretch as _stretch
 from .mesh.stretch import COLLAPSED, CONVERGED, stretch_all
 from .mesh.surface import Surface
 from .mesh.topology import critical_points
@@ -94,7 +95,8 @@ def plan_surface(surface: Surface, info: MeshInfo, params: Params, up: np.ndarra
     timing["topology"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    sleeves = initial_rings(surface, field.values, critical, params["num_isovalues"])
+    sleeves = initial_rings(surface, field.values, critical, params["num_isovalues"],
+                            fast=_stretch.FAST)
     timing["rings"] = time.perf_counter() - t
 
     n_iso = len(sleeves)

@@ -248,23 +248,18 @@ def isovalues(g_max: float, critical_values: np.ndarray, k: int) -> np.ndarray:
 
 
 def initial_rings(surface: Surface, values: np.ndarray, critical: list[CriticalPoint], k: int,
-                  fast: bool | None = None) -> list[Sleeve]:
-    """All loops of all isocurves of eq. (1)-(2). ``fast`` (default: stretch.FAST): all levels in
-    one pass (:func:`all_isocurve_sleeves`, the same sleeves); False: one level at a time."""
+                  fast: bool = True) -> list[Sleeve]:
+    """All loops of all isocurves of eq. (1)-(2). ``fast``: all levels in one pass
+    (:func:`all_isocurve_sleeves`, the same sleeves); False: one level at a time (the pipeline
+    passes stretch.FAST)."""
     cv = np.array([c.value for c in critical], dtype=float)
     levels = isovalues(float(values.max()), cv, k)
-    if fast if fast is not None else _fast():
+    if fast:
         return all_isocurve_sleeves(surface, values, levels)
     out: list[Sleeve] = []
     for c in levels:
         out.extend(isocurve_sleeves(surface, values, float(c)))
     return out
-
-
-def _fast() -> bool:
-    from . import stretch
-
-    return stretch.FAST
 
 
 def sleeve_from_vertex_loop(surface: Surface, loop: list[int]) -> Sleeve:

@@ -53,6 +53,29 @@ def crossing_labels(surface: Surface, below: np.ndarray) -> tuple[np.ndarray, np
 
 
 @njit(cache=True)
+def _walk_loop(e0, crossed, seen, edge_faces, face_edges, out_e, out_f, k):
+    """Walk the loop of crossed edges from edge e0 through its faces into out_e, out_f from
+    position k (marking its edges seen); returns the position after it."""
+    e = e0
+    f = edge_faces[e0, 0]
+    while True:
+        seen[e] = True
+        # the other crossed edge of face f
+        nxt = -1
+        for j in range(3):
+            c = face_edges[f, j]
+            if c != e and crossed[c]:
+                nxt = c
+        out_e[k] = e
+        out_f[k] = f
+        k += 1
+        if nxt == e0 or nxt < 0:
+            return k
+        e = nxt
+        f = edge_faces[e, 1] if edge_faces[e, 0] == f else edge_faces[e, 0]
+
+
+@njit(cache=True)
 def link_loops(crossed, edge_faces, face_edges):
     """Walk the crossed edges through their faces into ordered loops (CSR)."""
     ne = len(crossed)
@@ -69,23 +92,7 @@ def link_loops(crossed, edge_faces, face_edges):
     for e0 in range(ne):
         if not crossed[e0] or seen[e0]:
             continue
-        e = e0
-        f = edge_faces[e0, 0]
-        while True:
-            seen[e] = True
-            # the other crossed edge of face f
-            nxt = -1
-            for j in range(3):
-                c = face_edges[f, j]
-                if c != e and crossed[c]:
-                    nxt = c
-            out_e[k] = e
-            out_f[k] = f
-            k += 1
-            if nxt == e0 or nxt < 0:
-                break
-            e = nxt
-            f = edge_faces[e, 1] if edge_faces[e, 0] == f else edge_faces[e, 0]
+        k = _walk_loop(e0, crossed, seen, edge_faces, face_edges, out_e, out_f, k)
         nloops += 1
         ptr[nloops] = k
     return out_e, out_f, ptr[: nloops + 1]
@@ -161,22 +168,7 @@ def _link_all(lo, hi, cs, edge_faces, face_edges):
             e0 = bucket[r]
             if seen[e0]:
                 continue
-            e = e0
-            f = edge_faces[e0, 0]
-            while True:
-                seen[e] = True
-                nxt = -1
-                for j in range(3):
-                    c = face_edges[f, j]
-                    if c != e and crossed[c]:
-                        nxt = c
-                out_e[k_out] = e
-                out_f[k_out] = f
-                k_out += 1
-                if nxt == e0 or nxt < 0:
-                    break
-                e = nxt
-                f = edge_faces[e, 1] if edge_faces[e, 0] == f else edge_faces[e, 0]
+            k_out = _walk_loop(e0, crossed, seen, edge_faces, face_edges, out_e, out_f, k_out)
             nloops += 1
             ptr[nloops] = k_out
         for r in range(count[k], count[k + 1]):

@@ -71,12 +71,12 @@ def separating(surface: Surface, sleeve: Sleeve, sphere: bool | None = None) -> 
     stretch.FAST): on a connected genus-0 surface every closed curve is null-homologous mod 2,
     so the edges it crosses an odd number of times are the boundary of a set of vertices and
     the search would find the ends of any of them apart: the answer is whether there is one."""
+    if sphere and stretch.FAST:  # (the edge counts of the sleeve alone, not of every edge)
+        return bool(np.any(np.unique(sleeve.edges, return_counts=True)[1] % 2 == 1))
     ptr, idx, eid = surface.adjacency
     odd = np.bincount(sleeve.edges, minlength=len(surface.edges)) % 2 == 1
     if not odd.any():
         return False
-    if sphere and stretch.FAST:
-        return True
     a, b = surface.edges[np.flatnonzero(odd)[0]]
     return not _joined(ptr, idx, eid, odd, int(a), int(b))
 

@@ -152,12 +152,12 @@ def _solve_cyclic(a, b, rhs, n):
 @njit(cache=True)
 def _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L):
     """One line-search trial: tnew = clamp(st + alpha step) on the active crossings (st
-    elsewhere); whether the rope through tnew is shorter than L.
+    elsewhere); the length of the rope through tnew if it is shorter than L, else -1.
 
     The same arithmetic as filling tnew and calling _length (same point formula on the same
     edge end points, here gathered into PA, PB; same summation order), so it takes the same
-    decision; it stops as soon as the running sum reaches L (a sum of non-negative terms never
-    decreases in floating point), which a rejected trial usually does well before the end."""
+    decision and a shorter trial's length is _length(tnew) to the last bit; it stops as soon as
+    the running sum reaches L (a sum of non-negative terms never decreases in floating point)."""
     for i in range(n):
         v = st[i] + alpha * step[i] if active[i] else st[i]
         tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
@@ -173,9 +173,9 @@ def _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L):
         z = (1.0 - t) * PA[i, 2] + t * PB[i, 2]
         acc += math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
         if acc >= L:
-            return False
+            return -1.0
         px, py, pz = x, y, z
-    return acc < L
+    return acc if acc < L else -1.0
 
 
 @njit(cache=True)
@@ -215,6 +215,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
                 PB[i, k] = V[b, k]
     tiny = 1e-14
     L = 0.0
+    L_st = -1.0  # _length(st) once a trial was accepted (its sum, the same numbers)
     converged = False
     iters = 0
     for it in range(max_iter):
@@ -303,6 +304,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
                 step[i] = rhs[i] / diag[i]
         alpha = 1.0
         accepted = False
+        Lnew = -1.0
         for i in range(n):
             if push[i] != 0.0:
                 step[i] = push[i]
@@ -311,7 +313,8 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
             for i in range(n):
                 active[i] = free[i] or push[i] != 0.0
             for ls in range(40):
-                if _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L):
+                Lnew = _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L)
+                if Lnew >= 0.0:
                     accepted = True
                     break
                 alpha *= 0.5
@@ -330,7 +333,11 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
             break
         for i in range(n):
             st[i] = tnew[i]
-    return _length(V, edges, se, st, n), converged, iters
+        if fast:
+            L_st = Lnew  # the length of the rope through st, as _length computes it
+    if L_st < 0.0:
+        L_st = _length(V, edges, se, st, n)
+    return L_st, converged, iters
 
 
 @njit(cache=True)

@@ -1,8 +1,8 @@
 """Same results with and without the speed-ups: `python bench/bench_switches.py [--switch fast]
 [--repeat N] [--sizes 5000 ...] [MESH ...]` (default: the generated 5k shapes and every model in
-../shared/meshes; `--sizes` with no value: models only).
+../shared/meshes when no MESH is given; `--sizes` with no value: no generated shapes).
 
-Per mesh, plans with the switch on and off (interleaved, in one process, one core unless
+Per mesh, after one untimed plan each way, plans with the switch on and off (interleaved, in one process, one core unless
 NUMBA_NUM_THREADS says otherwise), then compares the two plans: the same number of rings, each
 ring's length within 1e-6 relative, the same kind, cage kind, support and `moved`, the same
 grasps (ring, position, finger tips, score). Prints per mesh the median process CPU time of the
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     names = SWITCHES[a.switch]
     cases = []
-    if not a.meshes:
+    if a.sizes:
         from rope_caging.objects.shapes import bottle, genus2, mug
         for n in a.sizes:
             for name, fn in (("bottle", bottle), ("mug", mug), ("genus2", genus2)):
@@ -98,6 +98,8 @@ def main(argv=None) -> int:
         cpu = {True: [], False: []}
         st = {True: [], False: []}
         plans = {}
+        for on in (False, True):  # warm-up: imports and caches, paid by neither side
+            timed(V, F, params, names, on)
         for _ in range(a.repeat):
             for on in (False, True):
                 plan, c = timed(V, F, params, names, on)

@@ -1,9 +1,64 @@
-"""ament_python package rope_caging; also installs with plain pip (no ROS needed)."""
+"""ament_python package rope_caging; also installs with plain pip (no ROS needed).
+
+Building it (pip install [-e] ., colcon build) also compiles the numba kernels into the tree that
+is installed (rope_caging/kernels.py), so that the first plan loads them instead of compiling.
+"""
+import os
+import subprocess
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.build_py import build_py
+from setuptools.command.develop import develop
 
 package_name = "rope_caging"
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def compile_kernels(tree: str) -> None:
+    """Run ``rope-caging compile`` on the package in ``tree``: numba caches the kernels beside
+    those sources (``__pycache__/*.nbi, *.nbc``), where the installed package looks for them.
+    Never fails the build: without the planner's dependencies here (a build environment without
+    pyproject.toml's build requirements) it says so, and the first plan compiles instead.
+    ROPE_CAGING_NO_COMPILE=1 skips it."""
+    if os.environ.get("ROPE_CAGING_NO_COMPILE"):
+        return
+    env = dict(os.environ)
+    env.pop("NUMBA_CACHE_DIR", None)  # the cache must sit beside the sources it belongs to
+    env.pop("NUMBA_DISABLE_JIT", None)
+    env["PYTHONPATH"] = os.pathsep.join([tree] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH")
+                                                  else []))
+    print(f"rope_caging: compiling the numba kernels into {tree} (about a minute)", flush=True)
+    run = subprocess.run([sys.executable, "-m", "rope_caging.cli", "compile"], cwd=tree, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = run.stdout.strip().splitlines() or ["(no output)"]
+    if run.returncode == 0:
+        print("rope_caging: " + lines[-1], flush=True)
+    else:
+        print("rope_caging: WARNING: the numba kernels were not compiled at build time, the "
+              "first plan compiles them (`rope-caging compile` does it ahead):\n  "
+              + "\n  ".join(lines[-5:]), file=sys.stderr, flush=True)
+
+
+class BuildPy(build_py):
+    """build_py, then the kernels compiled into the built tree (pip's wheel, colcon build); in
+    an editable build (pip install -e) into the sources themselves."""
+
+    def run(self) -> None:
+        super().run()
+        compile_kernels(HERE if getattr(self, "editable_mode", False)
+                        else os.path.abspath(self.build_lib))
+
+
+class Develop(develop):
+    """setup.py develop (colcon build --symlink-install), then the kernels compiled in place."""
+
+    def run(self) -> None:
+        super().run()
+        if not getattr(self, "uninstall", False):
+            compile_kernels(HERE)
+
 
 setup(
     name=package_name,
@@ -44,7 +99,8 @@ setup(
         "test": ["pytest>=7", "pytest-xdist>=3.2", "potpourri3d>=1.0", "open3d>=0.18",
                  "hypothesis>=6.100", "dask[distributed]>=2024.1", "pyarrow>=14", "pybullet>=3.2"],
     },
-    zip_safe=True,
+    cmdclass={"build_py": BuildPy, "develop": Develop},
+    zip_safe=False,  # numba's kernel cache lives beside the sources
     maintainer="rope_caging developers",
     maintainer_email="rope-caging@example.com",
     description="Rope caging and grasping planner (Kwok et al., ICRA 2016) for ROS 2 Jazzy",

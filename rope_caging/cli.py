@@ -259,16 +259,12 @@ def _compile_notice() -> None:
 
 
 def cmd_compile(args: argparse.Namespace) -> int:
+    from .kernels import compile_ahead
     from .mesh.stretch import kernel_cache_dir, kernels_cached
-    from .pipeline import plan_mesh
-    from .service.planning import warmup_mesh
 
-    was = kernels_cached()
-    t = time.perf_counter()
-    v, f = warmup_mesh()
-    plan_mesh(v, f)  # every stage of a mesh plan on a small torus, grasps included
-    print(f"numba kernels {'were already cached' if was else 'compiled'} in "
-          f"{time.perf_counter() - t:.1f} s; cache: {kernel_cache_dir()}")
+    counts, seconds = compile_ahead()  # every stage of a mesh plan on a small torus
+    print(f"numba kernels: {counts.compiled} specialisations compiled, {counts.loaded} loaded "
+          f"from the cache, in {seconds:.1f} s; cache: {kernel_cache_dir()}")
     return 0 if kernels_cached() is not False else 1
 
 

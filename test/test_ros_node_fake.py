@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import threading
 import types as pytypes
 from types import SimpleNamespace
 
@@ -223,13 +224,32 @@ def test_topics_qos_and_service(node_module):
     assert node.destroyed
 
 
-def test_warm_up_at_start(node_module):
-    calls = []
-    node = node_module.RopeCagingNode(planners=fake_planners(calls))
+def test_warm_up_at_start(node_module, monkeypatch):
+    calls, seen = [], []
+    made = FakeNode.__init__
+
+    def init(self, *args, **kwargs):
+        made(self, *args, **kwargs)
+        seen.append(self)
+
+    monkeypatch.setattr(FakeNode, "__init__", init)
+
+    def mesh(vertices, faces, params=None, up=None):  # what exists while the warm-up plans
+        calls.append(len(vertices))
+        node = seen[-1]
+        seen.append((dict(node.subs), dict(node.services), threading.current_thread()))
+        return make_plan()
+
+    node = node_module.RopeCagingNode(planners=L.Planners(mesh, lambda p, q: [make_plan()]))
     try:
         assert node.core.worker.wait_idle(5)
-        assert calls == [288]  # the warm-up torus
-        assert any("warm-up plan" in m for lv, m in node.logger.records if lv == "info")
+        assert calls == [288]  # the warm-up torus, planned once
+        # in the constructor's thread, before any subscription or service existed: no input
+        # can wait on the kernels
+        assert seen[-1] == ({}, {}, threading.current_thread())
+        assert set(node.subs) == {"cloud", "mesh", "mesh_plain"} and "plan_grasps" in node.services
+        warm = [m for lv, m in node.logger.records if lv == "info" and "warm-up plan" in m]
+        assert len(warm) == 1 and "numba kernels:" in warm[0]
     finally:
         node.destroy_node()
     calls.clear()

@@ -78,8 +78,9 @@ class RopeCagingNode(Node):
 
     def __init__(self, planners: logic.Planners | None = None, warm_up: bool = True,
                  **kwargs: Any) -> None:
-        """``warm_up``: plan a small torus in the worker at start-up (numba compiles then, not
-        on the first real input)."""
+        """``warm_up``: plan a small torus before subscribing and advertising the service, so
+        that numba's kernels are loaded (from the install's cache; compiled if it has none)
+        before any input can arrive."""
         super().__init__(NODE_NAME, **kwargs)
         self._names = [s.name for s in logic.node_specs()]
         for spec in logic.node_specs():
@@ -111,7 +112,10 @@ class RopeCagingNode(Node):
         self.core = logic.PlannerCore(
             RclpyTypes(), self.current_params, self._publish, self.get_logger(), planners,
             clock=lambda: self.get_clock().now().nanoseconds * 1e-9,
-        ).start(warm_up=warm_up)
+        )
+        if warm_up:  # in this thread: no subscription or service exists until it is done
+            self.core.warm_up()
+        self.core.start()
 
         inputs = MutuallyExclusiveCallbackGroup()
         service = MutuallyExclusiveCallbackGroup()

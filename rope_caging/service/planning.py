@@ -13,6 +13,7 @@ from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
+from ..kernels import compile_counts, warmup_mesh
 from ..model.errors import InputError, ParameterError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
@@ -538,21 +539,6 @@ def descriptor_info(spec: ParamSpec) -> DescriptorInfo:
 
 # --- the node's behaviour ------------------------------------------------------------------------
 
-def warmup_mesh(nu: int = 24, nv: int = 12, R: float = 0.05, r: float = 0.015
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """A small closed torus standing on z = 0 (numpy only) for the start-up warm-up plan."""
-    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
-                       indexing="ij")
-    verts = np.column_stack([((R + r * np.cos(v)) * np.cos(u)).ravel(), (r * np.sin(v)).ravel(),
-                             ((R + r * np.cos(v)) * np.sin(u) + R + r).ravel()])
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                            np.stack([a, c, d], -1).reshape(-1, 3)])
-    return verts, faces
-
-
 def threading_report() -> str:
     """One log line on numba's threading layer and how concurrent plans share the kernel."""
     try:
@@ -565,6 +551,17 @@ def threading_report() -> str:
     return (f"numba threading layer: {name} ({how}), {threads} threads; a service plan runs "
             f"beside a topic plan, but one plan at a time enters the parallel ring-stretching "
             f"kernel (a lock, taken per batch of rings when a deadline applies)")
+
+
+def kernel_report() -> str:
+    """numba's kernels in this process so far: how many specialisations were loaded from the
+    cache and how many compiled (a compile means the install's cache was missing or stale)."""
+    try:
+        counts = compile_counts()
+    except Exception as exc:  # noqa: BLE001 - a report, never a reason not to start
+        return f"numba kernels unknown ({type(exc).__name__}: {exc})"
+    return (f"numba kernels: {counts.loaded} loaded from the cache, {counts.compiled} compiled"
+            + (" (no usable cache: see `rope-caging compile`)" if counts.compiled else ""))
 
 
 @dataclass
@@ -601,24 +598,29 @@ class PlannerCore:
         self._overdue = 0  # service plans answered as timed out that are still running
 
     def start(self, warm_up: bool = False) -> "PlannerCore":
-        """Start the worker; with ``warm_up`` it first plans a small torus so that the first
-        real input does not pay for numba's compilation (a real input arriving meanwhile
-        replaces the warm-up, latest wins). Logs numba's threading layer first."""
+        """Start the worker; with ``warm_up`` it first plans a small torus (:meth:`warm_up`) in
+        the worker (a real input arriving meanwhile replaces it, latest wins). Logs numba's
+        threading layer first."""
         self.logger.info(threading_report())
         self.worker.start()
         if warm_up:
             self.queue.put(("warmup", None, (0, 0)))
         return self
 
-    def _warm_up(self, params: Params) -> None:
+    def warm_up(self, params: Params | None = None) -> bool:
+        """Plan a small torus now, in the caller's thread, so that the first real input does not
+        pay for loading (or, without a cache, compiling) numba's kernels; logs how long it took
+        and what the kernels cost. False if the plan failed (logged; inputs are still served)."""
         v, f = warmup_mesh()
         t0 = time.perf_counter()
         try:
-            self.planners.mesh(v, f, params=params)
+            self.planners.mesh(v, f, params=self.params() if params is None else params)
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not stop the node
             self.logger.warning(f"warm-up plan failed ({type(exc).__name__}: {exc})")
-            return
-        self.logger.info(f"warm-up plan ({len(f)} faces) in {time.perf_counter() - t0:.2f} s")
+            return False
+        self.logger.info(f"warm-up plan ({len(f)} faces) in {time.perf_counter() - t0:.2f} s; "
+                         f"{kernel_report()}")
+        return True
 
     def stop(self) -> None:
         self.worker.stop()
@@ -657,7 +659,7 @@ class PlannerCore:
         kind, msg, stamp = item
         params = self.params()
         if kind == "warmup":
-            self._warm_up(params)
+            self.warm_up(params)
             return None
         age = self._too_old(stamp, params)
         if age is not None:

@@ -16,6 +16,7 @@ LAYERS = {
     "rope_caging.cage": 2,
     "rope_caging.grasp": 3,
     "rope_caging.pipeline": 4,
+    "rope_caging.kernels": 4,  # the numba kernels compiled ahead: plans the warm-up objects
     "rope_caging.views": 4,
     "rope_caging.perception": 5,
     "rope_caging.objects": 6,

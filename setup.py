@@ -17,7 +17,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def compile_kernels(tree: str) -> None:
-    """Run ``rope-caging compile`` on the package in ``tree``: numba caches the kernels beside
+    """Run ``rope-caging compile`` (``python -m rope_caging.kernels``: no more imports than a
+    plan) on the package in ``tree``: numba caches the kernels beside
     those sources (``__pycache__/*.nbi, *.nbc``), where the installed package looks for them.
     Never fails the build: without the planner's dependencies here (a build environment without
     pyproject.toml's build requirements) it says so, and the first plan compiles instead.
@@ -30,7 +31,7 @@ def compile_kernels(tree: str) -> None:
     env["PYTHONPATH"] = os.pathsep.join([tree] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH")
                                                   else []))
     print(f"rope_caging: compiling the numba kernels into {tree} (about a minute)", flush=True)
-    run = subprocess.run([sys.executable, "-m", "rope_caging.cli", "compile"], cwd=tree, env=env,
+    run = subprocess.run([sys.executable, "-m", "rope_caging.kernels"], cwd=tree, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = run.stdout.strip().splitlines() or ["(no output)"]
     if run.returncode == 0:

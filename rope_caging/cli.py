@@ -259,13 +259,9 @@ def _compile_notice() -> None:
 
 
 def cmd_compile(args: argparse.Namespace) -> int:
-    from .kernels import compile_ahead
-    from .mesh.stretch import kernel_cache_dir, kernels_cached
+    from .kernels import main as compile_kernels
 
-    counts, seconds = compile_ahead()  # every stage of a mesh plan on a small torus
-    print(f"numba kernels: {counts.compiled} specialisations compiled, {counts.loaded} loaded "
-          f"from the cache, in {seconds:.1f} s; cache: {kernel_cache_dir()}")
-    return 0 if kernels_cached() is not False else 1
+    return compile_kernels()  # every stage of a plan on a small torus and a small bottle
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

@@ -124,5 +124,21 @@ def compile_ahead() -> tuple[CompileCounts, float]:
     return compile_counts(), time.perf_counter() - t
 
 
+def main() -> int:
+    """``rope-caging compile`` and ``python -m rope_caging.kernels`` (setup.py: it needs no
+    more than a plan imports): compile ahead, say what it cost. 0 if the cache now holds the
+    ring-stretching kernel."""
+    from .mesh.stretch import kernel_cache_dir, kernels_cached
+
+    counts, seconds = compile_ahead()
+    print(f"numba kernels: {counts.compiled} specialisations compiled, {counts.loaded} loaded "
+          f"from the cache, in {seconds:.1f} s; cache: {kernel_cache_dir()}", flush=True)
+    return 0 if kernels_cached() is not False else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
 __all__ = ["KERNEL_MODULES", "CompileCounts", "compile_ahead", "compile_counts", "dispatchers",
-           "warmup_bottle", "warmup_mesh"]
+           "main", "warmup_bottle", "warmup_mesh"]

@@ -1,15 +1,17 @@
-"""The first plan in a fresh process: with numba's kernel cache empty (cold) and filled (warm).
+"""The first plan in a fresh process: with numba's kernel cache empty (cold), filled by the
+install's compile step only (installed), and filled by a plan of the same input (warm).
 
     python bench/bench_first_plan.py                  # demo bottle and a scanned bottle, 3 each
     python bench/bench_first_plan.py --runs 5 --only demo
 
 Each run is a new ``python -m rope_caging.cli`` process, one core (NUMBA_NUM_THREADS=1), timed
-from start to exit (imports, kernel loading or compiling, the plan). *cold*: NUMBA_CACHE_DIR is a
-new empty directory, so numba compiles every kernel the plan calls (what the first plan after an
-install paid before the kernels were compiled at install time); *warm*: the directory a previous
-run filled; *installed*: the cache the package was installed with (NUMBA_CACHE_DIR unset). The
-cloud is a 3-view synthetic scan of the demo bottle (objects.synthetic.scan_object), written once
-into the work directory. Medians over ``--runs`` processes; the machine may be shared.
+from start to exit (imports, loading or compiling the kernels, the plan), each with a new
+NUMBA_CACHE_DIR. *cold*: the directory is empty, numba compiles every kernel the plan calls (the
+first plan after an install before the build compiled them); *installed*: the directory was
+filled by ``python -m rope_caging.kernels`` alone (what setup.py runs when it builds the package;
+its time is reported as *compile step*); *warm*: the directory the cold run filled. The cloud
+is a 3-view synthetic scan of the demo bottle (objects.synthetic.scan_object), written once into
+the work directory. Medians over ``--runs`` processes; the machine may be shared.
 """
 from __future__ import annotations
 
@@ -25,14 +27,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(args: list[str], cache: str | None) -> float:
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    env.pop("NUMBA_CACHE_DIR", None)
-    if cache is not None:
-        env["NUMBA_CACHE_DIR"] = cache
+def _run(args: list[str], cache: str, module: str = "rope_caging.cli") -> float:
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", NUMBA_CACHE_DIR=cache)
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "rope_caging.cli", *args], cwd=ROOT, env=env,
-                   check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env, check=True,
+                   stdout=subprocess.DEVNULL)
     return time.perf_counter() - t
 
 
@@ -52,23 +51,24 @@ def main() -> int:
 
         save_cloud(cloud, synthetic.scan_object(shapes.SHAPES["bottle"]()).points)
     cases = {"demo": ["demo", "bottle"], "cloud": ["plan", str(cloud)]}
+    med = statistics.median
     for name, args in cases.items():
         if a.only and name != a.only:
             continue
-        cold, warm, inst = [], [], []
-        for i in range(a.runs):
-            cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
+        cold, warm, ahead, inst = [], [], [], []
+        for _ in range(a.runs):
             if not a.no_cold:
+                cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
                 cold.append(_run(args, cache))
-            else:
-                _run(args, cache)
-            warm.append(_run(args, cache))
-            inst.append(_run(args, None))
+                warm.append(_run(args, cache))
+            cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
+            ahead.append(_run([], cache, module="rope_caging.kernels"))
+            inst.append(_run(args, cache))
         line = f"{name:6s}"
         if cold:
-            line += f" cold {statistics.median(cold):6.1f} s"
-        line += (f"  warm {statistics.median(warm):6.2f} s  installed cache "
-                 f"{statistics.median(inst):6.2f} s  (medians of {a.runs} processes)")
+            line += f" cold {med(cold):6.1f} s  warm {med(warm):6.2f} s "
+        line += (f" installed {med(inst):6.2f} s  (compile step {med(ahead):6.1f} s; medians of "
+                 f"{a.runs} processes)")
         print(line, flush=True)
     return 0
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -78,8 +77,9 @@ def _parser() -> argparse.ArgumentParser:
 
     _batch_parser(sub)
 
-    sub.add_parser("compile", help="compile the numba kernels into numba's cache now (once after "
-                   "an install or an update; otherwise the first plan waits for it)")
+    sub.add_parser("compile", help="compile the numba kernels into numba's cache now (the build "
+                   "does it at install; after a numba update or with NUMBA_CACHE_DIR set, the first "
+                   "plan would wait for it)")
 
     _verify_parser(sub)
 
@@ -254,8 +254,9 @@ def _compile_notice() -> None:
     from .mesh.stretch import kernels_cached
 
     if kernels_cached() is False:
-        print("compiling the numba kernels first (once after an install or an update, about a "
-              "minute of CPU; `rope-caging compile` does it ahead)", file=sys.stderr, flush=True)
+        print("compiling the numba kernels first (numba's cache has none for these sources, this "
+              "numba and this CPU: about a minute of CPU, once; the install normally does it, "
+              "`rope-caging compile` does it ahead)", file=sys.stderr, flush=True)
 
 
 def cmd_compile(args: argparse.Namespace) -> int:

@@ -56,7 +56,8 @@ def _njit_modules() -> set[str]:
             if isinstance(fn, ast.FunctionDef):
                 for dec in fn.decorator_list:
                     target = dec.func if isinstance(dec, ast.Call) else dec
-                    name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+                    name = (target.attr if isinstance(target, ast.Attribute)
+                            else getattr(target, "id", ""))
                     if name in ("njit", "jit"):
                         out.add(".".join(p.relative_to(ROOT).with_suffix("").parts))
     return out

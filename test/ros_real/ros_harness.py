@@ -27,8 +27,8 @@ REASON = ("needs a ROS 2 Jazzy environment with rope_caging and rope_caging_inte
           "sourced (colcon build --base-paths src/rope_caging src/rope_caging/msg_defs; "
           "source install/setup.bash): see README, 'Tests on real ROS 2'")
 START_TIMEOUT = 600.0
-"""Seconds for a node to start and finish its warm-up plan: the first start after a build
-compiles the numba kernels of the installed copy (20-60 s here, more on a loaded machine)."""
+"""Seconds for a node to start and finish its warm-up plan (a few seconds: the build compiled the
+installed copy's numba kernels; room for compiling them, 20-60 s, should that cache not fit)."""
 TIMEOUT = 120.0
 """Seconds to wait for one answer or output (planning takes well under a second)."""
 
@@ -229,8 +229,9 @@ class Node:
         return f"{self.namespace}/{self.name}"
 
     def wait_ready(self, timeout: float = START_TIMEOUT) -> "Node":
-        """Wait for the warm-up plan (numba compiled, the worker free)."""
-        self.proc.wait_log(r"warm-up plan", timeout)
+        """Wait until the node is ready: its warm-up plan done (the kernels loaded), then its
+        subscriptions and service made ('ready: inputs ...')."""
+        self.proc.wait_log(r"ready: inputs", timeout)
         return self
 
     def alive(self) -> bool:

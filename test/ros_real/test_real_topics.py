@@ -3,6 +3,7 @@ file), inputs published by this test's process, outputs read back in the input's
 bad inputs are logged and the node keeps serving."""
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -50,6 +51,16 @@ def io(node, client):
 def wait_outputs(out, stamp, timeout=h.TIMEOUT):
     ok = h.wait_until(lambda: all(h.with_stamp(msgs, stamp) for msgs in out.values()), timeout)
     assert ok, {k: [h.stamp_of(m) for m in v] for k, v in out.items()}
+
+
+def test_the_node_loads_its_kernels_from_the_build_before_it_subscribes(node):
+    """The warm-up plan is logged before 'ready:' (subscriptions and service made after it), and
+    colcon build's kernel cache served it: every kernel loaded, none compiled at start-up."""
+    log = node.proc.log()
+    warm, ready = log.find("warm-up plan"), log.find("ready: inputs")
+    assert 0 <= warm < ready, node.proc.tail()
+    line = log[warm:].splitlines()[0]
+    assert re.search(r"numba kernels: [1-9]\d* loaded from the cache, 0 compiled", line), line
 
 
 def test_stamped_mesh_gives_outputs_in_its_frame_and_stamp(node, io):

@@ -10,7 +10,11 @@ from glob import glob
 
 from setuptools import find_packages, setup
 from setuptools.command.build_py import build_py
-from setuptools.command.develop import develop
+
+try:  # setup.py develop (colcon build --symlink-install); setuptools may drop it one day
+    from setuptools.command.develop import develop
+except ImportError:  # pragma: no cover
+    develop = None
 
 package_name = "rope_caging"
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -52,13 +56,17 @@ class BuildPy(build_py):
                         else os.path.abspath(self.build_lib))
 
 
-class Develop(develop):
-    """setup.py develop (colcon build --symlink-install), then the kernels compiled in place."""
+COMMANDS = {"build_py": BuildPy}
+if develop is not None:
+    class Develop(develop):
+        """setup.py develop (colcon build --symlink-install), then the kernels compiled in place."""
 
-    def run(self) -> None:
-        super().run()
-        if not getattr(self, "uninstall", False):
-            compile_kernels(HERE)
+        def run(self) -> None:
+            super().run()
+            if not getattr(self, "uninstall", False):
+                compile_kernels(HERE)
+
+    COMMANDS["develop"] = Develop
 
 
 setup(
@@ -100,7 +108,7 @@ setup(
         "test": ["pytest>=7", "pytest-xdist>=3.2", "potpourri3d>=1.0", "open3d>=0.18",
                  "hypothesis>=6.100", "dask[distributed]>=2024.1", "pyarrow>=14", "pybullet>=3.2"],
     },
-    cmdclass={"build_py": BuildPy, "develop": Develop},
+    cmdclass=COMMANDS,
     zip_safe=False,  # numba's kernel cache lives beside the sources
     maintainer="rope_caging developers",
     maintainer_email="rope-caging@example.com",

@@ -17,22 +17,32 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+CPU: list[float] = []  # the child's CPU seconds of each _run, in order
+
+
 def _run(args: list[str], cache: str, module: str = "rope_caging.cli") -> float:
+    """Wall seconds of one fresh process (its CPU seconds appended to CPU)."""
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", NUMBA_CACHE_DIR=cache)
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env, check=True,
                    stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+    return wall
 
 
 def main() -> int:
@@ -55,21 +65,23 @@ def main() -> int:
     for name, args in cases.items():
         if a.only and name != a.only:
             continue
-        cold, warm, ahead, inst = [], [], [], []
+        times: dict[str, list[tuple[float, float]]] = {k: [] for k in
+                                                       ("cold", "warm", "installed", "compile step")}
+
+        def timed(key: str, *run_args: Any, **kw: Any) -> None:
+            times[key].append((_run(*run_args, **kw), CPU[-1]))
+
         for _ in range(a.runs):
             if not a.no_cold:
                 cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
-                cold.append(_run(args, cache))
-                warm.append(_run(args, cache))
+                timed("cold", args, cache)
+                timed("warm", args, cache)
             cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
-            ahead.append(_run([], cache, module="rope_caging.kernels"))
-            inst.append(_run(args, cache))
-        line = f"{name:6s}"
-        if cold:
-            line += f" cold {med(cold):6.1f} s  warm {med(warm):6.2f} s "
-        line += (f" installed {med(inst):6.2f} s  (compile step {med(ahead):6.1f} s; medians of "
-                 f"{a.runs} processes)")
-        print(line, flush=True)
+            timed("compile step", [], cache, module="rope_caging.kernels")
+            timed("installed", args, cache)
+        cells = [f"{k} {med(w for w, _ in v):.2f} s (CPU {med(c for _, c in v):.2f} s)"
+                 for k, v in times.items() if v]
+        print(f"{name:6s} " + ", ".join(cells) + f"; medians of {a.runs} processes", flush=True)
     return 0
 
 

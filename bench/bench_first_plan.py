@@ -7,9 +7,10 @@ install's compile step only (installed), and filled by a plan of the same input 
 Each run is a new ``python -m rope_caging.cli`` process, one core (NUMBA_NUM_THREADS=1), timed
 from start to exit (imports, loading or compiling the kernels, the plan), each with a new
 NUMBA_CACHE_DIR. *cold*: the directory is empty, numba compiles every kernel the plan calls (the
-first plan after an install before the build compiled them); *installed*: the directory was
-filled by ``python -m rope_caging.kernels`` alone (what setup.py runs when it builds the package;
-its time is reported as *compile step*); *warm*: the directory the cold run filled. The cloud
+first plan after an install before the build compiled them); *warm*: the directory the cold run
+filled; *installed*: a directory filled by ``python -m rope_caging.kernels`` alone (what
+setup.py runs when it builds the package; its time, once per input, is the *compile step*),
+the same for every run (a plan that finds all its kernels there writes nothing to it). The cloud
 is a 3-view synthetic scan of the demo bottle (objects.synthetic.scan_object), written once into
 the work directory. Medians over ``--runs`` processes; the machine may be shared.
 """
@@ -71,14 +72,15 @@ def main() -> int:
         def timed(key: str, *run_args: Any, **kw: Any) -> None:
             times[key].append((_run(*run_args, **kw), CPU[-1]))
 
+        installed = tempfile.mkdtemp(prefix="cache_", dir=a.work)
+        timed("compile step", [], installed, module="rope_caging.kernels")
         for _ in range(a.runs):
             if not a.no_cold:
                 cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
                 timed("cold", args, cache)
                 timed("warm", args, cache)
-            cache = tempfile.mkdtemp(prefix="cache_", dir=a.work)
-            timed("compile step", [], cache, module="rope_caging.kernels")
-            timed("installed", args, cache)
+            # the same cache each time: a plan that finds every kernel there writes nothing
+            timed("installed", args, installed)
         cells = [f"{k} {med(w for w, _ in v):.2f} s (CPU {med(c for _, c in v):.2f} s)"
                  for k, v in times.items() if v]
         print(f"{name:6s} " + ", ".join(cells) + f"; medians of {a.runs} processes", flush=True)

@@ -380,8 +380,8 @@ def test_warm_up_plans_a_torus_before_any_input():
     core.start(warm_up=True)
     try:
         assert core.worker.wait_idle(5)
-        assert [c[:3] for c in fake.calls] == [("mesh", 288, 576)]
-        assert published == [] and "warm-up plan (576 faces)" in log.text("info")
+        assert [c[:3] for c in fake.calls] == [("mesh", 288, 576), ("mesh", 674, 1344)]
+        assert published == [] and "warm-up plan (576 and 1344 faces)" in log.text("info")
         assert core.stats.planned == 0  # not counted as a plan
     finally:
         core.stop()

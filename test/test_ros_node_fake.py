@@ -236,17 +236,17 @@ def test_warm_up_at_start(node_module, monkeypatch):
 
     def mesh(vertices, faces, params=None, up=None):  # what exists while the warm-up plans
         calls.append(len(vertices))
-        node = seen[-1]
+        node = seen[0]
         seen.append((dict(node.subs), dict(node.services), threading.current_thread()))
         return make_plan()
 
     node = node_module.RopeCagingNode(planners=L.Planners(mesh, lambda p, q: [make_plan()]))
     try:
         assert node.core.worker.wait_idle(5)
-        assert calls == [288]  # the warm-up torus, planned once
+        assert calls == [288, 674]  # the warm-up torus and bottle, planned once
         # in the constructor's thread, before any subscription or service existed: no input
         # can wait on the kernels
-        assert seen[-1] == ({}, {}, threading.current_thread())
+        assert seen[1:] == [({}, {}, threading.current_thread())] * 2
         assert set(node.subs) == {"cloud", "mesh", "mesh_plain"} and "plan_grasps" in node.services
         warm = [m for lv, m in node.logger.records if lv == "info" and "warm-up plan" in m]
         assert len(warm) == 1 and "numba kernels:" in warm[0]

@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
-from ..kernels import compile_counts, warmup_mesh
+from ..kernels import compile_counts, warmup_bottle, warmup_mesh
 from ..model.errors import InputError, ParameterError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
@@ -608,17 +608,20 @@ class PlannerCore:
         return self
 
     def warm_up(self, params: Params | None = None) -> bool:
-        """Plan a small torus now, in the caller's thread, so that the first real input does not
-        pay for loading (or, without a cache, compiling) numba's kernels; logs how long it took
-        and what the kernels cost. False if the plan failed (logged; inputs are still served)."""
-        v, f = warmup_mesh()
+        """Plan the warm-up torus and bottle (kernels.py: between them every kernel a plan
+        calls) now, in the caller's thread, so that the first real input does not pay for
+        loading (or, without a cache, compiling) numba's kernels; logs how long it took and what
+        the kernels cost. False if a plan failed (logged; inputs are still served)."""
+        objects = (warmup_mesh(), warmup_bottle())
         t0 = time.perf_counter()
         try:
-            self.planners.mesh(v, f, params=self.params() if params is None else params)
+            for v, f in objects:
+                self.planners.mesh(v, f, params=self.params() if params is None else params)
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not stop the node
             self.logger.warning(f"warm-up plan failed ({type(exc).__name__}: {exc})")
             return False
-        self.logger.info(f"warm-up plan ({len(f)} faces) in {time.perf_counter() - t0:.2f} s; "
+        faces = " and ".join(str(len(f)) for _, f in objects)
+        self.logger.info(f"warm-up plan ({faces} faces) in {time.perf_counter() - t0:.2f} s; "
                          f"{kernel_report()}")
         return True
 

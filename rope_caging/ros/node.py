@@ -78,9 +78,9 @@ class RopeCagingNode(Node):
 
     def __init__(self, planners: logic.Planners | None = None, warm_up: bool = True,
                  **kwargs: Any) -> None:
-        """``warm_up``: plan a small torus before subscribing and advertising the service, so
-        that numba's kernels are loaded (from the install's cache; compiled if it has none)
-        before any input can arrive."""
+        """``warm_up``: plan the warm-up torus and bottle before subscribing and advertising the
+        service, so that numba's kernels are loaded (from the install's cache; compiled if it
+        has none) before any input can arrive."""
         super().__init__(NODE_NAME, **kwargs)
         self._names = [s.name for s in logic.node_specs()]
         for spec in logic.node_specs():

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -78,8 +77,9 @@ def _parser() -> argparse.ArgumentParser:
 
     _batch_parser(sub)
 
-    sub.add_parser("compile", help="compile the numba kernels into numba's cache now (once after "
-                   "an install or an update; otherwise the first plan waits for it)")
+    sub.add_parser("compile", help="compile the numba kernels into numba's cache now (the build "
+                   "does it at install; after a numba update or with NUMBA_CACHE_DIR set, the first "
+                   "plan would wait for it)")
 
     _verify_parser(sub)
 
@@ -254,22 +254,15 @@ def _compile_notice() -> None:
     from .mesh.stretch import kernels_cached
 
     if kernels_cached() is False:
-        print("compiling the numba kernels first (once after an install or an update, about a "
-              "minute of CPU; `rope-caging compile` does it ahead)", file=sys.stderr, flush=True)
+        print("compiling the numba kernels first (numba's cache has none for these sources, this "
+              "numba and this CPU: about a minute of CPU, once; the install normally does it, "
+              "`rope-caging compile` does it ahead)", file=sys.stderr, flush=True)
 
 
 def cmd_compile(args: argparse.Namespace) -> int:
-    from .mesh.stretch import kernel_cache_dir, kernels_cached
-    from .pipeline import plan_mesh
-    from .service.planning import warmup_mesh
+    from .kernels import main as compile_kernels
 
-    was = kernels_cached()
-    t = time.perf_counter()
-    v, f = warmup_mesh()
-    plan_mesh(v, f)  # every stage of a mesh plan on a small torus, grasps included
-    print(f"numba kernels {'were already cached' if was else 'compiled'} in "
-          f"{time.perf_counter() - t:.1f} s; cache: {kernel_cache_dir()}")
-    return 0 if kernels_cached() is not False else 1
+    return compile_kernels()  # every stage of a plan on a small torus and a small bottle
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

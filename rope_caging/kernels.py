@@ -25,6 +25,7 @@ KERNEL_MODULES = (
     "rope_caging.mesh.topology", "rope_caging.cage.classify", "rope_caging.cage.homology",
     "rope_caging.cage.linking", "rope_caging.cage.rank", "rope_caging.cage.routes",
     "rope_caging.cage.thickness", "rope_caging.grasp.soft_kernels",
+    "rope_caging.perception.cloud",
 )
 """The modules that define numba kernels (a test checks that no other module does)."""
 
@@ -74,6 +75,23 @@ def warmup_bottle(sections: int = 24, h: float = 0.22, R: float = 0.033, neck: f
     return verts, faces
 
 
+def warmup_cloud_steps() -> None:
+    """Run the point-cloud path's own kernels (clustering, smoothing, ear clipping) on the
+    warm-up bottle's vertices and a hexagon: numpy and scipy only, no open3d."""
+    from .perception.cloud import cluster_labels, ear_clip, smooth_points
+
+    v, _ = warmup_bottle()
+    cluster_labels(v, 0.01, 4)
+    axis = v.copy()
+    axis[:, :2] = 0.0
+    normals = v - axis
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    normals[np.linalg.norm(v[:, :2], axis=1) < 1e-9] = (0.0, 0.0, 1.0)
+    smooth_points(v, normals, 12)
+    a = np.arange(6) * np.pi / 3
+    ear_clip(np.column_stack([np.cos(a), np.sin(a)]))
+
+
 def dispatchers() -> dict[str, Any]:
     """Every numba kernel of the package by dotted name (imports :data:`KERNEL_MODULES`)."""
     from numba.core.registry import CPUDispatcher
@@ -121,6 +139,7 @@ def compile_ahead() -> tuple[CompileCounts, float]:
     threading_layer()  # its probe kernel: the node logs the layer at start-up
     plan_mesh(*warmup_mesh())
     plan_mesh(*warmup_bottle())
+    warmup_cloud_steps()
     return compile_counts(), time.perf_counter() - t
 
 
@@ -141,4 +160,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["KERNEL_MODULES", "CompileCounts", "compile_ahead", "compile_counts", "dispatchers",
-           "main", "warmup_bottle", "warmup_mesh"]
+           "main", "warmup_bottle", "warmup_cloud_steps", "warmup_mesh"]

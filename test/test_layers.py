@@ -16,9 +16,9 @@ LAYERS = {
     "rope_caging.cage": 2,
     "rope_caging.grasp": 3,
     "rope_caging.pipeline": 4,
-    "rope_caging.kernels": 4,  # the numba kernels compiled ahead: plans the warm-up objects
     "rope_caging.views": 4,
     "rope_caging.perception": 5,
+    "rope_caging.kernels": 5,  # the numba kernels compiled ahead: warm-up plans, cloud steps
     "rope_caging.objects": 6,
     "rope_caging.ros": 7,  # messages and the rosbags typestore (no rclpy)
     "rope_caging.service": 8,

@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
-from ..kernels import compile_counts, warmup_bottle, warmup_mesh
+from ..kernels import compile_counts, warmup_bottle, warmup_cloud_steps, warmup_mesh
 from ..model.errors import InputError, ParameterError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
@@ -608,8 +608,8 @@ class PlannerCore:
         return self
 
     def warm_up(self, params: Params | None = None) -> bool:
-        """Plan the warm-up torus and bottle (kernels.py: between them every kernel a plan
-        calls) now, in the caller's thread, so that the first real input does not pay for
+        """Plan the warm-up torus and bottle and run the point-cloud steps' kernels on the bottle
+        (kernels.py: between them every kernel a plan calls) now, in the caller's thread, so that the first real input does not pay for
         loading (or, without a cache, compiling) numba's kernels; logs how long it took and what
         the kernels cost. False if a plan failed (logged; inputs are still served)."""
         objects = (warmup_mesh(), warmup_bottle())
@@ -617,6 +617,7 @@ class PlannerCore:
         try:
             for v, f in objects:
                 self.planners.mesh(v, f, params=self.params() if params is None else params)
+            warmup_cloud_steps()
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not stop the node
             self.logger.warning(f"warm-up plan failed ({type(exc).__name__}: {exc})")
             return False

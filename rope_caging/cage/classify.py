@@ -64,7 +64,9 @@ from .rank import dense as _dense, finish_rings, hausdorff as _hausdorff, inward
 from ..model.results import Cage, Ring
 from ..mesh.rings import Sleeve, link_loops
 from .thickness import rope_fit, triangle_boxes
-from .routes import DIRS, PERIM_LOW, crossing_pairs, geodesic_barrier, hull_min_width
+from . import routes
+from .routes import (DIRS, PERIM_LOW, closed_pairs, cross3, crossing_pairs, geodesic_barrier,
+                     hull_min_width)
 from ..mesh.stretch import COLLAPSED, CONVERGED, sleeve_polyline, polyline_length, stretch_all
 from ..mesh.surface import Surface
 from ..model.tolerances import TOL
@@ -227,26 +229,37 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         return 0.0, 0.0
     step = (s1 - s0) / 32.0
     levels = [s0 + step * (np.arange(32) + 0.5)]
-    if thin_levels:
+    if routes.FAST and not thin_levels and np.all(levels[0][1:] > levels[0][:-1]):
+        levels = levels[0]  # sorted and distinct: what np.unique would return
+    elif thin_levels:
         q = 1e-3 * h_mean
         hs = np.unique(np.round(hv[hv > s0] / q)) * q
         mids = 0.5 * (hs[1:] + hs[:-1])
         if len(mids) > 64:
             mids = mids[np.linspace(0, len(mids) - 1, 64).round().astype(np.int64)]
         levels.append(mids)
-    levels = np.unique(np.concatenate(levels))
+    if isinstance(levels, list):
+        levels = np.unique(np.concatenate(levels))
     levels = levels[(levels > s0) & (levels < s1)]
     if not len(levels):
         return 0.0, 0.0
-    u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    w = np.cross(d, u)
-    n = len(ring)
-    ring_pairs = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+    if routes.FAST:
+        u = cross3(d, (1.0, 0.0, 0.0) if abs(d[0]) < 0.9 else (0.0, 1.0, 0.0))
+        u /= np.linalg.norm(u)
+        w = cross3(d, u)
+        ring_pairs = closed_pairs(len(ring))
+        kernel = _sweep_chunked
+    else:
+        u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        w = np.cross(d, u)
+        n = len(ring)
+        ring_pairs = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+        kernel = _sweep_kernel
     x, y = VS @ u, VS @ w
     # the ring closes the section across the cut where a plane meets it
     rx, ry = ring @ u, ring @ w
-    running, running_w, widest = _sweep_kernel(
+    running, running_w, widest = kernel(
         hv, x, y, np.ascontiguousarray(ES, dtype=np.int64), hr, rx, ry, ring_pairs, levels,
         float(stop_above), float(stop_width), want_w, DIRS[0], DIRS[1], PERIM_LOW)
     if not math.isfinite(running):
@@ -327,6 +340,88 @@ def _sweep_kernel(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop
                 running_w, widest = wv, k
         if running > stop_above and (not want_w or running_w > stop_width):
             return np.inf, np.inf, widest
+    return running, running_w, widest
+
+
+CHUNKS = (1, 4)  # levels of the first chunks of _sweep_chunked (most losing routes stop in them)
+
+
+@njit(cache=True)
+def _sweep_chunked(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop_width, want_w,
+                   cs, sn, perim_low):
+    """``_sweep_kernel`` with the crossing points made chunk by chunk of levels (1, 4, then the
+    rest) instead of for every level first: a route that loses at its first levels (most of the
+    routes tried) costs one cheap pass over its segments. The same levels in the same order, the
+    same points per level (in the same order) by the same arithmetic: the same results."""
+    L = len(levels)
+    K = len(cs)
+    half = K // 2
+    delta = np.pi / K
+    sup = np.empty(K)
+    running, running_w, widest = 0.0, 0.0, -1
+    n_seg = len(ES) + len(ring_pairs)
+    s_i0 = np.empty(n_seg, dtype=np.int64)
+    s_i1 = np.empty(n_seg, dtype=np.int64)
+    k0 = 0
+    c = 0
+    while k0 < L:
+        k1 = min(L, k0 + CHUNKS[c]) if c < len(CHUNKS) else L
+        c += 1
+        first, last = levels[k0], levels[k1 - 1]
+        cnt = np.zeros(k1 - k0 + 1, dtype=np.int64)
+        for q in range(2):
+            segs = ES if q == 0 else ring_pairs
+            h = hv if q == 0 else hr
+            off = 0 if q == 0 else len(ES)
+            for e in range(len(segs)):
+                ha, hb = h[segs[e, 0]], h[segs[e, 1]]
+                lo, hi = min(ha, hb), max(ha, hb)
+                if hi <= first or lo >= last:
+                    s_i0[off + e], s_i1[off + e] = k0, k0
+                    continue
+                i0, i1 = _level_range(levels, ha, hb)
+                i0, i1 = max(i0, k0), min(i1, k1)
+                s_i0[off + e], s_i1[off + e] = i0, i1
+                for k in range(i0, i1):
+                    cnt[k - k0 + 1] += 1
+        ptr = np.cumsum(cnt)
+        fill = ptr[:-1].copy()
+        px = np.empty(ptr[-1])
+        py = np.empty(ptr[-1])
+        for q in range(2):
+            segs = ES if q == 0 else ring_pairs
+            h = hv if q == 0 else hr
+            X = x if q == 0 else rx
+            Y = y if q == 0 else ry
+            off = 0 if q == 0 else len(ES)
+            for e in range(len(segs)):
+                a, b = segs[e, 0], segs[e, 1]
+                for k in range(s_i0[off + e], s_i1[off + e]):
+                    t = (levels[k] - h[a]) / (h[b] - h[a])
+                    px[fill[k - k0]] = X[a] + t * (X[b] - X[a])
+                    py[fill[k - k0]] = Y[a] + t * (Y[b] - Y[a])
+                    fill[k - k0] += 1
+        for k in range(k0, k1):
+            if ptr[k - k0 + 1] == ptr[k - k0]:
+                continue
+            sup[:] = -np.inf
+            for i in range(ptr[k - k0], ptr[k - k0 + 1]):
+                pxi, pyi = px[i], py[i]
+                for j in range(K):  # a select, not a branch: vectorised, the same values
+                    v = pxi * cs[j] + pyi * sn[j]
+                    sup[j] = v if v > sup[j] else sup[j]
+            running = max(running, perim_low * sup.sum())
+            if want_w:
+                wmin, wmax = np.inf, -np.inf
+                for j in range(half):
+                    wj = sup[j] + sup[j + half]
+                    wmin, wmax = min(wmin, wj), max(wmax, wj)
+                wv = max(wmin * np.cos(delta) - 2.0 * np.tan(delta) * wmax, 0.0)
+                if wv > running_w:
+                    running_w, widest = wv, k
+            if running > stop_above and (not want_w or running_w > stop_width):
+                return np.inf, np.inf, widest
+        k0 = k1
     return running, running_w, widest
 
 

@@ -58,6 +58,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..mesh.topology import find_root
 
+FAST = True  # the speed-ups of the cage stage (False: the reference code; the same results)
 LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
 LEVEL_STEP_EDGES = 2.0
 WIDTH_EXACT = 3  # levels per tree whose width is computed exactly
@@ -77,6 +78,27 @@ K_DIRS = 48
 DIRS = np.ascontiguousarray(np.vstack([np.cos(2 * np.pi * np.arange(K_DIRS) / K_DIRS),
                                         np.sin(2 * np.pi * np.arange(K_DIRS) / K_DIRS)]))
 PERIM_LOW = 2.0 * math.sin(math.pi / K_DIRS)
+
+
+def cross3(a, b) -> np.ndarray:
+    """np.cross of two 3-vectors by the same products and differences in the same order (the
+    same bits), without numpy's overhead for small arrays."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+_PAIRS: dict[int, np.ndarray] = {}
+
+
+def closed_pairs(n: int) -> np.ndarray:
+    """(n, 2) int64 segments (i, i+1 mod n) of a closed polyline of n points (read-only, shared)."""
+    p = _PAIRS.get(n)
+    if p is None:
+        p = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+        p.setflags(write=False)
+        if len(_PAIRS) < 4096:
+            _PAIRS[n] = p
+    return p
 
 
 def hull_min_width(points: np.ndarray) -> float:

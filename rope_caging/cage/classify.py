@@ -441,7 +441,11 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     normal, u, w = axes[2], axes[0], axes[1]
     best, route, swept = math.inf, {}, 0
     best_w = math.inf
-    cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
+    if routes.FAST:
+        le0, le1 = labels[E[:, 0]], labels[E[:, 1]]
+        cut = E[le0 != le1]
+    else:
+        cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
     h_mean = surface.mean_edge_length
 
     def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
@@ -452,7 +456,8 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     sides = []
     for side in sorted((0, 1), key=lambda k: int(np.count_nonzero(labels == k))):
         inside = labels == side
-        e = E[inside[E[:, 0]] & inside[E[:, 1]]]
+        both = (le0 == side) & (le1 == side) if routes.FAST else inside[E[:, 0]] & inside[E[:, 1]]
+        e = E[both]
         if not len(e):
             continue
         local = np.cumsum(inside) - 1
@@ -462,8 +467,12 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
             continue
         # routes that follow the side's shape: the Reeb branches of the distance from the ring
         boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+        graph = None
+        if routes.FAST:  # the side's graph cut from the surface's: no sort per side
+            lengths = surface.cached("cage_edge_norms", lambda s: routes.edge_norms(s.vertices, s.edges))
+            graph = routes.side_graph(surface.adjacency, inside, lengths, both)
         gb, gw, groute = geodesic_barrier(VS, ES, ring_points, boundary, sweep, best, best_w,
-                                          length + give_up_below)
+                                          length + give_up_below, graph)
         swept += 1
         best_w = min(best_w, gw)
         if gb < best:

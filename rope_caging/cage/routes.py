@@ -248,20 +248,25 @@ def support_kernel(x, y, g, n_groups, cs, sn):
 
 
 def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
-               adjacency: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-               w: np.ndarray | None = None) -> np.ndarray:
+               adjacency: tuple[np.ndarray, ...] | None = None,
+               w: np.ndarray | None = None, weights: np.ndarray | None = None) -> np.ndarray:
     """Graph distance [m] over the side's edges from the ring: sources are the ``boundary``
     vertices (local ids) at their distance to the ring's nearest point. ``adjacency``
-    (``_adjacency`` of the side) and ``w`` (its edge lengths [m]): given by a caller that has them."""
+    (``_adjacency`` of the side) and ``w`` (its edge lengths [m]): given by a caller that has them;
+    or ``adjacency`` = (ptr, idx) of ``side_graph`` and ``weights`` its lengths per CSR entry."""
     n = len(VS)
-    if w is None:
-        w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
-    ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
+    if weights is not None:  # the caller's side graph (side_graph): its CSR and edge lengths
+        ptr, idx = adjacency[0], adjacency[1]
+    else:
+        if w is None:
+            w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+        ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
+        weights = np.concatenate([w, w])[order]
     d0, _ = cKDTree(ring).query(VS[boundary])
     # one virtual source (row n) joined to every boundary vertex by its distance to the ring
     indptr = np.concatenate([ptr, [ptr[-1] + len(boundary)]])
     indices = np.concatenate([idx, boundary])
-    data = np.concatenate([np.concatenate([w, w])[order], np.maximum(d0, 1e-300)])
+    data = np.concatenate([weights, np.maximum(d0, 1e-300)])
     g = sp.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
     f = dijkstra(g, directed=True, indices=n)[:n]
     return f
@@ -556,7 +561,7 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
                      sweep=None, stop: float = math.inf, stop_w: float = math.inf,
-                     enough: float = 0.0) -> tuple[float, float, dict]:
+                     enough: float = 0.0, graph: tuple | None = None) -> tuple[float, float, dict]:
     """(barrier [m], width [m], route) of the side (vertices VS, local edges ES) by the Reeb
     branches of the distance from the ring, and of the arc length along that tree's skeleton
     (``SKELETON_PASSES`` times, each from the previous tree), the last one also with plane sweeps
@@ -564,15 +569,22 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     the values. Stops after a field whose barrier is at most ``enough``. A side whose first
     field's branches all need more than ``SKELETON_SKIP`` * ``stop`` is given up at once: (inf,
     inf, {}) (no field is tried after such a one, and the caller's best route, ``stop``, stays
-    the best; values above ``stop`` are bounds, never exact figures, as in the plane sweeps)."""
+    the best; values above ``stop`` are bounds, never exact figures, as in the plane sweeps).
+    ``graph``: the side's ``side_graph``, from a caller that cuts several sides from one surface."""
     if not len(ES) or not len(boundary):
         return math.inf, math.inf, {}
     best, best_w, route = math.inf, math.inf, {}
-    w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
-    h = float(np.median(w))
-    adjacency = _adjacency(len(VS), ES)  # one adjacency and edge length for every tree over this side
-    f = side_field(VS, ES, ring, boundary, adjacency, w)
-    csr = adjacency[:2]
+    if graph is not None:  # the side's graph cut from the surface's (side_graph): the same arrays
+        ptr, idx, weights, w = graph
+        h = float(np.median(w))
+        csr = (ptr, idx)
+        f = side_field(VS, ES, ring, boundary, csr, weights=weights)
+    else:
+        w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+        h = float(np.median(w))
+        adjacency = _adjacency(len(VS), ES)  # one adjacency and edge length for every tree over this side
+        f = side_field(VS, ES, ring, boundary, adjacency, w)
+        csr = adjacency[:2]
     fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
     for i, field in enumerate(fields):
         last = i == len(fields) - 1
@@ -611,3 +623,54 @@ def _adjacency(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _adjacency(n, E)[:2]
+
+
+def edge_norms(V: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """Length [m] of each edge, by the expression geodesic_barrier uses on a side's edges (so a
+    side's lengths cut from these are the same numbers)."""
+    return np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+
+
+def side_graph(adjacency: tuple[np.ndarray, np.ndarray, np.ndarray], inside: np.ndarray,
+               lengths: np.ndarray, side_edges: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The graph of one side cut from the surface's CSR ``adjacency`` (ptr, idx, eid; the order of
+    Surface.adjacency, which is ``_adjacency``'s) and its edge ``lengths`` [m]: (ptr, idx in local
+    ids, length per CSR entry, length per side edge), for the vertices ``inside`` (bool) and the
+    side's edges ``side_edges`` (bool over the surface's edges). The same arrays as ``_adjacency``
+    and ``side_field`` build from the side's own vertices and edges (the local ids keep the
+    global order, and each vertex's neighbours keep theirs)."""
+    ptr, idx, eid = adjacency
+    local = np.cumsum(inside) - 1
+    sptr, sidx, sw = _side_csr(ptr, idx, eid, inside, local, lengths)
+    return sptr, sidx, sw, lengths[side_edges]
+
+
+@njit(cache=True)
+def _side_csr(ptr, idx, eid, inside, local, lengths):
+    nv = len(inside)
+    n = 0
+    for v in range(nv):
+        if inside[v]:
+            n += 1
+    sptr = np.zeros(n + 1, dtype=np.int64)
+    for v in range(nv):
+        if inside[v]:
+            c = 0
+            for p in range(ptr[v], ptr[v + 1]):
+                if inside[idx[p]]:
+                    c += 1
+            sptr[local[v] + 1] = c
+    for i in range(n):
+        sptr[i + 1] += sptr[i]
+    sidx = np.empty(sptr[n], dtype=np.int64)
+    sw = np.empty(sptr[n])
+    for v in range(nv):
+        if inside[v]:
+            q = sptr[local[v]]
+            for p in range(ptr[v], ptr[v + 1]):
+                u = idx[p]
+                if inside[u]:
+                    sidx[q] = local[u]
+                    sw[q] = lengths[eid[p]]
+                    q += 1
+    return sptr, sidx, sw

@@ -143,3 +143,52 @@ def test_capped_reeb_tree_is_dropped_only_when_every_branch_exceeds_the_cap():
                 path_max.append(m)
             assert min(path_max) <= barrier + 1e-12
     assert seen == {"dropped", "kept"}
+
+
+def _cage_records(plan) -> list[dict]:
+    return [r.cage.to_dict() for r in plan.rings]
+
+
+def _assert_same_records(a, b, where=""):
+    """Equal JSON-like values, floats to 1e-12 relative (exactly equal in practice)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), where
+        for k in a:
+            _assert_same_records(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert isinstance(b, (list, tuple)) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same_records(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == b or abs(a - b) <= 1e-12 * max(abs(a), abs(b)), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
+
+
+@pytest.mark.parametrize("name,make", [
+    ("bottle", lambda: shapes.bottle(faces_hint=1500)),
+    ("mug", lambda: shapes.mug(faces_hint=2000)),
+    ("genus2", lambda: shapes.genus2(faces_hint=2000)),
+    ("spout", lambda: shapes.bent_spout(faces_hint=5000)),
+    ("plate", lambda: shapes.tilted_plate(faces_hint=5000)),
+], ids=lambda x: x if isinstance(x, str) else "")
+def test_cage_records_equal_with_and_without_cage_speedups(name, make):
+    """routes.FAST (chunked plane sweeps, sides' graphs cut from the surface's) changes no cage
+    record: every ring's kind, escape length, margin, width, route, linking and reason, with
+    cage.keep_all so that the rings that are no cage are compared too."""
+    from rope_caging.cage import routes
+
+    mesh = make()
+    params = Params({"cage.keep_all": True})
+    fast = plan_mesh(mesh.vertices, mesh.faces, params, grasps=False)
+    routes.FAST = False
+    try:
+        ref = plan_mesh(mesh.vertices, mesh.faces, params, grasps=False)
+    finally:
+        routes.FAST = True
+    assert len(fast.rings) == len(ref.rings) and fast.rings, name
+    # the sweeps ran: some representative had its escape routes swept
+    assert fast.cage_stats["routes"] > 0 and fast.cage_stats == ref.cage_stats
+    assert any(r.cage.escape_length is not None for r in fast.rings)
+    for i, (a, b) in enumerate(zip(_cage_records(fast), _cage_records(ref))):
+        _assert_same_records(a, b, f"{name} ring {i}")

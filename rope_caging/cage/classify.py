@@ -457,11 +457,11 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     for side in sorted((0, 1), key=lambda k: int(np.count_nonzero(labels == k))):
         inside = labels == side
         both = (le0 == side) & (le1 == side) if routes.FAST else inside[E[:, 0]] & inside[E[:, 1]]
-        e = E[both]
-        if not len(e):
-            continue
         local = np.cumsum(inside) - 1
-        VS, ES = V[inside], local[e]
+        ES = routes.local_edges(E, both, local) if routes.FAST else local[E[both]]
+        if not len(ES):
+            continue
+        VS = V[inside]
         sides.append((VS, ES))
         if best <= length + give_up_below:
             continue
@@ -568,8 +568,24 @@ def _in_box(surface: Surface, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Indices of the vertices inside the box [lo, hi] (vertices sorted by x once per surface)."""
     order, xs = surface.x_order
     cand = order[np.searchsorted(xs, lo[0], side="left"):np.searchsorted(xs, hi[0], side="right")]
+    if routes.FAST:  # the same test without the temporaries
+        return _box_filter(cand, surface.vertices, float(lo[1]), float(lo[2]), float(hi[1]),
+                           float(hi[2]))
     P = surface.vertices[cand]
     return cand[np.all((P[:, 1:] >= lo[1:]) & (P[:, 1:] <= hi[1:]), axis=1)]
+
+
+@njit(cache=True)
+def _box_filter(cand, V, lo1, lo2, hi1, hi2):
+    """The candidates whose y and z lie in [lo, hi], in their order."""
+    out = np.empty(len(cand), dtype=np.int64)
+    n = 0
+    for c in cand:
+        y, z = V[c, 1], V[c, 2]
+        if y >= lo1 and z >= lo2 and y <= hi1 and z <= hi2:
+            out[n] = c
+            n += 1
+    return out[:n]
 
 
 def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: float

@@ -674,3 +674,19 @@ def _side_csr(ptr, idx, eid, inside, local, lengths):
                     sw[q] = lengths[eid[p]]
                     q += 1
     return sptr, sidx, sw
+
+
+@njit(cache=True)
+def local_edges(E, keep, local):
+    """``local[E[keep]]`` (the kept edges in local vertex ids) in one pass."""
+    n = 0
+    for i in range(len(keep)):
+        if keep[i]:
+            n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    j = 0
+    for i in range(len(keep)):
+        if keep[i]:
+            out[j, 0], out[j, 1] = local[E[i, 0]], local[E[i, 1]]
+            j += 1
+    return out

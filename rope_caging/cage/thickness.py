@@ -161,6 +161,17 @@ def _march(P, N, V, F, lo, cell, dims, ptr, ids, rho, step, n_steps, slack):
     return out
 
 
+@njit(cache=True)
+def _overlaps(tlo, thi, lo, hi):
+    """Per box [tlo, thi]: whether it meets the box [lo, hi] (np.all((thi >= lo) & (tlo <= hi),
+    axis=1) in one pass)."""
+    out = np.empty(len(tlo), dtype=np.bool_)
+    for t in range(len(tlo)):
+        out[t] = (thi[t, 0] >= lo[0] and thi[t, 1] >= lo[1] and thi[t, 2] >= lo[2]
+                  and tlo[t, 0] <= hi[0] and tlo[t, 1] <= hi[1] and tlo[t, 2] <= hi[2])
+    return out
+
+
 def triangle_boxes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per triangle its bounding box (lower, upper corners), for ``rope_fit``'s ``boxes``."""
     T = vertices[faces]
@@ -178,7 +189,7 @@ def rope_fit(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normal
     reach = (MAX_PUSH + 1.0) * rho + rho
     lo, hi = P.min(axis=0) - reach, P.max(axis=0) + reach
     tlo, thi = boxes if boxes is not None else triangle_boxes(vertices, faces)
-    near = np.all((thi >= lo) & (tlo <= hi), axis=1)
+    near = _overlaps(tlo, thi, lo, hi)
     F = np.ascontiguousarray(faces[near], dtype=np.int64)
     tlo, thi = np.ascontiguousarray(tlo[near]), np.ascontiguousarray(thi[near])
     cell = max(rho, float(np.median(thi - tlo)) if len(F) else rho)

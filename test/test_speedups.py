@@ -165,14 +165,14 @@ def _assert_same_records(a, b, where=""):
         assert a == b, (where, a, b)
 
 
-@pytest.mark.parametrize("name,make", [
-    ("bottle", lambda: shapes.bottle(faces_hint=1500)),
-    ("mug", lambda: shapes.mug(faces_hint=2000)),
-    ("genus2", lambda: shapes.genus2(faces_hint=2000)),
-    ("spout", lambda: shapes.bent_spout(faces_hint=5000)),
-    ("plate", lambda: shapes.tilted_plate(faces_hint=5000)),
+@pytest.mark.parametrize("name,make,swept", [
+    ("bottle", lambda: shapes.bottle(faces_hint=1500), True),
+    ("mug", lambda: shapes.mug(faces_hint=2000), True),
+    ("genus2", lambda: shapes.genus2(faces_hint=2000), False),  # linked rings: no routes
+    ("spout", lambda: shapes.bent_spout(faces_hint=5000), True),
+    ("plate", lambda: shapes.tilted_plate(faces_hint=5000), True),
 ], ids=lambda x: x if isinstance(x, str) else "")
-def test_cage_records_equal_with_and_without_cage_speedups(name, make):
+def test_cage_records_equal_with_and_without_cage_speedups(name, make, swept):
     """routes.FAST (chunked plane sweeps, sides' graphs cut from the surface's) changes no cage
     record: every ring's kind, escape length, margin, width, route, linking and reason, with
     cage.keep_all so that the rings that are no cage are compared too."""
@@ -187,8 +187,77 @@ def test_cage_records_equal_with_and_without_cage_speedups(name, make):
     finally:
         routes.FAST = True
     assert len(fast.rings) == len(ref.rings) and fast.rings, name
-    # the sweeps ran: some representative had its escape routes swept
-    assert fast.cage_stats["routes"] > 0 and fast.cage_stats == ref.cage_stats
-    assert any(r.cage.escape_length is not None for r in fast.rings)
+    assert fast.cage_stats == ref.cage_stats
+    if swept:  # the sweeps ran: some representative had its escape routes swept
+        assert fast.cage_stats["routes"] > 0
+        assert any(r.cage.escape_length is not None for r in fast.rings)
     for i, (a, b) in enumerate(zip(_cage_records(fast), _cage_records(ref))):
         _assert_same_records(a, b, f"{name} ring {i}")
+
+
+def _bottle_side(faces_hint: int = 3000, fraction: float = 0.7):
+    """A bottle's surface and the side above a horizontal cut (inside mask, local vertices and
+    edges, boundary vertices, the ring's points on the cut edges)."""
+    surface, _ = prepare_mesh(shapes.bottle(faces_hint=faces_hint).vertices,
+                              shapes.bottle(faces_hint=faces_hint).faces, Params())
+    V, E = surface.vertices, surface.edges
+    z = V[:, 2]
+    inside = z > z.min() + fraction * (z.max() - z.min())
+    both = inside[E[:, 0]] & inside[E[:, 1]]
+    local = np.cumsum(inside) - 1
+    cut = E[inside[E[:, 0]] != inside[E[:, 1]]]
+    boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+    a, b = cut[:, 0], cut[:, 1]
+    t = (z.min() + fraction * (z.max() - z.min()) - z[a]) / (z[b] - z[a])
+    ring = V[a] + t[:, None] * (V[b] - V[a])
+    c = ring.mean(axis=0)
+    ring = ring[np.argsort(np.arctan2(ring[:, 1] - c[1], ring[:, 0] - c[0]))]
+    return surface, inside, both, V[inside], local[E[both]], boundary, ring
+
+
+def test_chunked_plane_sweep_matches_the_reference_kernel():
+    """classify._route_barrier with routes.FAST (crossings made chunk by chunk) returns the same
+    (barrier, width) bits as the reference kernel, for stops that end the sweep at its first
+    level, later, or never, with and without widths and thin levels."""
+    from rope_caging.cage import classify, routes
+
+    surface, _, _, VS, ES, _, ring = _bottle_side()
+    rng = np.random.default_rng(7)
+    h = surface.mean_edge_length
+    full = []
+    for k in range(40):
+        d = rng.normal(size=3)
+        d[2] = abs(d[2]) + 0.3 * k / 40  # into the side
+        d /= np.linalg.norm(d)
+        full.append(classify._route_barrier(VS, ES, ring, d, h, np.inf, k % 3 == 0, np.inf))
+        for stop, stop_w, thin in ((np.inf, -1.0, k % 3 == 0), (0.0, 0.0, False),
+                                   (0.9 * full[-1][0], -1.0, False),
+                                   (0.9 * full[-1][0], 0.95 * full[-1][1], k % 2 == 0),
+                                   (1.1 * full[-1][0], 0.5 * full[-1][1], True)):
+            fast = classify._route_barrier(VS, ES, ring, d, h, stop, thin, stop_w)
+            routes.FAST = False
+            try:
+                ref = classify._route_barrier(VS, ES, ring, d, h, stop, thin, stop_w)
+            finally:
+                routes.FAST = True
+            assert fast == ref, (k, stop, stop_w, thin, fast, ref)
+    assert all(np.isfinite(b) and b > 0 for b, _ in full)
+
+
+def test_side_graph_is_the_sides_own_adjacency():
+    """routes.side_graph (cut from the surface's adjacency) gives the arrays _adjacency and
+    side_field build from the side's own edges, and geodesic_barrier the same result with it."""
+    from rope_caging.cage import routes
+
+    surface, inside, both, VS, ES, boundary, ring = _bottle_side()
+    lengths = routes.edge_norms(surface.vertices, surface.edges)
+    ptr, idx, weights, w = routes.side_graph(surface.adjacency, inside, lengths, both)
+    rptr, ridx, order = routes._adjacency(len(VS), ES)
+    rw = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+    assert np.array_equal(ptr, rptr) and np.array_equal(idx, ridx)
+    assert np.array_equal(w, rw) and np.array_equal(weights, np.concatenate([rw, rw])[order])
+    f = routes.side_field(VS, ES, ring, boundary, (ptr, idx), weights=weights)
+    assert np.array_equal(f, routes.side_field(VS, ES, ring, boundary))
+    a = routes.geodesic_barrier(VS, ES, ring, boundary, graph=(ptr, idx, weights, w))
+    b = routes.geodesic_barrier(VS, ES, ring, boundary)
+    assert np.isfinite(a[0]) and a == b

@@ -10,8 +10,10 @@ mesh once without grasps and keeps a deep copy of what its pipeline hands to the
 turn, ``--repeat`` times (the order rotated each round), to time that stage - ``classify``, the
 handle message where the version has one, ``rank_rings`` - on a fresh copy of the snapshot, so the
 versions are interleaved on a noisy machine and every run starts from the state a real plan has.
-Prints per mesh the median [ms] of each version and the last one's ratio to the first (and to the
-second, with three versions or more).
+Prints per mesh the ring counts into the stage, the median wall and process-CPU times [ms] of each
+version and the last one's ratios to the first (and to the second, with three versions or more);
+on a loaded machine the CPU columns are the steadier ones. A synthetic shape is built once, by the
+last version's builder, and planned by every version (the builders changed between versions).
 
 ``--records``: also compare the cage record of every ring (kind, length, escape length, margin,
 escape route, stability, linking, family extent, reason, escape width) between the versions after
@@ -47,20 +49,37 @@ def _load(name: str):
     import numpy as np
 
     import rope_caging.pipeline as pl
-    base, _, n = name.partition("-")
-    if base in ("bottle", "mug", "genus2") and n.isdigit():
+    if _synthetic(name):
+        base, _, n = name.partition("-")
         try:
             from rope_caging.objects import shapes
         except ImportError:  # the flat layout
             from rope_caging import shapes
         m = getattr(shapes, base)(faces_hint=int(n))
         return m.vertices, m.faces, False
+    if name.endswith(".npz"):  # a synthetic shape made once for every version (make_shape)
+        z = np.load(name)
+        return z["vertices"], z["faces"], False
     p = Path(name)
     if not p.exists():
         p = SHARED / name
     V, F = pl.load_mesh(p)
     diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     return V, F, diag > pl.Params()["max_object_size"]  # as rope_caging.benchmark decides
+
+
+def _synthetic(name: str) -> bool:
+    base, _, n = name.partition("-")
+    return base in ("bottle", "mug", "genus2") and n.isdigit()
+
+
+def make_shape(root: str, name: str, out: str) -> None:
+    """Write the synthetic shape ``name`` of the package at ``root`` to ``out`` (.npz), so that
+    every version plans the same mesh (the shape builders changed between versions)."""
+    import numpy as np
+    sys.path.insert(0, str(Path(root).resolve()))
+    V, F, _ = _load(name)
+    np.savez(out, vertices=V, faces=F)
 
 
 def _jsonable(x):
@@ -119,6 +138,7 @@ def worker(root: str, mesh: str, keep_all: bool) -> None:
         if cmd == "quit":
             break
         surface, rings, sleeves, prm, step = copy.deepcopy(snap["classify"])
+        c = time.process_time()
         t = time.perf_counter()
         classified = rings
         kept, _ = real_classify(surface, rings, sleeves, prm, step)
@@ -127,12 +147,13 @@ def worker(root: str, mesh: str, keep_all: bool) -> None:
             real_cover(surface.genus, solid_basis(surface).verified, snap.get("seeds"), classified)
         real_rank(kept, prm["max_rings"])
         dt = time.perf_counter() - t
+        cpu = time.process_time() - c
         last = classified
         if cmd == "records":
             rec = [None if r.cage is None else _jsonable(r.cage.to_dict()) for r in last]
-            out.write(json.dumps({"s": dt, "records": rec}) + "\n")
+            out.write(json.dumps({"s": dt, "cpu": cpu, "records": rec}) + "\n")
         else:
-            out.write(json.dumps({"s": dt}) + "\n")
+            out.write(json.dumps({"s": dt, "cpu": cpu}) + "\n")
         out.flush()
 
 
@@ -182,8 +203,16 @@ def _ask(p: subprocess.Popen, cmd: str) -> dict:
 
 
 def bench(mesh: str, versions: list[tuple[str, str]], repeat: int, records: bool) -> dict:
-    procs = [_start(root, mesh, False) for _, root in versions]
+    if _synthetic(mesh):  # one mesh for every version: the last one's shape builder
+        out = str(Path(os.environ.get("TMPDIR", "/tmp")) / f"bench_cage_{os.getpid()}_{mesh}.npz")
+        subprocess.run([sys.executable, str(Path(__file__).resolve()), "--make-shape",
+                        versions[-1][1], mesh, out], check=True, cwd=str(Path(versions[-1][1]).resolve()))
+        mesh_arg = out
+    else:
+        mesh_arg = mesh
+    procs = [_start(root, mesh_arg, False) for _, root in versions]
     times: list[list[float]] = [[] for _ in versions]
+    cpus: list[list[float]] = [[] for _ in versions]
     try:
         for p, _ in procs:
             _ask(p, "time")  # warm-up: the first run after planning
@@ -191,20 +220,24 @@ def bench(mesh: str, versions: list[tuple[str, str]], repeat: int, records: bool
             n = len(versions)
             for j in range(n):
                 i = (j + k) % n
-                times[i].append(_ask(procs[i][0], "time")["s"])
+                r = _ask(procs[i][0], "time")
+                times[i].append(r["s"])
+                cpus[i].append(r["cpu"])
     finally:
         for p, _ in procs:
             p.stdin.write("quit\n")
             p.stdin.flush()
             p.wait()
     med = [statistics.median(t) * 1e3 for t in times]
-    info = procs[-1][1]
-    row = {"mesh": mesh, "faces": info["faces"], "rings": [p[1]["rings"] for p in procs],
-           "ms": med, "all_ms": [[x * 1e3 for x in t] for t in times]}
+    cpu = [statistics.median(t) * 1e3 for t in cpus]
+    row = {"mesh": mesh, "faces": [p[1]["faces"] for p in procs],
+           "rings": [p[1]["rings"] for p in procs], "ms": med, "cpu_ms": cpu,
+           "all_ms": [[x * 1e3 for x in t] for t in times],
+           "all_cpu_ms": [[x * 1e3 for x in t] for t in cpus]}
     if records and len(versions) > 1:
         recs = []
         for _, root in versions[1:]:
-            p, _ = _start(root, mesh, True)
+            p, _ = _start(root, mesh_arg, True)
             recs.append(_ask(p, "records")["records"])
             p.stdin.write("quit\n")
             p.stdin.flush()
@@ -219,6 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worker", nargs=2, metavar=("ROOT", "MESH"), help=argparse.SUPPRESS)
     ap.add_argument("--keep-all", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--make-shape", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("--version", action="append", default=[], metavar="NAME=ROOT")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--meshes", nargs="*", default=None)
@@ -228,14 +262,18 @@ def main(argv: list[str] | None = None) -> int:
     if a.worker:
         worker(a.worker[0], a.worker[1], a.keep_all)
         return 0
+    if a.make_shape:
+        make_shape(*a.make_shape)
+        return 0
     versions = [tuple(v.split("=", 1)) for v in a.version]
     if not versions or any(len(v) != 2 for v in versions):
         ap.error("give --version NAME=ROOT at least once")
     names = [v[0] for v in versions]
-    head = f"{'mesh':20s} {'faces':>7s} " + " ".join(f"{n:>10s}" for n in names)
-    head += f"  {names[-1]}/{names[0]}" + (f"  {names[-1]}/{names[1]}" if len(names) > 2 else "")
-    print(f"cage stage, median of {a.repeat} interleaved runs [ms], NUMBA_NUM_THREADS="
-          f"{os.environ.get('NUMBA_NUM_THREADS', '1')}\n{head}", flush=True)
+    ratios = f"{names[-1]}/{names[0]}" + (f" {names[-1]}/{names[1]}" if len(names) > 2 else "")
+    head = (f"{'mesh':20s} {'faces':>7s} {'rings':>9s} | wall: " + " ".join(f"{n:>9s}" for n in names)
+            + f" {ratios} | cpu: " + " ".join(f"{n:>9s}" for n in names) + f" {ratios}")
+    print(f"cage stage, median of {a.repeat} interleaved runs [ms] (wall and process CPU), "
+          f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '1')}\n{head}", flush=True)
     rows = []
     for mesh in a.meshes or BENCH:
         try:
@@ -244,11 +282,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{mesh:20s} failed: {exc}", flush=True)
             continue
         rows.append(row)
-        ms = row["ms"]
-        line = f"{mesh:20s} {row['faces']:7d} " + " ".join(f"{x:10.1f}" for x in ms)
-        line += f"  {ms[-1] / ms[0]:8.2f}" + (f"  {ms[-1] / ms[1]:8.2f}" if len(ms) > 2 else "")
+        line = f"{mesh:20s} {row['faces'][-1]:7d} {'/'.join(map(str, row['rings'])):>9s} |"
+        for key in ("ms", "cpu_ms"):
+            ms = row[key]
+            line += (" wall: " if key == "ms" else " | cpu: ") + " ".join(f"{x:9.1f}" for x in ms)
+            line += f" {ms[-1] / ms[0]:6.2f}" + (f" {ms[-1] / ms[1]:6.2f}" if len(ms) > 2 else "")
         if "records" in row:
-            line += (f"  records: {row['records']} rings, "
+            line += (f" | records: {row['records']} rings, "
                      + ("identical" if not row["record_diffs"] else
                         f"{len(row['record_diffs'])} DIFFER: {row['record_diffs'][:3]}"))
         print(line, flush=True)

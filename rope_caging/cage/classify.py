@@ -315,32 +315,42 @@ def _sweep_kernel(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop
                 px[fill[k]] = X[a] + t * (X[b] - X[a])
                 py[fill[k]] = Y[a] + t * (Y[b] - Y[a])
                 fill[k] += 1
-    K = len(cs)
-    half = K // 2
-    delta = np.pi / K
-    sup = np.empty(K)
+    sup = np.empty(len(cs))
     running, running_w, widest = 0.0, 0.0, -1
     for k in range(L):
         if ptr[k + 1] == ptr[k]:
             continue
-        sup[:] = -np.inf
-        for i in range(ptr[k], ptr[k + 1]):
-            for j in range(K):
-                v = px[i] * cs[j] + py[i] * sn[j]
-                if v > sup[j]:
-                    sup[j] = v
-        running = max(running, perim_low * sup.sum())
-        if want_w:
-            wmin, wmax = np.inf, -np.inf
-            for j in range(half):
-                wj = sup[j] + sup[j + half]
-                wmin, wmax = min(wmin, wj), max(wmax, wj)
-            wv = max(wmin * np.cos(delta) - 2.0 * np.tan(delta) * wmax, 0.0)
-            if wv > running_w:
-                running_w, widest = wv, k
+        per, wv = _level_bounds(px, py, ptr[k], ptr[k + 1], cs, sn, sup, want_w)
+        running = max(running, perim_low * per)
+        if want_w and wv > running_w:
+            running_w, widest = wv, k
         if running > stop_above and (not want_w or running_w > stop_width):
             return np.inf, np.inf, widest
     return running, running_w, widest
+
+
+@njit(cache=True)
+def _level_bounds(px, py, i0, i1, cs, sn, sup, want_w):
+    """One level of a plane sweep: the sum of the support values of the points [i0, i1) in the
+    directions (cs, sn) (left in ``sup``), and the lower bound of the smallest width of their
+    hull (``width_low``; -1 unless ``want_w``)."""
+    K = len(cs)
+    sup[:] = -np.inf
+    for i in range(i0, i1):
+        pxi, pyi = px[i], py[i]
+        for j in range(K):  # a select, not a branch: vectorised, the same values
+            v = pxi * cs[j] + pyi * sn[j]
+            sup[j] = v if v > sup[j] else sup[j]
+    wv = -1.0
+    if want_w:
+        half = K // 2
+        delta = np.pi / K
+        wmin, wmax = np.inf, -np.inf
+        for j in range(half):
+            wj = sup[j] + sup[j + half]
+            wmin, wmax = min(wmin, wj), max(wmax, wj)
+        wv = max(wmin * np.cos(delta) - 2.0 * np.tan(delta) * wmax, 0.0)
+    return sup.sum(), wv
 
 
 CHUNKS = (1, 4)  # levels of the first chunks of _sweep_chunked (most losing routes stop in them)
@@ -354,10 +364,7 @@ def _sweep_chunked(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, sto
     routes tried) costs one cheap pass over its segments. The same levels in the same order, the
     same points per level (in the same order) by the same arithmetic: the same results."""
     L = len(levels)
-    K = len(cs)
-    half = K // 2
-    delta = np.pi / K
-    sup = np.empty(K)
+    sup = np.empty(len(cs))
     running, running_w, widest = 0.0, 0.0, -1
     n_seg = len(ES) + len(ring_pairs)
     s_i0 = np.empty(n_seg, dtype=np.int64)
@@ -404,21 +411,10 @@ def _sweep_chunked(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, sto
         for k in range(k0, k1):
             if ptr[k - k0 + 1] == ptr[k - k0]:
                 continue
-            sup[:] = -np.inf
-            for i in range(ptr[k - k0], ptr[k - k0 + 1]):
-                pxi, pyi = px[i], py[i]
-                for j in range(K):  # a select, not a branch: vectorised, the same values
-                    v = pxi * cs[j] + pyi * sn[j]
-                    sup[j] = v if v > sup[j] else sup[j]
-            running = max(running, perim_low * sup.sum())
-            if want_w:
-                wmin, wmax = np.inf, -np.inf
-                for j in range(half):
-                    wj = sup[j] + sup[j + half]
-                    wmin, wmax = min(wmin, wj), max(wmax, wj)
-                wv = max(wmin * np.cos(delta) - 2.0 * np.tan(delta) * wmax, 0.0)
-                if wv > running_w:
-                    running_w, widest = wv, k
+            per, wv = _level_bounds(px, py, ptr[k - k0], ptr[k - k0 + 1], cs, sn, sup, want_w)
+            running = max(running, perim_low * per)
+            if want_w and wv > running_w:
+                running_w, widest = wv, k
             if running > stop_above and (not want_w or running_w > stop_width):
                 return np.inf, np.inf, widest
         k0 = k1

@@ -387,9 +387,31 @@ def _section_points(VS: np.ndarray, a: np.ndarray, b: np.ndarray, t: np.ndarray,
                     ) -> tuple[np.ndarray, np.ndarray]:
     """The crossing points on the edges (a, b) at parameters t, and the unit directions in which
     the field grows along them (towards ``up``)."""
+    if FAST:
+        return _section_kernel(VS, a, b, t, up)
     P = VS[a] + t[:, None] * (VS[b] - VS[a])
     D = VS[up] - VS[np.where(up == a, b, a)]
     D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+    return P, D
+
+
+@njit(cache=True)
+def _section_kernel(VS, a, b, t, up):
+    """``_section_points`` in one pass, operation for operation (numpy's row norm of an (n, 3)
+    array adds the squares in order)."""
+    n = len(a)
+    P = np.empty((n, 3))
+    D = np.empty((n, 3))
+    for i in range(n):
+        ai, bi, ui = a[i], b[i], up[i]
+        oi = bi if ui == ai else ai
+        for k in range(3):
+            P[i, k] = VS[ai, k] + t[i] * (VS[bi, k] - VS[ai, k])
+        d0, d1, d2 = VS[ui, 0] - VS[oi, 0], VS[ui, 1] - VS[oi, 1], VS[ui, 2] - VS[oi, 2]
+        nrm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if nrm < 1e-300:  # np.maximum(nrm, 1e-300)
+            nrm = 1e-300
+        D[i, 0], D[i, 1], D[i, 2] = d0 / nrm, d1 / nrm, d2 / nrm
     return P, D
 
 
@@ -397,15 +419,18 @@ def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
     """Per group of crossing points (``g`` sorted, 0..G-1): centroid, the points about it, the
     normals of the best-fitting plane and of the field's mean growth, and per normal the rope
     (hull perimeter) and width bounds. Each group's values depend on its own points only."""
-    cnt = np.bincount(g, minlength=G).astype(float)
-    c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
-    Q = P - c[g]
-    cov = np.zeros((G, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
+    if FAST:
+        c, Q, cov, grad = _group_moments(P, D, g, G)
+    else:
+        cnt = np.bincount(g, minlength=G).astype(float)
+        c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
+        Q = P - c[g]
+        cov = np.zeros((G, 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
+        grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
     n_fit = np.linalg.eigh(cov)[1][:, :, 0]
-    grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
     gn = np.linalg.norm(grad, axis=1, keepdims=True)
     n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
     val_n, wid_n = [], []
@@ -414,6 +439,38 @@ def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
         val_n.append(PERIM_LOW * sup.sum(axis=1))
         wid_n.append(width_low(sup.T))
     return c, Q, n_fit, n_grad, val_n, wid_n
+
+
+@njit(cache=True)
+def _group_moments(P, D, g, G):
+    """Per group: centroid, the points about it, the scatter matrix and the sum of D - the
+    bincount sums of ``_group_bounds`` (each a sum in the points' order) in two passes."""
+    cnt = np.zeros(G)
+    c = np.zeros((G, 3))
+    grad = np.zeros((G, 3))
+    for i in range(len(g)):
+        r = g[i]
+        cnt[r] += 1.0
+        for k in range(3):
+            c[r, k] += P[i, k]
+            grad[r, k] += D[i, k]
+    for r in range(G):
+        for k in range(3):
+            c[r, k] = c[r, k] / cnt[r]
+    Q = np.empty_like(P)
+    cov = np.zeros((G, 3, 3))
+    for i in range(len(g)):
+        r = g[i]
+        for k in range(3):
+            Q[i, k] = P[i, k] - c[r, k]
+        for a in range(3):
+            for b in range(a, 3):
+                cov[r, a, b] += Q[i, a] * Q[i, b]
+    for r in range(G):
+        for a in range(3):
+            for b in range(a + 1, 3):
+                cov[r, b, a] = cov[r, a, b]
+    return c, Q, cov, grad
 
 
 CAP_STEP = 12  # levels whose ropes _all_above computes at a time

@@ -261,3 +261,28 @@ def test_side_graph_is_the_sides_own_adjacency():
     a = routes.geodesic_barrier(VS, ES, ring, boundary, graph=(ptr, idx, weights, w))
     b = routes.geodesic_barrier(VS, ES, ring, boundary)
     assert np.isfinite(a[0]) and a == b
+
+
+def test_flood_within_is_the_connected_component():
+    """routes._flood_within from a vertex of a superlevel set reaches exactly the vertices of
+    its connected component (scipy's labelling of the set's edges), on a bottle's side, also
+    where a slab taken out of the set splits it."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from rope_caging.cage import routes
+
+    _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=0.3)
+    f = routes.side_field(VS, ES, ring, boundary)
+    ptr, idx = routes._csr(len(VS), ES)
+    parts = 0
+    x = VS[:, 0] - np.median(VS[:, 0])
+    for q, slab in ((0.2, 0.0), (0.5, 0.0), (0.5, 0.004), (0.8, 0.002), (0.95, 0.001)):
+        keep = (f >= q * f.max()) & (np.abs(x) >= slab)
+        sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
+        _, lab = connected_components(sp.coo_matrix((np.ones(len(sub)), (sub[:, 0], sub[:, 1])),
+                                                    shape=(len(VS),) * 2), directed=False)
+        for start in np.flatnonzero(keep)[::97]:
+            comp = routes._flood_within(ptr, idx, keep, int(start))
+            assert np.array_equal(comp, keep & (lab == lab[start]))
+        parts += len(np.unique(lab[keep]))
+    assert parts > 4  # some level's superlevel set has more than one component

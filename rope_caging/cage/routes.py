@@ -367,10 +367,14 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             sel = [j for j in jumps if glev[j] == k]
             keep = f >= levels[k]
             sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
-            _, lab = connected_components(sp.coo_matrix((np.ones(len(sub)), (sub[:, 0], sub[:, 1])),
-                                                        shape=(nv, nv)), directed=False)
+            if not FAST:
+                _, lab = connected_components(sp.coo_matrix(
+                    (np.ones(len(sub)), (sub[:, 0], sub[:, 1])), shape=(nv, nv)), directed=False)
             for j in sel:
-                comp = keep & (lab == lab[rep[j]])
+                # the superlevel component holding the group: a flood within ``keep`` over the
+                # side's adjacency reaches the same vertices as the labelling of ``sub``
+                comp = _flood_within(ptr, idx, keep, int(rep[j])) if FAST else \
+                    keep & (lab == lab[rep[j]])
                 loc = np.cumsum(comp) - 1
                 es = loc[sub[comp[sub[:, 0]]]]
                 K = P[starts[j]:ends[j]]
@@ -381,6 +385,27 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+@njit(cache=True)
+def _flood_within(ptr, idx, allowed, start):
+    """The vertices reachable from ``start`` (allowed) through allowed vertices only (CSR
+    adjacency ptr, idx), as a mask."""
+    seen = np.zeros(len(allowed), dtype=np.bool_)
+    stack = np.empty(len(allowed), dtype=np.int64)
+    seen[start] = True
+    stack[0] = start
+    top = 1
+    while top:
+        top -= 1
+        v = stack[top]
+        for p in range(ptr[v], ptr[v + 1]):
+            u = idx[p]
+            if allowed[u] and not seen[u]:
+                seen[u] = True
+                stack[top] = u
+                top += 1
+    return seen
 
 
 def _section_points(VS: np.ndarray, a: np.ndarray, b: np.ndarray, t: np.ndarray, up: np.ndarray

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterator, Mapping, Sequence
 
 import numpy as np
+from numba import njit
 
 from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
@@ -177,10 +178,16 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
                          f"got shape {c.shape}")
     known = np.isfinite(c).all(axis=1)
     groups = np.full(n, -1, np.int64)
-    rows = np.ascontiguousarray(c[known]).view(np.dtype((np.void, 24))).reshape(-1)
+    ck = c[known]
+    if len(ck) == 0:
+        return groups, np.zeros((0, 3))
+    # a camera's points usually come in runs: the distinct viewpoints of the runs' first rows
+    run = np.concatenate([[True], np.any(ck[1:] != ck[:-1], axis=1)])
+    heads = np.ascontiguousarray(ck[run])
+    rows = heads.view(np.dtype((np.void, 24))).reshape(-1)
     _, first, inv = np.unique(rows, return_index=True, return_inverse=True)  # 1-D: fast
-    groups[known] = inv.reshape(-1)
-    return groups, c[known][first]
+    groups[known] = inv.reshape(-1)[np.cumsum(run) - 1]
+    return groups, heads[first]
 
 
 def cloud_up(given: Sequence[float], plane: Plane | None) -> np.ndarray:
@@ -271,20 +278,118 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
 
 
 def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
-    """DBSCAN labels (-1 = noise), renumbered so that 0 is the largest cluster, 1 the next, ..."""
+    """DBSCAN labels (-1 = noise), renumbered so that 0 is the largest cluster, 1 the next, ...:
+    a point with at least ``min_points`` points (itself included) within ``eps`` [m] is a core
+    point, cores within ``eps`` of each other share a cluster, and a non-core point joins the
+    cluster of a core within ``eps`` (the first found), else it is noise."""
     if len(points) == 0:
         return np.zeros(0, np.int64)
-    labels = np.asarray(_pcd(points).cluster_dbscan(eps=float(eps), min_points=int(min_points)),
-                        np.int64)
+    p = np.ascontiguousarray(points, np.float64)
+    ijk = np.floor((p - p.min(axis=0)) / float(eps)).astype(np.int64)
+    dims = ijk.max(axis=0) + 3  # a margin of one cell on each side: neighbours never wrap
+    if float(np.prod(dims.astype(np.float64))) > 2.0 ** 62:
+        raise InputError(f"the cloud spans {np.ptp(p, axis=0).round(3).tolist()} m, too many "
+                         f"cells of perception.cluster_eps = {eps} m to cluster: crop it "
+                         f"(perception.crop_min/max) or raise cluster_eps")
+    key = ((ijk[:, 0] + 1) * dims[1] + ijk[:, 1] + 1) * dims[2] + ijk[:, 2] + 1
+    order = np.argsort(key, kind="stable")
+    cells, start = np.unique(key[order], return_index=True)
+    start = np.append(start, len(order)).astype(np.int64)
+    labels = _grid_dbscan(p[order], key[order], cells, start, np.array([dims[1], dims[2]]),
+                          float(eps) ** 2, int(min_points))
+    out = np.empty_like(labels)
+    out[order] = labels
+    labels = out
     good = labels >= 0
     if not good.any():
         return labels
-    order = np.argsort(-np.bincount(labels[good]), kind="stable")
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
+    rank_of = np.argsort(-np.bincount(labels[good]), kind="stable")
+    rank = np.empty_like(rank_of)
+    rank[rank_of] = np.arange(len(rank_of))
     out = np.full_like(labels, -1)
     out[good] = rank[labels[good]]
     return out
+
+
+@njit(cache=True)
+def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: float,
+            found: np.ndarray) -> int:
+    """How many points of the cells ``near`` (-1 ends the list) lie within sqrt(eps2) of point
+    i; their indices go to the front of ``found``."""
+    m = 0
+    for cj in near:
+        if cj < 0:
+            break
+        for j in range(start[cj], start[cj + 1]):
+            d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
+                found[m] = j
+                m += 1
+    return m
+
+
+@njit(cache=True)
+def _grid_dbscan(p: np.ndarray, key: np.ndarray, cells: np.ndarray, start: np.ndarray,
+                 dims: np.ndarray, eps2: float, min_points: int) -> np.ndarray:
+    """DBSCAN over points sorted by their grid cell (edge eps; ``cells``: the sorted occupied
+    cell keys, ``start``: each cell's first point, then n), neighbours from the 27 cells around;
+    labels are cluster ids in order of the first core point, -1 for noise."""
+    n = len(p)
+    offsets = np.empty(27, np.int64)
+    m = 0
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for c in range(-1, 2):
+                offsets[m] = (a * dims[0] + b) * dims[1] + c
+                m += 1
+    near = np.full((len(cells), 27), -1, np.int64)  # each cell's occupied neighbour cells
+    for ci in range(len(cells)):
+        m = 0
+        for o in range(27):
+            cj = np.searchsorted(cells, cells[ci] + offsets[o])
+            if cj < len(cells) and cells[cj] == cells[ci] + offsets[o]:
+                near[ci, m] = cj
+                m += 1
+    found = np.empty(n, np.int64)
+    count = np.zeros(n, np.int64)
+    for ci in range(len(cells)):
+        for i in range(start[ci], start[ci + 1]):
+            count[i] = _within(p, near[ci], start, i, eps2, found)
+    core = count >= min_points
+    parent = np.arange(n)
+    attach = np.full(n, -1, np.int64)
+    for ci in range(len(cells)):
+        for i in range(start[ci], start[ci + 1]):
+            for j in found[:_within(p, near[ci], start, i, eps2, found)]:
+                if not core[j] or (core[i] and j <= i):
+                    continue
+                if not core[i]:
+                    if attach[i] < 0:
+                        attach[i] = j
+                    continue
+                ra, rb = i, j  # union of two cores
+                while parent[ra] != ra:
+                    parent[ra] = parent[parent[ra]]
+                    ra = parent[ra]
+                while parent[rb] != rb:
+                    parent[rb] = parent[parent[rb]]
+                    rb = parent[rb]
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    labels = np.full(n, -1, np.int64)
+    ids = np.full(n, -1, np.int64)
+    next_id = 0
+    for i in range(n):
+        r = i if core[i] else attach[i]
+        if r < 0:
+            continue
+        while parent[r] != r:
+            r = parent[r]
+        if ids[r] < 0:
+            ids[r] = next_id
+            next_id += 1
+        labels[i] = ids[r]
+    return labels
 
 
 def nearest_cluster(points: np.ndarray, labels: np.ndarray, candidates: Sequence[int],
@@ -349,34 +454,154 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     if k < 2:
         return points
     _, idx = cKDTree(points).query(points, k)
-    agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
-    w = agree.astype(np.float64)
-    count = w.sum(axis=1)
-    h = np.einsum("ikj,ij->ik", points[idx] - points[:, None, :], normals)
-    plane = np.einsum("ik,ik->i", w, h) / count  # the mean's height: the plane fit
     a = np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)
     t = np.zeros_like(normals)
     t[np.arange(len(t)), a] = 1.0
     eu = np.cross(normals, t)
     eu /= np.linalg.norm(eu, axis=1, keepdims=True)
     ev = np.cross(normals, eu)
-    frame = points
-    for _ in range(max(int(passes), 1)):
-        d = frame[idx] - frame[:, None, :]  # (N, k, 3) neighbours relative to the point
-        u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
-        scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / count)[:, None] + 1e-12
-        u, v = u / scale, v / scale  # well-conditioned normal equations
-        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
-        weighted = design * w[:, :, None]
-        ata = np.matmul(weighted.transpose(0, 2, 1), design)  # batched: far faster than einsum
-        atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
-        offset = plane.copy()
-        eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
-        quad = (count >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
-        if quad.any():
-            offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
-        frame = points + offset[:, None] * normals
-    return frame
+    return _smooth_kernel(np.ascontiguousarray(points, np.float64),
+                          np.ascontiguousarray(normals, np.float64), eu, ev,
+                          np.ascontiguousarray(idx, np.int64), float(min_cos),
+                          max(int(passes), 1))
+
+
+@njit(cache=True)
+def _smooth_kernel(points: np.ndarray, normals: np.ndarray, eu: np.ndarray, ev: np.ndarray,
+                   idx: np.ndarray, min_cos: float, passes: int) -> np.ndarray:
+    """smooth_points' fits, point by point: the agreeing neighbours' heights h along the normal,
+    the plane offset (their mean), then per pass the quadric in (u, v) scaled to unit RMS
+    radius by least squares (normal equations, solved when at least 8 neighbours agree and
+    they are well conditioned: smallest eigenvalue > 1e-8 x the largest)."""
+    n, k = idx.shape
+    h = np.empty((n, k))
+    w = np.empty((n, k))
+    count = np.empty(n)
+    plane = np.empty(n)
+    for i in range(n):
+        c, sh = 0.0, 0.0
+        for j in range(k):
+            q = idx[i, j]
+            agree = (normals[q, 0] * normals[i, 0] + normals[q, 1] * normals[i, 1]
+                     + normals[q, 2] * normals[i, 2]) > min_cos
+            w[i, j] = 1.0 if agree else 0.0
+            h[i, j] = ((points[q, 0] - points[i, 0]) * normals[i, 0]
+                       + (points[q, 1] - points[i, 1]) * normals[i, 1]
+                       + (points[q, 2] - points[i, 2]) * normals[i, 2])
+            if agree:
+                c += 1.0
+                sh += h[i, j]
+        count[i] = c
+        plane[i] = sh / c
+    frame = points.copy()
+    out = points.copy()
+    u = np.empty(k)
+    v = np.empty(k)
+    ata = np.empty((6, 6))
+    atb = np.empty(6)
+    row = np.empty(6)
+    sym = np.empty((6, 6))
+    work = np.empty((6, 7))
+    for _ in range(passes):
+        for i in range(n):
+            offset = plane[i]
+            if count[i] >= 8:
+                r2 = 0.0
+                for j in range(k):
+                    q = idx[i, j]
+                    d0 = frame[q, 0] - frame[i, 0]
+                    d1 = frame[q, 1] - frame[i, 1]
+                    d2 = frame[q, 2] - frame[i, 2]
+                    u[j] = d0 * eu[i, 0] + d1 * eu[i, 1] + d2 * eu[i, 2]
+                    v[j] = d0 * ev[i, 0] + d1 * ev[i, 1] + d2 * ev[i, 2]
+                    r2 += w[i, j] * (u[j] * u[j] + v[j] * v[j])
+                scale = np.sqrt(r2 / count[i]) + 1e-12
+                ata[:] = 0.0
+                atb[:] = 0.0
+                for j in range(k):
+                    if w[i, j] == 0.0:
+                        continue
+                    uj, vj = u[j] / scale, v[j] / scale
+                    row[0], row[1], row[2] = 1.0, uj, vj
+                    row[3], row[4], row[5] = uj * uj, uj * vj, vj * vj
+                    for a in range(6):
+                        atb[a] += row[a] * h[i, j]
+                        for b in range(6):
+                            ata[a, b] += row[a] * row[b]
+                lo, hi = _eig_range(ata, sym)
+                if lo > 1e-8 * abs(hi):
+                    offset = _solve_first(ata, atb, work)
+            for c in range(3):
+                out[i, c] = points[i, c] + offset * normals[i, c]
+        frame[:] = out
+    return out
+
+
+@njit(cache=True)
+def _eig_range(a: np.ndarray, m: np.ndarray) -> tuple[float, float]:
+    """Smallest and largest eigenvalue of the symmetric 6 x 6 matrix ``a`` (cyclic Jacobi
+    rotations until the off-diagonal part is below 1e-15 of the matrix; ``m``: scratch)."""
+    m[:] = a
+    total = 0.0
+    for p in range(6):
+        for q in range(6):
+            total += m[p, q] * m[p, q]
+    for _ in range(50):
+        off = 0.0
+        for p in range(6):
+            for q in range(p + 1, 6):
+                off += m[p, q] * m[p, q]
+        if off <= 1e-30 * total:
+            break
+        for p in range(6):
+            for q in range(p + 1, 6):
+                if m[p, q] == 0.0:
+                    continue
+                theta = (m[q, q] - m[p, p]) / (2.0 * m[p, q])
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for r in range(6):  # columns p, q
+                    mrp, mrq = m[r, p], m[r, q]
+                    m[r, p] = c * mrp - s * mrq
+                    m[r, q] = s * mrp + c * mrq
+                for r in range(6):  # rows p, q
+                    mpr, mqr = m[p, r], m[q, r]
+                    m[p, r] = c * mpr - s * mqr
+                    m[q, r] = s * mpr + c * mqr
+    lo, hi = m[0, 0], m[0, 0]
+    for p in range(1, 6):
+        lo, hi = min(lo, m[p, p]), max(hi, m[p, p])
+    return lo, hi
+
+
+@njit(cache=True)
+def _solve_first(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> float:
+    """x[0] of a x = b for a 6 x 6 ``a`` (Gaussian elimination, partial pivoting; ``w``: 6 x 7
+    scratch)."""
+    for r in range(6):
+        for c in range(6):
+            w[r, c] = a[r, c]
+        w[r, 6] = b[r]
+    for c in range(6):
+        piv = c
+        for r in range(c + 1, 6):
+            if abs(w[r, c]) > abs(w[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(7):
+                w[c, j], w[piv, j] = w[piv, j], w[c, j]
+        for r in range(c + 1, 6):
+            f = w[r, c] / w[c, c]
+            for j in range(c, 7):
+                w[r, j] -= f * w[c, j]
+    x = np.zeros(6)
+    for r in range(5, -1, -1):
+        acc = w[r, 6]
+        for j in range(r + 1, 6):
+            acc -= w[r, j] * x[j]
+        x[r] = acc / w[r, r]
+    return x[0]
 
 
 def _plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -521,6 +746,10 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     """The largest connected part of an open3d mesh, welded, with the faces of edges shared by
     more than two faces removed (the holes this leaves are capped later)."""
     mesh.remove_duplicated_vertices()
+    faces = np.asarray(mesh.triangles, np.int64)
+    if len(faces) and _closed_and_oriented(faces):  # Poisson's usual output: nothing to remove
+        mesh.remove_unreferenced_vertices()
+        return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
     mesh.remove_degenerate_triangles()
     mesh.remove_duplicated_triangles()
     labels, sizes, _ = mesh.cluster_connected_triangles()
@@ -546,8 +775,13 @@ def ball_pivoting(points: np.ndarray, normals: np.ndarray,
 def open_half_edges(faces: np.ndarray) -> np.ndarray:
     """(K, 2) half-edges a->b of ``faces`` without a twin b->a (the boundary)."""
     he = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = int(faces.max()) + 1 if len(faces) else 0
-    return he[~np.isin(he[:, 0] * n + he[:, 1], he[:, 1] * n + he[:, 0])]
+    if len(he) == 0:
+        return he
+    n = int(faces.max()) + 1
+    keys = np.sort(he[:, 0] * n + he[:, 1])
+    twin = he[:, 1] * n + he[:, 0]
+    pos = np.minimum(np.searchsorted(keys, twin), len(keys) - 1)  # sorted: far faster than isin
+    return he[keys[pos] != twin]
 
 
 def simple_boundary(faces: np.ndarray, rounds: int = 10) -> np.ndarray:
@@ -593,37 +827,60 @@ def ear_clip(uv: np.ndarray) -> np.ndarray:
     p = uv * (1.0 if area2 >= 0 else -1.0, 1.0)  # mirrored to counter-clockwise if needed
     scale = float(np.max(np.ptp(p, axis=0))) or 1.0
     eps = 1e-12 * scale * scale
-    idx = list(range(n))
-    tris: list[tuple[int, int, int]] = []
+    tris = _ear_clip_kernel(np.ascontiguousarray(p, np.float64), eps)
+    if len(tris) == 0 and n >= 3:
+        raise InputError("cannot triangulate a cap: its outline is degenerate or intersects "
+                         "itself")
+    return tris
+
+
+@njit(cache=True)
+def _ear_clip_kernel(p: np.ndarray, eps: float) -> np.ndarray:
+    """ear_clip on a counter-clockwise polygon: each vertex in turn is cut off when it is a
+    convex corner (turn > ``eps``) whose triangle holds no other vertex of the polygon (vertices
+    at the corners' positions, a bridge's copies, do not count); (0, 3) when a full round finds
+    no ear."""
+    n = len(p)
+    idx = np.arange(n)
+    k = n
+    tris = np.empty((max(n - 2, 0), 3), np.int64)
+    t = 0
     misses = 0
     i = 0
-    while len(idx) > 3:
-        k = len(idx)
+    while k > 3:
         ia, ib, ic = idx[(i - 1) % k], idx[i % k], idx[(i + 1) % k]
-        a, b, c = p[ia], p[ib], p[ic]
-        ear = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > eps
+        ax, ay, bx, by, cx, cy = p[ia, 0], p[ia, 1], p[ib, 0], p[ib, 1], p[ic, 0], p[ic, 1]
+        ear = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) > eps
         if ear:
-            rest = np.array(idx, np.int64)
-            rest = rest[(rest != ia) & (rest != ib) & (rest != ic)]
-            q = p[rest]
-            q = q[np.any(q != a, axis=1) & np.any(q != b, axis=1) & np.any(q != c, axis=1)]
-            d1 = (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0])
-            d2 = (c[0] - b[0]) * (q[:, 1] - b[1]) - (c[1] - b[1]) * (q[:, 0] - b[0])
-            d3 = (a[0] - c[0]) * (q[:, 1] - c[1]) - (a[1] - c[1]) * (q[:, 0] - c[0])
-            ear = not np.any((d1 > -eps) & (d2 > -eps) & (d3 > -eps))
+            for m in range(k):
+                r = idx[m]
+                if r == ia or r == ib or r == ic:
+                    continue
+                qx, qy = p[r, 0], p[r, 1]
+                if (qx == ax and qy == ay) or (qx == bx and qy == by) or (qx == cx and qy == cy):
+                    continue
+                d1 = (bx - ax) * (qy - ay) - (by - ay) * (qx - ax)
+                d2 = (cx - bx) * (qy - by) - (cy - by) * (qx - bx)
+                d3 = (ax - cx) * (qy - cy) - (ay - cy) * (qx - cx)
+                if d1 > -eps and d2 > -eps and d3 > -eps:
+                    ear = False
+                    break
         if ear:
-            tris.append((ia, ib, ic))
-            idx.pop(i % k)
-            i = (i - 1) % len(idx)
+            tris[t, 0], tris[t, 1], tris[t, 2] = ia, ib, ic
+            t += 1
+            j = i % k
+            idx[j:k - 1] = idx[j + 1:k]
+            k -= 1
+            i = (i - 1) % k
             misses = 0
             continue
         misses += 1
         if misses > k:  # a full round without an ear: the outline crosses itself
-            raise InputError("cannot triangulate a cap: its outline is degenerate or intersects "
-                             "itself")
+            return np.empty((0, 3), np.int64)
         i = (i + 1) % k
-    tris.append((idx[0], idx[1], idx[2]))
-    return np.array(tris, np.int64)
+    if k == 3:
+        tris[t, 0], tris[t, 1], tris[t, 2] = idx[0], idx[1], idx[2]
+    return tris
 
 
 def _inside(pt: np.ndarray, poly: np.ndarray) -> bool:
@@ -769,10 +1026,11 @@ def _closed_and_oriented(faces: np.ndarray) -> bool:
     n = int(f.max()) + 1
     a = f.reshape(-1)
     b = f[:, [1, 2, 0]].reshape(-1)
-    key = a * n + b
-    if len(np.unique(key)) != len(key):
+    key = np.sort(a * n + b)
+    if np.any(key[1:] == key[:-1]):
         return False
-    if not np.all(np.isin(b * n + a, key)):
+    twin = b * n + a
+    if not np.all(key[np.minimum(np.searchsorted(key, twin), len(key) - 1)] == twin):
         return False
     g = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
     used = np.unique(a)

@@ -58,6 +58,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..mesh.topology import find_root
 
+FAST = True  # the speed-ups of the cage stage (False: the reference code; the same results)
 LEVELS = (64, 192)  # uniform levels of a field on a side: at most 3 edge lengths apart, within these
 LEVEL_STEP_EDGES = 2.0
 WIDTH_EXACT = 3  # levels per tree whose width is computed exactly
@@ -77,6 +78,27 @@ K_DIRS = 48
 DIRS = np.ascontiguousarray(np.vstack([np.cos(2 * np.pi * np.arange(K_DIRS) / K_DIRS),
                                         np.sin(2 * np.pi * np.arange(K_DIRS) / K_DIRS)]))
 PERIM_LOW = 2.0 * math.sin(math.pi / K_DIRS)
+
+
+def cross3(a, b) -> np.ndarray:
+    """np.cross of two 3-vectors by the same products and differences in the same order (the
+    same bits), without numpy's overhead for small arrays."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+_PAIRS: dict[int, np.ndarray] = {}
+
+
+def closed_pairs(n: int) -> np.ndarray:
+    """(n, 2) int64 segments (i, i+1 mod n) of a closed polyline of n points (read-only, shared)."""
+    p = _PAIRS.get(n)
+    if p is None:
+        p = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
+        p.setflags(write=False)
+        if len(_PAIRS) < 4096:
+            _PAIRS[n] = p
+    return p
 
 
 def hull_min_width(points: np.ndarray) -> float:
@@ -226,20 +248,25 @@ def support_kernel(x, y, g, n_groups, cs, sn):
 
 
 def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
-               adjacency: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-               w: np.ndarray | None = None) -> np.ndarray:
+               adjacency: tuple[np.ndarray, ...] | None = None,
+               w: np.ndarray | None = None, weights: np.ndarray | None = None) -> np.ndarray:
     """Graph distance [m] over the side's edges from the ring: sources are the ``boundary``
     vertices (local ids) at their distance to the ring's nearest point. ``adjacency``
-    (``_adjacency`` of the side) and ``w`` (its edge lengths [m]): given by a caller that has them."""
+    (``_adjacency`` of the side) and ``w`` (its edge lengths [m]): given by a caller that has them;
+    or ``adjacency`` = (ptr, idx) of ``side_graph`` and ``weights`` its lengths per CSR entry."""
     n = len(VS)
-    if w is None:
-        w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
-    ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
+    if weights is not None:  # the caller's side graph (side_graph): its CSR and edge lengths
+        ptr, idx = adjacency[0], adjacency[1]
+    else:
+        if w is None:
+            w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+        ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
+        weights = np.concatenate([w, w])[order]
     d0, _ = cKDTree(ring).query(VS[boundary])
     # one virtual source (row n) joined to every boundary vertex by its distance to the ring
     indptr = np.concatenate([ptr, [ptr[-1] + len(boundary)]])
     indices = np.concatenate([idx, boundary])
-    data = np.concatenate([np.concatenate([w, w])[order], np.maximum(d0, 1e-300)])
+    data = np.concatenate([weights, np.maximum(d0, 1e-300)])
     g = sp.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
     f = dijkstra(g, directed=True, indices=n)[:n]
     return f
@@ -340,10 +367,14 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             sel = [j for j in jumps if glev[j] == k]
             keep = f >= levels[k]
             sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
-            _, lab = connected_components(sp.coo_matrix((np.ones(len(sub)), (sub[:, 0], sub[:, 1])),
-                                                        shape=(nv, nv)), directed=False)
+            if not FAST:
+                _, lab = connected_components(sp.coo_matrix(
+                    (np.ones(len(sub)), (sub[:, 0], sub[:, 1])), shape=(nv, nv)), directed=False)
             for j in sel:
-                comp = keep & (lab == lab[rep[j]])
+                # the superlevel component holding the group: a flood within ``keep`` over the
+                # side's adjacency reaches the same vertices as the labelling of ``sub``
+                comp = _flood_within(ptr, idx, keep, int(rep[j])) if FAST else \
+                    keep & (lab == lab[rep[j]])
                 loc = np.cumsum(comp) - 1
                 es = loc[sub[comp[sub[:, 0]]]]
                 K = P[starts[j]:ends[j]]
@@ -356,13 +387,56 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
             "leaves": leaves, "field_max": fmax}
 
 
+@njit(cache=True)
+def _flood_within(ptr, idx, allowed, start):
+    """The vertices reachable from ``start`` (allowed) through allowed vertices only (CSR
+    adjacency ptr, idx), as a mask."""
+    seen = np.zeros(len(allowed), dtype=np.bool_)
+    stack = np.empty(len(allowed), dtype=np.int64)
+    seen[start] = True
+    stack[0] = start
+    top = 1
+    while top:
+        top -= 1
+        v = stack[top]
+        for p in range(ptr[v], ptr[v + 1]):
+            u = idx[p]
+            if allowed[u] and not seen[u]:
+                seen[u] = True
+                stack[top] = u
+                top += 1
+    return seen
+
+
 def _section_points(VS: np.ndarray, a: np.ndarray, b: np.ndarray, t: np.ndarray, up: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
     """The crossing points on the edges (a, b) at parameters t, and the unit directions in which
     the field grows along them (towards ``up``)."""
+    if FAST:
+        return _section_kernel(VS, a, b, t, up)
     P = VS[a] + t[:, None] * (VS[b] - VS[a])
     D = VS[up] - VS[np.where(up == a, b, a)]
     D /= np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1e-300)
+    return P, D
+
+
+@njit(cache=True)
+def _section_kernel(VS, a, b, t, up):
+    """``_section_points`` in one pass, operation for operation (numpy's row norm of an (n, 3)
+    array adds the squares in order)."""
+    n = len(a)
+    P = np.empty((n, 3))
+    D = np.empty((n, 3))
+    for i in range(n):
+        ai, bi, ui = a[i], b[i], up[i]
+        oi = bi if ui == ai else ai
+        for k in range(3):
+            P[i, k] = VS[ai, k] + t[i] * (VS[bi, k] - VS[ai, k])
+        d0, d1, d2 = VS[ui, 0] - VS[oi, 0], VS[ui, 1] - VS[oi, 1], VS[ui, 2] - VS[oi, 2]
+        nrm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if nrm < 1e-300:  # np.maximum(nrm, 1e-300)
+            nrm = 1e-300
+        D[i, 0], D[i, 1], D[i, 2] = d0 / nrm, d1 / nrm, d2 / nrm
     return P, D
 
 
@@ -370,15 +444,18 @@ def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
     """Per group of crossing points (``g`` sorted, 0..G-1): centroid, the points about it, the
     normals of the best-fitting plane and of the field's mean growth, and per normal the rope
     (hull perimeter) and width bounds. Each group's values depend on its own points only."""
-    cnt = np.bincount(g, minlength=G).astype(float)
-    c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
-    Q = P - c[g]
-    cov = np.zeros((G, 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
+    if FAST:
+        c, Q, cov, grad = _group_moments(P, D, g, G)
+    else:
+        cnt = np.bincount(g, minlength=G).astype(float)
+        c = np.column_stack([np.bincount(g, P[:, i], G) for i in range(3)]) / cnt[:, None]
+        Q = P - c[g]
+        cov = np.zeros((G, 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                cov[:, i, j] = cov[:, j, i] = np.bincount(g, Q[:, i] * Q[:, j], G)
+        grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
     n_fit = np.linalg.eigh(cov)[1][:, :, 0]
-    grad = np.column_stack([np.bincount(g, D[:, i], G) for i in range(3)])
     gn = np.linalg.norm(grad, axis=1, keepdims=True)
     n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
     val_n, wid_n = [], []
@@ -387,6 +464,38 @@ def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
         val_n.append(PERIM_LOW * sup.sum(axis=1))
         wid_n.append(width_low(sup.T))
     return c, Q, n_fit, n_grad, val_n, wid_n
+
+
+@njit(cache=True)
+def _group_moments(P, D, g, G):
+    """Per group: centroid, the points about it, the scatter matrix and the sum of D - the
+    bincount sums of ``_group_bounds`` (each a sum in the points' order) in two passes."""
+    cnt = np.zeros(G)
+    c = np.zeros((G, 3))
+    grad = np.zeros((G, 3))
+    for i in range(len(g)):
+        r = g[i]
+        cnt[r] += 1.0
+        for k in range(3):
+            c[r, k] += P[i, k]
+            grad[r, k] += D[i, k]
+    for r in range(G):
+        for k in range(3):
+            c[r, k] = c[r, k] / cnt[r]
+    Q = np.empty_like(P)
+    cov = np.zeros((G, 3, 3))
+    for i in range(len(g)):
+        r = g[i]
+        for k in range(3):
+            Q[i, k] = P[i, k] - c[r, k]
+        for a in range(3):
+            for b in range(a, 3):
+                cov[r, a, b] += Q[i, a] * Q[i, b]
+    for r in range(G):
+        for a in range(3):
+            for b in range(a + 1, 3):
+                cov[r, b, a] = cov[r, a, b]
+    return c, Q, cov, grad
 
 
 CAP_STEP = 12  # levels whose ropes _all_above computes at a time
@@ -534,7 +643,7 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,
                      sweep=None, stop: float = math.inf, stop_w: float = math.inf,
-                     enough: float = 0.0) -> tuple[float, float, dict]:
+                     enough: float = 0.0, graph: tuple | None = None) -> tuple[float, float, dict]:
     """(barrier [m], width [m], route) of the side (vertices VS, local edges ES) by the Reeb
     branches of the distance from the ring, and of the arc length along that tree's skeleton
     (``SKELETON_PASSES`` times, each from the previous tree), the last one also with plane sweeps
@@ -542,15 +651,22 @@ def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary:
     the values. Stops after a field whose barrier is at most ``enough``. A side whose first
     field's branches all need more than ``SKELETON_SKIP`` * ``stop`` is given up at once: (inf,
     inf, {}) (no field is tried after such a one, and the caller's best route, ``stop``, stays
-    the best; values above ``stop`` are bounds, never exact figures, as in the plane sweeps)."""
+    the best; values above ``stop`` are bounds, never exact figures, as in the plane sweeps).
+    ``graph``: the side's ``side_graph``, from a caller that cuts several sides from one surface."""
     if not len(ES) or not len(boundary):
         return math.inf, math.inf, {}
     best, best_w, route = math.inf, math.inf, {}
-    w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
-    h = float(np.median(w))
-    adjacency = _adjacency(len(VS), ES)  # one adjacency and edge length for every tree over this side
-    f = side_field(VS, ES, ring, boundary, adjacency, w)
-    csr = adjacency[:2]
+    if graph is not None:  # the side's graph cut from the surface's (side_graph): the same arrays
+        ptr, idx, weights, w = graph
+        h = float(np.median(w))
+        csr = (ptr, idx)
+        f = side_field(VS, ES, ring, boundary, csr, weights=weights)
+    else:
+        w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
+        h = float(np.median(w))
+        adjacency = _adjacency(len(VS), ES)  # one adjacency and edge length for every tree over this side
+        f = side_field(VS, ES, ring, boundary, adjacency, w)
+        csr = adjacency[:2]
     fields = ("geodesic",) + ("skeleton",) * SKELETON_PASSES
     for i, field in enumerate(fields):
         last = i == len(fields) - 1
@@ -589,3 +705,70 @@ def _adjacency(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _adjacency(n, E)[:2]
+
+
+def edge_norms(V: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """Length [m] of each edge, by the expression geodesic_barrier uses on a side's edges (so a
+    side's lengths cut from these are the same numbers)."""
+    return np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+
+
+def side_graph(adjacency: tuple[np.ndarray, np.ndarray, np.ndarray], inside: np.ndarray,
+               lengths: np.ndarray, side_edges: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The graph of one side cut from the surface's CSR ``adjacency`` (ptr, idx, eid; the order of
+    Surface.adjacency, which is ``_adjacency``'s) and its edge ``lengths`` [m]: (ptr, idx in local
+    ids, length per CSR entry, length per side edge), for the vertices ``inside`` (bool) and the
+    side's edges ``side_edges`` (bool over the surface's edges). The same arrays as ``_adjacency``
+    and ``side_field`` build from the side's own vertices and edges (the local ids keep the
+    global order, and each vertex's neighbours keep theirs)."""
+    ptr, idx, eid = adjacency
+    local = np.cumsum(inside) - 1
+    sptr, sidx, sw = _side_csr(ptr, idx, eid, inside, local, lengths)
+    return sptr, sidx, sw, lengths[side_edges]
+
+
+@njit(cache=True)
+def _side_csr(ptr, idx, eid, inside, local, lengths):
+    nv = len(inside)
+    n = 0
+    for v in range(nv):
+        if inside[v]:
+            n += 1
+    sptr = np.zeros(n + 1, dtype=np.int64)
+    for v in range(nv):
+        if inside[v]:
+            c = 0
+            for p in range(ptr[v], ptr[v + 1]):
+                if inside[idx[p]]:
+                    c += 1
+            sptr[local[v] + 1] = c
+    for i in range(n):
+        sptr[i + 1] += sptr[i]
+    sidx = np.empty(sptr[n], dtype=np.int64)
+    sw = np.empty(sptr[n])
+    for v in range(nv):
+        if inside[v]:
+            q = sptr[local[v]]
+            for p in range(ptr[v], ptr[v + 1]):
+                u = idx[p]
+                if inside[u]:
+                    sidx[q] = local[u]
+                    sw[q] = lengths[eid[p]]
+                    q += 1
+    return sptr, sidx, sw
+
+
+@njit(cache=True)
+def local_edges(E, keep, local):
+    """``local[E[keep]]`` (the kept edges in local vertex ids) in one pass."""
+    n = 0
+    for i in range(len(keep)):
+        if keep[i]:
+            n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    j = 0
+    for i in range(len(keep)):
+        if keep[i]:
+            out[j, 0], out[j, 1] = local[E[i, 0]], local[E[i, 1]]
+            j += 1
+    return out

@@ -46,14 +46,44 @@ def compile_kernels(tree: str) -> None:
               + "\n  ".join(lines[-5:]), file=sys.stderr, flush=True)
 
 
+def seed_cache(tree: str) -> int:
+    """Copy the numba cache files (``__pycache__/*.nbi, *.nbc``) of the sources here beside the
+    same modules in ``tree``, so that compile_kernels there loads what an earlier build or plan
+    already compiled (numba checks each entry against the source's content hash, the numba
+    version and the CPU, and recompiles what does not fit). Returns the number of files copied."""
+    import shutil
+
+    n = 0
+    src = os.path.join(HERE, package_name)
+    for d, _, files in os.walk(src):
+        if os.path.basename(d) != "__pycache__":
+            continue
+        rel = os.path.relpath(d, src)
+        module_dir = os.path.join(tree, package_name, os.path.dirname(rel))
+        if not os.path.isdir(module_dir):
+            continue
+        for f in files:
+            if f.endswith((".nbi", ".nbc")):
+                os.makedirs(os.path.join(module_dir, "__pycache__"), exist_ok=True)
+                shutil.copy2(os.path.join(d, f), os.path.join(module_dir, "__pycache__", f))
+                n += 1
+    return n
+
+
 class BuildPy(build_py):
-    """build_py, then the kernels compiled into the built tree (pip's wheel, colcon build); in
-    an editable build (pip install -e) into the sources themselves."""
+    """build_py, then the kernels compiled into the built tree (pip's wheel, colcon build),
+    starting from the sources' own cache where they have one; in an editable build
+    (pip install -e) into the sources themselves."""
 
     def run(self) -> None:
         super().run()
-        compile_kernels(HERE if getattr(self, "editable_mode", False)
-                        else os.path.abspath(self.build_lib))
+        if getattr(self, "editable_mode", False):
+            compile_kernels(HERE)
+            return
+        tree = os.path.abspath(self.build_lib)
+        if tree != HERE and not os.environ.get("ROPE_CAGING_NO_COMPILE"):
+            seed_cache(tree)
+        compile_kernels(tree)
 
 
 COMMANDS = {"build_py": BuildPy}

@@ -374,10 +374,11 @@ def test_markers_can_be_switched_off():
     assert not [m for m in msgs["markers"].markers if m.ns == "object"]
 
 
-def test_warm_up_plans_a_torus_before_any_input():
+def test_warm_up_plans_a_torus_and_a_bottle_before_any_input():
     fake = FakePlanners()
     core, log, published = _core(fake)
-    core.start(warm_up=True)
+    assert core.warm_up()
+    core.start()
     try:
         assert core.worker.wait_idle(5)
         assert [c[:3] for c in fake.calls] == [("mesh", 288, 576), ("mesh", 674, 1344)]
@@ -387,9 +388,9 @@ def test_warm_up_plans_a_torus_before_any_input():
         core.stop()
     broken = FakePlanners(raise_exc=RuntimeError("no numba"))
     core, log, _ = _core(broken)
-    core.start(warm_up=True)
+    assert not core.warm_up()
+    core.start()
     try:
-        assert core.worker.wait_idle(5)
         assert "warm-up plan failed (RuntimeError: no numba)" in log.text("warning")
         core.submit("cloud", cloud_msg())  # still serves inputs
         assert core.worker.wait_idle(5)

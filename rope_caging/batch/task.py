@@ -34,13 +34,12 @@ def worker_id() -> str:
 
 
 def warm_up() -> str:
-    """Import the planner and load its compiled kernels by planning a tiny object, so that the
-    first real task's timeout does not count start-up work. Returns the worker id."""
-    from ..pipeline import plan_mesh
-    from ..objects.shapes import torus
+    """Import the planner and load its compiled kernels (``kernels.compile_ahead``: the warm-up
+    plans that call every kernel), so that the first real task's timeout does not count start-up
+    work. Returns the worker id."""
+    from ..kernels import compile_ahead
 
-    mesh = torus(faces_hint=200)  # has a ring, so stretching and grasps run too
-    plan_mesh(mesh.vertices, mesh.faces, grasps=True)
+    compile_ahead()
     return worker_id()
 
 

@@ -597,21 +597,19 @@ class PlannerCore:
         self._last_stats: str | None = None
         self._overdue = 0  # service plans answered as timed out that are still running
 
-    def start(self, warm_up: bool = False) -> "PlannerCore":
-        """Start the worker; with ``warm_up`` it first plans a small torus (:meth:`warm_up`) in
-        the worker (a real input arriving meanwhile replaces it, latest wins). Logs numba's
-        threading layer first."""
+    def start(self) -> "PlannerCore":
+        """Start the worker (the node calls :meth:`warm_up` first). Logs numba's threading
+        layer first."""
         self.logger.info(threading_report())
         self.worker.start()
-        if warm_up:
-            self.queue.put(("warmup", None, (0, 0)))
         return self
 
     def warm_up(self, params: Params | None = None) -> bool:
         """Plan the warm-up torus and bottle and run the point-cloud steps' kernels on the bottle
-        (kernels.py: between them every kernel a plan calls) now, in the caller's thread, so that the first real input does not pay for
-        loading (or, without a cache, compiling) numba's kernels; logs how long it took and what
-        the kernels cost. False if a plan failed (logged; inputs are still served)."""
+        (kernels.py: between them every kernel a plan calls) now, in the caller's thread, so
+        that the first real input does not pay for loading (or, without a cache, compiling)
+        numba's kernels; logs how long it took and what the kernels cost. False if a plan
+        failed (logged; inputs are still served)."""
         objects = (warmup_mesh(), warmup_bottle())
         t0 = time.perf_counter()
         try:
@@ -662,9 +660,6 @@ class PlannerCore:
     def _process(self, item: tuple[str, Any, tuple[int, int]]) -> Outcome | None:
         kind, msg, stamp = item
         params = self.params()
-        if kind == "warmup":
-            self.warm_up(params)
-            return None
         age = self._too_old(stamp, params)
         if age is not None:
             self._count(stale=True)

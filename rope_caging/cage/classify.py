@@ -228,40 +228,28 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
     if s1 <= s0:
         return 0.0, 0.0
     step = (s1 - s0) / 32.0
-    levels = [s0 + step * (np.arange(32) + 0.5)]
-    if routes.FAST and not thin_levels and np.all(levels[0][1:] > levels[0][:-1]):
-        levels = levels[0]  # sorted and distinct: what np.unique would return
-    elif thin_levels:
+    levels = s0 + step * (np.arange(32) + 0.5)  # sorted and distinct: s1 > s0
+    if thin_levels:
         q = 1e-3 * h_mean
         hs = np.unique(np.round(hv[hv > s0] / q)) * q
         mids = 0.5 * (hs[1:] + hs[:-1])
         if len(mids) > 64:
             mids = mids[np.linspace(0, len(mids) - 1, 64).round().astype(np.int64)]
-        levels.append(mids)
-    if isinstance(levels, list):
-        levels = np.unique(np.concatenate(levels))
+        levels = np.unique(np.concatenate([levels, mids]))
     levels = levels[(levels > s0) & (levels < s1)]
     if not len(levels):
         return 0.0, 0.0
-    if routes.FAST:
-        u = cross3(d, (1.0, 0.0, 0.0) if abs(d[0]) < 0.9 else (0.0, 1.0, 0.0))
-        u /= np.linalg.norm(u)
-        w = cross3(d, u)
-        ring_pairs = closed_pairs(len(ring))
-        kernel = _sweep_chunked
-    else:
-        u = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        w = np.cross(d, u)
-        n = len(ring)
-        ring_pairs = np.column_stack([np.arange(n), (np.arange(n) + 1) % n])
-        kernel = _sweep_kernel
+    u = cross3(d, (1.0, 0.0, 0.0) if abs(d[0]) < 0.9 else (0.0, 1.0, 0.0))
+    u /= np.linalg.norm(u)
+    w = cross3(d, u)
+    ring_pairs = closed_pairs(len(ring))
+    chunks = CHUNKS if routes.FAST else NO_CHUNKS
     x, y = VS @ u, VS @ w
     # the ring closes the section across the cut where a plane meets it
     rx, ry = ring @ u, ring @ w
-    running, running_w, widest = kernel(
+    running, running_w, widest = _sweep_chunked(
         hv, x, y, np.ascontiguousarray(ES, dtype=np.int64), hr, rx, ry, ring_pairs, levels,
-        float(stop_above), float(stop_width), want_w, DIRS[0], DIRS[1], PERIM_LOW)
+        float(stop_above), float(stop_width), want_w, DIRS[0], DIRS[1], PERIM_LOW, chunks)
     if not math.isfinite(running):
         return math.inf, math.inf
     if want_w and 0.0 < running_w <= stop_width:
@@ -281,52 +269,6 @@ def _level_range(levels, a, b):
     """Indices [i0, i1) of the sorted levels strictly between a and b."""
     lo, hi = min(a, b), max(a, b)
     return np.searchsorted(levels, lo, side="right"), np.searchsorted(levels, hi, side="left")
-
-
-@njit(cache=True)
-def _sweep_kernel(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop_width, want_w,
-                  cs, sn, perim_low):
-    """The plane sweep of _route_barrier over its levels in order (outward from the ring): per
-    level the support values of its crossing points (edges and the ring's own segments, in-plane
-    coordinates x, y), its hull-perimeter and width bounds; stops once the running maxima exceed
-    their stop values. Returns (largest perimeter or inf when stopped, largest width bound, level
-    of that width)."""
-    L = len(levels)
-    cnt = np.zeros(L + 1, dtype=np.int64)
-    rng = []  # per segment list: the level range it crosses
-    for segs, h in ((ES, hv), (ring_pairs, hr)):
-        r = np.empty((len(segs), 2), dtype=np.int64)
-        for e in range(len(segs)):
-            i0, i1 = _level_range(levels, h[segs[e, 0]], h[segs[e, 1]])
-            r[e, 0], r[e, 1] = i0, i1
-            for k in range(i0, i1):
-                cnt[k + 1] += 1
-        rng.append(r)
-    ptr = np.cumsum(cnt)
-    fill = ptr[:-1].copy()
-    px = np.empty(ptr[-1])
-    py = np.empty(ptr[-1])
-    for q, (segs, h, X, Y) in enumerate(((ES, hv, x, y), (ring_pairs, hr, rx, ry))):
-        r = rng[q]
-        for e in range(len(segs)):
-            a, b = segs[e, 0], segs[e, 1]
-            for k in range(r[e, 0], r[e, 1]):
-                t = (levels[k] - h[a]) / (h[b] - h[a])
-                px[fill[k]] = X[a] + t * (X[b] - X[a])
-                py[fill[k]] = Y[a] + t * (Y[b] - Y[a])
-                fill[k] += 1
-    sup = np.empty(len(cs))
-    running, running_w, widest = 0.0, 0.0, -1
-    for k in range(L):
-        if ptr[k + 1] == ptr[k]:
-            continue
-        per, wv = _level_bounds(px, py, ptr[k], ptr[k + 1], cs, sn, sup, want_w)
-        running = max(running, perim_low * per)
-        if want_w and wv > running_w:
-            running_w, widest = wv, k
-        if running > stop_above and (not want_w or running_w > stop_width):
-            return np.inf, np.inf, widest
-    return running, running_w, widest
 
 
 @njit(cache=True)
@@ -353,16 +295,22 @@ def _level_bounds(px, py, i0, i1, cs, sn, sup, want_w):
     return sup.sum(), wv
 
 
-CHUNKS = (1, 4)  # levels of the first chunks of _sweep_chunked (most losing routes stop in them)
+CHUNKS = np.array([1, 4], dtype=np.int64)  # levels of _sweep_chunked's first chunks (most
+# losing routes stop in them); NO_CHUNKS: every level in one pass (routes.FAST off)
+NO_CHUNKS = np.zeros(0, dtype=np.int64)
 
 
 @njit(cache=True)
 def _sweep_chunked(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, stop_width, want_w,
-                   cs, sn, perim_low):
-    """``_sweep_kernel`` with the crossing points made chunk by chunk of levels (1, 4, then the
-    rest) instead of for every level first: a route that loses at its first levels (most of the
-    routes tried) costs one cheap pass over its segments. The same levels in the same order, the
-    same points per level (in the same order) by the same arithmetic: the same results."""
+                   cs, sn, perim_low, chunks):
+    """The plane sweep of _route_barrier over its levels in order (outward from the ring): per
+    level the support values of its crossing points (edges and the ring's own segments, in-plane
+    coordinates x, y), its hull-perimeter and width bounds; stops once the running maxima exceed
+    their stop values. Returns (largest perimeter or inf when stopped, largest width bound, level
+    of that width). The crossing points are made chunk by chunk of levels (``chunks`` levels
+    first, then the rest): a route that loses at its first levels (most of the routes tried)
+    costs one cheap pass over its segments. Any chunks give the same points per level, in the
+    same order, by the same arithmetic: the same results."""
     L = len(levels)
     sup = np.empty(len(cs))
     running, running_w, widest = 0.0, 0.0, -1
@@ -372,7 +320,7 @@ def _sweep_chunked(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, sto
     k0 = 0
     c = 0
     while k0 < L:
-        k1 = min(L, k0 + CHUNKS[c]) if c < len(CHUNKS) else L
+        k1 = min(L, k0 + chunks[c]) if c < len(chunks) else L
         c += 1
         first, last = levels[k0], levels[k1 - 1]
         cnt = np.zeros(k1 - k0 + 1, dtype=np.int64)

@@ -553,3 +553,26 @@ def test_an_outline_ear_clipping_refuses_still_gets_a_cap():
                                                        f2[:, [2, 0]]])}
     for a, b in zip(loop, np.roll(loop, -1)):  # every loop edge, against the loop
         assert (int(b), int(a)) in he
+
+
+def test_compiled_smoothing_fits_the_numpy_definition():
+    """smooth_points' numba kernel (Jacobi eigenvalue range, pivoted elimination per 6x6 fit)
+    moves the points where the batched numpy fits (eigvalsh, solve) do, on noisy samples of a
+    thin tube and a plane with two passes, the plane-fit fallback included (too few agreeing
+    neighbours where the normals are scrambled)."""
+    rng = np.random.default_rng(3)
+    t, z = rng.uniform(0, 2 * np.pi, 3000), rng.uniform(0, 0.05, 3000)
+    tube = np.column_stack([0.007 * np.cos(t), 0.007 * np.sin(t), z])
+    n_tube = tube * (1, 1, 0) / 0.007
+    flat = np.column_stack([rng.uniform(-0.03, 0.03, (1500, 2)), np.zeros(1500)]) + (0.1, 0, 0)
+    n_flat = np.tile((0.0, 0.0, 1.0), (1500, 1))
+    n_flat[:100] = rng.normal(size=(100, 3))
+    n_flat[:100] /= np.linalg.norm(n_flat[:100], axis=1, keepdims=True)
+    pts = np.vstack([tube, flat])
+    nrm = np.vstack([n_tube, n_flat])
+    pts = pts + rng.normal(scale=0.001, size=pts.shape) * nrm
+    fast = P.smooth_points(pts, nrm, 20, passes=2)
+    slow = P.smooth_points(pts, nrm, 20, passes=2, compiled=False)
+    moved = np.linalg.norm(fast - pts, axis=1)
+    assert np.median(moved) > 2e-4  # the smoothing does something
+    assert np.abs(fast - slow).max() < 1e-12

@@ -295,7 +295,7 @@ def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarra
     order = np.argsort(key, kind="stable")
     cells, start = np.unique(key[order], return_index=True)
     start = np.append(start, len(order)).astype(np.int64)
-    labels = _grid_dbscan(p[order], key[order], cells, start, np.array([dims[1], dims[2]]),
+    labels = _grid_dbscan(p[order], cells, start, np.array([dims[1], dims[2]]),
                           float(eps) ** 2, int(min_points))
     out = np.empty_like(labels)
     out[order] = labels
@@ -329,7 +329,7 @@ def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: fl
 
 
 @njit(cache=True)
-def _grid_dbscan(p: np.ndarray, key: np.ndarray, cells: np.ndarray, start: np.ndarray,
+def _grid_dbscan(p: np.ndarray, cells: np.ndarray, start: np.ndarray,
                  dims: np.ndarray, eps2: float, min_points: int) -> np.ndarray:
     """DBSCAN over points sorted by their grid cell (edge eps; ``cells``: the sorted occupied
     cell keys, ``start``: each cell's first point, then n), neighbours from the 27 cells around;
@@ -434,7 +434,7 @@ def estimate_normals(points: np.ndarray, radius: float, max_nn: int,
 
 
 def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
-                  min_cos: float = 0.7, passes: int = 2) -> np.ndarray:
+                  min_cos: float = 0.7, passes: int = 2, compiled: bool = True) -> np.ndarray:
     """Move each point along its normal onto the quadric height field h(u, v) = a + b u + c v
     + d u^2 + e u v + f v^2 fitted (least squares, in the tangent frame of its normal) to its
     ``neighbors`` nearest points whose normals agree (cosine > ``min_cos``): depth noise shrinks,
@@ -447,7 +447,8 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     neighbour's noise along its normal also stretches its (u, v) (it sits on a larger or smaller
     offset surface), and that correlation biases one pass inwards on convex parts by about
     curvature x noise^2 (0.2 mm on a 6.5 mm tube at 1.2 mm noise); the smoothed coordinates no
-    longer carry the neighbour's own noise. Unchanged if neighbors < 2."""
+    longer carry the neighbour's own noise. Unchanged if neighbors < 2. ``compiled`` False: the
+    batched numpy definition (``_smooth_numpy``, for the tests) instead of the numba kernel."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
     k = min(int(neighbors), len(points))
@@ -460,10 +461,40 @@ def smooth_points(points: np.ndarray, normals: np.ndarray, neighbors: int,
     eu = np.cross(normals, t)
     eu /= np.linalg.norm(eu, axis=1, keepdims=True)
     ev = np.cross(normals, eu)
+    if not compiled:
+        return _smooth_numpy(points, normals, eu, ev, idx, float(min_cos), max(int(passes), 1))
     return _smooth_kernel(np.ascontiguousarray(points, np.float64),
                           np.ascontiguousarray(normals, np.float64), eu, ev,
                           np.ascontiguousarray(idx, np.int64), float(min_cos),
                           max(int(passes), 1))
+
+
+def _smooth_numpy(points: np.ndarray, normals: np.ndarray, eu: np.ndarray, ev: np.ndarray,
+                  idx: np.ndarray, min_cos: float, passes: int) -> np.ndarray:
+    """``_smooth_kernel``'s fits as batched numpy (eigvalsh, solve): the definition it is
+    tested against."""
+    agree = np.einsum("ikj,ij->ik", normals[idx], normals) > min_cos  # includes the point itself
+    w = agree.astype(np.float64)
+    count = w.sum(axis=1)
+    h = np.einsum("ikj,ij->ik", points[idx] - points[:, None, :], normals)
+    plane = np.einsum("ik,ik->i", w, h) / count  # the mean's height: the plane fit
+    frame = points
+    for _ in range(passes):
+        d = frame[idx] - frame[:, None, :]  # (N, k, 3) neighbours relative to the point
+        u, v = np.einsum("ikj,ij->ik", d, eu), np.einsum("ikj,ij->ik", d, ev)
+        scale = np.sqrt(np.einsum("ik,ik->i", w, u * u + v * v) / count)[:, None] + 1e-12
+        u, v = u / scale, v / scale  # well-conditioned normal equations
+        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)  # (N, k, 6)
+        weighted = design * w[:, :, None]
+        ata = np.matmul(weighted.transpose(0, 2, 1), design)
+        atb = np.matmul(weighted.transpose(0, 2, 1), h[:, :, None])[:, :, 0]
+        offset = plane.copy()
+        eig = np.linalg.eigvalsh(ata)  # ata is symmetric: its condition number from eigenvalues
+        quad = (count >= 8) & (eig[:, 0] > 1e-8 * np.abs(eig[:, -1]))
+        if quad.any():
+            offset[quad] = np.linalg.solve(ata[quad], atb[quad][:, :, None])[:, 0, 0]
+        frame = points + offset[:, None] * normals
+    return frame
 
 
 @njit(cache=True)

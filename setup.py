@@ -77,12 +77,13 @@ class BuildPy(build_py):
 
     def run(self) -> None:
         super().run()
+        if os.environ.get("ROPE_CAGING_NO_COMPILE"):
+            return
         if getattr(self, "editable_mode", False):
             compile_kernels(HERE)
             return
         tree = os.path.abspath(self.build_lib)
-        if tree != HERE and not os.environ.get("ROPE_CAGING_NO_COMPILE"):
-            seed_cache(tree)
+        seed_cache(tree)
         compile_kernels(tree)
 
 

@@ -75,6 +75,11 @@ def warmup_bottle(sections: int = 24, h: float = 0.22, R: float = 0.033, neck: f
     return verts, faces
 
 
+def warmup_objects() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The warm-up plans' objects, (vertices, faces) each: the torus, then the bottle."""
+    return warmup_mesh(), warmup_bottle()
+
+
 def warmup_cloud_steps() -> None:
     """Run the point-cloud path's own kernels (clustering, smoothing, ear clipping) on the
     warm-up bottle's vertices and a hexagon: numpy and scipy only, no open3d."""
@@ -137,8 +142,8 @@ def compile_ahead() -> tuple[CompileCounts, float]:
 
     t = time.perf_counter()
     threading_layer()  # its probe kernel: the node logs the layer at start-up
-    plan_mesh(*warmup_mesh())
-    plan_mesh(*warmup_bottle())
+    for v, f in warmup_objects():
+        plan_mesh(v, f)
     warmup_cloud_steps()
     return compile_counts(), time.perf_counter() - t
 
@@ -160,4 +165,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["KERNEL_MODULES", "CompileCounts", "compile_ahead", "compile_counts", "dispatchers",
-           "main", "warmup_bottle", "warmup_cloud_steps", "warmup_mesh"]
+           "main", "warmup_bottle", "warmup_cloud_steps", "warmup_mesh", "warmup_objects"]

@@ -33,6 +33,7 @@ from rope_caging.model.params import SPEC_BY_NAME, SPECS, Params
 from rope_caging.ros import conversions as C
 from rope_caging.ros import interfaces as I
 from rope_caging.service import planning as L
+from rope_caging.kernels import warmup_mesh
 
 TS = I.get_typestore()
 T = TS.types
@@ -327,7 +328,7 @@ def octahedron(s: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
 
 
 def small_torus(nu: int, nv: int, upright: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    v, f = L.warmup_mesh(nu=nu, nv=nv)
+    v, f = warmup_mesh(nu=nu, nv=nv)
     if not upright:
         v = v[:, [0, 2, 1]]
         f = f[:, [0, 2, 1]]  # the swap of axes mirrors: keep the orientation outward

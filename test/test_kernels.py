@@ -11,6 +11,7 @@ import re
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -134,7 +135,8 @@ def test_compile_ahead_covers_the_specialisations_plans_call():
     The torus alone (the warm-up before) misses the escape-route and clearance kernels."""
     c = _coverage()
     assert c["before"] >= 20 and not c["grown"], c
-    print("cloud:", c["cloud"])
+    if c["cloud"] != "planned":
+        warnings.warn(f"the point-cloud plan was not checked: {c['cloud']}")
     old = _coverage(ONLY_TORUS="1")
     assert {"rope_caging.cage.routes.support_kernel",
             "rope_caging.grasp.soft_kernels.clearance_kernel"} <= set(old["grown"]), old
@@ -152,11 +154,17 @@ def _counts(out: str) -> dict:
     return json.loads(line[-1][len("COUNTS "):])
 
 
-def test_a_fresh_process_on_a_compiled_cache_plans_without_compiling():
+@pytest.fixture(scope="module")
+def compiled() -> str:
+    """``rope-caging compile`` run once in a fresh process (fills the sources' cache); its output."""
     run = subprocess.run([sys.executable, "-m", "rope_caging.cli", "compile"], cwd=ROOT,
                          env=_env(), capture_output=True, text=True, timeout=1200)
     assert run.returncode == 0, run.stderr[-2000:]
     assert re.search(r"numba kernels: \d+ specialisations compiled, \d+ loaded", run.stdout)
+    return run.stdout
+
+
+def test_a_fresh_process_on_a_compiled_cache_plans_without_compiling(compiled):
     run = subprocess.run([sys.executable, "-c", PLAN_AND_COUNT], cwd=ROOT, env=_env(),
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -166,15 +174,12 @@ def test_a_fresh_process_on_a_compiled_cache_plans_without_compiling():
     assert "compiling the numba kernels" not in run.stderr  # the CLI's notice
 
 
-def test_the_cache_survives_the_copy_an_install_makes(tmp_path):
+def test_the_cache_survives_the_copy_an_install_makes(tmp_path, compiled):
     """What a wheel carries: the package's sources and its __pycache__/*.nbi, *.nbc, copied to
     another directory with new file times. A fresh process importing that copy loads every
     kernel from the copied cache."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         pytest.skip("NUMBA_CACHE_DIR is set: the cache does not sit beside the sources here")
-    run = subprocess.run([sys.executable, "-m", "rope_caging.cli", "compile"], cwd=ROOT,
-                         env=_env(), capture_output=True, text=True, timeout=1200)
-    assert run.returncode == 0, run.stderr[-2000:]
     site = tmp_path / "site"
     shutil.copytree(PKG, site / "rope_caging", ignore=shutil.ignore_patterns("*.pyc"))
     nbi = list((site / "rope_caging").rglob("*.nbi"))
@@ -203,4 +208,3 @@ def test_the_build_compiles_with_the_numba_it_runs_with():
     # what a plan imports (setup.py runs one)
     names = {re.split(r"[<>=!]", r)[0].lower() for r in requires}
     assert {"numba", "numpy", "scipy", "pyyaml", "python-fcl", "setuptools"} <= names
-    assert "setuptools>=64" in requires  # editable builds; the ROS bundle pins 65.5

@@ -68,6 +68,6 @@ def make_plan(n_rings: int = 2, grasps_per_ring: int = 2, rejected: int = 5) -> 
 def torus_mesh(R: float = 0.05, r: float = 0.015, nu: int = 24, nv: int = 12
                ) -> tuple[np.ndarray, np.ndarray]:
     """A closed torus standing on z = 0 (axis horizontal), built without trimesh."""
-    from rope_caging.service.planning import warmup_mesh
+    from rope_caging.kernels import warmup_mesh
 
     return warmup_mesh(nu=nu, nv=nv, R=R, r=r)

@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
 
-from ..kernels import compile_counts, warmup_bottle, warmup_cloud_steps, warmup_mesh
+from ..kernels import compile_counts, warmup_cloud_steps, warmup_objects
 from ..model.errors import InputError, ParameterError, RopeCagingError
 from ..mesh.field import unit
 from ..model.params import SPEC_BY_NAME, SPECS, UNIT_SCALE, ParamSpec, Params
@@ -604,17 +604,17 @@ class PlannerCore:
         self.worker.start()
         return self
 
-    def warm_up(self, params: Params | None = None) -> bool:
+    def warm_up(self) -> bool:
         """Plan the warm-up torus and bottle and run the point-cloud steps' kernels on the bottle
         (kernels.py: between them every kernel a plan calls) now, in the caller's thread, so
         that the first real input does not pay for loading (or, without a cache, compiling)
         numba's kernels; logs how long it took and what the kernels cost. False if a plan
         failed (logged; inputs are still served)."""
-        objects = (warmup_mesh(), warmup_bottle())
+        objects = warmup_objects()
         t0 = time.perf_counter()
         try:
             for v, f in objects:
-                self.planners.mesh(v, f, params=self.params() if params is None else params)
+                self.planners.mesh(v, f, params=self.params())
             warmup_cloud_steps()
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not stop the node
             self.logger.warning(f"warm-up plan failed ({type(exc).__name__}: {exc})")

@@ -31,7 +31,7 @@ def object_mesh() -> tuple[np.ndarray, np.ndarray]:
 def torus(nu: int = 32, nv: int = 16, R: float = 0.05, r: float = 0.015
           ) -> tuple[np.ndarray, np.ndarray]:
     """A closed torus standing on z = 0 with a horizontal axis, built with numpy only."""
-    from rope_caging.service.planning import warmup_mesh
+    from rope_caging.kernels import warmup_mesh
 
     return warmup_mesh(nu=nu, nv=nv, R=R, r=r)
 

@@ -28,6 +28,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args(argv)
     most = numba.config.NUMBA_NUM_THREADS
+    if most < 2:
+        print(f"numba has {most} thread here (NUMBA_NUM_THREADS): nothing to compare")
+        return 1
     print(f"stretch_all on every initial ring: median of {a.repeat}, wall / CPU seconds")
     for path in a.meshes:
         V, F = load_mesh(path)

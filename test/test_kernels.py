@@ -138,7 +138,7 @@ def test_compile_ahead_covers_the_specialisations_plans_call():
     if c["cloud"] != "planned":
         warnings.warn(f"the point-cloud plan was not checked: {c['cloud']}")
     old = _coverage(ONLY_TORUS="1")
-    assert {"rope_caging.cage.routes.support_kernel",
+    assert {"rope_caging.cage.routes.group_support_kernel",
             "rope_caging.grasp.soft_kernels.clearance_kernel"} <= set(old["grown"]), old
 
 

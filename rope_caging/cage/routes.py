@@ -104,7 +104,11 @@ def closed_pairs(n: int) -> np.ndarray:
 def hull_min_width(points: np.ndarray) -> float:
     """Smallest width [m] of the convex hull of 2-D points (over all directions: the width is
     smallest across some hull edge), 0 for degenerate sets."""
-    pts = np.unique(np.asarray(points, float), axis=0)
+    pts = np.asarray(points, float)
+    if FAST:  # np.unique's rows (sorted by x, then y) by one lexsort
+        pts = _unique_rows(pts, np.lexsort((pts[:, 1], pts[:, 0]))) if len(pts) else pts.reshape(0, 2)
+    else:
+        pts = np.unique(pts, axis=0)
     if len(pts) < 3:
         return 0.0
     try:
@@ -112,10 +116,55 @@ def hull_min_width(points: np.ndarray) -> float:
     except QhullError:  # collinear: no area, no width
         return 0.0
     hv = pts[hull.vertices]
+    if FAST:  # the same normals, products (numpy's matmul) and extremes without the temporaries
+        n, off = _edge_lines(hv)
+        return _smallest_extent(n @ hv.T, off)
     e = np.roll(hv, -1, axis=0) - hv
     n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
     dist = n @ hv.T - np.einsum("ij,ij->i", n, hv)[:, None]  # edge i's line to vertex j
     return float(np.abs(dist).max(axis=1).min())
+
+
+@njit(cache=True)
+def _unique_rows(pts, order):
+    """The rows of the (n, 2) ``pts`` in the lexicographic ``order``, equal rows once (the rows
+    ``np.unique(pts, axis=0)`` returns)."""
+    out = np.empty((len(order), 2))
+    m = 0
+    for i in order:
+        x, y = pts[i, 0], pts[i, 1]
+        if m == 0 or x != out[m - 1, 0] or y != out[m - 1, 1]:
+            out[m, 0], out[m, 1] = x, y
+            m += 1
+    return out[:m]
+
+
+@njit(cache=True)
+def _edge_lines(hv):
+    """Per edge (i, i+1) of the closed polygon hv: its unit normal (-e_y, e_x) / |e| and that
+    normal's product with vertex i (``hull_min_width``'s arithmetic, in its order)."""
+    m = len(hv)
+    n = np.empty((m, 2))
+    off = np.empty(m)
+    for i in range(m):
+        j = i + 1 if i + 1 < m else 0
+        e0, e1 = hv[j, 0] - hv[i, 0], hv[j, 1] - hv[i, 1]
+        nrm = max(np.sqrt(e0 * e0 + e1 * e1), 1e-300)
+        n[i, 0], n[i, 1] = -e1 / nrm, e0 / nrm
+        off[i] = n[i, 0] * hv[i, 0] + n[i, 1] * hv[i, 1]
+    return n, off
+
+
+@njit(cache=True)
+def _smallest_extent(prod, off):
+    """min over rows i of max over j of |prod[i, j] - off[i]|."""
+    best = np.inf
+    for i in range(prod.shape[0]):
+        far = 0.0
+        for j in range(prod.shape[1]):
+            far = max(far, abs(prod[i, j] - off[i]))
+        best = min(best, far)
+    return best
 
 
 def width_low(sup: np.ndarray) -> np.ndarray:
@@ -225,6 +274,8 @@ def _support(P: np.ndarray, g: np.ndarray, n_groups: int, N: np.ndarray, dirs: n
              ) -> np.ndarray:
     """Support values (G, K) of each group's points projected along its unit vector N[g] onto a
     plane, in the K in-plane directions ``dirs`` (2, K); -inf for a group without points."""
+    if FAST:  # the in-plane frames, projections and support values in one pass
+        return group_support_kernel(P, g, n_groups, N, dirs[0], dirs[1])
     a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
     u = np.cross(N, a)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -244,6 +295,38 @@ def support_kernel(x, y, g, n_groups, cs, sn):
             v = x[i] * cs[k] + y[i] * sn[k]
             if v > out[row, k]:
                 out[row, k] = v
+    return out
+
+
+@njit(cache=True)
+def group_support_kernel(P, g, n_groups, N, cs, sn):
+    """``_support`` operation for operation: the frame (u, w) of each group by np.cross and a row
+    norm (squares added in order), the in-plane coordinates by einsum's order for three terms
+    ((x0 u0 + x2 u2) + x1 u1, numpy's pairing of a length-3 product sum), then
+    ``support_kernel``'s maxima."""
+    K = len(cs)
+    U = np.empty((n_groups, 3))
+    W = np.empty((n_groups, 3))
+    for r in range(n_groups):
+        n0, n1, n2 = N[r, 0], N[r, 1], N[r, 2]
+        if abs(n0) < 0.9:
+            a0, a1, a2 = 1.0, 0.0, 0.0
+        else:
+            a0, a1, a2 = 0.0, 1.0, 0.0
+        u0, u1, u2 = n1 * a2 - n2 * a1, n2 * a0 - n0 * a2, n0 * a1 - n1 * a0
+        nrm = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        u0, u1, u2 = u0 / nrm, u1 / nrm, u2 / nrm
+        U[r, 0], U[r, 1], U[r, 2] = u0, u1, u2
+        W[r, 0], W[r, 1], W[r, 2] = n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0
+    out = np.full((n_groups, K), -np.inf)
+    for i in range(len(g)):
+        r = g[i]
+        x = (P[i, 0] * U[r, 0] + P[i, 2] * U[r, 2]) + P[i, 1] * U[r, 1]
+        y = (P[i, 0] * W[r, 0] + P[i, 2] * W[r, 2]) + P[i, 1] * W[r, 1]
+        for k in range(K):
+            v = x * cs[k] + y * sn[k]
+            if v > out[r, k]:
+                out[r, k] = v
     return out
 
 

@@ -493,7 +493,9 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     rho = 2.0 * delta
     near = _in_box(surface, D.min(axis=0) - rho, D.max(axis=0) + rho)
     tree = cKDTree(D)
-    dist, _ = tree.query(V[near], distance_upper_bound=rho)
+    dist = _within(D, V[near], rho) if routes.FAST else None
+    if dist is None:
+        dist, _ = tree.query(V[near], distance_upper_bound=rho)
     best: list[Sleeve | None] = [None, None]
     best_n = [0, 0]
     for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
@@ -506,6 +508,65 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
             best[k], best_n[k] = s, len(s.edges)
     return best
+
+
+WITHIN_CELLS = 1 << 20  # _within's grid: at most this many cells (else the k-d tree's query)
+
+
+def _within(D: np.ndarray, X: np.ndarray, rho: float) -> np.ndarray | None:
+    """Distance [m] from each row of X to the nearest point of D where it is below rho, inf
+    elsewhere: ``cKDTree(D).query(X, distance_upper_bound=rho)[0]`` (the same squared distances,
+    added in the same order, the same strict bound), by a grid of cells a little wider than rho
+    over D. None where that grid would have more than WITHIN_CELLS cells."""
+    if not len(D):
+        return None
+    cell = 1.001 * rho
+    lo = D.min(axis=0)
+    dims = np.floor((D.max(axis=0) - lo) / cell).astype(np.int64) + 1
+    if not rho > 0.0 or float(np.prod(dims.astype(float))) > WITHIN_CELLS:
+        return None
+    return _within_kernel(np.ascontiguousarray(D), np.ascontiguousarray(X), lo, cell, dims, rho * rho)
+
+
+@njit(cache=True)
+def _within_kernel(D, X, lo, cell, dims, bound):
+    n0, n1, n2 = dims[0], dims[1], dims[2]
+    key = np.empty(len(D), dtype=np.int64)
+    head = np.zeros(n0 * n1 * n2 + 1, dtype=np.int64)
+    for i in range(len(D)):
+        c0 = min(int((D[i, 0] - lo[0]) / cell), n0 - 1)
+        c1 = min(int((D[i, 1] - lo[1]) / cell), n1 - 1)
+        c2 = min(int((D[i, 2] - lo[2]) / cell), n2 - 1)
+        key[i] = (c0 * n1 + c1) * n2 + c2
+        head[key[i] + 1] += 1
+    for c in range(len(head) - 1):
+        head[c + 1] += head[c]
+    fill = head[:-1].copy()
+    ids = np.empty(len(D), dtype=np.int64)
+    for i in range(len(D)):
+        ids[fill[key[i]]] = i
+        fill[key[i]] += 1
+    out = np.full(len(X), np.inf)
+    for q in range(len(X)):
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        f0, f1, f2 = (x0 - lo[0]) / cell, (x1 - lo[1]) / cell, (x2 - lo[2]) / cell
+        if f0 < -1.0 or f1 < -1.0 or f2 < -1.0 or f0 >= n0 + 1.0 or f1 >= n1 + 1.0 or f2 >= n2 + 1.0:
+            continue  # farther than a cell from every point of D
+        c0, c1, c2 = int(np.floor(f0)), int(np.floor(f1)), int(np.floor(f2))
+        best = np.inf
+        for a in range(max(c0 - 1, 0), min(c0 + 2, n0)):
+            for b in range(max(c1 - 1, 0), min(c1 + 2, n1)):
+                for c in range(max(c2 - 1, 0), min(c2 + 2, n2)):
+                    k = (a * n1 + b) * n2 + c
+                    for p in range(head[k], head[k + 1]):
+                        i = ids[p]
+                        d0, d1, d2 = x0 - D[i, 0], x1 - D[i, 1], x2 - D[i, 2]
+                        sq = d0 * d0 + d1 * d1 + d2 * d2
+                        if sq < best:
+                            best = sq
+        if best < bound:
+            out[q] = np.sqrt(best)
+    return out
 
 
 def _in_box(surface: Surface, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -793,7 +793,20 @@ def _csr(n: int, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def edge_norms(V: np.ndarray, E: np.ndarray) -> np.ndarray:
     """Length [m] of each edge, by the expression geodesic_barrier uses on a side's edges (so a
     side's lengths cut from these are the same numbers)."""
+    if FAST:
+        return _norms_kernel(np.ascontiguousarray(V, float), np.ascontiguousarray(E, np.int64))
     return np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+
+
+@njit(cache=True)
+def _norms_kernel(V, E):
+    """``edge_norms`` in one pass (numpy's row norm adds the three squares in order)."""
+    out = np.empty(len(E))
+    for i in range(len(E)):
+        a, b = E[i, 0], E[i, 1]
+        d0, d1, d2 = V[a, 0] - V[b, 0], V[a, 1] - V[b, 1], V[a, 2] - V[b, 2]
+        out[i] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return out
 
 
 def side_graph(adjacency: tuple[np.ndarray, np.ndarray, np.ndarray], inside: np.ndarray,

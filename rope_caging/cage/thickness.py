@@ -31,6 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
+from . import routes
+
 MAX_PUSH = 2.0  # x rho: the rope's centre line is sought this far beyond one radius off the ring
 FIT_SLACK = 0.02  # relative: mesh round-off on a convex surface
 
@@ -172,8 +174,22 @@ def _overlaps(tlo, thi, lo, hi):
     return out
 
 
+@njit(cache=True)
+def _boxes_kernel(V, F):
+    lo = np.empty((len(F), 3))
+    hi = np.empty((len(F), 3))
+    for t in range(len(F)):
+        for k in range(3):
+            a, b, c = V[F[t, 0], k], V[F[t, 1], k], V[F[t, 2], k]
+            lo[t, k] = min(a, b, c)
+            hi[t, k] = max(a, b, c)
+    return lo, hi
+
+
 def triangle_boxes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per triangle its bounding box (lower, upper corners), for ``rope_fit``'s ``boxes``."""
+    if routes.FAST:  # one pass, without the (n, 3, 3) corners
+        return _boxes_kernel(np.ascontiguousarray(vertices, float), np.ascontiguousarray(faces, np.int64))
     T = vertices[faces]
     return T.min(axis=1), T.max(axis=1)
 

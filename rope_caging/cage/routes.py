@@ -720,8 +720,52 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
     u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
     pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
     sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
+    if FAST:
+        return _nearest_values(pts, sv, np.ascontiguousarray(VS, float))
     _, j = cKDTree(pts).query(VS)
     return sv[j]
+
+
+NEAREST_BLOCK = 16  # _nearest_values: points per bounding box
+
+
+@njit(cache=True)
+def _nearest_values(pts, vals, X):
+    """Per row of X the value ``vals[j]`` of its nearest point ``pts[j]`` (the squared
+    distances of cKDTree, added in the same order; of equally near points the first). The
+    points are scanned in blocks of NEAREST_BLOCK consecutive ones (a skeleton's samples run
+    along its segments, so a block is small) and a block is skipped where its bounding box is
+    farther than the nearest point so far; the scan starts at the block of the previous row's
+    nearest point. Exact: a point is skipped only where it is farther than one already seen."""
+    M, B = len(pts), NEAREST_BLOCK
+    nb = (M + B - 1) // B
+    lo = np.full((nb, 3), np.inf)
+    hi = np.full((nb, 3), -np.inf)
+    for i in range(M):
+        k = i // B
+        for d in range(3):
+            lo[k, d] = min(lo[k, d], pts[i, d])
+            hi[k, d] = max(hi[k, d], pts[i, d])
+    out = np.empty(len(X))
+    start = 0
+    for q in range(len(X)):
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        best, bj = np.inf, -1
+        for r in range(nb):
+            k = (start + r) % nb
+            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
+            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
+            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
+            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best:
+                continue  # every point of the block is farther than the best so far
+            for i in range(k * B, min(M, k * B + B)):
+                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
+                sq = d0 * d0 + d1 * d1 + d2 * d2
+                if sq < best or (sq == best and i < bj):
+                    best, bj = sq, i
+        out[q] = vals[bj]
+        start = bj // B
+    return out
 
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,

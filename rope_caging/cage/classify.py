@@ -257,11 +257,40 @@ def _route_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, d: np.ndarr
         # width, so still at most the route's largest width, and tighter than the bound (not
         # needed once the bound is above the stop: the exact width is larger still)
         lv = levels[widest:widest + 1]
-        pts = [_crossings(hv, lv, ES, np.column_stack([x, y]))[0],
-               _crossings(hr, lv, ring_pairs, np.column_stack([rx, ry]))[0]]
-        running_w = max(running_w, hull_min_width(np.vstack(pts)))
+        if routes.FAST:
+            pts = _level_points(hv, x, y, np.ascontiguousarray(ES, dtype=np.int64), hr, rx, ry,
+                                ring_pairs, float(lv[0]))
+        else:
+            pts = np.vstack([_crossings(hv, lv, ES, np.column_stack([x, y]))[0],
+                             _crossings(hr, lv, ring_pairs, np.column_stack([rx, ry]))[0]])
+        running_w = max(running_w, hull_min_width(pts))
     return (math.inf if running > stop_above else running,
             math.inf if want_w and running_w > stop_width else running_w)
+
+
+@njit(cache=True)
+def _level_points(hv, x, y, ES, hr, rx, ry, ring_pairs, level):
+    """The in-plane crossing points of one level on the edges, then on the ring's segments
+    (``_crossings`` of both, stacked: the same points in the same order)."""
+    n = 0
+    for q in range(2):
+        segs, h = (ES, hv) if q == 0 else (ring_pairs, hr)
+        for e in range(len(segs)):
+            ha, hb = h[segs[e, 0]], h[segs[e, 1]]
+            if min(ha, hb) < level < max(ha, hb):
+                n += 1
+    out = np.empty((n, 2))
+    n = 0
+    for q in range(2):
+        segs, h, X, Y = (ES, hv, x, y) if q == 0 else (ring_pairs, hr, rx, ry)
+        for e in range(len(segs)):
+            a, b = segs[e, 0], segs[e, 1]
+            if min(h[a], h[b]) < level < max(h[a], h[b]):
+                t = (level - h[a]) / (h[b] - h[a])
+                out[n, 0] = X[a] + t * (X[b] - X[a])
+                out[n, 1] = Y[a] + t * (Y[b] - Y[a])
+                n += 1
+    return out
 
 
 @njit(cache=True)

@@ -111,11 +111,17 @@ def hull_min_width(points: np.ndarray) -> float:
         pts = np.unique(pts, axis=0)
     if len(pts) < 3:
         return 0.0
-    try:
-        hull = ConvexHull(pts)
-    except QhullError:  # collinear: no area, no width
-        return 0.0
-    hv = pts[hull.vertices]
+    hv = None
+    if FAST:  # Qhull's vertices where no point is within round-off of the hull's boundary
+        order = _clear_hull(pts, HULL_CLEAR)
+        if len(order):
+            hv = pts[order]
+    if hv is None:
+        try:
+            hull = ConvexHull(pts)
+        except QhullError:  # collinear: no area, no width
+            return 0.0
+        hv = pts[hull.vertices]
     if FAST:  # the same normals, products (numpy's matmul) and extremes without the temporaries
         n, off = _edge_lines(hv)
         return _smallest_extent(n @ hv.T, off)
@@ -123,6 +129,66 @@ def hull_min_width(points: np.ndarray) -> float:
     n = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(np.linalg.norm(e, axis=1), 1e-300)[:, None]
     dist = n @ hv.T - np.einsum("ij,ij->i", n, hv)[:, None]  # edge i's line to vertex j
     return float(np.abs(dist).max(axis=1).min())
+
+
+HULL_CLEAR = 1e-9  # _clear_hull: relative margin (of the points' extent) from the hull's boundary
+
+
+@njit(cache=True)
+def _turn(pts, a, b, c):
+    """Twice the signed area of the triangle a, b, c (positive: counterclockwise)."""
+    return (pts[b, 0] - pts[a, 0]) * (pts[c, 1] - pts[a, 1]) - (pts[b, 1] - pts[a, 1]) * (pts[c, 0] - pts[a, 0])
+
+
+@njit(cache=True)
+def _clear_hull(pts, clear):
+    """The convex hull's vertices of the distinct 2-D points ``pts`` (sorted by x, then y),
+    counterclockwise (Andrew's monotone chain), where the hull is unambiguous: every turn at a
+    vertex and every other point's distance inside every edge's line exceed ``clear`` times
+    the points' extent - far above any round-off, so that Qhull finds the same vertices in the
+    same cyclic order. Empty where that does not hold (the caller asks Qhull)."""
+    n = len(pts)
+    empty = np.empty(0, dtype=np.int64)
+    H = np.empty(2 * n + 1, dtype=np.int64)
+    k = 0
+    for i in range(n):  # the lower chain, left to right
+        while k >= 2 and _turn(pts, H[k - 2], H[k - 1], i) <= 0.0:
+            k -= 1
+        H[k] = i
+        k += 1
+    t = k + 1
+    for i in range(n - 2, -1, -1):  # the upper chain, right to left
+        while k >= t and _turn(pts, H[k - 2], H[k - 1], i) <= 0.0:
+            k -= 1
+        H[k] = i
+        k += 1
+    m = k - 1  # the last point repeats the first
+    if m < 3:
+        return empty
+    ext = max(pts[n - 1, 0] - pts[0, 0], 0.0)
+    for i in range(n):
+        ext = max(ext, abs(pts[i, 1] - pts[0, 1]))
+    tol = clear * ext
+    if not tol > 0.0:
+        return empty
+    for j in range(m):  # each vertex a clear turn: its distance beyond its neighbours' chord
+        a, b, c = H[j - 1 if j > 0 else m - 1], H[j], H[j + 1 if j + 1 < m else 0]
+        ex, ey = pts[c, 0] - pts[a, 0], pts[c, 1] - pts[a, 1]
+        ln = np.sqrt(ex * ex + ey * ey)
+        if not ln > 0.0:
+            return empty
+        if (ex * (pts[b, 1] - pts[a, 1]) - ey * (pts[b, 0] - pts[a, 0])) / ln > -tol:
+            return empty  # b is not clearly to the right of a->c (counterclockwise: on the outside)
+    for j in range(m):  # every other point clearly inside every edge's line
+        a, b = H[j], H[j + 1 if j + 1 < m else 0]
+        ex, ey = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1]
+        ln = np.sqrt(ex * ex + ey * ey)
+        for i in range(n):
+            if i == a or i == b:
+                continue
+            if (ex * (pts[i, 1] - pts[a, 1]) - ey * (pts[i, 0] - pts[a, 0])) / ln < tol:
+                return empty  # left of a->b is inside; this point is not clearly so
+    return H[:m].copy()
 
 
 @njit(cache=True)

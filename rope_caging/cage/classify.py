@@ -521,15 +521,16 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     V = surface.vertices
     rho = 2.0 * delta
     near = _in_box(surface, D.min(axis=0) - rho, D.max(axis=0) + rho)
-    tree = cKDTree(D)
+    tree = None if routes.FAST else cKDTree(D)
     dist = _within(D, V[near], rho) if routes.FAST else None
     if dist is None:
+        tree = tree or cKDTree(D)
         dist, _ = tree.query(V[near], distance_upper_bound=rho)
     best: list[Sleeve | None] = [None, None]
     best_n = [0, 0]
     for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
         q = s.points(surface)
-        d, j = tree.query(q)
+        j, d = routes.nearest(D, q) if tree is None else tree.query(q)[::-1]
         if d.max() > 2.0 * delta:
             continue
         side = np.einsum("ij,ij->i", q - D[j], B[j])

@@ -411,7 +411,7 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
             w = np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)
         ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
         weights = np.concatenate([w, w])[order]
-    d0, _ = cKDTree(ring).query(VS[boundary])
+    d0 = nearest(ring, VS[boundary])[1] if FAST else cKDTree(ring).query(VS[boundary])[0]
     # one virtual source (row n) joined to every boundary vertex by its distance to the ring
     indptr = np.concatenate([ptr, [ptr[-1] + len(boundary)]])
     indices = np.concatenate([idx, boundary])
@@ -786,23 +786,28 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
     u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
     pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
     sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
-    if FAST:
-        return _nearest_values(pts, sv, np.ascontiguousarray(VS, float))
-    _, j = cKDTree(pts).query(VS)
+    j = nearest(pts, VS)[0] if FAST else cKDTree(pts).query(VS)[1]
     return sv[j]
 
 
-NEAREST_BLOCK = 16  # _nearest_values: points per bounding box
+NEAREST_BLOCK = 16  # nearest: points per bounding box
+
+
+def nearest(pts: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(index, distance [m]) of the nearest of the points ``pts`` to each row of X:
+    ``cKDTree(pts).query(X)`` (the same squared distances, added in the same order, so the same
+    distances; of points at exactly equal distance the first, where the tree may pick
+    another) by a kernel that scans blocks of consecutive points (points along a polyline or a
+    skeleton: each block is small) and skips a block whose box is farther than the best so far."""
+    j, sq = _nearest_kernel(np.ascontiguousarray(pts, float), np.ascontiguousarray(X, float))
+    return j, np.sqrt(sq)
 
 
 @njit(cache=True)
-def _nearest_values(pts, vals, X):
-    """Per row of X the value ``vals[j]`` of its nearest point ``pts[j]`` (the squared
-    distances of cKDTree, added in the same order; of equally near points the first). The
-    points are scanned in blocks of NEAREST_BLOCK consecutive ones (a skeleton's samples run
-    along its segments, so a block is small) and a block is skipped where its bounding box is
-    farther than the nearest point so far; the scan starts at the block of the previous row's
-    nearest point. Exact: a point is skipped only where it is farther than one already seen."""
+def _nearest_kernel(pts, X):
+    """Per row of X: the index of its nearest point and the squared distance. The scan starts
+    at the block of the previous row's nearest point; exact (a point is skipped only where its
+    block's box is farther than a point already seen)."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
     lo = np.full((nb, 3), np.inf)
@@ -812,6 +817,7 @@ def _nearest_values(pts, vals, X):
         for d in range(3):
             lo[k, d] = min(lo[k, d], pts[i, d])
             hi[k, d] = max(hi[k, d], pts[i, d])
+    idx = np.empty(len(X), dtype=np.int64)
     out = np.empty(len(X))
     start = 0
     for q in range(len(X)):
@@ -829,9 +835,9 @@ def _nearest_values(pts, vals, X):
                 sq = d0 * d0 + d1 * d1 + d2 * d2
                 if sq < best or (sq == best and i < bj):
                     best, bj = sq, i
-        out[q] = vals[bj]
+        idx[q], out[q] = bj, best
         start = bj // B
-    return out
+    return idx, out
 
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,

@@ -343,3 +343,127 @@ def test_separating_on_a_sphere_without_the_search(reference):
             assert fast == ref
             seen.add((sphere, ref))
     assert {(True, True), (True, False), (False, True), (False, False)} <= seen
+
+
+@pytest.fixture
+def cage_reference():
+    """Run the body with routes.FAST off (the cage stage's reference code), whatever happens."""
+    from rope_caging.cage import routes
+
+    def run(fn, *args, **kw):
+        routes.FAST = False
+        try:
+            return fn(*args, **kw)
+        finally:
+            routes.FAST = True
+    return run
+
+
+def _point_sets(rng, count: int):
+    """2-D point sets: noisy ellipses at scales 1 mm - 1 m, and degenerate ones (rounded to a
+    grid, half of them one point, all on a line, integer grids, points on a square's edges,
+    nearly collinear)."""
+    for k in range(count):
+        n = int(rng.integers(3, 300))
+        th = rng.uniform(0, 2 * np.pi, n)
+        P = np.column_stack([np.cos(th), rng.uniform(0.01, 1) * np.sin(th)]) * 10.0 ** rng.uniform(-3, 0)
+        P += rng.normal(size=P.shape) * 10.0 ** rng.uniform(-9, -2)
+        if k % 5 == 0:
+            P = np.round(P, 3)
+        if k % 7 == 0:
+            P[: n // 2] = P[0]
+        if k % 11 == 0:
+            P[:, 1] = 0.0
+        if k % 13 == 0:
+            P = rng.integers(0, 4, size=(n, 2)).astype(float)
+        if k % 17 == 0:
+            P = np.column_stack([th, 2 * th + 1e-14 * rng.normal(size=n)])
+        if k % 19 == 0:
+            c = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+            e = rng.integers(0, 4, n)
+            P = c[e] + rng.uniform(0, 1, n)[:, None] * (c[(e + 1) % 4] - c[e])
+        yield P
+
+
+def test_hull_width_kernels_give_the_reference_bits(cage_reference):
+    """hull_min_width with routes.FAST (lexsort for the unique rows, the monotone chain where
+    the hull is unambiguous, kernels for the normals and extents) returns the reference's value
+    to the last bit, on ordinary and degenerate point sets; where the chain answers, its
+    vertices are Qhull's in Qhull's cyclic order, and it answers on most ordinary sections."""
+    from scipy.spatial import ConvexHull
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(11)
+    chained = ordinary = 0
+    for k, P in enumerate(_point_sets(rng, 600)):
+        assert routes.hull_min_width(P) == cage_reference(routes.hull_min_width, P), k
+        u = np.unique(P, axis=0)
+        assert np.array_equal(u, routes._unique_rows(P, np.lexsort((P[:, 1], P[:, 0]))))
+        if len(u) < 3:
+            continue
+        order = routes._clear_hull(u, routes.HULL_CLEAR)
+        ordinary += all(k % m for m in (5, 7, 11, 13, 17, 19))
+        if len(order):
+            hv = ConvexHull(u).vertices
+            assert len(hv) == len(order) and order[0] in hv, k
+            assert np.array_equal(np.roll(hv, -list(hv).index(order[0])), order), k
+            chained += all(k % m for m in (5, 7, 11, 13, 17, 19))
+    assert chained > 0.9 * ordinary
+
+
+def test_nearest_and_bounded_distances_match_the_kd_tree():
+    """routes.nearest and classify._within against cKDTree: the same distances to the last bit
+    (nearest: also the same point wherever no two are equally near), for points along curves
+    and off them, at scales 1 mm - 10 m, with points on the data and on a grid."""
+    from scipy.spatial import cKDTree
+    from rope_caging.cage import classify, routes
+
+    rng = np.random.default_rng(3)
+    bounded = 0
+    for k in range(150):
+        n, m = int(rng.integers(1, 500)), int(rng.integers(1, 2000))
+        s = 10.0 ** rng.uniform(-3, 1)
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        D = np.column_stack([np.cos(t), np.sin(t), 0.1 * np.sin(3 * t)]) * s
+        D += rng.normal(size=(n, 3)) * 0.01 * s
+        X = rng.uniform(-1.3, 1.3, size=(m, 3)) * s
+        if k % 4 == 0:
+            X[: m // 3] = D[rng.integers(0, n, m // 3)]
+        if k % 5 == 0:
+            X, D = np.round(X, 2), np.round(D, 2)
+        d, j = cKDTree(D).query(X)
+        jf, df = routes.nearest(D, X)
+        assert np.array_equal(df, d), k
+        if k % 5:  # no grid: no two points equally near
+            assert np.array_equal(jf, j), k
+        rho = s * 10.0 ** rng.uniform(-2, 0)
+        w = classify._within(D, X, rho)
+        if w is not None:
+            assert np.array_equal(w, cKDTree(D).query(X, distance_upper_bound=rho)[0]), k
+            bounded += int(np.isfinite(w).any() and not np.isfinite(w).all())
+    assert bounded > 20  # points inside and outside the bound were compared
+
+
+def test_support_boxes_and_norms_kernels_give_the_reference_bits(cage_reference):
+    """routes._support (one kernel: frames, projections, maxima), thickness.triangle_boxes and
+    routes.edge_norms with routes.FAST against the reference code, bit for bit."""
+    from rope_caging.cage import routes, thickness
+
+    rng = np.random.default_rng(1)
+    for k in range(60):
+        G = int(rng.integers(1, 200))
+        g = np.sort(np.concatenate([np.arange(G), rng.integers(0, G, int(rng.integers(0, 3000)))]))
+        P = rng.normal(size=(len(g), 3)) * 10.0 ** rng.uniform(-3, 1)
+        N = rng.normal(size=(G, 3))
+        N /= np.linalg.norm(N, axis=1, keepdims=True)
+        if k % 3 == 0:
+            N[: G // 2] = [rng.choice([-1.0, 1.0]), 0.0, 0.0]  # the frame's other branch
+        fast = routes._support(P, g, G, N, routes.DIRS)
+        assert np.array_equal(fast, cage_reference(routes._support, P, g, G, N, routes.DIRS)), k
+    m = shapes.mug(faces_hint=3000)
+    surface, _ = prepare_mesh(m.vertices, m.faces, Params())
+    for a, b in zip(thickness.triangle_boxes(surface.vertices, surface.faces),
+                    cage_reference(thickness.triangle_boxes, surface.vertices, surface.faces)):
+        assert np.array_equal(a, b)
+    assert np.array_equal(routes.edge_norms(surface.vertices, surface.edges),
+                          cage_reference(routes.edge_norms, surface.vertices, surface.edges))

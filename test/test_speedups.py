@@ -467,3 +467,29 @@ def test_support_boxes_and_norms_kernels_give_the_reference_bits(cage_reference)
         assert np.array_equal(a, b)
     assert np.array_equal(routes.edge_norms(surface.vertices, surface.edges),
                           cage_reference(routes.edge_norms, surface.vertices, surface.edges))
+
+
+def test_sleeve_polyline_kernel_gives_the_reference_bits(reference):
+    """stretch.sleeve_polyline with stretch.FAST (one kernel) against the numpy reference: the
+    same points, ends and parameters, for initial and stretched rings of a bottle and for
+    sleeves with crossings clamped onto vertices (runs of them, a sleeve wholly on vertices)."""
+    from rope_caging.mesh.rings import Sleeve
+
+    m = shapes.bottle(faces_hint=1500)
+    surface, _ = prepare_mesh(m.vertices, m.faces, Params())
+    field = compute_field(surface, np.array([0.0, 0.0, 1.0]), 0.002)
+    sleeves = initial_rings(surface, field.values, critical_points(surface, field), 12)
+    sleeves += [stretch.stretch(surface, s)[1] for s in sleeves]
+    rng = np.random.default_rng(0)
+    for s in list(sleeves[:8]):
+        t = s.t.copy()
+        t[rng.integers(0, len(t), len(t) // 3)] = rng.choice([0.0, 1.0])
+        sleeves += [Sleeve(s.edges, t, s.faces), Sleeve(s.edges[:3], np.zeros(3), s.faces[:3])]
+    merged = 0
+    for s in sleeves:
+        fast = stretch.sleeve_polyline(surface, s)
+        ref = reference(stretch.sleeve_polyline, surface, s)
+        for x, y in zip(fast, ref):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+        merged += len(fast[0]) < len(s.edges)
+    assert merged > 0  # some clamped runs were merged into one vertex point

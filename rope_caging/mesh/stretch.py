@@ -1080,6 +1080,8 @@ def sleeve_polyline(surface, sleeve):
     Returns (points (n,3), a (n,), b (n,) with -1 for vertex points, t (n,))."""
     E = surface.edges
     e, t = sleeve.edges, sleeve.t
+    if FAST and len(e):
+        return _polyline_kernel(surface.vertices, E, np.asarray(e, np.int64), np.asarray(t, float))
     cv = np.where(t <= 0.0, E[e, 0], np.where(t >= 1.0, E[e, 1], -1))
     n = len(e)
     keep = np.ones(n, dtype=bool)
@@ -1092,6 +1094,41 @@ def sleeve_polyline(surface, sleeve):
     tt = np.where(cv >= 0, 0.0, t)[keep]
     V = surface.vertices
     pts = np.where((b < 0)[:, None], V[a], V[a] * (1 - tt)[:, None] + V[np.maximum(b, 0)] * tt[:, None])
+    return pts, a, b, tt
+
+
+@njit(cache=True)
+def _polyline_kernel(V, E, e, t):
+    """``sleeve_polyline`` in two passes, with its arithmetic (the same points to the last bit)."""
+    n = len(e)
+    cv = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cv[i] = E[e[i], 0] if t[i] <= 0.0 else (E[e[i], 1] if t[i] >= 1.0 else -1)
+    keep = np.empty(n, dtype=np.bool_)
+    m = 0
+    for i in range(n):
+        keep[i] = not (cv[i] >= 0 and cv[i] == cv[i - 1 if i > 0 else n - 1])
+        m += keep[i]
+    if m == 0:  # all on one vertex
+        keep[0] = True
+        m = 1
+    pts = np.empty((m, 3))
+    a = np.empty(m, dtype=np.int64)
+    b = np.empty(m, dtype=np.int64)
+    tt = np.empty(m)
+    j = 0
+    for i in range(n):
+        if not keep[i]:
+            continue
+        if cv[i] >= 0:
+            a[j], b[j], tt[j] = cv[i], -1, 0.0
+            for k in range(3):
+                pts[j, k] = V[cv[i], k]
+        else:
+            a[j], b[j], tt[j] = E[e[i], 0], E[e[i], 1], t[i]
+            for k in range(3):
+                pts[j, k] = V[a[j], k] * (1 - t[i]) + V[b[j], k] * t[i]
+        j += 1
     return pts, a, b, tt
 
 

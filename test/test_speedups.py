@@ -493,3 +493,24 @@ def test_sleeve_polyline_kernel_gives_the_reference_bits(reference):
             assert x.dtype == y.dtype and np.array_equal(x, y)
         merged += len(fast[0]) < len(s.edges)
     assert merged > 0  # some clamped runs were merged into one vertex point
+
+
+def test_polyline_length_and_inward_normals_kernels_give_the_reference_bits(reference):
+    """stretch.polyline_length (numpy's pairwise sum replayed, also past 128 and 1024 points)
+    and rank.inward_normals with stretch.FAST against the numpy code, bit for bit."""
+    from rope_caging.cage.rank import inward_normals
+
+    rng = np.random.default_rng(0)
+    for n in list(range(1, 300, 7)) + [1000, 1023, 1024, 4097, 10000]:
+        P = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-4, 1)
+        assert stretch.polyline_length(P) == reference(stretch.polyline_length, P), n
+    m = shapes.mug(faces_hint=2000)
+    surface, _ = prepare_mesh(m.vertices, m.faces, Params())
+    E = surface.edges
+    for k in range(40):
+        e = rng.integers(0, len(E), int(rng.integers(1, 300)))
+        a, b, t = E[e, 0].copy(), E[e, 1].copy(), rng.uniform(0, 1, len(e))
+        b[rng.uniform(size=len(e)) < 0.3] = -1  # vertex points
+        t[b < 0] = 0.0
+        assert np.array_equal(inward_normals(surface, a, b, t),
+                              reference(inward_normals, surface, a, b, t)), k

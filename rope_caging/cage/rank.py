@@ -28,10 +28,32 @@ from ..model.tolerances import CERTIFICATE_TOL
 def inward_normals(surface: Surface, a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Inward unit normals at ring points: vertex normals interpolated along edges."""
     N = surface.vertex_normals
+    if stretch.FAST and len(a):
+        return _inward_kernel(np.ascontiguousarray(N, dtype=np.float64), np.asarray(a, np.int64),
+                              np.asarray(b, np.int64), np.asarray(t, np.float64))
     n = np.where((b < 0)[:, None], N[a], (1 - t)[:, None] * N[a] + t[:, None] * N[np.maximum(b, 0)])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     ln[ln == 0] = 1.0
     return -n / ln
+
+
+@njit(cache=True)
+def _inward_kernel(N, a, b, t):
+    """``inward_normals`` in one pass, with its arithmetic (row norms add the squares in order)."""
+    out = np.empty((len(a), 3))
+    for i in range(len(a)):
+        if b[i] < 0:
+            n0, n1, n2 = N[a[i], 0], N[a[i], 1], N[a[i], 2]
+        else:
+            s, u = 1 - t[i], t[i]
+            n0 = s * N[a[i], 0] + u * N[b[i], 0]
+            n1 = s * N[a[i], 1] + u * N[b[i], 1]
+            n2 = s * N[a[i], 2] + u * N[b[i], 2]
+        ln = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if ln == 0:
+            ln = 1.0
+        out[i, 0], out[i, 1], out[i, 2] = -n0 / ln, -n1 / ln, -n2 / ln
+    return out
 
 
 def is_sphere(surface: Surface) -> bool:

@@ -1133,4 +1133,87 @@ def _polyline_kernel(V, E, e, t):
 
 
 def polyline_length(points: np.ndarray) -> float:
+    """Length [m] of the closed polyline."""
+    if FAST and len(points):
+        return float(_closed_length(np.ascontiguousarray(points, dtype=np.float64)))
     return float(np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1).sum())
+
+
+@njit(cache=True)
+def _closed_length(P):
+    """``polyline_length``'s numpy arithmetic: each segment's row norm (squares added in order),
+    then numpy's pairwise sum of them (``_pairwise``)."""
+    n = len(P)
+    seg = np.empty(n)
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        d0, d1, d2 = P[j, 0] - P[i, 0], P[j, 1] - P[i, 1], P[j, 2] - P[i, 2]
+        seg[i] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return 0.0 + _pairwise(seg, 0, n)
+
+
+@njit(cache=True)
+def _pairwise_block(a, lo, n):
+    """numpy's pairwise summation of a block of at most 128 terms: eight partial sums."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def _pairwise(a, lo, n):
+    """numpy's pairwise summation of a[lo:lo+n] (blocks of at most 128 terms, the halves of
+    larger ranges summed first, each half's length a multiple of 8), so that the sum has
+    numpy's bits; the halving without recursion (an explicit stack)."""
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    slo = np.empty(64, dtype=np.int64)
+    sn = np.empty(64, dtype=np.int64)
+    state = np.zeros(64, dtype=np.int64)  # 0: new, 1: waiting for its left half, 2: its right
+    left = np.empty(64)
+    top = 0
+    slo[0], sn[0], state[0] = lo, n, 0
+    ret, have = 0.0, False
+    while True:
+        if have:  # a finished range's sum goes to the range it is a half of
+            if top < 0:
+                return ret
+            if state[top] == 1:
+                left[top], state[top], have = ret, 2, False
+                n2 = sn[top] // 2
+                n2 -= n2 % 8
+                top += 1
+                slo[top], sn[top], state[top] = slo[top - 1] + n2, sn[top - 1] - n2, 0
+            else:
+                ret = left[top] + ret
+                top -= 1
+            continue
+        if sn[top] <= 128:
+            ret, have = _pairwise_block(a, slo[top], sn[top]), True
+            top -= 1
+            continue
+        state[top] = 1
+        n2 = sn[top] // 2
+        n2 -= n2 % 8
+        top += 1
+        slo[top], sn[top], state[top] = slo[top - 1], n2, 0

@@ -514,3 +514,29 @@ def test_polyline_length_and_inward_normals_kernels_give_the_reference_bits(refe
         t[b < 0] = 0.0
         assert np.array_equal(inward_normals(surface, a, b, t),
                               reference(inward_normals, surface, a, b, t)), k
+
+
+def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
+    """classify.offset_sleeves with routes.FAST (grid distances, binormals and crossed edges in
+    kernels, the loops' nearest dense points by routes.nearest) gives the reference's sleeves,
+    on a mug's and a torus's rings at the three perturbation scales stability uses."""
+    from rope_caging.cage.classify import offset_sleeves
+
+    found = 0
+    for mesh in (shapes.mug(faces_hint=2000), shapes.torus(faces_hint=1200)):
+        params = Params({"cage.keep_all": True})
+        surface, _ = prepare_mesh(mesh.vertices, mesh.faces, params)
+        plan = plan_mesh(mesh.vertices, mesh.faces, params, grasps=False)
+        assert plan.rings
+        for ring in plan.rings:
+            for scale in (1.0, 0.25, 0.0625):
+                delta = scale * params["cage.perturbation"] * surface.mean_edge_length
+                fast = offset_sleeves(surface, ring, delta)
+                ref = cage_reference(offset_sleeves, surface, ring, delta)
+                for x, y in zip(fast, ref):
+                    assert (x is None) == (y is None)
+                    if x is not None:
+                        found += 1
+                        assert np.array_equal(x.edges, y.edges) and np.array_equal(x.t, y.t)
+                        assert np.array_equal(x.faces, y.faces) and x.isovalue == y.isovalue
+    assert found > 4

@@ -513,11 +513,14 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     apart by the side of the ring's binormal (inward normal x tangent) they lie on."""
     P = ring.points
     D = _dense(P, delta / 4)
-    T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
-    T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
     _, nn = cKDTree(P).query(D)
-    B = np.cross(ring.normals[nn], T)
-    B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
+    if routes.FAST:
+        B = _binormals(D, np.ascontiguousarray(ring.normals, dtype=np.float64), nn)
+    else:
+        T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
+        T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
+        B = np.cross(ring.normals[nn], T)
+        B /= np.maximum(np.linalg.norm(B, axis=1, keepdims=True), 1e-300)
     V = surface.vertices
     rho = 2.0 * delta
     near = _in_box(surface, D.min(axis=0) - rho, D.max(axis=0) + rho)
@@ -538,6 +541,25 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
             best[k], best_n[k] = s, len(s.edges)
     return best
+
+
+@njit(cache=True)
+def _binormals(D, normals, nn):
+    """offset_sleeves' unit binormals normals[nn] x tangent at the dense points D (the tangent
+    from the two neighbours), with its numpy arithmetic (np.cross's products, row norms adding
+    the squares in order)."""
+    n = len(D)
+    B = np.empty((n, 3))
+    for i in range(n):
+        p, q = i - 1 if i > 0 else n - 1, i + 1 if i + 1 < n else 0
+        t0, t1, t2 = D[q, 0] - D[p, 0], D[q, 1] - D[p, 1], D[q, 2] - D[p, 2]
+        ln = max(np.sqrt(t0 * t0 + t1 * t1 + t2 * t2), 1e-300)
+        t0, t1, t2 = t0 / ln, t1 / ln, t2 / ln
+        a0, a1, a2 = normals[nn[i], 0], normals[nn[i], 1], normals[nn[i], 2]
+        b0, b1, b2 = a1 * t2 - a2 * t1, a2 * t0 - a0 * t2, a0 * t1 - a1 * t0
+        ln = max(np.sqrt(b0 * b0 + b1 * b1 + b2 * b2), 1e-300)
+        B[i, 0], B[i, 1], B[i, 2] = b0 / ln, b1 / ln, b2 / ln
+    return B
 
 
 WITHIN_CELLS = 1 << 20  # _within's grid: at most this many cells (else the k-d tree's query)
@@ -639,13 +661,16 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
             break
         c += 3.1 * eps
     ptr, _, eid = surface.adjacency
-    k = ptr[near + 1] - ptr[near]
-    idx = np.repeat(ptr[near], k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
-    cand = eid[idx]
     E = surface.edges
-    ea, eb = f[E[cand, 0]], f[E[cand, 1]]
-    crossed = np.zeros(len(E), dtype=np.bool_)
-    crossed[cand[(ea < c) != (eb < c)]] = True
+    if routes.FAST:
+        crossed = _crossed_at(ptr, eid, E, near, f, c)
+    else:
+        k = ptr[near + 1] - ptr[near]
+        idx = np.repeat(ptr[near], k) + (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k))
+        cand = eid[idx]
+        ea, eb = f[E[cand, 0]], f[E[cand, 1]]
+        crossed = np.zeros(len(E), dtype=np.bool_)
+        crossed[cand[(ea < c) != (eb < c)]] = True
     if not crossed.any():
         return []
     out_e, out_f, lp = link_loops(crossed, surface.edge_faces, surface.face_edges)
@@ -653,6 +678,18 @@ def _local_isocurve(surface: Surface, near: np.ndarray, values: np.ndarray, c: f
     t = (c - fa) / (fb - fa)
     return [Sleeve(out_e[lp[i]:lp[i + 1]].copy(), t[lp[i]:lp[i + 1]].copy(),
                    out_f[lp[i]:lp[i + 1]].copy(), float(c)) for i in range(len(lp) - 1)]
+
+
+@njit(cache=True)
+def _crossed_at(ptr, eid, E, near, f, c):
+    """The edges at the ``near`` vertices whose ends lie on either side of c (a mask)."""
+    crossed = np.zeros(len(E), dtype=np.bool_)
+    for v in near:
+        for p in range(ptr[v], ptr[v + 1]):
+            e = eid[p]
+            if (f[E[e, 0]] < c) != (f[E[e, 1]] < c):
+                crossed[e] = True
+    return crossed
 
 
 def stability(surface: Surface, rings: list[Ring], params: Params, stats: CageStats,

@@ -540,3 +540,25 @@ def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
                         assert np.array_equal(x.edges, y.edges) and np.array_equal(x.t, y.t)
                         assert np.array_equal(x.faces, y.faces) and x.isovalue == y.isovalue
     assert found > 4
+
+
+def test_ranked_union_find_reports_the_same_roots(monkeypatch):
+    """routes._superlevel_tree_ranked (union by size, full compression, each set labelled with
+    the root the plain unions give it) returns _superlevel_tree's arrays exactly, for every tree
+    geodesic_barrier builds over a bottle's sides (geodesic and skeleton fields, several cuts)."""
+    from rope_caging.cage import routes
+
+    ranked, calls = routes._superlevel_tree_ranked, []
+
+    def both(*args):
+        fast = ranked(*[x.copy() if isinstance(x, np.ndarray) else x for x in args])
+        ref = routes._superlevel_tree(*args)
+        assert all(np.array_equal(x, y) for x, y in zip(fast, ref))
+        calls.append(len(fast[1]))
+        return fast
+
+    monkeypatch.setattr(routes, "_superlevel_tree_ranked", both)
+    for fraction in (0.2, 0.5, 0.7):
+        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
+        assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
+    assert len(calls) >= 6 and min(calls) > 0

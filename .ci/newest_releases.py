@@ -72,6 +72,9 @@ def main() -> int:
     ap.add_argument("--budget", type=float, default=420.0, help="seconds for the whole step")
     args = ap.parse_args()
     t0 = time.monotonic()
+    # the installs below skip the build's compile-ahead (the subset compiles what it runs, and a
+    # newer numba would otherwise recompile every kernel inside this step's budget)
+    os.environ["ROPE_CAGING_NO_COMPILE"] = "1"
     left = lambda: args.budget - (time.monotonic() - t0)  # noqa: E731
     lock = parse_pins(LOCK.read_text())
 

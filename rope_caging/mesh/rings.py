@@ -98,11 +98,17 @@ def link_loops(crossed, edge_faces, face_edges):
     return out_e, out_f, ptr[: nloops + 1]
 
 
-def _off_vertex_values(values: np.ndarray, c: float, eps: float) -> float:
+def _off_vertex_values(values: np.ndarray, c: float, eps: float, sorted_values: bool = False
+                       ) -> float:
     """Nudge c off the vertex values (by 3.1 eps, at most 8 times), so that every crossing of
-    the isocurve lies strictly inside its edge."""
+    the isocurve lies strictly inside its edge. With ``sorted_values`` (``values`` sorted) only
+    the values near c are looked at (``|values - c| < eps`` is monotone in each value)."""
     for _ in range(8):
-        if not np.any(np.abs(values - c) < eps):
+        near = values
+        if sorted_values:
+            a, b = np.searchsorted(values, [c - 2 * eps, c + 2 * eps])
+            near = values[max(a - 1, 0):b + 1]
+        if not np.any(np.abs(near - c) < eps):
             break
         c += 3.1 * eps
     return c
@@ -182,21 +188,12 @@ def all_isocurve_sleeves(surface: Surface, values: np.ndarray, levels: np.ndarra
                          ) -> list[Sleeve]:
     """``isocurve_sleeves`` for every level in order, concatenated: the same sleeves (same
     arrays, bit for bit), with one pass over the edges instead of one per level. Levels are
-    nudged off vertex values as there; the vertex values near a level are found in the sorted
-    values (``|values - c| < eps`` is monotone in each value, so only those near c can pass)."""
+    nudged off vertex values as there (searching the sorted values near each level)."""
     span = float(values.max() - values.min()) or 1.0
     eps = 1e-9 * span
     sv = np.sort(values)
-    cs = np.empty(len(levels))
-    for i, c in enumerate(levels):
-        c = float(c)
-        for _ in range(8):
-            a, b = np.searchsorted(sv, [c - 2 * eps, c + 2 * eps])
-            near = sv[max(a - 1, 0):b + 1]
-            if not np.any(np.abs(near - c) < eps):
-                break
-            c += 3.1 * eps
-        cs[i] = c
+    cs = np.array([_off_vertex_values(sv, float(c), eps, sorted_values=True) for c in levels],
+                  dtype=float)
     order = np.argsort(cs, kind="stable")
     E = surface.edges
     va, vb = values[E[:, 0]], values[E[:, 1]]

@@ -26,15 +26,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from rope_caging.benchmark import shared_meshes  # noqa: E402
+
 OPTIONS = {"quadknot.obj": ["--units", "mm"]}  # per-input options the files need
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl")
-
-
-def shared_meshes() -> Path:
-    for base in (ROOT.parent, ROOT.parent.parent):
-        if (base / "shared" / "meshes").is_dir():
-            return base / "shared" / "meshes"
-    return ROOT.parent / "shared" / "meshes"
 
 
 def select(folder: Path, max_faces: int) -> tuple[list[Path], list[str]]:

@@ -160,9 +160,9 @@ def main() -> int:
     if args.pipeline:
         if args.baseline is None:
             ap.error("--pipeline needs --baseline")
-        return pipeline_main(args, SHARED if SHARED.is_dir() else Path("/work/shared/meshes"))
+        return pipeline_main(args, SHARED)
     base, known = _baseline_module(args.baseline) if args.baseline else (None, {})
-    shared = SHARED if SHARED.is_dir() else Path("/work/shared/meshes")  # from a worktree
+    shared = SHARED
     paths = args.meshes or sorted(p for p in shared.glob("*.*")
                                   if p.suffix.lower() in (".obj", ".ply", ".off", ".stl"))
     print(f"grasp stage, median of {args.repeat} runs [ms]" + (", baseline " + str(args.baseline) if base else ""))

@@ -18,14 +18,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from rope_caging.benchmark import SHARED  # noqa: E402
 from rope_caging.cage.linking import homology_seeds, is_linked, ring_linking, solid_basis  # noqa: E402
 from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.mesh.prepare import load_mesh  # noqa: E402
 from rope_caging.mesh.stretch import stretch_all  # noqa: E402
 from rope_caging.mesh.surface import build_surface  # noqa: E402
-
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
 
 def bench(name: str, V: np.ndarray, F: np.ndarray, params: Params, repeat: int) -> None:

@@ -17,7 +17,24 @@ from .pipeline import mesh_up, plan_mesh
 from .mesh.prepare import load_mesh, prepare_mesh
 from .model.params import Params
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+
+
+def shared_meshes() -> Path:
+    """The bench models: ``$ROPE_CAGING_MESHES`` if set, else the first ``shared/meshes`` beside
+    the checkout or beside one of its parents (a worktree kept inside another directory); the
+    path beside the checkout when there is none."""
+    import os
+
+    if os.environ.get("ROPE_CAGING_MESHES"):
+        return Path(os.environ["ROPE_CAGING_MESHES"])
+    here = Path(__file__).resolve().parents[1]
+    for base in here.parents:
+        if (base / "shared" / "meshes").is_dir():
+            return base / "shared" / "meshes"
+    return here.parent / "shared" / "meshes"
+
+
+SHARED = shared_meshes()
 
 
 def _baseline(vertices: np.ndarray, faces: np.ndarray, params: Params) -> float:

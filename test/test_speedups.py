@@ -14,16 +14,21 @@ from rope_caging.objects import shapes
 from rope_caging.pipeline import plan_mesh
 
 
-@pytest.fixture
-def reference():
-    """Run the body with the reference code, whatever happens."""
+def _switched_off(module):
+    """A runner of a function with ``module.FAST`` off (the reference code), whatever happens."""
     def run(fn, *args, **kw):
-        stretch.FAST = False
+        module.FAST = False
         try:
             return fn(*args, **kw)
         finally:
-            stretch.FAST = True
+            module.FAST = True
     return run
+
+
+@pytest.fixture
+def reference():
+    """Run the body with the reference code, whatever happens."""
+    return _switched_off(stretch)
 
 
 def _meshes():
@@ -349,14 +354,7 @@ def test_separating_on_a_sphere_without_the_search(reference):
 def cage_reference():
     """Run the body with routes.FAST off (the cage stage's reference code), whatever happens."""
     from rope_caging.cage import routes
-
-    def run(fn, *args, **kw):
-        routes.FAST = False
-        try:
-            return fn(*args, **kw)
-        finally:
-            routes.FAST = True
-    return run
+    return _switched_off(routes)
 
 
 def _point_sets(rng, count: int):
@@ -543,21 +541,23 @@ def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
 
 
 def test_ranked_union_find_reports_the_same_roots(monkeypatch):
-    """routes._superlevel_tree_ranked (union by size, full compression, each set labelled with
-    the root the plain unions give it) returns _superlevel_tree's arrays exactly, for every tree
-    geodesic_barrier builds over a bottle's sides (geodesic and skeleton fields, several cuts)."""
+    """routes._superlevel_tree ranked (routes.FAST: union by size, full compression, each set
+    labelled with the root the plain unions give it) returns the plain version's arrays exactly,
+    for every tree geodesic_barrier builds over a bottle's sides (geodesic and skeleton fields,
+    several cuts)."""
     from rope_caging.cage import routes
 
-    ranked, calls = routes._superlevel_tree_ranked, []
+    kernel, calls = routes._superlevel_tree, []
 
     def both(*args):
-        fast = ranked(*[x.copy() if isinstance(x, np.ndarray) else x for x in args])
-        ref = routes._superlevel_tree(*args)
+        copies = [x.copy() if isinstance(x, np.ndarray) else x for x in args[:-1]]
+        fast = kernel(*copies, True)
+        ref = kernel(*args[:-1], False)
         assert all(np.array_equal(x, y) for x, y in zip(fast, ref))
         calls.append(len(fast[1]))
         return fast
 
-    monkeypatch.setattr(routes, "_superlevel_tree_ranked", both)
+    monkeypatch.setattr(routes, "_superlevel_tree", both)
     for fraction in (0.2, 0.5, 0.7):
         _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
         assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])

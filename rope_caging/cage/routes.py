@@ -295,15 +295,17 @@ def _level_crossings(h, levels, pairs):
 
 
 @njit(cache=True)
-def _superlevel_tree_ranked(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
-    """``_superlevel_tree`` with union by size and full path compression (no long chains): each
-    set keeps, as its ``label``, the root that ``_superlevel_tree``'s unions would give it (the
-    root of the newly added vertex's side), and every root it reports is that label - the same
-    numbers."""
+def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper, ranked):
+    """Union-find over the vertices in decreasing f. For each crossing (sorted by level, CSR
+    ``lev_ptr``; ``upper`` = its endpoint with f >= level) the root of its superlevel component;
+    for each (level k+1, root r) seen, the root at level k that contains it. A union makes the
+    root of the newly added vertex's side the root. ``ranked`` (routes.FAST): union by size with
+    full path compression (no long chains), each set labelled with the root the plain unions
+    give it, and that label reported - the same numbers; otherwise plain unions, path halving."""
     nv = len(f)
     parent = np.arange(nv)
     size = np.ones(nv, dtype=np.int64)
-    label = np.arange(nv)
+    label = np.arange(nv)  # stays the identity without ``ranked``
     added = np.zeros(nv, dtype=np.bool_)
     mark = np.full(nv, -1, dtype=np.int64)
     root = np.empty(len(upper), dtype=np.int64)
@@ -321,10 +323,10 @@ def _superlevel_tree_ranked(ptr, idx, f, order, n_levels, levels, lev_ptr, upper
             for p in range(ptr[v], ptr[v + 1]):
                 u = idx[p]
                 if added[u]:
-                    ru, rv = _find_compress(parent, u), _find_compress(parent, v)
+                    ru, rv = _find(parent, u, ranked), _find(parent, v, ranked)
                     if ru != rv:
-                        keep = label[rv]  # _superlevel_tree: parent[ru] = rv
-                        if size[ru] > size[rv]:
+                        keep = label[rv]
+                        if ranked and size[ru] > size[rv]:
                             ru, rv = rv, ru
                         parent[ru] = rv
                         size[rv] += size[ru]
@@ -337,11 +339,16 @@ def _superlevel_tree_ranked(ptr, idx, f, order, n_levels, levels, lev_ptr, upper
                     mark[r] = k + 1
                     c_level[m] = k + 1
                     c_root[m] = r
-                    p_root[m] = label[_find_compress(parent, r)]
+                    p_root[m] = label[_find(parent, r, ranked)]
                     m += 1
         for j in range(lev_ptr[k], lev_ptr[k + 1]):
-            root[j] = label[_find_compress(parent, upper[j])]
+            root[j] = label[_find(parent, upper[j], ranked)]
     return root, c_level[:m], c_root[:m], p_root[:m]
+
+
+@njit(cache=True)
+def _find(parent, x, compress):
+    return _find_compress(parent, x) if compress else find_root(parent, x)
 
 
 @njit(cache=True)
@@ -355,46 +362,7 @@ def _find_compress(parent, x):
     return r
 
 
-@njit(cache=True)
-def _superlevel_tree(ptr, idx, f, order, n_levels, levels, lev_ptr, upper):
-    """Union-find over the vertices in decreasing f. For each crossing (sorted by level, CSR
-    ``lev_ptr``; ``upper`` = its endpoint with f >= level) the root of its superlevel component;
-    for each (level k+1, root r) seen, the root at level k that contains it."""
-    nv = len(f)
-    parent = np.arange(nv)
-    added = np.zeros(nv, dtype=np.bool_)
-    mark = np.full(nv, -1, dtype=np.int64)
-    root = np.empty(len(upper), dtype=np.int64)
-    n_out = len(upper)
-    c_level = np.empty(n_out, dtype=np.int64)
-    c_root = np.empty(n_out, dtype=np.int64)
-    p_root = np.empty(n_out, dtype=np.int64)
-    m = 0
-    pos = 0
-    for k in range(n_levels - 1, -1, -1):
-        t = levels[k]
-        while pos < nv and f[order[pos]] >= t:
-            v = order[pos]
-            added[v] = True
-            for p in range(ptr[v], ptr[v + 1]):
-                u = idx[p]
-                if added[u]:
-                    ru, rv = find_root(parent, u), find_root(parent, v)
-                    if ru != rv:
-                        parent[ru] = rv
-            pos += 1
-        if k + 1 < n_levels:  # where the previous level's components went
-            for j in range(lev_ptr[k + 1], lev_ptr[k + 2]):
-                r = root[j]
-                if mark[r] != k + 1:
-                    mark[r] = k + 1
-                    c_level[m] = k + 1
-                    c_root[m] = r
-                    p_root[m] = find_root(parent, r)
-                    m += 1
-        for j in range(lev_ptr[k], lev_ptr[k + 1]):
-            root[j] = find_root(parent, upper[j])
-    return root, c_level[:m], c_root[:m], p_root[:m]
+
 
 
 def _support(P: np.ndarray, g: np.ndarray, n_groups: int, N: np.ndarray, dirs: np.ndarray
@@ -513,9 +481,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
     ptr, idx = csr if csr is not None else _csr(len(VS), ES)
-    root, c_lev, c_root, p_root = (_superlevel_tree_ranked if FAST else _superlevel_tree)(
-        ptr, idx, f, np.argsort(-f, kind="stable"),
-                                                   n_lev, levels, lev_ptr, up.astype(np.int64))
+    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
+                                                   n_lev, levels, lev_ptr, up.astype(np.int64), FAST)
     nv = len(VS)
     ukey, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
     G = len(ukey)

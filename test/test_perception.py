@@ -576,3 +576,39 @@ def test_compiled_smoothing_fits_the_numpy_definition():
     moved = np.linalg.norm(fast - pts, axis=1)
     assert np.median(moved) > 2e-4  # the smoothing does something
     assert np.abs(fast - slow).max() < 1e-12
+
+
+def test_support_plane_is_found_the_same_on_every_run():
+    """A tilted table under a box and 5 % outliers: the fitted plane is within 0.2 degrees and
+    0.5 mm of the true one, holds the table's points, and comes out bit for bit the same on every
+    run and for the same seed (open3d's parallel RANSAC gave another plane on each run)."""
+    rng = np.random.default_rng(3)
+    n_true = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    u = np.cross(n_true, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n_true, u)
+    ab = rng.uniform(-0.2, 0.2, size=(6000, 2))
+    table = ab[:, :1] * u + ab[:, 1:] * v + 0.4 * n_true + rng.normal(0, 0.001, (6000, 1)) * n_true
+    box = rng.uniform(-0.05, 0.05, size=(3000, 3)) + 0.4 * n_true + 0.06 * n_true
+    noise = rng.uniform(-0.3, 0.5, size=(450, 3))
+    pts = np.concatenate([table, box, noise])[rng.permutation(9450)]
+    planes = [P.fit_support_plane(pts, 0.005, 1000, 7)[0] for _ in range(3)]
+    for pl in planes[1:]:
+        assert np.array_equal(pl.normal, planes[0].normal) and pl.offset == planes[0].offset
+    pl = planes[0]
+    assert np.degrees(np.arccos(abs(pl.normal @ n_true))) < 0.2
+    assert abs(pl.height(table).mean()) < 5e-4
+    assert pl.inliers >= 0.99 * len(table)
+    assert pl.normal @ n_true > 0  # up is towards the box standing on it
+    with pytest.raises(InputError, match="collinear"):
+        P.fit_support_plane(np.outer(np.linspace(0, 1, 50), [1.0, 2.0, 3.0]), 0.005, 100, 0)
+
+
+def test_a_cloud_meshes_the_same_on_every_run(fused_scans):
+    """Replaying the same cloud gives the same mesh, bit for bit (what a rosbag test relies on)."""
+    scan = fused_scans["mug"]
+    a, b = (P.cloud_to_meshes(scan.points, camera=scan.viewpoints, all_objects=False)
+            for _ in range(2))
+    assert np.array_equal(a.objects[0].vertices, b.objects[0].vertices)
+    assert np.array_equal(a.objects[0].faces, b.objects[0].faces)
+    assert np.array_equal(a.plane.normal, b.plane.normal) and a.plane.offset == b.plane.offset

@@ -256,15 +256,9 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
     """RANSAC plane (inlier threshold ``distance`` [m]). Its normal points to the side the
     cameras are on, else to the side holding more of the off-plane points (objects stand on the
     table). Returns the plane and notes."""
-    o3d = import_open3d()
     if len(points) < 3:
         raise InputError(f"too few points ({len(points)}) to find the support plane")
-    o3d.utility.random.seed(int(seed))
-    model, idx = _pcd(points).segment_plane(distance_threshold=float(distance), ransac_n=3,
-                                            num_iterations=int(iterations))
-    n = np.asarray(model[:3], float)
-    norm = float(np.linalg.norm(n))
-    n, d = n / norm, float(model[3]) / norm
+    n, d, inliers = ransac_plane(points, distance, iterations, seed)
     h = points @ n + d
     objects_side = 1.0 if np.sum(h > distance) >= np.sum(h < -distance) else -1.0
     notes: list[str] = []
@@ -274,7 +268,49 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
         if side != objects_side:
             notes.append("most off-plane points lie on the other side of the support plane "
                          "from the camera; up is taken towards the camera")
-    return Plane(side * n, side * d, len(idx)), notes
+    return Plane(side * n, side * d, inliers), notes
+
+
+RANSAC_SCORE_POINTS = 4096
+"""Candidate planes are scored on a seeded subset of this many points (the winner is then
+refitted and counted on all of them)."""
+
+
+def ransac_plane(points: np.ndarray, distance: float, iterations: int, seed: int
+                 ) -> tuple[np.ndarray, float, int]:
+    """(unit normal n, offset d, inlier count) of the plane n·x + d = 0 that most points lie
+    within ``distance`` [m] of: ``iterations`` planes through seeded random triples, scored on a
+    seeded subset, the best refitted twice by least squares to its inliers among all points.
+    The same points and seed give the same plane on every run (open3d's parallel RANSAC did
+    not: its plane changed from run to run, and with it the inliers, the cut and the mesh)."""
+    P = np.ascontiguousarray(points, np.float64)
+    rng = np.random.default_rng(int(seed))
+    tri = P[rng.integers(0, len(P), size=(max(int(iterations), 1), 3))]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    size = np.linalg.norm(nrm, axis=1)
+    ok = size > 1e-12 * max(float(np.max(np.ptp(P, axis=0))), 1e-12) ** 2
+    if not ok.any():
+        raise InputError(f"no support plane: the {len(P)} points are (nearly) collinear")
+    nrm = nrm[ok] / size[ok, None]
+    off = -np.einsum("ij,ij->i", nrm, tri[ok, 0])
+    sub = P if len(P) <= RANSAC_SCORE_POINTS else P[np.sort(rng.choice(
+        len(P), RANSAC_SCORE_POINTS, replace=False))]
+    score = np.concatenate([(np.abs(sub @ nrm[k:k + 256].T + off[k:k + 256]) <= distance).sum(0)
+                            for k in range(0, len(nrm), 256)])
+    best = int(np.argmax(score))
+    n, d = nrm[best], float(off[best])
+    inl = np.abs(P @ n + d) <= distance
+    for _ in range(2):  # a plane through three noisy points is tilted by noise / their spread
+        q = P[inl]
+        if len(q) < 3:
+            break
+        c = q.mean(axis=0)
+        n2 = np.linalg.svd(q - c, full_matrices=False)[2][2]
+        inl2 = np.abs(P @ n2 - float(n2 @ c)) <= distance
+        if inl2.sum() < 3:
+            break
+        n, d, inl = n2, -float(n2 @ c), inl2
+    return n, d, int(inl.sum())
 
 
 def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:

@@ -216,7 +216,7 @@ def _grasps(surface: Surface, rings: list[Ring], params: Params, deadline: float
 
     if deadline is None or not rings:
         return (plan_grasps(surface.vertices, surface.faces, rings, params, table=support, up=up,
-                            families=families), len(rings))
+                            families=families, surface=surface), len(rings))
     cap = int(params["max_grasps"])
     out = GraspResult(grasps=[], rejected=0, rejections={}, seconds=0.0)
     planned, chunk = 0, 1
@@ -225,7 +225,7 @@ def _grasps(surface: Surface, rings: list[Ring], params: Params, deadline: float
             break
         p = params.replace(max_grasps=cap - len(out.grasps)) if cap else params
         res = plan_grasps(surface.vertices, surface.faces, rings[planned:planned + chunk], p,
-                          table=support, up=up, families=families)
+                          table=support, up=up, families=families, surface=surface)
         out.grasps += res.grasps
         out.support = res.support
         out.rejected += res.rejected

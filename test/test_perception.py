@@ -345,6 +345,8 @@ def test_scanned_bottle_neck_keeps_the_mesh_plans_margin(bottle, bottle_scan, wi
 
 from scipy.spatial import cKDTree  # noqa: E402
 
+from checks import core_loops, gauss_linking  # noqa: E402
+
 from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.objects.synthetic import household_objects, scan_object  # noqa: E402
 
@@ -442,20 +444,11 @@ def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
     assert {k for k, _ in got} <= {k for k, _ in want}  # no kind the object does not have
 
 
-@pytest.mark.parametrize("name", [
-    "bottle",
-    # the cages match (the handle meridian 38 mm against 40), but the soft hand finds no grasp on
-    # the scan's handle rings. The mesh plan's one grasp (score 0.002) is the single surviving
-    # candidate of 16 on the family member at the handle's far point (z = 47 mm, where the tube is
-    # vertical and its meridian horizontal); below it the palm reaches the table, above it the
-    # fingers hit the handle's bend. The scan's stretched meridians settle at the reconstructed
-    # tube's girth minima either side of that point (z = 40 and 56 mm), where every candidate is
-    # rejected (table, palm, finger and approach collisions); no family member lies at the far
-    # point, where the reconstruction bulges by noise (horizontal sections 40-41 mm round against
-    # 38.5-39 mm either side; the true tube's are 39.8 mm from z = 44 to 52 mm)
-    pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="no grasp on the scan's "
-                                                                    "handle ring")),
-])
+# the mug: the mesh plan's one grasp is on a family member at the handle's far point; the scan's
+# stretched meridians settle at girth minima either side (by the table, by the handle's bend),
+# where every candidate collides; the grasp stage then slides round planar sections of the
+# handle's tube (cage.slide), each linked with the solid as the ring: test_grasps_on_handle_...
+@pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
     from rope_caging.grasp.grasps import Support
 
@@ -465,6 +458,13 @@ def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
     scan = fused_scans[name]
     (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints)
     assert plan.grasps
+    # a grasp round a section of a handle: that section links the true handle's core loop (deep
+    # inside the tube, so inside the reconstruction too)
+    cages = {r.id: r.cage for r in plan.rings}
+    for g in plan.grasps:
+        if g.section_offset is not None:
+            assert cages[g.ring_id].kind == "topological"
+            assert any(abs(gauss_linking(g.ring_points, c)) > 0.5 for c in core_loops(mesh.metadata))
 
 
 @pytest.mark.parametrize("name", ["bottle", "flat_bottle"])

@@ -65,9 +65,11 @@ from scipy.spatial.transform import Rotation
 from . import soft_hand as soft
 from ..cage.classify import hull_min_width
 from ..cage.routes import DIRS, PERIM_LOW, width_low
+from ..cage.slide import Section, handle_sections
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
+from ..mesh.surface import Surface, build_surface
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
                       loop_polygon, lowest_height, pre_grasp_positions, swept_open_hand)
 from ..model.params import Params
@@ -418,12 +420,14 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 params: Params | None = None,
                 geom: GripperGeometry | None = None, table: Support | None = None,
                 up: np.ndarray | None = None,
-                families: Mapping[int, list[Ring]] | None = None) -> GraspResult:
+                families: Mapping[int, list[Ring]] | None = None,
+                surface: Surface | None = None) -> GraspResult:
     """Collision-free caging grasps for ranked rings on the prepared mesh, best first.
 
     ``gripper.model: soft`` (the default, unless a rigid ``geom`` is given) plans the soft hand
     (``plan_soft_grasps``; ``families``: ring id -> the other members of its topological family,
-    tried when the ring itself gives no grasp); ``rigid`` the two straight fingers below.
+    tried when the ring itself gives no grasp; ``surface``: the prepared mesh's Surface, whose
+    solid H1 basis checks the handle sections tried last); ``rigid`` the two straight fingers below.
 
     Every candidate of every ring is checked; the survivors get their margins and score (module
     docstring) and are sorted best first across rings; ``max_grasps`` > 0 keeps the best that
@@ -433,7 +437,7 @@ def plan_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     t0 = time.perf_counter()
     p = Params() if params is None else params
     if geom is None and p["gripper.model"] == "soft":
-        return plan_soft_grasps(vertices, faces, rings, p, table, families, up)
+        return plan_soft_grasps(vertices, faces, rings, p, table, families, up, surface)
     geom = geom or GripperGeometry.from_params(p)
     n, cap, d, up, support, tool = _settings(p, vertices, table, up)
     collider: MeshCollider | None = None
@@ -802,13 +806,19 @@ def _tilts(geom: soft.SoftGeometry) -> list[float]:
 def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring], p: Params,
                      table: Support | None = None,
                      families: Mapping[int, list[Ring]] | None = None,
-                     up: np.ndarray | None = None) -> GraspResult:
+                     up: np.ndarray | None = None,
+                     surface: Surface | None = None) -> GraspResult:
     """Collision-free caging grasps of the soft hand, best first (``plan_grasps`` with
-    ``gripper.model: soft``). Per ring: its samples along the inward normal; if none survives,
-    approaches tilted within the ring's plane (``_tilts``); if still none and ``families`` holds
-    other members of the ring's topological family (linked rings around the same handle), those,
-    nearest the reported ring first, until one gives grasps. Rejections count every candidate
-    tried."""
+    ``gripper.model: soft``). Per ring: its samples along the inward normal, then those of the
+    other members of its topological family in ``families`` (linked rings around the same
+    handle), nearest the reported ring first, until one gives grasps; if none does, approaches
+    tilted within the ring's plane (``_tilts``) on those whose candidates failed on what the
+    approach changes. If a topological ring still has no grasp: planar sections of its handle's
+    tube (``cage.slide.handle_sections``, each checked closed on the surface and linked with
+    the solid's H1 basis as the ring is: a cage whatever its length), nearest first, untilted
+    then tilted, until one gives grasps; ``surface`` is the prepared mesh's Surface (built from
+    vertices and faces when None). Geometric cages never move off their ring. Rejections count
+    every candidate tried."""
     t0 = time.perf_counter()
     geom = soft.SoftGeometry.from_params(p)
     n, cap, d, up, support, tool = _settings(p, vertices, table, up)
@@ -821,7 +831,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     rejections: Counter[str] = Counter()
 
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
-                rank: int) -> tuple[int, bool]:
+                rank: int, section: Section | None = None) -> tuple[int, bool]:
         """(grasps found, whether a tilt might help: some candidate failed on what the approach
         direction changes - the table, a collision - rather than on its section's shape)."""
         b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
@@ -846,6 +856,9 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
                 if verdict is None:
                     g = _soft_grasp(b, i, geom, d, up, extra)
+                    if section is not None:
+                        g.section_offset = float(section.offset)
+                        g.ring_linking = [int(v) for v in section.linking]
                     found.append((g.score, rank, len(found), g))
                     got += 1
                 else:
@@ -871,11 +884,58 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         else:
             if ring.cage is None or ring.cage.kind != "topological":
                 continue  # tilts are for handles (a waist's samples already go all round it)
-            for k, m in reachable:
-                if any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
-                               tilt, k, rank)[0] for tilt in _tilts(geom)):
-                    break
+            if any(any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
+                               tilt, k, rank)[0] for tilt in _tilts(geom)) for k, m in reachable):
+                continue
+            # the stretched ring is locally the shortest loop of its class: where its section
+            # (and its family's) failed on its shape alone, the longer sections do too
+            if not reachable:
+                continue
+            if surface is None:
+                surface = build_surface(vertices, faces)
+            _slide(surface, ring, geom, n, attempt, rank)
     return _result(found, cap, rejections, t0, support)
+
+
+def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attempt, rank: int
+           ) -> None:
+    """Grasps round planar sections of a topological ring's handle (``handle_sections``: on the
+    surface, closed, linked as the ring): nearest first untilted, then tilted on those whose
+    candidates failed on what the approach changes, until one section gives grasps. The samples
+    of every other step start half a sample spacing further round the section, so that the
+    sweep tries twice as many places round the tube as one section has samples."""
+    assert ring.cage is not None and ring.cage.kind == "topological"
+    sections = handle_sections(surface, np.asarray(ring.points, float),
+                               np.asarray(ring.cage.linking, dtype=np.int64))
+    reachable = []
+    for k, sec in enumerate(sections):  # the two sides alternate: k // 2 counts the steps
+        pts, nrm = _restart(sec.points, sec.normals, 0.5 / n) if (k // 2) % 2 else (
+            sec.points, sec.normals)
+        got, fixable = attempt(ring, pts, nrm, 0.0, 0, rank, sec)
+        if got:
+            return
+        if fixable:
+            reachable.append((sec, pts, nrm))
+    for sec, pts, nrm in reachable:
+        if any(attempt(ring, pts, nrm, tilt, 0, rank, sec)[0] for tilt in _tilts(geom)):
+            return
+
+
+def _restart(points: np.ndarray, normals: np.ndarray, fraction: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The closed polyline (n, 3) started ``fraction`` (in [0, 1)) of its length further along:
+    a point inserted there on its segment (the normal interpolated linearly and re-normalised),
+    the rest in order. The same closed curve."""
+    q = np.roll(points, -1, axis=0)
+    seg = np.linalg.norm(q - points, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    i = int(min(np.searchsorted(cum, fraction * cum[-1], side="right") - 1, len(points) - 1))
+    t = (fraction * cum[-1] - cum[i]) / seg[i] if seg[i] > 0 else 0.0
+    p = points[i] + t * (q[i] - points[i])
+    nn = normals[i] + t * (normals[(i + 1) % len(points)] - normals[i])
+    nn = nn / max(float(np.linalg.norm(nn)), _EPS)
+    order = np.r_[i + 1:len(points), 0:i + 1]
+    return np.vstack([p, points[order]]), np.vstack([nn, normals[order]])
 
 
 HINTS = {

@@ -187,6 +187,12 @@ class Grasp:
     # [rad] approach turned from the inward normal, within the ring's plane
     tilt: float = field(default=0.0, metadata=ONE)
     family_member: int = 0  # 0: on the reported ring; k: on the k-th other member of its family
+    # [m] the hand closes round a planar section of the handle's tube this far along the tube
+    # from the reported ring (cage.slide; None: round the ring or a family member itself)
+    section_offset: float | None = field(default=None, metadata=M)
+    # the linking numbers with the solid's H1 basis of the loop the hand closes round, where
+    # the grasp stage checked them itself (a section); None: the ring's own (``cage.linking``)
+    ring_linking: list[int] | None = None
     # (m, 3) the ring whose section the hand encloses
     ring_points: np.ndarray | None = field(default=None, metadata=M)
 
@@ -209,6 +215,8 @@ class Grasp:
         out["model"] = self.model
         out["tilt_deg"] = float(np.degrees(self.tilt))
         out["family_member"] = int(self.family_member)
+        out["section_offset"] = None if self.section_offset is None else float(self.section_offset)
+        out["linking"] = None if self.ring_linking is None else [int(v) for v in self.ring_linking]
         out["margins"] = dict(self.margins)
         return out
 

@@ -6,6 +6,8 @@ sampled hand of test_soft_hand.violations (curled fingers, closing motion, palm,
 table against dense surface samples)."""
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import trimesh
@@ -175,3 +177,28 @@ def test_restart_keeps_the_closed_curve():
     k = int(np.searchsorted(np.cumsum(seg), 0.3 * seg.sum()))
     assert np.allclose(q[1:], np.roll(pts, -(k + 1), axis=0))
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+
+
+def test_two_rings_round_one_handle_sweep_its_tube_once(mug, monkeypatch):
+    """Every candidate fails on a table above the handle's bottom (a rejection an approach could
+    change, so the handle is swept); a second ring of the same handle (here the same ring again)
+    tries its own samples and tilts but none of the sections already tried for the first."""
+    m, mesh, surface, ring = mug
+    calls = []
+    real = G._soft_batch
+    monkeypatch.setattr(G, "_soft_batch", lambda *a, **k: calls.append(1) or real(*a, **k))
+    high = G.Support(normal=np.array([0.0, 0.0, 1.0]), height=float(ring.points[:, 2].max()),
+                     source="table")
+    twin = copy.copy(ring)
+    twin.id = ring.id + 1
+    p = Params()
+    once = G.plan_grasps(surface.vertices, surface.faces, [ring], p, table=high, families={},
+                         surface=surface)
+    n1 = len(calls)
+    twice = G.plan_grasps(surface.vertices, surface.faces, [ring, twin], p, table=high,
+                          families={}, surface=surface)
+    assert once.grasps == [] and twice.grasps == []
+    sections = handle_sections(surface, ring.points, np.asarray(ring.cage.linking))
+    assert n1 >= 1 + len(sections)  # the first ring's sweep ran
+    tilts = len(G._tilts(G.soft.SoftGeometry.from_params(p)))
+    assert len(calls) - 2 * n1 == 1 + tilts

@@ -65,7 +65,7 @@ from scipy.spatial.transform import Rotation
 from . import soft_hand as soft
 from ..cage.classify import hull_min_width
 from ..cage.routes import DIRS, PERIM_LOW, width_low
-from ..cage.slide import Section, handle_sections
+from ..cage.slide import STEPS_PER_LENGTH, Section, handle_sections
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
 from ..mesh.field import up_or_z
@@ -829,6 +829,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                            seconds=time.perf_counter() - t0, support=support)
     colliders: list[MeshCollider] = []  # built when a first candidate needs it (as the rigid hand's)
     rejections: Counter[str] = Counter()
+    tried: list[tuple[tuple[int, ...], np.ndarray]] = []  # the handle sections tried (_slide)
 
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
                 rank: int, section: Section | None = None) -> tuple[int, bool]:
@@ -893,22 +894,32 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 continue
             if surface is None:
                 surface = build_surface(vertices, faces)
-            _slide(surface, ring, geom, n, attempt, rank)
+            _slide(surface, ring, geom, n, attempt, rank, tried)
     return _result(found, cap, rejections, t0, support)
 
 
-def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attempt, rank: int
-           ) -> None:
+def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attempt, rank: int,
+           tried: list[tuple[tuple[int, ...], np.ndarray]]) -> None:
     """Grasps round planar sections of a topological ring's handle (``handle_sections``: on the
     surface, closed, linked as the ring): nearest first untilted, then tilted on those whose
     candidates failed on what the approach changes, until one section gives grasps. The samples
     of every other step start half a sample spacing further round the section, so that the
-    sweep tries twice as many places round the tube as one section has samples."""
+    sweep tries twice as many places round the tube as one section has samples. ``tried``
+    (linking class, centre) of the sections tried for other rings of this plan: a section of
+    the same class centred within half a step of one is not tried again (two rings around one
+    handle sweep the same tube)."""
     assert ring.cage is not None and ring.cage.kind == "topological"
-    sections = handle_sections(surface, np.asarray(ring.points, float),
-                               np.asarray(ring.cage.linking, dtype=np.int64))
+    linking = np.asarray(ring.cage.linking, dtype=np.int64)
+    sections = handle_sections(surface, np.asarray(ring.points, float), linking)
+    nz = linking[linking != 0]
+    key = tuple(int(v) for v in (linking if len(nz) and nz[0] > 0 else -linking))
+    near = 0.5 * float(ring.length) / STEPS_PER_LENGTH
+    seen = [c for k, c in tried if k == key]
+    tried.extend((key, sec.centre) for sec in sections)
     reachable = []
     for k, sec in enumerate(sections):  # the two sides alternate: k // 2 counts the steps
+        if any(float(np.linalg.norm(sec.centre - c)) < near for c in seen):
+            continue
         pts, nrm = _restart(sec.points, sec.normals, 0.5 / n) if (k // 2) % 2 else (
             sec.points, sec.normals)
         got, fixable = attempt(ring, pts, nrm, 0.0, 0, rank, sec)

@@ -890,8 +890,8 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 continue
             # the stretched ring is locally the shortest loop of its class: where its section
             # (and its family's) failed on its shape alone, the longer sections do too
-            if not reachable:
-                continue
+            if not reachable or not any(ring.cage.linking):
+                continue  # (no linking numbers: a ring whose class is not known here)
             if surface is None:
                 surface = build_surface(vertices, faces)
             _slide(surface, ring, geom, n, attempt, rank, tried)

@@ -447,7 +447,7 @@ def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
 # the mug: the mesh plan's one grasp is on a family member at the handle's far point; the scan's
 # stretched meridians settle at girth minima either side (by the table, by the handle's bend),
 # where every candidate collides; the grasp stage then slides round planar sections of the
-# handle's tube (cage.slide), each linked with the solid as the ring: test_grasps_on_handle_...
+# handle's tube (cage/slide.py), each linked with the solid as the ring (test/test_slide.py)
 @pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
     from rope_caging.grasp.grasps import Support

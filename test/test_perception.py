@@ -576,3 +576,27 @@ def test_compiled_smoothing_fits_the_numpy_definition():
     moved = np.linalg.norm(fast - pts, axis=1)
     assert np.median(moved) > 2e-4  # the smoothing does something
     assert np.abs(fast - slow).max() < 1e-12
+
+
+def test_the_cheap_conditioning_test_never_contradicts_the_eigenvalues():
+    """The smoothing's Cholesky bound (_surely_conditioned) only says "well conditioned" where
+    the eigenvalues (numpy's eigvalsh) say so, at condition numbers from 1 to 1e12 around the
+    1e8 threshold, and it does say so for most of the well-conditioned ones (it is what saves
+    the Jacobi rotations); indefinite matrices are never passed."""
+    rng = np.random.default_rng(5)
+    m, x = np.empty((6, 6)), np.empty(6)
+    said, well = 0, 0
+    for cond in np.logspace(0, 12, 400):
+        q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        eig = np.geomspace(1.0, 1.0 / cond, 6) * rng.uniform(0.1, 10.0)
+        a = (q * eig) @ q.T
+        a = 0.5 * (a + a.T)
+        lam = np.linalg.eigvalsh(a)
+        sure = P._surely_conditioned(a, m, x)
+        if sure:
+            assert lam[0] > 1e-8 * lam[-1]
+        if cond < 1e6:
+            well += 1
+            said += sure
+        assert not P._surely_conditioned(-a, m, x)
+    assert said >= 0.9 * well

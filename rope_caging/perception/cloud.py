@@ -559,13 +559,51 @@ def _smooth_kernel(points: np.ndarray, normals: np.ndarray, eu: np.ndarray, ev: 
                         atb[a] += row[a] * h[i, j]
                         for b in range(6):
                             ata[a, b] += row[a] * row[b]
-                lo, hi = _eig_range(ata, sym)
-                if lo > 1e-8 * abs(hi):
+                if _surely_conditioned(ata, sym, row):
                     offset = _solve_first(ata, atb, work)
+                else:
+                    lo, hi = _eig_range(ata, sym)
+                    if lo > 1e-8 * abs(hi):
+                        offset = _solve_first(ata, atb, work)
             for c in range(3):
                 out[i, c] = points[i, c] + offset * normals[i, c]
         frame[:] = out
     return out
+
+
+@njit(cache=True)
+def _surely_conditioned(a: np.ndarray, m: np.ndarray, x: np.ndarray) -> bool:
+    """True when the symmetric 6 x 6 ``a`` is certainly positive definite with its smallest
+    eigenvalue over 1e-8 x its largest, with a margin of 10 for rounding: lambda_min >= 1 /
+    trace(a^-1) and lambda_max <= trace(a), trace(a^-1) being the squared Frobenius norm of
+    L^-1 for the Cholesky factor L (``m``: 6 x 6 and ``x``: 6 scratch). False (a failed
+    factorisation, or bounds too loose) decides nothing: the caller asks _eig_range. Far
+    cheaper than Jacobi's rotations, and it agrees with them wherever it answers: their
+    eigenvalues' rounding (~1e-15 x the matrix) is far inside the margin."""
+    for j in range(6):  # a = L L^T, L in the lower triangle of m
+        d = a[j, j]
+        for k in range(j):
+            d -= m[j, k] * m[j, k]
+        if not d > 0.0:
+            return False
+        m[j, j] = np.sqrt(d)
+        for i in range(j + 1, 6):
+            s = a[i, j]
+            for k in range(j):
+                s -= m[i, k] * m[j, k]
+            m[i, j] = s / m[j, j]
+    trace, inv_trace = 0.0, 0.0
+    for j in range(6):  # column j of L^-1 (zero above row j) by forward substitution
+        trace += a[j, j]
+        x[j] = 1.0 / m[j, j]
+        inv_trace += x[j] * x[j]
+        for i in range(j + 1, 6):
+            s = 0.0
+            for k in range(j, i):
+                s -= m[i, k] * x[k]
+            x[i] = s / m[i, i]
+            inv_trace += x[i] * x[i]
+    return 1.0 / inv_trace > 1e-7 * trace
 
 
 @njit(cache=True)

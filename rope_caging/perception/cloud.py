@@ -819,6 +819,10 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     if len(faces) and _closed_and_oriented(faces):  # Poisson's usual output: nothing to remove
         mesh.remove_unreferenced_vertices()
         return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
+    if len(faces) and _one_clean_piece(faces):  # open3d's clean-up would only do the last two
+        mesh.remove_non_manifold_edges()
+        mesh.remove_unreferenced_vertices()
+        return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
     mesh.remove_degenerate_triangles()
     mesh.remove_duplicated_triangles()
     labels, sizes, _ = mesh.cluster_connected_triangles()
@@ -828,6 +832,32 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     mesh.remove_non_manifold_edges()
     mesh.remove_unreferenced_vertices()
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
+
+
+def _one_clean_piece(faces: np.ndarray) -> bool:
+    """True when ``faces`` has no degenerate face (a vertex twice), no two faces on the same
+    three vertices and forms one piece through shared edges: then open3d's removal of degenerate
+    and duplicated triangles and of all but the largest edge-connected cluster change nothing
+    (a mug scan's Poisson surface with a few open edges: 0.08 s of open3d's clustering)."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    f = np.asarray(faces, np.int64)
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+        return False
+    n = int(f.max()) + 1
+    tri = np.sort(f, axis=1)
+    tri_key = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])  # < 2^63 for n < 2^21
+    if n >= 2 ** 21 or np.any(tri_key[1:] == tri_key[:-1]):
+        return False
+    a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)  # edge 3 i + j belongs to face i
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    same = key[order][1:] == key[order][:-1]
+    face = order // 3
+    g = coo_matrix((np.ones(int(same.sum())), (face[:-1][same], face[1:][same])),
+                   shape=(len(f), len(f)))
+    return connected_components(g, directed=False)[0] == 1
 
 
 def ball_pivoting(points: np.ndarray, normals: np.ndarray,

@@ -313,9 +313,9 @@ def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarra
 
 @njit(cache=True)
 def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: float,
-            found: np.ndarray) -> int:
+            found: np.ndarray, enough: int) -> int:
     """How many points of the cells ``near`` (-1 ends the list) lie within sqrt(eps2) of point
-    i; their indices go to the front of ``found``."""
+    i, counting stopped at ``enough``; their indices go to the front of ``found``."""
     m = 0
     for cj in near:
         if cj < 0:
@@ -325,6 +325,8 @@ def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: fl
             if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
                 found[m] = j
                 m += 1
+                if m >= enough:
+                    return m
     return m
 
 
@@ -354,13 +356,13 @@ def _grid_dbscan(p: np.ndarray, cells: np.ndarray, start: np.ndarray,
     count = np.zeros(n, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            count[i] = _within(p, near[ci], start, i, eps2, found)
+            count[i] = _within(p, near[ci], start, i, eps2, found, min_points)  # core?
     core = count >= min_points
     parent = np.arange(n)
     attach = np.full(n, -1, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            for j in found[:_within(p, near[ci], start, i, eps2, found)]:
+            for j in found[:_within(p, near[ci], start, i, eps2, found, n)]:
                 if not core[j] or (core[i] and j <= i):
                     continue
                 if not core[i]:

@@ -603,16 +603,18 @@ def test_the_cheap_conditioning_test_never_contradicts_the_eigenvalues():
 
 
 def test_one_clean_piece_is_told_from_what_open3ds_clean_up_would_change():
-    """_one_clean_piece (which lets the Poisson clean-up skip open3d's clustering) is true for
-    one edge-connected piece without degenerate or repeated faces, open edges or not, and false
-    for two pieces touching only at a vertex, a repeated face (either winding), a degenerate
-    face and two separate pieces."""
+    """_one_clean_piece (which lets the Poisson clean-up skip open3d's clustering) answers for
+    one edge-connected piece without degenerate or repeated faces, open edges or not, saying
+    whether an edge has more than two faces, and gives None for two pieces touching only at a
+    vertex, a repeated face (either winding), a degenerate face and two separate pieces."""
     tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
-    assert P._one_clean_piece(tet)
-    assert P._one_clean_piece(tet[:3])  # open, still one piece
+    assert P._one_clean_piece(tet) is False
+    assert P._one_clean_piece(tet[:3]) is False  # open, still one piece
+    fin = np.vstack([tet, [[0, 1, 4]]])  # a third face on edge 0-1
+    assert P._one_clean_piece(fin) is True
     touching = np.vstack([tet, tet + 3])  # vertex 3 shared, no edge
-    assert not P._one_clean_piece(touching)
-    assert not P._one_clean_piece(np.vstack([tet, tet + 4]))
-    assert not P._one_clean_piece(np.vstack([tet, tet[:1]]))
-    assert not P._one_clean_piece(np.vstack([tet, tet[:1, ::-1]]))
-    assert not P._one_clean_piece(np.vstack([tet, [[0, 1, 1]]]))
+    assert P._one_clean_piece(touching) is None
+    assert P._one_clean_piece(np.vstack([tet, tet + 4])) is None
+    assert P._one_clean_piece(np.vstack([tet, tet[:1]])) is None
+    assert P._one_clean_piece(np.vstack([tet, tet[:1, ::-1]])) is None
+    assert P._one_clean_piece(np.vstack([tet, [[0, 1, 1]]])) is None

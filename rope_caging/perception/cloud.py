@@ -178,7 +178,7 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
                          f"got shape {c.shape}")
     known = np.isfinite(c).all(axis=1)
     groups = np.full(n, -1, np.int64)
-    ck = c[known]
+    ck = c if known.all() else c[known]
     if len(ck) == 0:
         return groups, np.zeros((0, 3))
     # a camera's points usually come in runs: the distinct viewpoints of the runs' first rows
@@ -222,13 +222,14 @@ def voxel_downsample(points: np.ndarray, size: float,
         return points, g
     ijk = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
     dims = ijk.max(axis=0) + 1
-    key = ((g - g.min()) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]
+    g0 = g.min()
+    key = ((g - g0) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]
     key = key * dims[2] + ijk[:, 2]
-    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    cells, inv = np.unique(key, return_inverse=True)  # no first index: the key holds the group
     inv = inv.reshape(-1)
     count = np.bincount(inv).astype(np.float64)
     mean = np.stack([np.bincount(inv, weights=points[:, k]) for k in range(3)], axis=1)
-    return mean / count[:, None], g[first]
+    return mean / count[:, None], cells // (dims[0] * dims[1] * dims[2]) + g0
 
 
 def _pcd(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
@@ -821,8 +822,10 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     if len(faces) and _closed_and_oriented(faces):  # Poisson's usual output: nothing to remove
         mesh.remove_unreferenced_vertices()
         return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
-    if len(faces) and _one_clean_piece(faces):  # open3d's clean-up would only do the last two
-        mesh.remove_non_manifold_edges()
+    clean = _one_clean_piece(faces) if len(faces) else None
+    if clean is not None:  # open3d's clean-up would only remove non-manifold edges, if any
+        if clean:
+            mesh.remove_non_manifold_edges()
         mesh.remove_unreferenced_vertices()
         return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
     mesh.remove_degenerate_triangles()
@@ -836,22 +839,24 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
 
 
-def _one_clean_piece(faces: np.ndarray) -> bool:
-    """True when ``faces`` has no degenerate face (a vertex twice), no two faces on the same
-    three vertices and forms one piece through shared edges: then open3d's removal of degenerate
-    and duplicated triangles and of all but the largest edge-connected cluster change nothing
-    (a mug scan's Poisson surface with a few open edges: 0.08 s of open3d's clustering)."""
+def _one_clean_piece(faces: np.ndarray) -> bool | None:
+    """Whether ``faces`` has edges shared by more than two faces, when it has no degenerate face
+    (a vertex twice), no two faces on the same three vertices and forms one piece through shared
+    edges; None otherwise. Where it answers, open3d's removal of degenerate and duplicated
+    triangles and of all but the largest edge-connected cluster would change nothing (a mug
+    scan's Poisson surface with a few open edges: 0.08 s of open3d's clustering), nor its
+    non-manifold edge removal when the answer is False."""
     from scipy.sparse import coo_matrix  # noqa: PLC0415
     from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
 
     f = np.asarray(faces, np.int64)
     if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
-        return False
+        return None
     n = int(f.max()) + 1
     tri = np.sort(f, axis=1)
     tri_key = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])  # < 2^63 for n < 2^21
     if n >= 2 ** 21 or np.any(tri_key[1:] == tri_key[:-1]):
-        return False
+        return None
     a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)  # edge 3 i + j belongs to face i
     key = np.minimum(a, b) * n + np.maximum(a, b)
     order = np.argsort(key, kind="stable")
@@ -859,7 +864,9 @@ def _one_clean_piece(faces: np.ndarray) -> bool:
     face = order // 3
     g = coo_matrix((np.ones(int(same.sum())), (face[:-1][same], face[1:][same])),
                    shape=(len(f), len(f)))
-    return connected_components(g, directed=False)[0] == 1
+    if connected_components(g, directed=False)[0] != 1:
+        return None
+    return bool(np.any(same[1:] & same[:-1]))  # three faces or more on one edge
 
 
 def ball_pivoting(points: np.ndarray, normals: np.ndarray,
@@ -1452,16 +1459,20 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
     messages: list[str] = []
     with _timed(steps, "finite"):
         keep = finite_points(points)
-        pts = np.asarray(points, np.float64)[keep, :3] * scale
+        every = bool(keep.all())  # the usual case: no copies by a mask
+        pts = np.asarray(points, np.float64)[:, :3] if every else \
+            np.asarray(points, np.float64)[keep, :3]
+        pts = pts * scale
         groups, views = view_groups(camera, len(keep))
-        groups = groups[keep]
+        groups = groups if every else groups[keep]
         views = views * scale
     n_input = len(keep)
     if len(pts) < n_input:
         messages.append(f"dropped {n_input - len(pts)} non-finite points")
     with _timed(steps, "crop"):
         inside = crop_box(pts, p["perception.crop_min"], p["perception.crop_max"])
-        pts, groups = pts[inside], groups[inside]
+        if not inside.all():
+            pts, groups = pts[inside], groups[inside]
     if len(pts) == 0:
         raise InputError(f"no points inside the workspace box perception.crop_min "
                          f"{p['perception.crop_min']} .. crop_max {p['perception.crop_max']}")

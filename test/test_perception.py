@@ -612,3 +612,45 @@ def test_a_cloud_meshes_the_same_on_every_run(fused_scans):
     assert np.array_equal(a.objects[0].vertices, b.objects[0].vertices)
     assert np.array_equal(a.objects[0].faces, b.objects[0].faces)
     assert np.array_equal(a.plane.normal, b.plane.normal) and a.plane.offset == b.plane.offset
+
+
+def test_the_cheap_conditioning_test_never_contradicts_the_eigenvalues():
+    """The smoothing's Cholesky bound (_surely_conditioned) only says "well conditioned" where
+    the eigenvalues (numpy's eigvalsh) say so, at condition numbers from 1 to 1e12 around the
+    1e8 threshold, and it does say so for most of the well-conditioned ones (it is what saves
+    the Jacobi rotations); indefinite matrices are never passed."""
+    rng = np.random.default_rng(5)
+    m, x = np.empty((6, 6)), np.empty(6)
+    said, well = 0, 0
+    for cond in np.logspace(0, 12, 400):
+        q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        eig = np.geomspace(1.0, 1.0 / cond, 6) * rng.uniform(0.1, 10.0)
+        a = (q * eig) @ q.T
+        a = 0.5 * (a + a.T)
+        lam = np.linalg.eigvalsh(a)
+        sure = P._surely_conditioned(a, m, x)
+        if sure:
+            assert lam[0] > 1e-8 * lam[-1]
+        if cond < 1e6:
+            well += 1
+            said += sure
+        assert not P._surely_conditioned(-a, m, x)
+    assert said >= 0.9 * well
+
+
+def test_one_clean_piece_is_told_from_what_open3ds_clean_up_would_change():
+    """_one_clean_piece (which lets the Poisson clean-up skip open3d's clustering) answers for
+    one edge-connected piece without degenerate or repeated faces, open edges or not, saying
+    whether an edge has more than two faces, and gives None for two pieces touching only at a
+    vertex, a repeated face (either winding), a degenerate face and two separate pieces."""
+    tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    assert P._one_clean_piece(tet) is False
+    assert P._one_clean_piece(tet[:3]) is False  # open, still one piece
+    fin = np.vstack([tet, [[0, 1, 4]]])  # a third face on edge 0-1
+    assert P._one_clean_piece(fin) is True
+    touching = np.vstack([tet, tet + 3])  # vertex 3 shared, no edge
+    assert P._one_clean_piece(touching) is None
+    assert P._one_clean_piece(np.vstack([tet, tet + 4])) is None
+    assert P._one_clean_piece(np.vstack([tet, tet[:1]])) is None
+    assert P._one_clean_piece(np.vstack([tet, tet[:1, ::-1]])) is None
+    assert P._one_clean_piece(np.vstack([tet, [[0, 1, 1]]])) is None

@@ -345,6 +345,8 @@ def test_scanned_bottle_neck_keeps_the_mesh_plans_margin(bottle, bottle_scan, wi
 
 from scipy.spatial import cKDTree  # noqa: E402
 
+from checks import core_loops, gauss_linking  # noqa: E402
+
 from rope_caging.pipeline import plan_mesh  # noqa: E402
 from rope_caging.objects.synthetic import household_objects, scan_object  # noqa: E402
 
@@ -442,20 +444,11 @@ def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
     assert {k for k, _ in got} <= {k for k, _ in want}  # no kind the object does not have
 
 
-@pytest.mark.parametrize("name", [
-    "bottle",
-    # the cages match (the handle meridian 38 mm against 40), but the soft hand finds no grasp on
-    # the scan's handle rings. The mesh plan's one grasp (score 0.002) is the single surviving
-    # candidate of 16 on the family member at the handle's far point (z = 47 mm, where the tube is
-    # vertical and its meridian horizontal); below it the palm reaches the table, above it the
-    # fingers hit the handle's bend. The scan's stretched meridians settle at the reconstructed
-    # tube's girth minima either side of that point (z = 40 and 56 mm), where every candidate is
-    # rejected (table, palm, finger and approach collisions); no family member lies at the far
-    # point, where the reconstruction bulges by noise (horizontal sections 40-41 mm round against
-    # 38.5-39 mm either side; the true tube's are 39.8 mm from z = 44 to 52 mm)
-    pytest.param("mug", marks=pytest.mark.xfail(strict=True, reason="no grasp on the scan's "
-                                                                    "handle ring")),
-])
+# the mug: the mesh plan's one grasp is on a family member at the handle's far point; the scan's
+# stretched meridians settle at girth minima either side (by the table, by the handle's bend),
+# where every candidate collides; the grasp stage then slides round planar sections of the
+# handle's tube (cage/slide.py), each linked with the solid as the ring (test/test_slide.py)
+@pytest.mark.parametrize("name", ["bottle", "mug"])
 def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
     from rope_caging.grasp.grasps import Support
 
@@ -465,6 +458,13 @@ def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
     scan = fused_scans[name]
     (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints)
     assert plan.grasps
+    # a grasp round a section of a handle: that section links the true handle's core loop (deep
+    # inside the tube, so inside the reconstruction too)
+    cages = {r.id: r.cage for r in plan.rings}
+    for g in plan.grasps:
+        if g.section_offset is not None:
+            assert cages[g.ring_id].kind == "topological"
+            assert any(abs(gauss_linking(g.ring_points, c)) > 0.5 for c in core_loops(mesh.metadata))
 
 
 @pytest.mark.parametrize("name", ["bottle", "flat_bottle"])
@@ -576,3 +576,81 @@ def test_compiled_smoothing_fits_the_numpy_definition():
     moved = np.linalg.norm(fast - pts, axis=1)
     assert np.median(moved) > 2e-4  # the smoothing does something
     assert np.abs(fast - slow).max() < 1e-12
+
+
+def test_support_plane_is_found_the_same_on_every_run():
+    """A tilted table under a box and 5 % outliers: the fitted plane is within 0.2 degrees and
+    0.5 mm of the true one, holds the table's points, and comes out bit for bit the same on every
+    run and for the same seed (open3d's parallel RANSAC gave another plane on each run)."""
+    rng = np.random.default_rng(3)
+    n_true = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    u = np.cross(n_true, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n_true, u)
+    ab = rng.uniform(-0.2, 0.2, size=(6000, 2))
+    table = ab[:, :1] * u + ab[:, 1:] * v + 0.4 * n_true + rng.normal(0, 0.001, (6000, 1)) * n_true
+    box = rng.uniform(-0.05, 0.05, size=(3000, 3)) + 0.4 * n_true + 0.06 * n_true
+    noise = rng.uniform(-0.3, 0.5, size=(450, 3))
+    pts = np.concatenate([table, box, noise])[rng.permutation(9450)]
+    planes = [P.fit_support_plane(pts, 0.005, 1000, 7)[0] for _ in range(3)]
+    for pl in planes[1:]:
+        assert np.array_equal(pl.normal, planes[0].normal) and pl.offset == planes[0].offset
+    pl = planes[0]
+    assert np.degrees(np.arccos(abs(pl.normal @ n_true))) < 0.2
+    assert abs(pl.height(table).mean()) < 5e-4
+    assert pl.inliers >= 0.99 * len(table)
+    assert pl.normal @ n_true > 0  # up is towards the box standing on it
+    with pytest.raises(InputError, match="collinear"):
+        P.fit_support_plane(np.outer(np.linspace(0, 1, 50), [1.0, 2.0, 3.0]), 0.005, 100, 0)
+
+
+def test_a_cloud_meshes_the_same_on_every_run(fused_scans):
+    """Replaying the same cloud gives the same mesh, bit for bit (what a rosbag test relies on)."""
+    scan = fused_scans["mug"]
+    a, b = (P.cloud_to_meshes(scan.points, camera=scan.viewpoints, all_objects=False)
+            for _ in range(2))
+    assert np.array_equal(a.objects[0].vertices, b.objects[0].vertices)
+    assert np.array_equal(a.objects[0].faces, b.objects[0].faces)
+    assert np.array_equal(a.plane.normal, b.plane.normal) and a.plane.offset == b.plane.offset
+
+
+def test_the_cheap_conditioning_test_never_contradicts_the_eigenvalues():
+    """The smoothing's Cholesky bound (_surely_conditioned) only says "well conditioned" where
+    the eigenvalues (numpy's eigvalsh) say so, at condition numbers from 1 to 1e12 around the
+    1e8 threshold, and it does say so for most of the well-conditioned ones (it is what saves
+    the Jacobi rotations); indefinite matrices are never passed."""
+    rng = np.random.default_rng(5)
+    m, x = np.empty((6, 6)), np.empty(6)
+    said, well = 0, 0
+    for cond in np.logspace(0, 12, 400):
+        q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        eig = np.geomspace(1.0, 1.0 / cond, 6) * rng.uniform(0.1, 10.0)
+        a = (q * eig) @ q.T
+        a = 0.5 * (a + a.T)
+        lam = np.linalg.eigvalsh(a)
+        sure = P._surely_conditioned(a, m, x)
+        if sure:
+            assert lam[0] > 1e-8 * lam[-1]
+        if cond < 1e6:
+            well += 1
+            said += sure
+        assert not P._surely_conditioned(-a, m, x)
+    assert said >= 0.9 * well
+
+
+def test_one_clean_piece_is_told_from_what_open3ds_clean_up_would_change():
+    """_one_clean_piece (which lets the Poisson clean-up skip open3d's clustering) answers for
+    one edge-connected piece without degenerate or repeated faces, open edges or not, saying
+    whether an edge has more than two faces, and gives None for two pieces touching only at a
+    vertex, a repeated face (either winding), a degenerate face and two separate pieces."""
+    tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    assert P._one_clean_piece(tet) is False
+    assert P._one_clean_piece(tet[:3]) is False  # open, still one piece
+    fin = np.vstack([tet, [[0, 1, 4]]])  # a third face on edge 0-1
+    assert P._one_clean_piece(fin) is True
+    touching = np.vstack([tet, tet + 3])  # vertex 3 shared, no edge
+    assert P._one_clean_piece(touching) is None
+    assert P._one_clean_piece(np.vstack([tet, tet + 4])) is None
+    assert P._one_clean_piece(np.vstack([tet, tet[:1]])) is None
+    assert P._one_clean_piece(np.vstack([tet, tet[:1, ::-1]])) is None
+    assert P._one_clean_piece(np.vstack([tet, [[0, 1, 1]]])) is None

@@ -178,7 +178,7 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
                          f"got shape {c.shape}")
     known = np.isfinite(c).all(axis=1)
     groups = np.full(n, -1, np.int64)
-    ck = c[known]
+    ck = c if known.all() else c[known]
     if len(ck) == 0:
         return groups, np.zeros((0, 3))
     # a camera's points usually come in runs: the distinct viewpoints of the runs' first rows
@@ -222,13 +222,14 @@ def voxel_downsample(points: np.ndarray, size: float,
         return points, g
     ijk = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
     dims = ijk.max(axis=0) + 1
-    key = ((g - g.min()) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]
+    g0 = g.min()
+    key = ((g - g0) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]
     key = key * dims[2] + ijk[:, 2]
-    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    cells, inv = np.unique(key, return_inverse=True)  # no first index: the key holds the group
     inv = inv.reshape(-1)
     count = np.bincount(inv).astype(np.float64)
     mean = np.stack([np.bincount(inv, weights=points[:, k]) for k in range(3)], axis=1)
-    return mean / count[:, None], g[first]
+    return mean / count[:, None], cells // (dims[0] * dims[1] * dims[2]) + g0
 
 
 def _pcd(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
@@ -256,15 +257,9 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
     """RANSAC plane (inlier threshold ``distance`` [m]). Its normal points to the side the
     cameras are on, else to the side holding more of the off-plane points (objects stand on the
     table). Returns the plane and notes."""
-    o3d = import_open3d()
     if len(points) < 3:
         raise InputError(f"too few points ({len(points)}) to find the support plane")
-    o3d.utility.random.seed(int(seed))
-    model, idx = _pcd(points).segment_plane(distance_threshold=float(distance), ransac_n=3,
-                                            num_iterations=int(iterations))
-    n = np.asarray(model[:3], float)
-    norm = float(np.linalg.norm(n))
-    n, d = n / norm, float(model[3]) / norm
+    n, d, inliers = ransac_plane(points, distance, iterations, seed)
     h = points @ n + d
     objects_side = 1.0 if np.sum(h > distance) >= np.sum(h < -distance) else -1.0
     notes: list[str] = []
@@ -274,7 +269,49 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
         if side != objects_side:
             notes.append("most off-plane points lie on the other side of the support plane "
                          "from the camera; up is taken towards the camera")
-    return Plane(side * n, side * d, len(idx)), notes
+    return Plane(side * n, side * d, inliers), notes
+
+
+RANSAC_SCORE_POINTS = 4096
+"""Candidate planes are scored on a seeded subset of this many points (the winner is then
+refitted and counted on all of them)."""
+
+
+def ransac_plane(points: np.ndarray, distance: float, iterations: int, seed: int
+                 ) -> tuple[np.ndarray, float, int]:
+    """(unit normal n, offset d, inlier count) of the plane n·x + d = 0 that most points lie
+    within ``distance`` [m] of: ``iterations`` planes through seeded random triples, scored on a
+    seeded subset, the best refitted twice by least squares to its inliers among all points.
+    The same points and seed give the same plane on every run (open3d's parallel RANSAC did
+    not: its plane changed from run to run, and with it the inliers, the cut and the mesh)."""
+    P = np.ascontiguousarray(points, np.float64)
+    rng = np.random.default_rng(int(seed))
+    tri = P[rng.integers(0, len(P), size=(max(int(iterations), 1), 3))]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    size = np.linalg.norm(nrm, axis=1)
+    ok = size > 1e-12 * max(float(np.max(np.ptp(P, axis=0))), 1e-12) ** 2
+    if not ok.any():
+        raise InputError(f"no support plane: the {len(P)} points are (nearly) collinear")
+    nrm = nrm[ok] / size[ok, None]
+    off = -np.einsum("ij,ij->i", nrm, tri[ok, 0])
+    sub = P if len(P) <= RANSAC_SCORE_POINTS else P[np.sort(rng.choice(
+        len(P), RANSAC_SCORE_POINTS, replace=False))]
+    score = np.concatenate([(np.abs(sub @ nrm[k:k + 256].T + off[k:k + 256]) <= distance).sum(0)
+                            for k in range(0, len(nrm), 256)])
+    best = int(np.argmax(score))
+    n, d = nrm[best], float(off[best])
+    inl = np.abs(P @ n + d) <= distance
+    for _ in range(2):  # a plane through three noisy points is tilted by noise / their spread
+        q = P[inl]
+        if len(q) < 3:
+            break
+        c = q.mean(axis=0)
+        n2 = np.linalg.svd(q - c, full_matrices=False)[2][2]
+        inl2 = np.abs(P @ n2 - float(n2 @ c)) <= distance
+        if inl2.sum() < 3:
+            break
+        n, d, inl = n2, -float(n2 @ c), inl2
+    return n, d, int(inl.sum())
 
 
 def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
@@ -313,9 +350,9 @@ def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarra
 
 @njit(cache=True)
 def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: float,
-            found: np.ndarray) -> int:
+            found: np.ndarray, enough: int) -> int:
     """How many points of the cells ``near`` (-1 ends the list) lie within sqrt(eps2) of point
-    i; their indices go to the front of ``found``."""
+    i, counting stopped at ``enough``; their indices go to the front of ``found``."""
     m = 0
     for cj in near:
         if cj < 0:
@@ -325,6 +362,8 @@ def _within(p: np.ndarray, near: np.ndarray, start: np.ndarray, i: int, eps2: fl
             if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
                 found[m] = j
                 m += 1
+                if m >= enough:
+                    return m
     return m
 
 
@@ -354,13 +393,13 @@ def _grid_dbscan(p: np.ndarray, cells: np.ndarray, start: np.ndarray,
     count = np.zeros(n, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            count[i] = _within(p, near[ci], start, i, eps2, found)
+            count[i] = _within(p, near[ci], start, i, eps2, found, min_points)  # core?
     core = count >= min_points
     parent = np.arange(n)
     attach = np.full(n, -1, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            for j in found[:_within(p, near[ci], start, i, eps2, found)]:
+            for j in found[:_within(p, near[ci], start, i, eps2, found, n)]:
                 if not core[j] or (core[i] and j <= i):
                     continue
                 if not core[i]:
@@ -559,13 +598,51 @@ def _smooth_kernel(points: np.ndarray, normals: np.ndarray, eu: np.ndarray, ev: 
                         atb[a] += row[a] * h[i, j]
                         for b in range(6):
                             ata[a, b] += row[a] * row[b]
-                lo, hi = _eig_range(ata, sym)
-                if lo > 1e-8 * abs(hi):
+                if _surely_conditioned(ata, sym, row):
                     offset = _solve_first(ata, atb, work)
+                else:
+                    lo, hi = _eig_range(ata, sym)
+                    if lo > 1e-8 * abs(hi):
+                        offset = _solve_first(ata, atb, work)
             for c in range(3):
                 out[i, c] = points[i, c] + offset * normals[i, c]
         frame[:] = out
     return out
+
+
+@njit(cache=True)
+def _surely_conditioned(a: np.ndarray, m: np.ndarray, x: np.ndarray) -> bool:
+    """True when the symmetric 6 x 6 ``a`` is certainly positive definite with its smallest
+    eigenvalue over 1e-8 x its largest, with a margin of 10 for rounding: lambda_min >= 1 /
+    trace(a^-1) and lambda_max <= trace(a), trace(a^-1) being the squared Frobenius norm of
+    L^-1 for the Cholesky factor L (``m``: 6 x 6 and ``x``: 6 scratch). False (a failed
+    factorisation, or bounds too loose) decides nothing: the caller asks _eig_range. Far
+    cheaper than Jacobi's rotations, and it agrees with them wherever it answers: their
+    eigenvalues' rounding (~1e-15 x the matrix) is far inside the margin."""
+    for j in range(6):  # a = L L^T, L in the lower triangle of m
+        d = a[j, j]
+        for k in range(j):
+            d -= m[j, k] * m[j, k]
+        if not d > 0.0:
+            return False
+        m[j, j] = np.sqrt(d)
+        for i in range(j + 1, 6):
+            s = a[i, j]
+            for k in range(j):
+                s -= m[i, k] * m[j, k]
+            m[i, j] = s / m[j, j]
+    trace, inv_trace = 0.0, 0.0
+    for j in range(6):  # column j of L^-1 (zero above row j) by forward substitution
+        trace += a[j, j]
+        x[j] = 1.0 / m[j, j]
+        inv_trace += x[j] * x[j]
+        for i in range(j + 1, 6):
+            s = 0.0
+            for k in range(j, i):
+                s -= m[i, k] * x[k]
+            x[i] = s / m[i, i]
+            inv_trace += x[i] * x[i]
+    return 1.0 / inv_trace > 1e-7 * trace
 
 
 @njit(cache=True)
@@ -781,6 +858,12 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     if len(faces) and _closed_and_oriented(faces):  # Poisson's usual output: nothing to remove
         mesh.remove_unreferenced_vertices()
         return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
+    clean = _one_clean_piece(faces) if len(faces) else None
+    if clean is not None:  # open3d's clean-up would only remove non-manifold edges, if any
+        if clean:
+            mesh.remove_non_manifold_edges()
+        mesh.remove_unreferenced_vertices()
+        return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
     mesh.remove_degenerate_triangles()
     mesh.remove_duplicated_triangles()
     labels, sizes, _ = mesh.cluster_connected_triangles()
@@ -790,6 +873,36 @@ def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     mesh.remove_non_manifold_edges()
     mesh.remove_unreferenced_vertices()
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles, np.int64)
+
+
+def _one_clean_piece(faces: np.ndarray) -> bool | None:
+    """Whether ``faces`` has edges shared by more than two faces, when it has no degenerate face
+    (a vertex twice), no two faces on the same three vertices and forms one piece through shared
+    edges; None otherwise. Where it answers, open3d's removal of degenerate and duplicated
+    triangles and of all but the largest edge-connected cluster would change nothing (a mug
+    scan's Poisson surface with a few open edges: 0.08 s of open3d's clustering), nor its
+    non-manifold edge removal when the answer is False."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    f = np.asarray(faces, np.int64)
+    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+        return None
+    n = int(f.max()) + 1
+    tri = np.sort(f, axis=1)
+    tri_key = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])  # < 2^63 for n < 2^21
+    if n >= 2 ** 21 or np.any(tri_key[1:] == tri_key[:-1]):
+        return None
+    a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)  # edge 3 i + j belongs to face i
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    same = key[order][1:] == key[order][:-1]
+    face = order // 3
+    g = coo_matrix((np.ones(int(same.sum())), (face[:-1][same], face[1:][same])),
+                   shape=(len(f), len(f)))
+    if connected_components(g, directed=False)[0] != 1:
+        return None
+    return bool(np.any(same[1:] & same[:-1]))  # three faces or more on one edge
 
 
 def ball_pivoting(points: np.ndarray, normals: np.ndarray,
@@ -1382,16 +1495,20 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
     messages: list[str] = []
     with _timed(steps, "finite"):
         keep = finite_points(points)
-        pts = np.asarray(points, np.float64)[keep, :3] * scale
+        every = bool(keep.all())  # the usual case: no copies by a mask
+        pts = np.asarray(points, np.float64)[:, :3] if every else \
+            np.asarray(points, np.float64)[keep, :3]
+        pts = pts * scale
         groups, views = view_groups(camera, len(keep))
-        groups = groups[keep]
+        groups = groups if every else groups[keep]
         views = views * scale
     n_input = len(keep)
     if len(pts) < n_input:
         messages.append(f"dropped {n_input - len(pts)} non-finite points")
     with _timed(steps, "crop"):
         inside = crop_box(pts, p["perception.crop_min"], p["perception.crop_max"])
-        pts, groups = pts[inside], groups[inside]
+        if not inside.all():
+            pts, groups = pts[inside], groups[inside]
     if len(pts) == 0:
         raise InputError(f"no points inside the workspace box perception.crop_min "
                          f"{p['perception.crop_min']} .. crop_max {p['perception.crop_max']}")

@@ -545,10 +545,36 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
                 n: int, tool: np.ndarray, support: Support | None, approach_distance: float,
                 table_clearance: float, tilt: float = 0.0, member: int = 0) -> _SoftBatch:
     """Soft-hand configurations of n samples of one ring (or of a member of its family)."""
+    return _soft_batches(ring, points, normals, geom, n, tool, support, approach_distance,
+                         table_clearance, [tilt], member)[0]
+
+
+def _split(b: _SoftBatch, lo: int, hi: int, tilt: float) -> _SoftBatch:
+    """The candidates lo:hi of a batch, as a batch of their own (views: verdicts and hole
+    measures written to one are the other's)."""
+    s = slice(lo, hi)
+    c = b.conf
+    conf = soft.SoftConfig(k_cage=c.k_cage[s], k_grasp=c.k_grasp[s], tips=c.tips[s],
+                           loop=c.loop[s], hole=c.hole[s])
+    return _SoftBatch(ring=b.ring, points=b.points, samples=b.samples[s], position=b.position[s],
+                      rotation=b.rotation[s], tool=b.tool, width=b.width[s], conf=conf,
+                      reasons=b.reasons[s], margins={k: v[s] for k, v in b.margins.items()},
+                      loop=b.loop[s], hole=b.hole[s], tilt=tilt, member=b.member)
+
+
+def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.SoftGeometry,
+                  n: int, tool: np.ndarray, support: Support | None, approach_distance: float,
+                  table_clearance: float, tilts: list[float], member: int = 0
+                  ) -> list[_SoftBatch]:
+    """``_soft_batch`` of one ring at each of ``tilts`` [rad], computed in one pass (the
+    samples and their frames once; every candidate's verdict is its own)."""
     pts = np.asarray(points, float).reshape(-1, 3)
     pr, nr, tr = _sample(pts, normals, n)
-    R, ok = ring_frames(nr, tr)
-    R = _tilted(R, tilt)
+    R0, ok0 = ring_frames(nr, tr)
+    per = len(pr)
+    R = np.concatenate([_tilted(R0, t) for t in tilts])
+    ok, pr = np.tile(ok0, len(tilts)), np.tile(pr, (len(tilts), 1))
+    n = len(pr)
     x = R[:, :, 0]
     pg = pr - geom.tau_g * x
     q = np.einsum("nmk,nkj->nmj", pts[None] - pg[:, None], R[:, :, :2])  # (n, m, 2) hand plane
@@ -570,9 +596,10 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
     conf = soft.configure(geom, q, reasons == None)  # noqa: E711
     loop, hole = np.full(n, np.nan), np.full(n, np.nan)
     if not np.any(reasons == None):  # noqa: E711  every candidate is out already
-        return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
-                          width=width, conf=conf, reasons=list(reasons), margins=margins,
-                          loop=loop, hole=hole, tilt=tilt, member=member)
+        b = _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
+                       width=width, conf=conf, reasons=list(reasons), margins=margins,
+                       loop=loop, hole=hole, tilt=0.0, member=member)
+        return [_split(b, k * per, (k + 1) * per, t) for k, t in enumerate(tilts)]
     gap = np.linalg.norm(conf.tips[:, 0] - conf.tips[:, 1], axis=1) - 2.0 * geom.finger_radius
     live = np.flatnonzero(reasons == None)  # noqa: E711
     below, above = _width_bounds(q[live])
@@ -617,10 +644,10 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
             low[live] = np.minimum(low[live], (outline @ support.normal).min(axis=1) - geom.body)
         margins["table"] = low - support.height - table_clearance
         reasons[(reasons == None) & (margins["table"] < 0.0)] = "table"  # noqa: E711
-    reasons = list(reasons)
-    return _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
-                      width=width, conf=conf, reasons=reasons, margins=margins, loop=loop,
-                      hole=hole, tilt=tilt, member=member)
+    b = _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
+                   width=width, conf=conf, reasons=list(reasons), margins=margins, loop=loop,
+                   hole=hole, tilt=0.0, member=member)
+    return [_split(b, k * per, (k + 1) * per, t) for k, t in enumerate(tilts)]
 
 
 def _hole_sag(geom: soft.SoftGeometry) -> float:
@@ -698,13 +725,45 @@ def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np
     return obj, _world_aabb(pg, R, lo, hi)
 
 
+class _FaceSamples:
+    """``soft.surface_samples``' grid on a mesh's faces, in world coordinates, computed once per
+    face as candidates first need it (a rotation and shift keep every point within h of a
+    sample of its face, so the hand-coordinate samples are the world ones moved)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, h: float) -> None:
+        self.vertices, self.faces, self.h = vertices, faces, h
+        self.tri = vertices[faces]  # (F, 3, 3)
+        self.start = np.full(len(faces), -1, dtype=np.int64)
+        self.count = np.zeros(len(faces), dtype=np.int64)
+        self.points = np.zeros((0, 3))
+
+    def get(self, fid: np.ndarray) -> np.ndarray:
+        """(m, 3) world samples [m] of the faces ``fid``, grouped by face in that order."""
+        missing = np.unique(fid[self.start[fid] < 0])
+        if len(missing):
+            pts, ids = soft.surface_samples(self.vertices, self.faces[missing],
+                                            np.full(3, -np.inf), np.full(3, np.inf), self.h)
+            order = np.argsort(ids, kind="stable")
+            cnt = np.bincount(ids, minlength=len(missing))
+            self.start[missing] = len(self.points) + np.concatenate([[0], np.cumsum(cnt)[:-1]])
+            self.count[missing] = cnt
+            self.points = np.vstack([self.points, pts[order]])
+        cnt = self.count[fid]
+        if not cnt.sum():
+            return np.zeros((0, 3))
+        first = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        idx = np.repeat(self.start[fid] - first, cnt) + np.arange(int(cnt.sum()))
+        return self.points[idx]
+
+
 def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch, idx: list[int],
-                 samples: tuple[np.ndarray, np.ndarray], approach_distance: float
+                 samples: tuple[_FaceSamples, np.ndarray], approach_distance: float
                  ) -> dict[int, tuple[str | None, dict[str, float]]]:
     """Collision verdicts of the candidates ``idx`` and their clearances, cheap tests first:
     palm and the open hand's approach (fcl boxes), containment (one ray test for all), then the
     cage fingers and their closing sweep (the exact swept region against surface samples of the
-    faces ``samples`` = (vertices, faces) near the candidates)."""
+    faces ``samples`` = (the collider's face samples, the indices of the faces near the
+    candidates))."""
     out: dict[int, tuple[str | None, dict[str, float]]] = {}
     plo, phi = soft.palm_box(geom)
     sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
@@ -735,9 +794,11 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
             out[i] = ("inside", {})
             continue
         pg, R = b.position[i], b.rotation[i]
-        verts, faces = samples
-        # the faces meeting the fingers' box, sampled in hand coordinates
-        local = soft.surface_samples((verts - pg) @ R, faces, slo, shi, h)[0]
+        cache, near = samples
+        # the faces meeting the fingers' box, their samples in hand coordinates
+        tri = (cache.tri[near] - pg) @ R
+        hit = np.all((tri.min(axis=1) <= shi) & (tri.max(axis=1) >= slo), axis=1)
+        local = (cache.get(near[hit]) - pg) @ R
         # every surface point is within h of a sample: clearances less h are lower bounds
         cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h)
         cage_d = (cage_d - h) - geom.body  # surface clearance
@@ -828,14 +889,22 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         return GraspResult(grasps=[], rejected=0, rejections={},
                            seconds=time.perf_counter() - t0, support=support)
     colliders: list[MeshCollider] = []  # built when a first candidate needs it (as the rigid hand's)
+    face_samples: list[_FaceSamples] = []  # the colliders' surface samples, as needed
     rejections: Counter[str] = Counter()
     tried: list[tuple[tuple[int, ...], np.ndarray]] = []  # the handle sections tried (_slide)
 
+    def batches(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilts: list[float],
+                member: int) -> list[_SoftBatch]:
+        return _soft_batches(ring, pts, nrm, geom, n, tool, support, d, clear, tilts, member)
+
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
-                rank: int, section: Section | None = None) -> tuple[int, bool]:
+                rank: int, section: Section | None = None, b: _SoftBatch | None = None
+                ) -> tuple[int, bool]:
         """(grasps found, whether a tilt might help: some candidate failed on what the approach
-        direction changes - the table, a collision - rather than on its section's shape)."""
-        b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
+        direction changes - the table, a collision - rather than on its section's shape).
+        ``b``: the candidates, when computed already (``batches``)."""
+        if b is None:
+            b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
         idx = [i for i, v in enumerate(b.reasons) if v is None]
         got = 0
         if idx:
@@ -847,8 +916,10 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             lo, hi = corners.min(axis=0), corners.max(axis=0)
             flo, fhi = collider.face_bounds()
             near = np.all((flo <= hi) & (fhi >= lo), axis=1)
-            used, inv = np.unique(collider.faces[near], return_inverse=True)
-            samples = (collider.vertices[used], inv.reshape(-1, 3))
+            if not face_samples:
+                face_samples.append(_FaceSamples(collider.vertices, collider.faces,
+                                                 soft.SAMPLE_SPACING))
+            samples = (face_samples[0], np.flatnonzero(near))
             # fcl sees only the palm and the approach boxes: a BVH of the faces near them
             boxes = [to_world_box(b.position[idx], b.rotation[idx], lo_, hi_)
                      for lo_, hi_ in (soft.palm_box(geom, d), soft.open_finger_box(geom, d))]
@@ -885,8 +956,11 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         else:
             if ring.cage is None or ring.cage.kind != "topological":
                 continue  # tilts are for handles (a waist's samples already go all round it)
-            if any(any(attempt(ring, np.asarray(m.points, float), np.asarray(m.normals, float),
-                               tilt, k, rank)[0] for tilt in _tilts(geom)) for k, m in reachable):
+            # all tilts of a member in one batch, tried in order until one gives grasps
+            if any(any(attempt(ring, pts, nrm, b.tilt, k, rank, b=b)[0]
+                       for b in batches(ring, pts, nrm, _tilts(geom), k))
+                   for k, m in reachable
+                   for pts, nrm in [(np.asarray(m.points, float), np.asarray(m.normals, float))]):
                 continue
             # the stretched ring is locally the shortest loop of its class: where its section
             # (and its family's) failed on its shape alone, the longer sections do too
@@ -894,12 +968,12 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 continue  # (no linking numbers: a ring whose class is not known here)
             if surface is None:
                 surface = build_surface(vertices, faces)
-            _slide(surface, ring, geom, n, attempt, rank, tried)
+            _slide(surface, ring, geom, n, attempt, batches, rank, tried)
     return _result(found, cap, rejections, t0, support)
 
 
-def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attempt, rank: int,
-           tried: list[tuple[tuple[int, ...], np.ndarray]]) -> None:
+def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attempt, batches,
+           rank: int, tried: list[tuple[tuple[int, ...], np.ndarray]]) -> None:
     """Grasps round planar sections of a topological ring's handle (``handle_sections``: on the
     surface, closed, linked as the ring): nearest first untilted, then tilted on those whose
     candidates failed on what the approach changes, until one section gives grasps. The samples
@@ -928,7 +1002,8 @@ def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attemp
         if fixable:
             reachable.append((sec, pts, nrm))
     for sec, pts, nrm in reachable:
-        if any(attempt(ring, pts, nrm, tilt, 0, rank, sec)[0] for tilt in _tilts(geom)):
+        if any(attempt(ring, pts, nrm, b.tilt, 0, rank, sec, b)[0]
+               for b in batches(ring, pts, nrm, _tilts(geom), 0)):
             return
 
 

@@ -184,9 +184,10 @@ def test_two_rings_round_one_handle_sweep_its_tube_once(mug, monkeypatch):
     change, so the handle is swept); a second ring of the same handle (here the same ring again)
     tries its own samples and tilts but none of the sections already tried for the first."""
     m, mesh, surface, ring = mug
-    calls = []
-    real = G._soft_batch
-    monkeypatch.setattr(G, "_soft_batch", lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = []  # one per candidate set tried (a ring or section at one tilt)
+    real = G._soft_batches
+    monkeypatch.setattr(G, "_soft_batches",
+                        lambda *a, **k: calls.extend([1] * len(a[9])) or real(*a, **k))
     high = G.Support(normal=np.array([0.0, 0.0, 1.0]), height=float(ring.points[:, 2].max()),
                      source="table")
     twin = copy.copy(ring)

@@ -893,24 +893,39 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     rejections: Counter[str] = Counter()
     tried: list[tuple[tuple[int, ...], np.ndarray]] = []  # the handle sections tried (_slide)
 
+    def collider_for(bs: list[_SoftBatch]) -> MeshCollider:
+        """The collider, its fcl queries restricted to the faces near the palm and approach
+        boxes of the open candidates of ``bs``."""
+        if not colliders:
+            colliders.append(MeshCollider(vertices, faces))
+        box = np.concatenate([
+            np.concatenate([to_world_box(b.position[idx], b.rotation[idx], lo_, hi_)
+                            for lo_, hi_ in (soft.palm_box(geom, d), soft.open_finger_box(geom, d))],
+                           axis=1)
+            for b in bs for idx in [[i for i, v in enumerate(b.reasons) if v is None]] if idx])
+        colliders[0].restrict(box.min(axis=1) - _REGION_PAD, box.max(axis=1) + _REGION_PAD)
+        return colliders[0]
+
     def batches(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilts: list[float],
-                member: int) -> list[_SoftBatch]:
-        return _soft_batches(ring, pts, nrm, geom, n, tool, support, d, clear, tilts, member)
+                member: int) -> list[tuple[_SoftBatch, MeshCollider | None]]:
+        """The candidates at each tilt, and the collider restricted once for all of them."""
+        bs = _soft_batches(ring, pts, nrm, geom, n, tool, support, d, clear, tilts, member)
+        live = any(v is None for b in bs for v in b.reasons)
+        collider = collider_for(bs) if live else None
+        return [(b, collider) for b in bs]
 
     def attempt(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilt: float, member: int,
-                rank: int, section: Section | None = None, b: _SoftBatch | None = None
-                ) -> tuple[int, bool]:
+                rank: int, section: Section | None = None,
+                pre: tuple[_SoftBatch, MeshCollider | None] | None = None) -> tuple[int, bool]:
         """(grasps found, whether a tilt might help: some candidate failed on what the approach
         direction changes - the table, a collision - rather than on its section's shape).
-        ``b``: the candidates, when computed already (``batches``)."""
-        if b is None:
-            b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member)
+        ``pre``: the candidates and their collider, when computed already (``batches``)."""
+        b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member) if (
+            pre is None) else pre[0]
         idx = [i for i, v in enumerate(b.reasons) if v is None]
         got = 0
         if idx:
-            if not colliders:
-                colliders.append(MeshCollider(vertices, faces))
-            collider = colliders[0]
+            collider = collider_for([b]) if pre is None or pre[1] is None else pre[1]
             slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
             corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
             lo, hi = corners.min(axis=0), corners.max(axis=0)
@@ -920,11 +935,6 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
                 face_samples.append(_FaceSamples(collider.vertices, collider.faces,
                                                  soft.SAMPLE_SPACING))
             samples = (face_samples[0], np.flatnonzero(near))
-            # fcl sees only the palm and the approach boxes: a BVH of the faces near them
-            boxes = [to_world_box(b.position[idx], b.rotation[idx], lo_, hi_)
-                     for lo_, hi_ in (soft.palm_box(geom, d), soft.open_finger_box(geom, d))]
-            box = np.concatenate(boxes, axis=1)
-            collider.restrict(box.min(axis=1) - _REGION_PAD, box.max(axis=1) + _REGION_PAD)
             for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
                 if verdict is None:
                     g = _soft_grasp(b, i, geom, d, up, extra)
@@ -957,7 +967,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             if ring.cage is None or ring.cage.kind != "topological":
                 continue  # tilts are for handles (a waist's samples already go all round it)
             # all tilts of a member in one batch, tried in order until one gives grasps
-            if any(any(attempt(ring, pts, nrm, b.tilt, k, rank, b=b)[0]
+            if any(any(attempt(ring, pts, nrm, b[0].tilt, k, rank, pre=b)[0]
                        for b in batches(ring, pts, nrm, _tilts(geom), k))
                    for k, m in reachable
                    for pts, nrm in [(np.asarray(m.points, float), np.asarray(m.normals, float))]):
@@ -1002,7 +1012,7 @@ def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attemp
         if fixable:
             reachable.append((sec, pts, nrm))
     for sec, pts, nrm in reachable:
-        if any(attempt(ring, pts, nrm, b.tilt, 0, rank, sec, b)[0]
+        if any(attempt(ring, pts, nrm, b[0].tilt, 0, rank, sec, b)[0]
                for b in batches(ring, pts, nrm, _tilts(geom), 0)):
             return
 

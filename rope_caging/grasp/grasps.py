@@ -733,6 +733,9 @@ class _FaceSamples:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, h: float) -> None:
         self.vertices, self.faces, self.h = vertices, faces, h
         self.tri = vertices[faces]  # (F, 3, 3)
+        # each face's box lies within sqrt(3) * radius of its centroid, in any frame
+        self.centre = self.tri.mean(axis=1)
+        self.reach = math.sqrt(3.0) * np.linalg.norm(self.tri - self.centre[:, None], axis=2).max(axis=1)
         self.start = np.full(len(faces), -1, dtype=np.int64)
         self.count = np.zeros(len(faces), dtype=np.int64)
         self.points = np.zeros((0, 3))
@@ -789,6 +792,7 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     inside = collider.contains(key.reshape(-1, 3)).reshape(key.shape[:2]).any(axis=1)
     h = soft.SAMPLE_SPACING
     slo, shi = soft.finger_slab(geom, h)
+    mid, half = 0.5 * (slo + shi), 0.5 * float(np.linalg.norm(shi - slo)) * (1.0 + 1e-9) + 1e-9
     for i, bad in zip(todo, inside):
         if bad:
             out[i] = ("inside", {})
@@ -796,9 +800,12 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
         pg, R = b.position[i], b.rotation[i]
         cache, near = samples
         # the faces meeting the fingers' box, their samples in hand coordinates
-        tri = (cache.tri[near] - pg) @ R
+        # (the faces too far from the box's centre for their boxes to meet it skipped first)
+        close = near[np.linalg.norm(cache.centre[near] - (pg + R @ mid), axis=1)
+                     <= cache.reach[near] + half]
+        tri = (cache.tri[close] - pg) @ R
         hit = np.all((tri.min(axis=1) <= shi) & (tri.max(axis=1) >= slo), axis=1)
-        local = (cache.get(near[hit]) - pg) @ R
+        local = (cache.get(close[hit]) - pg) @ R
         # every surface point is within h of a sample: clearances less h are lower bounds
         cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h)
         cage_d = (cage_d - h) - geom.body  # surface clearance

@@ -513,7 +513,7 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     apart by the side of the ring's binormal (inward normal x tangent) they lie on."""
     P = ring.points
     D = _dense(P, delta / 4)
-    _, nn = cKDTree(P).query(D)
+    nn = routes.nearest_as_tree(P, D) if routes.FAST else cKDTree(P).query(D)[1]
     if routes.FAST:
         B = _binormals(D, np.ascontiguousarray(ring.normals, dtype=np.float64), nn)
     else:

@@ -265,17 +265,25 @@ def crossing_pairs(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray
 
 
 @njit(cache=True)
-def _level_crossings(h, levels, pairs):
+def _level_crossings(h, levels, pairs, guess=False):
     """``crossing_pairs`` sorted by level (then by segment): (segment index, level index,
-    parameter t, CSR pointer of the levels into them)."""
+    parameter t, CSR pointer of the levels into them). ``guess`` (routes.FAST): each edge's
+    level range by ``_count_below`` (the same counts) instead of np.searchsorted."""
     L, m = len(levels), len(pairs)
     i0 = np.empty(m, dtype=np.int64)
     i1 = np.empty(m, dtype=np.int64)
     ptr = np.zeros(L + 1, dtype=np.int64)
+    # levels are evenly spaced from 0 (fmax (k + 0.5) / L): a guess of each search's answer from
+    # the value, corrected by comparisons with the levels themselves (np.searchsorted's counts)
+    scale = L / levels[-1] * (1.0 - 0.5 / L) if L and levels[-1] > 0.0 else 0.0
     for e in range(m):
         ha, hb = h[pairs[e, 0]], h[pairs[e, 1]]
-        i0[e] = np.searchsorted(levels, min(ha, hb), side="right")
-        i1[e] = np.searchsorted(levels, max(ha, hb), side="left")
+        if guess:
+            i0[e] = _count_below(levels, min(ha, hb), scale, True)
+            i1[e] = _count_below(levels, max(ha, hb), scale, False)
+        else:
+            i0[e] = np.searchsorted(levels, min(ha, hb), side="right")
+            i1[e] = np.searchsorted(levels, max(ha, hb), side="left")
         for k in range(i0[e], i1[e]):
             ptr[k + 1] += 1
     ptr = np.cumsum(ptr)
@@ -292,6 +300,28 @@ def _level_crossings(h, levels, pairs):
             t[q] = (levels[k] - h[a]) / (h[b] - h[a])
             fill[k] += 1
     return idx, lev, t, ptr
+
+
+@njit(cache=True)
+def _count_below(levels, x, scale, inclusive):
+    """np.searchsorted(levels, x, side="right" if inclusive else "left") for increasing levels
+    near scale^-1 (k + 0.5): started at the guess x scale - 0.5, then stepped to the exact count."""
+    L = len(levels)
+    if x != x:
+        return L  # numpy orders NaN after every number
+    g = x * scale - 0.5
+    k = 0 if not g > 0.0 else (L if g >= L else int(g))
+    if inclusive:
+        while k > 0 and not levels[k - 1] <= x:
+            k -= 1
+        while k < L and levels[k] <= x:
+            k += 1
+    else:
+        while k > 0 and not levels[k - 1] < x:
+            k -= 1
+        while k < L and levels[k] < x:
+            k += 1
+    return k
 
 
 @njit(cache=True)
@@ -475,7 +505,8 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         h = float(np.median(np.linalg.norm(VS[ES[:, 0]] - VS[ES[:, 1]], axis=1)))
     n_lev = int(np.clip(math.ceil(fmax / (LEVEL_STEP_EDGES * h)), *LEVELS))
     levels = fmax * (np.arange(n_lev) + 0.5) / n_lev
-    eidx, lev, t, lev_ptr = _level_crossings(f, levels, np.ascontiguousarray(ES, dtype=np.int64))
+    eidx, lev, t, lev_ptr = _level_crossings(f, levels, np.ascontiguousarray(ES, dtype=np.int64),
+                                                 FAST)
     if not len(eidx):
         return None
     a, b = ES[eidx, 0], ES[eidx, 1]
@@ -484,7 +515,11 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
                                                    n_lev, levels, lev_ptr, up.astype(np.int64), FAST)
     nv = len(VS)
-    ukey, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
+    if FAST:  # np.unique's keys and inverse, and the stable order by group, per level
+        ukey, g, order_g = _level_groups(lev_ptr, root, nv)
+    else:
+        ukey, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
+        order_g = np.argsort(g, kind="stable")
     G = len(ukey)
     # the tree: each group's parent group at the level below
     glev = ukey // nv
@@ -497,7 +532,6 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     par[ci[ok]] = pi[ok]
     spacing = levels[1] - levels[0]
     young = _young_branches(par, glev, spacing, PRUNE_EDGES * h)
-    order_g = np.argsort(g, kind="stable")
     g = g[order_g]
     a, b, t, up = a[order_g], b[order_g], t[order_g], up[order_g]
     if math.isfinite(cap) and _all_above(VS, a, b, t, up, g, glev, par, young, lev_ptr, cap):
@@ -563,6 +597,47 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+@njit(cache=True)
+def _level_groups(lev_ptr, root, nv):
+    """For crossings sorted by level (CSR ``lev_ptr``) with superlevel roots ``root`` < nv:
+    ``np.unique(level * nv + root, return_inverse=True)`` and ``np.argsort`` (stable) of that
+    inverse. The keys of one level are its distinct roots in increasing order, after every key
+    of the levels below; so each level's groups are sorted on their own."""
+    n, L = len(root), len(lev_ptr) - 1
+    seen = np.full(nv, -1, dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    g = np.empty(n, dtype=np.int64)
+    count = np.zeros(n + 1, dtype=np.int64)
+    G = 0
+    for k in range(L):
+        a, b = lev_ptr[k], lev_ptr[k + 1]
+        m = 0
+        for j in range(a, b):
+            r = root[j]
+            if seen[r] != k:
+                seen[r] = k
+                keys[G + m] = r
+                m += 1
+        keys[G:G + m] = np.sort(keys[G:G + m])
+        for i in range(m):
+            seen[keys[G + i]] = G + i  # the group id, now that the level's roots are ranked
+        for j in range(a, b):
+            gi = seen[root[j]]
+            g[j] = gi
+            count[gi + 1] += 1
+        for i in range(m):
+            seen[keys[G + i]] = k  # ids are >= 0: put back the level mark for the next level
+            keys[G + i] += k * nv
+        G += m
+    for i in range(G):
+        count[i + 1] += count[i]
+    order = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        order[count[g[j]]] = j
+        count[g[j]] += 1
+    return keys[:G].copy(), g, order
 
 
 @njit(cache=True)
@@ -867,6 +942,63 @@ def _nearest_kernel(pts, X):
         idx[q], out[q] = bj, best
         start = bj // B
     return idx, out
+
+
+TIE_REL = 1e-9  # nearest_as_tree: a second point this close (relative, squared) is a tie
+
+
+def nearest_as_tree(pts: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """The index of the nearest of the points ``pts`` to each row of X that
+    ``cKDTree(pts).query(X)[1]`` gives: :func:`nearest`'s scan, which also keeps the second
+    nearest; the rows where that one is within ``TIE_REL`` of the nearest (near-ties, where the
+    tree's choice depends on its traversal) are asked of the tree itself."""
+    pts = np.ascontiguousarray(pts, float)
+    X = np.ascontiguousarray(X, float)
+    j, tie = _nearest_tie_kernel(pts, X, TIE_REL)
+    if tie.any():
+        from scipy.spatial import cKDTree
+        j[tie] = cKDTree(pts).query(X[tie])[1]
+    return j
+
+
+@njit(cache=True)
+def _nearest_tie_kernel(pts, X, rel):
+    """Per row of X: the index of its nearest point (the first of equals), and whether another
+    point's squared distance is within ``rel`` (relative) of it. Blocks of NEAREST_BLOCK
+    consecutive points are skipped only where their box is farther than that tie range."""
+    M, B = len(pts), NEAREST_BLOCK
+    nb = (M + B - 1) // B
+    lo = np.full((nb, 3), np.inf)
+    hi = np.full((nb, 3), -np.inf)
+    for i in range(M):
+        k = i // B
+        for d in range(3):
+            lo[k, d] = min(lo[k, d], pts[i, d])
+            hi[k, d] = max(hi[k, d], pts[i, d])
+    idx = np.empty(len(X), dtype=np.int64)
+    tie = np.zeros(len(X), dtype=np.bool_)
+    start = 0
+    for q in range(len(X)):
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        best, second, bj = np.inf, np.inf, -1
+        for r in range(nb):
+            k = (start + r) % nb
+            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
+            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
+            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
+            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best * (1.0 + 2.0 * rel) + 1e-300:
+                continue  # every point of the block is beyond the tie range of the best so far
+            for i in range(k * B, min(M, k * B + B)):
+                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
+                sq = d0 * d0 + d1 * d1 + d2 * d2
+                if sq < best or (sq == best and i < bj):
+                    second, best, bj = best, sq, i
+                elif sq < second:
+                    second = sq
+        idx[q] = bj
+        tie[q] = second <= best * (1.0 + rel) + 1e-300
+        start = bj // B if bj >= 0 else 0
+    return idx, tie
 
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,

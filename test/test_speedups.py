@@ -562,3 +562,90 @@ def test_ranked_union_find_reports_the_same_roots(monkeypatch):
         _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
         assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
     assert len(calls) >= 6 and min(calls) > 0
+
+
+def test_nearest_as_tree_picks_the_k_d_trees_point():
+    """routes.nearest_as_tree against cKDTree(P).query(D)[1]: the same index for every query,
+    near-ties included (densified polylines put points half-way between two ring points, and
+    points rounded to a grid make exact ties), and near-ties are found (so the tree is asked)."""
+    from scipy.spatial import cKDTree
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(11)
+    ties = 0
+    for k in range(120):
+        n = int(rng.integers(3, 400))
+        s = 10.0 ** rng.uniform(-3, 1)
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        P = np.column_stack([np.cos(t), np.sin(t), 0.1 * np.sin(3 * t)]) * s
+        if k % 3 == 0:
+            P = np.round(P, 2)
+        D = dense(P, s * 10.0 ** rng.uniform(-3, -1))
+        if k % 2:
+            D = np.vstack([D, rng.uniform(-1.3, 1.3, (300, 3)) * s])
+        assert np.array_equal(routes.nearest_as_tree(P, D), cKDTree(P).query(D)[1]), k
+        ties += int(routes._nearest_tie_kernel(P, D, routes.TIE_REL)[1].sum())
+    assert ties > 100
+
+
+def test_level_counts_by_guess_are_searchsorteds():
+    """routes._level_crossings with ``guess`` (routes.FAST) returns the searchsorted version's
+    arrays exactly, on evenly spaced levels as _reeb makes them, values on levels and infinite
+    ones included; _count_below is np.searchsorted also for NaN, -inf, 0 and negatives."""
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(5)
+    for k in range(150):
+        n, L = int(rng.integers(1, 1500)), int(rng.integers(1, 100))
+        fmax = 10.0 ** rng.uniform(-4, 2)
+        levels = fmax * (np.arange(L) + 0.5) / L
+        h = rng.uniform(0, fmax, n)
+        if k % 3 == 0:
+            h[: n // 2] = levels[rng.integers(0, L, n // 2)]
+        if k % 7 == 0:
+            h[0] = np.inf
+        pairs = rng.integers(0, n, (3 * n, 2))
+        ref = routes._level_crossings(h, levels, pairs, False)
+        fast = routes._level_crossings(h, levels, pairs, True)
+        assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(ref, fast)), k
+        scale = L / levels[-1] * (1.0 - 0.5 / L)
+        for v in np.concatenate([h[:50], levels, [np.nan, -np.inf, -1.0, 0.0, 2 * fmax]]):
+            assert routes._count_below(levels, v, scale, True) == np.searchsorted(levels, v, "right")
+            assert routes._count_below(levels, v, scale, False) == np.searchsorted(levels, v, "left")
+
+
+def test_level_groups_are_uniques_keys_and_inverse(monkeypatch):
+    """routes._level_groups (routes.FAST) against np.unique(level * nv + root,
+    return_inverse=True) and the stable argsort of the inverse: the same arrays and dtypes, on
+    random levels and roots and on every tree geodesic_barrier builds over a bottle's sides."""
+    from rope_caging.cage import routes
+
+    kernel = routes._level_groups
+
+    def check(lev_ptr, root, nv):
+        lev = np.repeat(np.arange(len(lev_ptr) - 1), np.diff(lev_ptr))
+        u, g = np.unique(lev.astype(np.int64) * nv + root, return_inverse=True)
+        fast = kernel(lev_ptr, root, nv)
+        for x, y in zip(fast, (u, g, np.argsort(g, kind="stable"))):
+            assert np.array_equal(x, y) and x.dtype == y.dtype
+        return fast
+
+    rng = np.random.default_rng(2)
+    for k in range(200):
+        L, nv = int(rng.integers(1, 40)), int(rng.integers(1, 500))
+        cnt = rng.integers(0, 30, L)
+        cnt[rng.random(L) < 0.2] = 0
+        lev_ptr = np.concatenate([[0], np.cumsum(cnt)]).astype(np.int64)
+        top = nv if k % 2 else max(1, min(nv, int(rng.integers(1, 20))))
+        check(lev_ptr, rng.integers(0, top, lev_ptr[-1]).astype(np.int64), nv)
+    calls = []
+
+    def both(lev_ptr, root, nv):
+        calls.append(len(root))
+        return check(lev_ptr, root, nv)
+
+    monkeypatch.setattr(routes, "_level_groups", both)
+    for fraction in (0.2, 0.5, 0.7):
+        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
+        assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
+    assert len(calls) >= 6 and min(calls) > 0

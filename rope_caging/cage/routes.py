@@ -908,19 +908,27 @@ def nearest(pts: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
+def _block_boxes(pts, B):
+    """Bounding boxes (lo, hi) of the blocks of B consecutive points."""
+    nb = (len(pts) + B - 1) // B
+    lo = np.full((nb, 3), np.inf)
+    hi = np.full((nb, 3), -np.inf)
+    for i in range(len(pts)):
+        k = i // B
+        for d in range(3):
+            lo[k, d] = min(lo[k, d], pts[i, d])
+            hi[k, d] = max(hi[k, d], pts[i, d])
+    return lo, hi
+
+
+@njit(cache=True)
 def _nearest_kernel(pts, X):
     """Per row of X: the index of its nearest point and the squared distance. The scan starts
     at the block of the previous row's nearest point; exact (a point is skipped only where its
     block's box is farther than a point already seen)."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
-    lo = np.full((nb, 3), np.inf)
-    hi = np.full((nb, 3), -np.inf)
-    for i in range(M):
-        k = i // B
-        for d in range(3):
-            lo[k, d] = min(lo[k, d], pts[i, d])
-            hi[k, d] = max(hi[k, d], pts[i, d])
+    lo, hi = _block_boxes(pts, B)
     idx = np.empty(len(X), dtype=np.int64)
     out = np.empty(len(X))
     start = 0
@@ -968,13 +976,7 @@ def _nearest_tie_kernel(pts, X, rel):
     consecutive points are skipped only where their box is farther than that tie range."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
-    lo = np.full((nb, 3), np.inf)
-    hi = np.full((nb, 3), -np.inf)
-    for i in range(M):
-        k = i // B
-        for d in range(3):
-            lo[k, d] = min(lo[k, d], pts[i, d])
-            hi[k, d] = max(hi[k, d], pts[i, d])
+    lo, hi = _block_boxes(pts, B)
     idx = np.empty(len(X), dtype=np.int64)
     tie = np.zeros(len(X), dtype=np.bool_)
     start = 0

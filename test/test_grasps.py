@@ -737,3 +737,18 @@ def test_the_cloud_paths_table_plane_becomes_the_support(bottle) -> None:
     plan = plan_mesh(mesh.vertices, mesh.faces, Params({"num_isovalues": 20}), support=s)
     assert plan.support == {"normal": [0.0, 0.0, 1.0], "height": 0.01, "source": "table"}
     assert plan.to_dict()["support_plane"]["source"] == "table"
+
+
+def test_no_tilts_at_max_tilt_zero():
+    """``gripper.soft.max_tilt: 0`` ("no tilts") plans without the tilted approaches: a flat torus,
+    whose every candidate meets the table (so the tilts and the handle sections are reached),
+    plans to the same grasps as with tilts allowed minus those on a tilted approach, and
+    crashed before on the empty list of tilts."""
+    from rope_caging.pipeline import plan_mesh
+
+    mesh = shapes.torus(faces_hint=3000)
+    plan0 = plan_mesh(mesh.vertices, mesh.faces, {"gripper": {"soft": {"max_tilt": 0.0}}})
+    plan = plan_mesh(mesh.vertices, mesh.faces)
+    assert all(g.tilt == 0.0 for g in plan0.grasps)
+    assert len(plan0.grasps) == sum(g.tilt == 0.0 for g in plan.grasps)
+    assert sum(plan0.rejections.values()) > 0  # candidates were tried and refused, not skipped

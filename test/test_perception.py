@@ -602,6 +602,8 @@ def test_support_plane_is_found_the_same_on_every_run():
     assert pl.normal @ n_true > 0  # up is towards the box standing on it
     with pytest.raises(InputError, match="collinear"):
         P.fit_support_plane(np.outer(np.linspace(0, 1, 50), [1.0, 2.0, 3.0]), 0.005, 100, 0)
+    with pytest.raises(InputError, match="non-finite"):
+        P.fit_support_plane(np.vstack([pts, [[np.nan, 0.0, 0.0]]]), 0.005, 100, 0)
 
 
 def test_a_cloud_meshes_the_same_on_every_run(fused_scans):

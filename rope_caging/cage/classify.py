@@ -533,7 +533,10 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     best_n = [0, 0]
     for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
         q = s.points(surface)
-        j, d = routes.nearest(D, q) if tree is None else tree.query(q)[::-1]
+        if tree is None:  # the tree's index on ties (it picks the side), the same distances
+            j, d = routes.nearest_as_tree(D, q), routes.nearest(D, q)[1]
+        else:
+            d, j = tree.query(q)
         if d.max() > 2.0 * delta:
             continue
         side = np.einsum("ij,ij->i", q - D[j], B[j])

@@ -890,7 +890,7 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
     u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
     pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
     sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
-    j = nearest(pts, VS)[0] if FAST else cKDTree(pts).query(VS)[1]
+    j = nearest_as_tree(pts, VS) if FAST else cKDTree(pts).query(VS)[1]  # the tree's pick on ties
     return sv[j]
 
 

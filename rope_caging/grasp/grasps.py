@@ -550,8 +550,8 @@ def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.
 
 
 def _split(b: _SoftBatch, lo: int, hi: int, tilt: float) -> _SoftBatch:
-    """The candidates lo:hi of a batch, as a batch of their own (views: verdicts and hole
-    measures written to one are the other's)."""
+    """The candidates lo:hi of a batch, as a batch of their own (its arrays are views of the
+    batch's; its ``reasons`` list and the configurations' lists are copies)."""
     s = slice(lo, hi)
     c = b.conf
     conf = soft.SoftConfig(k_cage=c.k_cage[s], k_grasp=c.k_grasp[s], tips=c.tips[s],
@@ -567,7 +567,10 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
                   table_clearance: float, tilts: list[float], member: int = 0
                   ) -> list[_SoftBatch]:
     """``_soft_batch`` of one ring at each of ``tilts`` [rad], computed in one pass (the
-    samples and their frames once; every candidate's verdict is its own)."""
+    samples and their frames once; every candidate's verdict is its own). No tilts: no batch
+    (``gripper.soft.max_tilt`` = 0)."""
+    if not len(tilts):
+        return []
     pts = np.asarray(points, float).reshape(-1, 3)
     pr, nr, tr = _sample(pts, normals, n)
     R0, ok0 = ring_frames(nr, tr)
@@ -994,11 +997,12 @@ def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attemp
     """Grasps round planar sections of a topological ring's handle (``handle_sections``: on the
     surface, closed, linked as the ring): nearest first untilted, then tilted on those whose
     candidates failed on what the approach changes, until one section gives grasps. The samples
-    of every other step start half a sample spacing further round the section, so that the
-    sweep tries twice as many places round the tube as one section has samples. ``tried``
-    (linking class, centre) of the sections tried for other rings of this plan: a section of
-    the same class centred within half a step of one is not tried again (two rings around one
-    handle sweep the same tube)."""
+    of every other step start half a sample spacing further along the section than its first
+    point (which is where the isocurve walk started, not a fixed place round the tube: this
+    spreads the samples, it does not interleave them exactly). ``tried``: (linking class,
+    centre) of the sections tried for other rings of this plan; a section of the same class
+    centred within half a step of one is not tried again (two rings around one handle sweep the
+    same tube), and only sections actually tried are added."""
     assert ring.cage is not None and ring.cage.kind == "topological"
     linking = np.asarray(ring.cage.linking, dtype=np.int64)
     sections = handle_sections(surface, np.asarray(ring.points, float), linking)
@@ -1006,11 +1010,11 @@ def _slide(surface: Surface, ring: Ring, geom: soft.SoftGeometry, n: int, attemp
     key = tuple(int(v) for v in (linking if len(nz) and nz[0] > 0 else -linking))
     near = 0.5 * float(ring.length) / STEPS_PER_LENGTH
     seen = [c for k, c in tried if k == key]
-    tried.extend((key, sec.centre) for sec in sections)
     reachable = []
     for k, sec in enumerate(sections):  # the two sides alternate: k // 2 counts the steps
         if any(float(np.linalg.norm(sec.centre - c)) < near for c in seen):
             continue
+        tried.append((key, sec.centre))
         pts, nrm = _restart(sec.points, sec.normals, 0.5 / n) if (k // 2) % 2 else (
             sec.points, sec.normals)
         got, fixable = attempt(ring, pts, nrm, 0.0, 0, rank, sec)

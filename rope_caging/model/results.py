@@ -186,7 +186,7 @@ class Grasp:
     model: str = "rigid"  # the hand model that planned it: "soft" | "rigid"
     # [rad] approach turned from the inward normal, within the ring's plane
     tilt: float = field(default=0.0, metadata=ONE)
-    family_member: int = 0  # 0: on the reported ring; k: on the k-th other member of its family
+    family_member: int = 0  # 0: on the reported ring (or a section of its handle, when section_offset is set); k: on the k-th other member of its family
     # [m] the hand closes round a planar section of the handle's tube this far along the tube
     # from the reported ring (cage.slide; None: round the ring or a family member itself)
     section_offset: float | None = field(default=None, metadata=M)

@@ -259,6 +259,8 @@ def fit_support_plane(points: np.ndarray, distance: float, iterations: int, seed
     table). Returns the plane and notes."""
     if len(points) < 3:
         raise InputError(f"too few points ({len(points)}) to find the support plane")
+    if not np.all(np.isfinite(points)):
+        raise InputError("the support plane cannot be fitted to non-finite (NaN or inf) points")
     n, d, inliers = ransac_plane(points, distance, iterations, seed)
     h = points @ n + d
     objects_side = 1.0 if np.sum(h > distance) >= np.sum(h < -distance) else -1.0

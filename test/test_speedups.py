@@ -584,7 +584,7 @@ def test_nearest_as_tree_picks_the_k_d_trees_point():
         if k % 2:
             D = np.vstack([D, rng.uniform(-1.3, 1.3, (300, 3)) * s])
         assert np.array_equal(routes.nearest_as_tree(P, D), cKDTree(P).query(D)[1]), k
-        ties += int(routes._nearest_tie_kernel(P, D, routes.TIE_REL)[1].sum())
+        ties += int(routes._nearest_kernel(P, D, routes.TIE_REL)[2].sum())
     assert ties > 100
 
 

@@ -903,7 +903,8 @@ def nearest(pts: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     distances; of points at exactly equal distance the first, where the tree may pick
     another) by a kernel that scans blocks of consecutive points (points along a polyline or a
     skeleton: each block is small) and skips a block whose box is farther than the best so far."""
-    j, sq = _nearest_kernel(np.ascontiguousarray(pts, float), np.ascontiguousarray(X, float))
+    j, sq, _ = _nearest_kernel(np.ascontiguousarray(pts, float), np.ascontiguousarray(X, float),
+                               0.0)
     return j, np.sqrt(sq)
 
 
@@ -921,37 +922,6 @@ def _block_boxes(pts, B):
     return lo, hi
 
 
-@njit(cache=True)
-def _nearest_kernel(pts, X):
-    """Per row of X: the index of its nearest point and the squared distance. The scan starts
-    at the block of the previous row's nearest point; exact (a point is skipped only where its
-    block's box is farther than a point already seen)."""
-    M, B = len(pts), NEAREST_BLOCK
-    nb = (M + B - 1) // B
-    lo, hi = _block_boxes(pts, B)
-    idx = np.empty(len(X), dtype=np.int64)
-    out = np.empty(len(X))
-    start = 0
-    for q in range(len(X)):
-        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
-        best, bj = np.inf, -1
-        for r in range(nb):
-            k = (start + r) % nb
-            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
-            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
-            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
-            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best:
-                continue  # every point of the block is farther than the best so far
-            for i in range(k * B, min(M, k * B + B)):
-                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
-                sq = d0 * d0 + d1 * d1 + d2 * d2
-                if sq < best or (sq == best and i < bj):
-                    best, bj = sq, i
-        idx[q], out[q] = bj, best
-        start = bj // B
-    return idx, out
-
-
 TIE_REL = 1e-9  # nearest_as_tree: a second point this close (relative, squared) is a tie
 
 
@@ -962,7 +932,7 @@ def nearest_as_tree(pts: np.ndarray, X: np.ndarray) -> np.ndarray:
     tree's choice depends on its traversal) are asked of the tree itself."""
     pts = np.ascontiguousarray(pts, float)
     X = np.ascontiguousarray(X, float)
-    j, tie = _nearest_tie_kernel(pts, X, TIE_REL)
+    j, _, tie = _nearest_kernel(pts, X, TIE_REL)
     if tie.any():
         from scipy.spatial import cKDTree
         j[tie] = cKDTree(pts).query(X[tie])[1]
@@ -970,14 +940,16 @@ def nearest_as_tree(pts: np.ndarray, X: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _nearest_tie_kernel(pts, X, rel):
-    """Per row of X: the index of its nearest point (the first of equals), and whether another
-    point's squared distance is within ``rel`` (relative) of it. Blocks of NEAREST_BLOCK
-    consecutive points are skipped only where their box is farther than that tie range."""
+def _nearest_kernel(pts, X, rel):
+    """Per row of X: the index of its nearest point (the first of equals), its squared distance,
+    and whether another point's squared distance is within ``rel`` (relative; 0: equal) of it.
+    The scan starts at the block of the previous row's nearest point; blocks of NEAREST_BLOCK
+    consecutive points are skipped only where their box is farther than that tie range (exact)."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
     lo, hi = _block_boxes(pts, B)
     idx = np.empty(len(X), dtype=np.int64)
+    out = np.empty(len(X))
     tie = np.zeros(len(X), dtype=np.bool_)
     start = 0
     for q in range(len(X)):
@@ -997,10 +969,10 @@ def _nearest_tie_kernel(pts, X, rel):
                     second, best, bj = best, sq, i
                 elif sq < second:
                     second = sq
-        idx[q] = bj
+        idx[q], out[q] = bj, best
         tie[q] = second <= best * (1.0 + rel) + 1e-300
         start = bj // B if bj >= 0 else 0
-    return idx, tie
+    return idx, out, tie
 
 
 def geodesic_barrier(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.ndarray,

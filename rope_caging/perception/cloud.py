@@ -888,12 +888,12 @@ def _one_clean_piece(faces: np.ndarray) -> bool | None:
     from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
 
     f = np.asarray(faces, np.int64)
-    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
-        return None
     n = int(f.max()) + 1
+    if n >= 2 ** 21 or _any_degenerate(f):  # the face keys below stay < 2^63 for n < 2^21
+        return None
     tri = np.sort(f, axis=1)
-    tri_key = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])  # < 2^63 for n < 2^21
-    if n >= 2 ** 21 or np.any(tri_key[1:] == tri_key[:-1]):
+    tri_key = np.sort((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2])
+    if np.any(tri_key[1:] == tri_key[:-1]):
         return None
     a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)  # edge 3 i + j belongs to face i
     key = np.minimum(a, b) * n + np.maximum(a, b)
@@ -1160,6 +1160,11 @@ def decimate(vertices: np.ndarray, faces: np.ndarray,
     return np.asarray(m.vertices), np.asarray(m.triangles, np.int64)
 
 
+def _any_degenerate(f: np.ndarray) -> bool:
+    """Whether a face of ``f`` (m, 3) names a vertex twice."""
+    return bool(np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])))
+
+
 def _closed_and_oriented(faces: np.ndarray) -> bool:
     """True when every half-edge of ``faces`` has exactly one twin running the other way, no
     face is degenerate and the faces form one connected piece."""
@@ -1167,7 +1172,7 @@ def _closed_and_oriented(faces: np.ndarray) -> bool:
     from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
 
     f = np.asarray(faces, np.int64)
-    if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
+    if _any_degenerate(f):
         return False
     n = int(f.max()) + 1
     a = f.reshape(-1)

@@ -379,6 +379,33 @@ def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
     assert 30 < hits < 270  # both verdicts are exercised
 
 
+def test_early_stop_gives_the_collision_verdict_of_the_full_scan():
+    """Stopping at the first point that puts the fingers in collision gives the verdict of the
+    scan over every point: a collision exactly when the full minimum is in collision, and
+    otherwise the same distance and sweep verdict, on random points round the closing fingers."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(11)
+    h = soft.SAMPLE_SPACING
+    lo, hi = soft.finger_slab(geom, h)
+    stops = 0
+    for _ in range(300):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        local = rng.uniform(lo, hi, size=(int(rng.integers(1, 40)), 3))
+        full = soft.finger_clearance(geom, k, local, h)
+        early = soft.finger_clearance(geom, k, local, h, early=True)
+        collides = (full[0] - h) - geom.body < 0.0
+        assert ((early[0] - h) - geom.body < 0.0) == collides
+        if collides:
+            # the witness is a point's own distance: no nearer than the minimum
+            assert early[0] >= full[0]
+            stops += early[0] > full[0]
+        else:
+            assert early == full
+    assert stops > 10  # some scans stopped before their nearest point
+
+
 def test_compiled_clearance_is_the_vectorised_centre_line_distance():
     """The compiled clearance test measures what ``centre_line_distance`` defines with numpy:
     its cage clearance is that function's column-0 minimum and its verdict the column-1

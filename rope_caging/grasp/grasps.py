@@ -810,7 +810,7 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
         hit = np.all((tri.min(axis=1) <= shi) & (tri.max(axis=1) >= slo), axis=1)
         local = (cache.get(close[hit]) - pg) @ R
         # every surface point is within h of a sample: clearances less h are lower bounds
-        cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h)
+        cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True)
         cage_d = (cage_d - h) - geom.body  # surface clearance
         if cage_d < 0.0:
             out[i] = ("finger_collision", {})

@@ -36,7 +36,7 @@ def _tip(k: float, L: float) -> tuple[float, float]:
 @njit(cache=True)
 def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
                       kc: np.ndarray, L: float, mount: np.ndarray, path_points: int, h: float,
-                      body: float, prune: bool = True) -> tuple[float, bool]:
+                      body: float, prune: bool = True, early: bool = False) -> tuple[float, bool]:
     """(min over the points of the distance to the cage fingers + mount, whether some point's
     distance d to the closing region has (d - h) - body < 0) (``centre_line_distance``'s two
     columns: the first as its minimum, the second as that verdict, which is the same verdict
@@ -45,7 +45,11 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
     The tip's path (the costly part) is measured only for points it could still bring within
     h + body: not once a point is within, not when the point's distance out of the hand plane
     or from the disc that holds the path (less the path's slack) is already farther
-    (``prune`` False: every point against the whole path, for the tests)."""
+    (``prune`` False: every point against the whole path, for the tests).
+
+    ``early``: return as soon as the cage distance so far has (d - h) - body < 0 (the fingers
+    collide, whatever the other points and the sweep say); the distance returned is then that
+    witness, not the minimum, and the sweep verdict covers only the points seen."""
     best_cage = np.inf
     hit = False
     safe = (h + body) * (1.0 + 1e-9) + 1e-12  # a bound this far out cannot change the verdict
@@ -103,6 +107,8 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
             d_sweep = min(d_sweep, d_cage)
             hit = (d_sweep - h) - body < 0.0
         best_cage = min(best_cage, d_cage)
+        if early and (best_cage - h) - body < 0.0:
+            break
     return best_cage, hit
 
 

@@ -806,8 +806,12 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
         # (the faces too far from the box's centre for their boxes to meet it skipped first)
         close = near[np.linalg.norm(cache.centre[near] - (pg + R @ mid), axis=1)
                      <= cache.reach[near] + half]
-        tri = (cache.tri[close] - pg) @ R
-        hit = np.all((tri.min(axis=1) <= shi) & (tri.max(axis=1) >= slo), axis=1)
+        # one (3F, 3) product, not F stacked 3 x 3 ones, and the corners' extremes pairwise:
+        # the same numbers, about 3 x faster than the stacked matmul and axis-1 reductions
+        tri = ((cache.tri[close] - pg).reshape(-1, 3) @ R).reshape(-1, 3, 3)
+        tlo = np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2])
+        thi = np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2])
+        hit = np.all((tlo <= shi) & (thi >= slo), axis=1)
         local = (cache.get(close[hit]) - pg) @ R
         # every surface point is within h of a sample: clearances less h are lower bounds
         cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True)

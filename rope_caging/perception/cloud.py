@@ -47,10 +47,12 @@ if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage a
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 POISSON_SLACK = 0.1  # a Poisson cell up to 10 % over the reconstruction cell saves a level
-# Poisson's cells are 0.8 x the reconstruction cell, by its cube's scale (poisson_scale): at the
-# depth's power of two they were up to 2 x finer; as coarse as the cell itself a fused pitcher
-# scan at 2 mm kept a spurious tunnel
-POISSON_CELL = 0.8
+# Poisson's cells are the reconstruction cell, by its cube's scale (poisson_scale): at the
+# depth's power of two they were up to 2 x finer. At 0.8 x the cell (before the short tunnels
+# were removed) the fused scans kept genus right in 23 of 24, at 1.0 in 24 of 24 with the same
+# cages matched (bench_cloud.py --scans) and 0.64 x Poisson's nodes; at 1.2 the cup at 3 mm
+# loses its handle and the pitcher at 2 mm gets genus 3
+POISSON_CELL = 1.0
 
 
 def import_open3d() -> Any:

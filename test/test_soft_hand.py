@@ -379,6 +379,35 @@ def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
     assert 30 < hits < 270  # both verdicts are exercised
 
 
+def test_pruned_sweep_test_agrees_on_points_crowding_the_tip_paths():
+    """The pruned test (the path's disc, its runs' discs, runs nearer than the nearest path
+    point so far) gives the full test's answer on points strewn round both tips' closing
+    paths, each at 0.95-1.6 x the verdict's distance from a point of a path, in and out of
+    the hand plane."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(21)
+    h = soft.SAMPLE_SPACING
+    hits = 0
+    for _ in range(1000):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        i = 0 if side > 0 else 1
+        s = rng.uniform(0.0, 1.0, size=int(rng.integers(1, 6)))  # along this tip's path
+        tip = soft.arc_points(geom, side, k[i] * s, np.array([geom.finger_length]))[:, 0, :]
+        # each point a little beyond or within the verdict's distance of a point of the path
+        d = rng.normal(size=(len(tip), 3))
+        d *= (h + geom.body) * rng.uniform(0.95, 1.6, size=(len(tip), 1)) / np.linalg.norm(
+            d, axis=1, keepdims=True)
+        local = np.column_stack([tip, np.zeros(len(tip))]) + d
+        fast = soft.finger_clearance(geom, k, local, h)
+        full = soft.finger_clearance(geom, k, local, h, prune=False)
+        assert fast == full
+        hits += full[1]
+    assert 100 < hits < 900  # both verdicts are exercised
+
+
 def test_early_stop_gives_the_collision_verdict_of_the_full_scan():
     """Stopping at the first point that puts the fingers in collision gives the verdict of the
     scan over every point: a collision exactly when the full minimum is in collision, and

@@ -33,6 +33,10 @@ def _tip(k: float, L: float) -> tuple[float, float]:
     return math.sin(kt) / k, (1.0 - math.cos(kt)) / k
 
 
+PATH_GROUPS = 8
+"""Runs of consecutive tip-path points the clearance kernel bounds by a disc each."""
+
+
 @njit(cache=True)
 def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
                       kc: np.ndarray, L: float, mount: np.ndarray, path_points: int, h: float,
@@ -44,8 +48,10 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
 
     The tip's path (the costly part) is measured only for points it could still bring within
     h + body: not once a point is within, not when the point's distance out of the hand plane
-    or from the disc that holds the path (less the path's slack) is already farther
-    (``prune`` False: every point against the whole path, for the tests).
+    or from the disc that holds the path (less the path's slack) is already farther, nor from
+    the discs holding PATH_GROUPS runs of consecutive path points, and of those only the runs
+    whose disc comes nearer than the nearest path point so far (``prune`` False: every point
+    against the whole path, for the tests).
 
     ``early``: return as soon as the cage distance so far has (d - h) - body < 0 (the fingers
     collide, whatever the other points and the sweep say); the distance returned is then that
@@ -58,6 +64,9 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
     slack = np.empty(2)
     tips = np.empty((2, 2))
     disc = np.empty((2, 3))  # centre (e, n) and radius of a disc holding each tip path
+    groups = min(PATH_GROUPS, path_points)
+    runs = np.empty((2, groups, 3))  # the same for runs of consecutive path points
+    near = np.empty(groups)  # a point's distance from each run's disc
     for f in range(2):
         tips[f, 0], tips[f, 1] = _tip(kc[f], L)
         for j in range(path_points):
@@ -69,6 +78,14 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
         for j in range(path_points):
             rad = max(rad, math.hypot(paths[f, j, 0] - cx, paths[f, j, 1] - cy))
         disc[f, 0], disc[f, 1], disc[f, 2] = cx, cy, rad * (1.0 + 1e-9) + 1e-15
+        for g in range(groups):
+            j0, j1 = g * path_points // groups, (g + 1) * path_points // groups
+            cx = 0.5 * (paths[f, j0:j1, 0].min() + paths[f, j0:j1, 0].max())
+            cy = 0.5 * (paths[f, j0:j1, 1].min() + paths[f, j0:j1, 1].max())
+            rad = 0.0
+            for j in range(j0, j1):
+                rad = max(rad, math.hypot(paths[f, j, 0] - cx, paths[f, j, 1] - cy))
+            runs[f, g, 0], runs[f, g, 1], runs[f, g, 2] = cx, cy, rad * (1.0 + 1e-9) + 1e-15
     for i in range(local.shape[0]):
         a, b, c = local[i, 0], local[i, 1], local[i, 2]
         c2 = c * c
@@ -97,10 +114,21 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
                 if not prune or (c2 < safe2 and not within):
                     # else the point is already within, or out of the path's reach
                     far = math.hypot(ue - disc[f, 0], un - disc[f, 1]) - disc[f, 2] - slack[f]
+                    if prune and (far <= 0.0 or far * far + c2 < safe2):
+                        # the runs' discs: a tighter lower bound (each holds its run's points)
+                        lo = np.inf
+                        for g in range(groups):
+                            near[g] = math.hypot(ue - runs[f, g, 0], un - runs[f, g, 1]) - runs[f, g, 2]
+                            lo = min(lo, near[g])
+                        far = max(far, lo - slack[f])
                     if not prune or far <= 0.0 or far * far + c2 < safe2:
                         dp = np.inf
-                        for j in range(path_points):
-                            dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
+                        for g in range(groups):
+                            if prune and near[g] > dp:
+                                continue  # every point of this run is farther than dp already
+                            for j in range(g * path_points // groups,
+                                           (g + 1) * path_points // groups):
+                                dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
                         d2 = min(d2, max(dp - slack[f], 0.0))
             d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
         if not hit:

@@ -53,6 +53,10 @@ POISSON_SLACK = 0.1  # a Poisson cell up to 10 % over the reconstruction cell sa
 # cages matched (bench_cloud.py --scans) and 0.64 x Poisson's nodes; at 1.2 the cup at 3 mm
 # loses its handle and the pitcher at 2 mm gets genus 3
 POISSON_CELL = 1.0
+# objects most of whose points come without a viewpoint (normals oriented along a spanning
+# tree, smoothed across views) keep cells of 0.8 x the cell: at 1.0 the bottle scanned without cameras loses its neck cage
+# (the waist's margin falls below cage.min_margin)
+POISSON_CELL_NO_VIEW = 0.8
 
 
 def import_open3d() -> Any:
@@ -1443,8 +1447,11 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     with _timed(steps, "reconstruct"):
         if method == "poisson":
             depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
+            # most normals oriented towards a camera (outliers may come without a viewpoint)
+            seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
+            fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
-                           poisson_scale(pts, POISSON_CELL * cell, depth))
+                           poisson_scale(pts, fine * cell, depth))
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
     fans = 0

@@ -408,20 +408,28 @@ def test_pruned_sweep_test_agrees_on_points_crowding_the_tip_paths():
     assert 100 < hits < 900  # both verdicts are exercised
 
 
+def _points_round_the_fingers(seed: int, trials: int, most: int):
+    """(geom, h, curls k, points): ``trials`` random curls, each with 1 to ``most`` - 1 random
+    points in the box of every curl (``finger_slab``)."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(seed)
+    h = soft.SAMPLE_SPACING
+    lo, hi = soft.finger_slab(geom, h)
+    for _ in range(trials):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        yield geom, h, k, rng.uniform(lo, hi, size=(int(rng.integers(1, most)), 3))
+
+
 def test_early_stop_gives_the_collision_verdict_of_the_full_scan():
     """Stopping at the first point that puts the fingers in collision gives the verdict of the
     scan over every point: a collision exactly when the full minimum is in collision, and
     otherwise the same distance and sweep verdict, on random points round the closing fingers."""
     from rope_caging.grasp import soft_hand as soft
 
-    geom = soft.SoftGeometry.from_params(P)
-    rng = np.random.default_rng(11)
-    h = soft.SAMPLE_SPACING
-    lo, hi = soft.finger_slab(geom, h)
     stops = 0
-    for _ in range(300):
-        k = rng.uniform(0.0, geom.k_max, size=2)
-        local = rng.uniform(lo, hi, size=(int(rng.integers(1, 40)), 3))
+    for geom, h, k, local in _points_round_the_fingers(11, 300, 40):
         full = soft.finger_clearance(geom, k, local, h)
         early = soft.finger_clearance(geom, k, local, h, early=True)
         collides = (full[0] - h) - geom.body < 0.0
@@ -441,14 +449,8 @@ def test_compiled_clearance_is_the_vectorised_centre_line_distance():
     minimum's ``(d - h) - body < 0``, on random points round the closing fingers."""
     from rope_caging.grasp import soft_hand as soft
 
-    geom = soft.SoftGeometry.from_params(P)
-    rng = np.random.default_rng(9)
-    h = soft.SAMPLE_SPACING
-    lo, hi = soft.finger_slab(geom, h)
     hits = 0
-    for _ in range(200):
-        k = rng.uniform(0.0, geom.k_max, size=2)
-        local = rng.uniform(lo, hi, size=(int(rng.integers(1, 6)), 3))
+    for geom, h, k, local in _points_round_the_fingers(9, 200, 6):
         d = soft.centre_line_distance(geom, k, local)
         near = (d[:, 1].min() - h) - geom.body
         if abs(near) < 1e-9:

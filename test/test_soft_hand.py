@@ -379,6 +379,41 @@ def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
     assert 30 < hits < 270  # both verdicts are exercised
 
 
+def test_pruned_sweep_test_near_the_tip_paths():
+    """Points crowded round the tips' closing paths, where the pruned test skips runs of path
+    points by their bounding discs: the same clearance and verdict as the whole-path test, one
+    point or two at a time (so that some stay clear of the sweep to the end)."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(11)
+    h = soft.SAMPLE_SPACING
+    verdict = (h + geom.body) * 1.05  # the distance at which the verdict turns, and a bit more
+    hits = 0
+    for _ in range(300):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        side = (1.0, -1.0)[int(rng.integers(2))]
+        f = 0 if side > 0 else 1
+        # the tip's path, rebuilt from the finger model: the tip at every curl from 0 to k
+        curls = np.linspace(0.0, k[f], 50)[:, None]
+        e, n = geom.frame(side)
+        L = geom.finger_length
+        s = np.where(curls > 1e-9, np.sin(curls * L) / np.maximum(curls, 1e-12), L)
+        c = np.where(curls > 1e-9, (1.0 - np.cos(curls * L)) / np.maximum(curls, 1e-12), 0.0)
+        path = geom.root(side) + s * e + c * n
+        m = int(rng.integers(1, 3))
+        at = path[rng.integers(len(path), size=m)]
+        r = rng.uniform(0.8, 2.0, size=(m, 1)) * verdict
+        ang = rng.uniform(0.0, 2.0 * math.pi, size=(m, 1))
+        local = np.column_stack([at + r * np.column_stack([np.cos(ang), np.sin(ang)]),
+                                 rng.uniform(-0.5, 0.5, size=m) * verdict])
+        fast = soft.finger_clearance(geom, k, local, h)
+        full = soft.finger_clearance(geom, k, local, h, prune=False)
+        assert fast == full
+        hits += full[1]
+    assert 30 < hits < 270  # both verdicts are exercised
+
+
 def test_compiled_clearance_is_the_vectorised_centre_line_distance():
     """The compiled clearance test measures what ``centre_line_distance`` defines with numpy:
     its cage clearance is that function's column-0 minimum and its verdict the column-1

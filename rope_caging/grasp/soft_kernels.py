@@ -33,6 +33,46 @@ def _tip(k: float, L: float) -> tuple[float, float]:
     return math.sin(kt) / k, (1.0 - math.cos(kt)) / k
 
 
+_BLOCK = 8
+"""Tip-path points per bounding disc in ``_path_min``."""
+
+
+@njit(cache=True)
+def _disc(pts: np.ndarray, a: int, b: int) -> tuple[float, float, float]:
+    """Centre (e, n) and radius of a disc holding the points pts[a:b] (their box's centre; the
+    radius grown so that rounding cannot put a point outside)."""
+    cx = 0.5 * (pts[a:b, 0].min() + pts[a:b, 0].max())
+    cy = 0.5 * (pts[a:b, 1].min() + pts[a:b, 1].max())
+    rad = 0.0
+    for j in range(a, b):
+        rad = max(rad, math.hypot(pts[j, 0] - cx, pts[j, 1] - cy))
+    return cx, cy, rad * (1.0 + 1e-9) + 1e-15
+
+
+@njit(cache=True)
+def _path_min(ue: float, un: float, path: np.ndarray, blocks: np.ndarray, lbs: np.ndarray,
+              n: int, cut: float) -> float:
+    """min over the path points of their distance to (ue, un) where it is at most ``cut``, the
+    same number as the plain scan (inf where every point is farther than ``cut``): runs of
+    points whose disc is no nearer than the minimum so far, or farther than ``cut``, are
+    skipped (each disc's distance is a lower bound on its points'), the run with the nearest
+    disc scanned first."""
+    nb = blocks.shape[0]
+    first = 0
+    for q in range(nb):
+        lbs[q] = math.hypot(ue - blocks[q, 0], un - blocks[q, 1]) - blocks[q, 2]
+        if lbs[q] < lbs[first]:
+            first = q
+    dp = np.inf
+    for r in range(nb):
+        q = (first + r) % nb
+        if lbs[q] >= dp or lbs[q] > cut:
+            continue
+        for j in range(q * _BLOCK, min((q + 1) * _BLOCK, n)):
+            dp = min(dp, math.hypot(ue - path[j, 0], un - path[j, 1]))
+    return dp
+
+
 @njit(cache=True)
 def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
                       kc: np.ndarray, L: float, mount: np.ndarray, path_points: int, h: float,
@@ -54,17 +94,18 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
     slack = np.empty(2)
     tips = np.empty((2, 2))
     disc = np.empty((2, 3))  # centre (e, n) and radius of a disc holding each tip path
+    nb = (path_points + _BLOCK - 1) // _BLOCK
+    blocks = np.empty((2, nb, 3))  # the same disc for each run of _BLOCK consecutive path points
+    lbs = np.empty(nb)
     for f in range(2):
         tips[f, 0], tips[f, 1] = _tip(kc[f], L)
         for j in range(path_points):
             paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
         slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
-        cx = 0.5 * (paths[f, :, 0].min() + paths[f, :, 0].max())
-        cy = 0.5 * (paths[f, :, 1].min() + paths[f, :, 1].max())
-        rad = 0.0
-        for j in range(path_points):
-            rad = max(rad, math.hypot(paths[f, j, 0] - cx, paths[f, j, 1] - cy))
-        disc[f, 0], disc[f, 1], disc[f, 2] = cx, cy, rad * (1.0 + 1e-9) + 1e-15
+        disc[f, 0], disc[f, 1], disc[f, 2] = _disc(paths[f], 0, path_points)
+        for q in range(nb):
+            blocks[f, q, 0], blocks[f, q, 1], blocks[f, q, 2] = _disc(
+                paths[f], q * _BLOCK, min((q + 1) * _BLOCK, path_points))
     for i in range(local.shape[0]):
         a, b, c = local[i, 0], local[i, 1], local[i, 2]
         c2 = c * c
@@ -94,9 +135,15 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
                     # else the point is already within, or out of the path's reach
                     far = math.hypot(ue - disc[f, 0], un - disc[f, 1]) - disc[f, 2] - slack[f]
                     if not prune or far <= 0.0 or far * far + c2 < safe2:
-                        dp = np.inf
-                        for j in range(path_points):
-                            dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
+                        if prune:
+                            # path points farther than this cannot bring the point within
+                            cut = (math.sqrt(max(safe2 - c2, 0.0)) * (1.0 + 1e-9) + slack[f]
+                                   + 1e-15)
+                            dp = _path_min(ue, un, paths[f], blocks[f], lbs, path_points, cut)
+                        else:
+                            dp = np.inf
+                            for j in range(path_points):
+                                dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
                         d2 = min(d2, max(dp - slack[f], 0.0))
             d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
         if not hit:

@@ -379,33 +379,39 @@ def test_pruned_sweep_test_gives_the_verdict_of_the_whole_path():
     assert 30 < hits < 270  # both verdicts are exercised
 
 
-def test_pruned_sweep_test_agrees_on_points_crowding_the_tip_paths():
-    """The pruned test (the path's disc, its runs' discs, runs nearer than the nearest path
-    point so far) gives the full test's answer on points strewn round both tips' closing
-    paths, each at 0.95-1.6 x the verdict's distance from a point of a path, in and out of
-    the hand plane."""
+def test_pruned_sweep_test_near_the_tip_paths():
+    """Points crowded round the tips' closing paths, where the pruned test skips runs of path
+    points by their bounding discs: the same clearance and verdict as the whole-path test, one
+    point or two at a time (so that some stay clear of the sweep to the end)."""
     from rope_caging.grasp import soft_hand as soft
 
     geom = soft.SoftGeometry.from_params(P)
-    rng = np.random.default_rng(21)
+    rng = np.random.default_rng(11)
     h = soft.SAMPLE_SPACING
+    verdict = (h + geom.body) * 1.05  # the distance at which the verdict turns, and a bit more
     hits = 0
-    for _ in range(1000):
+    for _ in range(300):
         k = rng.uniform(0.0, geom.k_max, size=2)
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        i = 0 if side > 0 else 1
-        s = rng.uniform(0.0, 1.0, size=int(rng.integers(1, 6)))  # along this tip's path
-        tip = soft.arc_points(geom, side, k[i] * s, np.array([geom.finger_length]))[:, 0, :]
-        # each point a little beyond or within the verdict's distance of a point of the path
-        d = rng.normal(size=(len(tip), 3))
-        d *= (h + geom.body) * rng.uniform(0.95, 1.6, size=(len(tip), 1)) / np.linalg.norm(
-            d, axis=1, keepdims=True)
-        local = np.column_stack([tip, np.zeros(len(tip))]) + d
+        side = (1.0, -1.0)[int(rng.integers(2))]
+        f = 0 if side > 0 else 1
+        # the tip's path, rebuilt from the finger model: the tip at every curl from 0 to k
+        curls = np.linspace(0.0, k[f], 50)[:, None]
+        e, n = geom.frame(side)
+        L = geom.finger_length
+        s = np.where(curls > 1e-9, np.sin(curls * L) / np.maximum(curls, 1e-12), L)
+        c = np.where(curls > 1e-9, (1.0 - np.cos(curls * L)) / np.maximum(curls, 1e-12), 0.0)
+        path = geom.root(side) + s * e + c * n
+        m = int(rng.integers(1, 3))
+        at = path[rng.integers(len(path), size=m)]
+        r = rng.uniform(0.8, 2.0, size=(m, 1)) * verdict
+        ang = rng.uniform(0.0, 2.0 * math.pi, size=(m, 1))
+        local = np.column_stack([at + r * np.column_stack([np.cos(ang), np.sin(ang)]),
+                                 rng.uniform(-0.5, 0.5, size=m) * verdict])
         fast = soft.finger_clearance(geom, k, local, h)
         full = soft.finger_clearance(geom, k, local, h, prune=False)
         assert fast == full
         hits += full[1]
-    assert 100 < hits < 900  # both verdicts are exercised
+    assert 30 < hits < 270  # both verdicts are exercised
 
 
 def _points_round_the_fingers(seed: int, trials: int, most: int):

@@ -33,8 +33,44 @@ def _tip(k: float, L: float) -> tuple[float, float]:
     return math.sin(kt) / k, (1.0 - math.cos(kt)) / k
 
 
-PATH_GROUPS = 8
-"""Runs of consecutive tip-path points the clearance kernel bounds by a disc each."""
+_BLOCK = 8
+"""Tip-path points per bounding disc in ``_path_min``."""
+
+
+@njit(cache=True)
+def _disc(pts: np.ndarray, a: int, b: int) -> tuple[float, float, float]:
+    """Centre (e, n) and radius of a disc holding the points pts[a:b] (their box's centre; the
+    radius grown so that rounding cannot put a point outside)."""
+    cx = 0.5 * (pts[a:b, 0].min() + pts[a:b, 0].max())
+    cy = 0.5 * (pts[a:b, 1].min() + pts[a:b, 1].max())
+    rad = 0.0
+    for j in range(a, b):
+        rad = max(rad, math.hypot(pts[j, 0] - cx, pts[j, 1] - cy))
+    return cx, cy, rad * (1.0 + 1e-9) + 1e-15
+
+
+@njit(cache=True)
+def _path_min(ue: float, un: float, path: np.ndarray, blocks: np.ndarray, lbs: np.ndarray,
+              n: int, cut: float) -> float:
+    """min over the path points of their distance to (ue, un) where it is at most ``cut``, the
+    same number as the plain scan (inf where every point is farther than ``cut``): runs of
+    points whose disc is no nearer than the minimum so far, or farther than ``cut``, are
+    skipped (each disc's distance is a lower bound on its points'), the run with the nearest
+    disc scanned first."""
+    nb = blocks.shape[0]
+    first = 0
+    for q in range(nb):
+        lbs[q] = math.hypot(ue - blocks[q, 0], un - blocks[q, 1]) - blocks[q, 2]
+        if lbs[q] < lbs[first]:
+            first = q
+    dp = np.inf
+    for r in range(nb):
+        q = (first + r) % nb
+        if lbs[q] >= dp or lbs[q] > cut:
+            continue
+        for j in range(q * _BLOCK, min((q + 1) * _BLOCK, n)):
+            dp = min(dp, math.hypot(ue - path[j, 0], un - path[j, 1]))
+    return dp
 
 
 @njit(cache=True)
@@ -48,10 +84,8 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
 
     The tip's path (the costly part) is measured only for points it could still bring within
     h + body: not once a point is within, not when the point's distance out of the hand plane
-    or from the disc that holds the path (less the path's slack) is already farther, nor from
-    the discs holding PATH_GROUPS runs of consecutive path points, and of those only the runs
-    whose disc comes nearer than the nearest path point so far (``prune`` False: every point
-    against the whole path, for the tests).
+    or from the disc that holds the path (less the path's slack) is already farther
+    (``prune`` False: every point against the whole path, for the tests).
 
     ``early``: return as soon as the cage distance so far has (d - h) - body < 0 (the fingers
     collide, whatever the other points and the sweep say); the distance returned is then that
@@ -64,28 +98,18 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
     slack = np.empty(2)
     tips = np.empty((2, 2))
     disc = np.empty((2, 3))  # centre (e, n) and radius of a disc holding each tip path
-    groups = min(PATH_GROUPS, path_points)
-    runs = np.empty((2, groups, 3))  # the same for runs of consecutive path points
-    near = np.empty(groups)  # a point's distance from each run's disc
+    nb = (path_points + _BLOCK - 1) // _BLOCK
+    blocks = np.empty((2, nb, 3))  # the same disc for each run of _BLOCK consecutive path points
+    lbs = np.empty(nb)
     for f in range(2):
         tips[f, 0], tips[f, 1] = _tip(kc[f], L)
         for j in range(path_points):
             paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
         slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
-        cx = 0.5 * (paths[f, :, 0].min() + paths[f, :, 0].max())
-        cy = 0.5 * (paths[f, :, 1].min() + paths[f, :, 1].max())
-        rad = 0.0
-        for j in range(path_points):
-            rad = max(rad, math.hypot(paths[f, j, 0] - cx, paths[f, j, 1] - cy))
-        disc[f, 0], disc[f, 1], disc[f, 2] = cx, cy, rad * (1.0 + 1e-9) + 1e-15
-        for g in range(groups):
-            j0, j1 = g * path_points // groups, (g + 1) * path_points // groups
-            cx = 0.5 * (paths[f, j0:j1, 0].min() + paths[f, j0:j1, 0].max())
-            cy = 0.5 * (paths[f, j0:j1, 1].min() + paths[f, j0:j1, 1].max())
-            rad = 0.0
-            for j in range(j0, j1):
-                rad = max(rad, math.hypot(paths[f, j, 0] - cx, paths[f, j, 1] - cy))
-            runs[f, g, 0], runs[f, g, 1], runs[f, g, 2] = cx, cy, rad * (1.0 + 1e-9) + 1e-15
+        disc[f, 0], disc[f, 1], disc[f, 2] = _disc(paths[f], 0, path_points)
+        for q in range(nb):
+            blocks[f, q, 0], blocks[f, q, 1], blocks[f, q, 2] = _disc(
+                paths[f], q * _BLOCK, min((q + 1) * _BLOCK, path_points))
     for i in range(local.shape[0]):
         a, b, c = local[i, 0], local[i, 1], local[i, 2]
         c2 = c * c
@@ -114,20 +138,15 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
                 if not prune or (c2 < safe2 and not within):
                     # else the point is already within, or out of the path's reach
                     far = math.hypot(ue - disc[f, 0], un - disc[f, 1]) - disc[f, 2] - slack[f]
-                    if prune and (far <= 0.0 or far * far + c2 < safe2):
-                        # the runs' discs: a tighter lower bound (each holds its run's points)
-                        lo = np.inf
-                        for g in range(groups):
-                            near[g] = math.hypot(ue - runs[f, g, 0], un - runs[f, g, 1]) - runs[f, g, 2]
-                            lo = min(lo, near[g])
-                        far = max(far, lo - slack[f])
                     if not prune or far <= 0.0 or far * far + c2 < safe2:
-                        dp = np.inf
-                        for g in range(groups):
-                            if prune and near[g] > dp:
-                                continue  # every point of this run is farther than dp already
-                            for j in range(g * path_points // groups,
-                                           (g + 1) * path_points // groups):
+                        if prune:
+                            # path points farther than this cannot bring the point within
+                            cut = (math.sqrt(max(safe2 - c2, 0.0)) * (1.0 + 1e-9) + slack[f]
+                                   + 1e-15)
+                            dp = _path_min(ue, un, paths[f], blocks[f], lbs, path_points, cut)
+                        else:
+                            dp = np.inf
+                            for j in range(path_points):
                                 dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
                         d2 = min(d2, max(dp - slack[f], 0.0))
             d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))

@@ -588,6 +588,38 @@ def test_nearest_as_tree_picks_the_k_d_trees_point():
     assert ties > 100
 
 
+def test_nearest_value_as_tree_gives_the_k_d_trees_value():
+    """routes.nearest_value_as_tree against vals[cKDTree(P).query(X)[1]]: the same values for
+    every query, on skeletons as _skeleton_field makes them (each segment's start repeats its
+    parent's centroid with the same value) and on points with near-ties of different values
+    (where the tree must be asked); both kinds of ties occur."""
+    from scipy.spatial import cKDTree
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(3)
+    same = differ = 0
+    for k in range(80):
+        n = int(rng.integers(2, 60))
+        c = np.cumsum(rng.normal(size=(n, 3)), axis=0) * 10.0 ** rng.uniform(-3, 0)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
+        m = rng.integers(1, 5, n - 1)
+        seg = np.repeat(np.arange(n - 1), m)
+        u = (np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m)
+        P = np.vstack([c[seg] + u[:, None] * (c[seg + 1] - c[seg]), c])
+        vals = np.concatenate([s[seg] + u * (s[seg + 1] - s[seg]), s])
+        X = c[rng.integers(0, n, 400)] + rng.normal(size=(400, 3)) * 10.0 ** rng.uniform(-4, -1)
+        if k % 2:  # grid-rounded points and queries: exact ties between distinct values
+            P, X = np.round(P, 1), np.round(X, 1)
+        j, sq, tie = routes._nearest_kernel(P, X, routes.TIE_REL)
+        rows = np.flatnonzero(tie)
+        real = routes._value_ties(P, vals, X, rows, j, sq, routes.TIE_REL)
+        same += int((~real).sum())
+        differ += int(real.sum())
+        ref = vals[cKDTree(P).query(X)[1]]
+        assert np.array_equal(routes.nearest_value_as_tree(P, vals, X), ref), k
+    assert same > 100 and differ > 10
+
+
 def test_level_counts_by_guess_are_searchsorteds():
     """routes._level_crossings with ``guess`` (routes.FAST) returns the searchsorted version's
     arrays exactly, on evenly spaced levels as _reeb makes them, values on levels and infinite

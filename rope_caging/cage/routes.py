@@ -890,8 +890,9 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
     u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
     pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
     sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
-    j = nearest_as_tree(pts, VS) if FAST else cKDTree(pts).query(VS)[1]  # the tree's pick on ties
-    return sv[j]
+    if FAST:  # the tree's pick on ties where the tied points' arc lengths differ
+        return nearest_value_as_tree(pts, sv, VS)
+    return sv[cKDTree(pts).query(VS)[1]]
 
 
 NEAREST_BLOCK = 16  # nearest: points per bounding box
@@ -937,6 +938,54 @@ def nearest_as_tree(pts: np.ndarray, X: np.ndarray) -> np.ndarray:
         from scipy.spatial import cKDTree
         j[tie] = cKDTree(pts).query(X[tie])[1]
     return j
+
+
+def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``vals[cKDTree(pts).query(X)[1]]``: :func:`nearest_as_tree`, whose tree is asked only for
+    the near-ties where a tied point's value differs from the nearest one's (where the tree's pick
+    matters; a skeleton's repeated points, a segment's start and its centroid, carry one value)."""
+    pts = np.ascontiguousarray(pts, float)
+    X = np.ascontiguousarray(X, float)
+    vals = np.ascontiguousarray(vals, float)
+    j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
+    rows = np.flatnonzero(tie)
+    if len(rows):
+        rows = rows[_value_ties(pts, vals, X, rows, j, sq, TIE_REL)]
+    if len(rows):
+        from scipy.spatial import cKDTree
+        j[rows] = cKDTree(pts).query(X[rows])[1]
+    return vals[j]
+
+
+@njit(cache=True)
+def _value_ties(pts, vals, X, rows, idx, best, rel):
+    """Per row q of ``rows``: whether a point other than idx[q] within ``_nearest_kernel``'s tie
+    range of best[q] (its squared distance, the same sums) has a value other than vals[idx[q]]."""
+    M, B = len(pts), NEAREST_BLOCK
+    nb = (M + B - 1) // B
+    lo, hi = _block_boxes(pts, B)
+    out = np.zeros(len(rows), dtype=np.bool_)
+    for r in range(len(rows)):
+        q = rows[r]
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        bj, lim = idx[q], best[q] * (1.0 + rel) + 1e-300
+        v = vals[bj]
+        for k in range(nb):
+            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
+            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
+            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
+            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
+                continue
+            for i in range(k * B, min(M, k * B + B)):
+                if i == bj or vals[i] == v:
+                    continue
+                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
+                if d0 * d0 + d1 * d1 + d2 * d2 <= lim:
+                    out[r] = True
+                    break
+            if out[r]:
+                break
+    return out
 
 
 @njit(cache=True)

@@ -268,6 +268,44 @@ def test_side_graph_is_the_sides_own_adjacency():
     assert np.isfinite(a[0]) and a == b
 
 
+def test_heap_dijkstra_gives_scipys_distances():
+    """routes.side_field with routes.FAST (its own Dijkstra) against the reference (scipy's on
+    a sparse matrix with a virtual source), bit for bit: on a bottle's sides, and on random
+    graphs with zero-length edges, lengths of very different sizes (rounding at every sum),
+    equal-length paths and vertices that no source reaches."""
+    from rope_caging.cage import routes
+
+    def both(*args, **kw):
+        fast = routes.side_field(*args, **kw)
+        routes.FAST = False
+        try:
+            ref = routes.side_field(*args, **kw)
+        finally:
+            routes.FAST = True
+        assert np.array_equal(fast, ref)
+        return fast
+
+    for fraction in (0.2, 0.6):
+        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
+        assert np.isfinite(both(VS, ES, ring, boundary)).all()
+    rng = np.random.default_rng(8)
+    unreached = 0
+    for k in range(60):
+        n = int(rng.integers(2, 300))
+        VS = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3, 1, (n, 1))
+        if k % 3 == 0:
+            VS = np.round(VS, 1)  # coincident vertices: zero-length edges, equal sums
+        E = np.unique(np.sort(rng.integers(0, n, (int(rng.integers(1, 3 * n)), 2)), axis=1), axis=0)
+        ES = E[E[:, 0] != E[:, 1]]
+        if not len(ES):
+            continue
+        boundary = np.unique(rng.integers(0, n, int(rng.integers(1, 6))))
+        ring = rng.normal(size=(int(rng.integers(3, 20)), 3))
+        f = both(VS, ES, ring, boundary)
+        unreached += int(np.isinf(f).sum())
+    assert unreached > 0
+
+
 def test_flood_within_is_the_connected_component():
     """routes._flood_within from a vertex of a superlevel set reaches exactly the vertices of
     its connected component (scipy's labelling of the set's edges), on a bottle's side, also

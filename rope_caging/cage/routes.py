@@ -471,6 +471,11 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
         ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
         weights = np.concatenate([w, w])[order]
     d0 = nearest(ring, VS[boundary])[1] if FAST else cKDTree(ring).query(VS[boundary])[0]
+    if FAST:  # the same distances without the sparse matrix (see _dijkstra_kernel)
+        return _dijkstra_kernel(np.ascontiguousarray(ptr, np.int64),
+                                np.ascontiguousarray(idx, np.int64),
+                                np.ascontiguousarray(weights, float),
+                                np.ascontiguousarray(boundary, np.int64), np.maximum(d0, 1e-300))
     # one virtual source (row n) joined to every boundary vertex by its distance to the ring
     indptr = np.concatenate([ptr, [ptr[-1] + len(boundary)]])
     indices = np.concatenate([idx, boundary])
@@ -478,6 +483,72 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
     g = sp.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
     f = dijkstra(g, directed=True, indices=n)[:n]
     return f
+
+
+@njit(cache=True)
+def _dijkstra_kernel(ptr, idx, weights, sources, d0):
+    """``side_field``'s scipy Dijkstra from a virtual source joined to ``sources`` by d0 (>= 0),
+    over the CSR graph (ptr, idx) with a length (>= 0) per entry: the same distances, by a binary
+    heap. Float addition is monotone and never decreases a distance by a length >= 0, so every
+    Dijkstra settles each vertex at the same value, min over its neighbours u of d(u) + w (the
+    sums along the shortest paths, added from the source on)."""
+    n = len(ptr) - 1
+    dist = np.full(n, np.inf)
+    done = np.zeros(n, dtype=np.bool_)
+    cap = len(sources) + len(idx) + 1
+    hk = np.empty(cap)
+    hv = np.empty(cap, dtype=np.int64)
+    size = 0
+    for i in range(len(sources)):
+        v = sources[i]
+        d = 0.0 + d0[i]  # the virtual source's distance 0 plus its edge, as scipy adds it
+        if d < dist[v]:
+            dist[v] = d
+            # push (d, v)
+            j = size
+            size += 1
+            while j > 0:
+                p = (j - 1) >> 1
+                if hk[p] <= d:
+                    break
+                hk[j], hv[j] = hk[p], hv[p]
+                j = p
+            hk[j], hv[j] = d, v
+    while size > 0:
+        d, v = hk[0], hv[0]
+        size -= 1
+        if size > 0:  # sift the last entry down from the root
+            kd, kv = hk[size], hv[size]
+            j = 0
+            while True:
+                c = 2 * j + 1
+                if c >= size:
+                    break
+                if c + 1 < size and hk[c + 1] < hk[c]:
+                    c += 1
+                if hk[c] >= kd:
+                    break
+                hk[j], hv[j] = hk[c], hv[c]
+                j = c
+            hk[j], hv[j] = kd, kv
+        if done[v] or d > dist[v]:
+            continue
+        done[v] = True
+        for q in range(ptr[v], ptr[v + 1]):
+            u = idx[q]
+            nd = d + weights[q]
+            if nd < dist[u] and not done[u]:
+                dist[u] = nd
+                j = size
+                size += 1
+                while j > 0:
+                    p = (j - 1) >> 1
+                    if hk[p] <= nd:
+                        break
+                    hk[j], hv[j] = hk[p], hv[p]
+                    j = p
+                hk[j], hv[j] = nd, u
+    return dist
 
 
 def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,

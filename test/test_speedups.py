@@ -1,5 +1,7 @@
 """The speed-ups change no result: plans with ``stretch.FAST`` on and off (the reference code)
 give the same rings and the same grasps, and the stretch kernel the same sleeves."""
+import math
+
 import numpy as np
 import pytest
 
@@ -304,6 +306,42 @@ def test_heap_dijkstra_gives_scipys_distances():
         f = both(VS, ES, ring, boundary)
         unreached += int(np.isinf(f).sum())
     assert unreached > 0
+
+
+def test_blocked_hausdorff_is_the_k_d_trees():
+    """rank.hausdorff with stretch.FAST (_directed_sq: boxes of consecutive points and the early
+    break) against the reference (cKDTree queries both ways), bit for bit: on loops offset and tilted by very different amounts, loops on a
+    grid (equal distances), a loop against itself and against a few points, and a loop with a
+    block of points moved far away."""
+    from scipy.spatial import cKDTree
+    from rope_caging.cage import rank
+
+    rng = np.random.default_rng(4)
+    for k in range(150):
+        n, m = int(rng.integers(1, 500)), int(rng.integers(1, 500))
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        u = np.sort(rng.uniform(0, 2 * np.pi, m))
+        A = np.column_stack([np.cos(t), np.sin(t), 0.1 * np.sin(2 * t)])
+        B = np.column_stack([np.cos(u), np.sin(u), 0.05 * np.sin(3 * u)]) * rng.uniform(0.8, 1.2)
+        B = B + rng.normal(size=3) * 10.0 ** rng.uniform(-5, 0.5)
+        if k % 4 == 0:
+            A, B = np.round(A, 1), np.round(B, 1)
+        if k % 10 == 1:
+            B = A.copy()
+        ref = max(cKDTree(B).query(A)[0].max(), cKDTree(A).query(B)[0].max())
+        assert rank.hausdorff(A, B) == ref, k
+        stretch.FAST = False
+        try:
+            assert rank.hausdorff(A, B) == ref
+        finally:
+            stretch.FAST = True
+        for x, y in ((A, B), (B, A)):
+            assert math.sqrt(rank._directed_sq(x, y)) == cKDTree(y).query(x)[0].max(), k
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    A = np.column_stack([np.cos(t), np.sin(t), 0 * t])
+    B = A * 1.01
+    B[200:216] += 50.0
+    assert rank.hausdorff(A, B) == max(cKDTree(B).query(A)[0].max(), cKDTree(A).query(B)[0].max())
 
 
 def test_flood_within_is_the_connected_component():

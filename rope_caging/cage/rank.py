@@ -197,33 +197,58 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
     return float(max(da.max(), db.max()))
 
 
+HAUSDORFF_BLOCK = 16  # _directed_sq: points of b per bounding box
+
+
 @njit(cache=True)
 def _directed_sq(a, b):
-    """max over a of the squared distance to the nearest point of b, exactly, with the early
-    break of Taha & Hanbury (2015): the scan for a point stops at the first b closer than the
-    largest distance so far (that point cannot raise the maximum). a and b are points along
-    polylines, so each scan starts at the previous point's nearest b and walks both ways:
-    the break comes after a few points, not |b|."""
+    """max over a of the squared distance to the nearest point of b, exactly (each point's
+    nearest squared distance by the sums the k-d tree adds, wherever it can raise the maximum),
+    over blocks of HAUSDORFF_BLOCK consecutive points of b with their bounding boxes: a block
+    whose box is farther than the nearest point found so far is skipped (with a relative margin
+    far above round-off), and the scan for a point stops at the first b closer than the largest
+    distance so far (Taha & Hanbury 2015: that point cannot raise the maximum). Blocks are
+    visited outward from the previous point's nearest one (a and b are points along polylines:
+    the break comes after a few blocks)."""
     nb = len(b)
+    B = HAUSDORFF_BLOCK
+    nk = (nb + B - 1) // B
+    lo = np.full((nk, 3), np.inf)
+    hi = np.full((nk, 3), -np.inf)
+    for j in range(nb):
+        k = j // B
+        for c in range(3):
+            lo[k, c] = min(lo[k, c], b[j, c])
+            hi[k, c] = max(hi[k, c], b[j, c])
     best = 0.0
-    j0 = 0
+    k0 = 0
     for i in range(len(a)):
         ax, ay, az = a[i, 0], a[i, 1], a[i, 2]
         dmin = np.inf
-        jmin = j0
-        for r in range(nb):
-            j = j0 + (r + 1) // 2 if r % 2 == 1 else j0 - r // 2  # j0, j0+1, j0-1, j0+2, ...
-            j = j % nb
-            dx = ax - b[j, 0]
-            dy = ay - b[j, 1]
-            dz = az - b[j, 2]
-            d = dx * dx + dy * dy + dz * dz
-            if d < dmin:
-                dmin = d
-                jmin = j
-                if d < best:
-                    break
-        j0 = jmin
+        kmin = k0
+        stop = False
+        for r in range(nk):
+            k = k0 + (r + 1) // 2 if r % 2 == 1 else k0 - r // 2  # k0, k0+1, k0-1, k0+2, ...
+            k = k % nk
+            g0 = max(lo[k, 0] - ax, 0.0, ax - hi[k, 0])
+            g1 = max(lo[k, 1] - ay, 0.0, ay - hi[k, 1])
+            g2 = max(lo[k, 2] - az, 0.0, az - hi[k, 2])
+            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > dmin:
+                continue  # every point of the block is farther than the nearest so far
+            for j in range(k * B, min(nb, k * B + B)):
+                dx = ax - b[j, 0]
+                dy = ay - b[j, 1]
+                dz = az - b[j, 2]
+                d = dx * dx + dy * dy + dz * dz
+                if d < dmin:
+                    dmin = d
+                    kmin = k
+                    if d < best:
+                        stop = True
+                        break
+            if stop:
+                break
+        k0 = kmin
         if dmin > best:
             best = dmin
     return best

@@ -619,9 +619,10 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         ex = math.inf
         for N in (n_fit[j], n_grad[j]):
             a3 = np.array([1.0, 0.0, 0.0]) if abs(N[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-            u = np.cross(N, a3)
+            u = cross3(N, a3) if FAST else np.cross(N, a3)
             u /= np.linalg.norm(u)
-            ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
+            w = cross3(N, u) if FAST else np.cross(N, u)
+            ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, w])))
         wid[j] = max(wid[j], ex)
     cost, cost_w = val.copy(), wid.copy()  # own values, then max(own, best child) (_branch_costs)
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
@@ -646,20 +647,23 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         # the most promising first (the lowest rope below them), at most MAX_JUMPS
         jumps = sorted((j for j in jumps if above[j] > below[j] * (1 + 1e-3)), key=lambda j: below[j])
         jumps = set(jumps[:MAX_JUMPS])
+        ES64 = np.ascontiguousarray(ES, dtype=np.int64) if FAST else ES
         for k in sorted({int(glev[j]) for j in jumps}):
             sel = [j for j in jumps if glev[j] == k]
             keep = f >= levels[k]
-            sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
             if not FAST:
+                sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
                 _, lab = connected_components(sp.coo_matrix(
                     (np.ones(len(sub)), (sub[:, 0], sub[:, 1])), shape=(nv, nv)), directed=False)
             for j in sel:
                 # the superlevel component holding the group: a flood within ``keep`` over the
                 # side's adjacency reaches the same vertices as the labelling of ``sub``
-                comp = _flood_within(ptr, idx, keep, int(rep[j])) if FAST else \
-                    keep & (lab == lab[rep[j]])
-                loc = np.cumsum(comp) - 1
-                es = loc[sub[comp[sub[:, 0]]]]
+                if FAST:
+                    comp, es = _component_edges(ptr, idx, keep, int(rep[j]), ES64)
+                else:
+                    comp = keep & (lab == lab[rep[j]])
+                    loc = np.cumsum(comp) - 1
+                    es = loc[sub[comp[sub[:, 0]]]]
                 K = P[starts[j]:ends[j]]
                 # worth it only below the tip's largest rope (and the best route so far)
                 b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], min(stop, above[j]), stop_w)
@@ -709,6 +713,33 @@ def _level_groups(lev_ptr, root, nv):
         order[count[g[j]]] = j
         count[g[j]] += 1
     return keys[:G].copy(), g, order
+
+
+@njit(cache=True)
+def _component_edges(ptr, idx, allowed, start, E):
+    """(mask, edges in its local ids): ``_flood_within``'s component, and the edges of E with
+    both ends in it in their order (the ids ``np.cumsum(mask) - 1``), as _reeb's reference
+    takes them from the edges within ``allowed``: an edge within allowed with one end in the
+    component has the other end in it too."""
+    comp = _flood_within(ptr, idx, allowed, start)
+    loc = np.empty(len(comp), dtype=np.int64)
+    c = 0
+    for v in range(len(comp)):
+        loc[v] = c
+        if comp[v]:
+            c += 1
+    n = 0
+    for e in range(len(E)):
+        if comp[E[e, 0]] and allowed[E[e, 1]]:
+            n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    n = 0
+    for e in range(len(E)):
+        a, b = E[e, 0], E[e, 1]
+        if comp[a] and allowed[b]:
+            out[n, 0], out[n, 1] = loc[a], loc[b]
+            n += 1
+    return comp, out
 
 
 @njit(cache=True)
@@ -937,9 +968,9 @@ def _by_angle(K: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Points ordered by their angle about their centroid in the plane at right angles to n (a
     level section as a closed polygon, to close plane sections across the level)."""
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(n, a)
+    u = cross3(n, a) if FAST else np.cross(n, a)
     u /= np.linalg.norm(u)
-    w = np.cross(n, u)
+    w = cross3(n, u) if FAST else np.cross(n, u)
     Q = K - K.mean(axis=0)
     return K[np.argsort(np.arctan2(Q @ w, Q @ u))]
 

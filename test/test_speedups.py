@@ -519,7 +519,8 @@ def test_nearest_and_bounded_distances_match_the_kd_tree():
 
 
 def test_support_boxes_and_norms_kernels_give_the_reference_bits(cage_reference):
-    """routes._support (one kernel: frames, projections, maxima), thickness.triangle_boxes and
+    """routes._support (one kernel for two normals: frames, projections, maxima; groups sorted,
+    interleaved and empty), thickness.triangle_boxes and
     routes.edge_norms with routes.FAST against the reference code, bit for bit."""
     from rope_caging.cage import routes, thickness
 
@@ -532,8 +533,17 @@ def test_support_boxes_and_norms_kernels_give_the_reference_bits(cage_reference)
         N /= np.linalg.norm(N, axis=1, keepdims=True)
         if k % 3 == 0:
             N[: G // 2] = [rng.choice([-1.0, 1.0]), 0.0, 0.0]  # the frame's other branch
-        fast = routes._support(P, g, G, N, routes.DIRS)
-        assert np.array_equal(fast, cage_reference(routes._support, P, g, G, N, routes.DIRS)), k
+        N2 = rng.normal(size=(G, 3))
+        N2 /= np.linalg.norm(N2, axis=1, keepdims=True)
+        if k % 4 == 1:
+            g = rng.permutation(g)  # groups interleaved: the kernel keeps a group's run only
+        if k % 5 == 2:
+            g = g[g != G // 2]  # a group without points
+            P = P[: len(g)]
+        fast = routes._support(P, g, G, (N, N2), routes.DIRS)
+        ref = cage_reference(routes._support, P, g, G, (N, N2), routes.DIRS)
+        assert len(fast) == len(ref) == 2
+        assert all(np.array_equal(a, b) for a, b in zip(fast, ref)), k
     m = shapes.mug(faces_hint=3000)
     surface, _ = prepare_mesh(m.vertices, m.faces, Params())
     for a, b in zip(thickness.triangle_boxes(surface.vertices, surface.faces),
@@ -660,6 +670,9 @@ def test_nearest_as_tree_picks_the_k_d_trees_point():
         if k % 2:
             D = np.vstack([D, rng.uniform(-1.3, 1.3, (300, 3)) * s])
         assert np.array_equal(routes.nearest_as_tree(P, D), cKDTree(P).query(D)[1]), k
+        j, d = routes.nearest_and_distance_as_tree(P, D)
+        assert np.array_equal(j, cKDTree(P).query(D)[1]), k
+        assert np.array_equal(d, routes.nearest(P, D)[1]), k
         ties += int(routes._nearest_kernel(P, D, routes.TIE_REL)[2].sum())
     assert ties > 100
 

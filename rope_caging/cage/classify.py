@@ -534,7 +534,7 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
         q = s.points(surface)
         if tree is None:  # the tree's index on ties (it picks the side), the same distances
-            j, d = routes.nearest_as_tree(D, q), routes.nearest(D, q)[1]
+            j, d = routes.nearest_and_distance_as_tree(D, q)
         else:
             d, j = tree.query(q)
         if d.max() > 2.0 * delta:

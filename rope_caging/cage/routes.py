@@ -395,19 +395,25 @@ def _find_compress(parent, x):
 
 
 
-def _support(P: np.ndarray, g: np.ndarray, n_groups: int, N: np.ndarray, dirs: np.ndarray
-             ) -> np.ndarray:
-    """Support values (G, K) of each group's points projected along its unit vector N[g] onto a
-    plane, in the K in-plane directions ``dirs`` (2, K); -inf for a group without points."""
-    if FAST:  # the in-plane frames, projections and support values in one pass
-        return group_support_kernel(P, g, n_groups, N, dirs[0], dirs[1])
-    a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    u = np.cross(N, a)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    w = np.cross(N, u)
-    x = np.einsum("ij,ij->i", P, u[g])
-    y = np.einsum("ij,ij->i", P, w[g])
-    return support_kernel(x, y, g, n_groups, dirs[0], dirs[1])
+def _support(P: np.ndarray, g: np.ndarray, n_groups: int, normals: tuple, dirs: np.ndarray
+             ) -> list[np.ndarray]:
+    """Per unit-vector array N of ``normals`` (two of them): support values (G, K) of each
+    group's points projected along N[g] onto a plane, in the K in-plane directions ``dirs``
+    (2, K); -inf for a group without points."""
+    if FAST:  # the in-plane frames, projections and support values of both in one pass
+        out = group_support_kernel(P, g, n_groups, normals[0], normals[1], dirs[0], dirs[1])
+        return [out[0], out[1]]
+    res = []
+    for N in normals:
+        a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
+                     np.array([[0.0, 1.0, 0.0]]))
+        u = np.cross(N, a)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        w = np.cross(N, u)
+        x = np.einsum("ij,ij->i", P, u[g])
+        y = np.einsum("ij,ij->i", P, w[g])
+        res.append(support_kernel(x, y, g, n_groups, dirs[0], dirs[1]))
+    return res
 
 
 @njit(cache=True)
@@ -424,15 +430,13 @@ def support_kernel(x, y, g, n_groups, cs, sn):
 
 
 @njit(cache=True)
-def group_support_kernel(P, g, n_groups, N, cs, sn):
-    """``_support`` operation for operation: the frame (u, w) of each group by np.cross and a row
-    norm (squares added in order), the in-plane coordinates by einsum's order for three terms
-    ((x0 u0 + x2 u2) + x1 u1, numpy's pairing of a length-3 product sum), then
-    ``support_kernel``'s maxima."""
-    K = len(cs)
-    U = np.empty((n_groups, 3))
-    W = np.empty((n_groups, 3))
-    for r in range(n_groups):
+def _frames(N):
+    """The in-plane frame (u, w) of each unit vector N by np.cross and a row norm (squares
+    added in order), as ``_support``'s reference makes it."""
+    G = len(N)
+    U = np.empty((G, 3))
+    W = np.empty((G, 3))
+    for r in range(G):
         n0, n1, n2 = N[r, 0], N[r, 1], N[r, 2]
         if abs(n0) < 0.9:
             a0, a1, a2 = 1.0, 0.0, 0.0
@@ -443,15 +447,49 @@ def group_support_kernel(P, g, n_groups, N, cs, sn):
         u0, u1, u2 = u0 / nrm, u1 / nrm, u2 / nrm
         U[r, 0], U[r, 1], U[r, 2] = u0, u1, u2
         W[r, 0], W[r, 1], W[r, 2] = n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0
-    out = np.full((n_groups, K), -np.inf)
-    for i in range(len(g)):
+    return U, W
+
+
+@njit(cache=True)
+def group_support_kernel(P, g, n_groups, N1, N2, cs, sn):
+    """``_support`` of two normal arrays operation for operation: the frames (``_frames``), the
+    in-plane coordinates by einsum's order for three terms ((x0 u0 + x2 u2) + x1 u1, numpy's
+    pairing of a length-3 product sum), then ``support_kernel``'s maxima (a select: the same
+    values), kept in two rows of K while consecutive points share a group."""
+    K = len(cs)
+    U1, W1 = _frames(N1)
+    U2, W2 = _frames(N2)
+    out = np.full((2, n_groups, K), -np.inf)
+    s1 = np.empty(K)
+    s2 = np.empty(K)
+    n = len(g)
+    i = 0
+    while i < n:
         r = g[i]
-        x = (P[i, 0] * U[r, 0] + P[i, 2] * U[r, 2]) + P[i, 1] * U[r, 1]
-        y = (P[i, 0] * W[r, 0] + P[i, 2] * W[r, 2]) + P[i, 1] * W[r, 1]
+        j = i
+        while j < n and g[j] == r:
+            j += 1
         for k in range(K):
-            v = x * cs[k] + y * sn[k]
-            if v > out[r, k]:
-                out[r, k] = v
+            s1[k], s2[k] = out[0, r, k], out[1, r, k]
+        u10, u11, u12 = U1[r, 0], U1[r, 1], U1[r, 2]
+        w10, w11, w12 = W1[r, 0], W1[r, 1], W1[r, 2]
+        u20, u21, u22 = U2[r, 0], U2[r, 1], U2[r, 2]
+        w20, w21, w22 = W2[r, 0], W2[r, 1], W2[r, 2]
+        for q in range(i, j):
+            p0, p1, p2 = P[q, 0], P[q, 1], P[q, 2]
+            x1 = (p0 * u10 + p2 * u12) + p1 * u11
+            y1 = (p0 * w10 + p2 * w12) + p1 * w11
+            x2 = (p0 * u20 + p2 * u22) + p1 * u21
+            y2 = (p0 * w20 + p2 * w22) + p1 * w21
+            for k in range(K):
+                v = x1 * cs[k] + y1 * sn[k]
+                s1[k] = v if v > s1[k] else s1[k]
+            for k in range(K):
+                v = x2 * cs[k] + y2 * sn[k]
+                s2[k] = v if v > s2[k] else s2[k]
+        for k in range(K):
+            out[0, r, k], out[1, r, k] = s1[k], s2[k]
+        i = j
     return out
 
 
@@ -814,8 +852,7 @@ def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
     gn = np.linalg.norm(grad, axis=1, keepdims=True)
     n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
     val_n, wid_n = [], []
-    for N in (n_fit, n_grad):
-        sup = _support(Q, g, G, N, DIRS)
+    for sup in _support(Q, g, G, (n_fit, n_grad), DIRS):
         val_n.append(PERIM_LOW * sup.sum(axis=1))
         wid_n.append(width_low(sup.T))
     return c, Q, n_fit, n_grad, val_n, wid_n
@@ -1033,30 +1070,43 @@ def nearest_as_tree(pts: np.ndarray, X: np.ndarray) -> np.ndarray:
     ``cKDTree(pts).query(X)[1]`` gives: :func:`nearest`'s scan, which also keeps the second
     nearest; the rows where that one is within ``TIE_REL`` of the nearest (near-ties, where the
     tree's choice depends on its traversal) are asked of the tree itself."""
+    return nearest_and_distance_as_tree(pts, X)[0]
+
+
+def nearest_and_distance_as_tree(pts: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`nearest_as_tree`'s index, :func:`nearest`'s distance [m]) from one scan: the
+    nearest squared distance is the same whichever of the tied points the tree picks."""
     pts = np.ascontiguousarray(pts, float)
     X = np.ascontiguousarray(X, float)
-    j, _, tie = _nearest_kernel(pts, X, TIE_REL)
+    j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
     if tie.any():
         from scipy.spatial import cKDTree
         j[tie] = cKDTree(pts).query(X[tie])[1]
-    return j
+    return j, np.sqrt(sq)
 
 
 def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``vals[cKDTree(pts).query(X)[1]]``: :func:`nearest_as_tree`, whose tree is asked only for
-    the near-ties where a tied point's value differs from the nearest one's (where the tree's pick
-    matters; a skeleton's repeated points, a segment's start and its centroid, carry one value)."""
+    """``vals[cKDTree(pts).query(X)[1]]``: :func:`nearest_as_tree`'s scan over the distinct
+    (point, value) rows, whose tree (over all of ``pts``) is asked only for the near-ties where a
+    tied point's value differs from the nearest one's (where the tree's pick matters; a
+    skeleton's repeated points, a segment's start and its parent's centroid, carry one value)."""
     pts = np.ascontiguousarray(pts, float)
     X = np.ascontiguousarray(X, float)
     vals = np.ascontiguousarray(vals, float)
-    j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
+    # the scan over the distinct (point, value) rows in their order: repeats change neither the
+    # nearest distance nor the values within its tie range
+    _, first = np.unique(np.column_stack([pts, vals]), axis=0, return_index=True)
+    keep = np.sort(first)
+    P, W = np.ascontiguousarray(pts[keep]), np.ascontiguousarray(vals[keep])
+    j, sq, tie = _nearest_kernel(P, X, TIE_REL)
+    out = W[j]
     rows = np.flatnonzero(tie)
     if len(rows):
-        rows = rows[_value_ties(pts, vals, X, rows, j, sq, TIE_REL)]
+        rows = rows[_value_ties(P, W, X, rows, j, sq, TIE_REL)]
     if len(rows):
         from scipy.spatial import cKDTree
-        j[rows] = cKDTree(pts).query(X[rows])[1]
-    return vals[j]
+        out[rows] = vals[cKDTree(pts).query(X[rows])[1]]
+    return out
 
 
 @njit(cache=True)

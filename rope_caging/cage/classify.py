@@ -531,10 +531,18 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         dist, _ = tree.query(V[near], distance_upper_bound=rho)
     best: list[Sleeve | None] = [None, None]
     best_n = [0, 0]
-    for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
-        q = s.points(surface)
-        if tree is None:  # the tree's index on ties (it picks the side), the same distances
-            j, d = routes.nearest_and_distance_as_tree(D, q)
+    loops = _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta)
+    qs = [s.points(surface) for s in loops]
+    if tree is None and qs:
+        # the tree's index on ties (it picks the side), the same distances: every loop's points
+        # in one scan (each point's answer is its own), so at most one tree for the ties
+        jj, dd = routes.nearest_and_distance_as_tree(D, np.vstack(qs))
+        cut = np.cumsum([len(q) for q in qs])[:-1]
+        found = list(zip(np.split(jj, cut), np.split(dd, cut)))
+    for i, s in enumerate(loops):
+        q = qs[i]
+        if tree is None:
+            j, d = found[i]
         else:
             d, j = tree.query(q)
         if d.max() > 2.0 * delta:

@@ -1080,7 +1080,6 @@ def nearest_and_distance_as_tree(pts: np.ndarray, X: np.ndarray) -> tuple[np.nda
     X = np.ascontiguousarray(X, float)
     j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
     if tie.any():
-        from scipy.spatial import cKDTree
         j[tie] = cKDTree(pts).query(X[tie])[1]
     return j, np.sqrt(sq)
 
@@ -1104,7 +1103,6 @@ def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> n
     if len(rows):
         rows = rows[_value_ties(P, W, X, rows, j, sq, TIE_REL)]
     if len(rows):
-        from scipy.spatial import cKDTree
         out[rows] = vals[cKDTree(pts).query(X[rows])[1]]
     return out
 

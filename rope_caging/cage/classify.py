@@ -537,8 +537,10 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         # the tree's index on ties (it picks the side), the same distances: every loop's points
         # in one scan (each point's answer is its own), so at most one tree for the ties
         jj, dd = routes.nearest_and_distance_as_tree(D, np.vstack(qs))
-        cut = np.cumsum([len(q) for q in qs])[:-1]
-        found = list(zip(np.split(jj, cut), np.split(dd, cut)))
+        found, a = [], 0
+        for q in qs:
+            found.append((jj[a:a + len(q)], dd[a:a + len(q)]))
+            a += len(q)
     for i, s in enumerate(loops):
         q = qs[i]
         if tree is None:

@@ -1094,8 +1094,11 @@ def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> n
     vals = np.ascontiguousarray(vals, float)
     # the scan over the distinct (point, value) rows in their order: repeats change neither the
     # nearest distance nor the values within its tie range
-    _, first = np.unique(np.column_stack([pts, vals]), axis=0, return_index=True)
-    keep = np.sort(first)
+    key = np.column_stack([pts, vals])
+    order = np.lexsort(key.T[::-1])  # stable: a run of equal rows starts at its first one
+    new = np.ones(len(key), dtype=bool)
+    new[1:] = np.any(key[order[1:]] != key[order[:-1]], axis=1)
+    keep = np.sort(order[new])
     P, W = np.ascontiguousarray(pts[keep]), np.ascontiguousarray(vals[keep])
     j, sq, tie = _nearest_kernel(P, X, TIE_REL)
     out = W[j]

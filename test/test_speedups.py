@@ -602,11 +602,13 @@ def test_polyline_length_and_inward_normals_kernels_give_the_reference_bits(refe
 
 def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
     """classify.offset_sleeves with routes.FAST (grid distances, binormals and crossed edges in
-    kernels, the loops' nearest dense points by routes.nearest) gives the reference's sleeves,
-    on a mug's and a torus's rings at the three perturbation scales stability uses."""
+    kernels, the loops' nearest dense points by routes.nearest, the tree asked about near-tied
+    ring points only where its pick could change a side) gives the reference's sleeves, on a
+    mug's and a torus's rings at the three perturbation scales stability uses."""
+    from rope_caging.cage import routes
     from rope_caging.cage.classify import offset_sleeves
 
-    found = 0
+    found = tied = 0
     for mesh in (shapes.mug(faces_hint=2000), shapes.torus(faces_hint=1200)):
         params = Params({"cage.keep_all": True})
         surface, _ = prepare_mesh(mesh.vertices, mesh.faces, params)
@@ -617,13 +619,15 @@ def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
                 delta = scale * params["cage.perturbation"] * surface.mean_edge_length
                 fast = offset_sleeves(surface, ring, delta)
                 ref = cage_reference(offset_sleeves, surface, ring, delta)
+                D = dense(ring.points, delta / 4)
+                tied += int(routes._nearest_kernel(ring.points, D, routes.TIE_REL)[2].any())
                 for x, y in zip(fast, ref):
                     assert (x is None) == (y is None)
                     if x is not None:
                         found += 1
                         assert np.array_equal(x.edges, y.edges) and np.array_equal(x.t, y.t)
                         assert np.array_equal(x.faces, y.faces) and x.isovalue == y.isovalue
-    assert found > 4
+    assert found > 4 and tied > 4  # near-tied ring points met: the tree's pick, or no matter
 
 
 def test_ranked_union_find_reports_the_same_roots(monkeypatch):
@@ -707,6 +711,66 @@ def test_nearest_value_as_tree_gives_the_k_d_trees_value():
         ref = vals[cKDTree(P).query(X)[1]]
         assert np.array_equal(routes.nearest_value_as_tree(P, vals, X), ref), k
     assert same > 100 and differ > 10
+
+
+def test_tie_partner_lists_the_other_tied_points():
+    """routes._tie_partner against a brute-force scan: per tied row, the first point other than
+    the nearest within the tie range (the kernel's squared distances), and how many there are;
+    on densified loops (midpoints tie two ring points) and grid-rounded ones (ties of more)."""
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(12)
+    pairs = more = 0
+    for k in range(60):
+        n = int(rng.integers(3, 300))
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        scale = 10.0 ** rng.uniform(-3, 0)
+        P = np.column_stack([np.cos(t), np.sin(t), 0.1 * np.sin(3 * t)]) * scale
+        if k % 3 == 0:
+            P = np.round(P / scale, 1) * scale
+        D = dense(P, scale * 10.0 ** rng.uniform(-2.5, -1))
+        j, sq, tie = routes._nearest_kernel(P, D, routes.TIE_REL)
+        rows = np.flatnonzero(tie)
+        other, count = routes._tie_partner(P, D, rows, j, sq, routes.TIE_REL)
+        for r, q in enumerate(rows):
+            d = D[q] - P
+            s2 = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]
+            within = np.flatnonzero(s2 <= sq[q] * (1.0 + routes.TIE_REL) + 1e-300)
+            within = within[within != j[q]]
+            assert count[r] == len(within) and other[r] == within[0], (k, q)
+        pairs += int((count == 1).sum())
+        more += int((count > 1).sum())
+    assert pairs > 50 and more > 0
+
+
+def test_a_tie_matters_where_a_side_changes_sign():
+    """classify._tie_matters: True exactly where a judged loop's point changes sides (>0, 0, <0)
+    between the two binormals; binormals of one sign, a changed row no point uses and a loop
+    farther than 2 delta (not judged) do not matter."""
+    from rope_caging.cage.classify import _tie_matters
+
+    rng = np.random.default_rng(6)
+    D = rng.normal(size=(50, 3))
+    B = rng.normal(size=(50, 3))
+    q = rng.normal(size=(30, 3))
+    j = rng.integers(0, 40, 30)  # rows 40-49 are used by no point
+    near = [(j, np.full(30, 0.5))]
+    assert not _tie_matters([q], near, D, B, 2.0 * B, 1.0)
+    far = B.copy()
+    far[40:] *= -1.0
+    assert not _tie_matters([q], near, D, B, far, 1.0)
+    flip = B.copy()
+    flip[j[3]] *= -1.0
+    assert _tie_matters([q], near, D, B, flip, 1.0)
+    assert not _tie_matters([q], [(j, np.full(30, 2.5))], D, B, flip, 1.0)
+    assert _tie_matters([q, q], [(j, np.full(30, 2.5)), near[0]], D, B, flip, 1.0)
+    on = B.copy()
+    on[j[5]] = 0.0  # the points nearest that row lie in its plane: side 0, not > 0 or < 0
+    assert _tie_matters([q], near, D, B, on, 1.0)
+    assert not _tie_matters([q], near, D, on, on.copy(), 1.0)
+    one = [(np.array([0]), np.array([0.5]))]  # a point below its binormal's plane, then in it
+    assert _tie_matters([np.array([[1.0, 0.0, 0.0]])], one, np.zeros((1, 3)),
+                        np.array([[-1.0, 0.0, 0.0]]), np.zeros((1, 3)), 1.0)
 
 
 def test_level_counts_by_guess_are_searchsorteds():

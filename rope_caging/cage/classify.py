@@ -510,13 +510,29 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
 def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | None]:
     """The ring pushed by ``delta`` [m] along the surface to each side (two sleeves; None where no
     closed offset loop was found): loops of the isocurve at distance ``delta`` from the ring, told
-    apart by the side of the ring's binormal (inward normal x tangent) they lie on."""
+    apart by the side of the ring's binormal (inward normal x tangent) they lie on.
+
+    With routes.FAST the k-d tree's pick among a dense point's near-tied ring points (which
+    normal its binormal takes) is asked of the tree only where it could change a loop's side:
+    where the binormals from both tied points give some loop point sides of different signs."""
     P = ring.points
     D = _dense(P, delta / 4)
-    nn = routes.nearest_as_tree(P, D) if routes.FAST else cKDTree(P).query(D)[1]
+    normals = np.ascontiguousarray(ring.normals, dtype=np.float64)
+    alt = None
     if routes.FAST:
-        B = _binormals(D, np.ascontiguousarray(ring.normals, dtype=np.float64), nn)
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        nn, sq, tie = routes._nearest_kernel(P, D, routes.TIE_REL)
+        rows = np.flatnonzero(tie)
+        if len(rows):
+            other, count = routes._tie_partner(P, D, rows, nn, sq, routes.TIE_REL)
+            if np.all(count == 1):  # two tied points each: either may be the tree's
+                alt = nn.copy()
+                alt[rows] = other
+            else:
+                nn[rows] = cKDTree(P).query(D[rows])[1]
+        B = _binormals(D, normals, nn)
     else:
+        nn = cKDTree(P).query(D)[1]
         T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
         T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
         B = np.cross(ring.normals[nn], T)
@@ -529,24 +545,25 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     if dist is None:
         tree = tree or cKDTree(D)
         dist, _ = tree.query(V[near], distance_upper_bound=rho)
-    best: list[Sleeve | None] = [None, None]
-    best_n = [0, 0]
     loops = _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta)
     qs = [s.points(surface) for s in loops]
+    found = []
     if tree is None and qs:
         # the tree's index on ties (it picks the side), the same distances: every loop's points
         # in one scan (each point's answer is its own), so at most one tree for the ties
         jj, dd = routes.nearest_and_distance_as_tree(D, np.vstack(qs))
-        found, a = [], 0
+        a = 0
         for q in qs:
             found.append((jj[a:a + len(q)], dd[a:a + len(q)]))
             a += len(q)
-    for i, s in enumerate(loops):
-        q = qs[i]
-        if tree is None:
-            j, d = found[i]
-        else:
-            d, j = tree.query(q)
+    else:
+        found = [tree.query(q)[::-1] for q in qs]
+    if alt is not None and _tie_matters(qs, found, D, B, _binormals(D, normals, alt), delta):
+        nn[rows] = cKDTree(P).query(D[rows])[1]  # the pick matters: the tree's
+        B = _binormals(D, normals, nn)
+    best: list[Sleeve | None] = [None, None]
+    best_n = [0, 0]
+    for s, q, (j, d) in zip(loops, qs, found):
         if d.max() > 2.0 * delta:
             continue
         side = np.einsum("ij,ij->i", q - D[j], B[j])
@@ -554,6 +571,22 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
             best[k], best_n[k] = s, len(s.edges)
     return best
+
+
+def _tie_matters(qs: list[np.ndarray], found: list, D: np.ndarray, B: np.ndarray,
+                 B_alt: np.ndarray, delta: float) -> bool:
+    """Whether a point of a loop that offset_sleeves judges (its farthest point within
+    2 ``delta`` of the dense points D) lies on different sides by the binormals B and B_alt:
+    ``found`` holds each loop's nearest dense points and distances. Where no point does, every
+    mix of the two binormals per dense point judges every loop alike."""
+    for q, (j, d) in zip(qs, found):
+        if d.max() > 2.0 * delta:
+            continue
+        x = np.einsum("ij,ij->i", q - D[j], B[j])
+        y = np.einsum("ij,ij->i", q - D[j], B_alt[j])
+        if np.any((x > 0) != (y > 0)) or np.any((x < 0) != (y < 0)):
+            return True
+    return False
 
 
 @njit(cache=True)

@@ -1142,6 +1142,36 @@ def _value_ties(pts, vals, X, rows, idx, best, rel):
 
 
 @njit(cache=True)
+def _tie_partner(pts, X, rows, idx, best, rel):
+    """Per row q of ``rows``: the first point other than idx[q] within ``_nearest_kernel``'s tie
+    range of best[q] (the same sums), and how many such points there are."""
+    M, B = len(pts), NEAREST_BLOCK
+    nb = (M + B - 1) // B
+    lo, hi = _block_boxes(pts, B)
+    other = np.full(len(rows), -1, dtype=np.int64)
+    count = np.zeros(len(rows), dtype=np.int64)
+    for r in range(len(rows)):
+        q = rows[r]
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        bj, lim = idx[q], best[q] * (1.0 + rel) + 1e-300
+        for k in range(nb):
+            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
+            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
+            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
+            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
+                continue
+            for i in range(k * B, min(M, k * B + B)):
+                if i == bj:
+                    continue
+                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
+                if d0 * d0 + d1 * d1 + d2 * d2 <= lim:
+                    if count[r] == 0:
+                        other[r] = i
+                    count[r] += 1
+    return other, count
+
+
+@njit(cache=True)
 def _nearest_kernel(pts, X, rel):
     """Per row of X: the index of its nearest point (the first of equals), its squared distance,
     and whether another point's squared distance is within ``rel`` (relative; 0: equal) of it.

@@ -773,6 +773,45 @@ def test_a_tie_matters_where_a_side_changes_sign():
                         np.array([[-1.0, 0.0, 0.0]]), np.zeros((1, 3)), 1.0)
 
 
+def test_sweep_directions_one_at_a_time():
+    """classify._directions yields the ring's axis, the two tilt grids and the edgewise
+    directions in that order, the same with the side's axes given or as a function, which is
+    called only once the edgewise directions are reached (a caller stopping in the grids pays
+    for no principal axes); every direction a unit vector into the side."""
+    import itertools
+
+    from rope_caging.cage import classify
+
+    rng = np.random.default_rng(9)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    u = np.cross(axis, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(axis, u)
+    axes = np.linalg.qr(rng.normal(size=(3, 3)))[0].T
+    calls = []
+
+    def later():
+        calls.append(1)
+        return axes
+
+    given = list(classify._directions(axis, u, w, axes))
+    lazy = classify._directions(axis, u, w, later)
+    grid = 1 + len(classify.TILTS_DEG) * classify.AZIMUTHS + \
+        len(classify.MORE_TILTS_DEG) * classify.MORE_AZIMUTHS
+    head = list(itertools.islice(lazy, grid))
+    assert not calls and len(given) > grid
+    rest = list(lazy)
+    assert calls == [1]
+    for (t1, a1, d1), (t2, a2, d2) in zip(given, head + rest, strict=True):
+        assert t1 == t2 and (a1 == a2 or (math.isnan(a1) and math.isnan(a2)))
+        assert np.array_equal(d1, d2)
+    assert np.array_equal(given[0][2], axis) and given[0][:2] == (0.0, 0.0)
+    for tilt, az, d in given:
+        assert abs(np.linalg.norm(d) - 1.0) < 1e-12 and d @ axis > 0.0
+        assert abs(math.degrees(math.acos(min(1.0, d @ axis))) - abs(tilt)) < 1e-6 or math.isnan(az)
+
+
 def test_level_counts_by_guess_are_searchsorteds():
     """routes._level_crossings with ``guess`` (routes.FAST) returns the searchsorted version's
     arrays exactly, on evenly spaced levels as _reeb makes them, values on levels and infinite

@@ -52,6 +52,7 @@ the part of the side near the ring rules most routes over a large side out cheap
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,23 +166,25 @@ def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt
 
 
-def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.ndarray | None = None
-                ) -> list[tuple[float, float, np.ndarray]]:
-    """(tilt [deg], azimuth [deg], unit direction) of the plane sweeps over one side: the ring's
-    normal ``axis`` (into the side), tilts of ``TILTS_DEG`` at ``AZIMUTHS`` azimuths, then the
-    finer ``MORE_TILTS_DEG`` x ``MORE_AZIMUTHS`` grid, then, with the side's principal axes
-    (rows, largest spread first), directions in the plane of its two largest axes and tilted
-    from it by ``EDGE_TILTS_DEG`` (a thin plate at any angle to the neck is passed edgewise)."""
-    out = [(0.0, 0.0, axis)]
+def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes=None
+                ) -> Iterator[tuple[float, float, np.ndarray]]:
+    """(tilt [deg], azimuth [deg], unit direction) of the plane sweeps over one side, one at a
+    time (a caller that stops early pays for no more): the ring's normal ``axis`` (into the
+    side), tilts of ``TILTS_DEG`` at ``AZIMUTHS`` azimuths, then the finer ``MORE_TILTS_DEG`` x
+    ``MORE_AZIMUTHS`` grid, then, with the side's principal axes (rows, largest spread first; or
+    a function giving them, called only when these directions are reached), directions in the
+    plane of its two largest axes and tilted from it by ``EDGE_TILTS_DEG`` (a thin plate at any
+    angle to the neck is passed edgewise)."""
+    yield 0.0, 0.0, axis
     grid = [(t, k, AZIMUTHS, 0.0) for t in sorted(TILTS_DEG, reverse=True) for k in range(AZIMUTHS)]
     grid += [(t, k, MORE_AZIMUTHS, 0.5) for t in MORE_TILTS_DEG for k in range(MORE_AZIMUTHS)]
     for tilt, k, n_az, shift in grid:  # edgewise first: it wins past flanges
         t = math.radians(tilt)
         phi = 2 * math.pi * (k + shift) / n_az
         d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
-        out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+        yield tilt, math.degrees(phi), d / np.linalg.norm(d)
     if side_axes is not None:
-        e1, e2, e3 = side_axes
+        e1, e2, e3 = side_axes() if callable(side_axes) else side_axes
         for tilt in EDGE_TILTS_DEG:
             for k in range(EDGE_AZIMUTHS):
                 phi = math.pi * k / EDGE_AZIMUTHS
@@ -192,8 +195,7 @@ def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.nd
                 if d @ axis < 1e-3:
                     continue  # parallel to the ring's plane: the ring's own sweep covers none of it
                 c = float(np.clip(d @ axis, -1.0, 1.0))
-                out.append((math.degrees(math.acos(c)), float("nan"), d))
-    return out
+                yield math.degrees(math.acos(c)), float("nan"), d
 
 
 def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarray
@@ -472,7 +474,7 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         first = len(TILTS_DEG) * AZIMUTHS
         spread = np.linalg.svd(VS - VS.mean(axis=0), full_matrices=False, compute_uv=False)
         flat = spread[2] < FLAT * spread[1]
-        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, _frame(VS)[1])):
+        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, lambda: _frame(VS)[1])):
             if i > first and not flat and route.get("how") != "plane_sweep":
                 break  # the finer grids only past plates or where plane sweeps are the way off
             swept += 1

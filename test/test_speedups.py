@@ -812,6 +812,29 @@ def test_sweep_directions_one_at_a_time():
         assert abs(math.degrees(math.acos(min(1.0, d @ axis))) - abs(tilt)) < 1e-6 or math.isnan(az)
 
 
+def test_radix_order_is_the_stable_argsort():
+    """routes._order_down (routes.FAST) against np.argsort(-f, kind="stable"), the same indices
+    and dtype: distinct values over 11 decades, few distinct values (ties in index order), zeros
+    (-0.0 after the negation), negative values, the largest and the smallest floats, empty."""
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(10)
+    for k in range(200):
+        n = int(rng.integers(0, 2000))
+        f = rng.uniform(0, 1, n) * 10.0 ** rng.uniform(-8, 3)
+        if k % 3 == 0:
+            f = np.round(f, 2)
+        if k % 5 == 0 and n:
+            f[rng.integers(0, n, n // 3)] = 0.0
+        if k % 7 == 0:
+            f = f - f.mean()
+        if k % 11 == 0 and n:
+            f[0], f[-1], f[n // 2] = -0.0, 1e308, 5e-324
+        ref = np.argsort(-f, kind="stable")
+        fast = routes._order_down(f)
+        assert np.array_equal(fast, ref) and fast.dtype == ref.dtype, k
+
+
 def test_level_counts_by_guess_are_searchsorteds():
     """routes._level_crossings with ``guess`` (routes.FAST) returns the searchsorted version's
     arrays exactly, on evenly spaced levels as _reeb makes them, values on levels and infinite

@@ -621,8 +621,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
     ptr, idx = csr if csr is not None else _csr(len(VS), ES)
-    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
-                                                   n_lev, levels, lev_ptr, up.astype(np.int64), FAST)
+    order = _order_down(f) if FAST else np.argsort(-f, kind="stable")
+    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, order, n_lev, levels, lev_ptr,
+                                                   up.astype(np.int64), FAST)
     nv = len(VS)
     if FAST:  # np.unique's keys and inverse, and the stable order by group, per level
         ukey, g, order_g = _level_groups(lev_ptr, root, nv)
@@ -710,6 +711,43 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+@njit(cache=True)
+def _order_down(f):
+    """``np.argsort(-f, kind="stable")`` for f without NaN, by a radix sort (stable, a byte at a
+    time) of keys whose unsigned order is the order of -f, -0.0 and 0.0 one key (equal for the
+    comparison sort too)."""
+    n = len(f)
+    neg = np.empty(n)
+    for i in range(n):
+        x = -f[i]
+        neg[i] = 0.0 if x == 0.0 else x
+    bits = neg.view(np.uint64)
+    top = np.uint64(1) << np.uint64(63)
+    key = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        b = bits[i]
+        key[i] = ~b if b & top else b | top
+    order = np.arange(n)
+    tmp = np.empty(n, dtype=np.int64)
+    count = np.empty(257, dtype=np.int64)
+    for shift in range(0, 64, 8):
+        sh = np.uint64(shift)
+        count[:] = 0
+        for i in range(n):
+            count[((key[i] >> sh) & np.uint64(255)) + 1] += 1
+        if count.max() == n:
+            continue  # one byte value everywhere: the pass keeps the order
+        for c in range(256):
+            count[c + 1] += count[c]
+        for i in range(n):
+            j = order[i]
+            d = (key[j] >> sh) & np.uint64(255)
+            tmp[count[d]] = j
+            count[d] += 1
+        order, tmp = tmp, order
+    return order
 
 
 @njit(cache=True)

@@ -705,7 +705,7 @@ def test_nearest_value_as_tree_gives_the_k_d_trees_value():
             P, X = np.round(P, 1), np.round(X, 1)
         j, sq, tie = routes._nearest_kernel(P, X, routes.TIE_REL)
         rows = np.flatnonzero(tie)
-        real = routes._value_ties(P, vals, X, rows, j, sq, routes.TIE_REL)
+        real = routes._tie_partners(P, X, rows, j, sq, routes.TIE_REL, vals, True)[1] > 0
         same += int((~real).sum())
         differ += int(real.sum())
         ref = vals[cKDTree(P).query(X)[1]]
@@ -714,7 +714,7 @@ def test_nearest_value_as_tree_gives_the_k_d_trees_value():
 
 
 def test_tie_partner_lists_the_other_tied_points():
-    """routes._tie_partner against a brute-force scan: per tied row, the first point other than
+    """routes._tie_partners against a brute-force scan: per tied row, the first point other than
     the nearest within the tie range (the kernel's squared distances), and how many there are;
     on densified loops (midpoints tie two ring points) and grid-rounded ones (ties of more)."""
     from rope_caging.cage import routes
@@ -731,7 +731,7 @@ def test_tie_partner_lists_the_other_tied_points():
         D = dense(P, scale * 10.0 ** rng.uniform(-2.5, -1))
         j, sq, tie = routes._nearest_kernel(P, D, routes.TIE_REL)
         rows = np.flatnonzero(tie)
-        other, count = routes._tie_partner(P, D, rows, j, sq, routes.TIE_REL)
+        other, count = routes._tie_partners(P, D, rows, j, sq, routes.TIE_REL, sq, False)
         for r, q in enumerate(rows):
             d = D[q] - P
             s2 = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]

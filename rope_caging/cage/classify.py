@@ -526,7 +526,7 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         nn, sq, tie = routes._nearest_kernel(P, D, routes.TIE_REL)
         rows = np.flatnonzero(tie)
         if len(rows):
-            other, count = routes._tie_partner(P, D, rows, nn, sq, routes.TIE_REL)
+            other, count = routes._tie_partners(P, D, rows, nn, sq, routes.TIE_REL, sq, False)
             if np.all(count == 1):  # two tied points each: either may be the tree's
                 alt = nn.copy()
                 alt[rows] = other

@@ -542,16 +542,7 @@ def _dijkstra_kernel(ptr, idx, weights, sources, d0):
         d = 0.0 + d0[i]  # the virtual source's distance 0 plus its edge, as scipy adds it
         if d < dist[v]:
             dist[v] = d
-            # push (d, v)
-            j = size
-            size += 1
-            while j > 0:
-                p = (j - 1) >> 1
-                if hk[p] <= d:
-                    break
-                hk[j], hv[j] = hk[p], hv[p]
-                j = p
-            hk[j], hv[j] = d, v
+            size = _heap_push(hk, hv, size, d, v)
     while size > 0:
         d, v = hk[0], hv[0]
         size -= 1
@@ -577,16 +568,23 @@ def _dijkstra_kernel(ptr, idx, weights, sources, d0):
             nd = d + weights[q]
             if nd < dist[u] and not done[u]:
                 dist[u] = nd
-                j = size
-                size += 1
-                while j > 0:
-                    p = (j - 1) >> 1
-                    if hk[p] <= nd:
-                        break
-                    hk[j], hv[j] = hk[p], hv[p]
-                    j = p
-                hk[j], hv[j] = nd, u
+                size = _heap_push(hk, hv, size, nd, u)
     return dist
+
+
+@njit(cache=True)
+def _heap_push(hk, hv, size, d, v):
+    """Push (d, v) on the binary min-heap of the first ``size`` entries of (hk, hv); the new
+    size."""
+    j = size
+    while j > 0:
+        p = (j - 1) >> 1
+        if hk[p] <= d:
+            break
+        hk[j], hv[j] = hk[p], hv[p]
+        j = p
+    hk[j], hv[j] = d, v
+    return size + 1
 
 
 def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
@@ -1142,47 +1140,17 @@ def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> n
     out = W[j]
     rows = np.flatnonzero(tie)
     if len(rows):
-        rows = rows[_value_ties(P, W, X, rows, j, sq, TIE_REL)]
+        rows = rows[_tie_partners(P, X, rows, j, sq, TIE_REL, W, True)[1] > 0]
     if len(rows):
         out[rows] = vals[cKDTree(pts).query(X[rows])[1]]
     return out
 
 
 @njit(cache=True)
-def _value_ties(pts, vals, X, rows, idx, best, rel):
-    """Per row q of ``rows``: whether a point other than idx[q] within ``_nearest_kernel``'s tie
-    range of best[q] (its squared distance, the same sums) has a value other than vals[idx[q]]."""
-    M, B = len(pts), NEAREST_BLOCK
-    nb = (M + B - 1) // B
-    lo, hi = _block_boxes(pts, B)
-    out = np.zeros(len(rows), dtype=np.bool_)
-    for r in range(len(rows)):
-        q = rows[r]
-        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
-        bj, lim = idx[q], best[q] * (1.0 + rel) + 1e-300
-        v = vals[bj]
-        for k in range(nb):
-            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
-            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
-            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
-            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
-                continue
-            for i in range(k * B, min(M, k * B + B)):
-                if i == bj or vals[i] == v:
-                    continue
-                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
-                if d0 * d0 + d1 * d1 + d2 * d2 <= lim:
-                    out[r] = True
-                    break
-            if out[r]:
-                break
-    return out
-
-
-@njit(cache=True)
-def _tie_partner(pts, X, rows, idx, best, rel):
+def _tie_partners(pts, X, rows, idx, best, rel, vals, by_value):
     """Per row q of ``rows``: the first point other than idx[q] within ``_nearest_kernel``'s tie
-    range of best[q] (the same sums), and how many such points there are."""
+    range of best[q] (its squared distance, the same sums), and how many such points there are;
+    with ``by_value`` only the points whose value (``vals``) differs from vals[idx[q]]."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
     lo, hi = _block_boxes(pts, B)
@@ -1199,7 +1167,7 @@ def _tie_partner(pts, X, rows, idx, best, rel):
             if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
                 continue
             for i in range(k * B, min(M, k * B + B)):
-                if i == bj:
+                if i == bj or (by_value and vals[i] == vals[bj]):
                     continue
                 d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
                 if d0 * d0 + d1 * d1 + d2 * d2 <= lim:

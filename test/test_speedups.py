@@ -740,6 +740,11 @@ def test_tie_partner_lists_the_other_tied_points():
             assert count[r] == len(within) and other[r] == within[0], (k, q)
         pairs += int((count == 1).sum())
         more += int((count > 1).sum())
+        nn, tied, partner = routes.nearest_tie_pairs(P, D)
+        assert np.array_equal(nn, j) and np.array_equal(tied, rows)
+        assert (partner is None) == bool((count > 1).any())
+        if partner is not None:
+            assert np.array_equal(partner, other)
     assert pairs > 50 and more > 0
 
 

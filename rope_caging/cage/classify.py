@@ -523,11 +523,9 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     alt = None
     if routes.FAST:
         P = np.ascontiguousarray(P, dtype=np.float64)
-        nn, sq, tie = routes._nearest_kernel(P, D, routes.TIE_REL)
-        rows = np.flatnonzero(tie)
+        nn, rows, other = routes.nearest_tie_pairs(P, D)
         if len(rows):
-            other, count = routes._tie_partners(P, D, rows, nn, sq, routes.TIE_REL, sq, False)
-            if np.all(count == 1):  # two tied points each: either may be the tree's
+            if other is not None:  # two tied points each: either may be the tree's
                 alt = nn.copy()
                 alt[rows] = other
             else:

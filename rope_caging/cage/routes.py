@@ -1120,6 +1120,22 @@ def nearest_and_distance_as_tree(pts: np.ndarray, X: np.ndarray) -> tuple[np.nda
     return j, np.sqrt(sq)
 
 
+def nearest_tie_pairs(pts: np.ndarray, X: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(index, tied rows, partners): :func:`nearest_as_tree`'s scan without the tree - the
+    nearest point's index per row of X (the first of equals), the rows with a near-tie, and per
+    tied row the other point within the tie range where every tied row has exactly one (None
+    where some row has more)."""
+    pts = np.ascontiguousarray(pts, float)
+    X = np.ascontiguousarray(X, float)
+    j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
+    rows = np.flatnonzero(tie)
+    if not len(rows):
+        return j, rows, rows
+    other, count = _tie_partners(pts, X, rows, j, sq, TIE_REL, sq, False)
+    return j, rows, other if np.all(count == 1) else None
+
+
 def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> np.ndarray:
     """``vals[cKDTree(pts).query(X)[1]]``: :func:`nearest_as_tree`'s scan over the distinct
     (point, value) rows, whose tree (over all of ``pts``) is asked only for the near-ties where a

@@ -17,7 +17,7 @@ last version's builder, and planned by every version (the builders changed betwe
 
 ``--records``: also compare the cage record of every ring (kind, length, escape length, margin,
 escape route, stability, linking, family extent, reason, escape width) between the versions after
-the first, planned with ``cage.keep_all`` (so every ring gets one): equal floats to 1e-12 relative,
+the first (so it needs three versions at least), planned with ``cage.keep_all`` (so every ring gets one): equal floats to 1e-12 relative,
 everything else exactly. Meshes: the shared bench models by file name or path, and ``bottle-N``,
 ``mug-N``, ``genus2-N`` (the synthetic shapes with about N faces)."""
 from __future__ import annotations
@@ -234,7 +234,7 @@ def bench(mesh: str, versions: list[tuple[str, str]], repeat: int, records: bool
            "rings": [p[1]["rings"] for p in procs], "ms": med, "cpu_ms": cpu,
            "all_ms": [[x * 1e3 for x in t] for t in times],
            "all_cpu_ms": [[x * 1e3 for x in t] for t in cpus]}
-    if records and len(versions) > 1:
+    if records and len(versions) > 2:
         recs = []
         for _, root in versions[1:]:
             p, _ = _start(root, mesh_arg, True)
@@ -268,6 +268,11 @@ def main(argv: list[str] | None = None) -> int:
     versions = [tuple(v.split("=", 1)) for v in a.version]
     if not versions or any(len(v) != 2 for v in versions):
         ap.error("give --version NAME=ROOT at least once")
+    if a.records and len(versions) < 3:
+        # the records are compared among the versions after the baseline (whose records may
+        # predate fields the later ones have): with one such version there is nothing to compare
+        ap.error("--records compares the versions after the first: give at least three "
+                 "--version (baseline, the reference to compare with, the version measured)")
     names = [v[0] for v in versions]
     ratios = f"{names[-1]}/{names[0]}" + (f" {names[-1]}/{names[1]}" if len(names) > 2 else "")
     head = (f"{'mesh':20s} {'faces':>7s} {'rings':>9s} | wall: " + " ".join(f"{n:>9s}" for n in names)

@@ -1,5 +1,7 @@
 """The speed-ups change no result: plans with ``stretch.FAST`` on and off (the reference code)
 give the same rings and the same grasps, and the stretch kernel the same sleeves."""
+import math
+
 import numpy as np
 import pytest
 
@@ -268,6 +270,80 @@ def test_side_graph_is_the_sides_own_adjacency():
     assert np.isfinite(a[0]) and a == b
 
 
+def test_heap_dijkstra_gives_scipys_distances():
+    """routes.side_field with routes.FAST (its own Dijkstra) against the reference (scipy's on
+    a sparse matrix with a virtual source), bit for bit: on a bottle's sides, and on random
+    graphs with zero-length edges, lengths of very different sizes (rounding at every sum),
+    equal-length paths and vertices that no source reaches."""
+    from rope_caging.cage import routes
+
+    def both(*args, **kw):
+        fast = routes.side_field(*args, **kw)
+        routes.FAST = False
+        try:
+            ref = routes.side_field(*args, **kw)
+        finally:
+            routes.FAST = True
+        assert np.array_equal(fast, ref)
+        return fast
+
+    for fraction in (0.2, 0.6):
+        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
+        assert np.isfinite(both(VS, ES, ring, boundary)).all()
+    rng = np.random.default_rng(8)
+    unreached = 0
+    for k in range(60):
+        n = int(rng.integers(2, 300))
+        VS = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3, 1, (n, 1))
+        if k % 3 == 0:
+            VS = np.round(VS, 1)  # coincident vertices: zero-length edges, equal sums
+        E = np.unique(np.sort(rng.integers(0, n, (int(rng.integers(1, 3 * n)), 2)), axis=1), axis=0)
+        ES = E[E[:, 0] != E[:, 1]]
+        if not len(ES):
+            continue
+        boundary = np.unique(rng.integers(0, n, int(rng.integers(1, 6))))
+        ring = rng.normal(size=(int(rng.integers(3, 20)), 3))
+        f = both(VS, ES, ring, boundary)
+        unreached += int(np.isinf(f).sum())
+    assert unreached > 0
+
+
+def test_blocked_hausdorff_is_the_k_d_trees():
+    """rank.hausdorff with stretch.FAST (_directed_sq: boxes of consecutive points and the early
+    break) against the reference (cKDTree queries both ways), bit for bit: on loops offset and tilted by very different amounts, loops on a
+    grid (equal distances), a loop against itself and against a few points, and a loop with a
+    block of points moved far away."""
+    from scipy.spatial import cKDTree
+    from rope_caging.cage import rank
+
+    rng = np.random.default_rng(4)
+    for k in range(150):
+        n, m = int(rng.integers(1, 500)), int(rng.integers(1, 500))
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        u = np.sort(rng.uniform(0, 2 * np.pi, m))
+        A = np.column_stack([np.cos(t), np.sin(t), 0.1 * np.sin(2 * t)])
+        B = np.column_stack([np.cos(u), np.sin(u), 0.05 * np.sin(3 * u)]) * rng.uniform(0.8, 1.2)
+        B = B + rng.normal(size=3) * 10.0 ** rng.uniform(-5, 0.5)
+        if k % 4 == 0:
+            A, B = np.round(A, 1), np.round(B, 1)
+        if k % 10 == 1:
+            B = A.copy()
+        ref = max(cKDTree(B).query(A)[0].max(), cKDTree(A).query(B)[0].max())
+        assert rank.hausdorff(A, B) == ref, k
+        stretch.FAST = False
+        try:
+            assert rank.hausdorff(A, B) == ref
+        finally:
+            stretch.FAST = True
+        for x, y in ((A, B), (B, A)):
+            assert math.sqrt(rank._directed_sq(x, y)) == cKDTree(y).query(x)[0].max(), k
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    A = np.column_stack([np.cos(t), np.sin(t), 0 * t])
+    B = A * 1.01
+    B[200:216] += 50.0
+    assert rank.hausdorff(A, B) == max(cKDTree(B).query(A)[0].max(), cKDTree(A).query(B)[0].max())
+
+
 def test_flood_within_is_the_connected_component():
     """routes._flood_within from a vertex of a superlevel set reaches exactly the vertices of
     its connected component (scipy's labelling of the set's edges), on a bottle's side, also
@@ -443,7 +519,8 @@ def test_nearest_and_bounded_distances_match_the_kd_tree():
 
 
 def test_support_boxes_and_norms_kernels_give_the_reference_bits(cage_reference):
-    """routes._support (one kernel: frames, projections, maxima), thickness.triangle_boxes and
+    """routes._support (one kernel for two normals: frames, projections, maxima; groups sorted,
+    interleaved and empty), thickness.triangle_boxes and
     routes.edge_norms with routes.FAST against the reference code, bit for bit."""
     from rope_caging.cage import routes, thickness
 
@@ -456,8 +533,17 @@ def test_support_boxes_and_norms_kernels_give_the_reference_bits(cage_reference)
         N /= np.linalg.norm(N, axis=1, keepdims=True)
         if k % 3 == 0:
             N[: G // 2] = [rng.choice([-1.0, 1.0]), 0.0, 0.0]  # the frame's other branch
-        fast = routes._support(P, g, G, N, routes.DIRS)
-        assert np.array_equal(fast, cage_reference(routes._support, P, g, G, N, routes.DIRS)), k
+        N2 = rng.normal(size=(G, 3))
+        N2 /= np.linalg.norm(N2, axis=1, keepdims=True)
+        if k % 4 == 1:
+            g = rng.permutation(g)  # groups interleaved: the kernel keeps a group's run only
+        if k % 5 == 2:
+            g = g[g != G // 2]  # a group without points
+            P = P[: len(g)]
+        fast = routes._support(P, g, G, (N, N2), routes.DIRS)
+        ref = cage_reference(routes._support, P, g, G, (N, N2), routes.DIRS)
+        assert len(fast) == len(ref) == 2
+        assert all(np.array_equal(a, b) for a, b in zip(fast, ref)), k
     m = shapes.mug(faces_hint=3000)
     surface, _ = prepare_mesh(m.vertices, m.faces, Params())
     for a, b in zip(thickness.triangle_boxes(surface.vertices, surface.faces),
@@ -516,11 +602,13 @@ def test_polyline_length_and_inward_normals_kernels_give_the_reference_bits(refe
 
 def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
     """classify.offset_sleeves with routes.FAST (grid distances, binormals and crossed edges in
-    kernels, the loops' nearest dense points by routes.nearest) gives the reference's sleeves,
-    on a mug's and a torus's rings at the three perturbation scales stability uses."""
+    kernels, the loops' nearest dense points by routes.nearest, the tree asked about near-tied
+    ring points only where its pick could change a side) gives the reference's sleeves, on a
+    mug's and a torus's rings at the three perturbation scales stability uses."""
+    from rope_caging.cage import routes
     from rope_caging.cage.classify import offset_sleeves
 
-    found = 0
+    found = tied = 0
     for mesh in (shapes.mug(faces_hint=2000), shapes.torus(faces_hint=1200)):
         params = Params({"cage.keep_all": True})
         surface, _ = prepare_mesh(mesh.vertices, mesh.faces, params)
@@ -531,13 +619,15 @@ def test_offset_sleeves_equal_with_and_without_cage_speedups(cage_reference):
                 delta = scale * params["cage.perturbation"] * surface.mean_edge_length
                 fast = offset_sleeves(surface, ring, delta)
                 ref = cage_reference(offset_sleeves, surface, ring, delta)
+                D = dense(ring.points, delta / 4)
+                tied += int(routes._nearest_kernel(ring.points, D, routes.TIE_REL)[2].any())
                 for x, y in zip(fast, ref):
                     assert (x is None) == (y is None)
                     if x is not None:
                         found += 1
                         assert np.array_equal(x.edges, y.edges) and np.array_equal(x.t, y.t)
                         assert np.array_equal(x.faces, y.faces) and x.isovalue == y.isovalue
-    assert found > 4
+    assert found > 4 and tied > 4  # near-tied ring points met: the tree's pick, or no matter
 
 
 def test_ranked_union_find_reports_the_same_roots(monkeypatch):
@@ -584,8 +674,170 @@ def test_nearest_as_tree_picks_the_k_d_trees_point():
         if k % 2:
             D = np.vstack([D, rng.uniform(-1.3, 1.3, (300, 3)) * s])
         assert np.array_equal(routes.nearest_as_tree(P, D), cKDTree(P).query(D)[1]), k
+        j, d = routes.nearest_and_distance_as_tree(P, D)
+        assert np.array_equal(j, cKDTree(P).query(D)[1]), k
+        assert np.array_equal(d, routes.nearest(P, D)[1]), k
         ties += int(routes._nearest_kernel(P, D, routes.TIE_REL)[2].sum())
     assert ties > 100
+
+
+def test_nearest_value_as_tree_gives_the_k_d_trees_value():
+    """routes.nearest_value_as_tree against vals[cKDTree(P).query(X)[1]]: the same values for
+    every query, on skeletons as _skeleton_field makes them (each segment's start repeats its
+    parent's centroid with the same value) and on points with near-ties of different values
+    (where the tree must be asked); both kinds of ties occur."""
+    from scipy.spatial import cKDTree
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(3)
+    same = differ = 0
+    for k in range(80):
+        n = int(rng.integers(2, 60))
+        c = np.cumsum(rng.normal(size=(n, 3)), axis=0) * 10.0 ** rng.uniform(-3, 0)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(c, axis=0), axis=1))])
+        m = rng.integers(1, 5, n - 1)
+        seg = np.repeat(np.arange(n - 1), m)
+        u = (np.arange(m.sum()) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m)
+        P = np.vstack([c[seg] + u[:, None] * (c[seg + 1] - c[seg]), c])
+        vals = np.concatenate([s[seg] + u * (s[seg + 1] - s[seg]), s])
+        X = c[rng.integers(0, n, 400)] + rng.normal(size=(400, 3)) * 10.0 ** rng.uniform(-4, -1)
+        if k % 2:  # grid-rounded points and queries: exact ties between distinct values
+            P, X = np.round(P, 1), np.round(X, 1)
+        j, sq, tie = routes._nearest_kernel(P, X, routes.TIE_REL)
+        rows = np.flatnonzero(tie)
+        real = routes._tie_partners(P, X, rows, j, sq, routes.TIE_REL, vals, True)[1] > 0
+        same += int((~real).sum())
+        differ += int(real.sum())
+        ref = vals[cKDTree(P).query(X)[1]]
+        assert np.array_equal(routes.nearest_value_as_tree(P, vals, X), ref), k
+    assert same > 100 and differ > 10
+
+
+def test_tie_partner_lists_the_other_tied_points():
+    """routes._tie_partners against a brute-force scan: per tied row, the first point other than
+    the nearest within the tie range (the kernel's squared distances), and how many there are;
+    on densified loops (midpoints tie two ring points) and grid-rounded ones (ties of more)."""
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(12)
+    pairs = more = 0
+    for k in range(60):
+        n = int(rng.integers(3, 300))
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        scale = 10.0 ** rng.uniform(-3, 0)
+        P = np.column_stack([np.cos(t), np.sin(t), 0.1 * np.sin(3 * t)]) * scale
+        if k % 3 == 0:
+            P = np.round(P / scale, 1) * scale
+        D = dense(P, scale * 10.0 ** rng.uniform(-2.5, -1))
+        j, sq, tie = routes._nearest_kernel(P, D, routes.TIE_REL)
+        rows = np.flatnonzero(tie)
+        other, count = routes._tie_partners(P, D, rows, j, sq, routes.TIE_REL, sq, False)
+        for r, q in enumerate(rows):
+            d = D[q] - P
+            s2 = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]
+            within = np.flatnonzero(s2 <= sq[q] * (1.0 + routes.TIE_REL) + 1e-300)
+            within = within[within != j[q]]
+            assert count[r] == len(within) and other[r] == within[0], (k, q)
+        pairs += int((count == 1).sum())
+        more += int((count > 1).sum())
+        nn, tied, partner = routes.nearest_tie_pairs(P, D)
+        assert np.array_equal(nn, j) and np.array_equal(tied, rows)
+        assert (partner is None) == bool((count > 1).any())
+        if partner is not None:
+            assert np.array_equal(partner, other)
+    assert pairs > 50 and more > 0
+
+
+def test_a_tie_matters_where_a_side_changes_sign():
+    """classify._tie_matters: True exactly where a judged loop's point changes sides (>0, 0, <0)
+    between the two binormals; binormals of one sign, a changed row no point uses and a loop
+    farther than 2 delta (not judged) do not matter."""
+    from rope_caging.cage.classify import _tie_matters
+
+    rng = np.random.default_rng(6)
+    D = rng.normal(size=(50, 3))
+    B = rng.normal(size=(50, 3))
+    q = rng.normal(size=(30, 3))
+    j = rng.integers(0, 40, 30)  # rows 40-49 are used by no point
+    near = [(j, np.full(30, 0.5))]
+    assert not _tie_matters([q], near, D, B, 2.0 * B, 1.0)
+    far = B.copy()
+    far[40:] *= -1.0
+    assert not _tie_matters([q], near, D, B, far, 1.0)
+    flip = B.copy()
+    flip[j[3]] *= -1.0
+    assert _tie_matters([q], near, D, B, flip, 1.0)
+    assert not _tie_matters([q], [(j, np.full(30, 2.5))], D, B, flip, 1.0)
+    assert _tie_matters([q, q], [(j, np.full(30, 2.5)), near[0]], D, B, flip, 1.0)
+    on = B.copy()
+    on[j[5]] = 0.0  # the points nearest that row lie in its plane: side 0, not > 0 or < 0
+    assert _tie_matters([q], near, D, B, on, 1.0)
+    assert not _tie_matters([q], near, D, on, on.copy(), 1.0)
+    one = [(np.array([0]), np.array([0.5]))]  # a point below its binormal's plane, then in it
+    assert _tie_matters([np.array([[1.0, 0.0, 0.0]])], one, np.zeros((1, 3)),
+                        np.array([[-1.0, 0.0, 0.0]]), np.zeros((1, 3)), 1.0)
+
+
+def test_sweep_directions_one_at_a_time():
+    """classify._directions yields the ring's axis, the two tilt grids and the edgewise
+    directions in that order, the same with the side's axes given or as a function, which is
+    called only once the edgewise directions are reached (a caller stopping in the grids pays
+    for no principal axes); every direction a unit vector into the side."""
+    import itertools
+
+    from rope_caging.cage import classify
+
+    rng = np.random.default_rng(9)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    u = np.cross(axis, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(axis, u)
+    axes = np.linalg.qr(rng.normal(size=(3, 3)))[0].T
+    calls = []
+
+    def later():
+        calls.append(1)
+        return axes
+
+    given = list(classify._directions(axis, u, w, axes))
+    lazy = classify._directions(axis, u, w, later)
+    grid = 1 + len(classify.TILTS_DEG) * classify.AZIMUTHS + \
+        len(classify.MORE_TILTS_DEG) * classify.MORE_AZIMUTHS
+    head = list(itertools.islice(lazy, grid))
+    assert not calls and len(given) > grid
+    rest = list(lazy)
+    assert calls == [1]
+    for (t1, a1, d1), (t2, a2, d2) in zip(given, head + rest, strict=True):
+        assert t1 == t2 and (a1 == a2 or (math.isnan(a1) and math.isnan(a2)))
+        assert np.array_equal(d1, d2)
+    assert np.array_equal(given[0][2], axis) and given[0][:2] == (0.0, 0.0)
+    for tilt, az, d in given:
+        assert abs(np.linalg.norm(d) - 1.0) < 1e-12 and d @ axis > 0.0
+        assert abs(math.degrees(math.acos(min(1.0, d @ axis))) - abs(tilt)) < 1e-6 or math.isnan(az)
+
+
+def test_radix_order_is_the_stable_argsort():
+    """routes._order_down (routes.FAST) against np.argsort(-f, kind="stable"), the same indices
+    and dtype: distinct values over 11 decades, few distinct values (ties in index order), zeros
+    (-0.0 after the negation), negative values, the largest and the smallest floats, empty."""
+    from rope_caging.cage import routes
+
+    rng = np.random.default_rng(10)
+    for k in range(200):
+        n = int(rng.integers(0, 2000))
+        f = rng.uniform(0, 1, n) * 10.0 ** rng.uniform(-8, 3)
+        if k % 3 == 0:
+            f = np.round(f, 2)
+        if k % 5 == 0 and n:
+            f[rng.integers(0, n, n // 3)] = 0.0
+        if k % 7 == 0:
+            f = f - f.mean()
+        if k % 11 == 0 and n:
+            f[0], f[-1], f[n // 2] = -0.0, 1e308, 5e-324
+        ref = np.argsort(-f, kind="stable")
+        fast = routes._order_down(f)
+        assert np.array_equal(fast, ref) and fast.dtype == ref.dtype, k
 
 
 def test_level_counts_by_guess_are_searchsorteds():

@@ -52,6 +52,7 @@ the part of the side near the ring rules most routes over a large side out cheap
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,23 +166,25 @@ def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt
 
 
-def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.ndarray | None = None
-                ) -> list[tuple[float, float, np.ndarray]]:
-    """(tilt [deg], azimuth [deg], unit direction) of the plane sweeps over one side: the ring's
-    normal ``axis`` (into the side), tilts of ``TILTS_DEG`` at ``AZIMUTHS`` azimuths, then the
-    finer ``MORE_TILTS_DEG`` x ``MORE_AZIMUTHS`` grid, then, with the side's principal axes
-    (rows, largest spread first), directions in the plane of its two largest axes and tilted
-    from it by ``EDGE_TILTS_DEG`` (a thin plate at any angle to the neck is passed edgewise)."""
-    out = [(0.0, 0.0, axis)]
+def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes=None
+                ) -> Iterator[tuple[float, float, np.ndarray]]:
+    """(tilt [deg], azimuth [deg], unit direction) of the plane sweeps over one side, one at a
+    time (a caller that stops early pays for no more): the ring's normal ``axis`` (into the
+    side), tilts of ``TILTS_DEG`` at ``AZIMUTHS`` azimuths, then the finer ``MORE_TILTS_DEG`` x
+    ``MORE_AZIMUTHS`` grid, then, with the side's principal axes (rows, largest spread first; or
+    a function giving them, called only when these directions are reached), directions in the
+    plane of its two largest axes and tilted from it by ``EDGE_TILTS_DEG`` (a thin plate at any
+    angle to the neck is passed edgewise)."""
+    yield 0.0, 0.0, axis
     grid = [(t, k, AZIMUTHS, 0.0) for t in sorted(TILTS_DEG, reverse=True) for k in range(AZIMUTHS)]
     grid += [(t, k, MORE_AZIMUTHS, 0.5) for t in MORE_TILTS_DEG for k in range(MORE_AZIMUTHS)]
     for tilt, k, n_az, shift in grid:  # edgewise first: it wins past flanges
         t = math.radians(tilt)
         phi = 2 * math.pi * (k + shift) / n_az
         d = math.cos(t) * axis + math.sin(t) * (math.cos(phi) * u + math.sin(phi) * w)
-        out.append((tilt, math.degrees(phi), d / np.linalg.norm(d)))
+        yield tilt, math.degrees(phi), d / np.linalg.norm(d)
     if side_axes is not None:
-        e1, e2, e3 = side_axes
+        e1, e2, e3 = side_axes() if callable(side_axes) else side_axes
         for tilt in EDGE_TILTS_DEG:
             for k in range(EDGE_AZIMUTHS):
                 phi = math.pi * k / EDGE_AZIMUTHS
@@ -192,8 +195,7 @@ def _directions(axis: np.ndarray, u: np.ndarray, w: np.ndarray, side_axes: np.nd
                 if d @ axis < 1e-3:
                     continue  # parallel to the ring's plane: the ring's own sweep covers none of it
                 c = float(np.clip(d @ axis, -1.0, 1.0))
-                out.append((math.degrees(math.acos(c)), float("nan"), d))
-    return out
+                yield math.degrees(math.acos(c)), float("nan"), d
 
 
 def _crossings(h: np.ndarray, levels: np.ndarray, pairs: np.ndarray, P: np.ndarray
@@ -472,7 +474,7 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         first = len(TILTS_DEG) * AZIMUTHS
         spread = np.linalg.svd(VS - VS.mean(axis=0), full_matrices=False, compute_uv=False)
         flat = spread[2] < FLAT * spread[1]
-        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, _frame(VS)[1])):
+        for i, (tilt, az, d) in enumerate(_directions(ax, u, w, lambda: _frame(VS)[1])):
             if i > first and not flat and route.get("how") != "plane_sweep":
                 break  # the finer grids only past plates or where plane sweeps are the way off
             swept += 1
@@ -510,13 +512,27 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
 def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | None]:
     """The ring pushed by ``delta`` [m] along the surface to each side (two sleeves; None where no
     closed offset loop was found): loops of the isocurve at distance ``delta`` from the ring, told
-    apart by the side of the ring's binormal (inward normal x tangent) they lie on."""
+    apart by the side of the ring's binormal (inward normal x tangent) they lie on.
+
+    With routes.FAST the k-d tree's pick among a dense point's near-tied ring points (which
+    normal its binormal takes) is asked of the tree only where it could change a loop's side:
+    where the binormals from both tied points give some loop point sides of different signs."""
     P = ring.points
     D = _dense(P, delta / 4)
-    nn = routes.nearest_as_tree(P, D) if routes.FAST else cKDTree(P).query(D)[1]
+    normals = np.ascontiguousarray(ring.normals, dtype=np.float64)
+    alt = None
     if routes.FAST:
-        B = _binormals(D, np.ascontiguousarray(ring.normals, dtype=np.float64), nn)
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        nn, rows, other = routes.nearest_tie_pairs(P, D)
+        if len(rows):
+            if other is not None:  # two tied points each: either may be the tree's
+                alt = nn.copy()
+                alt[rows] = other
+            else:
+                nn[rows] = cKDTree(P).query(D[rows])[1]
+        B = _binormals(D, normals, nn)
     else:
+        nn = cKDTree(P).query(D)[1]
         T = np.roll(D, -1, axis=0) - np.roll(D, 1, axis=0)
         T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-300)
         B = np.cross(ring.normals[nn], T)
@@ -529,14 +545,25 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
     if dist is None:
         tree = tree or cKDTree(D)
         dist, _ = tree.query(V[near], distance_upper_bound=rho)
+    loops = _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta)
+    qs = [s.points(surface) for s in loops]
+    found = []
+    if tree is None and qs:
+        # the tree's index on ties (it picks the side), the same distances: every loop's points
+        # in one scan (each point's answer is its own), so at most one tree for the ties
+        jj, dd = routes.nearest_and_distance_as_tree(D, np.vstack(qs))
+        a = 0
+        for q in qs:
+            found.append((jj[a:a + len(q)], dd[a:a + len(q)]))
+            a += len(q)
+    else:
+        found = [tree.query(q)[::-1] for q in qs]
+    if alt is not None and _tie_matters(qs, found, D, B, _binormals(D, normals, alt), delta):
+        nn[rows] = cKDTree(P).query(D[rows])[1]  # the pick matters: the tree's
+        B = _binormals(D, normals, nn)
     best: list[Sleeve | None] = [None, None]
     best_n = [0, 0]
-    for s in _local_isocurve(surface, near, np.where(np.isfinite(dist), dist, 1e3 * rho), delta):
-        q = s.points(surface)
-        if tree is None:  # the tree's index on ties (it picks the side), the same distances
-            j, d = routes.nearest_as_tree(D, q), routes.nearest(D, q)[1]
-        else:
-            d, j = tree.query(q)
+    for s, q, (j, d) in zip(loops, qs, found):
         if d.max() > 2.0 * delta:
             continue
         side = np.einsum("ij,ij->i", q - D[j], B[j])
@@ -544,6 +571,22 @@ def offset_sleeves(surface: Surface, ring: Ring, delta: float) -> list[Sleeve | 
         if k >= 0 and len(s.edges) > best_n[k]:  # the longest loop wholly on one side
             best[k], best_n[k] = s, len(s.edges)
     return best
+
+
+def _tie_matters(qs: list[np.ndarray], found: list, D: np.ndarray, B: np.ndarray,
+                 B_alt: np.ndarray, delta: float) -> bool:
+    """Whether a point of a loop that offset_sleeves judges (its farthest point within
+    2 ``delta`` of the dense points D) lies on different sides by the binormals B and B_alt:
+    ``found`` holds each loop's nearest dense points and distances. Where no point does, every
+    mix of the two binormals per dense point judges every loop alike."""
+    for q, (j, d) in zip(qs, found):
+        if d.max() > 2.0 * delta:
+            continue
+        x = np.einsum("ij,ij->i", q - D[j], B[j])
+        y = np.einsum("ij,ij->i", q - D[j], B_alt[j])
+        if np.any((x > 0) != (y > 0)) or np.any((x < 0) != (y < 0)):
+            return True
+    return False
 
 
 @njit(cache=True)

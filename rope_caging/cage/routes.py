@@ -395,19 +395,25 @@ def _find_compress(parent, x):
 
 
 
-def _support(P: np.ndarray, g: np.ndarray, n_groups: int, N: np.ndarray, dirs: np.ndarray
-             ) -> np.ndarray:
-    """Support values (G, K) of each group's points projected along its unit vector N[g] onto a
-    plane, in the K in-plane directions ``dirs`` (2, K); -inf for a group without points."""
-    if FAST:  # the in-plane frames, projections and support values in one pass
-        return group_support_kernel(P, g, n_groups, N, dirs[0], dirs[1])
-    a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    u = np.cross(N, a)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    w = np.cross(N, u)
-    x = np.einsum("ij,ij->i", P, u[g])
-    y = np.einsum("ij,ij->i", P, w[g])
-    return support_kernel(x, y, g, n_groups, dirs[0], dirs[1])
+def _support(P: np.ndarray, g: np.ndarray, n_groups: int, normals: tuple, dirs: np.ndarray
+             ) -> list[np.ndarray]:
+    """Per unit-vector array N of ``normals`` (two of them): support values (G, K) of each
+    group's points projected along N[g] onto a plane, in the K in-plane directions ``dirs``
+    (2, K); -inf for a group without points."""
+    if FAST:  # the in-plane frames, projections and support values of both in one pass
+        out = group_support_kernel(P, g, n_groups, normals[0], normals[1], dirs[0], dirs[1])
+        return [out[0], out[1]]
+    res = []
+    for N in normals:
+        a = np.where(np.abs(N[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
+                     np.array([[0.0, 1.0, 0.0]]))
+        u = np.cross(N, a)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        w = np.cross(N, u)
+        x = np.einsum("ij,ij->i", P, u[g])
+        y = np.einsum("ij,ij->i", P, w[g])
+        res.append(support_kernel(x, y, g, n_groups, dirs[0], dirs[1]))
+    return res
 
 
 @njit(cache=True)
@@ -424,15 +430,13 @@ def support_kernel(x, y, g, n_groups, cs, sn):
 
 
 @njit(cache=True)
-def group_support_kernel(P, g, n_groups, N, cs, sn):
-    """``_support`` operation for operation: the frame (u, w) of each group by np.cross and a row
-    norm (squares added in order), the in-plane coordinates by einsum's order for three terms
-    ((x0 u0 + x2 u2) + x1 u1, numpy's pairing of a length-3 product sum), then
-    ``support_kernel``'s maxima."""
-    K = len(cs)
-    U = np.empty((n_groups, 3))
-    W = np.empty((n_groups, 3))
-    for r in range(n_groups):
+def _frames(N):
+    """The in-plane frame (u, w) of each unit vector N by np.cross and a row norm (squares
+    added in order), as ``_support``'s reference makes it."""
+    G = len(N)
+    U = np.empty((G, 3))
+    W = np.empty((G, 3))
+    for r in range(G):
         n0, n1, n2 = N[r, 0], N[r, 1], N[r, 2]
         if abs(n0) < 0.9:
             a0, a1, a2 = 1.0, 0.0, 0.0
@@ -443,15 +447,49 @@ def group_support_kernel(P, g, n_groups, N, cs, sn):
         u0, u1, u2 = u0 / nrm, u1 / nrm, u2 / nrm
         U[r, 0], U[r, 1], U[r, 2] = u0, u1, u2
         W[r, 0], W[r, 1], W[r, 2] = n1 * u2 - n2 * u1, n2 * u0 - n0 * u2, n0 * u1 - n1 * u0
-    out = np.full((n_groups, K), -np.inf)
-    for i in range(len(g)):
+    return U, W
+
+
+@njit(cache=True)
+def group_support_kernel(P, g, n_groups, N1, N2, cs, sn):
+    """``_support`` of two normal arrays operation for operation: the frames (``_frames``), the
+    in-plane coordinates by einsum's order for three terms ((x0 u0 + x2 u2) + x1 u1, numpy's
+    pairing of a length-3 product sum), then ``support_kernel``'s maxima (a select: the same
+    values), kept in two rows of K while consecutive points share a group."""
+    K = len(cs)
+    U1, W1 = _frames(N1)
+    U2, W2 = _frames(N2)
+    out = np.full((2, n_groups, K), -np.inf)
+    s1 = np.empty(K)
+    s2 = np.empty(K)
+    n = len(g)
+    i = 0
+    while i < n:
         r = g[i]
-        x = (P[i, 0] * U[r, 0] + P[i, 2] * U[r, 2]) + P[i, 1] * U[r, 1]
-        y = (P[i, 0] * W[r, 0] + P[i, 2] * W[r, 2]) + P[i, 1] * W[r, 1]
+        j = i
+        while j < n and g[j] == r:
+            j += 1
         for k in range(K):
-            v = x * cs[k] + y * sn[k]
-            if v > out[r, k]:
-                out[r, k] = v
+            s1[k], s2[k] = out[0, r, k], out[1, r, k]
+        u10, u11, u12 = U1[r, 0], U1[r, 1], U1[r, 2]
+        w10, w11, w12 = W1[r, 0], W1[r, 1], W1[r, 2]
+        u20, u21, u22 = U2[r, 0], U2[r, 1], U2[r, 2]
+        w20, w21, w22 = W2[r, 0], W2[r, 1], W2[r, 2]
+        for q in range(i, j):
+            p0, p1, p2 = P[q, 0], P[q, 1], P[q, 2]
+            x1 = (p0 * u10 + p2 * u12) + p1 * u11
+            y1 = (p0 * w10 + p2 * w12) + p1 * w11
+            x2 = (p0 * u20 + p2 * u22) + p1 * u21
+            y2 = (p0 * w20 + p2 * w22) + p1 * w21
+            for k in range(K):
+                v = x1 * cs[k] + y1 * sn[k]
+                s1[k] = v if v > s1[k] else s1[k]
+            for k in range(K):
+                v = x2 * cs[k] + y2 * sn[k]
+                s2[k] = v if v > s2[k] else s2[k]
+        for k in range(K):
+            out[0, r, k], out[1, r, k] = s1[k], s2[k]
+        i = j
     return out
 
 
@@ -471,6 +509,11 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
         ptr, idx, order = adjacency if adjacency is not None else _adjacency(n, ES)
         weights = np.concatenate([w, w])[order]
     d0 = nearest(ring, VS[boundary])[1] if FAST else cKDTree(ring).query(VS[boundary])[0]
+    if FAST:  # the same distances without the sparse matrix (see _dijkstra_kernel)
+        return _dijkstra_kernel(np.ascontiguousarray(ptr, np.int64),
+                                np.ascontiguousarray(idx, np.int64),
+                                np.ascontiguousarray(weights, float),
+                                np.ascontiguousarray(boundary, np.int64), np.maximum(d0, 1e-300))
     # one virtual source (row n) joined to every boundary vertex by its distance to the ring
     indptr = np.concatenate([ptr, [ptr[-1] + len(boundary)]])
     indices = np.concatenate([idx, boundary])
@@ -478,6 +521,70 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
     g = sp.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
     f = dijkstra(g, directed=True, indices=n)[:n]
     return f
+
+
+@njit(cache=True)
+def _dijkstra_kernel(ptr, idx, weights, sources, d0):
+    """``side_field``'s scipy Dijkstra from a virtual source joined to ``sources`` by d0 (>= 0),
+    over the CSR graph (ptr, idx) with a length (>= 0) per entry: the same distances, by a binary
+    heap. Float addition is monotone and never decreases a distance by a length >= 0, so every
+    Dijkstra settles each vertex at the same value, min over its neighbours u of d(u) + w (the
+    sums along the shortest paths, added from the source on)."""
+    n = len(ptr) - 1
+    dist = np.full(n, np.inf)
+    done = np.zeros(n, dtype=np.bool_)
+    cap = len(sources) + len(idx) + 1
+    hk = np.empty(cap)
+    hv = np.empty(cap, dtype=np.int64)
+    size = 0
+    for i in range(len(sources)):
+        v = sources[i]
+        d = 0.0 + d0[i]  # the virtual source's distance 0 plus its edge, as scipy adds it
+        if d < dist[v]:
+            dist[v] = d
+            size = _heap_push(hk, hv, size, d, v)
+    while size > 0:
+        d, v = hk[0], hv[0]
+        size -= 1
+        if size > 0:  # sift the last entry down from the root
+            kd, kv = hk[size], hv[size]
+            j = 0
+            while True:
+                c = 2 * j + 1
+                if c >= size:
+                    break
+                if c + 1 < size and hk[c + 1] < hk[c]:
+                    c += 1
+                if hk[c] >= kd:
+                    break
+                hk[j], hv[j] = hk[c], hv[c]
+                j = c
+            hk[j], hv[j] = kd, kv
+        if done[v] or d > dist[v]:
+            continue
+        done[v] = True
+        for q in range(ptr[v], ptr[v + 1]):
+            u = idx[q]
+            nd = d + weights[q]
+            if nd < dist[u] and not done[u]:
+                dist[u] = nd
+                size = _heap_push(hk, hv, size, nd, u)
+    return dist
+
+
+@njit(cache=True)
+def _heap_push(hk, hv, size, d, v):
+    """Push (d, v) on the binary min-heap of the first ``size`` entries of (hk, hv); the new
+    size."""
+    j = size
+    while j > 0:
+        p = (j - 1) >> 1
+        if hk[p] <= d:
+            break
+        hk[j], hv[j] = hk[p], hv[p]
+        j = p
+    hk[j], hv[j] = d, v
+    return size + 1
 
 
 def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float = math.inf,
@@ -512,8 +619,9 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     a, b = ES[eidx, 0], ES[eidx, 1]
     up = np.where(f[b] >= levels[lev], b, a)
     ptr, idx = csr if csr is not None else _csr(len(VS), ES)
-    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, np.argsort(-f, kind="stable"),
-                                                   n_lev, levels, lev_ptr, up.astype(np.int64), FAST)
+    order = _order_down(f) if FAST else np.argsort(-f, kind="stable")
+    root, c_lev, c_root, p_root = _superlevel_tree(ptr, idx, f, order, n_lev, levels, lev_ptr,
+                                                   up.astype(np.int64), FAST)
     nv = len(VS)
     if FAST:  # np.unique's keys and inverse, and the stable order by group, per level
         ukey, g, order_g = _level_groups(lev_ptr, root, nv)
@@ -548,9 +656,10 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         ex = math.inf
         for N in (n_fit[j], n_grad[j]):
             a3 = np.array([1.0, 0.0, 0.0]) if abs(N[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-            u = np.cross(N, a3)
+            u = cross3(N, a3) if FAST else np.cross(N, a3)
             u /= np.linalg.norm(u)
-            ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, np.cross(N, u)])))
+            w = cross3(N, u) if FAST else np.cross(N, u)
+            ex = min(ex, hull_min_width(Q[starts[j]:ends[j]] @ np.column_stack([u, w])))
         wid[j] = max(wid[j], ex)
     cost, cost_w = val.copy(), wid.copy()  # own values, then max(own, best child) (_branch_costs)
     child, child_w = np.full(G, math.inf), np.full(G, math.inf)
@@ -575,20 +684,23 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
         # the most promising first (the lowest rope below them), at most MAX_JUMPS
         jumps = sorted((j for j in jumps if above[j] > below[j] * (1 + 1e-3)), key=lambda j: below[j])
         jumps = set(jumps[:MAX_JUMPS])
+        ES64 = np.ascontiguousarray(ES, dtype=np.int64) if FAST else ES
         for k in sorted({int(glev[j]) for j in jumps}):
             sel = [j for j in jumps if glev[j] == k]
             keep = f >= levels[k]
-            sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
             if not FAST:
+                sub = ES[keep[ES[:, 0]] & keep[ES[:, 1]]]
                 _, lab = connected_components(sp.coo_matrix(
                     (np.ones(len(sub)), (sub[:, 0], sub[:, 1])), shape=(nv, nv)), directed=False)
             for j in sel:
                 # the superlevel component holding the group: a flood within ``keep`` over the
                 # side's adjacency reaches the same vertices as the labelling of ``sub``
-                comp = _flood_within(ptr, idx, keep, int(rep[j])) if FAST else \
-                    keep & (lab == lab[rep[j]])
-                loc = np.cumsum(comp) - 1
-                es = loc[sub[comp[sub[:, 0]]]]
+                if FAST:
+                    comp, es = _component_edges(ptr, idx, keep, int(rep[j]), ES64)
+                else:
+                    comp = keep & (lab == lab[rep[j]])
+                    loc = np.cumsum(comp) - 1
+                    es = loc[sub[comp[sub[:, 0]]]]
                 K = P[starts[j]:ends[j]]
                 # worth it only below the tip's largest rope (and the best route so far)
                 b, w = sweep(VS[comp], es, _by_angle(K, N[j]), N[j], min(stop, above[j]), stop_w)
@@ -597,6 +709,43 @@ def _reeb(VS: np.ndarray, ES: np.ndarray, f: np.ndarray, sweep=None, stop: float
     return {"level": glev, "parent": par, "centre": c, "cost": cost, "width": cost_w, "val": val,
             "levels": n_lev,
             "leaves": leaves, "field_max": fmax}
+
+
+@njit(cache=True)
+def _order_down(f):
+    """``np.argsort(-f, kind="stable")`` for f without NaN, by a radix sort (stable, a byte at a
+    time) of keys whose unsigned order is the order of -f, -0.0 and 0.0 one key (equal for the
+    comparison sort too)."""
+    n = len(f)
+    neg = np.empty(n)
+    for i in range(n):
+        x = -f[i]
+        neg[i] = 0.0 if x == 0.0 else x
+    bits = neg.view(np.uint64)
+    top = np.uint64(1) << np.uint64(63)
+    key = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        b = bits[i]
+        key[i] = ~b if b & top else b | top
+    order = np.arange(n)
+    tmp = np.empty(n, dtype=np.int64)
+    count = np.empty(257, dtype=np.int64)
+    for shift in range(0, 64, 8):
+        sh = np.uint64(shift)
+        count[:] = 0
+        for i in range(n):
+            count[((key[i] >> sh) & np.uint64(255)) + 1] += 1
+        if count.max() == n:
+            continue  # one byte value everywhere: the pass keeps the order
+        for c in range(256):
+            count[c + 1] += count[c]
+        for i in range(n):
+            j = order[i]
+            d = (key[j] >> sh) & np.uint64(255)
+            tmp[count[d]] = j
+            count[d] += 1
+        order, tmp = tmp, order
+    return order
 
 
 @njit(cache=True)
@@ -638,6 +787,33 @@ def _level_groups(lev_ptr, root, nv):
         order[count[g[j]]] = j
         count[g[j]] += 1
     return keys[:G].copy(), g, order
+
+
+@njit(cache=True)
+def _component_edges(ptr, idx, allowed, start, E):
+    """(mask, edges in its local ids): ``_flood_within``'s component, and the edges of E with
+    both ends in it in their order (the ids ``np.cumsum(mask) - 1``), as _reeb's reference
+    takes them from the edges within ``allowed``: an edge within allowed with one end in the
+    component has the other end in it too."""
+    comp = _flood_within(ptr, idx, allowed, start)
+    loc = np.empty(len(comp), dtype=np.int64)
+    c = 0
+    for v in range(len(comp)):
+        loc[v] = c
+        if comp[v]:
+            c += 1
+    n = 0
+    for e in range(len(E)):
+        if comp[E[e, 0]] and allowed[E[e, 1]]:
+            n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    n = 0
+    for e in range(len(E)):
+        a, b = E[e, 0], E[e, 1]
+        if comp[a] and allowed[b]:
+            out[n, 0], out[n, 1] = loc[a], loc[b]
+            n += 1
+    return comp, out
 
 
 @njit(cache=True)
@@ -712,8 +888,7 @@ def _group_bounds(P: np.ndarray, D: np.ndarray, g: np.ndarray, G: int) -> tuple:
     gn = np.linalg.norm(grad, axis=1, keepdims=True)
     n_grad = np.where(gn > 1e-12, grad / np.maximum(gn, 1e-300), n_fit)
     val_n, wid_n = [], []
-    for N in (n_fit, n_grad):
-        sup = _support(Q, g, G, N, DIRS)
+    for sup in _support(Q, g, G, (n_fit, n_grad), DIRS):
         val_n.append(PERIM_LOW * sup.sum(axis=1))
         wid_n.append(width_low(sup.T))
     return c, Q, n_fit, n_grad, val_n, wid_n
@@ -866,9 +1041,9 @@ def _by_angle(K: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Points ordered by their angle about their centroid in the plane at right angles to n (a
     level section as a closed polygon, to close plane sections across the level)."""
     a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(n, a)
+    u = cross3(n, a) if FAST else np.cross(n, a)
     u /= np.linalg.norm(u)
-    w = np.cross(n, u)
+    w = cross3(n, u) if FAST else np.cross(n, u)
     Q = K - K.mean(axis=0)
     return K[np.argsort(np.arctan2(Q @ w, Q @ u))]
 
@@ -890,8 +1065,9 @@ def _skeleton_field(VS: np.ndarray, tree: dict, spacing: float) -> np.ndarray:
     u = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
     pts = np.vstack([a[seg] + u[:, None] * (b[seg] - a[seg]), c])
     sv = np.concatenate([s[par[child]][seg] + u * (s[child] - s[par[child]])[seg], s])
-    j = nearest_as_tree(pts, VS) if FAST else cKDTree(pts).query(VS)[1]  # the tree's pick on ties
-    return sv[j]
+    if FAST:  # the tree's pick on ties where the tied points' arc lengths differ
+        return nearest_value_as_tree(pts, sv, VS)
+    return sv[cKDTree(pts).query(VS)[1]]
 
 
 NEAREST_BLOCK = 16  # nearest: points per bounding box
@@ -930,13 +1106,91 @@ def nearest_as_tree(pts: np.ndarray, X: np.ndarray) -> np.ndarray:
     ``cKDTree(pts).query(X)[1]`` gives: :func:`nearest`'s scan, which also keeps the second
     nearest; the rows where that one is within ``TIE_REL`` of the nearest (near-ties, where the
     tree's choice depends on its traversal) are asked of the tree itself."""
+    return nearest_and_distance_as_tree(pts, X)[0]
+
+
+def nearest_and_distance_as_tree(pts: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`nearest_as_tree`'s index, :func:`nearest`'s distance [m]) from one scan: the
+    nearest squared distance is the same whichever of the tied points the tree picks."""
     pts = np.ascontiguousarray(pts, float)
     X = np.ascontiguousarray(X, float)
-    j, _, tie = _nearest_kernel(pts, X, TIE_REL)
+    j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
     if tie.any():
-        from scipy.spatial import cKDTree
         j[tie] = cKDTree(pts).query(X[tie])[1]
-    return j
+    return j, np.sqrt(sq)
+
+
+def nearest_tie_pairs(pts: np.ndarray, X: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(index, tied rows, partners): :func:`nearest_as_tree`'s scan without the tree - the
+    nearest point's index per row of X (the first of equals), the rows with a near-tie, and per
+    tied row the other point within the tie range where every tied row has exactly one (None
+    where some row has more)."""
+    pts = np.ascontiguousarray(pts, float)
+    X = np.ascontiguousarray(X, float)
+    j, sq, tie = _nearest_kernel(pts, X, TIE_REL)
+    rows = np.flatnonzero(tie)
+    if not len(rows):
+        return j, rows, rows
+    other, count = _tie_partners(pts, X, rows, j, sq, TIE_REL, sq, False)
+    return j, rows, other if np.all(count == 1) else None
+
+
+def nearest_value_as_tree(pts: np.ndarray, vals: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``vals[cKDTree(pts).query(X)[1]]``: :func:`nearest_as_tree`'s scan over the distinct
+    (point, value) rows, whose tree (over all of ``pts``) is asked only for the near-ties where a
+    tied point's value differs from the nearest one's (where the tree's pick matters; a
+    skeleton's repeated points, a segment's start and its parent's centroid, carry one value)."""
+    pts = np.ascontiguousarray(pts, float)
+    X = np.ascontiguousarray(X, float)
+    vals = np.ascontiguousarray(vals, float)
+    # the scan over the distinct (point, value) rows in their order: repeats change neither the
+    # nearest distance nor the values within its tie range
+    key = np.column_stack([pts, vals])
+    order = np.lexsort(key.T[::-1])  # stable: a run of equal rows starts at its first one
+    new = np.ones(len(key), dtype=bool)
+    new[1:] = np.any(key[order[1:]] != key[order[:-1]], axis=1)
+    keep = np.sort(order[new])
+    P, W = np.ascontiguousarray(pts[keep]), np.ascontiguousarray(vals[keep])
+    j, sq, tie = _nearest_kernel(P, X, TIE_REL)
+    out = W[j]
+    rows = np.flatnonzero(tie)
+    if len(rows):
+        rows = rows[_tie_partners(P, X, rows, j, sq, TIE_REL, W, True)[1] > 0]
+    if len(rows):
+        out[rows] = vals[cKDTree(pts).query(X[rows])[1]]
+    return out
+
+
+@njit(cache=True)
+def _tie_partners(pts, X, rows, idx, best, rel, vals, by_value):
+    """Per row q of ``rows``: the first point other than idx[q] within ``_nearest_kernel``'s tie
+    range of best[q] (its squared distance, the same sums), and how many such points there are;
+    with ``by_value`` only the points whose value (``vals``) differs from vals[idx[q]]."""
+    M, B = len(pts), NEAREST_BLOCK
+    nb = (M + B - 1) // B
+    lo, hi = _block_boxes(pts, B)
+    other = np.full(len(rows), -1, dtype=np.int64)
+    count = np.zeros(len(rows), dtype=np.int64)
+    for r in range(len(rows)):
+        q = rows[r]
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        bj, lim = idx[q], best[q] * (1.0 + rel) + 1e-300
+        for k in range(nb):
+            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
+            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
+            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
+            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
+                continue
+            for i in range(k * B, min(M, k * B + B)):
+                if i == bj or (by_value and vals[i] == vals[bj]):
+                    continue
+                d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]
+                if d0 * d0 + d1 * d1 + d2 * d2 <= lim:
+                    if count[r] == 0:
+                        other[r] = i
+                    count[r] += 1
+    return other, count
 
 
 @njit(cache=True)

@@ -901,3 +901,22 @@ def test_level_groups_are_uniques_keys_and_inverse(monkeypatch):
         _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
         assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
     assert len(calls) >= 6 and min(calls) > 0
+
+
+def test_side_field_takes_vertex_indices_only():
+    """The fast Dijkstra reads ``boundary`` as indices without bounds checks: a boolean mask
+    (which numpy would index by) is refused by name on either path, not read as indices; an
+    empty boundary of any dtype reaches nothing."""
+    from rope_caging.cage import routes
+
+    _, _, _, VS, ES, boundary, ring = _bottle_side()
+    mask = np.zeros(len(VS), dtype=bool)
+    mask[boundary] = True
+    for fast in (True, False):
+        routes.FAST = fast
+        try:
+            with pytest.raises(TypeError, match="boundary must be vertex indices"):
+                routes.side_field(VS, ES, ring, mask)
+            assert np.isinf(routes.side_field(VS, ES, ring, np.array([]))).all()
+        finally:
+            routes.FAST = True

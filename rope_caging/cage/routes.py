@@ -501,6 +501,11 @@ def side_field(VS: np.ndarray, ES: np.ndarray, ring: np.ndarray, boundary: np.nd
     (``_adjacency`` of the side) and ``w`` (its edge lengths [m]): given by a caller that has them;
     or ``adjacency`` = (ptr, idx) of ``side_graph`` and ``weights`` its lengths per CSR entry."""
     n = len(VS)
+    boundary = np.asarray(boundary)
+    if boundary.dtype.kind not in "iu":  # the kernel reads them as indices, unchecked
+        if boundary.size:
+            raise TypeError(f"side_field: boundary must be vertex indices, not {boundary.dtype}")
+        boundary = boundary.astype(np.int64)
     if weights is not None:  # the caller's side graph (side_graph): its CSR and edge lengths
         ptr, idx = adjacency[0], adjacency[1]
     else:

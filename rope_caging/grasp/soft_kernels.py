@@ -52,11 +52,11 @@ def _disc(pts: np.ndarray, a: int, b: int) -> tuple[float, float, float]:
 @njit(cache=True)
 def _path_min(ue: float, un: float, path: np.ndarray, blocks: np.ndarray, lbs: np.ndarray,
               n: int, cut: float) -> float:
-    """min over the path points of their distance to (ue, un) where it is at most ``cut``, the
-    same number as the plain scan (inf where every point is farther than ``cut``): runs of
-    points whose disc is no nearer than the minimum so far, or farther than ``cut``, are
-    skipped (each disc's distance is a lower bound on its points'), the run with the nearest
-    disc scanned first."""
+    """min over the path points of their distance to (ue, un) where that minimum is at most
+    ``cut``: the same number as the plain scan. Otherwise some number above ``cut`` (inf when
+    every run's disc is beyond ``cut``), which gives the same verdict. Runs of points whose disc
+    is no nearer than the minimum so far, or beyond ``cut``, are skipped (each disc's distance
+    is a lower bound on its points'), the run with the nearest disc scanned first."""
     nb = blocks.shape[0]
     first = 0
     for q in range(nb):

@@ -202,6 +202,18 @@ def test_cage_records_equal_with_and_without_cage_speedups(name, make, swept):
         _assert_same_records(a, b, f"{name} ring {i}")
 
 
+def _barriers_of_three_bottle_sides(calls: list) -> None:
+    """Escape barriers of a bottle's sides above three cuts (a patched kernel records into
+    ``calls`` the size of each input it checked): each finite, the kernel called at least six
+    times, never on an empty input."""
+    from rope_caging.cage import routes
+
+    for fraction in (0.2, 0.5, 0.7):
+        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
+        assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
+    assert len(calls) >= 6 and min(calls) > 0
+
+
 def _bottle_side(faces_hint: int = 3000, fraction: float = 0.7):
     """A bottle's surface and the side above a horizontal cut (inside mask, local vertices and
     edges, boundary vertices, the ring's points on the cut edges)."""
@@ -648,10 +660,7 @@ def test_ranked_union_find_reports_the_same_roots(monkeypatch):
         return fast
 
     monkeypatch.setattr(routes, "_superlevel_tree", both)
-    for fraction in (0.2, 0.5, 0.7):
-        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
-        assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
-    assert len(calls) >= 6 and min(calls) > 0
+    _barriers_of_three_bottle_sides(calls)
 
 
 def test_nearest_as_tree_picks_the_k_d_trees_point():
@@ -897,10 +906,7 @@ def test_level_groups_are_uniques_keys_and_inverse(monkeypatch):
         return check(lev_ptr, root, nv)
 
     monkeypatch.setattr(routes, "_level_groups", both)
-    for fraction in (0.2, 0.5, 0.7):
-        _, _, _, VS, ES, boundary, ring = _bottle_side(fraction=fraction)
-        assert np.isfinite(routes.geodesic_barrier(VS, ES, ring, boundary)[0])
-    assert len(calls) >= 6 and min(calls) > 0
+    _barriers_of_three_bottle_sides(calls)
 
 
 def test_side_field_takes_vertex_indices_only():

@@ -22,6 +22,7 @@ from ..mesh import stretch
 from ..mesh.stretch import certificate, polyline_length, sleeve_polyline
 from ..mesh.surface import Surface
 from ..model.tolerances import CERTIFICATE_TOL
+from .routes import block_boxes, box_gap_sq
 
 
 
@@ -213,13 +214,7 @@ def _directed_sq(a, b):
     nb = len(b)
     B = HAUSDORFF_BLOCK
     nk = (nb + B - 1) // B
-    lo = np.full((nk, 3), np.inf)
-    hi = np.full((nk, 3), -np.inf)
-    for j in range(nb):
-        k = j // B
-        for c in range(3):
-            lo[k, c] = min(lo[k, c], b[j, c])
-            hi[k, c] = max(hi[k, c], b[j, c])
+    lo, hi = block_boxes(b, B)
     best = 0.0
     k0 = 0
     for i in range(len(a)):
@@ -230,10 +225,7 @@ def _directed_sq(a, b):
         for r in range(nk):
             k = k0 + (r + 1) // 2 if r % 2 == 1 else k0 - r // 2  # k0, k0+1, k0-1, k0+2, ...
             k = k % nk
-            g0 = max(lo[k, 0] - ax, 0.0, ax - hi[k, 0])
-            g1 = max(lo[k, 1] - ay, 0.0, ay - hi[k, 1])
-            g2 = max(lo[k, 2] - az, 0.0, az - hi[k, 2])
-            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > dmin:
+            if box_gap_sq(lo, hi, k, ax, ay, az) * (1.0 - 1e-9) > dmin:
                 continue  # every point of the block is farther than the nearest so far
             for j in range(k * B, min(nb, k * B + B)):
                 dx = ax - b[j, 0]

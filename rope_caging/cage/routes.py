@@ -1090,8 +1090,8 @@ def nearest(pts: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _block_boxes(pts, B):
-    """Bounding boxes (lo, hi) of the blocks of B consecutive points."""
+def block_boxes(pts, B):
+    """Bounding boxes (lo, hi) of the blocks of B consecutive points (n, 3)."""
     nb = (len(pts) + B - 1) // B
     lo = np.full((nb, 3), np.inf)
     hi = np.full((nb, 3), -np.inf)
@@ -1101,6 +1101,15 @@ def _block_boxes(pts, B):
             lo[k, d] = min(lo[k, d], pts[i, d])
             hi[k, d] = max(hi[k, d], pts[i, d])
     return lo, hi
+
+
+@njit(cache=True)
+def box_gap_sq(lo, hi, k, x0, x1, x2):
+    """Squared distance from the point (x0, x1, x2) to the box (lo[k], hi[k]); 0 inside."""
+    g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
+    g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
+    g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
+    return g0 * g0 + g1 * g1 + g2 * g2
 
 
 TIE_REL = 1e-9  # nearest_as_tree: a second point this close (relative, squared) is a tie
@@ -1174,7 +1183,7 @@ def _tie_partners(pts, X, rows, idx, best, rel, vals, by_value):
     with ``by_value`` only the points whose value (``vals``) differs from vals[idx[q]]."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
-    lo, hi = _block_boxes(pts, B)
+    lo, hi = block_boxes(pts, B)
     other = np.full(len(rows), -1, dtype=np.int64)
     count = np.zeros(len(rows), dtype=np.int64)
     for r in range(len(rows)):
@@ -1182,10 +1191,7 @@ def _tie_partners(pts, X, rows, idx, best, rel, vals, by_value):
         x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
         bj, lim = idx[q], best[q] * (1.0 + rel) + 1e-300
         for k in range(nb):
-            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
-            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
-            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
-            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
+            if box_gap_sq(lo, hi, k, x0, x1, x2) * (1.0 - 1e-9) > best[q] * (1.0 + 2.0 * rel) + 1e-300:
                 continue
             for i in range(k * B, min(M, k * B + B)):
                 if i == bj or (by_value and vals[i] == vals[bj]):
@@ -1206,7 +1212,7 @@ def _nearest_kernel(pts, X, rel):
     consecutive points are skipped only where their box is farther than that tie range (exact)."""
     M, B = len(pts), NEAREST_BLOCK
     nb = (M + B - 1) // B
-    lo, hi = _block_boxes(pts, B)
+    lo, hi = block_boxes(pts, B)
     idx = np.empty(len(X), dtype=np.int64)
     out = np.empty(len(X))
     tie = np.zeros(len(X), dtype=np.bool_)
@@ -1216,10 +1222,7 @@ def _nearest_kernel(pts, X, rel):
         best, second, bj = np.inf, np.inf, -1
         for r in range(nb):
             k = (start + r) % nb
-            g0 = max(lo[k, 0] - x0, 0.0, x0 - hi[k, 0])
-            g1 = max(lo[k, 1] - x1, 0.0, x1 - hi[k, 1])
-            g2 = max(lo[k, 2] - x2, 0.0, x2 - hi[k, 2])
-            if (g0 * g0 + g1 * g1 + g2 * g2) * (1.0 - 1e-9) > best * (1.0 + 2.0 * rel) + 1e-300:
+            if box_gap_sq(lo, hi, k, x0, x1, x2) * (1.0 - 1e-9) > best * (1.0 + 2.0 * rel) + 1e-300:
                 continue  # every point of the block is beyond the tie range of the best so far
             for i in range(k * B, min(M, k * B + B)):
                 d0, d1, d2 = x0 - pts[i, 0], x1 - pts[i, 1], x2 - pts[i, 2]

@@ -150,31 +150,72 @@ def _solve_cyclic(a, b, rhs, n):
 
 
 @njit(cache=True)
-def _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L):
+def _solve_cyclic_into(a, b, rhs, n, x, d, u, cp, y):
+    """:func:`_solve_cyclic` into caller-owned buffers (each at least n long; ``a``, ``b``,
+    ``rhs`` are not changed): the same operations in the same order, so the same bits."""
+    if n == 1:
+        x[0] = rhs[0] / a[0]
+        return
+    if n == 2:
+        h01 = b[0] + b[1]
+        det = a[0] * a[1] - h01 * h01
+        x[0] = (a[1] * rhs[0] - h01 * rhs[1]) / det
+        x[1] = (a[0] * rhs[1] - h01 * rhs[0]) / det
+        return
+    c = b[n - 1]
+    gamma = -a[0]
+    for i in range(n):
+        d[i] = a[i]
+        y[i] = rhs[i]
+        u[i] = 0.0
+    d[0] -= gamma
+    d[n - 1] -= c * c / gamma
+    u[0] = gamma
+    u[n - 1] = c
+    z = u
+    cp[0] = b[0] / d[0]
+    y[0] = y[0] / d[0]
+    z[0] = z[0] / d[0]
+    for i in range(1, n):
+        off = b[i - 1]
+        m = d[i] - off * cp[i - 1]
+        cp[i] = b[i] / m if i < n - 1 else 0.0
+        y[i] = (y[i] - off * y[i - 1]) / m
+        z[i] = (z[i] - off * z[i - 1]) / m
+    for i in range(n - 2, -1, -1):
+        y[i] -= cp[i] * y[i + 1]
+        z[i] -= cp[i] * z[i + 1]
+    fac = (y[0] + c * y[n - 1] / gamma) / (1.0 + z[0] + c * z[n - 1] / gamma)
+    for i in range(n):
+        x[i] = y[i] - fac * z[i]
+
+
+@njit(cache=True)
+def _trial_length(ax, ay, az, bx, by, bz, st, step, active, alpha, tnew, px, py, pz, seg, n, L):
     """One line-search trial: tnew = clamp(st + alpha step) on the active crossings (st
     elsewhere); the length of the rope through tnew if it is shorter than L, else -1.
 
-    The same arithmetic as filling tnew and calling _length (same point formula on the same
-    edge end points, here gathered into PA, PB; same summation order), so it takes the same
-    decision and a shorter trial's length is _length(tnew) to the last bit; it stops as soon as
-    the running sum reaches L (a sum of non-negative terms never decreases in floating point)."""
+    The reference's arithmetic (_length on tnew: the same point formula on the same edge end
+    points, here held as coordinate columns ax..bz; the same segment expressions, summed in the
+    same order), so the same decision and, for a shorter trial, _length(tnew) to the last bit.
+    The points and segment lengths come in loops without a carried dependency (the compiler
+    vectorises them); only the ordered sum is sequential. The reference stops summing once the
+    running sum reaches L; a sum of non-negative terms never decreases in floating point, so the
+    full sum reaching L is the same test."""
     for i in range(n):
         v = st[i] + alpha * step[i] if active[i] else st[i]
-        tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-    t = tnew[n - 1]
-    px = (1.0 - t) * PA[n - 1, 0] + t * PB[n - 1, 0]
-    py = (1.0 - t) * PA[n - 1, 1] + t * PB[n - 1, 1]
-    pz = (1.0 - t) * PA[n - 1, 2] + t * PB[n - 1, 2]
+        t = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+        tnew[i] = t
+        px[i] = (1.0 - t) * ax[i] + t * bx[i]
+        py[i] = (1.0 - t) * ay[i] + t * by[i]
+        pz[i] = (1.0 - t) * az[i] + t * bz[i]
+    seg[0] = math.sqrt((px[0] - px[n - 1]) ** 2 + (py[0] - py[n - 1]) ** 2 + (pz[0] - pz[n - 1]) ** 2)
+    for i in range(1, n):
+        seg[i] = math.sqrt((px[i] - px[i - 1]) ** 2 + (py[i] - py[i - 1]) ** 2
+                           + (pz[i] - pz[i - 1]) ** 2)
     acc = 0.0
     for i in range(n):
-        t = tnew[i]
-        x = (1.0 - t) * PA[i, 0] + t * PB[i, 0]
-        y = (1.0 - t) * PA[i, 1] + t * PB[i, 1]
-        z = (1.0 - t) * PA[i, 2] + t * PB[i, 2]
-        acc += math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
-        if acc >= L:
-            return -1.0
-        px, py, pz = x, y, z
+        acc += seg[i]
     return acc if acc < L else -1.0
 
 
@@ -184,8 +225,10 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
 
     Returns (length, converged). Crossings whose neighbouring segment has zero length (several
     crossings clamped at one vertex) are held fixed: the node operator decides about them.
-    ``fast``: line-search trials by :func:`_trial_shorter` (same decisions, fewer operations);
-    False runs the reference code (bench/ and the tests compare the two)."""
+    ``fast``: run :func:`_newton_fast` (the same decisions and bits, fewer operations); False
+    runs the reference code below (bench/ and the tests compare the two)."""
+    if fast:
+        return _newton_fast(V, edges, se, st, n, gtol, max_iter)
     A = np.empty((n, 3))
     D = np.empty((n, 3))
     for i in range(n):
@@ -203,19 +246,8 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
     free = np.zeros(n, dtype=np.bool_)
     push = np.zeros(n)
     tnew = np.empty(n)
-    PA = np.empty((n, 3))
-    PB = np.empty((n, 3))
-    active = np.zeros(n, dtype=np.bool_)
-    if fast:
-        for i in range(n):
-            a = edges[se[i], 0]
-            b = edges[se[i], 1]
-            for k in range(3):
-                PA[i, k] = V[a, k]
-                PB[i, k] = V[b, k]
     tiny = 1e-14
     L = 0.0
-    L_st = -1.0  # _length(st) once a trial was accepted (its sum, the same numbers)
     converged = False
     iters = 0
     for it in range(max_iter):
@@ -309,32 +341,176 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
             if push[i] != 0.0:
                 step[i] = push[i]
                 slope += g[i] * push[i]
-        if fast:
+        for ls in range(40):
             for i in range(n):
-                active[i] = free[i] or push[i] != 0.0
-            for ls in range(40):
-                Lnew = _trial_shorter(PA, PB, st, step, active, alpha, tnew, n, L)
-                if Lnew >= 0.0:
-                    accepted = True
-                    break
-                alpha *= 0.5
-        else:
-            for ls in range(40):
-                for i in range(n):
-                    v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
-                    tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
-                Lnew = _length(V, edges, se, tnew, n)
-                if Lnew < L:
-                    accepted = True
-                    break
-                alpha *= 0.5
+                v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
+                tnew[i] = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+            Lnew = _length(V, edges, se, tnew, n)
+            if Lnew < L:
+                accepted = True
+                break
+            alpha *= 0.5
         if not accepted:
             converged = True  # no decrease possible at working precision
             break
         for i in range(n):
             st[i] = tnew[i]
-        if fast:
-            L_st = Lnew  # the length of the rope through st, as _length computes it
+    return _length(V, edges, se, st, n), converged, iters
+
+
+@njit(cache=True)
+def _newton_fast(V, edges, se, st, n, gtol, max_iter):
+    """:func:`newton_sleeve`'s reference code with the same arithmetic in fewer operations, so
+    the same iterates to the last bit: coordinates held as columns (loops without a carried
+    dependency vectorise; only the sums over the ring stay sequential, in the reference's order),
+    the sleeve's constant dot products D_i.D_i and D_i.D_(i+1) computed once, the linear solve
+    in buffers allocated once per call, and the length of the last accepted trial returned (it
+    is _length(st): the same sum of the same numbers)."""
+    ax = np.empty(n)
+    ay = np.empty(n)
+    az = np.empty(n)
+    bx = np.empty(n)
+    by = np.empty(n)
+    bz = np.empty(n)
+    dx = np.empty(n)
+    dy = np.empty(n)
+    dz = np.empty(n)
+    for i in range(n):
+        a = edges[se[i], 0]
+        b = edges[se[i], 1]
+        ax[i], ay[i], az[i] = V[a, 0], V[a, 1], V[a, 2]
+        bx[i], by[i], bz[i] = V[b, 0], V[b, 1], V[b, 2]
+        dx[i] = V[b, 0] - V[a, 0]
+        dy[i] = V[b, 1] - V[a, 1]
+        dz[i] = V[b, 2] - V[a, 2]
+    ddn = np.empty(n)  # D_i.D_i
+    ddc = np.empty(n)  # D_i.D_(i+1)
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        ddn[i] = dx[i] * dx[i] + dy[i] * dy[i] + dz[i] * dz[i]
+        ddc[i] = dx[i] * dx[j] + dy[i] * dy[j] + dz[i] * dz[j]
+    xx = np.empty(n)
+    xy = np.empty(n)
+    xz = np.empty(n)
+    ux = np.empty(n)
+    uy = np.empty(n)
+    uz = np.empty(n)
+    ln = np.empty(n)
+    g = np.empty(n)
+    diag = np.empty(n)
+    off = np.empty(n)
+    rhs = np.empty(n)
+    free = np.zeros(n, dtype=np.bool_)
+    push = np.zeros(n)
+    active = np.zeros(n, dtype=np.bool_)
+    tnew = np.empty(n)
+    step = np.empty(n)
+    w1 = np.empty(n)
+    w2 = np.empty(n)
+    w3 = np.empty(n)
+    w4 = np.empty(n)
+    tiny = 1e-14
+    L = 0.0
+    L_st = -1.0  # _length(st) once a trial was accepted (its sum, the same numbers)
+    converged = False
+    iters = 0
+    for it in range(max_iter):
+        iters += 1
+        for i in range(n):
+            xx[i] = ax[i] + st[i] * dx[i]
+            xy[i] = ay[i] + st[i] * dy[i]
+            xz[i] = az[i] + st[i] * dz[i]
+        for i in range(n):
+            j = i + 1 if i + 1 < n else 0
+            ex = xx[j] - xx[i]
+            ey = xy[j] - xy[i]
+            ez = xz[j] - xz[i]
+            s = math.sqrt(0.0 + ex * ex + ey * ey + ez * ez)
+            ln[i] = s
+            if s > 0:
+                ex /= s
+                ey /= s
+                ez /= s
+            ux[i], uy[i], uz[i] = ex, ey, ez
+        L = 0.0
+        for i in range(n):
+            L += ln[i]
+        scale = L / n + tiny
+        gmax = 0.0
+        for i in range(n):
+            p = i - 1 if i > 0 else n - 1
+            free[i] = False
+            g[i] = 0.0
+            push[i] = 0.0
+            if ln[p] <= tiny * scale or ln[i] <= tiny * scale:
+                continue
+            gi = 0.0 + (ux[p] - ux[i]) * dx[i] + (uy[p] - uy[i]) * dy[i] + (uz[p] - uz[i]) * dz[i]
+            g[i] = gi
+            if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
+                push[i] = -1.0 if gi > 0.0 else 1.0
+                if abs(gi) > gmax:
+                    gmax = abs(gi)
+                continue
+            if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
+                free[i] = True
+                if abs(gi) > gmax:
+                    gmax = abs(gi)
+        if gmax <= gtol:
+            converged = True
+            break
+        for i in range(n):
+            diag[i] = 0.0
+            off[i] = 0.0
+        for i in range(n):
+            j = i + 1 if i + 1 < n else 0
+            if ln[i] <= tiny * scale:
+                continue
+            inv = 1.0 / ln[i]
+            ud_i = ux[i] * dx[i] + uy[i] * dy[i] + uz[i] * dz[i]
+            ud_j = ux[i] * dx[j] + uy[i] * dy[j] + uz[i] * dz[j]
+            diag[i] += (ddn[i] - ud_i * ud_i) * inv
+            diag[j] += (ddn[j] - ud_j * ud_j) * inv
+            off[i] = -(ddc[i] - ud_i * ud_j) * inv
+        dmean = 0.0
+        for i in range(n):
+            dmean += diag[i]
+        lam = 1e-10 * dmean / n + 1e-300
+        for i in range(n):
+            if free[i]:
+                diag[i] += lam
+                rhs[i] = -g[i]
+            else:
+                diag[i] = 1.0
+                rhs[i] = 0.0
+                off[i] = 0.0
+                off[i - 1 if i > 0 else n - 1] = 0.0
+        _solve_cyclic_into(diag, off, rhs, n, step, w1, w2, w3, w4)
+        slope = 0.0
+        for i in range(n):
+            slope += g[i] * step[i]
+        if slope >= 0.0:  # not a descent direction (ill-conditioned): fall back to gradient
+            for i in range(n):
+                step[i] = rhs[i] / diag[i]
+        for i in range(n):
+            if push[i] != 0.0:
+                step[i] = push[i]
+            active[i] = free[i] or push[i] != 0.0
+        alpha = 1.0
+        accepted = False
+        Lnew = -1.0
+        for ls in range(40):
+            Lnew = _trial_length(ax, ay, az, bx, by, bz, st, step, active, alpha, tnew,
+                                 xx, xy, xz, w1, n, L)
+            if Lnew >= 0.0:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            converged = True  # no decrease possible at working precision
+            break
+        for i in range(n):
+            st[i] = tnew[i]
+        L_st = Lnew
     if L_st < 0.0:
         L_st = _length(V, edges, se, st, n)
     return L_st, converged, iters

@@ -199,9 +199,10 @@ def _trial_length(ax, ay, az, bx, by, bz, st, step, active, alpha, tnew, px, py,
     points, here held as coordinate columns ax..bz; the same segment expressions, summed in the
     same order), so the same decision and, for a shorter trial, _length(tnew) to the last bit.
     The points and segment lengths come in loops without a carried dependency (the compiler
-    vectorises them); only the ordered sum is sequential. The reference stops summing once the
-    running sum reaches L; a sum of non-negative terms never decreases in floating point, so the
-    full sum reaching L is the same test."""
+    vectorises them); only the ordered sum is sequential, and only taken where a quicker sum
+    cannot decide. The reference stops summing once the running sum reaches L; a sum of
+    non-negative terms never decreases in floating point, so the full sum reaching L is the same
+    test."""
     for i in range(n):
         v = st[i] + alpha * step[i] if active[i] else st[i]
         t = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
@@ -213,6 +214,21 @@ def _trial_length(ax, ay, az, bx, by, bz, st, step, active, alpha, tnew, px, py,
     for i in range(1, n):
         seg[i] = math.sqrt((px[i] - px[i - 1]) ** 2 + (py[i] - py[i - 1]) ** 2
                            + (pz[i] - pz[i - 1]) ** 2)
+    # most trials are clearly longer: four partial sums (no carried dependency on one add)
+    # decide those. Both that sum and the ordered one are within n u S of the exact sum S of
+    # the same terms (u = 2^-53), so a sum more than 8 n u above L is an ordered sum >= L too
+    s0 = s1 = s2 = s3 = 0.0
+    q = n - n % 4
+    for i in range(0, q, 4):
+        s0 += seg[i]
+        s1 += seg[i + 1]
+        s2 += seg[i + 2]
+        s3 += seg[i + 3]
+    s4 = (s0 + s1) + (s2 + s3)
+    for i in range(q, n):
+        s4 += seg[i]
+    if s4 - 8.0 * n * 1.1102230246251565e-16 * s4 >= L:  # (NaN, inf: the ordered sum decides)
+        return -1.0
     acc = 0.0
     for i in range(n):
         acc += seg[i]
@@ -228,7 +244,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
     ``fast``: run :func:`_newton_fast` (the same decisions and bits, fewer operations); False
     runs the reference code below (bench/ and the tests compare the two)."""
     if fast:
-        return _newton_fast(V, edges, se, st, n, gtol, max_iter)
+        return _newton_fast(V, edges, se, st, n, gtol, max_iter, _workspace(n))
     A = np.empty((n, 3))
     D = np.empty((n, 3))
     for i in range(n):
@@ -359,22 +375,36 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
 
 
 @njit(cache=True)
-def _newton_fast(V, edges, se, st, n, gtol, max_iter):
+def _workspace(n):
+    """Buffers of :func:`_newton_fast` for sleeves of up to n crossings."""
+    return np.empty((29, n)), np.empty((2, n), dtype=np.bool_)
+
+
+@njit(cache=True)
+def _room(W, n):
+    """W if it holds sleeves of n crossings, else a workspace twice as large."""
+    return W if W[0].shape[1] >= n else _workspace(2 * n)
+
+
+@njit(cache=True)
+def _newton_fast(V, edges, se, st, n, gtol, max_iter, W):
     """:func:`newton_sleeve`'s reference code with the same arithmetic in fewer operations, so
     the same iterates to the last bit: coordinates held as columns (loops without a carried
     dependency vectorise; only the sums over the ring stay sequential, in the reference's order),
     the sleeve's constant dot products D_i.D_i and D_i.D_(i+1) computed once, the linear solve
-    in buffers allocated once per call, and the length of the last accepted trial returned (it
-    is _length(st): the same sum of the same numbers)."""
-    ax = np.empty(n)
-    ay = np.empty(n)
-    az = np.empty(n)
-    bx = np.empty(n)
-    by = np.empty(n)
-    bz = np.empty(n)
-    dx = np.empty(n)
-    dy = np.empty(n)
-    dz = np.empty(n)
+    in the buffers, and the length of the last accepted trial returned (it is _length(st): the
+    same sum of the same numbers). ``W``: a :func:`_workspace` of at least n (reused across a
+    ring's rounds: fresh arrays every round cost more than the loops, in cold cache lines)."""
+    fw, bw = W
+    ax = fw[0, :n]
+    ay = fw[1, :n]
+    az = fw[2, :n]
+    bx = fw[3, :n]
+    by = fw[4, :n]
+    bz = fw[5, :n]
+    dx = fw[6, :n]
+    dy = fw[7, :n]
+    dz = fw[8, :n]
     for i in range(n):
         a = edges[se[i], 0]
         b = edges[se[i], 1]
@@ -383,32 +413,32 @@ def _newton_fast(V, edges, se, st, n, gtol, max_iter):
         dx[i] = V[b, 0] - V[a, 0]
         dy[i] = V[b, 1] - V[a, 1]
         dz[i] = V[b, 2] - V[a, 2]
-    ddn = np.empty(n)  # D_i.D_i
-    ddc = np.empty(n)  # D_i.D_(i+1)
+    ddn = fw[9, :n]  # D_i.D_i
+    ddc = fw[10, :n]  # D_i.D_(i+1)
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
         ddn[i] = dx[i] * dx[i] + dy[i] * dy[i] + dz[i] * dz[i]
         ddc[i] = dx[i] * dx[j] + dy[i] * dy[j] + dz[i] * dz[j]
-    xx = np.empty(n)
-    xy = np.empty(n)
-    xz = np.empty(n)
-    ux = np.empty(n)
-    uy = np.empty(n)
-    uz = np.empty(n)
-    ln = np.empty(n)
-    g = np.empty(n)
-    diag = np.empty(n)
-    off = np.empty(n)
-    rhs = np.empty(n)
-    free = np.zeros(n, dtype=np.bool_)
-    push = np.zeros(n)
-    active = np.zeros(n, dtype=np.bool_)
-    tnew = np.empty(n)
-    step = np.empty(n)
-    w1 = np.empty(n)
-    w2 = np.empty(n)
-    w3 = np.empty(n)
-    w4 = np.empty(n)
+    xx = fw[11, :n]
+    xy = fw[12, :n]
+    xz = fw[13, :n]
+    ux = fw[14, :n]
+    uy = fw[15, :n]
+    uz = fw[16, :n]
+    ln = fw[17, :n]
+    g = fw[18, :n]
+    diag = fw[19, :n]
+    off = fw[20, :n]
+    rhs = fw[21, :n]
+    free = bw[0, :n]
+    push = fw[22, :n]
+    active = bw[1, :n]
+    tnew = fw[23, :n]
+    step = fw[24, :n]
+    w1 = fw[25, :n]
+    w2 = fw[26, :n]
+    w3 = fw[27, :n]
+    w4 = fw[28, :n]
     tiny = 1e-14
     L = 0.0
     L_st = -1.0  # _length(st) once a trial was accepted (its sum, the same numbers)
@@ -829,22 +859,43 @@ def _node_operator(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     angles on both sides of the rope; release it inside its own fan, or re-route the sleeve
     through the other fan, where that side is below pi. Returns (changed, new se, st, sf)."""
     n = len(se)
-    start = _run_start(cv)
+    scratch = _scratch_size(fan_ptr, cv, n)
     nse = np.empty(bound, dtype=np.int64)
     nst = np.empty(bound)
     nsf = np.empty(bound, dtype=np.int64)
+    ibuf = np.empty((4, scratch), dtype=np.int64)
+    fbuf = np.empty((2, scratch))
+    changed, k = _node_operator_into(V, edges, faces, face_edges, corner, angle_sum, fan_ptr,
+                                     fan_faces, se, st, sf, cv, pa, pb, nse, nst, nsf, ibuf, fbuf)
+    return changed, nse[:k].copy(), nst[:k].copy(), nsf[:k].copy()
+
+
+@njit(cache=True)
+def _scratch_size(fan_ptr, cv, n):
+    """Length of the node operator's scratch rows: n plus the largest fan at the rope, plus 2."""
     scratch = n + 2 + int(fan_ptr[1] - fan_ptr[0])
     for i in range(n):
         if cv[i] >= 0:
             d = fan_ptr[cv[i] + 1] - fan_ptr[cv[i]] + 2
             if n + d > scratch:
                 scratch = n + d
-    wf_buf = np.empty(scratch, dtype=np.int64)
-    spk_buf = np.empty(scratch, dtype=np.int64)
-    owf_buf = np.empty(scratch, dtype=np.int64)
-    osp_buf = np.empty(scratch, dtype=np.int64)
-    th_buf = np.empty(scratch)
-    tt_buf = np.empty(scratch)
+    return scratch
+
+
+@njit(cache=True)
+def _node_operator_into(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_faces,
+                        se, st, sf, cv, pa, pb, nse, nst, nsf, ibuf, fbuf):
+    """:func:`_node_operator` into caller-owned arrays: the new sleeve into nse, nst, nsf (room
+    for ``bound``), scratch rows ibuf (4, scratch) and fbuf (2, scratch) (:func:`_scratch_size`).
+    Returns (changed, length of the new sleeve)."""
+    n = len(se)
+    start = _run_start(cv)
+    wf_buf = ibuf[0]
+    spk_buf = ibuf[1]
+    owf_buf = ibuf[2]
+    osp_buf = ibuf[3]
+    th_buf = fbuf[0]
+    tt_buf = fbuf[1]
     k = 0
     changed = False
     i = 0
@@ -898,7 +949,7 @@ def _node_operator(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             k += 1
         changed = changed or done
         i = j
-    return changed, nse[:k].copy(), nst[:k].copy(), nsf[:k].copy()
+    return changed, k
 
 
 @njit(cache=True)
@@ -923,6 +974,16 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     best_L = np.inf
     stall = 0
     retries = 0
+    # fast: buffers reused by every round (fresh arrays per round cost more than the loops
+    # over them, in cold cache lines): Newton's, and the node operator's output and scratch
+    W = _workspace(2 * len(se) + 64)
+    cap0 = 4 * len(se) + 64
+    OE = np.empty((2, cap0), dtype=np.int64)
+    OT = np.empty((2, cap0))
+    OF = np.empty((2, cap0), dtype=np.int64)
+    side = 0
+    ibuf = np.empty((4, cap0), dtype=np.int64)
+    fbuf = np.empty((2, cap0))
     for rnd in range(max_rounds):
         rounds = rnd + 1
         se, st, sf = _cut_backtracks(se, st, sf)
@@ -936,7 +997,11 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         # while the node operator is still re-routing, a few Newton steps per round suffice;
         # convergence is only demanded once the sleeve has settled
         was_rerouting = rerouting
-        L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100, fast)
+        if fast:
+            W = _room(W, n)
+            L, conv, it = _newton_fast(V, edges, se, st, n, gtol, 2 if rerouting else 100, W)
+        else:
+            L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100, False)
         iters += it
         work += it * n
         # the node operator only acts where it shortens the rope; if nothing got shorter for
@@ -966,6 +1031,23 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             continue
         if bound == n:  # no crossing at a vertex: the node operator has nothing to do
             changed = False
+        elif fast:
+            # into the buffer the sleeve is not in (it is in OE[side] etc., or in fresh arrays)
+            if bound > OE.shape[1]:
+                OE = np.empty((2, 2 * bound), dtype=np.int64)
+                OT = np.empty((2, 2 * bound))
+                OF = np.empty((2, 2 * bound), dtype=np.int64)
+            sc = _scratch_size(fan_ptr, cv, n)
+            if sc > ibuf.shape[1]:
+                ibuf = np.empty((4, 2 * sc), dtype=np.int64)
+                fbuf = np.empty((2, 2 * sc))
+            out = 1 - side
+            changed, k = _node_operator_into(V, edges, faces, face_edges, corner, angle_sum,
+                                             fan_ptr, fan_faces, se, st, sf, cv, pa, pb,
+                                             OE[out], OT[out], OF[out], ibuf, fbuf)
+            nse, nst, nsf = OE[out, :k], OT[out, :k], OF[out, :k]
+            if changed:
+                side = out  # the sleeve's buffer from now on
         else:
             changed, nse, nst, nsf = _node_operator(V, edges, faces, face_edges, corner,
                                                     angle_sum, fan_ptr, fan_faces, se, st, sf,
@@ -988,6 +1070,8 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
             status = MAX_ROUNDS  # stuck short of the certificate: not a locally shortest loop
             break
         prev_L = L
+    if fast:  # not views into the buffers
+        se, st, sf = se.copy(), st.copy(), sf.copy()
     return status, se, st, sf, rounds, iters, work
 
 

@@ -926,3 +926,97 @@ def test_side_field_takes_vertex_indices_only():
             assert np.isinf(routes.side_field(VS, ES, ring, np.array([]))).all()
         finally:
             routes.FAST = True
+
+
+def _ring_sleeves(mesh):
+    """The surface of ``mesh`` and its initial rings (the stretch stage's input)."""
+    params = Params()
+    surface, _ = prepare_mesh(mesh.vertices, mesh.faces, params)
+    field = compute_field(surface, np.array([0.0, 0.0, 1.0]), params["ground_tolerance"])
+    sleeves = initial_rings(surface, field.values, critical_points(surface, field),
+                            params["num_isovalues"])
+    return surface, sleeves
+
+
+def test_line_search_trial_takes_the_reference_decision():
+    """stretch._trial_length against the reference trial (clamp, then _length on the new
+    parameters, shorter than L or not), bit for bit: random ropes, steps and step sizes, with L
+    far above and below the trial's length and one ulp either side of it (where a quicker sum
+    than the ordered one would decide wrongly)."""
+    rng = np.random.default_rng(11)
+    quick_side = 0
+    for n in (3, 4, 7, 64, 389, 1001):
+        V = rng.normal(size=(2 * n, 3)) * rng.uniform(1e-3, 10.0)
+        edges = np.arange(2 * n, dtype=np.int64).reshape(n, 2)
+        se = rng.permutation(n).astype(np.int64)
+        cols = [V[edges[se, k], c].copy() for k in (0, 1) for c in range(3)]
+        for _ in range(30):
+            st = rng.uniform(0.0, 1.0, n)
+            st[rng.random(n) < 0.1] = 0.0
+            step = rng.normal(size=n) * 10.0 ** rng.uniform(-12, 0)
+            active = rng.random(n) < 0.8
+            alpha = 0.5 ** rng.integers(0, 40)
+            v = np.where(active, st + alpha * step, st)
+            t_ref = np.where(v < 0.0, 0.0, np.where(v > 1.0, 1.0, v))
+            exact = stretch._length(V, edges, se, t_ref, n)
+            for L in (exact * 2.0, exact * 0.5, exact, np.nextafter(exact, np.inf),
+                      np.nextafter(exact, -np.inf)):
+                tnew = np.full(n, np.nan)
+                bufs = [np.full(n, np.nan) for _ in range(4)]
+                got = stretch._trial_length(*cols, st, step, active, alpha, tnew, *bufs, n, L)
+                want = exact if exact < L else -1.0
+                assert np.array_equal(tnew, t_ref)
+                assert got == want, (n, L, exact, got)
+                quick_side += got < 0 and L < exact * 0.9
+    assert quick_side > 0
+
+
+def test_cyclic_solve_into_buffers_gives_the_reference_bits():
+    """_solve_cyclic_into (buffers that hold garbage from an earlier use) against _solve_cyclic."""
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 3, 5, 50, 400):
+        a = rng.uniform(1.0, 3.0, n) * 10.0 ** rng.uniform(-3, 3, n)
+        b = rng.normal(size=n) * 0.3 * a.min()
+        rhs = rng.normal(size=n)
+        want = stretch._solve_cyclic(a, b, rhs, n)
+        a0, b0, r0 = a.copy(), b.copy(), rhs.copy()
+        bufs = [rng.normal(size=n + 7) * 1e30 for _ in range(5)]
+        stretch._solve_cyclic_into(a, b, rhs, n, *bufs)
+        assert np.array_equal(bufs[0][:n], want)
+        assert np.array_equal(a, a0) and np.array_equal(b, b0) and np.array_equal(rhs, r0)
+
+
+def test_fast_newton_gives_the_reference_iterates():
+    """_newton_fast against newton_sleeve's reference code on every initial ring of a genus-2
+    solid, one call at a time with 2 and with 100 iterations, reusing one workspace that a
+    longer sleeve used before: the same parameters to the last bit, the same length, verdict
+    and iteration count."""
+    surface, sleeves = _ring_sleeves(shapes.genus2(faces_hint=1500))
+    V, E = surface.vertices, surface.edges
+    gtol = stretch.TOL["newton_gradient"] * surface.mean_edge_length
+    W = stretch._workspace(max(len(s.edges) for s in sleeves) + 5)
+    W[0][:] = np.nan
+    W[1][:] = True
+    for s in sleeves:
+        se = s.edges.astype(np.int64)
+        for max_iter in (2, 100):
+            a, b = s.t.astype(float).copy(), s.t.astype(float).copy()
+            ra = stretch._newton_fast(V, E, se, a, len(se), gtol, max_iter, W)
+            rb = stretch.newton_sleeve(V, E, se, b, len(se), gtol, max_iter, False)
+            assert np.array_equal(a, b)
+            assert ra == rb
+    assert stretch._room(W, 10 ** 4)[0].shape[1] >= 10 ** 4
+
+
+def test_stretch_with_reused_buffers_gives_the_reference_sleeves(reference):
+    """Every initial ring of a genus-2 solid (rings that re-route for many rounds, so the node
+    operator's output buffers change hands many times) through stretch_many: the same status,
+    sleeves and round and iteration counts as the reference kernel."""
+    surface, sleeves = _ring_sleeves(shapes.genus2(faces_hint=3000))
+    fast, wf = stretch.stretch_all(surface, sleeves)
+    ref, wr = reference(stretch.stretch_all, surface, sleeves)
+    assert np.array_equal(wf, wr) and wf[0] > 5 * len(sleeves)  # rounds: the rings did travel
+    for (sa, a), (sb, b) in zip(fast, ref):
+        assert sa == sb
+        assert np.array_equal(a.edges, b.edges) and np.array_equal(a.faces, b.faces)
+        assert np.array_equal(a.t, b.t)

@@ -971,19 +971,30 @@ def test_line_search_trial_takes_the_reference_decision():
     assert quick_side > 0
 
 
-def test_cyclic_solve_into_buffers_gives_the_reference_bits():
-    """_solve_cyclic_into (buffers that hold garbage from an earlier use) against _solve_cyclic."""
+def test_cyclic_solve_into_buffers_solves_the_system_whatever_they_held():
+    """_solve_cyclic_into with work buffers full of garbage from an earlier use: the same bits as
+    with zeroed ones, inputs untouched, and the solution of the cyclic tridiagonal system (checked
+    against the dense matrix)."""
     rng = np.random.default_rng(2)
     for n in (1, 2, 3, 5, 50, 400):
-        a = rng.uniform(1.0, 3.0, n) * 10.0 ** rng.uniform(-3, 3, n)
-        b = rng.normal(size=n) * 0.3 * a.min()
+        a = rng.uniform(1.0, 3.0, n) * 10.0 ** rng.uniform(-1, 1, n)
+        b = rng.normal(size=n) * 0.2 * a.min()
         rhs = rng.normal(size=n)
-        want = stretch._solve_cyclic(a, b, rhs, n)
         a0, b0, r0 = a.copy(), b.copy(), rhs.copy()
-        bufs = [rng.normal(size=n + 7) * 1e30 for _ in range(5)]
-        stretch._solve_cyclic_into(a, b, rhs, n, *bufs)
-        assert np.array_equal(bufs[0][:n], want)
+        clean = [np.zeros(n) for _ in range(5)]
+        dirty = [rng.normal(size=n + 7) * 1e30 for _ in range(5)]
+        stretch._solve_cyclic_into(a, b, rhs, n, *clean)
+        stretch._solve_cyclic_into(a, b, rhs, n, *dirty)
+        assert np.array_equal(dirty[0][:n], clean[0])
+        assert np.array_equal(stretch._solve_cyclic(a, b, rhs, n), clean[0])
         assert np.array_equal(a, a0) and np.array_equal(b, b0) and np.array_equal(rhs, r0)
+        H = np.diag(a)
+        if n == 2:
+            H[0, 1] = H[1, 0] = b[0] + b[1]
+        elif n > 2:
+            for i in range(n):
+                H[i, (i + 1) % n] = H[(i + 1) % n, i] = b[i]
+        np.testing.assert_allclose(H @ clean[0], rhs, rtol=0, atol=1e-9 * np.abs(rhs).max())
 
 
 def test_fast_newton_gives_the_reference_iterates():

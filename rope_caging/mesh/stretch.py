@@ -110,49 +110,15 @@ def _length(V, edges, se, st, n):
 def _solve_cyclic(a, b, rhs, n):
     """Solve the symmetric cyclic tridiagonal system diag a, off-diagonal b[i] = H[i, i+1 mod n]."""
     x = np.empty(n)
-    if n == 1:
-        x[0] = rhs[0] / a[0]
-        return x
-    if n == 2:
-        h01 = b[0] + b[1]
-        det = a[0] * a[1] - h01 * h01
-        x[0] = (a[1] * rhs[0] - h01 * rhs[1]) / det
-        x[1] = (a[0] * rhs[1] - h01 * rhs[0]) / det
-        return x
-    c = b[n - 1]
-    gamma = -a[0]
-    d = a.copy()
-    d[0] -= gamma
-    d[n - 1] -= c * c / gamma
-    u = np.zeros(n)
-    u[0] = gamma
-    u[n - 1] = c
-    # Thomas algorithm on two right-hand sides at once
-    cp = np.empty(n)
-    y = rhs.copy()
-    z = u
-    cp[0] = b[0] / d[0]
-    y[0] = y[0] / d[0]
-    z[0] = z[0] / d[0]
-    for i in range(1, n):
-        off = b[i - 1]
-        m = d[i] - off * cp[i - 1]
-        cp[i] = b[i] / m if i < n - 1 else 0.0
-        y[i] = (y[i] - off * y[i - 1]) / m
-        z[i] = (z[i] - off * z[i - 1]) / m
-    for i in range(n - 2, -1, -1):
-        y[i] -= cp[i] * y[i + 1]
-        z[i] -= cp[i] * z[i + 1]
-    fac = (y[0] + c * y[n - 1] / gamma) / (1.0 + z[0] + c * z[n - 1] / gamma)
-    for i in range(n):
-        x[i] = y[i] - fac * z[i]
+    _solve_cyclic_into(a, b, rhs, n, x, np.empty(n), np.empty(n), np.empty(n), np.empty(n))
     return x
 
 
 @njit(cache=True)
 def _solve_cyclic_into(a, b, rhs, n, x, d, u, cp, y):
-    """:func:`_solve_cyclic` into caller-owned buffers (each at least n long; ``a``, ``b``,
-    ``rhs`` are not changed): the same operations in the same order, so the same bits."""
+    """:func:`_solve_cyclic` into x, with caller-owned work buffers d, u, cp, y (each at least n
+    long, any content; ``a``, ``b``, ``rhs`` are not changed). Sherman-Morrison on the Thomas
+    algorithm: the cyclic corner moved into a rank-one update u."""
     if n == 1:
         x[0] = rhs[0] / a[0]
         return
@@ -172,7 +138,7 @@ def _solve_cyclic_into(a, b, rhs, n, x, d, u, cp, y):
     d[n - 1] -= c * c / gamma
     u[0] = gamma
     u[n - 1] = c
-    z = u
+    z = u  # Thomas algorithm on two right-hand sides at once
     cp[0] = b[0] / d[0]
     y[0] = y[0] / d[0]
     z[0] = z[0] / d[0]
@@ -233,6 +199,58 @@ def _trial_length(ax, ay, az, bx, by, bz, st, step, active, alpha, tnew, px, py,
     for i in range(n):
         acc += seg[i]
     return acc if acc < L else -1.0
+
+
+@njit(cache=True)
+def _classify(st, gi, i, free, push, gmax):
+    """Newton's active set at crossing i with gradient gi (free[i], push[i] False and 0 on
+    entry); returns the largest |gradient| over the crossings that may move, with i's."""
+    # epsilon-active set (Bertsekas): a crossing next to a vertex that the gradient pushes
+    # onto it goes straight to the vertex (Newton alone crawls there: its Hessian ~ 1/l)
+    if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
+        push[i] = -1.0 if gi > 0.0 else 1.0
+        if abs(gi) > gmax:
+            gmax = abs(gi)
+        return gmax
+    if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
+        free[i] = True
+        if abs(gi) > gmax:
+            gmax = abs(gi)
+    return gmax
+
+
+@njit(cache=True)
+def _damp_and_fix(diag, off, free, g, rhs, n):
+    """Newton's system: a tiny damping on the free crossings' diagonal, the others fixed (unit
+    row, no coupling, no right-hand side)."""
+    dmean = 0.0
+    for i in range(n):
+        dmean += diag[i]
+    lam = 1e-10 * dmean / n + 1e-300
+    for i in range(n):
+        if free[i]:
+            diag[i] += lam
+            rhs[i] = -g[i]
+        else:
+            diag[i] = 1.0
+            rhs[i] = 0.0
+            off[i] = 0.0
+            off[i - 1 if i > 0 else n - 1] = 0.0
+
+
+@njit(cache=True)
+def _descent(g, step, rhs, diag, push, n):
+    """Newton's step (in place): the gradient's where Newton's is no descent direction, and a
+    full step onto the vertex at the pushed crossings."""
+    slope = 0.0
+    for i in range(n):
+        slope += g[i] * step[i]
+    if slope >= 0.0:  # not a descent direction (ill-conditioned): fall back to gradient
+        for i in range(n):
+            step[i] = rhs[i] / diag[i]
+    for i in range(n):
+        if push[i] != 0.0:
+            step[i] = push[i]
 
 
 @njit(cache=True)
@@ -297,18 +315,7 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
             for k in range(3):
                 gi += (U[p, k] - U[i, k]) * D[i, k]
             g[i] = gi
-            # epsilon-active set (Bertsekas): a crossing next to a vertex that the gradient pushes
-            # onto it goes straight to the vertex (Newton alone crawls there: its Hessian ~ 1/l)
-            if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
-                push[i] = -1.0 if gi > 0.0 else 1.0
-                if abs(gi) > gmax:
-                    gmax = abs(gi)
-                continue
-            push[i] = 0.0
-            if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
-                free[i] = True
-                if abs(gi) > gmax:
-                    gmax = abs(gi)
+            gmax = _classify(st, gi, i, free, push, gmax)
         if gmax <= gtol:
             converged = True
             break
@@ -329,34 +336,13 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
             diag[i] += (dd_ii - ud_i * ud_i) * inv
             diag[j] += (dd_jj - ud_j * ud_j) * inv
             off[i] = -(dd_ij - ud_i * ud_j) * inv
-        dmean = 0.0
-        for i in range(n):
-            dmean += diag[i]
-        lam = 1e-10 * dmean / n + 1e-300
         rhs = np.empty(n)
-        for i in range(n):
-            if free[i]:
-                diag[i] += lam
-                rhs[i] = -g[i]
-            else:
-                diag[i] = 1.0
-                rhs[i] = 0.0
-                off[i] = 0.0
-                off[i - 1 if i > 0 else n - 1] = 0.0
+        _damp_and_fix(diag, off, free, g, rhs, n)
         step = _solve_cyclic(diag, off, rhs, n)
-        slope = 0.0
-        for i in range(n):
-            slope += g[i] * step[i]
-        if slope >= 0.0:  # not a descent direction (ill-conditioned): fall back to gradient
-            for i in range(n):
-                step[i] = rhs[i] / diag[i]
+        _descent(g, step, rhs, diag, push, n)
         alpha = 1.0
         accepted = False
         Lnew = -1.0
-        for i in range(n):
-            if push[i] != 0.0:
-                step[i] = push[i]
-                slope += g[i] * push[i]
         for ls in range(40):
             for i in range(n):
                 v = st[i] + alpha * step[i] if (free[i] or push[i] != 0.0) else st[i]
@@ -476,15 +462,7 @@ def _newton_fast(V, edges, se, st, n, gtol, max_iter, W):
                 continue
             gi = 0.0 + (ux[p] - ux[i]) * dx[i] + (uy[p] - uy[i]) * dy[i] + (uz[p] - uz[i]) * dz[i]
             g[i] = gi
-            if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
-                push[i] = -1.0 if gi > 0.0 else 1.0
-                if abs(gi) > gmax:
-                    gmax = abs(gi)
-                continue
-            if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
-                free[i] = True
-                if abs(gi) > gmax:
-                    gmax = abs(gi)
+            gmax = _classify(st, gi, i, free, push, gmax)
         if gmax <= gtol:
             converged = True
             break
@@ -501,29 +479,10 @@ def _newton_fast(V, edges, se, st, n, gtol, max_iter, W):
             diag[i] += (ddn[i] - ud_i * ud_i) * inv
             diag[j] += (ddn[j] - ud_j * ud_j) * inv
             off[i] = -(ddc[i] - ud_i * ud_j) * inv
-        dmean = 0.0
-        for i in range(n):
-            dmean += diag[i]
-        lam = 1e-10 * dmean / n + 1e-300
-        for i in range(n):
-            if free[i]:
-                diag[i] += lam
-                rhs[i] = -g[i]
-            else:
-                diag[i] = 1.0
-                rhs[i] = 0.0
-                off[i] = 0.0
-                off[i - 1 if i > 0 else n - 1] = 0.0
+        _damp_and_fix(diag, off, free, g, rhs, n)
         _solve_cyclic_into(diag, off, rhs, n, step, w1, w2, w3, w4)
-        slope = 0.0
+        _descent(g, step, rhs, diag, push, n)
         for i in range(n):
-            slope += g[i] * step[i]
-        if slope >= 0.0:  # not a descent direction (ill-conditioned): fall back to gradient
-            for i in range(n):
-                step[i] = rhs[i] / diag[i]
-        for i in range(n):
-            if push[i] != 0.0:
-                step[i] = push[i]
             active[i] = free[i] or push[i] != 0.0
         alpha = 1.0
         accepted = False

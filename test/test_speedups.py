@@ -926,3 +926,73 @@ def test_side_field_takes_vertex_indices_only():
             assert np.isinf(routes.side_field(VS, ES, ring, np.array([]))).all()
         finally:
             routes.FAST = True
+
+
+def _surface_equal(a, b) -> list[str]:
+    """The fields of two Surfaces that are not the same to the last bit."""
+    from dataclasses import fields
+    return [f.name for f in fields(a) if not np.array_equal(getattr(a, f.name), getattr(b, f.name))]
+
+
+def _outcome(fn, *args):
+    """(surface or None, the MeshError's message or None)."""
+    from rope_caging.model.errors import MeshError
+    try:
+        return fn(*args), None
+    except MeshError as e:
+        return None, str(e)
+
+
+def test_build_surface_kernels_are_the_reference_bit_for_bit():
+    """build_surface's kernels (edges, fans, geometry; prepare runs them under stretch.FAST)
+    return every array of the numpy reference to the last bit, on closed meshes of genus 0-3 in
+    shuffled vertex and face orders and with a flat (collinear) face, and refuse defective meshes
+    with the reference's message."""
+    from rope_caging.mesh.surface import build_surface
+
+    def reference(fn, V, F):
+        return fn(V, F, False)
+    rng = np.random.default_rng(7)
+    meshes = [shapes.bottle(faces_hint=1500), shapes.mug(faces_hint=2000),
+              shapes.genus2(faces_hint=2000), shapes.genus3(faces_hint=2500), shapes.sphere(faces_hint=320)]
+    for m in meshes:
+        V = np.asarray(m.vertices, float) * rng.uniform(0.5, 2.0)
+        F = np.asarray(m.faces, np.int64)
+        perm = rng.permutation(len(V))  # vertex ids and face order shuffled, corners rotated
+        F = np.argsort(perm)[F][rng.permutation(len(F))]
+        F = np.roll(F, 1, axis=1)
+        V = V[perm]
+        a, b = build_surface(V, F), reference(build_surface, V, F)
+        assert not _surface_equal(a, b)
+        assert len(a.edges) == len(F) * 3 // 2
+    # a flat face: one vertex moved onto the segment of two others of its face
+    m = shapes.sphere(faces_hint=320)
+    V = np.asarray(m.vertices, float).copy()
+    F = np.asarray(m.faces, np.int64)
+    V[F[0, 2]] = 0.5 * (V[F[0, 0]] + V[F[0, 1]])
+    a, b = build_surface(V, F), reference(build_surface, V, F)
+    assert a.face_areas[0] == 0.0 and not _surface_equal(a, b)
+
+    F = np.asarray(m.faces, np.int64)
+    V = np.asarray(m.vertices, float)
+    flipped = F.copy()
+    flipped[3] = flipped[3, ::-1]
+    n = len(V)
+    # two spheres sharing one vertex: each edge twice, once each way, but a vertex of two fans
+    pinched_V = np.vstack([V, V + 2 * (V[0] - V.mean(axis=0))])
+    G = F + n
+    G[G == n] = 0  # the second sphere's vertex 0 is the first's (its own copy left unused)
+    cases = {
+        "open": (V, F[1:]),
+        "non-manifold edge": (np.vstack([V, [[9.0, 9.0, 9.0]]]),
+                              np.vstack([F, [[F[0, 0], F[0, 1], n]]])),
+        "misoriented": (V, flipped),
+        "several fans": (pinched_V, np.vstack([F, G])),
+    }
+    for name, (V_, F_) in cases.items():
+        got, want = _outcome(build_surface, V_, F_), _outcome(reference, build_surface, V_, F_)
+        assert got[0] is None and want[0] is None, name
+        assert got[1] == want[1], name
+    assert "several fans" in _outcome(build_surface, *cases["several fans"])[1]
+    assert "1 non-manifold edges" in _outcome(build_surface, *cases["non-manifold edge"])[1]
+    assert "not consistently oriented" in _outcome(build_surface, *cases["misoriented"])[1]

@@ -11,6 +11,7 @@ from scipy.sparse.csgraph import connected_components
 from ..model.errors import MeshError
 from ..model.params import UNIT_SCALE, Params
 from ..model.results import MeshInfo
+from . import stretch
 from .surface import Surface, build_surface
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
@@ -79,7 +80,7 @@ def prepare_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | None 
 
     F = _close_and_orient(V, F, params, repairs)
     V, F, n_comp = _split_and_keep_one(V, F, params, repairs, n_comp)
-    surf = build_surface(V, F)
+    surf = build_surface(V, F, stretch.FAST)
     return surf, _info(V, F, surf, n_comp, repairs, params)
 
 
@@ -165,7 +166,7 @@ def _decimated_prepared(V: np.ndarray, F: np.ndarray, budget: int, params: Param
         if small is None:
             continue
         v2, f2, rep = small
-        surf = build_surface(v2, f2)
+        surf = build_surface(v2, f2, stretch.FAST)
         rep["decimated_faces"] = int(n_in - len(f2))
         if shift is None:
             rep["decimated_quadric"] = 1

@@ -11,9 +11,11 @@ an upper layer derives (the solid's H1 basis) is kept through :meth:`Surface.cac
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Any, Callable, Generic, TypeVar, overload
 
 import numpy as np
+from numba import njit
 
 from ..model.errors import MeshError
 from .grid import FaceGrid, face_grid
@@ -139,10 +141,59 @@ class Surface:
         return order[i]
 
 
-def build_surface(vertices: np.ndarray, faces: np.ndarray) -> Surface:
-    """Build the connectivity of a closed 2-manifold; raise MeshError if it is not one."""
+def build_surface(vertices: np.ndarray, faces: np.ndarray, fast: bool = True) -> Surface:
+    """Build the connectivity of a closed 2-manifold; raise MeshError if it is not one.
+
+    ``fast`` (prepare passes ``stretch.FAST``): by three kernels in linear time (edges bucketed by
+    their lower vertex, fans walked through each edge's other face) doing the reference numpy
+    code's arithmetic in its order, so every array is the same to the last bit (test_speedups);
+    False runs the numpy reference."""
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.ascontiguousarray(faces, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
+        raise MeshError(f"vertices must be (n, 3) and faces (m, 3), not {V.shape} and {F.shape}")
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        raise MeshError(f"face vertex indices outside 0..{len(V) - 1}")
+    # a face that repeats a vertex (never closed and manifold) is left to the reference's checks
+    repeats = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
+    if not fast or not len(F) or repeats.any():
+        return _build_reference(V, F)
+    nv = len(V)
+    edges, face_edges, edge_faces, boundary, non_manifold, misoriented = _edge_kernel(F, nv)
+    if boundary or non_manifold:
+        raise MeshError(f"not a closed 2-manifold: {boundary} boundary edges, {non_manifold} "
+                        "non-manifold edges")
+    if misoriented:
+        raise MeshError("faces are not consistently oriented")
+    cross, dbl, corner, angle_sum, vn = _geometry_kernel(V, F)
+    face_normals = _face_normals(cross, dbl, face_edges, edge_faces)
+    ln = np.linalg.norm(vn, axis=1)
+    ln[ln == 0] = 1.0
+    vn /= ln[:, None]
+    fan_ptr, fan_faces, several = _fan_kernel(F, nv, face_edges, edge_faces)
+    if several:
+        raise MeshError(f"{several} non-manifold vertices (their faces form several fans)")
+    mean_edge = float(np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1).mean())
+    return Surface(V, F, edges, face_edges, edge_faces, corner, face_normals, dbl / 2.0, vn,
+                   fan_ptr, fan_faces, angle_sum, mean_edge)
+
+
+def _face_normals(cross: np.ndarray, dbl: np.ndarray, face_edges: np.ndarray,
+                  edge_faces: np.ndarray) -> np.ndarray:
+    """Outward unit normals from the faces' cross products and their norms (``dbl``)."""
+    flat = dbl <= 0
+    face_normals = cross / np.where(flat, 1.0, dbl)[:, None]
+    if flat.any():
+        # a face with three collinear corners has no normal of its own: borrow its neighbours'
+        nb = edge_faces[face_edges[flat]]  # (k, 3, 2)
+        s = face_normals[nb.reshape(len(nb), -1)].sum(axis=1)
+        ln = np.linalg.norm(s, axis=1, keepdims=True)
+        face_normals[flat] = np.where(ln > 0, s / np.where(ln > 0, ln, 1.0), [0.0, 0.0, 1.0])
+    return face_normals
+
+
+def _build_reference(V: np.ndarray, F: np.ndarray) -> Surface:
+    """build_surface in numpy (the reference of its kernels)."""
     nv, nf = len(V), len(F)
     # half-edges (F*3): from faces[f,k] to faces[f,k+1]
     hs = F.reshape(-1)
@@ -167,14 +218,7 @@ def build_surface(vertices: np.ndarray, faces: np.ndarray) -> Surface:
     p0, p1, p2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     cross = np.cross(p1 - p0, p2 - p0)
     dbl = np.linalg.norm(cross, axis=1)
-    flat = dbl <= 0
-    face_normals = cross / np.where(flat, 1.0, dbl)[:, None]
-    if flat.any():
-        # a face with three collinear corners has no normal of its own: borrow its neighbours'
-        nb = edge_faces[face_edges[flat]]  # (k, 3, 2)
-        s = face_normals[nb.reshape(len(nb), -1)].sum(axis=1)
-        ln = np.linalg.norm(s, axis=1, keepdims=True)
-        face_normals[flat] = np.where(ln > 0, s / np.where(ln > 0, ln, 1.0), [0.0, 0.0, 1.0])
+    face_normals = _face_normals(cross, dbl, face_edges, edge_faces)
     corner = np.empty((nf, 3))
     for k in range(3):
         a = V[F[:, (k + 1) % 3]] - V[F[:, k]]
@@ -234,3 +278,171 @@ def _fans(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
         bad = len(np.unique(v[visits != 1]))
         raise MeshError(f"{bad} non-manifold vertices (their faces form several fans)")
     return ptr, out
+
+
+@njit(cache=True)
+def _edge_kernel(F, nv):
+    """The edges of a triangle mesh, numbered in (lo, hi) order as np.unique numbers the keys
+    lo * nv + hi, with each face's edges and each edge's two faces (in half-edge order).
+
+    Returns (edges, face_edges, edge_faces, boundary, non_manifold, misoriented): the counts of
+    edges used once, more than twice, and not once in each direction; the arrays are only
+    meaningful when all three are 0."""
+    nf = F.shape[0]
+    n = 3 * nf
+    start = np.zeros(nv + 1, dtype=np.int64)
+    for f in range(nf):
+        for k in range(3):
+            a = F[f, k]
+            b = F[f, (k + 1) % 3]
+            start[min(a, b) + 1] += 1
+    for v in range(nv):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    half = np.empty(n, dtype=np.int64)  # half-edge ids by lo, ascending within a lo
+    other = np.empty(n, dtype=np.int64)  # their hi
+    for h in range(n):
+        a = F[h // 3, h % 3]
+        b = F[h // 3, (h % 3 + 1) % 3]
+        lo = min(a, b)
+        half[fill[lo]] = h
+        other[fill[lo]] = max(a, b)
+        fill[lo] += 1
+    # within a lo, a stable sort by hi: insertion sort for the few edges of most vertices
+    for v in range(nv):
+        a0, a1 = start[v], start[v + 1]
+        if a1 - a0 > 32:
+            o = np.argsort(other[a0:a1], kind="mergesort")
+            half[a0:a1] = half[a0:a1][o]
+            other[a0:a1] = other[a0:a1][o]
+            continue
+        for i in range(a0 + 1, a1):
+            h, w = half[i], other[i]
+            j = i - 1
+            while j >= a0 and other[j] > w:
+                half[j + 1] = half[j]
+                other[j + 1] = other[j]
+                j -= 1
+            half[j + 1] = h
+            other[j + 1] = w
+    face_edges = np.empty((nf, 3), dtype=np.int64)
+    edges = np.empty((n // 2 + 1, 2), dtype=np.int64)
+    edge_faces = np.empty((n // 2 + 1, 2), dtype=np.int64)
+    boundary = 0
+    non_manifold = 0
+    misoriented = 0
+    e = 0
+    v = 0
+    i = 0
+    while i < n:
+        while start[v + 1] <= i:
+            v += 1
+        j = i + 1
+        while j < n and j < start[v + 1] and other[j] == other[i]:
+            j += 1
+        if j - i == 1:
+            boundary += 1
+        elif j - i > 2:
+            non_manifold += 1
+        if e < len(edges):
+            edges[e, 0] = v
+            edges[e, 1] = other[i]
+            fwd = 0
+            for r in range(i, j):
+                h = half[r]
+                face_edges[h // 3, h % 3] = e
+                if F[h // 3, h % 3] < F[h // 3, (h % 3 + 1) % 3]:
+                    fwd += 1
+            if fwd != 1:
+                misoriented += 1
+            if j - i == 2:
+                edge_faces[e, 0] = half[i] // 3
+                edge_faces[e, 1] = half[i + 1] // 3
+        e += 1
+        i = j
+    e = min(e, len(edges))
+    return edges[:e].copy(), face_edges, edge_faces[:e].copy(), boundary, non_manifold, misoriented
+
+
+@njit(cache=True)
+def _fan_kernel(F, nv, face_edges, edge_faces):
+    """Faces round each vertex counter-clockwise (CSR), each fan from the vertex's lowest corner,
+    as _fans walks it; returns (ptr, fan_faces, vertices whose faces form several fans)."""
+    nf = F.shape[0]
+    n = 3 * nf
+    deg = np.zeros(nv, dtype=np.int64)
+    first = np.full(nv, -1, dtype=np.int64)
+    for c in range(n):
+        v = F[c // 3, c % 3]
+        deg[v] += 1
+        if first[v] < 0:
+            first[v] = c
+    ptr = np.zeros(nv + 1, dtype=np.int64)
+    for v in range(nv):
+        ptr[v + 1] = ptr[v] + deg[v]
+    out = np.empty(n, dtype=np.int64)
+    seen = np.zeros(n, dtype=np.bool_)
+    bad = 0
+    for v in range(nv):
+        c = first[v]
+        ok = True
+        for step in range(deg[v]):
+            if seen[c]:
+                ok = False
+            seen[c] = True
+            f = c // 3
+            k = c % 3
+            out[ptr[v] + step] = f
+            # the next corner round v is the twin of the face's half-edge into v
+            e = face_edges[f, (k + 2) % 3]
+            g = edge_faces[e, 0] if edge_faces[e, 1] == f else edge_faces[e, 1]
+            for kk in range(3):
+                if F[g, kk] == v:
+                    c = 3 * g + kk
+                    break
+        if not ok:
+            bad += 1
+    return ptr, out, bad
+
+
+@njit(cache=True)
+def _geometry_kernel(V, F):
+    """(cross, |cross|, corner angles, angle sums, unnormalised vertex normals) of build_surface,
+    operation for operation as its numpy code computes them."""
+    nf = F.shape[0]
+    nv = V.shape[0]
+    cross = np.empty((nf, 3))
+    dbl = np.empty(nf)
+    corner = np.empty((nf, 3))
+    for f in range(nf):
+        for k in range(3):
+            p = F[f, k]
+            q = F[f, (k + 1) % 3]
+            r = F[f, (k + 2) % 3]
+            a0 = V[q, 0] - V[p, 0]
+            a1 = V[q, 1] - V[p, 1]
+            a2 = V[q, 2] - V[p, 2]
+            b0 = V[r, 0] - V[p, 0]
+            b1 = V[r, 1] - V[p, 1]
+            b2 = V[r, 2] - V[p, 2]
+            c0 = a1 * b2 - a2 * b1
+            c1 = a2 * b0 - a0 * b2
+            c2 = a0 * b1 - a1 * b0
+            s = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            corner[f, k] = math.atan2(s, (a0 * b0 + a2 * b2) + a1 * b1)
+            if k == 0:
+                cross[f, 0] = c0
+                cross[f, 1] = c1
+                cross[f, 2] = c2
+                dbl[f] = s
+    vn = np.zeros((nv, 3))
+    for k in range(3):
+        for f in range(nf):
+            v = F[f, k]
+            for d in range(3):
+                vn[v, d] += cross[f, d]
+    angle_sum = np.zeros(nv)
+    for f in range(nf):
+        for k in range(3):
+            angle_sum[F[f, k]] += corner[f, k]
+    return cross, dbl, corner, angle_sum, vn

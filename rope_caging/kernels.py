@@ -22,7 +22,7 @@ import numpy as np
 
 KERNEL_MODULES = (
     "rope_caging.mesh.grid", "rope_caging.mesh.rings", "rope_caging.mesh.stretch",
-    "rope_caging.mesh.surface",
+    "rope_caging.mesh.prepare", "rope_caging.mesh.surface",
     "rope_caging.mesh.topology", "rope_caging.cage.classify", "rope_caging.cage.homology",
     "rope_caging.cage.linking", "rope_caging.cage.rank", "rope_caging.cage.routes",
     "rope_caging.cage.thickness", "rope_caging.grasp.soft_kernels",

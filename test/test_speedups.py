@@ -996,3 +996,89 @@ def test_build_surface_kernels_are_the_reference_bit_for_bit():
     assert "several fans" in _outcome(build_surface, *cases["several fans"])[1]
     assert "1 non-manifold edges" in _outcome(build_surface, *cases["non-manifold edge"])[1]
     assert "not consistently oriented" in _outcome(build_surface, *cases["misoriented"])[1]
+
+
+def _prepared(V, F, params):
+    """(surface fields, MeshInfo) of prepare_mesh, or the MeshError's message."""
+    from dataclasses import astuple, fields
+
+    from rope_caging.model.errors import MeshError
+    try:
+        surf, info = prepare_mesh(V, F, params)
+    except MeshError as e:
+        return str(e)
+    return [getattr(surf, f.name) for f in fields(surf)], astuple(info)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    return all(np.array_equal(x, y) for x, y in zip(a[0], b[0])) and a[1] == b[1]
+
+
+def test_prepare_edge_table_paths_are_the_reference(reference):
+    """prepare_mesh with stretch.FAST (the edge table's checks, the fans counted by walking their
+    cycles, the components by union-find) gives the same surface and report, or the same error,
+    as the sorting reference: on meshes with welded seams, flipped faces, holes, doubled
+    faces, a non-manifold edge, several components and a pinch, with and without a budget."""
+    rng = np.random.default_rng(3)
+    s = shapes.sphere(faces_hint=1280)
+    V, F = np.asarray(s.vertices, float), np.asarray(s.faces, np.int64)
+    n = len(V)
+    far = V * 0.5 + [0.3, 0.0, 0.0]
+    top, bottom = int(np.argmax(V[:, 2])), int(np.argmin(V[:, 2]))
+    touching = V * 0.5 + (V[top] - 0.5 * V[bottom])  # a half-size sphere on the top vertex
+    G = F + n
+    G[G == bottom + n] = top  # sharing that vertex: a pinch
+    perm = rng.permutation(2 * n)
+    seam = np.vstack([V, V[:50]])  # vertices split at a "texture seam"
+    F_seam = F.copy()
+    F_seam[F_seam < 50] += n * (rng.random(np.sum(F_seam < 50)) < 0.5)
+    cases = {
+        "sphere": (V, F, {}),
+        "seam": (seam, F_seam, {}),
+        "flipped": (V, np.vstack([F[300:], F[:300, ::-1]]), {}),
+        "holes, filled": (V, F[rng.permutation(len(F))[:-3]], {"fill_holes": True}),
+        "holes, no filling": (V, F[3:], {"fill_holes": False}),
+        "doubled": (V, np.vstack([F, F[:10]]), {}),
+        "non-manifold edge": (np.vstack([V, [[0.3, 0.3, 0.3]]]), np.vstack([F, [[F[0, 0], F[0, 1], n]]]), {}),
+        "two components": (np.vstack([V, far]), np.vstack([F, F + n]), {}),
+        "two components, shuffled": (np.vstack([V, far])[perm], np.argsort(perm)[np.vstack([F, F + n])], {}),
+        "two components, refused": (np.vstack([V, far]), np.vstack([F, F + n]), {"component": "error"}),
+        "pinched": (np.vstack([V, touching]), np.vstack([F, G]), {}),
+        "pinched, refused": (np.vstack([V, touching]), np.vstack([F, G]), {"component": "error"}),
+        "torus": (np.asarray(shapes.torus(faces_hint=1500).vertices), np.asarray(shapes.torus(faces_hint=1500).faces), {}),
+    }
+    for name, (V_, F_, extra) in cases.items():
+        for budget in (0, 600):
+            params = Params({"max_faces": budget, **extra})
+            fast = _prepared(V_, F_, params)
+            ref = reference(_prepared, V_, F_, params)
+            assert _same(fast, ref), (name, budget, fast if isinstance(fast, str) else "", ref if isinstance(ref, str) else "")
+    # the cases reach the paths they are named after
+    assert "shared by more than two" in _prepared(*cases["non-manifold edge"][:2], Params())
+    assert "touching at single vertices" in _prepared(*cases["pinched, refused"][:2], Params({"component": "error"}))
+    assert "connected components" in _prepared(*cases["two components, refused"][:2], Params({"component": "error"}))
+    assert _prepared(*cases["pinched"][:2], Params())[1][-1].get("split_vertices") == 1
+    def report(name):
+        return _prepared(cases[name][0], cases[name][1], Params(cases[name][2]))[1][-1]
+    assert report("seam")["welded_vertices"] == 50
+    assert report("flipped")["reoriented_faces"] == 300
+    assert report("holes, filled")["filled_faces"] > 0
+    assert "boundary edges" in _prepared(*cases["holes, no filling"][:2], Params())
+    assert report("doubled")["duplicate_faces"] == 10
+    assert report("two components")["dropped_components"] == 1
+    assert report("pinched")["split_vertices"] == 1
+    # and the helpers themselves, on the raw faces
+    from rope_caging.mesh import prepare as pm
+    for name in ("sphere", "two components", "two components, shuffled", "pinched", "torus",
+                 "doubled"):
+        V_, F_ = cases[name][0], np.asarray(cases[name][1], np.int64)
+        nv = len(V_)
+        for fn in (pm._face_components, pm._euler):
+            a, b = fn(F_, nv), reference(fn, F_, nv)
+            assert all(np.array_equal(x, y) for x, y in zip(a, b)) if isinstance(a, tuple) else a == b
+        if name != "doubled":  # (closed and wound consistently: _fan_count's precondition)
+            assert pm._fan_count(F_, nv) == reference(pm._fan_count, F_, nv)
+    pinched = np.vstack([F, G])
+    assert pm._fan_count(pinched, 2 * n) == np.count_nonzero(np.bincount(pinched.ravel())) + 1

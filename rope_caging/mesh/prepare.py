@@ -6,13 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from scipy.sparse.csgraph import connected_components
 
 from ..model.errors import MeshError
 from ..model.params import UNIT_SCALE, Params
 from ..model.results import MeshInfo
 from . import stretch
-from .surface import Surface, build_surface
+from .surface import Surface, build_surface, edge_table
+from .topology import find_root
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 
@@ -155,7 +157,7 @@ def _decimated_prepared(V: np.ndarray, F: np.ndarray, budget: int, params: Param
     it is one closed 2-manifold without pinches with the full object's Euler characteristic
     (so the same genus). None when no candidate is: the full object must be planned."""
     n_in = len(F)
-    chi = _euler_and_edges(F, len(V))[0]
+    chi = _euler(F, len(V))
     for shift in (0.0, 0.5, 0.25, None):  # clustering grid shifts, then quadric decimation
         if shift is None:
             v, f = quadric_decimate(V, F, budget)
@@ -189,7 +191,7 @@ def _checked_candidate(v: np.ndarray, f: np.ndarray, chi: int, params: Params
     if n_comp != 1:
         return None
     v, f = _largest(v, f, labels)  # renumbers away unused vertices
-    if _euler_and_edges(f, len(v))[0] != chi:
+    if _euler(f, len(v)) != chi:
         return None
     rep: dict[str, int] = {}
     try:
@@ -282,11 +284,11 @@ def quadric_decimate(V: np.ndarray, F: np.ndarray, max_faces: int
     return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.triangles, dtype=np.int64)
 
 
-def _euler_and_edges(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
-    """(V - E + F over the vertices used, edge use counts)."""
-    _, counts = _edge_use(F, nv)
+def _euler(F: np.ndarray, nv: int) -> int:
+    """V - E + F over the vertices used."""
+    n_edges = len(edge_table(F, nv)[0]) if stretch.FAST else len(_edge_use(F, nv)[1])
     used = int(np.count_nonzero(np.bincount(F.reshape(-1), minlength=nv)))
-    return used - len(counts) + len(F), counts
+    return used - n_edges + len(F)
 
 
 def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -347,7 +349,12 @@ def _split_pinched_vertices(V: np.ndarray, F: np.ndarray, repairs: dict[str, int
 def _fan_count(F: np.ndarray, nv: int) -> int:
     """Number of fans of faces around vertices of a closed, consistently wound 2-manifold: the
     cycles of the permutation 'corner -> the same vertex's corner in the face across its
-    outgoing edge', counted by pointer doubling (log2 of the largest valence rounds)."""
+    outgoing edge', counted by pointer doubling (log2 of the largest valence rounds); with
+    stretch.FAST by walking the cycles through the edge table (the same count)."""
+    if stretch.FAST:
+        _, face_edges, edge_faces, boundary, non_manifold, _ = edge_table(F, nv)
+        if not boundary and not non_manifold:  # (else: the reference's pairing of half-edges)
+            return int(_fan_cycles(face_edges, edge_faces))
     a = F.reshape(-1)
     b = F[:, [1, 2, 0]].reshape(-1)
     key = np.minimum(a, b) * nv + np.maximum(a, b)
@@ -369,6 +376,57 @@ def _fan_count(F: np.ndarray, nv: int) -> int:
     return int(np.count_nonzero(lab == np.arange(len(a))))
 
 
+@njit(cache=True)
+def _fan_cycles(face_edges, edge_faces):
+    """The cycles of 'corner -> the corner after its outgoing edge's twin' (each edge in two
+    faces): corner 3 f + k starts the half-edge of face_edges[f, k]."""
+    n = 3 * len(face_edges)
+    seen = np.zeros(n, dtype=np.bool_)
+    cycles = 0
+    for c0 in range(n):
+        if seen[c0]:
+            continue
+        cycles += 1
+        c = c0
+        while not seen[c]:
+            seen[c] = True
+            f = c // 3
+            e = face_edges[f, c % 3]
+            g = edge_faces[e, 0] if edge_faces[e, 1] == f else edge_faces[e, 1]
+            kk = 0
+            while face_edges[g, kk] != e:
+                kk += 1
+            c = 3 * g + (kk + 1) % 3
+    return cycles
+
+
+@njit(cache=True)
+def _vertex_components(F, nv):
+    """Components of the vertex graph of the faces' edges, numbered 0.. in order of their
+    smallest vertex (as scipy's connected_components numbers them): union-find by size."""
+    parent = np.arange(nv)
+    size = np.ones(nv, dtype=np.int64)
+    for f in range(len(F)):
+        for k in range(3):
+            a = find_root(parent, F[f, k])
+            b = find_root(parent, F[f, (k + 1) % 3])
+            if a != b:
+                if size[a] < size[b]:
+                    a, b = b, a
+                parent[b] = a
+                size[a] += size[b]
+    label = np.full(nv, -1, dtype=np.int64)
+    out = np.empty(nv, dtype=np.int64)
+    count = 0
+    for v in range(nv):
+        r = find_root(parent, v)
+        if label[r] < 0:
+            label[r] = count
+            count += 1
+        out[v] = label[r]
+    return out
+
+
 def _check_size(diag: float, params: Params) -> None:
     hi, lo = params["max_object_size"], params["min_object_size"]
     if diag > hi:
@@ -384,10 +442,13 @@ def _check_size(diag: float, params: Params) -> None:
 def _face_components(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
     """Connected components of faces joined through shared vertices (components of the
     vertex graph of the face edges, numbered 0.. in order of their smallest vertex)."""
-    a = F.reshape(-1)
-    b = F[:, [1, 2, 0]].reshape(-1)
-    g = sp.coo_matrix((np.ones(len(a), dtype=np.int32), (a, b)), shape=(nv, nv)).tocsr()
-    _, vlabel = connected_components(g, directed=False)
+    if stretch.FAST:
+        vlabel = _vertex_components(np.ascontiguousarray(F, dtype=np.int64), int(nv))
+    else:
+        a = F.reshape(-1)
+        b = F[:, [1, 2, 0]].reshape(-1)
+        g = sp.coo_matrix((np.ones(len(a), dtype=np.int32), (a, b)), shape=(nv, nv)).tocsr()
+        _, vlabel = connected_components(g, directed=False)
     _, labels = np.unique(vlabel[F[:, 0]], return_inverse=True)
     return int(labels.max()) + 1, labels.reshape(-1)
 
@@ -429,7 +490,13 @@ def _edge_use(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dict[str, int]) -> np.ndarray:
     """F of a closed, consistently wound 2-manifold with outward normals, or MeshError. Checked
-    with one edge sort; trimesh only fills holes or fixes the winding when they need it."""
+    with one edge sort (stretch.FAST: the edge table); trimesh only fills holes or fixes the
+    winding when they need it."""
+    if stretch.FAST:
+        _, _, _, n_open, n_multi, misoriented = edge_table(F, len(V))
+        if n_multi:
+            raise MeshError(f"not a 2-manifold: {n_multi} edges are shared by more than two faces")
+        return _closed_oriented(V, F, params, repairs, n_open, n_open == 0 and misoriented == 0)
     a = F.reshape(-1)
     b = F[:, [1, 2, 0]].reshape(-1)
     key = np.minimum(a, b) * len(V) + np.maximum(a, b)
@@ -450,6 +517,12 @@ def _close_and_orient(V: np.ndarray, F: np.ndarray, params: Params, repairs: dic
     else:
         consistent = False
     del a, b, key, order, k, new
+    return _closed_oriented(V, F, params, repairs, n_open, consistent)
+
+
+def _closed_oriented(V: np.ndarray, F: np.ndarray, params: Params, repairs: dict[str, int],
+                     n_open: int, consistent: bool) -> np.ndarray:
+    """_close_and_orient after its check: trimesh's repairs if needed, then normals outward."""
     if consistent:
         F = F.astype(np.int64, copy=True)
     else:

@@ -178,6 +178,14 @@ def build_surface(vertices: np.ndarray, faces: np.ndarray, fast: bool = True) ->
                    fan_ptr, fan_faces, angle_sum, mean_edge)
 
 
+def edge_table(F: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, int]:
+    """The edges of triangles F (m, 3) over vertices 0..nv-1 in linear time: (edges (E, 2) in
+    np.unique's order of lo * nv + hi, face_edges (m, 3), edge_faces (E, 2; -1 where an edge has
+    one face), boundary, non_manifold, misoriented: the numbers of edges used once, more than
+    twice, and not once in each direction)."""
+    return _edge_kernel(np.ascontiguousarray(F, dtype=np.int64), int(nv))
+
+
 def _face_normals(cross: np.ndarray, dbl: np.ndarray, face_edges: np.ndarray,
                   edge_faces: np.ndarray) -> np.ndarray:
     """Outward unit normals from the faces' cross products and their norms (``dbl``)."""
@@ -286,8 +294,8 @@ def _edge_kernel(F, nv):
     lo * nv + hi, with each face's edges and each edge's two faces (in half-edge order).
 
     Returns (edges, face_edges, edge_faces, boundary, non_manifold, misoriented): the counts of
-    edges used once, more than twice, and not once in each direction; the arrays are only
-    meaningful when all three are 0."""
+    edges used once, more than twice, and not once in each direction; an edge's faces are its
+    first two half-edges' (-1 for an edge used once)."""
     nf = F.shape[0]
     n = 3 * nf
     start = np.zeros(nv + 1, dtype=np.int64)
@@ -301,12 +309,14 @@ def _edge_kernel(F, nv):
     fill = start[:-1].copy()
     half = np.empty(n, dtype=np.int64)  # half-edge ids by lo, ascending within a lo
     other = np.empty(n, dtype=np.int64)  # their hi
+    up = np.empty(n, dtype=np.bool_)  # whether they run from lo to hi
     for h in range(n):
         a = F[h // 3, h % 3]
         b = F[h // 3, (h % 3 + 1) % 3]
         lo = min(a, b)
         half[fill[lo]] = h
         other[fill[lo]] = max(a, b)
+        up[fill[lo]] = a < b
         fill[lo] += 1
     # within a lo, a stable sort by hi: insertion sort for the few edges of most vertices
     for v in range(nv):
@@ -315,19 +325,32 @@ def _edge_kernel(F, nv):
             o = np.argsort(other[a0:a1], kind="mergesort")
             half[a0:a1] = half[a0:a1][o]
             other[a0:a1] = other[a0:a1][o]
+            up[a0:a1] = up[a0:a1][o]
             continue
         for i in range(a0 + 1, a1):
-            h, w = half[i], other[i]
+            h, w, u = half[i], other[i], up[i]
             j = i - 1
             while j >= a0 and other[j] > w:
                 half[j + 1] = half[j]
                 other[j + 1] = other[j]
+                up[j + 1] = up[j]
                 j -= 1
             half[j + 1] = h
             other[j + 1] = w
+            up[j + 1] = u
+    first = np.zeros(n + 1, dtype=np.bool_)  # where a run of equal (lo, hi) starts
+    n_edges = 0
+    for v in range(nv):
+        if start[v] < start[v + 1]:
+            first[start[v]] = True
+    for i in range(n):
+        if i > 0 and other[i] != other[i - 1]:
+            first[i] = True
+        n_edges += first[i]
+    first[n] = True
     face_edges = np.empty((nf, 3), dtype=np.int64)
-    edges = np.empty((n // 2 + 1, 2), dtype=np.int64)
-    edge_faces = np.empty((n // 2 + 1, 2), dtype=np.int64)
+    edges = np.empty((n_edges, 2), dtype=np.int64)
+    edge_faces = np.full((n_edges, 2), -1, dtype=np.int64)
     boundary = 0
     non_manifold = 0
     misoriented = 0
@@ -338,30 +361,27 @@ def _edge_kernel(F, nv):
         while start[v + 1] <= i:
             v += 1
         j = i + 1
-        while j < n and j < start[v + 1] and other[j] == other[i]:
+        while not first[j]:
             j += 1
         if j - i == 1:
             boundary += 1
         elif j - i > 2:
             non_manifold += 1
-        if e < len(edges):
-            edges[e, 0] = v
-            edges[e, 1] = other[i]
-            fwd = 0
-            for r in range(i, j):
-                h = half[r]
-                face_edges[h // 3, h % 3] = e
-                if F[h // 3, h % 3] < F[h // 3, (h % 3 + 1) % 3]:
-                    fwd += 1
-            if fwd != 1:
-                misoriented += 1
-            if j - i == 2:
-                edge_faces[e, 0] = half[i] // 3
-                edge_faces[e, 1] = half[i + 1] // 3
+        edges[e, 0] = v
+        edges[e, 1] = other[i]
+        fwd = 0
+        for r in range(i, j):
+            h = half[r]
+            face_edges[h // 3, h % 3] = e
+            fwd += up[r]
+        if fwd != 1:
+            misoriented += 1
+        edge_faces[e, 0] = half[i] // 3
+        if j - i > 1:
+            edge_faces[e, 1] = half[i + 1] // 3
         e += 1
         i = j
-    e = min(e, len(edges))
-    return edges[:e].copy(), face_edges, edge_faces[:e].copy(), boundary, non_manifold, misoriented
+    return edges, face_edges, edge_faces, boundary, non_manifold, misoriented
 
 
 @njit(cache=True)

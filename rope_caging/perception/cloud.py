@@ -39,6 +39,7 @@ from numba import njit
 
 from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
+from ..mesh.topology import find_root
 from ..model.params import UNIT_SCALE, Params, as_params
 
 if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage and the pipeline
@@ -414,13 +415,7 @@ def _grid_dbscan(p: np.ndarray, cells: np.ndarray, start: np.ndarray,
                     if attach[i] < 0:
                         attach[i] = j
                     continue
-                ra, rb = i, j  # union of two cores
-                while parent[ra] != ra:
-                    parent[ra] = parent[parent[ra]]
-                    ra = parent[ra]
-                while parent[rb] != rb:
-                    parent[rb] = parent[parent[rb]]
-                    rb = parent[rb]
+                ra, rb = find_root(parent, i), find_root(parent, j)  # union of two cores
                 if ra != rb:
                     parent[max(ra, rb)] = min(ra, rb)
     labels = np.full(n, -1, np.int64)

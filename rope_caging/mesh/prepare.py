@@ -394,7 +394,7 @@ def _fan_cycles(face_edges, edge_faces):
             e = face_edges[f, c % 3]
             g = edge_faces[e, 0] if edge_faces[e, 1] == f else edge_faces[e, 1]
             kk = 0
-            while face_edges[g, kk] != e:
+            while kk < 2 and face_edges[g, kk] != e:
                 kk += 1
             c = 3 * g + (kk + 1) % 3
     return cycles

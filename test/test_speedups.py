@@ -1031,3 +1031,159 @@ def test_stretch_with_reused_buffers_gives_the_reference_sleeves(reference):
         assert sa == sb
         assert np.array_equal(a.edges, b.edges) and np.array_equal(a.faces, b.faces)
         assert np.array_equal(a.t, b.t)
+
+
+def _surface_equal(a, b) -> list[str]:
+    """The fields of two Surfaces that are not the same to the last bit."""
+    from dataclasses import fields
+    return [f.name for f in fields(a) if not np.array_equal(getattr(a, f.name), getattr(b, f.name))]
+
+
+def _outcome(fn, *args):
+    """(surface or None, the MeshError's message or None)."""
+    from rope_caging.model.errors import MeshError
+    try:
+        return fn(*args), None
+    except MeshError as e:
+        return None, str(e)
+
+
+def test_build_surface_kernels_are_the_reference_bit_for_bit():
+    """build_surface's kernels (edges, fans, geometry; prepare runs them under stretch.FAST)
+    return every array of the numpy reference to the last bit, on closed meshes of genus 0-3 in
+    shuffled vertex and face orders and with a flat (collinear) face, and refuse defective meshes
+    with the reference's message."""
+    from rope_caging.mesh.surface import build_surface
+
+    def reference(fn, V, F):
+        return fn(V, F, False)
+    rng = np.random.default_rng(7)
+    meshes = [shapes.bottle(faces_hint=1500), shapes.mug(faces_hint=2000),
+              shapes.genus2(faces_hint=2000), shapes.genus3(faces_hint=2500), shapes.sphere(faces_hint=320)]
+    for m in meshes:
+        V = np.asarray(m.vertices, float) * rng.uniform(0.5, 2.0)
+        F = np.asarray(m.faces, np.int64)
+        perm = rng.permutation(len(V))  # vertex ids and face order shuffled, corners rotated
+        F = np.argsort(perm)[F][rng.permutation(len(F))]
+        F = np.roll(F, 1, axis=1)
+        V = V[perm]
+        a, b = build_surface(V, F), reference(build_surface, V, F)
+        assert not _surface_equal(a, b)
+        assert len(a.edges) == len(F) * 3 // 2
+    # a flat face: one vertex moved onto the segment of two others of its face
+    m = shapes.sphere(faces_hint=320)
+    V = np.asarray(m.vertices, float).copy()
+    F = np.asarray(m.faces, np.int64)
+    V[F[0, 2]] = 0.5 * (V[F[0, 0]] + V[F[0, 1]])
+    a, b = build_surface(V, F), reference(build_surface, V, F)
+    assert a.face_areas[0] == 0.0 and not _surface_equal(a, b)
+
+    F = np.asarray(m.faces, np.int64)
+    V = np.asarray(m.vertices, float)
+    flipped = F.copy()
+    flipped[3] = flipped[3, ::-1]
+    n = len(V)
+    # two spheres sharing one vertex: each edge twice, once each way, but a vertex of two fans
+    pinched_V = np.vstack([V, V + 2 * (V[0] - V.mean(axis=0))])
+    G = F + n
+    G[G == n] = 0  # the second sphere's vertex 0 is the first's (its own copy left unused)
+    cases = {
+        "open": (V, F[1:]),
+        "non-manifold edge": (np.vstack([V, [[9.0, 9.0, 9.0]]]),
+                              np.vstack([F, [[F[0, 0], F[0, 1], n]]])),
+        "misoriented": (V, flipped),
+        "several fans": (pinched_V, np.vstack([F, G])),
+    }
+    for name, (V_, F_) in cases.items():
+        got, want = _outcome(build_surface, V_, F_), _outcome(reference, build_surface, V_, F_)
+        assert got[0] is None and want[0] is None, name
+        assert got[1] == want[1], name
+    assert "several fans" in _outcome(build_surface, *cases["several fans"])[1]
+    assert "1 non-manifold edges" in _outcome(build_surface, *cases["non-manifold edge"])[1]
+    assert "not consistently oriented" in _outcome(build_surface, *cases["misoriented"])[1]
+
+
+def _prepared(V, F, params):
+    """(surface fields, MeshInfo) of prepare_mesh, or the MeshError's message."""
+    from dataclasses import astuple, fields
+
+    from rope_caging.model.errors import MeshError
+    try:
+        surf, info = prepare_mesh(V, F, params)
+    except MeshError as e:
+        return str(e)
+    return [getattr(surf, f.name) for f in fields(surf)], astuple(info)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
+    return all(np.array_equal(x, y) for x, y in zip(a[0], b[0])) and a[1] == b[1]
+
+
+def test_prepare_edge_table_paths_are_the_reference(reference):
+    """prepare_mesh with stretch.FAST (the edge table's checks, the fans counted by walking their
+    cycles, the components by union-find) gives the same surface and report, or the same error,
+    as the sorting reference: on meshes with welded seams, flipped faces, holes, doubled
+    faces, a non-manifold edge, several components and a pinch, with and without a budget."""
+    rng = np.random.default_rng(3)
+    s = shapes.sphere(faces_hint=1280)
+    V, F = np.asarray(s.vertices, float), np.asarray(s.faces, np.int64)
+    n = len(V)
+    far = V * 0.5 + [0.3, 0.0, 0.0]
+    top, bottom = int(np.argmax(V[:, 2])), int(np.argmin(V[:, 2]))
+    touching = V * 0.5 + (V[top] - 0.5 * V[bottom])  # a half-size sphere on the top vertex
+    G = F + n
+    G[G == bottom + n] = top  # sharing that vertex: a pinch
+    perm = rng.permutation(2 * n)
+    seam = np.vstack([V, V[:50]])  # vertices split at a "texture seam"
+    F_seam = F.copy()
+    F_seam[F_seam < 50] += n * (rng.random(np.sum(F_seam < 50)) < 0.5)
+    cases = {
+        "sphere": (V, F, {}),
+        "seam": (seam, F_seam, {}),
+        "flipped": (V, np.vstack([F[300:], F[:300, ::-1]]), {}),
+        "holes, filled": (V, F[rng.permutation(len(F))[:-3]], {"fill_holes": True}),
+        "holes, no filling": (V, F[3:], {"fill_holes": False}),
+        "doubled": (V, np.vstack([F, F[:10]]), {}),
+        "non-manifold edge": (np.vstack([V, [[0.3, 0.3, 0.3]]]), np.vstack([F, [[F[0, 0], F[0, 1], n]]]), {}),
+        "two components": (np.vstack([V, far]), np.vstack([F, F + n]), {}),
+        "two components, shuffled": (np.vstack([V, far])[perm], np.argsort(perm)[np.vstack([F, F + n])], {}),
+        "two components, refused": (np.vstack([V, far]), np.vstack([F, F + n]), {"component": "error"}),
+        "pinched": (np.vstack([V, touching]), np.vstack([F, G]), {}),
+        "pinched, refused": (np.vstack([V, touching]), np.vstack([F, G]), {"component": "error"}),
+        "torus": (np.asarray(shapes.torus(faces_hint=1500).vertices), np.asarray(shapes.torus(faces_hint=1500).faces), {}),
+    }
+    for name, (V_, F_, extra) in cases.items():
+        for budget in (0, 600):
+            params = Params({"max_faces": budget, **extra})
+            fast = _prepared(V_, F_, params)
+            ref = reference(_prepared, V_, F_, params)
+            assert _same(fast, ref), (name, budget, fast if isinstance(fast, str) else "", ref if isinstance(ref, str) else "")
+    # the cases reach the paths they are named after
+    assert "shared by more than two" in _prepared(*cases["non-manifold edge"][:2], Params())
+    assert "touching at single vertices" in _prepared(*cases["pinched, refused"][:2], Params({"component": "error"}))
+    assert "connected components" in _prepared(*cases["two components, refused"][:2], Params({"component": "error"}))
+    assert _prepared(*cases["pinched"][:2], Params())[1][-1].get("split_vertices") == 1
+    def report(name):
+        return _prepared(cases[name][0], cases[name][1], Params(cases[name][2]))[1][-1]
+    assert report("seam")["welded_vertices"] == 50
+    assert report("flipped")["reoriented_faces"] == 300
+    assert report("holes, filled")["filled_faces"] > 0
+    assert "boundary edges" in _prepared(*cases["holes, no filling"][:2], Params())
+    assert report("doubled")["duplicate_faces"] == 10
+    assert report("two components")["dropped_components"] == 1
+    assert report("pinched")["split_vertices"] == 1
+    # and the helpers themselves, on the raw faces
+    from rope_caging.mesh import prepare as pm
+    for name in ("sphere", "two components", "two components, shuffled", "pinched", "torus",
+                 "doubled"):
+        V_, F_ = cases[name][0], np.asarray(cases[name][1], np.int64)
+        nv = len(V_)
+        for fn in (pm._face_components, pm._euler):
+            a, b = fn(F_, nv), reference(fn, F_, nv)
+            assert all(np.array_equal(x, y) for x, y in zip(a, b)) if isinstance(a, tuple) else a == b
+        if name != "doubled":  # (closed and wound consistently: _fan_count's precondition)
+            assert pm._fan_count(F_, nv) == reference(pm._fan_count, F_, nv)
+    pinched = np.vstack([F, G])
+    assert pm._fan_count(pinched, 2 * n) == np.count_nonzero(np.bincount(pinched.ravel())) + 1

@@ -202,21 +202,15 @@ def _trial_length(ax, ay, az, bx, by, bz, st, step, active, alpha, tnew, px, py,
 
 
 @njit(cache=True)
-def _classify(st, gi, i, free, push, gmax):
-    """Newton's active set at crossing i with gradient gi (free[i], push[i] False and 0 on
-    entry); returns the largest |gradient| over the crossings that may move, with i's."""
+def _classify(t, gi):
+    """Newton's active set at a crossing with parameter t and gradient gi: (push, free), push
+    -1 or +1 for a crossing sent straight onto a vertex, free for one Newton may move (scalars:
+    called per crossing, no array arguments to count references of)."""
     # epsilon-active set (Bertsekas): a crossing next to a vertex that the gradient pushes
     # onto it goes straight to the vertex (Newton alone crawls there: its Hessian ~ 1/l)
-    if (0.0 < st[i] < SNAP and gi > 0.0) or (1.0 - SNAP < st[i] < 1.0 and gi < 0.0):
-        push[i] = -1.0 if gi > 0.0 else 1.0
-        if abs(gi) > gmax:
-            gmax = abs(gi)
-        return gmax
-    if (0.0 < st[i] < 1.0) or (st[i] <= 0.0 and gi < 0.0) or (st[i] >= 1.0 and gi > 0.0):
-        free[i] = True
-        if abs(gi) > gmax:
-            gmax = abs(gi)
-    return gmax
+    if (0.0 < t < SNAP and gi > 0.0) or (1.0 - SNAP < t < 1.0 and gi < 0.0):
+        return (-1.0 if gi > 0.0 else 1.0), False
+    return 0.0, (0.0 < t < 1.0) or (t <= 0.0 and gi < 0.0) or (t >= 1.0 and gi > 0.0)
 
 
 @njit(cache=True)
@@ -315,7 +309,9 @@ def newton_sleeve(V, edges, se, st, n, gtol, max_iter, fast=True):
             for k in range(3):
                 gi += (U[p, k] - U[i, k]) * D[i, k]
             g[i] = gi
-            gmax = _classify(st, gi, i, free, push, gmax)
+            push[i], free[i] = _classify(st[i], gi)
+            if (free[i] or push[i] != 0.0) and abs(gi) > gmax:
+                gmax = abs(gi)
         if gmax <= gtol:
             converged = True
             break
@@ -462,7 +458,9 @@ def _newton_fast(V, edges, se, st, n, gtol, max_iter, W):
                 continue
             gi = 0.0 + (ux[p] - ux[i]) * dx[i] + (uy[p] - uy[i]) * dy[i] + (uz[p] - uz[i]) * dz[i]
             g[i] = gi
-            gmax = _classify(st, gi, i, free, push, gmax)
+            push[i], free[i] = _classify(st[i], gi)
+            if (free[i] or push[i] != 0.0) and abs(gi) > gmax:
+                gmax = abs(gi)
         if gmax <= gtol:
             converged = True
             break

@@ -68,6 +68,7 @@ from ..cage.routes import DIRS, PERIM_LOW, width_low
 from ..cage.slide import STEPS_PER_LENGTH, Section, handle_sections
 from .collision import MeshCollider, check_hands, check_sweeps, clearances, hand_boxes, shapes_pool
 from ..model.errors import ParameterError
+from ..mesh import stretch
 from ..mesh.field import up_or_z
 from ..mesh.surface import Surface, build_surface
 from .gripper import (GripperGeometry, GripperShapes, Hands, hands as make_hands, loop_length,
@@ -543,10 +544,11 @@ def _tilted(R: np.ndarray, tilt: float) -> np.ndarray:
 
 def _soft_batch(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.SoftGeometry,
                 n: int, tool: np.ndarray, support: Support | None, approach_distance: float,
-                table_clearance: float, tilt: float = 0.0, member: int = 0) -> _SoftBatch:
+                table_clearance: float, tilt: float = 0.0, member: int = 0,
+                memo: dict | None = None) -> _SoftBatch:
     """Soft-hand configurations of n samples of one ring (or of a member of its family)."""
     return _soft_batches(ring, points, normals, geom, n, tool, support, approach_distance,
-                         table_clearance, [tilt], member)[0]
+                         table_clearance, [tilt], member, memo)[0]
 
 
 def _split(b: _SoftBatch, lo: int, hi: int, tilt: float) -> _SoftBatch:
@@ -564,16 +566,24 @@ def _split(b: _SoftBatch, lo: int, hi: int, tilt: float) -> _SoftBatch:
 
 def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.SoftGeometry,
                   n: int, tool: np.ndarray, support: Support | None, approach_distance: float,
-                  table_clearance: float, tilts: list[float], member: int = 0
-                  ) -> list[_SoftBatch]:
+                  table_clearance: float, tilts: list[float], member: int = 0,
+                  memo: dict | None = None) -> list[_SoftBatch]:
     """``_soft_batch`` of one ring at each of ``tilts`` [rad], computed in one pass (the
     samples and their frames once; every candidate's verdict is its own). No tilts: no batch
-    (``gripper.soft.max_tilt`` = 0)."""
+    (``gripper.soft.max_tilt`` = 0). ``memo`` (a dict, stretch.FAST): the samples and frames
+    of the polylines seen before, by identity (the untilted and then the tilted candidates of
+    one polyline share them)."""
     if not len(tilts):
         return []
     pts = np.asarray(points, float).reshape(-1, 3)
-    pr, nr, tr = _sample(pts, normals, n)
-    R0, ok0 = ring_frames(nr, tr)
+    seen = memo.get((id(points), id(normals))) if memo is not None else None
+    if seen is not None and seen[0] is points and seen[1] is normals:
+        pr, R0, ok0 = seen[2:]
+    else:
+        pr, nr, tr = _sample(pts, normals, n)
+        R0, ok0 = ring_frames(nr, tr)
+        if memo is not None:  # (the arrays kept with their ids: no other array gets those ids)
+            memo[(id(points), id(normals))] = (points, normals, pr, R0, ok0)
     per = len(pr)
     R = np.concatenate([_tilted(R0, t) for t in tilts])
     ok, pr = np.tile(ok0, len(tilts)), np.tile(pr, (len(tilts), 1))
@@ -596,7 +606,9 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
             low = np.minimum(low, (to_world_box(pg, R, lo, hi) @ support.normal).min(axis=1))
         low_table = low - support.height - table_clearance < 0.0
         reasons[(reasons == None) & low_table] = "table"  # noqa: E711
-    conf = soft.configure(geom, q, reasons == None)  # noqa: E711
+    # stretch.FAST: each stage of the configurations only for the candidates still in question
+    staged = stretch.FAST
+    conf = (soft.configure_cage if staged else soft.configure)(geom, q, reasons == None)  # noqa: E711
     loop, hole = np.full(n, np.nan), np.full(n, np.nan)
     if not np.any(reasons == None):  # noqa: E711  every candidate is out already
         b = _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
@@ -611,6 +623,8 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
         if gap[i] >= hi_w or (gap[i] >= lo_w and gap[i] >= hull_min_width(q[i])):
             reasons[i] = "tip_gap"
     live = np.flatnonzero(reasons == None)  # noqa: E711
+    if staged:
+        soft.configure_loops(geom, conf, live)
     if len(live):
         enc = np.minimum(soft.arc_distance(geom, 1.0, conf.k_cage[live, 0], q[live]).min(axis=1),
                          soft.arc_distance(geom, -1.0, conf.k_cage[live, 1], q[live]).min(axis=1))
@@ -640,6 +654,8 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
         hole[i] = _soft_hole(conf.hole[i], geom)
         if loop[i] >= cage.escape_length and (cage.escape_width is None or hole[i] >= cage.escape_width):
             reasons[i] = "loop_too_long"
+    if staged:
+        soft.configure_grasp(geom, conf, q, np.flatnonzero(reasons == None))  # noqa: E711
     if support is not None:
         live = np.flatnonzero(reasons == None)  # noqa: E711
         if len(live):  # the closing and wrapping fingers
@@ -906,6 +922,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     face_samples: list[_FaceSamples] = []  # the colliders' surface samples, as needed
     rejections: Counter[str] = Counter()
     tried: list[tuple[tuple[int, ...], np.ndarray]] = []  # the handle sections tried (_slide)
+    memo: dict | None = {} if stretch.FAST else None  # samples and frames per polyline
 
     def collider_for(bs: list[_SoftBatch]) -> MeshCollider:
         """The collider, its fcl queries restricted to the faces near the palm and approach
@@ -923,7 +940,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
     def batches(ring: Ring, pts: np.ndarray, nrm: np.ndarray, tilts: list[float],
                 member: int) -> list[tuple[_SoftBatch, MeshCollider | None]]:
         """The candidates at each tilt, and the collider restricted once for all of them."""
-        bs = _soft_batches(ring, pts, nrm, geom, n, tool, support, d, clear, tilts, member)
+        bs = _soft_batches(ring, pts, nrm, geom, n, tool, support, d, clear, tilts, member, memo)
         live = any(v is None for b in bs for v in b.reasons)
         collider = collider_for(bs) if live else None
         return [(b, collider) for b in bs]
@@ -934,8 +951,8 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         """(grasps found, whether a tilt might help: some candidate failed on what the approach
         direction changes - the table, a collision - rather than on its section's shape).
         ``pre``: the candidates and their collider, when computed already (``batches``)."""
-        b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member) if (
-            pre is None) else pre[0]
+        b = _soft_batch(ring, pts, nrm, geom, n, tool, support, d, clear, tilt, member,
+                        memo) if pre is None else pre[0]
         idx = [i for i, v in enumerate(b.reasons) if v is None]
         got = 0
         if idx:

@@ -34,9 +34,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Mapping
 
 import numpy as np
+
+from ..mesh import stretch
 
 CURL_STEPS = 40
 """Curvature grid of the cage search (the chosen curl is refined by bisection)."""
@@ -226,7 +229,7 @@ def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tu
             return [np.zeros(0) for _ in clearances]
         out = curls_kernel(np.ascontiguousarray(q, float), geom.root(side), e, nn,
                            float(geom.finger_length), ks, np.asarray(clearances, float),
-                           CURL_BISECTIONS)
+                           CURL_BISECTIONS, bool(stretch.FAST))
         return list(out)
     dist = arc_distance(geom, side, np.broadcast_to(ks, (n, len(ks))),
                         q[:, None, :, :]).min(axis=-1)  # (n, K)
@@ -304,6 +307,21 @@ class SoftConfig:
     hole: list[np.ndarray]  # per candidate: points whose hull holds the free hole (m, 2)
 
 
+def _curl_section(geom: SoftGeometry, q: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """The section points of the candidates ``sel`` that the curl search uses: at most
+    SECTION_POINTS of each, spread along it (the enclosure and collision checks use every point
+    and the whole surface)."""
+    return q[sel][:, _section_index(q.shape[1])]
+
+
+@lru_cache(maxsize=64)
+def _section_index(m: int) -> np.ndarray:
+    """The indices of ``_curl_section``'s points among m (computed once per m)."""
+    idx = np.unique(np.linspace(0, m - 1, SECTION_POINTS).round().astype(int))
+    idx.flags.writeable = False
+    return idx
+
+
 def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None) -> SoftConfig:
     """Cage and grasp configurations for the ring sections q (n, M, 2) (hand-plane coordinates);
     only the candidates where ``todo`` (n,) is true are computed (the others stay open)."""
@@ -311,9 +329,7 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
     sel = np.arange(n) if todo is None else np.flatnonzero(todo)
     k_cage, k_grasp = np.zeros((n, 2)), np.zeros((n, 2))
     if len(sel):
-        # the curl search on at most SECTION_POINTS of the section (the enclosure and collision
-        # checks use every point and the whole surface)
-        qs = q[sel][:, np.unique(np.linspace(0, q.shape[1] - 1, SECTION_POINTS).round().astype(int))]
+        qs = _curl_section(geom, q, sel)
         both = (geom.body + geom.cage_clearance, geom.finger_radius)
         (c0, t0), (c1, t1) = closing_curls(geom, 1.0, qs, both), closing_curls(geom, -1.0, qs, both)
         kc = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
@@ -334,6 +350,59 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
             loops[i] = np.vstack([poly[i, 0], poly[i, 1, ::-1]])
             holes[i] = np.vstack([inner[j, 0], inner[j, 1]])
     return SoftConfig(k_cage=k_cage, k_grasp=k_grasp, tips=poly[:, :, -1], loop=loops, hole=holes)
+
+
+def configure_cage(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray) -> SoftConfig:
+    """``configure`` in stages (stretch.FAST), first stage: the cage curvatures and tips of the
+    candidates where ``todo`` (n,) is true, the same numbers; their loops, holes and grasp
+    curvatures stay as for the open candidates until ``configure_loops`` and
+    ``configure_grasp`` compute them for the candidates still in question."""
+    n = len(q)
+    sel = np.flatnonzero(todo)
+    k_cage = np.zeros((n, 2))
+    t = np.array([float(geom.finger_length)])  # the tip's arc length (linspace's last point)
+    tips = np.zeros((n, 2, 2))
+    tips[:] = np.stack([arc_points(geom, 1.0, np.zeros(1), t),
+                        arc_points(geom, -1.0, np.zeros(1), t)], axis=1)[:, :, 0]
+    if len(sel):
+        qs = _curl_section(geom, q, sel)
+        cage = (geom.body + geom.cage_clearance,)
+        c0, c1 = closing_curls(geom, 1.0, qs, cage)[0], closing_curls(geom, -1.0, qs, cage)[0]
+        k_cage[sel] = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
+        tips[sel] = np.stack([arc_points(geom, 1.0, k_cage[sel, 0], t),
+                              arc_points(geom, -1.0, k_cage[sel, 1], t)], axis=1)[:, :, 0]
+    return SoftConfig(k_cage=k_cage, k_grasp=np.zeros((n, 2)), tips=tips,
+                      loop=[np.zeros((0, 2))] * n, hole=[np.zeros((0, 2))] * n)
+
+
+def configure_loops(geom: SoftGeometry, conf: SoftConfig, sel: np.ndarray) -> None:
+    """Second stage of ``configure_cage``: the loops and holes of the candidates ``sel``, in
+    place (``configure``'s arrays)."""
+    if not len(sel):
+        return
+    t = np.linspace(0.0, geom.finger_length, ARC_POINTS)
+    kc = conf.k_cage[sel]
+    poly = _polylines(geom, kc)
+    inner = poly + geom.finger_radius * np.stack(
+        [arc_inner_normals(geom, 1.0, kc[:, 0], t), arc_inner_normals(geom, -1.0, kc[:, 1], t)],
+        axis=1)
+    loops = np.concatenate([poly[:, 0], poly[:, 1, ::-1]], axis=1)
+    holes = inner.reshape(len(sel), 2 * ARC_POINTS, 2)
+    for j, i in enumerate(sel):
+        conf.loop[i], conf.hole[i] = loops[j], holes[j]
+
+
+def configure_grasp(geom: SoftGeometry, conf: SoftConfig, q: np.ndarray, sel: np.ndarray) -> None:
+    """Last stage of ``configure_cage``: the grasp curvatures of the candidates ``sel``, in place
+    (``configure``'s numbers)."""
+    if not len(sel):
+        return
+    qs = _curl_section(geom, q, sel)
+    tight = (geom.finger_radius,)
+    kt = np.stack([closing_curls(geom, 1.0, qs, tight)[0], closing_curls(geom, -1.0, qs, tight)[0]],
+                  axis=1)
+    kc = conf.k_cage[sel]
+    conf.k_grasp[sel] = np.maximum(separate(geom, np.maximum(kt, kc), 2.0 * geom.finger_radius), kc)
 
 
 def hull_perimeter(points: np.ndarray) -> float:

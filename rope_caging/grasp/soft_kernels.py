@@ -175,12 +175,22 @@ def _arc_xy(rx: float, ry: float, ex: float, ey: float, nx: float, ny: float, k:
 
 @njit(cache=True)
 def _section_distance(q: np.ndarray, rx: float, ry: float, ex: float, ey: float, nx: float,
-                      ny: float, k: float, L: float) -> float:
+                      ny: float, k: float, L: float, cut: float, lip: float, far: float,
+                      known: np.ndarray, at: np.ndarray) -> float:
     """min over the points q (M, 2) of their distance to the centre-line of curvature k
-    (``soft_hand.arc_distance``, reduced to its minimum)."""
+    (``soft_hand.arc_distance``, reduced to its minimum).
+
+    The fast path (``curls_kernel``'s ``cut``): it stops at the first point nearer than
+    ``cut`` (a number below ``cut``, as the minimum is), and skips the points whose distance
+    at another curvature (``known``, at ``at``; both updated) shows them beyond ``far`` at k
+    (arcs move at most ``lip`` per unit curvature): then the minimum over the other points,
+    which is the minimum itself wherever that is below ``far``. ``cut`` -inf and ``far`` inf:
+    the plain minimum."""
     tx, ty = _arc_xy(rx, ry, ex, ey, nx, ny, k, L)
     best = np.inf
     for m in range(q.shape[0]):
+        if known[m] - lip * abs(k - at[m]) >= far:
+            continue
         ux, uy = q[m, 0] - rx, q[m, 1] - ry
         ue = ux * ex + uy * ey
         un = ux * nx + uy * ny
@@ -197,26 +207,42 @@ def _section_distance(q: np.ndarray, rx: float, ry: float, ex: float, ey: float,
             else:
                 dx, dy = q[m, 0] - tx, q[m, 1] - ty
                 d = min(math.hypot(ue, un), math.sqrt(dx * dx + dy * dy))
+        known[m], at[m] = d, k
         best = min(best, d)
+        if best < cut:
+            break
     return best
 
 
 @njit(cache=True)
 def curls_kernel(q: np.ndarray, root: np.ndarray, e: np.ndarray, n: np.ndarray, L: float,
-                 ks: np.ndarray, clearances: np.ndarray, steps: int) -> np.ndarray:
+                 ks: np.ndarray, clearances: np.ndarray, steps: int, cut: bool = False) -> np.ndarray:
     """(C, N) ``soft_hand.closing_curls`` of the sections q (N, M, 2): per clearance the last
     curvature of the leading run of the grid ks whose section distance is at least the
-    clearance, refined by ``steps`` bisections (0 when the open finger is already too close)."""
+    clearance, refined by ``steps`` bisections (0 when the open finger is already too close).
+
+    ``cut`` (stretch.FAST): a section distance only as far as its verdicts need it (see
+    ``_section_distance``: it stops below the clearance it is compared with, and skips the
+    points an earlier curvature showed beyond every clearance), and a curl at the grid's last
+    curvature skips its bisection (its interval is one point: every midpoint is that point)."""
     rx, ry, ex, ey, nx, ny = root[0], root[1], e[0], e[1], n[0], n[1]
     K = ks.shape[0]
     out = np.zeros((clearances.shape[0], q.shape[0]))
     dist = np.empty(K)
     cmin = clearances.min()
+    # the arcs of curvatures k and k' are within L^2 / 2 |k - k'| of each other: a point that
+    # much (and a round-off allowance) beyond every clearance at k' is beyond them at k
+    lip = 0.5 * L * L if cut else 0.0
+    far = clearances.max() + 1e-12 if cut else np.inf
+    known = np.empty(q.shape[1])
+    at = np.zeros(q.shape[1])
     for i in range(q.shape[0]):
         qi = q[i]
+        known[:] = -np.inf
         dist[:] = -np.inf  # beyond the first grid curvature blocked for every clearance
         for j in range(K):
-            dist[j] = _section_distance(qi, rx, ry, ex, ey, nx, ny, ks[j], L)
+            dist[j] = _section_distance(qi, rx, ry, ex, ey, nx, ny, ks[j], L,
+                                        cmin if cut else -np.inf, lip, far, known, at)
             if not dist[j] >= cmin:
                 break
         for c in range(clearances.shape[0]):
@@ -228,9 +254,13 @@ def curls_kernel(q: np.ndarray, root: np.ndarray, e: np.ndarray, n: np.ndarray, 
                 continue
             lo = ks[j]
             hi = ks[j + 1] if j + 1 < K else lo
+            if cut and hi == lo:
+                out[c, i] = lo
+                continue
             for _ in range(steps):
                 mid = 0.5 * (lo + hi)
-                if _section_distance(qi, rx, ry, ex, ey, nx, ny, mid, L) >= cl:
+                if _section_distance(qi, rx, ry, ex, ey, nx, ny, mid, L, cl if cut else -np.inf,
+                                     lip, far, known, at) >= cl:
                     lo = mid
                 else:
                     hi = mid

@@ -830,7 +830,9 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
         hit = np.all((tlo <= shi) & (thi >= slo), axis=1)
         local = (cache.get(close[hit]) - pg) @ R
         # every surface point is within h of a sample: clearances less h are lower bounds
-        cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True)
+        cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True,
+                                              groups=cache.count[close[hit]] if stretch.FAST
+                                              else None)
         cage_d = (cage_d - h) - geom.body  # surface clearance
         if cage_d < 0.0:
             out[i] = ("finger_collision", {})

@@ -549,7 +549,8 @@ def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarr
 
 
 def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, h: float,
-                     prune: bool = True, early: bool = False) -> tuple[float, bool]:
+                     prune: bool = True, early: bool = False,
+                     groups: np.ndarray | None = None) -> tuple[float, bool]:
     """(the smallest distance [m] of the points ``local`` (M, 3, hand coordinates) from the cage
     fingers' centre-lines and the mount, whether some point comes within h + radius + margin
     of the region the centre-lines sweep while closing): ``centre_line_distance``'s column 0
@@ -557,7 +558,10 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
     as from the column's minimum: ``(min - h) - body < 0``). ``prune`` False measures every
     point against the tip's whole path (``soft_kernels.clearance_kernel``; for the tests).
     ``early``: stop at the first point that puts the fingers in collision (``(d - h) - body <
-    0``): the distance returned is then that point's, which gives the same collision verdict."""
+    0``): the distance returned is then that point's, which gives the same collision verdict.
+    ``groups``: the lengths of the runs of ``local`` that lie close together (one face's
+    samples each), bounded as a whole first (``soft_kernels.clearance_kernel``; the same
+    results)."""
     if len(local) == 0:
         return math.inf, False
     roots = np.array([geom.root(1.0), geom.root(-1.0)])
@@ -569,4 +573,5 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
 
     return clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
                              np.asarray(k_cage, float), float(geom.finger_length), mount,
-                             TIP_PATH_POINTS, float(h), float(geom.body), bool(prune), bool(early))
+                             TIP_PATH_POINTS, float(h), float(geom.body), bool(prune), bool(early),
+                             np.zeros(0, np.int64) if groups is None else np.asarray(groups, np.int64))

@@ -74,9 +74,87 @@ def _path_min(ue: float, un: float, path: np.ndarray, blocks: np.ndarray, lbs: n
 
 
 @njit(cache=True)
+def _path_beyond(ue: float, un: float, path: np.ndarray, blocks: np.ndarray, n: int,
+                 cut: float) -> bool:
+    """Whether every path point is farther than ``cut`` from (ue, un), shown by squared
+    distances with a round-off allowance (False: not shown; ``_path_min`` then measures)."""
+    for q in range(blocks.shape[0]):
+        dx, dy = ue - blocks[q, 0], un - blocks[q, 1]
+        reach = cut + blocks[q, 2]
+        if dx * dx + dy * dy > reach * reach * (1.0 + 1e-12):
+            continue  # the run's disc is beyond cut
+        cut2 = cut * cut * (1.0 + 1e-12)
+        for j in range(q * _BLOCK, min((q + 1) * _BLOCK, n)):
+            dx, dy = ue - path[j, 0], un - path[j, 1]
+            if not dx * dx + dy * dy > cut2:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _point(a: float, b: float, c: float, hit: bool, h: float, body: float, safe2: float,
+           roots: np.ndarray, es: np.ndarray, ns: np.ndarray, kc: np.ndarray, L: float,
+           mount: np.ndarray, tips: np.ndarray, paths: np.ndarray, blocks: np.ndarray,
+           lbs: np.ndarray, slack: np.ndarray, disc: np.ndarray, path_points: int,
+           prune: bool, screen: bool) -> tuple[float, float]:
+    """``clearance_kernel``'s distances of one point (a, b, c) [hand coordinates]: (to the cage
+    fingers and the mount, to the closing region as far as the verdict on h + body needs it;
+    the second not measured once ``hit`` and ``prune``). ``screen``: the tip's path is first
+    screened by ``_path_beyond``."""
+    c2 = c * c
+    aa = min(max(a, mount[0]), mount[1])
+    bb = max(abs(b) - mount[2], 0.0)
+    d_cage = math.sqrt((aa - a) ** 2 + bb * bb + c2)
+    d_sweep = d_cage
+    for f in range(2):
+        ux, uy = a - roots[f, 0], b - roots[f, 1]
+        ue = ux * es[f, 0] + uy * es[f, 1]
+        un = ux * ns[f, 0] + uy * ns[f, 1]
+        dc = _arc_d(ue, un, kc[f], L, tips[f, 0], tips[f, 1])
+        d_cage = min(d_cage, math.sqrt(dc * dc + c2))
+        if hit and prune:
+            continue  # the verdict is in: only the cage distance is still needed
+        uu = ue * ue + un * un
+        kq = 2.0 * un / max(uu, 1e-300)
+        inside = False
+        if kq > 1e-9:
+            inside = kq <= kc[f] and 2.0 * math.atan2(un, ue) / kq <= L
+        if inside:
+            d2 = 0.0
+        else:
+            d2 = min(dc, _arc_d(ue, un, 0.0, L, L, 0.0))
+            within = (math.sqrt(d2 * d2 + c2) - h) - body < 0.0
+            if not prune or (c2 < safe2 and not within):
+                # else the point is already within, or out of the path's reach
+                far = math.hypot(ue - disc[f, 0], un - disc[f, 1]) - disc[f, 2] - slack[f]
+                if not prune or far <= 0.0 or far * far + c2 < safe2:
+                    if prune:
+                        # path points farther than this cannot bring the point within
+                        cut = (math.sqrt(max(safe2 - c2, 0.0)) * (1.0 + 1e-9) + slack[f]
+                               + 1e-15)
+                        if screen and _path_beyond(ue, un, paths[f], blocks[f], path_points,
+                                                   cut):
+                            dp = np.inf  # above cut, as _path_min's number would be
+                        else:
+                            dp = _path_min(ue, un, paths[f], blocks[f], lbs, path_points, cut)
+                    else:
+                        dp = np.inf
+                        for j in range(path_points):
+                            dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
+                    d2 = min(d2, max(dp - slack[f], 0.0))
+        d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
+    return d_cage, d_sweep
+
+
+_FACE_POINTS = 4
+"""Faces with fewer points than this are not bounded as a whole (``clearance_kernel``)."""
+
+
+@njit(cache=True)
 def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
                       kc: np.ndarray, L: float, mount: np.ndarray, path_points: int, h: float,
-                      body: float, prune: bool = True, early: bool = False) -> tuple[float, bool]:
+                      body: float, prune: bool, early: bool, groups: np.ndarray
+                      ) -> tuple[float, bool]:
     """(min over the points of the distance to the cage fingers + mount, whether some point's
     distance d to the closing region has (d - h) - body < 0) (``centre_line_distance``'s two
     columns: the first as its minimum, the second as that verdict, which is the same verdict
@@ -89,7 +167,17 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
 
     ``early``: return as soon as the cage distance so far has (d - h) - body < 0 (the fingers
     collide, whatever the other points and the sweep say); the distance returned is then that
-    witness, not the minimum, and the sweep verdict covers only the points seen."""
+    witness, not the minimum, and the sweep verdict covers only the points seen.
+
+    ``groups`` (with ``prune``; stretch.FAST; empty: none): the points come in runs of these
+    lengths (one face's samples each), and the tip's path is screened by squared distances
+    before it is measured (``_path_beyond``). A run is first bounded as a whole by the ball
+    round its points:
+    its centre is tested as a point with h grown by the ball's radius and the path's slack
+    (both distances are 1-Lipschitz; the measured sweep distance is within the slack below the
+    true one), and the run's points skip the sweep test when the centre clears it, and the run
+    is skipped when also its cage distance less the radius is no nearer than the minimum so
+    far: the same minimum and verdicts (with ``early``, another witness may end the scan)."""
     best_cage = np.inf
     hit = False
     safe = (h + body) * (1.0 + 1e-9) + 1e-12  # a bound this far out cannot change the verdict
@@ -110,52 +198,40 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
         for q in range(nb):
             blocks[f, q, 0], blocks[f, q, 1], blocks[f, q, 2] = _disc(
                 paths[f], q * _BLOCK, min((q + 1) * _BLOCK, path_points))
-    for i in range(local.shape[0]):
-        a, b, c = local[i, 0], local[i, 1], local[i, 2]
-        c2 = c * c
-        aa = min(max(a, mount[0]), mount[1])
-        bb = max(abs(b) - mount[2], 0.0)
-        d_cage = math.sqrt((aa - a) ** 2 + bb * bb + c2)
-        d_sweep = d_cage
-        for f in range(2):
-            ux, uy = a - roots[f, 0], b - roots[f, 1]
-            ue = ux * es[f, 0] + uy * es[f, 1]
-            un = ux * ns[f, 0] + uy * ns[f, 1]
-            dc = _arc_d(ue, un, kc[f], L, tips[f, 0], tips[f, 1])
-            d_cage = min(d_cage, math.sqrt(dc * dc + c2))
-            if hit and prune:
-                continue  # the verdict is in: only the cage distance is still needed
-            uu = ue * ue + un * un
-            kq = 2.0 * un / max(uu, 1e-300)
-            inside = False
-            if kq > 1e-9:
-                inside = kq <= kc[f] and 2.0 * math.atan2(un, ue) / kq <= L
-            if inside:
-                d2 = 0.0
-            else:
-                d2 = min(dc, _arc_d(ue, un, 0.0, L, L, 0.0))
-                within = (math.sqrt(d2 * d2 + c2) - h) - body < 0.0
-                if not prune or (c2 < safe2 and not within):
-                    # else the point is already within, or out of the path's reach
-                    far = math.hypot(ue - disc[f, 0], un - disc[f, 1]) - disc[f, 2] - slack[f]
-                    if not prune or far <= 0.0 or far * far + c2 < safe2:
-                        if prune:
-                            # path points farther than this cannot bring the point within
-                            cut = (math.sqrt(max(safe2 - c2, 0.0)) * (1.0 + 1e-9) + slack[f]
-                                   + 1e-15)
-                            dp = _path_min(ue, un, paths[f], blocks[f], lbs, path_points, cut)
-                        else:
-                            dp = np.inf
-                            for j in range(path_points):
-                                dp = min(dp, math.hypot(ue - paths[f, j, 0], un - paths[f, j, 1]))
-                        d2 = min(d2, max(dp - slack[f], 0.0))
-            d_sweep = min(d_sweep, math.sqrt(d2 * d2 + c2))
-        if not hit:
-            d_sweep = min(d_sweep, d_cage)
-            hit = (d_sweep - h) - body < 0.0
-        best_cage = min(best_cage, d_cage)
-        if early and (best_cage - h) - body < 0.0:
-            break
+    fast = prune and groups.shape[0] > 0
+    runs = groups if fast else np.array([local.shape[0]], np.int64)
+    grow = max(slack[0], slack[1])
+    end = 0
+    for g in range(runs.shape[0]):
+        start, end = end, end + runs[g]
+        clear = False  # the run's points cannot be within of the closing region
+        if runs.shape[0] > 1 and end - start >= _FACE_POINTS and not hit:
+            lo0, lo1, lo2 = local[start:end, 0].min(), local[start:end, 1].min(), local[start:end, 2].min()
+            o0 = 0.5 * (lo0 + local[start:end, 0].max())
+            o1 = 0.5 * (lo1 + local[start:end, 1].max())
+            o2 = 0.5 * (lo2 + local[start:end, 2].max())
+            r = 0.0
+            for i in range(start, end):
+                r = max(r, math.sqrt((local[i, 0] - o0) ** 2 + (local[i, 1] - o1) ** 2
+                                     + (local[i, 2] - o2) ** 2))
+            r = r * (1.0 + 1e-9) + 1e-12
+            hg = (h + r + grow) * (1.0 + 1e-9) + 1e-12
+            sg = (hg + body) * (1.0 + 1e-9) + 1e-12
+            dco, dso = _point(o0, o1, o2, False, hg, body, sg * sg, roots, es, ns, kc, L, mount,
+                              tips, paths, blocks, lbs, slack, disc, path_points, True, True)
+            clear = not ((min(dso, dco) - hg) - body < 0.0)
+            if clear and dco * (1.0 - 1e-9) - r - 1e-12 >= best_cage:
+                continue
+        for i in range(start, end):
+            d_cage, d_sweep = _point(local[i, 0], local[i, 1], local[i, 2], hit or clear, h,
+                                     body, safe2, roots, es, ns, kc, L, mount, tips, paths,
+                                     blocks, lbs, slack, disc, path_points, prune, fast)
+            if not hit:
+                d_sweep = d_cage if clear else min(d_sweep, d_cage)
+                hit = (d_sweep - h) - body < 0.0
+            best_cage = min(best_cage, d_cage)
+            if early and (best_cage - h) - body < 0.0:
+                return best_cage, hit
     return best_cage, hit
 
 

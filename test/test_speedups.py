@@ -926,3 +926,167 @@ def test_side_field_takes_vertex_indices_only():
             assert np.isinf(routes.side_field(VS, ES, ring, np.array([]))).all()
         finally:
             routes.FAST = True
+
+
+# --- the grasp stage (stretch.FAST) ----------------------------------------------------------
+
+def _soft_geometry():
+    from rope_caging.grasp import soft_hand as soft
+    return soft, soft.SoftGeometry.from_params(Params())
+
+
+def _sections(rng, geom, n: int, m: int) -> np.ndarray:
+    """n random ring sections of m points [hand plane] between and round the fingers, from
+    a few millimetres (the fingers close fully) to wider than the hand (blocked at once)."""
+    centre = np.array([geom.tau_g + rng.uniform(-0.01, 0.04), rng.uniform(-0.015, 0.015)])
+    return centre + rng.normal(size=(n, m, 2)) * rng.uniform(0.001, 0.03)
+
+
+def test_curl_search_cut_gives_the_plain_scans_curvatures(reference):
+    """closing_curls with stretch.FAST (section distances stopped below the clearance, points
+    skipped by the arcs' Lipschitz bound, no bisection at the grid's end) returns the plain
+    scan's curvatures bit for bit, for one clearance and for two, on random sections round the
+    fingers: blocked at once, partly closed and fully closed ones."""
+    soft, geom = _soft_geometry()
+    rng = np.random.default_rng(3)
+    kinds = set()
+    for _ in range(150):
+        q = _sections(rng, geom, int(rng.integers(1, 6)), int(rng.integers(1, 60)))
+        for side in (1.0, -1.0):
+            for clear in ((geom.body + geom.cage_clearance,), (geom.finger_radius,),
+                          (geom.body + geom.cage_clearance, geom.finger_radius)):
+                fast = soft.closing_curls(geom, side, q, clear)
+                ref = reference(soft.closing_curls, geom, side, q, clear)
+                assert all(np.array_equal(a, b) for a, b in zip(fast, ref))
+                for k in ref[0]:
+                    kinds.add("open" if k == 0 else "closed" if k == geom.k_max else "between")
+    assert kinds == {"open", "closed", "between"}
+
+
+def test_staged_configurations_are_configures(reference):
+    """configure_cage, then configure_loops and configure_grasp on any subset of its
+    candidates (stretch.FAST: each stage only where a check still needs it) give configure's
+    curvatures, tips, loops and holes bit for bit on that subset; the other candidates keep
+    the open tips and no grasp curl, loop or hole."""
+    soft, geom = _soft_geometry()
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        q = _sections(rng, geom, int(rng.integers(1, 12)), int(rng.integers(3, 60)))
+        todo = rng.uniform(size=len(q)) < 0.7
+        ref = reference(soft.configure, geom, q, todo)
+        conf = soft.configure_cage(geom, q, todo)
+        assert np.array_equal(conf.k_cage, ref.k_cage) and np.array_equal(conf.tips, ref.tips)
+        later = np.flatnonzero(todo & (rng.uniform(size=len(q)) < 0.6))
+        soft.configure_loops(geom, conf, later)
+        soft.configure_grasp(geom, conf, q, later)
+        for i in range(len(q)):
+            if i in later:
+                assert np.array_equal(conf.k_grasp[i], ref.k_grasp[i])
+                assert np.array_equal(conf.loop[i], ref.loop[i])
+                assert np.array_equal(conf.hole[i], ref.hole[i])
+            else:
+                assert not conf.k_grasp[i].any() and len(conf.loop[i]) == len(conf.hole[i]) == 0
+
+
+def _clustered_points(rng, geom, h: float, k: np.ndarray, mode: int):
+    """Runs of 1-40 points on a sphere of 0.2-4 mm round a centre near a cage finger, the
+    closing region's inside, a tip's closing path or the mount's side, and their run lengths
+    (faces' samples). ``mode`` 0: the centres a little more than the sphere beyond the
+    verdict's distance (h + radius + margin), so that some points come within it; 1: farther
+    (no collision, several runs at about the same distance); 2: on the tips' paths, within
+    the path's sampling slack of the distance at which a ball's centre clears the verdict."""
+    from rope_caging.grasp.soft_hand import TIP_PATH_POINTS
+
+    verdict = h + geom.body
+    L = geom.finger_length
+    runs, pts = [], []
+    for _ in range(int(rng.integers(1, 5) if mode != 1 else rng.integers(2, 9))):
+        side = (1.0, -1.0)[int(rng.integers(2))]
+        kf = k[0] if side > 0 else k[1]
+        e, n = geom.frame(side)
+        kind = 2 if mode == 2 else int(rng.integers(4))
+        t = L if kind == 2 else rng.uniform(0.0, L)
+        curl = kf if kind == 0 else rng.uniform(0.0, kf)
+        s, c = (np.sin(curl * t) / curl, (1.0 - np.cos(curl * t)) / curl) if curl > 1e-9 else (t, 0.0)
+        at = geom.root(side) + s * e + c * n
+        if kind == 3:
+            at = np.array([rng.uniform(geom.palm_front, geom.root_depth),
+                           side * 0.5 * geom.root_spacing])
+        radius = rng.uniform(0.0002, 0.004)
+        if mode == 2:  # the path's sampling slack, as the kernel allows for it
+            slack = 0.25 * L * L * kf / (TIP_PATH_POINTS - 1)
+            reach = verdict + radius + rng.uniform(0.0, 1.5) * slack
+        else:
+            reach = verdict * rng.uniform(*((0.9, 1.3) if mode == 0 else (1.05, 1.6))) + radius
+        away = rng.normal(size=3) * np.array([1.0, 1.0, 0.3])
+        centre = np.r_[at, 0.0] + reach * away / np.linalg.norm(away)
+        m = int(rng.integers(1, 41))
+        u = rng.normal(size=(m, 3))
+        runs.append(m)
+        pts.append(centre + radius * u / np.linalg.norm(u, axis=1)[:, None])
+    return np.vstack(pts), np.array(runs)
+
+
+def test_face_bounds_in_the_finger_test_give_the_same_clearance_and_verdicts():
+    """finger_clearance with ``groups`` (stretch.FAST: each face's samples bounded as a whole
+    by their ball, the tip's path screened by squared distances) returns the per-point scan's
+    cage clearance and sweep verdict exactly (the full scan), and with ``early`` its collision
+    verdict, and otherwise its numbers, on clustered points round the closing fingers."""
+    soft, geom = _soft_geometry()
+    rng = np.random.default_rng(21)
+    h = soft.SAMPLE_SPACING
+    seen = set()
+    for trial in range(1500):
+        k = rng.uniform(0.0, geom.k_max, size=2)
+        local, runs = _clustered_points(rng, geom, h, k, trial % 3)
+        plain = soft.finger_clearance(geom, k, local, h)
+        assert soft.finger_clearance(geom, k, local, h, groups=runs) == plain
+        assert soft.finger_clearance(geom, k, local, h, prune=False) == plain
+        early = soft.finger_clearance(geom, k, local, h, early=True, groups=runs)
+        collides = (plain[0] - h) - geom.body < 0.0
+        assert ((early[0] - h) - geom.body < 0.0) == collides
+        if not collides:
+            assert early == plain
+        seen.add((collides, plain[1]))
+    assert seen == {(True, True), (False, True), (False, False)}
+
+
+def _grasp_fields(res):
+    out = [sorted(res.rejections.items()), res.rejected]
+    for g in res.grasps:
+        out.append((g.ring_id, g.score, g.position.tobytes(), g.fingertips.tobytes(),
+                    g.rotation.tobytes(), g.orientation.tobytes(), sorted(g.margins.items()),
+                    g.stroke, g.tilt, g.family_member, g.section_offset, g.ring_linking))
+    return out
+
+
+@pytest.mark.parametrize("make,changes", [
+    (lambda: shapes.genus2(faces_hint=2000), {}),
+    (lambda: shapes.mug(faces_hint=2000), {}),
+    # no grasp: the handles' families, the tilts and the handle sections are all tried
+    (lambda: shapes.torus(faces_hint=1200), {}),
+    (lambda: shapes.genus2(faces_hint=2000), {"gripper.soft.finger_length": 0.04}),
+], ids=["genus2", "mug", "torus", "genus2-short-fingers"])
+def test_grasp_stage_gives_the_same_grasps_bit_for_bit(make, changes, reference, monkeypatch):
+    """The grasp stage of a plan (what the pipeline hands it: rings, families, surface) with
+    stretch.FAST on and off: the same grasps (every pose, tip, margin, stroke and score, bit for
+    bit), in the same order, and the same rejection counts."""
+    from rope_caging.grasp import grasps as G
+
+    calls = []
+    real = G.plan_grasps
+
+    def record(*args, **kw):
+        calls.append((args, kw))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(G, "plan_grasps", record)
+    mesh = make()
+    plan_mesh(mesh.vertices, mesh.faces, Params().replace(**changes) if changes else Params())
+    monkeypatch.setattr(G, "plan_grasps", real)
+    assert len(calls) == 1
+    args, kw = calls[0]
+    fast = real(*args, **kw)
+    ref = reference(real, *args, **kw)
+    assert _grasp_fields(fast) == _grasp_fields(ref)
+    assert fast.rejected

@@ -571,19 +571,22 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
     """``_soft_batch`` of one ring at each of ``tilts`` [rad], computed in one pass (the
     samples and their frames once; every candidate's verdict is its own). No tilts: no batch
     (``gripper.soft.max_tilt`` = 0). ``memo`` (a dict, stretch.FAST): the samples and frames
-    of the polylines seen before, by identity (the untilted and then the tilted candidates of
-    one polyline share them)."""
+    of the polylines seen before, by their bytes (the untilted and then the tilted candidates
+    of one polyline share them)."""
     if not len(tilts):
         return []
     pts = np.asarray(points, float).reshape(-1, 3)
-    seen = memo.get((id(points), id(normals))) if memo is not None else None
-    if seen is not None and seen[0] is points and seen[1] is normals:
-        pr, R0, ok0 = seen[2:]
+    key = None
+    if memo is not None:
+        key = (n, pts.tobytes(), np.asarray(normals, float).reshape(-1, 3).tobytes())
+    seen = memo.get(key) if memo is not None else None
+    if seen is not None:
+        pr, R0, ok0 = seen
     else:
         pr, nr, tr = _sample(pts, normals, n)
         R0, ok0 = ring_frames(nr, tr)
-        if memo is not None:  # (the arrays kept with their ids: no other array gets those ids)
-            memo[(id(points), id(normals))] = (points, normals, pr, R0, ok0)
+        if memo is not None:
+            memo[key] = (pr, R0, ok0)
     per = len(pr)
     R = np.concatenate([_tilted(R0, t) for t in tilts])
     ok, pr = np.tile(ok0, len(tilts)), np.tile(pr, (len(tilts), 1))

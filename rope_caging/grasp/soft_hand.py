@@ -117,6 +117,21 @@ class SoftGeometry:
                 np.array([math.sin(a), -side * math.cos(a)]))
 
 
+@lru_cache(maxsize=32)
+def _constants(geom: SoftGeometry) -> tuple[np.ndarray, ...]:
+    """(roots (2, 2), unbent directions (2, 2), curl directions (2, 2) of the fingers on the
+    +1 and -1 sides, the curl search's curvature grid (CURL_STEPS + 1,), the open fingers'
+    tips (2, 2)): the same arrays as from ``root``, ``frame``, ``np.linspace`` and
+    ``arc_points``, made once per geometry; the kernels only read them)."""
+    sides = (1.0, -1.0)
+    tip = np.array([float(geom.finger_length)])  # linspace's last point
+    out = (np.array([geom.root(s) for s in sides]), np.array([geom.frame(s)[0] for s in sides]),
+           np.array([geom.frame(s)[1] for s in sides]),
+           np.linspace(0.0, geom.k_max, CURL_STEPS + 1),
+           np.stack([arc_points(geom, s, np.zeros(1), tip) for s in sides], axis=1)[0, :, 0])
+    return out
+
+
 def arc_points(geom: SoftGeometry, side: float, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Centre-line points (..., T, 2) in the hand plane of curvatures k (...) at arc lengths t (T,)."""
     e, n = geom.frame(side)
@@ -219,15 +234,16 @@ def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tu
     ``compiled``: the same search as a compiled loop (``soft_kernels.curls_kernel``; it stops
     at the first grid curvature that comes too close instead of evaluating the whole grid);
     False runs the vectorised definition below (the tests compare the two)."""
-    ks = np.linspace(0.0, geom.k_max, CURL_STEPS + 1)
+    ks = _constants(geom)[3]
     n = len(q)
     if compiled:
         from .soft_kernels import curls_kernel
 
-        e, nn = geom.frame(side)
+        f = 0 if side > 0 else 1
+        roots, es, ns = _constants(geom)[:3]
         if n == 0:
             return [np.zeros(0) for _ in clearances]
-        out = curls_kernel(np.ascontiguousarray(q, float), geom.root(side), e, nn,
+        out = curls_kernel(np.ascontiguousarray(q, float), roots[f], es[f], ns[f],
                            float(geom.finger_length), ks, np.asarray(clearances, float),
                            CURL_BISECTIONS, bool(stretch.FAST))
         return list(out)
@@ -280,9 +296,7 @@ def separate(geom: SoftGeometry, k: np.ndarray, gap: float, compiled: bool = Tru
 
         t = np.linspace(0.0, geom.finger_length, GAP_POINTS)
         skip = (t[:, None] + t[None, :] + geom.root_spacing) < near
-        roots = np.array([geom.root(1.0), geom.root(-1.0)])
-        es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
-        ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
+        roots, es, ns = _constants(geom)[:3]
         return separate_kernel(out.reshape(-1, 2), roots, es, ns, t, skip, float(gap),
                                CURL_BISECTIONS).reshape(out.shape)
     bad = np.flatnonzero(finger_gap(geom, out, near) < gap)
@@ -362,8 +376,7 @@ def configure_cage(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray) -> SoftC
     k_cage = np.zeros((n, 2))
     t = np.array([float(geom.finger_length)])  # the tip's arc length (linspace's last point)
     tips = np.zeros((n, 2, 2))
-    tips[:] = np.stack([arc_points(geom, 1.0, np.zeros(1), t),
-                        arc_points(geom, -1.0, np.zeros(1), t)], axis=1)[:, :, 0]
+    tips[:] = _constants(geom)[4]
     if len(sel):
         qs = _curl_section(geom, q, sel)
         cage = (geom.body + geom.cage_clearance,)
@@ -564,9 +577,7 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
     results)."""
     if len(local) == 0:
         return math.inf, False
-    roots = np.array([geom.root(1.0), geom.root(-1.0)])
-    es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
-    ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
+    roots, es, ns = _constants(geom)[:3]
     a0, a1 = sorted((geom.palm_front, geom.root_depth))
     mount = np.array([a0, a1, 0.5 * geom.root_spacing])
     from .soft_kernels import clearance_kernel

@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+# this checkout's package, not whichever one is installed (an editable install of another tree)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 from rope_caging.benchmark import SHARED
 from rope_caging.mesh import stretch
 from rope_caging.mesh.prepare import load_mesh

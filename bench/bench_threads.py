@@ -9,9 +9,13 @@ import argparse
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
+
+# this checkout's package, not whichever one is installed (an editable install of another tree)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rope_caging.mesh import stretch
 from rope_caging.mesh.field import compute_field

@@ -34,9 +34,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Mapping
 
 import numpy as np
+
+from ..mesh import stretch
 
 CURL_STEPS = 40
 """Curvature grid of the cage search (the chosen curl is refined by bisection)."""
@@ -112,6 +115,21 @@ class SoftGeometry:
         a = self.root_angle
         return (np.array([math.cos(a), side * math.sin(a)]),
                 np.array([math.sin(a), -side * math.cos(a)]))
+
+
+@lru_cache(maxsize=32)
+def _constants(geom: SoftGeometry) -> tuple[np.ndarray, ...]:
+    """(roots (2, 2), unbent directions (2, 2), curl directions (2, 2) of the fingers on the
+    +1 and -1 sides, the curl search's curvature grid (CURL_STEPS + 1,), the open fingers'
+    tips (2, 2)): the same arrays as from ``root``, ``frame``, ``np.linspace`` and
+    ``arc_points``, made once per geometry; the kernels only read them)."""
+    sides = (1.0, -1.0)
+    tip = np.array([float(geom.finger_length)])  # linspace's last point
+    out = (np.array([geom.root(s) for s in sides]), np.array([geom.frame(s)[0] for s in sides]),
+           np.array([geom.frame(s)[1] for s in sides]),
+           np.linspace(0.0, geom.k_max, CURL_STEPS + 1),
+           np.stack([arc_points(geom, s, np.zeros(1), tip) for s in sides], axis=1)[0, :, 0])
+    return out
 
 
 def arc_points(geom: SoftGeometry, side: float, k: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -216,17 +234,18 @@ def closing_curls(geom: SoftGeometry, side: float, q: np.ndarray, clearances: tu
     ``compiled``: the same search as a compiled loop (``soft_kernels.curls_kernel``; it stops
     at the first grid curvature that comes too close instead of evaluating the whole grid);
     False runs the vectorised definition below (the tests compare the two)."""
-    ks = np.linspace(0.0, geom.k_max, CURL_STEPS + 1)
+    ks = _constants(geom)[3]
     n = len(q)
     if compiled:
         from .soft_kernels import curls_kernel
 
-        e, nn = geom.frame(side)
+        f = 0 if side > 0 else 1
+        roots, es, ns = _constants(geom)[:3]
         if n == 0:
             return [np.zeros(0) for _ in clearances]
-        out = curls_kernel(np.ascontiguousarray(q, float), geom.root(side), e, nn,
+        out = curls_kernel(np.ascontiguousarray(q, float), roots[f], es[f], ns[f],
                            float(geom.finger_length), ks, np.asarray(clearances, float),
-                           CURL_BISECTIONS)
+                           CURL_BISECTIONS, bool(stretch.FAST))
         return list(out)
     dist = arc_distance(geom, side, np.broadcast_to(ks, (n, len(ks))),
                         q[:, None, :, :]).min(axis=-1)  # (n, K)
@@ -277,9 +296,7 @@ def separate(geom: SoftGeometry, k: np.ndarray, gap: float, compiled: bool = Tru
 
         t = np.linspace(0.0, geom.finger_length, GAP_POINTS)
         skip = (t[:, None] + t[None, :] + geom.root_spacing) < near
-        roots = np.array([geom.root(1.0), geom.root(-1.0)])
-        es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
-        ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
+        roots, es, ns = _constants(geom)[:3]
         return separate_kernel(out.reshape(-1, 2), roots, es, ns, t, skip, float(gap),
                                CURL_BISECTIONS).reshape(out.shape)
     bad = np.flatnonzero(finger_gap(geom, out, near) < gap)
@@ -304,6 +321,21 @@ class SoftConfig:
     hole: list[np.ndarray]  # per candidate: points whose hull holds the free hole (m, 2)
 
 
+def _curl_section(geom: SoftGeometry, q: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """The section points of the candidates ``sel`` that the curl search uses: at most
+    SECTION_POINTS of each, spread along it (the enclosure and collision checks use every point
+    and the whole surface)."""
+    return q[sel][:, _section_index(q.shape[1])]
+
+
+@lru_cache(maxsize=64)
+def _section_index(m: int) -> np.ndarray:
+    """The indices of ``_curl_section``'s points among m (computed once per m)."""
+    idx = np.unique(np.linspace(0, m - 1, SECTION_POINTS).round().astype(int))
+    idx.flags.writeable = False
+    return idx
+
+
 def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None) -> SoftConfig:
     """Cage and grasp configurations for the ring sections q (n, M, 2) (hand-plane coordinates);
     only the candidates where ``todo`` (n,) is true are computed (the others stay open)."""
@@ -311,9 +343,7 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
     sel = np.arange(n) if todo is None else np.flatnonzero(todo)
     k_cage, k_grasp = np.zeros((n, 2)), np.zeros((n, 2))
     if len(sel):
-        # the curl search on at most SECTION_POINTS of the section (the enclosure and collision
-        # checks use every point and the whole surface)
-        qs = q[sel][:, np.unique(np.linspace(0, q.shape[1] - 1, SECTION_POINTS).round().astype(int))]
+        qs = _curl_section(geom, q, sel)
         both = (geom.body + geom.cage_clearance, geom.finger_radius)
         (c0, t0), (c1, t1) = closing_curls(geom, 1.0, qs, both), closing_curls(geom, -1.0, qs, both)
         kc = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
@@ -334,6 +364,58 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
             loops[i] = np.vstack([poly[i, 0], poly[i, 1, ::-1]])
             holes[i] = np.vstack([inner[j, 0], inner[j, 1]])
     return SoftConfig(k_cage=k_cage, k_grasp=k_grasp, tips=poly[:, :, -1], loop=loops, hole=holes)
+
+
+def configure_cage(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray) -> SoftConfig:
+    """``configure`` in stages (stretch.FAST), first stage: the cage curvatures and tips of the
+    candidates where ``todo`` (n,) is true, the same numbers; their loops, holes and grasp
+    curvatures stay as for the open candidates until ``configure_loops`` and
+    ``configure_grasp`` compute them for the candidates still in question."""
+    n = len(q)
+    sel = np.flatnonzero(todo)
+    k_cage = np.zeros((n, 2))
+    t = np.array([float(geom.finger_length)])  # the tip's arc length (linspace's last point)
+    tips = np.zeros((n, 2, 2))
+    tips[:] = _constants(geom)[4]
+    if len(sel):
+        qs = _curl_section(geom, q, sel)
+        cage = (geom.body + geom.cage_clearance,)
+        c0, c1 = closing_curls(geom, 1.0, qs, cage)[0], closing_curls(geom, -1.0, qs, cage)[0]
+        k_cage[sel] = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
+        tips[sel] = np.stack([arc_points(geom, 1.0, k_cage[sel, 0], t),
+                              arc_points(geom, -1.0, k_cage[sel, 1], t)], axis=1)[:, :, 0]
+    return SoftConfig(k_cage=k_cage, k_grasp=np.zeros((n, 2)), tips=tips,
+                      loop=[np.zeros((0, 2))] * n, hole=[np.zeros((0, 2))] * n)
+
+
+def configure_loops(geom: SoftGeometry, conf: SoftConfig, sel: np.ndarray) -> None:
+    """Second stage of ``configure_cage``: the loops and holes of the candidates ``sel``, in
+    place (``configure``'s arrays)."""
+    if not len(sel):
+        return
+    t = np.linspace(0.0, geom.finger_length, ARC_POINTS)
+    kc = conf.k_cage[sel]
+    poly = _polylines(geom, kc)
+    inner = poly + geom.finger_radius * np.stack(
+        [arc_inner_normals(geom, 1.0, kc[:, 0], t), arc_inner_normals(geom, -1.0, kc[:, 1], t)],
+        axis=1)
+    loops = np.concatenate([poly[:, 0], poly[:, 1, ::-1]], axis=1)
+    holes = inner.reshape(len(sel), 2 * ARC_POINTS, 2)
+    for j, i in enumerate(sel):
+        conf.loop[i], conf.hole[i] = loops[j], holes[j]
+
+
+def configure_grasp(geom: SoftGeometry, conf: SoftConfig, q: np.ndarray, sel: np.ndarray) -> None:
+    """Last stage of ``configure_cage``: the grasp curvatures of the candidates ``sel``, in place
+    (``configure``'s numbers)."""
+    if not len(sel):
+        return
+    qs = _curl_section(geom, q, sel)
+    tight = (geom.finger_radius,)
+    kt = np.stack([closing_curls(geom, 1.0, qs, tight)[0], closing_curls(geom, -1.0, qs, tight)[0]],
+                  axis=1)
+    kc = conf.k_cage[sel]
+    conf.k_grasp[sel] = np.maximum(separate(geom, np.maximum(kt, kc), 2.0 * geom.finger_radius), kc)
 
 
 def hull_perimeter(points: np.ndarray) -> float:
@@ -480,7 +562,8 @@ def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarr
 
 
 def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, h: float,
-                     prune: bool = True, early: bool = False) -> tuple[float, bool]:
+                     prune: bool = True, early: bool = False,
+                     groups: np.ndarray | None = None) -> tuple[float, bool]:
     """(the smallest distance [m] of the points ``local`` (M, 3, hand coordinates) from the cage
     fingers' centre-lines and the mount, whether some point comes within h + radius + margin
     of the region the centre-lines sweep while closing): ``centre_line_distance``'s column 0
@@ -488,16 +571,18 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
     as from the column's minimum: ``(min - h) - body < 0``). ``prune`` False measures every
     point against the tip's whole path (``soft_kernels.clearance_kernel``; for the tests).
     ``early``: stop at the first point that puts the fingers in collision (``(d - h) - body <
-    0``): the distance returned is then that point's, which gives the same collision verdict."""
+    0``): the distance returned is then that point's, which gives the same collision verdict.
+    ``groups``: the lengths of the runs of ``local`` that lie close together (one face's
+    samples each), bounded as a whole first (``soft_kernels.clearance_kernel``; the same
+    results)."""
     if len(local) == 0:
         return math.inf, False
-    roots = np.array([geom.root(1.0), geom.root(-1.0)])
-    es = np.array([geom.frame(1.0)[0], geom.frame(-1.0)[0]])
-    ns = np.array([geom.frame(1.0)[1], geom.frame(-1.0)[1]])
+    roots, es, ns = _constants(geom)[:3]
     a0, a1 = sorted((geom.palm_front, geom.root_depth))
     mount = np.array([a0, a1, 0.5 * geom.root_spacing])
     from .soft_kernels import clearance_kernel
 
     return clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
                              np.asarray(k_cage, float), float(geom.finger_length), mount,
-                             TIP_PATH_POINTS, float(h), float(geom.body), bool(prune), bool(early))
+                             TIP_PATH_POINTS, float(h), float(geom.body), bool(prune), bool(early),
+                             np.zeros(0, np.int64) if groups is None else np.asarray(groups, np.int64))

@@ -321,7 +321,7 @@ class SoftConfig:
     hole: list[np.ndarray]  # per candidate: points whose hull holds the free hole (m, 2)
 
 
-def _curl_section(geom: SoftGeometry, q: np.ndarray, sel: np.ndarray) -> np.ndarray:
+def _curl_section(q: np.ndarray, sel: np.ndarray) -> np.ndarray:
     """The section points of the candidates ``sel`` that the curl search uses: at most
     SECTION_POINTS of each, spread along it (the enclosure and collision checks use every point
     and the whole surface)."""
@@ -343,7 +343,7 @@ def configure(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray | None = None)
     sel = np.arange(n) if todo is None else np.flatnonzero(todo)
     k_cage, k_grasp = np.zeros((n, 2)), np.zeros((n, 2))
     if len(sel):
-        qs = _curl_section(geom, q, sel)
+        qs = _curl_section(q, sel)
         both = (geom.body + geom.cage_clearance, geom.finger_radius)
         (c0, t0), (c1, t1) = closing_curls(geom, 1.0, qs, both), closing_curls(geom, -1.0, qs, both)
         kc = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
@@ -378,7 +378,7 @@ def configure_cage(geom: SoftGeometry, q: np.ndarray, todo: np.ndarray) -> SoftC
     tips = np.zeros((n, 2, 2))
     tips[:] = _constants(geom)[4]
     if len(sel):
-        qs = _curl_section(geom, q, sel)
+        qs = _curl_section(q, sel)
         cage = (geom.body + geom.cage_clearance,)
         c0, c1 = closing_curls(geom, 1.0, qs, cage)[0], closing_curls(geom, -1.0, qs, cage)[0]
         k_cage[sel] = separate(geom, np.stack([c0, c1], axis=1), 2.0 * geom.body)
@@ -410,7 +410,7 @@ def configure_grasp(geom: SoftGeometry, conf: SoftConfig, q: np.ndarray, sel: np
     (``configure``'s numbers)."""
     if not len(sel):
         return
-    qs = _curl_section(geom, q, sel)
+    qs = _curl_section(q, sel)
     tight = (geom.finger_radius,)
     kt = np.stack([closing_curls(geom, 1.0, qs, tight)[0], closing_curls(geom, -1.0, qs, tight)[0]],
                   axis=1)

@@ -933,8 +933,9 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     retries = 0
     # fast: buffers reused by every round (fresh arrays per round cost more than the loops
     # over them, in cold cache lines): Newton's, and the node operator's output and scratch
-    W = _workspace(2 * len(se) + 64)
-    cap0 = 4 * len(se) + 64
+    # (the reference allocates per round: only placeholders here)
+    W = _workspace(2 * len(se) + 64 if fast else 1)
+    cap0 = 4 * len(se) + 64 if fast else 1
     OE = np.empty((2, cap0), dtype=np.int64)
     OT = np.empty((2, cap0))
     OF = np.empty((2, cap0), dtype=np.int64)

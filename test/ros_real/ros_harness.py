@@ -33,6 +33,19 @@ TIMEOUT = 120.0
 """Seconds to wait for one answer or output (planning takes well under a second)."""
 
 
+def _own_domain() -> None:
+    """Under pytest-xdist, each worker's processes in a DDS domain of their own (ROS_DOMAIN_ID
+    plus the worker's number): the nodes of two workers share their names and topics, and must
+    not see each other."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if re.fullmatch(r"gw\d+", worker):
+        base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+        os.environ["ROS_DOMAIN_ID"] = str(base + int(worker[2:]))
+
+
+_own_domain()
+
+
 def _missing_ros() -> str | None:
     """Why the real-ROS tests cannot run here, or None."""
     for mod in ("rclpy", "rope_caging_interfaces.msg", "rope_caging_interfaces.srv"):

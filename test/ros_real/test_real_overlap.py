@@ -4,7 +4,8 @@ must be answered and the node must stay alive (workqueue aborted the process whe
 entered the parallel stretching kernel at once)."""
 from __future__ import annotations
 
-import importlib
+import subprocess
+import sys
 import threading
 
 import pytest
@@ -25,10 +26,14 @@ SHAPE = ("genus2", 3000)
 
 
 def layer_missing(layer: str) -> str | None:
-    try:
-        importlib.import_module(LAYERS[layer])
-    except Exception as exc:  # noqa: BLE001 - ImportError, or a missing libtbb / libgomp
-        return f"numba threading layer '{layer}' is not available here ({exc})"
+    """Why the node could not run numba's ``layer`` here, or None. Asked of a fresh Python, as
+    the node is: in this process a library another test imported (open3d brings its own libtbb)
+    can make a layer importable that the node's process lacks."""
+    run = subprocess.run([sys.executable, "-c", f"import {LAYERS[layer]}"], capture_output=True,
+                         text=True, timeout=120)
+    if run.returncode != 0:
+        lines = run.stderr.strip().splitlines() or ["(no output)"]
+        return f"numba threading layer '{layer}' is not available here ({lines[-1]})"
     return None
 
 

@@ -25,7 +25,7 @@ KERNEL_MODULES = (
     "rope_caging.mesh.prepare", "rope_caging.mesh.surface",
     "rope_caging.mesh.topology", "rope_caging.cage.classify", "rope_caging.cage.homology",
     "rope_caging.cage.linking", "rope_caging.cage.rank", "rope_caging.cage.routes",
-    "rope_caging.cage.thickness", "rope_caging.grasp.soft_kernels",
+    "rope_caging.cage.thickness", "rope_caging.grasp.collision", "rope_caging.grasp.soft_kernels",
     "rope_caging.perception.cloud",
 )
 """The modules that define numba kernels (a test checks that no other module does)."""

@@ -288,3 +288,45 @@ def test_restricted_bvh_gives_the_whole_meshs_verdicts_and_clearances(seed: int)
         gs, as_ = clearances(slow, geom, h, sw)
         assert np.array_equal(gf, gs) and np.array_equal(af, as_)
     assert restricted >= 3 and free > 0
+
+
+def _box_distance_samples(V: np.ndarray, F: np.ndarray, centre: np.ndarray, R: np.ndarray,
+                          half: np.ndarray, per_side: int = 12) -> float:
+    """Smallest distance [m] of points sampled on every face (a barycentric grid) from the solid
+    oriented box: an upper bound on the true box-surface distance, tight as the grid refines."""
+    t = np.linspace(0.0, 1.0, per_side + 1)
+    a, b = np.meshgrid(t, t, indexing="ij")
+    keep = a + b <= 1.0 + 1e-12
+    w = np.column_stack([1.0 - a[keep] - b[keep], a[keep], b[keep]])  # (S, 3)
+    pts = np.einsum("sk,fkd->fsd", w, V[F]).reshape(-1, 3)
+    out = np.maximum(np.abs((pts - centre) @ R) - half, 0.0)
+    return float(np.sqrt((out ** 2).sum(axis=1)).min())
+
+
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_farther_than_only_claims_what_fcl_and_sampled_distances_confirm(name: str) -> None:
+    """MeshCollider.farther_than(box, d): whenever it answers True, fcl's box-mesh distance and a
+    sampled distance (points on every face against the box) both exceed d; and it answers True
+    for boxes well clear of the surface (d well below both distances), so it can fail both ways."""
+    mesh = MESHES[name]()
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    col = MeshCollider(V, F)
+    rng = np.random.default_rng(11)
+    size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    claimed = clear = 0
+    for _ in range(60):
+        centre = V.mean(axis=0) + rng.normal(size=3) * size * rng.uniform(0.3, 1.2)
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        half = rng.uniform(0.002, 0.03, 3)
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre))
+        d_fcl = col.distance(box)
+        d_samp = _box_distance_samples(V, F, centre, R, half)
+        if d_fcl <= 0.0:
+            continue
+        for d in (0.25 * d_fcl, 0.9 * d_fcl, d_fcl, 1.1 * d_samp, 2.0 * d_samp):
+            if col.farther_than(centre, R, half, d):
+                claimed += 1
+                assert d_fcl > d and d_samp > d
+        clear += col.farther_than(centre, R, half, 0.25 * d_fcl)
+    assert claimed > 0 and clear > 0
+    assert not col.farther_than(V[0], np.eye(3), np.full(3, 0.001), 0.0)  # a box on a vertex

@@ -25,12 +25,14 @@ next frame. Vectorised over all query points.
 """
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass
 from typing import Any
 
 import fcl
 import numpy as np
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from ..model.errors import MeshError
@@ -39,6 +41,9 @@ from .gripper import GripperGeometry, GripperShapes, Hands, Sweep, z_to
 # generic fixed frames for the containment rays (rotation vectors, radians)
 _RAY_FRAMES = ((0.5237, -0.3113, 0.9761), (-1.1719, 0.7151, 0.2417), (0.3391, 1.3013, -0.6803))
 _BARY_TOL = 1e-9  # barycentric round-off band treated as "on an edge": re-cast
+FAR_PAD = 1e-4
+"""[m] ``MeshCollider.farther_than``'s margin: far beyond fcl's distance tolerances, so that a
+box it finds farther than d has an fcl distance above d too."""
 
 
 @dataclass
@@ -251,6 +256,22 @@ class MeshCollider:
         d = fcl.distance(obj, self.object, self._dist_request, fcl.DistanceResult())
         return max(float(d), 0.0)
 
+    def farther_than(self, centre: np.ndarray, R: np.ndarray, half: np.ndarray, d: float) -> bool:
+        """Whether every face is provably more than ``d`` + ``FAR_PAD`` [m] from the oriented box
+        (``centre``, rotation ``R`` whose columns are its axes, half-extents ``half``), so that
+        fcl's distance to it exceeds ``d`` (False where these bounds cannot show it): faces whose
+        boxes miss the box's world box grown by that much, and for the others the gap between
+        the box and the face's box in the box's own frame (``_farther_kernel``)."""
+        if not math.isfinite(d):
+            return False
+        flo, fhi = self.face_bounds()
+        half = np.ascontiguousarray(half, dtype=np.float64)
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        grow = np.abs(R) @ half + (d + FAR_PAD)
+        return bool(_farther_kernel(self.vertices, self.faces, flo, fhi,
+                                    np.ascontiguousarray(centre, dtype=np.float64), R, half, grow,
+                                    (d + FAR_PAD) ** 2))
+
     def _faces_meeting(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Indices of the faces whose boxes meet the box [lo, hi]."""
         flo, fhi = self.face_bounds()
@@ -309,6 +330,32 @@ class MeshCollider:
         if 2 * len(sel) > len(self.faces):
             return None
         return _build_grid(self.vertices, self.faces[sel], _RAY_FRAMES[i], rotated=v)
+
+
+@njit(cache=True)
+def _farther_kernel(V, F, flo, fhi, centre, R, half, grow, reach2):
+    """``MeshCollider.farther_than``'s scan: False at the first face whose box meets the box
+    ``centre`` +- ``grow`` (world axes) and whose box in the frame ``R`` comes within
+    sqrt(``reach2``) of [-half, half]; True when no face does."""
+    for f in range(F.shape[0]):
+        if (flo[f, 0] > centre[0] + grow[0] or fhi[f, 0] < centre[0] - grow[0]
+                or flo[f, 1] > centre[1] + grow[1] or fhi[f, 1] < centre[1] - grow[1]
+                or flo[f, 2] > centre[2] + grow[2] or fhi[f, 2] < centre[2] - grow[2]):
+            continue
+        g2 = 0.0
+        for a in range(3):
+            lo, hi = np.inf, -np.inf
+            for c in range(3):
+                w = F[f, c]
+                x = ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
+                     + (V[w, 2] - centre[2]) * R[2, a])
+                lo = min(lo, x)
+                hi = max(hi, x)
+            gap = max(lo - half[a], -half[a] - hi, 0.0)
+            g2 += gap * gap
+        if g2 <= reach2:
+            return False
+    return True
 
 
 def _bvh_object(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:

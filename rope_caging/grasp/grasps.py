@@ -742,9 +742,26 @@ def _world_aabb(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray):
     """A reusable fcl box of the hand-coordinate box [lo, hi], and its world AABB."""
-    centre = pg + R @ (0.5 * (lo + hi))
+    centre = _oriented(pg, R, lo, hi)[0]
     obj = shapes_pool().get(slot, "box", tuple(float(v) for v in hi - lo), R, centre)
     return obj, _world_aabb(pg, R, lo, hi)
+
+
+def _oriented(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(world centre, rotation, half-extents) of the hand-coordinate box [lo, hi] of the hand at
+    (pg, R): the box ``_box_object`` gives fcl."""
+    return pg + R @ (0.5 * (lo + hi)), R, 0.5 * (hi - lo)
+
+
+def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> bool:
+    """Whether the hand-coordinate box [lo, hi] of the hand at (pg, R) touches the mesh; under
+    stretch.FAST fcl (and the BVH it needs) only where some face may come within
+    ``FAR_PAD`` of the box (the same verdicts)."""
+    if stretch.FAST and collider.farther_than(*_oriented(pg, R, lo, hi), 0.0):
+        return False
+    return collider.collides(*_box_object(slot, pg, R, lo, hi))
 
 
 class _FaceSamples:
@@ -795,10 +812,9 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     todo = []
     for i in idx:
         pg, R = b.position[i], b.rotation[i]
-        palm, box = _box_object("soft_palm", pg, R, plo, phi)
-        if collider.collides(palm, box):
+        if _collides(collider, "soft_palm", pg, R, plo, phi):
             out[i] = ("palm_collision", {})
-        elif any(collider.collides(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))
+        elif any(_collides(collider, f"soft_sweep{k}", pg, R, lo, hi)
                  for k, (lo, hi) in enumerate(sweeps)):
             out[i] = ("approach_collision", {})
         else:
@@ -841,6 +857,23 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
             out[i] = ("finger_collision", {})
         elif swept:
             out[i] = ("closing_collision", {})
+        elif stretch.FAST:
+            # the same minima, fcl asked only for what they need: the open fingers' sweep is
+            # usually nearer than the palm's, and the fingers nearer than the palm; a box that
+            # farther_than places beyond the nearer value cannot change a minimum
+            (lo0, hi0), (lo1, hi1) = sweeps
+            d1 = collider.distance(*_box_object("soft_sweep1", pg, R, lo1, hi1))
+            if collider.farther_than(*_oriented(pg, R, lo0, hi0), d1):
+                approach = d1
+            else:
+                approach = min(collider.distance(*_box_object("soft_sweep0", pg, R, lo0, hi0)),
+                               d1)
+            if collider.farther_than(*_oriented(pg, R, plo, phi), cage_d):
+                clearance = cage_d
+            else:
+                clearance = min(collider.distance(*_box_object("soft_palm", pg, R, plo, phi)),
+                                cage_d)
+            out[i] = (None, {"clearance": float(clearance), "approach": float(approach)})
         else:
             palm, box = _box_object("soft_palm", pg, R, plo, phi)
             approach = min(collider.distance(*_box_object(f"soft_sweep{k}", pg, R, lo, hi))

@@ -98,6 +98,23 @@ def warmup_cloud_steps() -> None:
     ear_clip(np.column_stack([np.cos(a), np.sin(a)]))
 
 
+def warmup_collision_steps() -> None:
+    """Run the soft hand's box checks (``MeshCollider.farther_than``, ``holds_a_vertex``,
+    ``box_distance``) on the warm-up bottle: a plan calls each only where the cheaper ones
+    before it did not decide."""
+    import fcl
+
+    from .grasp.collision import MeshCollider
+
+    v, f = warmup_bottle()
+    col = MeshCollider(v, f)
+    centre, R, half = v.mean(axis=0), np.eye(3), np.full(3, 0.01)
+    col.farther_than(centre, R, half, 0.0)
+    col.holds_a_vertex(centre, R, half)
+    col.box_distance(fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre)),
+                     centre, R, half)
+
+
 def dispatchers() -> dict[str, Any]:
     """Every numba kernel of the package by dotted name (imports :data:`KERNEL_MODULES`)."""
     from numba.core.registry import CPUDispatcher
@@ -136,8 +153,10 @@ def compile_counts() -> CompileCounts:
 def compile_ahead() -> tuple[CompileCounts, float]:
     """Plan the warm-up torus (a topological cage: homology, linking) and the warm-up bottle (a
     geometric cage: escape routes, grasp clearances) with the default parameters, every stage
-    included, so that every kernel specialisation a plan calls is in numba's cache (compiled
-    now if it was not). Returns this process's counts afterwards and the seconds it took."""
+    included, then the point-cloud kernels and the box checks that these plans need not reach
+    (``warmup_cloud_steps``, ``warmup_collision_steps``), so that every kernel specialisation a
+    plan calls is in numba's cache (compiled now if it was not). Returns this process's counts
+    afterwards and the seconds it took."""
     from .mesh.stretch import threading_layer
     from .pipeline import plan_mesh
 
@@ -146,6 +165,7 @@ def compile_ahead() -> tuple[CompileCounts, float]:
     for v, f in warmup_objects():
         plan_mesh(v, f)
     warmup_cloud_steps()
+    warmup_collision_steps()
     return compile_counts(), time.perf_counter() - t
 
 
@@ -166,4 +186,5 @@ if __name__ == "__main__":
 
 
 __all__ = ["KERNEL_MODULES", "CompileCounts", "compile_ahead", "compile_counts", "dispatchers",
-           "main", "warmup_bottle", "warmup_cloud_steps", "warmup_mesh", "warmup_objects"]
+           "main", "warmup_bottle", "warmup_cloud_steps", "warmup_collision_steps", "warmup_mesh",
+           "warmup_objects"]

@@ -330,3 +330,34 @@ def test_farther_than_only_claims_what_fcl_and_sampled_distances_confirm(name: s
         clear += col.farther_than(centre, R, half, 0.25 * d_fcl)
     assert claimed > 0 and clear > 0
     assert not col.farther_than(V[0], np.eye(3), np.full(3, 0.001), 0.0)  # a box on a vertex
+
+
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_box_distance_and_holds_a_vertex_give_fcls_whole_mesh_answers(name: str) -> None:
+    """MeshCollider.box_distance (fcl on only the faces that may be nearest) gives fcl's distance
+    to the whole mesh to the bit, for random boxes near and far; holds_a_vertex only claims boxes
+    that fcl finds in contact with the surface, and claims some (boxes cutting the surface)."""
+    mesh = MESHES[name]()
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    col = MeshCollider(V, F)
+    whole = MeshCollider(V, F)
+    rng = np.random.default_rng(5)
+    size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    held = 0
+    for trial in range(80):
+        base = V[rng.integers(len(V))] if trial % 2 else V.mean(axis=0)
+        centre = base + rng.normal(size=3) * size * rng.choice([0.02, 0.2, 0.8])
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        half = rng.uniform(0.002, 0.04, 3)
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre))
+        assert col.box_distance(box, centre, R, half) == whole.distance(box)
+        if col.holds_a_vertex(centre, R, half):
+            held += 1
+            assert fcl.collide(box, whole.object, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+    assert held > 0
+    for w in rng.integers(len(V), size=10):  # small boxes round a vertex hold it
+        centre = V[w] + rng.uniform(-5e-4, 5e-4, 3)
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        half = rng.uniform(2e-3, 4e-3, 3)
+        assert col.holds_a_vertex(centre, R, half)
+        assert not col.holds_a_vertex(centre + 3.0 * size, R, half)  # moved away from the mesh

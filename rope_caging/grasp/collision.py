@@ -177,6 +177,7 @@ class MeshCollider:
         self.vertices, self.faces = v, f
         self._object: fcl.CollisionObject | None = None  # the whole mesh's BVH, built on demand
         self._local: fcl.CollisionObject | None = None  # BVH of the faces meeting the regions
+        self._local_faces = np.zeros(0, dtype=np.int64)  # those faces (the BVH is built on use)
         self._regions: np.ndarray | None = None  # (K, 2, 3) lo, hi of each region box
         self._bounds: tuple[np.ndarray, np.ndarray] | None = None  # per-face boxes
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
@@ -198,7 +199,8 @@ class MeshCollider:
         of only the faces meeting those boxes: a face outside every box can neither touch such
         a query nor be its nearest face when the nearest face is nearer than the box's edge (the
         queries check that, and fall back to the whole mesh otherwise). Skipped when the boxes
-        meet most of the mesh. Returns the number of faces in the local BVH (0: not restricted)."""
+        meet most of the mesh. The local BVH is built when a query first needs it. Returns the
+        number of faces in it (0: not restricted)."""
         lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
         if len(lo) == 0:
             return 0
@@ -215,8 +217,14 @@ class MeshCollider:
         if 5 * len(sel) > 3 * len(self.faces):
             return 0  # most of the mesh: the whole BVH costs about the same
         self._regions = np.stack([lo, hi], axis=1)
-        self._local = _bvh_object(self.vertices, self.faces[sel]) if len(sel) else None
+        self._local, self._local_faces = None, sel  # its BVH: on the first query that needs it
         return len(sel)
+
+    def _local_bvh(self) -> fcl.CollisionObject:
+        """The BVH of the faces meeting the regions (``restrict``), built on first use."""
+        if self._local is None:
+            self._local = _bvh_object(self.vertices, self.faces[self._local_faces])
+        return self._local
 
     def face_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(F, 3) lower and upper corners of each face's box [m] (computed once)."""
@@ -238,10 +246,10 @@ class MeshCollider:
         """Distance [m] between one fcl object and the mesh surface (0 if they touch).
         ``box`` (lo, hi): a world box containing the object, to allow the local BVH."""
         if self._within(box):
-            if self._local is None:
+            if not len(self._local_faces):
                 d = np.inf  # no face meets the regions
             else:
-                d = max(float(fcl.distance(obj, self._local, self._dist_request,
+                d = max(float(fcl.distance(obj, self._local_bvh(), self._dist_request,
                                            fcl.DistanceResult())), 0.0)
             if self._within(box, d):  # every face nearer than d meets the box grown by d
                 return d
@@ -272,6 +280,35 @@ class MeshCollider:
                                     np.ascontiguousarray(centre, dtype=np.float64), R, half, grow,
                                     (d + FAR_PAD) ** 2))
 
+    def holds_a_vertex(self, centre: np.ndarray, R: np.ndarray, half: np.ndarray) -> bool:
+        """Whether some vertex of the mesh lies inside the oriented box (``centre``, rotation
+        ``R`` whose columns are its axes, half-extents ``half``) shrunk by ``FAR_PAD`` [m] on
+        every side: then the box and the surface overlap, as fcl finds (``_inside_kernel``)."""
+        inner = np.ascontiguousarray(half, dtype=np.float64) - FAR_PAD
+        if np.any(inner <= 0.0):
+            return False
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        return bool(_inside_kernel(self.vertices, np.ascontiguousarray(centre, dtype=np.float64),
+                                   R, inner, np.abs(R) @ inner))
+
+    def box_distance(self, obj: fcl.CollisionObject, centre: np.ndarray, R: np.ndarray,
+                     half: np.ndarray) -> float:
+        """``distance`` [m] for an fcl box ``obj`` that is the oriented box (``centre``,
+        rotation ``R`` whose columns are its axes, half-extents ``half``): fcl's distance to a
+        BVH of only the faces that may be its nearest (``_nearest_kernel``: those whose box in
+        the box's frame is no farther than some face's corner), so that the nearest face, and
+        the distance fcl finds to it, are the whole mesh's."""
+        flo, fhi = self.face_bounds()
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        half = np.ascontiguousarray(half, dtype=np.float64)
+        near = _nearest_kernel(self.vertices, self.faces, flo, fhi,
+                               np.ascontiguousarray(centre, dtype=np.float64), R, half,
+                               np.abs(R) @ half, FAR_PAD)
+        if len(near) == 0:  # only with non-finite coordinates: fcl on the whole mesh decides
+            return self.distance(obj)
+        return max(float(fcl.distance(obj, _bvh_object(self.vertices, self.faces[near]),
+                                      self._dist_request, fcl.DistanceResult())), 0.0)
+
     def _faces_meeting(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Indices of the faces whose boxes meet the box [lo, hi]."""
         flo, fhi = self.face_bounds()
@@ -282,8 +319,8 @@ class MeshCollider:
         """Whether one fcl object touches the mesh surface. ``box`` (lo, hi): a world box
         containing the object, to allow the local BVH."""
         if self._within(box):
-            return self._local is not None and fcl.collide(
-                obj, self._local, self._request, fcl.CollisionResult()) > 0
+            return bool(len(self._local_faces)) and fcl.collide(
+                obj, self._local_bvh(), self._request, fcl.CollisionResult()) > 0
         return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
 
     def contains(self, points: np.ndarray, local: bool = True) -> np.ndarray:
@@ -356,6 +393,91 @@ def _farther_kernel(V, F, flo, fhi, centre, R, half, grow, reach2):
         if g2 <= reach2:
             return False
     return True
+
+
+@njit(cache=True)
+def _inside_kernel(V, centre, R, inner, grow):
+    """``MeshCollider.holds_a_vertex``'s scan: True at the first vertex inside the world box
+    ``centre`` +- ``grow`` that lies within [-inner, inner] in the frame ``R``."""
+    for w in range(V.shape[0]):
+        if (abs(V[w, 0] - centre[0]) >= grow[0] or abs(V[w, 1] - centre[1]) >= grow[1]
+                or abs(V[w, 2] - centre[2]) >= grow[2]):
+            continue
+        inside = True
+        for a in range(3):
+            x = ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
+                 + (V[w, 2] - centre[2]) * R[2, a])
+            if not abs(x) < inner[a]:
+                inside = False
+                break
+        if inside:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _box_gap2(V, F, f, centre, R, half, corner):
+    """Squared distance from the box [-half, half] in the frame (``centre``, ``R``) to face f's
+    box in that frame (``corner`` False), or to the nearest of its corners (True)."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    best = np.inf
+    for c in range(3):
+        w = F[f, c]
+        d2 = 0.0
+        for a in range(3):
+            x = ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
+                 + (V[w, 2] - centre[2]) * R[2, a])
+            lo[a] = min(lo[a], x)
+            hi[a] = max(hi[a], x)
+            g = max(abs(x) - half[a], 0.0)
+            d2 += g * g
+        best = min(best, d2)
+    if corner:
+        return best
+    g2 = 0.0
+    for a in range(3):
+        g = max(lo[a] - half[a], -half[a] - hi[a], 0.0)
+        g2 += g * g
+    return g2
+
+
+@njit(cache=True)
+def _meets(flo, fhi, f, centre, grow):
+    """Whether face f's world box meets the box ``centre`` +- ``grow``."""
+    for a in range(3):
+        if flo[f, a] > centre[a] + grow[a] or fhi[f, a] < centre[a] - grow[a]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _nearest_kernel(V, F, flo, fhi, centre, R, half, extent, pad):
+    """``MeshCollider.box_distance``'s faces: u = the smallest distance from the box to a face
+    corner (an upper bound on the box's distance to the surface), then every face whose box in
+    the box's frame is within u + ``pad`` of it (a face nearer than u is among them).
+    ``extent``: the box's world half-extents."""
+    u2 = np.inf
+    grow = np.empty(3)
+    for f in range(F.shape[0]):
+        if u2 < np.inf:
+            u = math.sqrt(u2)
+            for a in range(3):
+                grow[a] = extent[a] + u
+            if not _meets(flo, fhi, f, centre, grow):
+                continue
+        u2 = min(u2, _box_gap2(V, F, f, centre, R, half, True))
+    reach = math.sqrt(u2) + pad
+    for a in range(3):
+        grow[a] = extent[a] + reach
+    out = np.empty(F.shape[0], dtype=np.int64)
+    k = 0
+    for f in range(F.shape[0]):
+        if _meets(flo, fhi, f, centre, grow) and _box_gap2(V, F, f, centre, R, half,
+                                                            False) <= reach * reach:
+            out[k] = f
+            k += 1
+    return out[:k]
 
 
 def _bvh_object(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:

@@ -757,11 +757,22 @@ def _oriented(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
 def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> bool:
     """Whether the hand-coordinate box [lo, hi] of the hand at (pg, R) touches the mesh; under
-    stretch.FAST fcl (and the BVH it needs) only where some face may come within
-    ``FAR_PAD`` of the box (the same verdicts)."""
-    if stretch.FAST and collider.farther_than(*_oriented(pg, R, lo, hi), 0.0):
-        return False
+    stretch.FAST fcl (and the BVH it needs) only where no face is provably clear of the box
+    (``FAR_PAD`` away) and no vertex inside it (the same verdicts)."""
+    if stretch.FAST:
+        box = _oriented(pg, R, lo, hi)
+        if collider.farther_than(*box, 0.0):
+            return False
+        if collider.holds_a_vertex(*box):
+            return True
     return collider.collides(*_box_object(slot, pg, R, lo, hi))
+
+
+def _distance(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> float:
+    """fcl's distance [m] of the hand-coordinate box [lo, hi] of the hand at (pg, R) from the
+    mesh, from a BVH of only the faces that may be its nearest (``box_distance``)."""
+    return collider.box_distance(_box_object(slot, pg, R, lo, hi)[0], *_oriented(pg, R, lo, hi))
 
 
 class _FaceSamples:
@@ -862,17 +873,15 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
             # usually nearer than the palm's, and the fingers nearer than the palm; a box that
             # farther_than places beyond the nearer value cannot change a minimum
             (lo0, hi0), (lo1, hi1) = sweeps
-            d1 = collider.distance(*_box_object("soft_sweep1", pg, R, lo1, hi1))
+            d1 = _distance(collider, "soft_sweep1", pg, R, lo1, hi1)
             if collider.farther_than(*_oriented(pg, R, lo0, hi0), d1):
                 approach = d1
             else:
-                approach = min(collider.distance(*_box_object("soft_sweep0", pg, R, lo0, hi0)),
-                               d1)
+                approach = min(_distance(collider, "soft_sweep0", pg, R, lo0, hi0), d1)
             if collider.farther_than(*_oriented(pg, R, plo, phi), cage_d):
                 clearance = cage_d
             else:
-                clearance = min(collider.distance(*_box_object("soft_palm", pg, R, plo, phi)),
-                                cage_d)
+                clearance = min(_distance(collider, "soft_palm", pg, R, plo, phi), cage_d)
             out[i] = (None, {"clearance": float(clearance), "approach": float(approach)})
         else:
             palm, box = _box_object("soft_palm", pg, R, plo, phi)

@@ -272,24 +272,20 @@ class MeshCollider:
         the box and the face's box in the box's own frame (``_farther_kernel``)."""
         if not math.isfinite(d):
             return False
+        centre, R, half = _box_arrays(centre, R, half)
         flo, fhi = self.face_bounds()
-        half = np.ascontiguousarray(half, dtype=np.float64)
-        R = np.ascontiguousarray(R, dtype=np.float64)
-        grow = np.abs(R) @ half + (d + FAR_PAD)
-        return bool(_farther_kernel(self.vertices, self.faces, flo, fhi,
-                                    np.ascontiguousarray(centre, dtype=np.float64), R, half, grow,
-                                    (d + FAR_PAD) ** 2))
+        return bool(_farther_kernel(self.vertices, self.faces, flo, fhi, centre, R, half,
+                                    np.abs(R) @ half + (d + FAR_PAD), (d + FAR_PAD) ** 2))
 
     def holds_a_vertex(self, centre: np.ndarray, R: np.ndarray, half: np.ndarray) -> bool:
         """Whether some vertex of the mesh lies inside the oriented box (``centre``, rotation
         ``R`` whose columns are its axes, half-extents ``half``) shrunk by ``FAR_PAD`` [m] on
         every side: then the box and the surface overlap, as fcl finds (``_inside_kernel``)."""
-        inner = np.ascontiguousarray(half, dtype=np.float64) - FAR_PAD
+        centre, R, half = _box_arrays(centre, R, half)
+        inner = half - FAR_PAD
         if np.any(inner <= 0.0):
             return False
-        R = np.ascontiguousarray(R, dtype=np.float64)
-        return bool(_inside_kernel(self.vertices, np.ascontiguousarray(centre, dtype=np.float64),
-                                   R, inner, np.abs(R) @ inner))
+        return bool(_inside_kernel(self.vertices, centre, R, inner, np.abs(R) @ inner))
 
     def box_distance(self, obj: fcl.CollisionObject, centre: np.ndarray, R: np.ndarray,
                      half: np.ndarray) -> float:
@@ -298,11 +294,9 @@ class MeshCollider:
         BVH of only the faces that may be its nearest (``_nearest_kernel``: those whose box in
         the box's frame is no farther than some face's corner), so that the nearest face, and
         the distance fcl finds to it, are the whole mesh's."""
+        centre, R, half = _box_arrays(centre, R, half)
         flo, fhi = self.face_bounds()
-        R = np.ascontiguousarray(R, dtype=np.float64)
-        half = np.ascontiguousarray(half, dtype=np.float64)
-        near = _nearest_kernel(self.vertices, self.faces, flo, fhi,
-                               np.ascontiguousarray(centre, dtype=np.float64), R, half,
+        near = _nearest_kernel(self.vertices, self.faces, flo, fhi, centre, R, half,
                                np.abs(R) @ half, FAR_PAD)
         if len(near) == 0:  # only with non-finite coordinates: fcl on the whole mesh decides
             return self.distance(obj)
@@ -370,27 +364,58 @@ class MeshCollider:
 
 
 @njit(cache=True)
-def _farther_kernel(V, F, flo, fhi, centre, R, half, grow, reach2):
-    """``MeshCollider.farther_than``'s scan: False at the first face whose box meets the box
-    ``centre`` +- ``grow`` (world axes) and whose box in the frame ``R`` comes within
-    sqrt(``reach2``) of [-half, half]; True when no face does."""
-    for f in range(F.shape[0]):
-        if (flo[f, 0] > centre[0] + grow[0] or fhi[f, 0] < centre[0] - grow[0]
-                or flo[f, 1] > centre[1] + grow[1] or fhi[f, 1] < centre[1] - grow[1]
-                or flo[f, 2] > centre[2] + grow[2] or fhi[f, 2] < centre[2] - grow[2]):
-            continue
-        g2 = 0.0
+def _in_box(V, w, centre, R, a):
+    """Vertex w's coordinate along axis a of the frame (``centre``, ``R``: columns are axes)."""
+    return ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
+            + (V[w, 2] - centre[2]) * R[2, a])
+
+
+@njit(cache=True)
+def _meets(flo, fhi, f, centre, grow):
+    """Whether face f's world box meets the box ``centre`` +- ``grow``."""
+    for a in range(3):
+        if flo[f, a] > centre[a] + grow[a] or fhi[f, a] < centre[a] - grow[a]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _face_gap2(V, F, f, centre, R, half):
+    """Squared distance from the box [-half, half] in the frame (``centre``, ``R``) to face f's
+    box in that frame: a lower bound on the box's distance to the face."""
+    g2 = 0.0
+    for a in range(3):
+        lo, hi = np.inf, -np.inf
+        for c in range(3):
+            x = _in_box(V, F[f, c], centre, R, a)
+            lo = min(lo, x)
+            hi = max(hi, x)
+        gap = max(lo - half[a], -half[a] - hi, 0.0)
+        g2 += gap * gap
+    return g2
+
+
+@njit(cache=True)
+def _corner_gap2(V, F, f, centre, R, half):
+    """Squared distance from the box [-half, half] in the frame (``centre``, ``R``) to the
+    nearest corner of face f: an upper bound on the box's distance to the surface."""
+    best = np.inf
+    for c in range(3):
+        d2 = 0.0
         for a in range(3):
-            lo, hi = np.inf, -np.inf
-            for c in range(3):
-                w = F[f, c]
-                x = ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
-                     + (V[w, 2] - centre[2]) * R[2, a])
-                lo = min(lo, x)
-                hi = max(hi, x)
-            gap = max(lo - half[a], -half[a] - hi, 0.0)
-            g2 += gap * gap
-        if g2 <= reach2:
+            g = max(abs(_in_box(V, F[f, c], centre, R, a)) - half[a], 0.0)
+            d2 += g * g
+        best = min(best, d2)
+    return best
+
+
+@njit(cache=True)
+def _farther_kernel(V, F, flo, fhi, centre, R, half, grow, reach2):
+    """``MeshCollider.farther_than``'s scan: False at the first face whose world box meets the
+    box ``centre`` +- ``grow`` and whose box in the frame ``R`` comes within sqrt(``reach2``) of
+    [-half, half]; True when no face does."""
+    for f in range(F.shape[0]):
+        if _meets(flo, fhi, f, centre, grow) and _face_gap2(V, F, f, centre, R, half) <= reach2:
             return False
     return True
 
@@ -405,50 +430,12 @@ def _inside_kernel(V, centre, R, inner, grow):
             continue
         inside = True
         for a in range(3):
-            x = ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
-                 + (V[w, 2] - centre[2]) * R[2, a])
-            if not abs(x) < inner[a]:
+            if not abs(_in_box(V, w, centre, R, a)) < inner[a]:
                 inside = False
                 break
         if inside:
             return True
     return False
-
-
-@njit(cache=True)
-def _box_gap2(V, F, f, centre, R, half, corner):
-    """Squared distance from the box [-half, half] in the frame (``centre``, ``R``) to face f's
-    box in that frame (``corner`` False), or to the nearest of its corners (True)."""
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    best = np.inf
-    for c in range(3):
-        w = F[f, c]
-        d2 = 0.0
-        for a in range(3):
-            x = ((V[w, 0] - centre[0]) * R[0, a] + (V[w, 1] - centre[1]) * R[1, a]
-                 + (V[w, 2] - centre[2]) * R[2, a])
-            lo[a] = min(lo[a], x)
-            hi[a] = max(hi[a], x)
-            g = max(abs(x) - half[a], 0.0)
-            d2 += g * g
-        best = min(best, d2)
-    if corner:
-        return best
-    g2 = 0.0
-    for a in range(3):
-        g = max(lo[a] - half[a], -half[a] - hi[a], 0.0)
-        g2 += g * g
-    return g2
-
-
-@njit(cache=True)
-def _meets(flo, fhi, f, centre, grow):
-    """Whether face f's world box meets the box ``centre`` +- ``grow``."""
-    for a in range(3):
-        if flo[f, a] > centre[a] + grow[a] or fhi[f, a] < centre[a] - grow[a]:
-            return False
-    return True
 
 
 @njit(cache=True)
@@ -466,18 +453,24 @@ def _nearest_kernel(V, F, flo, fhi, centre, R, half, extent, pad):
                 grow[a] = extent[a] + u
             if not _meets(flo, fhi, f, centre, grow):
                 continue
-        u2 = min(u2, _box_gap2(V, F, f, centre, R, half, True))
+        u2 = min(u2, _corner_gap2(V, F, f, centre, R, half))
     reach = math.sqrt(u2) + pad
     for a in range(3):
         grow[a] = extent[a] + reach
     out = np.empty(F.shape[0], dtype=np.int64)
     k = 0
     for f in range(F.shape[0]):
-        if _meets(flo, fhi, f, centre, grow) and _box_gap2(V, F, f, centre, R, half,
-                                                            False) <= reach * reach:
+        if _meets(flo, fhi, f, centre, grow) and _face_gap2(V, F, f, centre, R,
+                                                             half) <= reach * reach:
             out[k] = f
             k += 1
     return out[:k]
+
+
+def _box_arrays(centre: np.ndarray, R: np.ndarray, half: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An oriented box's centre, rotation and half-extents as the kernels take them."""
+    return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (centre, R, half))
 
 
 def _bvh_object(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:

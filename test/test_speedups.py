@@ -1093,19 +1093,21 @@ def test_staged_configurations_are_configures(reference):
                 assert not conf.k_grasp[i].any() and len(conf.loop[i]) == len(conf.hole[i]) == 0
 
 
-def _clustered_points(rng, geom, h: float, k: np.ndarray, mode: int):
-    """Runs of 1-40 points on a sphere of 0.2-4 mm round a centre near a cage finger, the
-    closing region's inside, a tip's closing path or the mount's side, and their run lengths
-    (faces' samples). ``mode`` 0: the centres a little more than the sphere beyond the
+def _clustered_triangles(rng, geom, h: float, k: np.ndarray, mode: int):
+    """Triangles with their corners on a sphere of 0.2-4 mm round a centre near a cage finger,
+    the closing region's inside, a tip's closing path or the mount's side, and their sample
+    grid steps (1-6). ``mode`` 0: the centres a little more than the sphere beyond the
     verdict's distance (h + radius + margin), so that some points come within it; 1: farther
     (no collision, several runs at about the same distance); 2: on the tips' paths, within
-    the path's sampling slack of the distance at which a ball's centre clears the verdict."""
+    the path's sampling slack of the distance at which a ball's centre clears the verdict; 3:
+    as 1, with 4-12 triangles on each sphere (their nearest points a fraction of the radius
+    apart: a face bound that understated its ball would skip a nearer face)."""
     from rope_caging.grasp.soft_hand import TIP_PATH_POINTS
 
     verdict = h + geom.body
     L = geom.finger_length
     runs, pts = [], []
-    for _ in range(int(rng.integers(1, 5) if mode != 1 else rng.integers(2, 9))):
+    for _ in range(int(rng.integers(1, 5) if mode not in (1, 3) else rng.integers(2, 9))):
         side = (1.0, -1.0)[int(rng.integers(2))]
         kf = k[0] if side > 0 else k[1]
         e, n = geom.frame(side)
@@ -1125,29 +1127,54 @@ def _clustered_points(rng, geom, h: float, k: np.ndarray, mode: int):
             reach = verdict * rng.uniform(*((0.9, 1.3) if mode == 0 else (1.05, 1.6))) + radius
         away = rng.normal(size=3) * np.array([1.0, 1.0, 0.3])
         centre = np.r_[at, 0.0] + reach * away / np.linalg.norm(away)
-        m = int(rng.integers(1, 41))
-        u = rng.normal(size=(m, 3))
-        runs.append(m)
-        pts.append(centre + radius * u / np.linalg.norm(u, axis=1)[:, None])
-    return np.vstack(pts), np.array(runs)
+        for _ in range(int(rng.integers(4, 13)) if mode == 3 else 1):
+            u = rng.normal(size=(3, 3))
+            runs.append(int(rng.integers(1, 7)))
+            pts.append(centre + radius * u / np.linalg.norm(u, axis=1)[:, None])
+    return np.array(pts), np.array(runs)
 
 
-def test_face_bounds_in_the_finger_test_give_the_same_clearance_and_verdicts():
-    """finger_clearance with ``groups`` (stretch.FAST: each face's samples bounded as a whole
-    by their ball, the tip's path screened by squared distances) returns the per-point scan's
-    cage clearance and sweep verdict exactly (the full scan), and with ``early`` its collision
-    verdict, and otherwise its numbers, on clustered points round the closing fingers."""
+def test_triangle_samples_cover_each_triangle_within_h():
+    """soft.triangle_samples at soft.sample_steps: every point of each triangle (random
+    barycentric points, and its edges' midpoints) lies within h of one of that triangle's own
+    samples, the corners among them."""
+    from rope_caging.grasp import soft_hand as soft
+
+    rng = np.random.default_rng(5)
+    h = 0.001
+    tri = rng.normal(size=(40, 3, 3)) * rng.uniform(0.0002, 0.006, size=(40, 1, 1))
+    steps = soft.sample_steps(tri, h)
+    pts = soft.triangle_samples(tri, steps)
+    count = np.where(steps > 1, 3 + (steps + 1) * (steps + 2) // 2, 3)
+    start = np.concatenate([[0], np.cumsum(count)])
+    assert len(pts) == start[-1] and steps.max() > 3 and steps.min() == 1
+    for f in range(len(tri)):
+        own = pts[start[f]:start[f + 1]]
+        np.testing.assert_array_equal(own[:3], tri[f])
+        w = rng.dirichlet(np.ones(3), size=200)
+        probe = np.vstack([w @ tri[f], 0.5 * (tri[f] + np.roll(tri[f], 1, axis=0))])
+        gap = np.linalg.norm(probe[:, None] - own[None], axis=2).min(axis=1)
+        assert gap.max() <= h * (1 + 1e-9)
+
+
+def test_face_kernel_gives_the_per_point_scans_clearance_and_verdicts():
+    """soft.face_clearance (stretch.FAST: each triangle bounded by the ball round its corners,
+    its samples made in the kernel only where that does not settle it, the tip's path screened
+    by squared distances) returns the per-point scan of soft.triangle_samples' points: its cage
+    clearance and sweep verdict bit for bit (the full scan), and with ``early`` its collision
+    verdict, and otherwise its numbers, on triangles round the closing fingers."""
     soft, geom = _soft_geometry()
     rng = np.random.default_rng(21)
     h = soft.SAMPLE_SPACING
     seen = set()
     for trial in range(1500):
         k = rng.uniform(0.0, geom.k_max, size=2)
-        local, runs = _clustered_points(rng, geom, h, k, trial % 3)
+        tri, steps = _clustered_triangles(rng, geom, h, k, trial % 4)
+        local = soft.triangle_samples(tri, steps)
         plain = soft.finger_clearance(geom, k, local, h)
-        assert soft.finger_clearance(geom, k, local, h, groups=runs) == plain
+        assert soft.face_clearance(geom, k, tri, steps, h) == plain
         assert soft.finger_clearance(geom, k, local, h, prune=False) == plain
-        early = soft.finger_clearance(geom, k, local, h, early=True, groups=runs)
+        early = soft.face_clearance(geom, k, tri, steps, h, early=True)
         collides = (plain[0] - h) - geom.body < 0.0
         assert ((early[0] - h) - geom.body < 0.0) == collides
         if not collides:

@@ -775,48 +775,27 @@ def _distance(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, 
     return collider.box_distance(_box_object(slot, pg, R, lo, hi)[0], *_oriented(pg, R, lo, hi))
 
 
-class _FaceSamples:
-    """``soft.surface_samples``' grid on a mesh's faces, in world coordinates, computed once per
-    face as candidates first need it (a rotation and shift keep every point within h of a
-    sample of its face, so the hand-coordinate samples are the world ones moved)."""
+class _FingerFaces:
+    """A mesh's faces as the finger test needs them: their corners (world), the ball round each
+    (a centre and a reach) and ``soft.sample_steps`` (the grid of ``soft.triangle_samples``
+    that puts every point of a face within h of one of its samples)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, h: float) -> None:
-        self.vertices, self.faces, self.h = vertices, faces, h
         self.tri = vertices[faces]  # (F, 3, 3)
         # each face's box lies within sqrt(3) * radius of its centroid, in any frame
         self.centre = self.tri.mean(axis=1)
         self.reach = math.sqrt(3.0) * np.linalg.norm(self.tri - self.centre[:, None], axis=2).max(axis=1)
-        self.start = np.full(len(faces), -1, dtype=np.int64)
-        self.count = np.zeros(len(faces), dtype=np.int64)
-        self.points = np.zeros((0, 3))
-
-    def get(self, fid: np.ndarray) -> np.ndarray:
-        """(m, 3) world samples [m] of the faces ``fid``, grouped by face in that order."""
-        missing = np.unique(fid[self.start[fid] < 0])
-        if len(missing):
-            pts, ids = soft.surface_samples(self.vertices, self.faces[missing],
-                                            np.full(3, -np.inf), np.full(3, np.inf), self.h)
-            order = np.argsort(ids, kind="stable")
-            cnt = np.bincount(ids, minlength=len(missing))
-            self.start[missing] = len(self.points) + np.concatenate([[0], np.cumsum(cnt)[:-1]])
-            self.count[missing] = cnt
-            self.points = np.vstack([self.points, pts[order]])
-        cnt = self.count[fid]
-        if not cnt.sum():
-            return np.zeros((0, 3))
-        first = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-        idx = np.repeat(self.start[fid] - first, cnt) + np.arange(int(cnt.sum()))
-        return self.points[idx]
+        self.steps = soft.sample_steps(self.tri, h)
 
 
 def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch, idx: list[int],
-                 samples: tuple[_FaceSamples, np.ndarray], approach_distance: float
+                 samples: tuple[_FingerFaces, np.ndarray], approach_distance: float
                  ) -> dict[int, tuple[str | None, dict[str, float]]]:
     """Collision verdicts of the candidates ``idx`` and their clearances, cheap tests first:
     palm and the open hand's approach (fcl boxes), containment (one ray test for all), then the
     cage fingers and their closing sweep (the exact swept region against surface samples of the
-    faces ``samples`` = (the collider's face samples, the indices of the faces near the
-    candidates))."""
+    faces ``samples`` = (the collider's faces, ``_FingerFaces``; the indices of the faces near
+    the candidates))."""
     out: dict[int, tuple[str | None, dict[str, float]]] = {}
     plo, phi = soft.palm_box(geom)
     sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
@@ -858,11 +837,13 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
         tlo = np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2])
         thi = np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2])
         hit = np.all((tlo <= shi) & (thi >= slo), axis=1)
-        local = (cache.get(close[hit]) - pg) @ R
         # every surface point is within h of a sample: clearances less h are lower bounds
-        cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True,
-                                              groups=cache.count[close[hit]] if stretch.FAST
-                                              else None)
+        if stretch.FAST:  # the samples made as needed, each face bounded as a whole first
+            cage_d, swept = soft.face_clearance(geom, b.conf.k_cage[i], tri[hit],
+                                                cache.steps[close[hit]], h, early=True)
+        else:
+            local = soft.triangle_samples(tri[hit], cache.steps[close[hit]])
+            cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True)
         cage_d = (cage_d - h) - geom.body  # surface clearance
         if cage_d < 0.0:
             out[i] = ("finger_collision", {})
@@ -966,7 +947,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
         return GraspResult(grasps=[], rejected=0, rejections={},
                            seconds=time.perf_counter() - t0, support=support)
     colliders: list[MeshCollider] = []  # built when a first candidate needs it (as the rigid hand's)
-    face_samples: list[_FaceSamples] = []  # the colliders' surface samples, as needed
+    face_samples: list[_FingerFaces] = []  # the collider's faces for the finger test, as needed
     rejections: Counter[str] = Counter()
     tried: list[tuple[tuple[int, ...], np.ndarray]] = []  # the handle sections tried (_slide)
     memo: dict | None = {} if stretch.FAST else None  # samples and frames per polyline
@@ -1010,7 +991,7 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             flo, fhi = collider.face_bounds()
             near = np.all((flo <= hi) & (fhi >= lo), axis=1)
             if not face_samples:
-                face_samples.append(_FaceSamples(collider.vertices, collider.faces,
+                face_samples.append(_FingerFaces(collider.vertices, collider.faces,
                                                  soft.SAMPLE_SPACING))
             samples = (face_samples[0], np.flatnonzero(near))
             for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):

@@ -449,27 +449,37 @@ tested against; every surface point lies within this of a sample, so the test re
 swept fingers to stay this much farther away (conservative)."""
 
 
-def surface_samples(vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                    h: float = SAMPLE_SPACING) -> tuple[np.ndarray, np.ndarray]:
-    """(m, 3) points of the faces meeting the box [lo, hi] and (m,) their face indices, such
-    that every point of those faces is within ``h`` of one of its own face's points: each face on
-    a barycentric grid of ceil(longest edge / h) steps (its sub-triangles have edges of at most h)."""
-    tri = vertices[faces]
-    tlo, thi = tri.min(axis=1), tri.max(axis=1)
-    fid = np.flatnonzero(np.all((tlo <= hi) & (thi >= lo), axis=1))
-    tri = tri[fid]
-    if len(tri) == 0:
-        return np.zeros((0, 3)), np.zeros(0, int)
+def sample_steps(tri: np.ndarray, h: float = SAMPLE_SPACING) -> np.ndarray:
+    """(F,) grid steps of the triangles ``tri`` (F, 3, 3) [m]: ceil(longest edge / h), at least
+    1, so that the sub-triangles of ``triangle_samples``' grid have edges of at most h."""
     edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
-    steps = np.maximum(1, np.ceil(edge / h).astype(int))
-    pts, ids = [tri.reshape(-1, 3)], [np.repeat(fid, 3)]
-    for m in np.unique(steps[steps > 1]):
-        ij = np.array([(i, j) for i in range(m + 1) for j in range(m + 1 - i)], float) / m
-        w = np.column_stack([1.0 - ij.sum(axis=1), ij])  # (P, 3) barycentric
-        sel = steps == m
-        pts.append(np.einsum("pk,fkj->fpj", w, tri[sel]).reshape(-1, 3))
-        ids.append(np.repeat(fid[sel], len(w)))
-    return np.vstack(pts), np.concatenate(ids)
+    return np.maximum(1, np.ceil(edge / h).astype(np.int64))
+
+
+def triangle_samples(tri: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """(M, 3) points of the triangles ``tri`` (F, 3, 3), triangle by triangle: its three
+    corners, then, where its ``steps`` m > 1, its barycentric grid (1 - i/m - j/m, i/m, j/m)
+    for i + j <= m (i the outer index). With ``sample_steps`` every point of a triangle is
+    within h of one of its own points. The arithmetic is ``soft_kernels.face_clearance_kernel``'s,
+    operation for operation (it makes the same points as it needs them)."""
+    tri = np.asarray(tri, float)
+    steps = np.asarray(steps, np.int64)
+    count = np.where(steps > 1, 3 + (steps + 1) * (steps + 2) // 2, 3)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    out = np.empty((int(count.sum()), 3))
+    for m in np.unique(steps):
+        sel = np.flatnonzero(steps == m)
+        t = tri[sel]
+        block = t
+        if m > 1:
+            i, j = np.array([(i, j) for i in range(m + 1) for j in range(m + 1 - i)]).T
+            wi, wj = (i / m)[None, :, None], (j / m)[None, :, None]
+            w0 = 1.0 - (wi + wj)
+            grid = w0 * t[:, None, 0] + wi * t[:, None, 1] + wj * t[:, None, 2]
+            block = np.concatenate([t, grid], axis=1)
+        idx = start[sel][:, None] + np.arange(block.shape[1])
+        out[idx.reshape(-1)] = block.reshape(-1, 3)
+    return out
 
 
 def finger_slab(geom: SoftGeometry, pad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -562,8 +572,7 @@ def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarr
 
 
 def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, h: float,
-                     prune: bool = True, early: bool = False,
-                     groups: np.ndarray | None = None) -> tuple[float, bool]:
+                     prune: bool = True, early: bool = False) -> tuple[float, bool]:
     """(the smallest distance [m] of the points ``local`` (M, 3, hand coordinates) from the cage
     fingers' centre-lines and the mount, whether some point comes within h + radius + margin
     of the region the centre-lines sweep while closing): ``centre_line_distance``'s column 0
@@ -571,10 +580,7 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
     as from the column's minimum: ``(min - h) - body < 0``). ``prune`` False measures every
     point against the tip's whole path (``soft_kernels.clearance_kernel``; for the tests).
     ``early``: stop at the first point that puts the fingers in collision (``(d - h) - body <
-    0``): the distance returned is then that point's, which gives the same collision verdict.
-    ``groups``: the lengths of the runs of ``local`` that lie close together (one face's
-    samples each), bounded as a whole first (``soft_kernels.clearance_kernel``; the same
-    results)."""
+    0``): the distance returned is then that point's, which gives the same collision verdict."""
     if len(local) == 0:
         return math.inf, False
     roots, es, ns = _constants(geom)[:3]
@@ -584,5 +590,23 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
 
     return clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
                              np.asarray(k_cage, float), float(geom.finger_length), mount,
-                             TIP_PATH_POINTS, float(h), float(geom.body), bool(prune), bool(early),
-                             np.zeros(0, np.int64) if groups is None else np.asarray(groups, np.int64))
+                             TIP_PATH_POINTS, float(h), float(geom.body), bool(prune), bool(early))
+
+
+def face_clearance(geom: SoftGeometry, k_cage: np.ndarray, tri: np.ndarray, steps: np.ndarray,
+                   h: float, early: bool = False) -> tuple[float, bool]:
+    """``finger_clearance`` (pruned) of ``triangle_samples(tri, steps)``, the triangles ``tri``
+    (F, 3, 3) in hand coordinates, with ``sample_steps`` each: the samples made in the compiled
+    loop as a triangle needs them, each triangle bounded as a whole first
+    (``soft_kernels.face_clearance_kernel``): the same minimum and verdicts, bit for bit."""
+    if len(tri) == 0:
+        return math.inf, False
+    roots, es, ns = _constants(geom)[:3]
+    a0, a1 = sorted((geom.palm_front, geom.root_depth))
+    mount = np.array([a0, a1, 0.5 * geom.root_spacing])
+    from .soft_kernels import face_clearance_kernel
+
+    return face_clearance_kernel(np.ascontiguousarray(tri, float),
+                                 np.ascontiguousarray(steps, np.int64), roots, es, ns,
+                                 np.asarray(k_cage, float), float(geom.finger_length), mount,
+                                 TIP_PATH_POINTS, float(h), float(geom.body), bool(early))

@@ -147,14 +147,59 @@ def _point(a: float, b: float, c: float, hit: bool, h: float, body: float, safe2
 
 
 _FACE_POINTS = 4
-"""Faces with fewer points than this are not bounded as a whole (``clearance_kernel``)."""
+"""Triangles with fewer samples than this are not bounded as a whole (``face_clearance_kernel``)."""
+
+
+@njit(cache=True)
+def _run_bound(pts: np.ndarray, h: float, body: float, grow: float, best_cage: float,
+               roots: np.ndarray, es: np.ndarray, ns: np.ndarray, kc: np.ndarray, L: float,
+               mount: np.ndarray, tips: np.ndarray, paths: np.ndarray, blocks: np.ndarray,
+               lbs: np.ndarray, slack: np.ndarray, disc: np.ndarray, path_points: int
+               ) -> tuple[bool, bool]:
+    """A run of points (``pts`` (M, 3), or the corners of a triangle that holds them) bounded
+    as a whole by the ball round them (its centre their box's): (whether none of the points the
+    ball holds can be within h + body of the closing region, whether they can neither change
+    the cage minimum ``best_cage``). The centre is tested as a point with h grown by the ball's
+    radius and the path's slack ``grow`` (both distances are 1-Lipschitz)."""
+    lo0, lo1, lo2 = pts[:, 0].min(), pts[:, 1].min(), pts[:, 2].min()
+    o0 = 0.5 * (lo0 + pts[:, 0].max())
+    o1 = 0.5 * (lo1 + pts[:, 1].max())
+    o2 = 0.5 * (lo2 + pts[:, 2].max())
+    r = 0.0
+    for i in range(pts.shape[0]):
+        r = max(r, math.sqrt((pts[i, 0] - o0) ** 2 + (pts[i, 1] - o1) ** 2
+                             + (pts[i, 2] - o2) ** 2))
+    r = r * (1.0 + 1e-9) + 1e-12
+    hg = (h + r + grow) * (1.0 + 1e-9) + 1e-12
+    sg = (hg + body) * (1.0 + 1e-9) + 1e-12
+    dco, dso = _point(o0, o1, o2, False, hg, body, sg * sg, roots, es, ns, kc, L, mount,
+                      tips, paths, blocks, lbs, slack, disc, path_points, True, True)
+    clear = not ((min(dso, dco) - hg) - body < 0.0)
+    return clear, clear and dco * (1.0 - 1e-9) - r - 1e-12 >= best_cage
+
+
+@njit(cache=True)
+def _path_tables(kc: np.ndarray, L: float, path_points: int, paths: np.ndarray,
+                 slack: np.ndarray, tips: np.ndarray, disc: np.ndarray, blocks: np.ndarray
+                 ) -> None:
+    """The tip paths of both cage fingers (curvature kc), their slack, tips, bounding discs and
+    the discs of their runs of ``_BLOCK`` points, into the given arrays."""
+    nb = blocks.shape[1]
+    for f in range(2):
+        tips[f, 0], tips[f, 1] = _tip(kc[f], L)
+        for j in range(path_points):
+            paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
+        slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
+        disc[f, 0], disc[f, 1], disc[f, 2] = _disc(paths[f], 0, path_points)
+        for q in range(nb):
+            blocks[f, q, 0], blocks[f, q, 1], blocks[f, q, 2] = _disc(
+                paths[f], q * _BLOCK, min((q + 1) * _BLOCK, path_points))
 
 
 @njit(cache=True)
 def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
                       kc: np.ndarray, L: float, mount: np.ndarray, path_points: int, h: float,
-                      body: float, prune: bool, early: bool, groups: np.ndarray
-                      ) -> tuple[float, bool]:
+                      body: float, prune: bool, early: bool) -> tuple[float, bool]:
     """(min over the points of the distance to the cage fingers + mount, whether some point's
     distance d to the closing region has (d - h) - body < 0) (``centre_line_distance``'s two
     columns: the first as its minimum, the second as that verdict, which is the same verdict
@@ -167,17 +212,7 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
 
     ``early``: return as soon as the cage distance so far has (d - h) - body < 0 (the fingers
     collide, whatever the other points and the sweep say); the distance returned is then that
-    witness, not the minimum, and the sweep verdict covers only the points seen.
-
-    ``groups`` (with ``prune``; stretch.FAST; empty: none): the points come in runs of these
-    lengths (one face's samples each), and the tip's path is screened by squared distances
-    before it is measured (``_path_beyond``). A run is first bounded as a whole by the ball
-    round its points:
-    its centre is tested as a point with h grown by the ball's radius and the path's slack
-    (both distances are 1-Lipschitz; the measured sweep distance is within the slack below the
-    true one), and the run's points skip the sweep test when the centre clears it, and the run
-    is skipped when also its cage distance less the radius is no nearer than the minimum so
-    far: the same minimum and verdicts (with ``early``, another witness may end the scan)."""
+    witness, not the minimum, and the sweep verdict covers only the points seen."""
     best_cage = np.inf
     hit = False
     safe = (h + body) * (1.0 + 1e-9) + 1e-12  # a bound this far out cannot change the verdict
@@ -189,43 +224,77 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
     nb = (path_points + _BLOCK - 1) // _BLOCK
     blocks = np.empty((2, nb, 3))  # the same disc for each run of _BLOCK consecutive path points
     lbs = np.empty(nb)
-    for f in range(2):
-        tips[f, 0], tips[f, 1] = _tip(kc[f], L)
-        for j in range(path_points):
-            paths[f, j, 0], paths[f, j, 1] = _tip(kc[f] * j / (path_points - 1), L)
-        slack[f] = 0.25 * L * L * kc[f] / (path_points - 1)
-        disc[f, 0], disc[f, 1], disc[f, 2] = _disc(paths[f], 0, path_points)
-        for q in range(nb):
-            blocks[f, q, 0], blocks[f, q, 1], blocks[f, q, 2] = _disc(
-                paths[f], q * _BLOCK, min((q + 1) * _BLOCK, path_points))
-    fast = prune and groups.shape[0] > 0
-    runs = groups if fast else np.array([local.shape[0]], np.int64)
+    _path_tables(kc, L, path_points, paths, slack, tips, disc, blocks)
+    for i in range(local.shape[0]):
+        d_cage, d_sweep = _point(local[i, 0], local[i, 1], local[i, 2], hit, h, body, safe2,
+                                 roots, es, ns, kc, L, mount, tips, paths, blocks, lbs, slack,
+                                 disc, path_points, prune, False)
+        if not hit:
+            hit = (min(d_sweep, d_cage) - h) - body < 0.0
+        best_cage = min(best_cage, d_cage)
+        if early and (best_cage - h) - body < 0.0:
+            return best_cage, hit
+    return best_cage, hit
+
+
+@njit(cache=True)
+def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray, es: np.ndarray,
+                          ns: np.ndarray, kc: np.ndarray, L: float, mount: np.ndarray,
+                          path_points: int, h: float, body: float, early: bool
+                          ) -> tuple[float, bool]:
+    """``clearance_kernel`` (pruned, runs bounded as a whole) on the surface samples of the
+    triangles ``tri`` (F, 3, 3) [hand coordinates], made here instead of read: per triangle its
+    three corners, then, where ``steps`` (F,) m > 1, its barycentric grid (i / m, j / m) for
+    i + j <= m (``soft_hand.surface_samples``' points, in the same order). Each triangle is first
+    bounded by the ball round its corners, which holds its samples; only a triangle the bound
+    does not settle has its samples made (``_run_bound``: its centre tested as a point with h
+    grown by the ball's radius and the path's slack; the triangle's points skip the sweep test
+    when the centre clears it, and the triangle is skipped when also its cage distance less the
+    radius is no nearer than the minimum so far), and the tip's path is screened by squared
+    distances before it is measured (``_path_beyond``): the same minimum and verdicts as the
+    per-point scan of ``clearance_kernel`` on those samples (with ``early``, another witness may
+    end the scan), to the bit: the samples are interpolated as ``soft_hand.triangle_samples``
+    does, operation for operation."""
+    best_cage = np.inf
+    hit = False
+    safe = (h + body) * (1.0 + 1e-9) + 1e-12
+    safe2 = safe * safe
+    paths = np.empty((2, path_points, 2))
+    slack = np.empty(2)
+    tips = np.empty((2, 2))
+    disc = np.empty((2, 3))
+    nb = (path_points + _BLOCK - 1) // _BLOCK
+    blocks = np.empty((2, nb, 3))
+    lbs = np.empty(nb)
+    _path_tables(kc, L, path_points, paths, slack, tips, disc, blocks)
     grow = max(slack[0], slack[1])
-    end = 0
-    for g in range(runs.shape[0]):
-        start, end = end, end + runs[g]
-        clear = False  # the run's points cannot be within of the closing region
-        if runs.shape[0] > 1 and end - start >= _FACE_POINTS and not hit:
-            lo0, lo1, lo2 = local[start:end, 0].min(), local[start:end, 1].min(), local[start:end, 2].min()
-            o0 = 0.5 * (lo0 + local[start:end, 0].max())
-            o1 = 0.5 * (lo1 + local[start:end, 1].max())
-            o2 = 0.5 * (lo2 + local[start:end, 2].max())
-            r = 0.0
-            for i in range(start, end):
-                r = max(r, math.sqrt((local[i, 0] - o0) ** 2 + (local[i, 1] - o1) ** 2
-                                     + (local[i, 2] - o2) ** 2))
-            r = r * (1.0 + 1e-9) + 1e-12
-            hg = (h + r + grow) * (1.0 + 1e-9) + 1e-12
-            sg = (hg + body) * (1.0 + 1e-9) + 1e-12
-            dco, dso = _point(o0, o1, o2, False, hg, body, sg * sg, roots, es, ns, kc, L, mount,
-                              tips, paths, blocks, lbs, slack, disc, path_points, True, True)
-            clear = not ((min(dso, dco) - hg) - body < 0.0)
-            if clear and dco * (1.0 - 1e-9) - r - 1e-12 >= best_cage:
+    pt = np.empty(3)
+    for g in range(tri.shape[0]):
+        m = steps[g]
+        count = 3 + ((m + 1) * (m + 2)) // 2 if m > 1 else 3
+        clear = False
+        if tri.shape[0] > 1 and count >= _FACE_POINTS and not hit:
+            clear, skip = _run_bound(tri[g], h, body, grow, best_cage, roots, es, ns, kc, L,
+                                     mount, tips, paths, blocks, lbs, slack, disc, path_points)
+            if skip:
                 continue
-        for i in range(start, end):
-            d_cage, d_sweep = _point(local[i, 0], local[i, 1], local[i, 2], hit or clear, h,
-                                     body, safe2, roots, es, ns, kc, L, mount, tips, paths,
-                                     blocks, lbs, slack, disc, path_points, prune, fast)
+        for s in range(count):
+            if s < 3:
+                pt[0], pt[1], pt[2] = tri[g, s, 0], tri[g, s, 1], tri[g, s, 2]
+            else:
+                # s - 3 enumerates (i, j) with i + j <= m, i the outer index
+                k = s - 3
+                i = 0
+                while k > m - i:
+                    k -= m - i + 1
+                    i += 1
+                wi, wj = i / m, k / m
+                w0 = 1.0 - (wi + wj)
+                for a in range(3):
+                    pt[a] = w0 * tri[g, 0, a] + wi * tri[g, 1, a] + wj * tri[g, 2, a]
+            d_cage, d_sweep = _point(pt[0], pt[1], pt[2], hit or clear, h, body, safe2, roots,
+                                     es, ns, kc, L, mount, tips, paths, blocks, lbs, slack,
+                                     disc, path_points, True, True)
             if not hit:
                 d_sweep = d_cage if clear else min(d_sweep, d_cage)
                 hit = (d_sweep - h) - body < 0.0

@@ -139,7 +139,7 @@ def test_compile_ahead_covers_the_specialisations_plans_call():
         warnings.warn(f"the point-cloud plan was not checked: {c['cloud']}")
     old = _coverage(ONLY_TORUS="1")
     assert {"rope_caging.cage.routes.group_support_kernel",
-            "rope_caging.grasp.soft_kernels.clearance_kernel"} <= set(old["grown"]), old
+            "rope_caging.grasp.soft_kernels.face_clearance_kernel"} <= set(old["grown"]), old
 
 
 def _env(**extra: str) -> dict[str, str]:

@@ -179,12 +179,17 @@ def _run_bound(pts: np.ndarray, h: float, body: float, grow: float, best_cage: f
 
 
 @njit(cache=True)
-def _path_tables(kc: np.ndarray, L: float, path_points: int, paths: np.ndarray,
-                 slack: np.ndarray, tips: np.ndarray, disc: np.ndarray, blocks: np.ndarray
-                 ) -> None:
-    """The tip paths of both cage fingers (curvature kc), their slack, tips, bounding discs and
-    the discs of their runs of ``_BLOCK`` points, into the given arrays."""
-    nb = blocks.shape[1]
+def _path_tables(kc: np.ndarray, L: float, path_points: int):
+    """The tip paths of both cage fingers (curvatures kc), as the point tests need them:
+    (paths (2, P, 2), their sampling slack (2,), tips (2, 2), the disc holding each path
+    (2, 3: centre e, n and radius), the same disc for each run of ``_BLOCK`` consecutive path
+    points (2, nb, 3), scratch for the runs' bounds (nb,))."""
+    paths = np.empty((2, path_points, 2))
+    slack = np.empty(2)
+    tips = np.empty((2, 2))
+    disc = np.empty((2, 3))
+    nb = (path_points + _BLOCK - 1) // _BLOCK
+    blocks = np.empty((2, nb, 3))
     for f in range(2):
         tips[f, 0], tips[f, 1] = _tip(kc[f], L)
         for j in range(path_points):
@@ -194,6 +199,7 @@ def _path_tables(kc: np.ndarray, L: float, path_points: int, paths: np.ndarray,
         for q in range(nb):
             blocks[f, q, 0], blocks[f, q, 1], blocks[f, q, 2] = _disc(
                 paths[f], q * _BLOCK, min((q + 1) * _BLOCK, path_points))
+    return paths, slack, tips, disc, blocks, np.empty(nb)
 
 
 @njit(cache=True)
@@ -217,14 +223,7 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
     hit = False
     safe = (h + body) * (1.0 + 1e-9) + 1e-12  # a bound this far out cannot change the verdict
     safe2 = safe * safe
-    paths = np.empty((2, path_points, 2))
-    slack = np.empty(2)
-    tips = np.empty((2, 2))
-    disc = np.empty((2, 3))  # centre (e, n) and radius of a disc holding each tip path
-    nb = (path_points + _BLOCK - 1) // _BLOCK
-    blocks = np.empty((2, nb, 3))  # the same disc for each run of _BLOCK consecutive path points
-    lbs = np.empty(nb)
-    _path_tables(kc, L, path_points, paths, slack, tips, disc, blocks)
+    paths, slack, tips, disc, blocks, lbs = _path_tables(kc, L, path_points)
     for i in range(local.shape[0]):
         d_cage, d_sweep = _point(local[i, 0], local[i, 1], local[i, 2], hit, h, body, safe2,
                                  roots, es, ns, kc, L, mount, tips, paths, blocks, lbs, slack,
@@ -245,7 +244,7 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
     """``clearance_kernel`` (pruned, runs bounded as a whole) on the surface samples of the
     triangles ``tri`` (F, 3, 3) [hand coordinates], made here instead of read: per triangle its
     three corners, then, where ``steps`` (F,) m > 1, its barycentric grid (i / m, j / m) for
-    i + j <= m (``soft_hand.surface_samples``' points, in the same order). Each triangle is first
+    i + j <= m (``soft_hand.triangle_samples``' points, in the same order). Each triangle is first
     bounded by the ball round its corners, which holds its samples; only a triangle the bound
     does not settle has its samples made (``_run_bound``: its centre tested as a point with h
     grown by the ball's radius and the path's slack; the triangle's points skip the sweep test
@@ -259,14 +258,7 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
     hit = False
     safe = (h + body) * (1.0 + 1e-9) + 1e-12
     safe2 = safe * safe
-    paths = np.empty((2, path_points, 2))
-    slack = np.empty(2)
-    tips = np.empty((2, 2))
-    disc = np.empty((2, 3))
-    nb = (path_points + _BLOCK - 1) // _BLOCK
-    blocks = np.empty((2, nb, 3))
-    lbs = np.empty(nb)
-    _path_tables(kc, L, path_points, paths, slack, tips, disc, blocks)
+    paths, slack, tips, disc, blocks, lbs = _path_tables(kc, L, path_points)
     grow = max(slack[0], slack[1])
     pt = np.empty(3)
     for g in range(tri.shape[0]):

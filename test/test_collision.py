@@ -68,17 +68,18 @@ def test_contains_matches_winding_number(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(MESHES) + ["sphere20k"])
-def test_local_containment_grid_gives_the_whole_grids_answers(name: str) -> None:
-    """contains() on clustered points (one ring's hands) casts against a grid of the nearby
-    triangles only: same answers as the whole mesh's grid, also for points on vertices, edges
-    and faces (which are ambiguous in some frames and re-cast in the next)."""
+def test_direct_containment_gives_the_grids_answers(name: str) -> None:
+    """contains() on clustered points (one ring's hands) casts against the triangles whose
+    projected boxes hold each point, without a grid: the same answers as the whole mesh's grid,
+    also for points on vertices, edges and faces (which are ambiguous in some frames and re-cast
+    in the next); past DIRECT_POINTS per frame it builds and uses the grid."""
+    from rope_caging.grasp import collision
+
     mesh = trimesh.creation.icosphere(5, 0.05) if name == "sphere20k" else MESHES[name]()
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    mc = MeshCollider(V, F)
     lo, hi = mesh.bounds
     size = float(np.linalg.norm(hi - lo))
     rng = np.random.default_rng(11)
-    used_local = 0
     for trial in range(40):
         centre = rng.uniform(lo, hi)
         spread = size * rng.choice([0.01, 0.05, 0.2])
@@ -89,16 +90,44 @@ def test_local_containment_grid_gives_the_whole_grids_answers(name: str) -> None
                 V[f].mean(axis=1) + 1e-4 * rng.normal(size=(10, 3))]
         q = np.vstack(pts)
         slow = MeshCollider(V, F).contains(q, local=False)
-        fast = mc.contains(q)
+        direct = MeshCollider(V, F)
+        fast = direct.contains(q)
+        assert direct._cast_directly[0] == len(q) and not direct._grids
         assert np.array_equal(fast, slow), (trial, np.flatnonzero(fast != slow))
-        used_local += slow_free_probe(V, F, q)
-    if len(F) >= 1000:
-        assert used_local > 0  # the local path ran (not only the whole-grid fallback)
+    many = MeshCollider(V, F)
+    q = rng.uniform(lo, hi, size=(collision.DIRECT_POINTS // 2, 3))
+    answers = [many.contains(q) for _ in range(3)]  # the third call builds the first grid
+    assert len(many._grids) >= 1 and many._cast_directly[0] == 2 * len(q)
+    assert all(np.array_equal(a, answers[0]) for a in answers)
+    assert np.array_equal(answers[0], MeshCollider(V, F).contains(q, local=False))
 
 
-def slow_free_probe(V: np.ndarray, F: np.ndarray, q: np.ndarray) -> bool:
-    """Whether a fresh collider would take the local-grid path for points q."""
-    return MeshCollider(V, F)._local_grid(0, q) is not None
+def test_pairs_kernel_finds_every_box_holding_a_point() -> None:
+    """The direct cast's candidates (``_pairs_kernel`` over a frame's sorted boxes) are exactly
+    the non-edge-on triangles whose widened box holds the point, by a plain numpy test, on a
+    mesh whose triangles range from slivers to long fans (a cylinder's caps) and random points,
+    some on the boxes' corners."""
+    mesh = trimesh.creation.cylinder(0.03, 0.2, sections=48)
+    mesh = trimesh.Trimesh(np.vstack([mesh.vertices, trimesh.creation.icosphere(3, 0.02).vertices
+                                      + [0.0, 0.0, 0.15]]),
+                           np.vstack([mesh.faces, trimesh.creation.icosphere(3, 0.02).faces
+                                      + len(mesh.vertices)]), process=False)
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    mc = MeshCollider(V, F)
+    rng = np.random.default_rng(8)
+    from rope_caging.grasp.collision import _pairs_kernel
+
+    for i in range(3):
+        mc._cast_pairs(i, V[:1])  # builds the frame's boxes
+        rot, uv, area2, tri_x, order, lo, hi, a2, ptr, cuts = mc._frames[i]
+        assert np.count_nonzero(np.diff(ptr)) >= 3  # boxes of several width classes
+        pu = np.vstack([rng.uniform(lo.min(axis=0), hi.max(axis=0), size=(400, 2)), lo[:50], hi[:50]])
+        q, t = _pairs_kernel(pu, lo, hi, a2, ptr, cuts)
+        holds = ((lo[None] <= pu[:, None]) & (pu[:, None] <= hi[None])).all(axis=2) & (a2 != 0.0)
+        want = set(zip(*np.nonzero(holds)))
+        got = list(zip(q.tolist(), t.tolist()))
+        assert len(got) == len(set(got)) and set(got) == {(int(a), int(b)) for a, b in want}
+
 
 def test_contains_ignores_face_orientation_and_reports_surface_points() -> None:
     mesh = trimesh.creation.icosphere(2, 0.05)
@@ -288,6 +317,41 @@ def test_restricted_bvh_gives_the_whole_meshs_verdicts_and_clearances(seed: int)
         gs, as_ = clearances(slow, geom, h, sw)
         assert np.array_equal(gf, gs) and np.array_equal(af, as_)
     assert restricted >= 3 and free > 0
+
+
+def test_restrict_keeps_exactly_the_faces_meeting_a_region() -> None:
+    """MeshCollider.restrict's faces (``_meeting_kernel``) are those whose boxes meet one of the
+    region boxes, closed, by a plain numpy test, in index order, for random boxes round a
+    bumpy sphere (some touching a face's box only at its boundary), and none for a NaN box."""
+    from rope_caging.grasp.collision import _meeting_kernel
+
+    rng = np.random.default_rng(3)
+    mesh = trimesh.creation.icosphere(4, 0.1)
+    V = np.asarray(mesh.vertices) * (1.0 + 0.05 * rng.random((len(mesh.vertices), 1)))
+    F = np.asarray(mesh.faces)
+    tri = V[F]
+    flo, fhi = tri.min(axis=1), tri.max(axis=1)
+    kept = 0
+    for trial in range(60):
+        k = int(rng.integers(1, 30))
+        c = V[rng.integers(len(V), size=k)] + rng.normal(scale=0.01, size=(k, 3))
+        half = rng.uniform(0.0, 0.02, size=(k, 3))
+        lo, hi = c - half, c + half
+        if trial % 3 == 0:  # a box whose face is exactly a face box's face
+            f = int(rng.integers(len(F)))
+            lo[0, 0] = hi[0, 0] = fhi[f, 0]
+        want = np.flatnonzero(np.any(np.all((flo[:, None] <= hi[None]) & (fhi[:, None] >= lo[None]),
+                                            axis=2), axis=1))
+        got = np.flatnonzero(_meeting_kernel(flo, fhi, lo, hi))
+        assert np.array_equal(got, want)
+        kept += len(got)
+        col = MeshCollider(V, F)
+        if col.restrict(lo, hi):
+            assert np.array_equal(col._local_faces, want)
+    assert kept > 0
+    nan = np.full((1, 3), np.nan)
+    assert not _meeting_kernel(flo, fhi, np.vstack([nan, [[-1.0] * 3]]),
+                               np.vstack([nan, [[-0.9] * 3]])).any()
 
 
 def _box_distance_samples(V: np.ndarray, F: np.ndarray, centre: np.ndarray, R: np.ndarray,

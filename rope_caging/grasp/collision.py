@@ -19,9 +19,10 @@ Two tests, because FCL meshes are surfaces only:
   catches a hand that sits entirely inside the object.
 
 Containment casts axis-aligned rays in a few fixed, generic rotated frames (so rays through the
-symmetric points of test meshes do not graze edges); a uniform grid over the triangles' projections
-gives the candidates, and points whose ray passes within round-off of an edge are re-cast in the
-next frame. Vectorised over all query points.
+symmetric points of test meshes do not graze edges); the triangles whose projected boxes hold a
+point give its candidates (one compiled scan for a few hundred points, a uniform grid over the
+projections, built once, beyond that), and points whose ray passes within round-off of an edge are
+re-cast in the next frame. Vectorised over all query points.
 """
 from __future__ import annotations
 
@@ -61,12 +62,11 @@ class _RayGrid:
     tri: np.ndarray  # triangle indices per cell
 
 
-def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float],
-                rotated: np.ndarray | None = None) -> _RayGrid:
-    """The ray grid of the triangles ``faces`` (all of the mesh, or the subset that can cover
-    some query points); ``rotated`` = ``vertices`` already in the frame, if at hand."""
+def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float]
+                ) -> _RayGrid:
+    """The ray grid of the mesh's triangles in the frame of rotation vector ``rotvec``."""
     rot = Rotation.from_rotvec(rotvec).as_matrix()
-    v = vertices @ rot.T if rotated is None else rotated
+    v = vertices @ rot.T
     t = v[faces]  # (F, 3, 3)
     uv = t[:, :, 1:]
     e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
@@ -141,8 +141,15 @@ def _cast(grid: _RayGrid, points: np.ndarray, tol: float) -> tuple[np.ndarray, n
     cnt = np.where(ok, stop - start, 0)
     q = np.repeat(np.arange(m), cnt)
     idx = np.repeat(start - (np.cumsum(cnt) - cnt), cnt) + np.arange(cnt.sum())
-    t = grid.tri[idx]
-    uv, a2 = grid.tri_uv[t], grid.area2[t]
+    return _parity(p, q, grid.tri[idx], grid.tri_uv, grid.area2, grid.tri_x, tol)
+
+
+def _parity(p: np.ndarray, q: np.ndarray, t: np.ndarray, tri_uv: np.ndarray, area2: np.ndarray,
+            tri_x: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_cast``'s verdicts from the (point q, triangle t) pairs to test, the points ``p`` in the
+    frame: every pair whose triangle's projection may cover its point must be among them."""
+    m = len(p)
+    uv, a2 = tri_uv[t], area2[t]
     pu = p[q, 1:]
 
     def edge(i: int, j: int) -> np.ndarray:
@@ -153,7 +160,7 @@ def _cast(grid: _RayGrid, points: np.ndarray, tol: float) -> tuple[np.ndarray, n
     lmin = lam.min(axis=1)
     covered = lmin > _BARY_TOL
     edgy = (lmin >= -_BARY_TOL) & ~covered
-    xh = np.einsum("ij,ij->i", lam, grid.tri_x[t])
+    xh = np.einsum("ij,ij->i", lam, tri_x[t])
     px = p[q, 0]
     on_surface = (covered | edgy) & (np.abs(xh - px) <= tol)
     hit = covered & (xh > px + tol)
@@ -184,8 +191,10 @@ class MeshCollider:
         self._dist_request = fcl.DistanceRequest(enable_nearest_points=False)
         self._tol = 1e-9 * float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
         self._grids: list[_RayGrid] = []
-        # per ray frame: the rotated vertices and the triangles' (u, v) boxes, for local grids
-        self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        # per ray frame: its rotation, the triangles' (u, v) corners, twice their areas, their
+        # x coordinates and widened boxes (contains without a grid); the points cast so far
+        self._frames: list[tuple[np.ndarray, ...]] = []
+        self._cast_directly = [0] * len(_RAY_FRAMES)  # against those boxes, per frame
 
     @property
     def object(self) -> fcl.CollisionObject:
@@ -204,16 +213,8 @@ class MeshCollider:
         lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
         if len(lo) == 0:
             return 0
-        flo, fhi = (b.T for b in self.face_bounds())  # (3, F) each
-        ulo, uhi = lo.min(axis=0), hi.max(axis=0)
-        cand = np.flatnonzero((flo[0] <= uhi[0]) & (fhi[0] >= ulo[0]) & (flo[1] <= uhi[1])
-                              & (fhi[1] >= ulo[1]) & (flo[2] <= uhi[2]) & (fhi[2] >= ulo[2]))
-        clo, chi = flo[:, cand], fhi[:, cand]
-        meet = np.zeros(len(cand), bool)
-        for a, b in zip(lo, hi):
-            meet |= ((clo[0] <= b[0]) & (chi[0] >= a[0]) & (clo[1] <= b[1]) & (chi[1] >= a[1])
-                     & (clo[2] <= b[2]) & (chi[2] >= a[2]))
-        sel = cand[meet]
+        flo, fhi = self.face_bounds()
+        sel = np.flatnonzero(_meeting_kernel(flo, fhi, lo, hi))
         if 5 * len(sel) > 3 * len(self.faces):
             return 0  # most of the mesh: the whole BVH costs about the same
         self._regions = np.stack([lo, hi], axis=1)
@@ -320,47 +321,115 @@ class MeshCollider:
     def contains(self, points: np.ndarray, local: bool = True) -> np.ndarray:
         """(m,) bool: points inside the closed mesh (points on the surface count as inside).
 
-        ``local``: the rays are cast against a grid of only the triangles whose projected box
-        overlaps the query points' box (slightly widened), when that is under half of the mesh.
-        Only triangles whose projection covers a point can cross its ray, so the answer is the
-        same as with the whole mesh's grid (``local=False``), at a fraction of the cost when the
-        points lie close together (one ring's hands on a large mesh)."""
+        ``local``: while the points cast so far number at most ``DIRECT_POINTS`` per frame,
+        each point's ray is tested against the triangles whose projected box (widened far beyond
+        the barycentric round-off band) holds it (``_pairs_kernel``: the boxes sorted by where
+        they start), instead of building the whole mesh's grid. Only such triangles can cross its ray, so the answer is the same as
+        with the grid (``local=False``), at a fraction of the cost for the few points of one
+        ring's hands."""
         pts = np.asarray(points, float).reshape(-1, 3)
         inside = np.zeros(len(pts), bool)
         todo = np.arange(len(pts))
         for i, rv in enumerate(_RAY_FRAMES):
             if len(todo) == 0:
                 break
-            grid = self._local_grid(i, pts[todo]) if local else None
-            if grid is None:
+            if local and i >= len(self._grids) and self._cast_directly[i] + len(todo) <= DIRECT_POINTS:
+                self._cast_directly[i] += len(todo)
+                ins, amb = self._cast_pairs(i, pts[todo])
+            else:
                 if i == len(self._grids):
                     self._grids.append(_build_grid(self.vertices, self.faces, rv))
-                grid = self._grids[i]
-            ins, amb = _cast(grid, pts[todo], self._tol)
+                ins, amb = _cast(self._grids[i], pts[todo], self._tol)
             inside[todo] = ins
             todo = todo[amb]
         inside[todo] = True  # still ambiguous after every frame: on an edge, count as touching
         return inside
 
-    def _local_grid(self, i: int, pts: np.ndarray) -> _RayGrid | None:
-        """Ray grid of frame i over the triangles that can cover ``pts``, or None when that is
-        most of the mesh (then the whole mesh's grid, built once, is cheaper)."""
-        if i < len(self._grids):
-            return None  # the whole grid exists already
+    def _cast_pairs(self, i: int, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``_cast`` in frame i without a grid: the (point, triangle) pairs from the triangles'
+        projected boxes, each widened by 1e-6 of its size and 1e3 x the surface tolerance."""
         while len(self._frames) <= i:
-            rot = Rotation.from_rotvec(_RAY_FRAMES[len(self._frames)]).as_matrix()
-            v = self.vertices @ rot.T
-            uv = v[self.faces][:, :, 1:]
-            self._frames.append((v, uv.min(axis=1), uv.max(axis=1)))
-        v, tlo, thi = self._frames[i]
-        rot = Rotation.from_rotvec(_RAY_FRAMES[i]).as_matrix()
-        q = pts @ rot.T
-        pad = 1e3 * self._tol + 1e-12  # far beyond the barycentric round-off band
-        qlo, qhi = q[:, 1:].min(axis=0) - pad, q[:, 1:].max(axis=0) + pad
-        sel = np.flatnonzero(np.all((tlo <= qhi) & (thi >= qlo), axis=1))
-        if 2 * len(sel) > len(self.faces):
-            return None
-        return _build_grid(self.vertices, self.faces[sel], _RAY_FRAMES[i], rotated=v)
+            rv = _RAY_FRAMES[len(self._frames)]
+            rot = Rotation.from_rotvec(rv).as_matrix()
+            t = (self.vertices @ rot.T)[self.faces]  # as _build_grid's triangles, to the bit
+            uv = t[:, :, 1:]
+            e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+            area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            tlo, thi = uv.min(axis=1), uv.max(axis=1)
+            pad = 1e-6 * (thi - tlo).max(axis=1) + 1e3 * self._tol
+            lo, hi = tlo - pad[:, None], thi + pad[:, None]
+            # the boxes in classes of widths within a factor 2 (in u), each class by the boxes'
+            # u start: a point's candidates are the boxes of each class starting within that
+            # class's widest width before it
+            width = hi[:, 0] - lo[:, 0]
+            cls = np.floor(np.log2(np.maximum(width, 1e-300) / max(float(width.min()), 1e-300)))
+            cls = np.minimum(cls, 60).astype(np.int64)
+            order = np.lexsort((lo[:, 0], cls))
+            ptr = np.searchsorted(cls[order], np.arange(int(cls.max()) + 2))
+            cuts = np.array([width[order[a:b]].max() if b > a else 0.0
+                             for a, b in zip(ptr[:-1], ptr[1:])])
+            self._frames.append((rot, uv, area2, t[:, :, 0].copy(), order,
+                                 np.ascontiguousarray(lo[order]), np.ascontiguousarray(hi[order]),
+                                 np.ascontiguousarray(area2[order]), ptr, cuts))
+        rot, uv, area2, tri_x, order, lo, hi, a2, ptr, cuts = self._frames[i]
+        p = pts @ rot.T
+        q, t = _pairs_kernel(np.ascontiguousarray(p[:, 1:]), lo, hi, a2, ptr, cuts)
+        return _parity(p, q, order[t], uv, area2, tri_x, self._tol)
+
+
+DIRECT_POINTS = 20000
+"""Points per ray frame that ``MeshCollider.contains`` casts against the triangles' boxes
+directly before it builds the mesh's grid (which is about as costly as casting these)."""
+
+
+@njit(cache=True)
+def _pairs_kernel(pu, lo, hi, area2, ptr, cuts):
+    """(point, box) pairs where the point pu[q] (2-D) lies in the box [lo[t], hi[t]] of a
+    triangle that is not edge-on (area2 != 0). The boxes come in classes ptr[c]:ptr[c + 1],
+    each sorted by its u start and no wider than cuts[c] in u: only those starting within
+    cuts[c] before the point can hold it."""
+    m = pu.shape[0]
+    qs = np.empty(16 * m + 16, dtype=np.int64)
+    ts = np.empty(16 * m + 16, dtype=np.int64)
+    k = 0
+    for q in range(m):
+        u, v = pu[q, 0], pu[q, 1]
+        for c in range(ptr.shape[0] - 1):
+            a0, b0 = ptr[c], ptr[c + 1]
+            if a0 == b0:
+                continue
+            a = a0 + np.searchsorted(lo[a0:b0, 0], u - cuts[c], side="left")
+            b = a0 + np.searchsorted(lo[a0:b0, 0], u, side="right")
+            for t in range(a, b):
+                if area2[t] != 0.0 and u <= hi[t, 0] and lo[t, 1] <= v <= hi[t, 1]:
+                    if k == qs.shape[0]:
+                        qs = np.concatenate((qs, np.empty_like(qs)))
+                        ts = np.concatenate((ts, np.empty_like(ts)))
+                    qs[k], ts[k] = q, t
+                    k += 1
+    return qs[:k], ts[:k]
+
+
+@njit(cache=True)
+def _meeting_kernel(flo, fhi, lo, hi):
+    """(F,) whether face f's box [flo[f], fhi[f]] meets one of the boxes [lo[k], hi[k]] (K, 3)
+    (closed boxes; the boxes' union box first)."""
+    ulo = np.empty(3)
+    uhi = np.empty(3)
+    for a in range(3):
+        ulo[a] = lo[:, a].min()
+        uhi[a] = hi[:, a].max()
+    out = np.zeros(flo.shape[0], dtype=np.bool_)
+    for f in range(flo.shape[0]):
+        if not (flo[f, 0] <= uhi[0] and fhi[f, 0] >= ulo[0] and flo[f, 1] <= uhi[1]
+                and fhi[f, 1] >= ulo[1] and flo[f, 2] <= uhi[2] and fhi[f, 2] >= ulo[2]):
+            continue  # (as numpy's comparisons: a NaN meets nothing)
+        for k in range(lo.shape[0]):
+            if (flo[f, 0] <= hi[k, 0] and fhi[f, 0] >= lo[k, 0] and flo[f, 1] <= hi[k, 1]
+                    and fhi[f, 1] >= lo[k, 1] and flo[f, 2] <= hi[k, 2] and fhi[f, 2] >= lo[k, 2]):
+                out[f] = True
+                break
+    return out
 
 
 @njit(cache=True)

@@ -14,7 +14,9 @@ with ball pivoting on the same object points (time, faces, open edges). Target: 
 grasps in <= 1 s, a table scan in <= 2 s, one core (the default: NUMBA_NUM_THREADS,
 OMP_NUM_THREADS and open3d's thread count set to 1; ``--all-cores`` lifts that). The machine
 may be shared: CPU time is the steadier figure, and a change is best judged by its ratio to a
-baseline run in the same session.
+baseline run in the same session; the machine reference printed before and after the runs
+(``benchmark.machine_reference``: bench_plan's Dijkstra baseline on the generated 5k bottle)
+puts figures from the machine's fast and slow hours in one unit.
 
 ``--scans``: the objects of objects.synthetic.household_objects (waisted and flat bottles, mug, cup,
 pitcher, flat torus, genus 2 and 3), each scanned on its table (scan_object: 3 views
@@ -246,6 +248,23 @@ def main() -> int:
         limit(1)
     if args.cpu:
         P.STEP_CLOCK = time.process_time
+    try:
+        from rope_caging.benchmark import machine_reference
+    except ImportError:  # the pipeline is not there (perception only)
+        machine_reference = None
+    if machine_reference is not None:
+        ref = machine_reference()
+        print(f"machine reference (bench_plan's baseline on the 5k bottle): {ref * 1000:.2f} ms")
+    try:
+        return _run(args)
+    finally:
+        if machine_reference is not None:
+            after = machine_reference()
+            print(f"machine reference after the runs: {after * 1000:.2f} ms (a figure over their "
+                  f"mean, {0.5 * (ref + after) * 1000:.2f} ms, compares across the machine's hours)")
+
+
+def _run(args: argparse.Namespace) -> int:
     if args.table:
         warm, warm_views = make_cloud("bottle", 5000, seed=99)
         P.plan_cloud(warm, camera=warm_views)  # warm-up: imports and numba's compile

@@ -46,6 +46,25 @@ def _baseline(vertices: np.ndarray, faces: np.ndarray, params: Params) -> float:
     return time.perf_counter() - t
 
 
+def machine_reference(runs: int = 15) -> float:
+    """[s] the machine's speed as bench_plan sees it: the median of ``runs`` multi-source
+    Dijkstras (bench_plan's baseline) on the generated 5k-face bottle, to quote figures of other
+    benches (clouds) in the same unit across the shared machine's fast and slow hours."""
+    from .objects import shapes
+
+    mesh = shapes.SHAPES["bottle"](faces_hint=5000)
+    params = Params()
+    surf, _ = prepare_mesh(mesh.vertices, mesh.faces, params)
+    g = edge_graph(surf)
+    src = ground_sources(surf, mesh_up(params), params["ground_tolerance"])
+    out = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        dijkstra(g, directed=False, indices=src, min_only=True)
+        out.append(time.perf_counter() - t)
+    return statistics.median(out)
+
+
 def _timed_plan(vertices: np.ndarray, faces: np.ndarray, params: Params, fast: bool):
     """One plan with the speed-ups on or off (stretch.FAST); returns (plan, process CPU s)."""
     from .mesh import stretch

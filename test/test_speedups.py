@@ -1378,3 +1378,33 @@ def test_prepare_edge_table_paths_are_the_reference(reference):
             assert pm._fan_count(F_, nv) == reference(pm._fan_count, F_, nv)
     pinched = np.vstack([F, G])
     assert pm._fan_count(pinched, 2 * n) == np.count_nonzero(np.bincount(pinched.ravel())) + 1
+
+
+def test_compiled_polygon_test_is_the_crossing_number_test():
+    """soft.all_inside (stretch.FAST) against soft.inside_polygon(...).all(): the same verdict
+    on random and star-shaped polygons, with horizontal edges and points level with vertices,
+    and the expected one inside and outside a square."""
+    from rope_caging.grasp import soft_hand as soft
+
+    rng = np.random.default_rng(17)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert soft.all_inside(np.array([[0.5, 0.5], [0.1, 0.9]]), square)
+    assert not soft.all_inside(np.array([[0.5, 0.5], [1.5, 0.5]]), square)
+    seen = set()
+    for trial in range(3000):
+        k = int(rng.integers(3, 40))
+        if trial % 2:
+            ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+            poly = rng.uniform(0.3, 1.0, (k, 1)) * np.column_stack([np.cos(ang), np.sin(ang)])
+        else:
+            poly = rng.normal(size=(k, 2))
+        poly = np.round(poly, int(rng.integers(1, 4)))  # level edges and shared y values
+        q = rng.normal(scale=0.4, size=(int(rng.integers(1, 12)), 2))
+        if trial % 3 == 0:
+            q = np.vstack([q, poly[rng.integers(k, size=2)] + [0.01, 0.0]])
+        if trial % 5 == 0:
+            q = q[:1] * 0.05
+        want = bool(soft.inside_polygon(q, poly).all())
+        assert soft.all_inside(q, poly) == want, trial
+        seen.add(want)
+    assert seen == {True, False}

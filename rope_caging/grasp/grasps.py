@@ -632,8 +632,9 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
         enc = np.minimum(soft.arc_distance(geom, 1.0, conf.k_cage[live, 0], q[live]).min(axis=1),
                          soft.arc_distance(geom, -1.0, conf.k_cage[live, 1], q[live]).min(axis=1))
         margins["enclosure"][live] = enc - geom.body
+        inside = soft.all_inside if staged else lambda a, b: bool(soft.inside_polygon(a, b).all())
         for i, e in zip(live, enc):
-            if not (e >= geom.body and soft.inside_polygon(q[i], conf.loop[i]).all()):
+            if not (e >= geom.body and inside(q[i], conf.loop[i])):
                 reasons[i] = "not_enclosing"
     cage = ring.cage
     geometric = cage is not None and cage.kind == "geometric" and cage.escape_length is not None

@@ -550,6 +550,14 @@ def inside_polygon(q: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return (np.count_nonzero(straddle & (qx < xc), axis=1) % 2).astype(bool)
 
 
+def all_inside(q: np.ndarray, poly: np.ndarray) -> bool:
+    """``inside_polygon(q, poly).all()``, compiled (``soft_kernels.all_inside_kernel``: the same
+    test point by point, stopping at the first point outside)."""
+    from .soft_kernels import all_inside_kernel
+
+    return bool(all_inside_kernel(np.ascontiguousarray(q, float), np.ascontiguousarray(poly, float)))
+
+
 def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray) -> np.ndarray:
     """(M, 2) distances [m] of the points ``local`` (M, 3, hand coordinates) from the centre-lines
     of the cage fingers and the mount (column 0) and from the region the centre-lines sweep

@@ -443,3 +443,25 @@ def separate_kernel(k: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.nda
         out[i, 0] = k[i, 0] * lo
         out[i, 1] = k[i, 1] * lo
     return out
+
+
+@njit(cache=True)
+def all_inside_kernel(q: np.ndarray, poly: np.ndarray) -> bool:
+    """Whether every 2-D point q (M, 2) lies in the closed polygon poly (k, 2) by
+    ``soft_hand.inside_polygon``'s crossing-number test (the same arithmetic, point by point),
+    stopping at the first point outside."""
+    k = poly.shape[0]
+    for m in range(q.shape[0]):
+        qx, qy = q[m, 0], q[m, 1]
+        crossings = 0
+        for e in range(k):
+            ax, ay = poly[e, 0], poly[e, 1]
+            f = e + 1 if e + 1 < k else 0
+            bx, by = poly[f, 0], poly[f, 1]
+            if (ay > qy) != (by > qy):
+                dy = by - ay if by != ay else 1.0
+                if qx < ax + (qy - ay) * (bx - ax) / dy:
+                    crossings += 1
+        if crossings % 2 == 0:
+            return False
+    return True

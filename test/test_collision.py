@@ -397,6 +397,36 @@ def test_farther_than_only_claims_what_fcl_and_sampled_distances_confirm(name: s
 
 
 @pytest.mark.parametrize("name", sorted(MESHES))
+def test_collides_within_gives_fcls_whole_mesh_verdict(name: str) -> None:
+    """MeshCollider.collides_within (fcl on a BVH of only the faces meeting the query's world
+    box) gives fcl's verdict on the whole mesh, for random boxes near the surface (cutting it,
+    grazing it, clear of it) with their world boxes from their corners, and finds contacts."""
+    mesh = MESHES[name]()
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    col = MeshCollider(V, F)
+    whole = MeshCollider(V, F)
+    rng = np.random.default_rng(6)
+    size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    seen = set()
+    for trial in range(200):
+        f = F[rng.integers(len(F))]
+        w = rng.dirichlet(np.ones(3))
+        normal = np.cross(V[f[1]] - V[f[0]], V[f[2]] - V[f[0]])
+        normal /= np.linalg.norm(normal)
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        half = rng.uniform(0.001, 0.02, 3) * size / 0.1
+        reach = float(np.abs(R.T @ normal) @ half)  # the box's extent along the face normal
+        centre = w @ V[f] + normal * reach * rng.choice([0.5, 0.999, 1.0, 1.001, 1.5])
+        corners = centre + (np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1)
+                                      for c in (-1, 1)]) * half) @ R.T
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre))
+        want = fcl.collide(box, whole.object, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+        assert col.collides_within(box, corners.min(axis=0), corners.max(axis=0)) == want, trial
+        seen.add(want)
+    assert seen == {True, False}
+
+
+@pytest.mark.parametrize("name", sorted(MESHES))
 def test_box_distance_and_holds_a_vertex_give_fcls_whole_mesh_answers(name: str) -> None:
     """MeshCollider.box_distance (fcl on only the faces that may be nearest) gives fcl's distance
     to the whole mesh to the bit, for random boxes near and far; holds_a_vertex only claims boxes

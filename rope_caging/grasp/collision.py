@@ -318,6 +318,18 @@ class MeshCollider:
                 obj, self._local_bvh(), self._request, fcl.CollisionResult()) > 0
         return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
 
+    def collides_within(self, obj: fcl.CollisionObject, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """``collides`` for an object inside the world box [lo, hi]: fcl against a BVH of only
+        the faces whose boxes meet that box (grown by the surface tolerance), which holds every
+        face the object can touch. For the few queries no cheaper bound decides (``_collides``
+        of grasps.py): a BVH of tens of faces, not of the whole region."""
+        flo, fhi = self.face_bounds()
+        grow = 1e3 * self._tol
+        sel = np.flatnonzero(_meeting_kernel(flo, fhi, np.asarray(lo, float).reshape(1, 3) - grow,
+                                             np.asarray(hi, float).reshape(1, 3) + grow))
+        return bool(len(sel)) and fcl.collide(obj, _bvh_object(self.vertices, self.faces[sel]),
+                                              self._request, fcl.CollisionResult()) > 0
+
     def contains(self, points: np.ndarray, local: bool = True) -> np.ndarray:
         """(m,) bool: points inside the closed mesh (points on the surface count as inside).
 

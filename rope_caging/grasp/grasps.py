@@ -758,14 +758,16 @@ def _oriented(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
 def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> bool:
     """Whether the hand-coordinate box [lo, hi] of the hand at (pg, R) touches the mesh; under
-    stretch.FAST fcl (and the BVH it needs) only where no face is provably clear of the box
-    (``FAR_PAD`` away) and no vertex inside it (the same verdicts)."""
+    stretch.FAST fcl only where no face is provably clear of the box (``FAR_PAD`` away) and no
+    vertex inside it, against a BVH of the faces near the box (the same verdicts)."""
     if stretch.FAST:
         box = _oriented(pg, R, lo, hi)
         if collider.farther_than(*box, 0.0):
             return False
         if collider.holds_a_vertex(*box):
             return True
+        obj, (wlo, whi) = _box_object(slot, pg, R, lo, hi)
+        return collider.collides_within(obj, wlo, whi)
     return collider.collides(*_box_object(slot, pg, R, lo, hi))
 
 

@@ -151,16 +151,16 @@ _FACE_POINTS = 4
 
 
 @njit(cache=True)
-def _run_bound(pts: np.ndarray, h: float, body: float, grow: float, best_cage: float,
+def _run_bound(pts: np.ndarray, h: float, body: float, grow: float,
                roots: np.ndarray, es: np.ndarray, ns: np.ndarray, kc: np.ndarray, L: float,
                mount: np.ndarray, tips: np.ndarray, paths: np.ndarray, blocks: np.ndarray,
                lbs: np.ndarray, slack: np.ndarray, disc: np.ndarray, path_points: int
-               ) -> tuple[bool, bool]:
-    """A run of points (``pts`` (M, 3), or the corners of a triangle that holds them) bounded
-    as a whole by the ball round them (its centre their box's): (whether none of the points the
-    ball holds can be within h + body of the closing region, whether they can neither change
-    the cage minimum ``best_cage``). The centre is tested as a point with h grown by the ball's
-    radius and the path's slack ``grow`` (both distances are 1-Lipschitz)."""
+               ) -> tuple[bool, float]:
+    """Points bounded as a whole by the ball round the points ``pts`` (M, 3: the points, or
+    corners whose hull holds them; its centre their box's): (whether none of the points the
+    ball holds can be within h + body of the closing region, a lower bound [m] of their cage
+    distances). The centre is tested as a point with h grown by the ball's radius and the
+    path's slack ``grow`` (both distances are 1-Lipschitz)."""
     lo0, lo1, lo2 = pts[:, 0].min(), pts[:, 1].min(), pts[:, 2].min()
     o0 = 0.5 * (lo0 + pts[:, 0].max())
     o1 = 0.5 * (lo1 + pts[:, 1].max())
@@ -174,8 +174,7 @@ def _run_bound(pts: np.ndarray, h: float, body: float, grow: float, best_cage: f
     sg = (hg + body) * (1.0 + 1e-9) + 1e-12
     dco, dso = _point(o0, o1, o2, False, hg, body, sg * sg, roots, es, ns, kc, L, mount,
                       tips, paths, blocks, lbs, slack, disc, path_points, True, True)
-    clear = not ((min(dso, dco) - hg) - body < 0.0)
-    return clear, clear and dco * (1.0 - 1e-9) - r - 1e-12 >= best_cage
+    return not ((min(dso, dco) - hg) - body < 0.0), dco * (1.0 - 1e-9) - r - 1e-12
 
 
 @njit(cache=True)
@@ -237,23 +236,40 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
 
 
 @njit(cache=True)
+def _grid_point(tri: np.ndarray, g: int, m: int, i: int, j: int, pt: np.ndarray) -> None:
+    """Point (i / m, j / m) of triangle g's barycentric grid, as ``soft_hand.triangle_samples``
+    computes it (the same operations), into pt."""
+    wi, wj = i / m, j / m
+    w0 = 1.0 - (wi + wj)
+    for a in range(3):
+        pt[a] = w0 * tri[g, 0, a] + wi * tri[g, 1, a] + wj * tri[g, 2, a]
+
+
+_BLOCK_STEPS = 2
+"""Grid steps per block side in ``face_clearance_kernel``: triangles of more steps are bounded
+block by block after the whole (blocks of up to (_BLOCK_STEPS + 1)^2 samples)."""
+
+
+@njit(cache=True)
 def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray, es: np.ndarray,
                           ns: np.ndarray, kc: np.ndarray, L: float, mount: np.ndarray,
                           path_points: int, h: float, body: float, early: bool
                           ) -> tuple[float, bool]:
-    """``clearance_kernel`` (pruned, runs bounded as a whole) on the surface samples of the
-    triangles ``tri`` (F, 3, 3) [hand coordinates], made here instead of read: per triangle its
-    three corners, then, where ``steps`` (F,) m > 1, its barycentric grid (i / m, j / m) for
-    i + j <= m (``soft_hand.triangle_samples``' points, in the same order). Each triangle is first
-    bounded by the ball round its corners, which holds its samples; only a triangle the bound
-    does not settle has its samples made (``_run_bound``: its centre tested as a point with h
-    grown by the ball's radius and the path's slack; the triangle's points skip the sweep test
-    when the centre clears it, and the triangle is skipped when also its cage distance less the
-    radius is no nearer than the minimum so far), and the tip's path is screened by squared
-    distances before it is measured (``_path_beyond``): the same minimum and verdicts as the
-    per-point scan of ``clearance_kernel`` on those samples (with ``early``, another witness may
-    end the scan), to the bit: the samples are interpolated as ``soft_hand.triangle_samples``
-    does, operation for operation."""
+    """``clearance_kernel`` (pruned) on the surface samples of the triangles ``tri`` (F, 3, 3)
+    [hand coordinates], made here instead of read: per triangle its three corners, then, where
+    ``steps`` (F,) m > 1, its barycentric grid (i / m, j / m) for i + j <= m
+    (``soft_hand.triangle_samples``' points, the same operations: the same numbers).
+
+    Branch and bound on the cage distance: each triangle is first bounded by the ball round its
+    corners (``_run_bound``: a lower bound of its samples' cage distances, and whether none of
+    them can be within h + body of the closing region), and the triangles are visited nearest
+    bound first; a triangle whose bound is no nearer than the minimum so far is skipped when
+    its sweep verdict is settled (its ball clears the closing region, or some point already
+    collides); a triangle of more than ``_BLOCK_STEPS`` steps is then bounded block by block of
+    its grid (the ball round a block's four corner grid points holds the block) in the same
+    way. The tip's path is screened by squared distances before it is measured
+    (``_path_beyond``). The same minimum and verdicts as the per-point scan of the samples (with
+    ``early``, another witness may end the scan)."""
     best_cage = np.inf
     hit = False
     safe = (h + body) * (1.0 + 1e-9) + 1e-12
@@ -261,38 +277,60 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
     paths, slack, tips, disc, blocks, lbs = _path_tables(kc, L, path_points)
     grow = max(slack[0], slack[1])
     pt = np.empty(3)
-    for g in range(tri.shape[0]):
+    corners = np.empty((4, 3))
+    nf = tri.shape[0]
+    lower = np.full(nf, -np.inf)
+    clear = np.zeros(nf, dtype=np.bool_)
+    for g in range(nf):
         m = steps[g]
-        count = 3 + ((m + 1) * (m + 2)) // 2 if m > 1 else 3
-        clear = False
-        if tri.shape[0] > 1 and count >= _FACE_POINTS and not hit:
-            clear, skip = _run_bound(tri[g], h, body, grow, best_cage, roots, es, ns, kc, L,
-                                     mount, tips, paths, blocks, lbs, slack, disc, path_points)
-            if skip:
-                continue
-        for s in range(count):
-            if s < 3:
-                pt[0], pt[1], pt[2] = tri[g, s, 0], tri[g, s, 1], tri[g, s, 2]
-            else:
-                # s - 3 enumerates (i, j) with i + j <= m, i the outer index
-                k = s - 3
-                i = 0
-                while k > m - i:
-                    k -= m - i + 1
-                    i += 1
-                wi, wj = i / m, k / m
-                w0 = 1.0 - (wi + wj)
-                for a in range(3):
-                    pt[a] = w0 * tri[g, 0, a] + wi * tri[g, 1, a] + wj * tri[g, 2, a]
-            d_cage, d_sweep = _point(pt[0], pt[1], pt[2], hit or clear, h, body, safe2, roots,
-                                     es, ns, kc, L, mount, tips, paths, blocks, lbs, slack,
-                                     disc, path_points, True, True)
+        if nf > 1 and (3 + ((m + 1) * (m + 2)) // 2 if m > 1 else 3) >= _FACE_POINTS:
+            clear[g], lower[g] = _run_bound(tri[g], h, body, grow, roots, es, ns, kc, L, mount,
+                                            tips, paths, blocks, lbs, slack, disc, path_points)
+    for g in np.argsort(lower):
+        if (clear[g] or hit) and lower[g] >= best_cage:
+            continue
+        m = steps[g]
+        for s in range(3):
+            d_cage, d_sweep = _point(tri[g, s, 0], tri[g, s, 1], tri[g, s, 2], hit or clear[g],
+                                     h, body, safe2, roots, es, ns, kc, L, mount, tips, paths,
+                                     blocks, lbs, slack, disc, path_points, True, True)
             if not hit:
-                d_sweep = d_cage if clear else min(d_sweep, d_cage)
+                d_sweep = d_cage if clear[g] else min(d_sweep, d_cage)
                 hit = (d_sweep - h) - body < 0.0
             best_cage = min(best_cage, d_cage)
             if early and (best_cage - h) - body < 0.0:
                 return best_cage, hit
+        if m <= 1:
+            continue
+        side = _BLOCK_STEPS + 1 if m > _BLOCK_STEPS else m + 1
+        for i0 in range(0, m + 1, side):
+            i1 = min(i0 + side - 1, m)
+            for j0 in range(0, m - i0 + 1, side):
+                j1 = min(j0 + side - 1, m - i0)
+                cl = clear[g]
+                if m > _BLOCK_STEPS:
+                    _grid_point(tri, g, m, i0, j0, corners[0])
+                    _grid_point(tri, g, m, i0, j1, corners[1])
+                    _grid_point(tri, g, m, i1, j0, corners[2])
+                    _grid_point(tri, g, m, i1, j1, corners[3])
+                    cb, lb = _run_bound(corners, h, body, grow, roots, es, ns, kc, L, mount,
+                                        tips, paths, blocks, lbs, slack, disc, path_points)
+                    cl = cl or cb
+                    if (cl or hit) and lb >= best_cage:
+                        continue
+                for i in range(i0, i1 + 1):
+                    for j in range(j0, min(j1, m - i) + 1):
+                        _grid_point(tri, g, m, i, j, pt)
+                        d_cage, d_sweep = _point(pt[0], pt[1], pt[2], hit or cl, h, body, safe2,
+                                                 roots, es, ns, kc, L, mount, tips, paths,
+                                                 blocks, lbs, slack, disc, path_points, True,
+                                                 True)
+                        if not hit:
+                            d_sweep = d_cage if cl else min(d_sweep, d_cage)
+                            hit = (d_sweep - h) - body < 0.0
+                        best_cage = min(best_cage, d_cage)
+                        if early and (best_cage - h) - body < 0.0:
+                            return best_cage, hit
     return best_cage, hit
 
 

@@ -396,17 +396,20 @@ def test_farther_than_only_claims_what_fcl_and_sampled_distances_confirm(name: s
     assert not col.farther_than(V[0], np.eye(3), np.full(3, 0.001), 0.0)  # a box on a vertex
 
 
+def _two_colliders(name: str):
+    """(V, F, a collider under test, another for fcl's whole-mesh answers, the mesh's size [m])."""
+    mesh = MESHES[name]()
+    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    return V, F, MeshCollider(V, F), MeshCollider(V, F), float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
 @pytest.mark.parametrize("name", sorted(MESHES))
 def test_collides_within_gives_fcls_whole_mesh_verdict(name: str) -> None:
     """MeshCollider.collides_within (fcl on a BVH of only the faces meeting the query's world
     box) gives fcl's verdict on the whole mesh, for random boxes near the surface (cutting it,
     grazing it, clear of it) with their world boxes from their corners, and finds contacts."""
-    mesh = MESHES[name]()
-    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
-    col = MeshCollider(V, F)
-    whole = MeshCollider(V, F)
+    V, F, col, whole, size = _two_colliders(name)
     rng = np.random.default_rng(6)
-    size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     seen = set()
     for trial in range(200):
         f = F[rng.integers(len(F))]
@@ -431,12 +434,8 @@ def test_box_distance_and_holds_a_vertex_give_fcls_whole_mesh_answers(name: str)
     """MeshCollider.box_distance (fcl on only the faces that may be nearest) gives fcl's distance
     to the whole mesh to the bit, for random boxes near and far; holds_a_vertex only claims boxes
     that fcl finds in contact with the surface, and claims some (boxes cutting the surface)."""
-    mesh = MESHES[name]()
-    V, F = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
-    col = MeshCollider(V, F)
-    whole = MeshCollider(V, F)
+    V, F, col, whole, size = _two_colliders(name)
     rng = np.random.default_rng(5)
-    size = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     held = 0
     for trial in range(80):
         base = V[rng.integers(len(V))] if trial % 2 else V.mean(axis=0)

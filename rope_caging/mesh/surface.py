@@ -17,6 +17,7 @@ from typing import Any, Callable, Generic, TypeVar, overload
 import numpy as np
 from numba import njit
 
+from ..model import libm
 from ..model.errors import MeshError
 from .grid import FaceGrid, face_grid
 
@@ -231,7 +232,7 @@ def _build_reference(V: np.ndarray, F: np.ndarray) -> Surface:
     for k in range(3):
         a = V[F[:, (k + 1) % 3]] - V[F[:, k]]
         b = V[F[:, (k + 2) % 3]] - V[F[:, k]]
-        corner[:, k] = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+        corner[:, k] = libm.atan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
     vn = np.zeros((nv, 3))
     for k in range(3):
         np.add.at(vn, F[:, k], cross)  # area weighted (|cross| = 2 area)

@@ -248,20 +248,16 @@ def main() -> int:
         limit(1)
     if args.cpu:
         P.STEP_CLOCK = time.process_time
-    try:
-        from rope_caging.benchmark import machine_reference
-    except ImportError:  # the pipeline is not there (perception only)
-        machine_reference = None
-    if machine_reference is not None:
-        ref = machine_reference()
-        print(f"machine reference (bench_plan's baseline on the 5k bottle): {ref * 1000:.2f} ms")
+    from rope_caging.benchmark import machine_reference
+
+    ref = machine_reference()
+    print(f"machine reference (bench_plan's baseline on the 5k bottle): {ref * 1000:.2f} ms")
     try:
         return _run(args)
     finally:
-        if machine_reference is not None:
-            after = machine_reference()
-            print(f"machine reference after the runs: {after * 1000:.2f} ms (a figure over their "
-                  f"mean, {0.5 * (ref + after) * 1000:.2f} ms, compares across the machine's hours)")
+        after = machine_reference()
+        print(f"machine reference after the runs: {after * 1000:.2f} ms (a figure over their "
+              f"mean, {0.5 * (ref + after) * 1000:.2f} ms, compares across the machine's hours)")
 
 
 def _run(args: argparse.Namespace) -> int:

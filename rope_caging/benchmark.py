@@ -37,13 +37,22 @@ def shared_meshes() -> Path:
 SHARED = shared_meshes()
 
 
-def _baseline(vertices: np.ndarray, faces: np.ndarray, params: Params) -> float:
+def _baseline_problem(vertices: np.ndarray, faces: np.ndarray, params: Params):
+    """The baseline's input: the prepared mesh's edge graph and its ground vertices."""
     surf, _ = prepare_mesh(vertices, faces, params)
-    g = edge_graph(surf)
-    src = ground_sources(surf, mesh_up(params), params["ground_tolerance"])
+    return edge_graph(surf), ground_sources(surf, mesh_up(params), params["ground_tolerance"])
+
+
+def _dijkstra_seconds(g, src: np.ndarray) -> float:
+    """[s] one multi-source scipy Dijkstra from ``src`` over the edge graph ``g``."""
     t = time.perf_counter()
     dijkstra(g, directed=False, indices=src, min_only=True)
     return time.perf_counter() - t
+
+
+def _baseline(vertices: np.ndarray, faces: np.ndarray, params: Params) -> float:
+    """[s] the baseline on this mesh: one multi-source Dijkstra from the ground."""
+    return _dijkstra_seconds(*_baseline_problem(vertices, faces, params))
 
 
 def machine_reference(runs: int = 15) -> float:
@@ -53,16 +62,8 @@ def machine_reference(runs: int = 15) -> float:
     from .objects import shapes
 
     mesh = shapes.SHAPES["bottle"](faces_hint=5000)
-    params = Params()
-    surf, _ = prepare_mesh(mesh.vertices, mesh.faces, params)
-    g = edge_graph(surf)
-    src = ground_sources(surf, mesh_up(params), params["ground_tolerance"])
-    out = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        dijkstra(g, directed=False, indices=src, min_only=True)
-        out.append(time.perf_counter() - t)
-    return statistics.median(out)
+    g, src = _baseline_problem(mesh.vertices, mesh.faces, Params())
+    return statistics.median([_dijkstra_seconds(g, src) for _ in range(runs)])
 
 
 def _timed_plan(vertices: np.ndarray, faces: np.ndarray, params: Params, fast: bool):

@@ -62,15 +62,22 @@ class _RayGrid:
     tri: np.ndarray  # triangle indices per cell
 
 
+def _frame_triangles(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float]
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The triangles in the ray frame of rotation vector ``rotvec``: (its rotation, the corners
+    (F, 3, 3) in the frame, their (u, v) = the last two coordinates (F, 3, 2), twice the
+    projected triangles' signed areas (F,))."""
+    rot = Rotation.from_rotvec(rotvec).as_matrix()
+    t = (vertices @ rot.T)[faces]
+    uv = t[:, :, 1:]
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    return rot, t, uv, e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+
+
 def _build_grid(vertices: np.ndarray, faces: np.ndarray, rotvec: tuple[float, float, float]
                 ) -> _RayGrid:
     """The ray grid of the mesh's triangles in the frame of rotation vector ``rotvec``."""
-    rot = Rotation.from_rotvec(rotvec).as_matrix()
-    v = vertices @ rot.T
-    t = v[faces]  # (F, 3, 3)
-    uv = t[:, :, 1:]
-    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-    area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    rot, t, uv, area2 = _frame_triangles(vertices, faces, rotvec)
     keep = np.flatnonzero(area2 != 0.0)  # edge-on triangles: neighbours decide (and flag) the ray
     if len(faces):
         lo, hi = uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
@@ -305,9 +312,10 @@ class MeshCollider:
                                       self._dist_request, fcl.DistanceResult())), 0.0)
 
     def _faces_meeting(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Indices of the faces whose boxes meet the box [lo, hi]."""
+        """Indices of the faces whose boxes meet the box [lo, hi] (closed boxes)."""
         flo, fhi = self.face_bounds()
-        return np.flatnonzero(np.all((flo <= hi) & (fhi >= lo), axis=1))
+        return np.flatnonzero(_meeting_kernel(flo, fhi, np.asarray(lo, float).reshape(1, 3),
+                                              np.asarray(hi, float).reshape(1, 3)))
 
     def collides(self, obj: fcl.CollisionObject,
                  box: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
@@ -323,10 +331,8 @@ class MeshCollider:
         the faces whose boxes meet that box (grown by the surface tolerance), which holds every
         face the object can touch. For the few queries no cheaper bound decides (``_collides``
         of grasps.py): a BVH of tens of faces, not of the whole region."""
-        flo, fhi = self.face_bounds()
         grow = 1e3 * self._tol
-        sel = np.flatnonzero(_meeting_kernel(flo, fhi, np.asarray(lo, float).reshape(1, 3) - grow,
-                                             np.asarray(hi, float).reshape(1, 3) + grow))
+        sel = self._faces_meeting(np.asarray(lo, float) - grow, np.asarray(hi, float) + grow)
         return bool(len(sel)) and fcl.collide(obj, _bvh_object(self.vertices, self.faces[sel]),
                                               self._request, fcl.CollisionResult()) > 0
 
@@ -361,12 +367,8 @@ class MeshCollider:
         """``_cast`` in frame i without a grid: the (point, triangle) pairs from the triangles'
         projected boxes, each widened by 1e-6 of its size and 1e3 x the surface tolerance."""
         while len(self._frames) <= i:
-            rv = _RAY_FRAMES[len(self._frames)]
-            rot = Rotation.from_rotvec(rv).as_matrix()
-            t = (self.vertices @ rot.T)[self.faces]  # as _build_grid's triangles, to the bit
-            uv = t[:, :, 1:]
-            e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-            area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            rot, t, uv, area2 = _frame_triangles(self.vertices, self.faces,
+                                                 _RAY_FRAMES[len(self._frames)])
             tlo, thi = uv.min(axis=1), uv.max(axis=1)
             pad = 1e-6 * (thi - tlo).max(axis=1) + 1e3 * self._tol
             lo, hi = tlo - pad[:, None], thi + pad[:, None]

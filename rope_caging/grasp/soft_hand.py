@@ -579,6 +579,13 @@ def centre_line_distance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarr
     return out
 
 
+def _mount(geom: SoftGeometry) -> np.ndarray:
+    """The mount as the clearance kernels take it: its extent along the approach, palm face to
+    roots [m] (two values, ascending), and its half-width across it [m]."""
+    a0, a1 = sorted((geom.palm_front, geom.root_depth))
+    return np.array([a0, a1, 0.5 * geom.root_spacing])
+
+
 def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, h: float,
                      prune: bool = True, early: bool = False) -> tuple[float, bool]:
     """(the smallest distance [m] of the points ``local`` (M, 3, hand coordinates) from the cage
@@ -592,8 +599,7 @@ def finger_clearance(geom: SoftGeometry, k_cage: np.ndarray, local: np.ndarray, 
     if len(local) == 0:
         return math.inf, False
     roots, es, ns = _constants(geom)[:3]
-    a0, a1 = sorted((geom.palm_front, geom.root_depth))
-    mount = np.array([a0, a1, 0.5 * geom.root_spacing])
+    mount = _mount(geom)
     from .soft_kernels import clearance_kernel
 
     return clearance_kernel(np.ascontiguousarray(local, float), roots, es, ns,
@@ -610,8 +616,7 @@ def face_clearance(geom: SoftGeometry, k_cage: np.ndarray, tri: np.ndarray, step
     if len(tri) == 0:
         return math.inf, False
     roots, es, ns = _constants(geom)[:3]
-    a0, a1 = sorted((geom.palm_front, geom.root_depth))
-    mount = np.array([a0, a1, 0.5 * geom.root_spacing])
+    mount = _mount(geom)
     from .soft_kernels import face_clearance_kernel
 
     return face_clearance_kernel(np.ascontiguousarray(tri, float),

@@ -146,10 +146,6 @@ def _point(a: float, b: float, c: float, hit: bool, h: float, body: float, safe2
     return d_cage, d_sweep
 
 
-_FACE_POINTS = 4
-"""Triangles with fewer samples than this are not bounded as a whole (``face_clearance_kernel``)."""
-
-
 @njit(cache=True)
 def _run_bound(pts: np.ndarray, h: float, body: float, grow: float,
                roots: np.ndarray, es: np.ndarray, ns: np.ndarray, kc: np.ndarray, L: float,
@@ -236,6 +232,24 @@ def clearance_kernel(local: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: n
 
 
 @njit(cache=True)
+def _visit(x: float, y: float, z: float, settled: bool, hit: bool, best_cage: float, h: float,
+           body: float, safe2: float, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
+           kc: np.ndarray, L: float, mount: np.ndarray, tips: np.ndarray, paths: np.ndarray,
+           blocks: np.ndarray, lbs: np.ndarray, slack: np.ndarray, disc: np.ndarray,
+           path_points: int) -> tuple[bool, float]:
+    """One sample (x, y, z) of ``face_clearance_kernel``: (the sweep verdict so far, the cage
+    minimum so far) after it. ``settled``: its ball showed that no sample of its triangle or
+    block is within h + body of the closing region, so only its cage distance is measured."""
+    d_cage, d_sweep = _point(x, y, z, hit or settled, h, body, safe2, roots, es, ns, kc, L,
+                             mount, tips, paths, blocks, lbs, slack, disc, path_points, True,
+                             True)
+    if not hit:
+        d_sweep = d_cage if settled else min(d_sweep, d_cage)
+        hit = (d_sweep - h) - body < 0.0
+    return hit, min(best_cage, d_cage)
+
+
+@njit(cache=True)
 def _grid_point(tri: np.ndarray, g: int, m: int, i: int, j: int, pt: np.ndarray) -> None:
     """Point (i / m, j / m) of triangle g's barycentric grid, as ``soft_hand.triangle_samples``
     computes it (the same operations), into pt."""
@@ -260,8 +274,8 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
     ``steps`` (F,) m > 1, its barycentric grid (i / m, j / m) for i + j <= m
     (``soft_hand.triangle_samples``' points, the same operations: the same numbers).
 
-    Branch and bound on the cage distance: each triangle is first bounded by the ball round its
-    corners (``_run_bound``: a lower bound of its samples' cage distances, and whether none of
+    Branch and bound on the cage distance: each triangle with a grid (of several triangles) is
+    first bounded by the ball round its corners (``_run_bound``: a lower bound of its samples' cage distances, and whether none of
     them can be within h + body of the closing region), and the triangles are visited nearest
     bound first; a triangle whose bound is no nearer than the minimum so far is skipped when
     its sweep verdict is settled (its ball clears the closing region, or some point already
@@ -282,8 +296,7 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
     lower = np.full(nf, -np.inf)
     clear = np.zeros(nf, dtype=np.bool_)
     for g in range(nf):
-        m = steps[g]
-        if nf > 1 and (3 + ((m + 1) * (m + 2)) // 2 if m > 1 else 3) >= _FACE_POINTS:
+        if nf > 1 and steps[g] > 1:  # three corners alone cost less tested than bounded
             clear[g], lower[g] = _run_bound(tri[g], h, body, grow, roots, es, ns, kc, L, mount,
                                             tips, paths, blocks, lbs, slack, disc, path_points)
     for g in np.argsort(lower):
@@ -291,13 +304,9 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
             continue
         m = steps[g]
         for s in range(3):
-            d_cage, d_sweep = _point(tri[g, s, 0], tri[g, s, 1], tri[g, s, 2], hit or clear[g],
-                                     h, body, safe2, roots, es, ns, kc, L, mount, tips, paths,
-                                     blocks, lbs, slack, disc, path_points, True, True)
-            if not hit:
-                d_sweep = d_cage if clear[g] else min(d_sweep, d_cage)
-                hit = (d_sweep - h) - body < 0.0
-            best_cage = min(best_cage, d_cage)
+            hit, best_cage = _visit(tri[g, s, 0], tri[g, s, 1], tri[g, s, 2], clear[g], hit,
+                                    best_cage, h, body, safe2, roots, es, ns, kc, L, mount,
+                                    tips, paths, blocks, lbs, slack, disc, path_points)
             if early and (best_cage - h) - body < 0.0:
                 return best_cage, hit
         if m <= 1:
@@ -321,14 +330,9 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
                 for i in range(i0, i1 + 1):
                     for j in range(j0, min(j1, m - i) + 1):
                         _grid_point(tri, g, m, i, j, pt)
-                        d_cage, d_sweep = _point(pt[0], pt[1], pt[2], hit or cl, h, body, safe2,
-                                                 roots, es, ns, kc, L, mount, tips, paths,
-                                                 blocks, lbs, slack, disc, path_points, True,
-                                                 True)
-                        if not hit:
-                            d_sweep = d_cage if cl else min(d_sweep, d_cage)
-                            hit = (d_sweep - h) - body < 0.0
-                        best_cage = min(best_cage, d_cage)
+                        hit, best_cage = _visit(pt[0], pt[1], pt[2], cl, hit, best_cage, h, body,
+                                                safe2, roots, es, ns, kc, L, mount, tips, paths,
+                                                blocks, lbs, slack, disc, path_points)
                         if early and (best_cage - h) - body < 0.0:
                             return best_cage, hit
     return best_cage, hit

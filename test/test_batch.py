@@ -145,6 +145,83 @@ def test_which_records_a_rerun_reuses():
     assert not _reusable(None, "k", None, retry=False, pictures=True)
 
 
+class KilledWorker(Exception):
+    """Named as Dask's: the driver tells a dead worker by the exception's type name."""
+
+
+class _Future:
+    def __init__(self, key: str, status: str, result=None, fetch_error=None) -> None:
+        self.key, self.status, self._result, self._fetch_error = key, status, result, fetch_error
+        self.cancelled = False
+
+    def done(self) -> bool:
+        return True
+
+    def result(self, timeout=None):
+        if self._fetch_error is not None:
+            raise self._fetch_error
+        return self._result
+
+    def exception(self):
+        return self._fetch_error
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+
+class ScriptedEngine:
+    """Answers each submission of an input with the next outcome scripted for it."""
+
+    def __init__(self, script: dict[str, list[str]]) -> None:
+        self.script, self.submitted, self.futures = script, [], []
+
+    def submit(self, fn, item, *args):
+        self.submitted.append(item.name)
+        outcome = self.script[item.name].pop(0)
+        row = {"input": str(item.path), "name": item.name, "kind": item.kind, "status": "ok"}
+        fut = {"ok": lambda: _Future(item.name, "finished", {"row": row, "files": {}}),
+               # finished on its worker, which died before the driver fetched the result
+               "lost": lambda: _Future(item.name, "finished", fetch_error=KilledWorker("gone")),
+               "cancelled": lambda: _Future(item.name, "cancelled"),
+               "crash": lambda: _Future(item.name, "error", fetch_error=KilledWorker("died")),
+               }[outcome]()
+        self.futures.append(fut)
+        return fut
+
+    def forget(self, name: str) -> None:
+        pass
+
+    def started(self, name: str):
+        return (0.0, "w1")  # every task had started: only a lost result earns another run
+
+    def processing(self) -> dict:
+        return {}
+
+
+def test_a_result_lost_with_its_worker_is_planned_again(tmp_path):
+    from rope_caging.batch.inputs import InputItem
+    from rope_caging.batch.run import BatchResult, _drive
+
+    script = {"a": ["lost", "ok"], "b": ["cancelled", "ok"], "c": ["lost", "lost"],
+              "d": ["crash"], "e": ["ok"]}
+    items = [InputItem(tmp_path / f"{n}.ply", "mesh", name=n) for n in script]
+    engine = ScriptedEngine({k: list(v) for k, v in script.items()})
+    rows: dict = {}
+    result = BatchResult([])
+    _drive(engine, [(it, f"key-{it.name}", None) for it in items], {}, True, False, False,
+           tmp_path, rows, Progress(len(items), io.StringIO(), tty=False), result)
+    assert sorted(engine.submitted) == ["a", "a", "b", "b", "c", "c", "d", "e"]
+    assert {n: r["status"] for n, r in rows.items()} == {
+        "a": "ok", "b": "ok", "c": "error", "d": "error", "e": "ok"}
+    assert "lost, again" in rows["c"]["error"] and "died while planning" in rows["d"]["error"]
+    assert result.ran == 5
+    for n in script:  # each input's record is on disk, and marks the final outcome
+        rec = json.loads((tmp_path / "items" / n / "record.json").read_text())
+        assert rec["status"] == rows[n]["status"] and rec["key"] == f"key-{n}"
+    # a lost result's future is cancelled, so that Dask does not compute it a second time
+    assert all(f.cancelled for f in engine.futures if f.status == "finished" and f._fetch_error)
+
+
 # ------------------------------------------------------------------------------------------------
 # a real batch on the local engine (inputs that kill their worker: --fault exit | segfault)
 

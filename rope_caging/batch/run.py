@@ -32,6 +32,7 @@ from .report import write_index, write_summary
 
 POLL_S = 0.2  # [s] how often the driver looks at its tasks
 STARTUP_GRACE_S = 300.0  # [s] beyond its timeout, for a task to start on a cold worker
+RESULT_WAIT_S = 60.0  # [s] for a finished task's result to arrive from its worker
 
 
 @dataclass
@@ -214,24 +215,25 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
                     assigned.setdefault(k, now)
         for fut in [f for f in pending if f.done()]:
             item, key, limit = pending.pop(fut)
-            if fut.status == "finished":
-                res = fut.result()
+            res, exc, lost = _outcome(fut)
+            if res is not None:
                 done(item, key, limit, res["row"], res["files"])
-            elif fut.status == "error":
-                started = engine.started(item.name)
-                exc = fut.exception()
-                # a task that died before it started (its worker was being recycled or died
-                # for another task) gets one more try; so does a bystander of a recycled worker
-                collateral = item.name in innocent or (
-                    started is None and type(exc).__name__ == "KilledWorker"
-                    and item.name not in retried)
-                if collateral:
-                    innocent.discard(item.name)
-                    retried.add(item.name)
-                    submit((item, key, limit))
-                    continue
-                done(item, key, limit, _failed_row(item, "error", describe_death(exc),
-                                                   started[1] if started else None), {})
+                continue
+            started = engine.started(item.name)
+            # a task that died before it started (its worker was being recycled or died for
+            # another task) gets one more try; so does a bystander of a recycled worker, and a
+            # task whose result went down with its worker before the driver fetched it
+            collateral = item.name in innocent or (item.name not in retried and (lost or (
+                started is None and type(exc).__name__ == "KilledWorker")))
+            if collateral:
+                innocent.discard(item.name)
+                retried.add(item.name)
+                submit((item, key, limit))
+                continue
+            text = (f"its result was lost, again after one more run: {describe_death(exc)}" if lost
+                    else describe_death(exc))
+            done(item, key, limit, _failed_row(item, "error", text,
+                                               started[1] if started else None), {})
         stuck = {f for f, (it, _k, lim) in pending.items()
                  if lim is not None and engine.started(it.name) is None and str(f.key) in assigned
                  and now - assigned[str(f.key)] > lim + STARTUP_GRACE_S}
@@ -267,6 +269,21 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
         t.join()
     for line in recycle_errors:
         print(f"batch: {line}", file=progress.stream, flush=True)
+
+
+def _outcome(fut: Any) -> tuple[dict[str, Any] | None, BaseException | None, bool]:
+    """(result, exception, lost) of a done task. ``lost``: the task finished but its result, held
+    by its worker until fetched, could not be fetched (that worker died, say running the next
+    input, which crashed), or the scheduler cancelled the task; it deserves another run."""
+    if fut.status == "error":
+        return None, fut.exception(), False
+    if fut.status == "finished":
+        try:
+            return fut.result(timeout=RESULT_WAIT_S), None, False
+        except Exception as exc:  # noqa: BLE001 - any failure to fetch is a lost result
+            fut.cancel()  # dask may be recomputing it; the driver submits it afresh instead
+            return None, exc, True
+    return None, RuntimeError(f"the engine reported the task {fut.status}"), True
 
 
 def _finish(out: Path, result: BatchResult, items: list[InputItem], params: Params,

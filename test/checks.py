@@ -152,15 +152,18 @@ def separates_where(n_vertices: int, faces: np.ndarray, where: list[dict]) -> bo
 
 
 def winding_number(V: np.ndarray, F: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Generalised winding number of a closed mesh at points (1 inside, 0 outside)."""
+    """Generalised winding number of a closed mesh at points (1 inside, 0 outside): the sum of
+    the triangles' solid angles (Van Oosterom & Strackee), by coordinates, 256 points at a time."""
     out = np.empty(len(points))
+    corners = [np.ascontiguousarray(V[F[:, k]].T) for k in range(3)]  # (3 coordinates, faces)
     for s in range(0, len(points), 256):
-        p = points[s:s + 256, None, :]
-        a, b, c = V[F[:, 0]] - p, V[F[:, 1]] - p, V[F[:, 2]] - p
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("ijk,ijk->ij", a, b) * lc
-               + np.einsum("ijk,ijk->ij", b, c) * la + np.einsum("ijk,ijk->ij", c, a) * lb)
+        p = points[s:s + 256]
+        a, b, c = ([q[i][None, :] - p[:, i, None] for i in range(3)] for q in corners)
+        la, lb, lc = (np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]) for x in (a, b, c))
+        det = (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
+               + a[2] * (b[0] * c[1] - b[1] * c[0]))
+        ab, bc, ca = (x[0] * y[0] + x[1] * y[1] + x[2] * y[2] for x, y in ((a, b), (b, c), (c, a)))
+        den = la * lb * lc + ab * lc + bc * la + ca * lb
         out[s:s + 256] = 2 * np.arctan2(det, den).sum(axis=1) / (4 * np.pi)
     return out
 

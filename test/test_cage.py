@@ -46,9 +46,9 @@ def plan(mesh, up=None, **params):
                      up=up, grasps=False)
 
 
-def _section_segments(V, F, normal, s):
-    """Segments where the plane normal . x = s cuts the triangles (numpy, no planner code)."""
-    d = V @ normal - s
+def _section_segments(V, F, d):
+    """Segments where the plane d = 0 cuts the triangles F, d being the signed distance of each
+    vertex from it (numpy, no planner code)."""
     dF = d[F]
     mixed = (dF.min(axis=1) < 0) & (dF.max(axis=1) > 0)
     pts = []
@@ -74,11 +74,18 @@ def route_barrier(mesh, ring_points, side_up: bool, normal, n=300):
     u = np.cross(normal, [1.0, 0, 0] if abs(normal[0]) < 0.9 else [0, 1.0, 0])
     u /= np.linalg.norm(u)
     w = np.cross(normal, u)
-    keep = (V - c) @ axis > 0
+    h = (V - c) @ axis
+    keep = h > 0
     s0, s1 = float(c @ normal), float((V[keep] @ normal).max())
+    # only triangles reaching beyond the ring's plane give section points there (the margin
+    # covers the rounding of points interpolated on an edge); each level looks only at the
+    # triangles whose extent along the normal holds it
+    F = F[h[F].max(axis=1) > -1e-9 * (1.0 + np.abs(V).max())]
+    p = V @ normal
+    lo, hi = p[F].min(axis=1), p[F].max(axis=1)
     best = 0.0
     for s in np.linspace(s0, s1, n)[1:-1]:
-        seg = _section_segments(V, F, normal, s)
+        seg = _section_segments(V, F[(lo < s) & (hi > s)], p - s)
         ha, hb = (seg[:, 0] - c) @ axis, (seg[:, 1] - c) @ axis
         inside = (ha > 0) | (hb > 0)
         seg, ha, hb = seg[inside], ha[inside], hb[inside]

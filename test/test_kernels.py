@@ -85,9 +85,9 @@ def test_the_warm_up_objects_are_closed_solids_on_the_table():
 
 
 # a fresh process (the test process may have planned other objects already): compile ahead
-# (ONLY_TORUS: the warm-up of before, for the check that this test can fail), then plan other
-# objects, the rigid hand and a point cloud, and report every kernel that gained a
-# specialisation
+# (ONLY_TORUS: the warm-up of before, for the check that this test can fail; then the first
+# object alone is enough), then plan other objects, the rigid hand and a point cloud, and report
+# every kernel that gained a specialisation
 COVERAGE = """
 import json, os, sys
 from rope_caging import kernels
@@ -101,8 +101,9 @@ else:
 sigs = lambda: {n: len(d.signatures) for n, d in kernels.dispatchers().items()}
 before = sigs()
 rigid = Params({"gripper.model": "rigid"})
-for shape, params in (("bottle", None), ("mug", None), ("genus2", None), ("chair", None),
-                      ("bottle", rigid), ("torus", rigid)):
+cases = (("bottle", None), ("mug", None), ("genus2", None), ("chair", None), ("bottle", rigid),
+         ("torus", rigid))
+for shape, params in cases[:1] if os.environ.get("ONLY_TORUS") else cases:
     mesh = SHAPES[shape](faces_hint=3000)
     plan = plan_mesh(mesh.vertices, mesh.faces, params)
     assert plan.rings or shape == "chair", shape  # the chair: stretching, no cage
@@ -113,9 +114,10 @@ try:
 except ImportError as exc:  # open3d (the perception extra) or its system library missing
     cloud = str(exc)
 else:
-    plans = plan_cloud(synthetic.scan_object(SHAPES["bottle"]()).points)
-    assert plans and plans[0].rings
-    cloud = "planned"
+    if not os.environ.get("ONLY_TORUS"):
+        plans = plan_cloud(synthetic.scan_object(SHAPES["bottle"]()).points)
+        assert plans and plans[0].rings
+        cloud = "planned"
 grown = {n: (before[n], k) for n, k in sigs().items() if k != before[n]}
 print("COVERAGE " + json.dumps({"before": sum(before.values()), "grown": grown, "cloud": cloud}))
 """

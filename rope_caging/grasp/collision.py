@@ -264,7 +264,7 @@ class MeshCollider:
             if np.isfinite(d):
                 # d is the distance to some faces, so the nearest face is no farther: it meets
                 # the query box grown by d, and a BVH of the faces there answers exactly
-                sel = self._faces_meeting(np.asarray(box[0], float) - d, np.asarray(box[1], float) + d)
+                sel = self.faces_meeting(np.asarray(box[0], float) - d, np.asarray(box[1], float) + d)
                 if 5 * len(sel) <= 3 * len(self.faces) and len(sel):
                     near = _bvh_object(self.vertices, self.faces[sel])
                     return max(float(fcl.distance(obj, near, self._dist_request,
@@ -311,7 +311,7 @@ class MeshCollider:
         return max(float(fcl.distance(obj, _bvh_object(self.vertices, self.faces[near]),
                                       self._dist_request, fcl.DistanceResult())), 0.0)
 
-    def _faces_meeting(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    def faces_meeting(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Indices of the faces whose boxes meet the box [lo, hi] (closed boxes)."""
         flo, fhi = self.face_bounds()
         return np.flatnonzero(_meeting_kernel(flo, fhi, np.asarray(lo, float).reshape(1, 3),
@@ -332,7 +332,7 @@ class MeshCollider:
         face the object can touch. For the few queries no cheaper bound decides (``_collides``
         of grasps.py): a BVH of tens of faces, not of the whole region."""
         grow = 1e3 * self._tol
-        sel = self._faces_meeting(np.asarray(lo, float) - grow, np.asarray(hi, float) + grow)
+        sel = self.faces_meeting(np.asarray(lo, float) - grow, np.asarray(hi, float) + grow)
         return bool(len(sel)) and fcl.collide(obj, _bvh_object(self.vertices, self.faces[sel]),
                                               self._request, fcl.CollisionResult()) > 0
 

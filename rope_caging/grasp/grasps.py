@@ -990,13 +990,11 @@ def plan_soft_grasps(vertices: np.ndarray, faces: np.ndarray, rings: list[Ring],
             collider = collider_for([b]) if pre is None or pre[1] is None else pre[1]
             slo, shi = soft.finger_slab(geom, soft.SAMPLE_SPACING)
             corners = to_world_box(b.position[idx], b.rotation[idx], slo, shi).reshape(-1, 3)
-            lo, hi = corners.min(axis=0), corners.max(axis=0)
-            flo, fhi = collider.face_bounds()
-            near = np.all((flo <= hi) & (fhi >= lo), axis=1)
+            near = collider.faces_meeting(corners.min(axis=0), corners.max(axis=0))
             if not face_samples:
                 face_samples.append(_FingerFaces(collider.vertices, collider.faces,
                                                  soft.SAMPLE_SPACING))
-            samples = (face_samples[0], np.flatnonzero(near))
+            samples = (face_samples[0], near)
             for i, (verdict, extra) in sorted(_soft_checks(collider, geom, b, idx, samples, d).items()):
                 if verdict is None:
                     g = _soft_grasp(b, i, geom, d, up, extra)

@@ -34,7 +34,7 @@ def compile_kernels(tree: str) -> None:
     env.pop("NUMBA_DISABLE_JIT", None)
     env["PYTHONPATH"] = os.pathsep.join([tree] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH")
                                                   else []))
-    print(f"rope_caging: compiling the numba kernels into {tree} (about a minute)", flush=True)
+    print(f"rope_caging: compiling the numba kernels into {tree} (about three minutes of one core)", flush=True)
     run = subprocess.run([sys.executable, "-m", "rope_caging.kernels"], cwd=tree, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = run.stdout.strip().splitlines() or ["(no output)"]

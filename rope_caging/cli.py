@@ -255,7 +255,7 @@ def _compile_notice() -> None:
 
     if kernels_cached() is False:
         print("compiling the numba kernels first (numba's cache has none for these sources, this "
-              "numba and this CPU: about a minute of CPU, once; the install normally does it, "
+              "numba and this CPU: a few minutes of CPU, once; the install normally does it, "
               "`rope-caging compile` does it ahead)", file=sys.stderr, flush=True)
 
 

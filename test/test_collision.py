@@ -1,6 +1,7 @@
 """Collision checking: fcl surface contact, ray-parity containment, and whole-hand verdicts.
 
-Containment is checked against an independent generalised winding number computed here."""
+Containment is checked against an independent generalised winding number (the tests' own
+checks.winding_number)."""
 from __future__ import annotations
 
 import time
@@ -10,24 +11,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from checks import winding_number as winding
 from rope_caging.grasp.collision import MeshCollider, check_hands, query_points
 from rope_caging.grasp.gripper import GripperGeometry, GripperShapes, capsule_object, hands
 from rope_caging.model.params import Params
-
-
-def winding(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Generalised winding number (Van Oosterom-Strackee solid angles), brute force."""
-    tri = vertices[faces]
-    out = np.zeros(len(points))
-    for s in range(0, len(points), 100):
-        q = points[s:s + 100]
-        a, b, c = (tri[None, :, k] - q[:, None] for k in range(3))
-        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-        det = np.einsum("ijk,ijk->ij", a, np.cross(b, c))
-        dot = lambda u, v: np.einsum("ijk,ijk->ij", u, v)  # noqa: E731
-        den = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb
-        out[s:s + 100] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
-    return out
 
 
 def neck_mesh(sections: int = 32) -> trimesh.Trimesh:

@@ -20,6 +20,7 @@ import trimesh
 
 from matplotlib.path import Path as MplPath
 
+from checks import winding_number as winding
 from rope_caging.objects import shapes
 from rope_caging.grasp.grasps import (GraspResult, Support, grasp_candidates, plan_grasps, ring_frames,
                                 sample_ring)
@@ -111,16 +112,6 @@ def seg_dist(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def polyline_dist(q: np.ndarray, pts: np.ndarray) -> float:
     """Distance from one point to the closed polyline ``pts``."""
     return min(float(seg_dist(q[None], a, b)[0]) for a, b in zip(pts, np.roll(pts, -1, axis=0)))
-
-
-def winding(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    tri = vertices[faces]
-    a, b, c = (tri[None, :, k] - points[:, None] for k in range(3))
-    la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-    dot = lambda u, v: np.einsum("ijk,ijk->ij", u, v)  # noqa: E731
-    det = dot(a, np.cross(b, c))
-    den = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb
-    return np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
 
 
 def quat_matrix(q: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from rope_caging.objects import shapes
 from rope_caging.model.params import Params
 from rope_caging.pipeline import plan_mesh
-from test_grasps import winding
+from checks import winding_number as winding
 
 P = Params()
 
@@ -222,7 +222,10 @@ def closer_than(tree: cKDTree, pts: np.ndarray, r: float) -> bool:
     """Whether some surface sample of ``tree`` lies closer than ``r`` to some point of ``pts``:
     the surface samples are looked up in a tree of the points, bounded by ``r`` (the same pairs as
     querying every point against the surface, an order of magnitude faster for dense sweeps)."""
-    d = cKDTree(pts).query(tree.data, distance_upper_bound=r)[0]
+    near = np.all((tree.data >= pts.min(axis=0) - r) & (tree.data <= pts.max(axis=0) + r), axis=1)
+    if not near.any():  # a sample outside the points' box grown by r is farther than r from all
+        return False
+    d = cKDTree(pts).query(tree.data[near], distance_upper_bound=r)[0]
     return bool((d < r).any())
 
 

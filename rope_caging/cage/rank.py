@@ -30,8 +30,10 @@ def inward_normals(surface: Surface, a: np.ndarray, b: np.ndarray, t: np.ndarray
     """Inward unit normals at ring points: vertex normals interpolated along edges."""
     N = surface.vertex_normals
     if stretch.FAST and len(a):
-        return _inward_kernel(np.ascontiguousarray(N, dtype=np.float64), np.asarray(a, np.int64),
-                              np.asarray(b, np.int64), np.asarray(t, np.float64))
+        # contiguous arguments always: one compiled specialisation, whatever the caller slices
+        return _inward_kernel(np.ascontiguousarray(N, dtype=np.float64),
+                              np.ascontiguousarray(a, np.int64), np.ascontiguousarray(b, np.int64),
+                              np.ascontiguousarray(t, np.float64))
     n = np.where((b < 0)[:, None], N[a], (1 - t)[:, None] * N[a] + t[:, None] * N[np.maximum(b, 0)])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     ln[ln == 0] = 1.0

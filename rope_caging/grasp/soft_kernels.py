@@ -274,12 +274,13 @@ def face_clearance_kernel(tri: np.ndarray, steps: np.ndarray, roots: np.ndarray,
     ``steps`` (F,) m > 1, its barycentric grid (i / m, j / m) for i + j <= m
     (``soft_hand.triangle_samples``' points, the same operations: the same numbers).
 
-    Branch and bound on the cage distance: each triangle with a grid (of several triangles) is
-    first bounded by the ball round its corners (``_run_bound``: a lower bound of its samples' cage distances, and whether none of
-    them can be within h + body of the closing region), and the triangles are visited nearest
-    bound first; a triangle whose bound is no nearer than the minimum so far is skipped when
-    its sweep verdict is settled (its ball clears the closing region, or some point already
-    collides); a triangle of more than ``_BLOCK_STEPS`` steps is then bounded block by block of
+    Branch and bound on the cage distance: where there are several triangles, each with more
+    than its corners (m > 1) is first bounded by the ball round its corners (``_run_bound``: a
+    lower bound of its samples' cage distances, and whether none of them can be within
+    h + body of the closing region), and the triangles are visited nearest bound first; a
+    triangle whose bound is no nearer than the minimum so far is skipped when its sweep verdict
+    is settled (its ball clears the closing region, or some point already collides); a
+    triangle of more than ``_BLOCK_STEPS`` steps is then bounded block by block of
     its grid (the ball round a block's four corner grid points holds the block) in the same
     way. The tip's path is screened by squared distances before it is measured
     (``_path_beyond``). The same minimum and verdicts as the per-point scan of the samples (with

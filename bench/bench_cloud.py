@@ -9,8 +9,9 @@
 
 Timing clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 virtual depth cameras
 with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
-are passed, as a calibrated multi-camera rig would. ``--methods`` also compares screened Poisson
-with ball pivoting on the same object points (time, faces, open edges). Target: 20k points ->
+are passed, as a calibrated multi-camera rig would. ``--methods`` also compares the grid Poisson,
+open3d's screened Poisson and ball pivoting on the same object points (time, faces, open edges);
+``--method grid poisson`` plans with each reconstruction, their runs alternating. Target: 20k points ->
 grasps in <= 1 s, a table scan in <= 2 s, one core (the default: NUMBA_NUM_THREADS,
 OMP_NUM_THREADS and open3d's thread count set to 1; ``--all-cores`` lifts that). The machine
 may be shared: CPU time is the steadier figure, and a change is best judged by its ratio to a
@@ -92,30 +93,33 @@ def table_scan(mesh, n_object: int = 20000, noise: float = 0.002, seed: int = 7
     return s.points @ rot.T + shift, s.viewpoints @ rot.T + shift, k
 
 
-def table_scans(objects: list[str], runs: int) -> None:
-    """Time the whole plan of each object's table scan (see --table); CPU seconds, medians."""
+def table_scans(objects: list[str], runs: int, methods: list[str]) -> None:
+    """Time the whole plan of each object's table scan (see --table); CPU seconds, medians. With
+    several reconstruction methods their runs alternate (each run: every method once)."""
     from rope_caging.objects.synthetic import household_objects
 
     table = household_objects()
     P.STEP_CLOCK = time.process_time
-    print(f"{'object':12s} {'points':>7s} {'object':>6s} {'cpu':>6s} {'percep':>6s} "
-          f"{'poisson':>7s} {'faces':>5s} {'g':>2s} {'cages':24s} {'grasps':>6s}  steps (s)")
+    print(f"{'object':12s} {'method':8s} {'points':>7s} {'object':>6s} {'cpu':>6s} {'percep':>6s} "
+          f"{'recon':>6s} {'faces':>5s} {'g':>2s} {'cages':24s} {'grasps':>6s}  steps (s)")
     for name in objects:
         pts, cam, k = table_scan(table[name])
-        rows = []
+        rows: dict[str, list] = {m: [] for m in methods}
         for _ in range(runs):
-            c0 = time.process_time()
-            (plan,) = P.plan_cloud(pts, camera=cam)
-            rows.append((time.process_time() - c0, plan))
-        cpu = statistics.median(r[0] for r in rows)
-        steps = {s[11:]: statistics.median(r[1].timing_s[s] for r in rows)
-                 for s in rows[0][1].timing_s if s.startswith("perception.")}
-        plan = rows[-1][1]
-        cs = " ".join(f"{kd[0]}{1000 * x:.0f}" for kd, x in cages(plan)) or "-"
-        big = " ".join(f"{s} {t:.2f}" for s, t in steps.items() if t >= 0.02)
-        print(f"{name:12s} {len(pts):7d} {k:6d} {cpu:6.2f} {sum(steps.values()):6.2f} "
-              f"{steps.get('reconstruct', 0.0):7.2f} {plan.mesh.faces:5d} {plan.mesh.genus:2d} "
-              f"{cs:24s} {len(plan.grasps):6d}  {big}", flush=True)
+            for m in methods:
+                c0 = time.process_time()
+                (plan,) = P.plan_cloud(pts, {"perception.method": m}, camera=cam)
+                rows[m].append((time.process_time() - c0, plan))
+        for m in methods:
+            cpu = statistics.median(r[0] for r in rows[m])
+            steps = {s[11:]: statistics.median(r[1].timing_s[s] for r in rows[m])
+                     for s in rows[m][0][1].timing_s if s.startswith("perception.")}
+            plan = rows[m][-1][1]
+            cs = " ".join(f"{kd[0]}{1000 * x:.0f}" for kd, x in cages(plan)) or "-"
+            big = " ".join(f"{s} {t:.2f}" for s, t in steps.items() if t >= 0.02)
+            print(f"{name:12s} {m:8s} {len(pts):7d} {k:6d} {cpu:6.2f} {sum(steps.values()):6.2f} "
+                  f"{steps.get('reconstruct', 0.0):6.2f} {plan.mesh.faces:5d} "
+                  f"{plan.mesh.genus:2d} {cs:24s} {len(plan.grasps):6d}  {big}", flush=True)
 
 
 def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool
@@ -135,8 +139,8 @@ def run_once(points: np.ndarray, views: np.ndarray, params: Params, plan: bool
 
 
 def compare_methods(points: np.ndarray, views: np.ndarray, params: Params) -> None:
-    """Poisson vs ball pivoting on the same object points (normals oriented along a spanning
-    tree for both, then smoothed), before the table cut."""
+    """The grid Poisson, open3d's screened Poisson and ball pivoting on the same object points
+    (normals oriented along a spanning tree for all, then smoothed), before the table cut."""
     import trimesh
 
     obj = P.cloud_to_meshes(points, params, camera=views, all_objects=False).objects[0]
@@ -144,13 +148,15 @@ def compare_methods(points: np.ndarray, views: np.ndarray, params: Params) -> No
                                  params["perception.normal_neighbors"])
     pts = P.smooth_points(obj.points, normals, params["perception.smooth_neighbors"])
     spacing = max(params["perception.voxel_size"], 1e-3)
-    for name in ("poisson", "ball_pivoting"):
+    noise, gap = P.cloud_noise(obj.points)
+    extent = float(np.max(np.ptp(obj.points, axis=0)))
+    cell = P.reconstruction_cell(noise, gap, extent, params)
+    for name in ("grid", "poisson", "ball_pivoting"):
         t0 = time.perf_counter()
-        if name == "poisson":
-            noise, gap = P.cloud_noise(obj.points)
-            extent = float(np.max(np.ptp(obj.points, axis=0)))
-            depth = P.poisson_depth(pts, P.reconstruction_cell(noise, gap, extent, params),
-                                    params["perception.poisson_depth"])
+        if name == "grid":
+            vv, ff, _ = P.grid_poisson(pts, normals, cell)
+        elif name == "poisson":
+            depth = P.poisson_depth(pts, cell, params["perception.poisson_depth"])
             vv, ff = P.poisson(pts, normals, depth)
         else:
             vv, ff = P.ball_pivoting(pts, normals, spacing)
@@ -175,8 +181,9 @@ def matched(want: list[tuple[str, float]], got: list[tuple[str, float]]) -> int:
                for kind, length in want)
 
 
-def scans(objects: list[str], noises: list[float], views: list[int]) -> None:
-    """Plan every object's scans and compare them with the plan on its mesh (see --scans)."""
+def scans(objects: list[str], noises: list[float], views: list[int], method: str) -> None:
+    """Plan every object's scans and compare them with the plan on its mesh (see --scans), the
+    scans reconstructed by ``method``."""
     from rope_caging.pipeline import plan_mesh
     from rope_caging.objects.synthetic import household_objects, scan_object
 
@@ -198,7 +205,8 @@ def scans(objects: list[str], noises: list[float], views: list[int]) -> None:
                 camera = scan.viewpoints if nv > 1 else scan.cameras[0].eye
                 t0, c0 = time.perf_counter(), time.process_time()
                 try:
-                    (plan,) = P.plan_cloud(scan.points, camera=camera)
+                    (plan,) = P.plan_cloud(scan.points, {"perception.method": method},
+                                           camera=camera)
                 except Exception as exc:  # a bench reports every failure and goes on
                     totals["failed"] += 1
                     print(f"{name:12s} {true_g:2d} {1000 * noise:5.1f} {nv:5d} FAILED: {exc}")
@@ -220,7 +228,7 @@ def scans(objects: list[str], noises: list[float], views: list[int]) -> None:
                       f"{f'{m}/{len(want)}':>5s} {len(plan.grasps):6d} "
                       f"{plan.input['unobserved']['fraction']:6.2f} {wall:6.2f} {cpu:6.2f}",
                       flush=True)
-    print(f"fused scans: genus right {totals['genus']}/{totals['fused']}, mesh-plan cages matched "
+    print(f"{method}: fused scans: genus right {totals['genus']}/{totals['fused']}, mesh-plan cages matched "
           f"{totals['matched']}/{totals['want']}; topological cages on genus-0 objects: "
           f"{totals['topo0']}; failed to mesh or plan: {totals['failed']}")
 
@@ -238,6 +246,9 @@ def main() -> int:
     ap.add_argument("--shape", default="bottle", choices=sorted(shapes.SHAPES))
     ap.add_argument("--mesh-only", action="store_true", help="skip the planner")
     ap.add_argument("--methods", action="store_true", help="compare Poisson and ball pivoting")
+    ap.add_argument("--method", nargs="+", default=[Params()["perception.method"]],
+                    choices=["grid", "poisson", "ball_pivoting"],
+                    help="perception.method: the reconstruction (several: side by side)")
     ap.add_argument("--cpu", action="store_true",
                     help="time the perception steps in CPU seconds (process time), not wall")
     ap.add_argument("--all-cores", action="store_true",
@@ -264,11 +275,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.table:
         warm, warm_views = make_cloud("bottle", 5000, seed=99)
         P.plan_cloud(warm, camera=warm_views)  # warm-up: imports and numba's compile
-        table_scans(args.objects or ["bottle", "mug", "cup", "pitcher"], args.runs)
+        table_scans(args.objects or ["bottle", "mug", "cup", "pitcher"], args.runs, args.method)
         return 0
     if args.scans:
         from rope_caging.objects.synthetic import household_objects
-        scans(args.objects or list(household_objects()), args.noise, args.views)
+        for method in args.method:
+            scans(args.objects or list(household_objects()), args.noise, args.views, method)
         return 0
     try:
         import rope_caging.pipeline  # noqa: F401
@@ -276,19 +288,24 @@ def _run(args: argparse.Namespace) -> int:
     except ImportError:
         print("note: rope_caging.pipeline is not there: timing the meshing only")
         plan = False
-    params = Params()
-    P.cloud_to_meshes(*make_cloud(args.shape, 5000, seed=99)[:1], params)  # warm-up (imports)
+    params = {m: Params().replace(**{"perception.method": m}) for m in args.method}
+    for m in args.method:  # warm-up (imports)
+        P.cloud_to_meshes(*make_cloud(args.shape, 5000, seed=99)[:1], params[m])
     for n in args.points:
         points, views = make_cloud(args.shape, n)
-        runs = [run_once(points, views, params, plan) for _ in range(args.runs)]
-        keys = [k for k in runs[0] if all(k in r for r in runs)]
-        print(f"{args.shape}, {n} points, median of {args.runs} runs:")
-        for k in keys:
-            med = statistics.median(r[k] for r in runs)
-            unit = "" if k.startswith("count.") else " s"
-            print(f"  {k:28s} {med:8.3f}{unit}")
+        runs = {m: [] for m in args.method}
+        for _ in range(args.runs):  # the methods' runs alternate
+            for m in args.method:
+                runs[m].append(run_once(points, views, params[m], plan))
+        for m in args.method:
+            keys = [k for k in runs[m][0] if all(k in r for r in runs[m])]
+            print(f"{args.shape}, {n} points, {m}, median of {args.runs} runs:")
+            for k in keys:
+                med = statistics.median(r[k] for r in runs[m])
+                unit = "" if k.startswith("count.") else " s"
+                print(f"  {k:28s} {med:8.3f}{unit}")
         if args.methods:
-            compare_methods(points, views, params)
+            compare_methods(points, views, Params())
     return 0
 
 

@@ -129,15 +129,15 @@ rope_caging_node:
       normal_radius: 0.01
       # Normal estimation: at most this many neighbours. (range [3, 1000])
       normal_neighbors: 30
-      # Surface reconstruction: 'poisson' (screened Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and complete; the holes it leaves are closed with fans). (one of poisson, ball_pivoting)
-      method: poisson
+      # Surface reconstruction: 'grid' (Poisson's indicator on a regular grid, its level following the points, marching cubes; closes unseen sides), 'poisson' (open3d's screened Poisson on an octree) or 'ball_pivoting' (only where sampling is dense and complete; the holes it leaves are closed with fans). (one of grid, poisson, ball_pivoting)
+      method: grid
       # Smoothing: each point is moved onto the plane of this many neighbours whose normals agree (0 = off). (range [0, 1000])
       smooth_neighbors: 20
-      # Screened Poisson target cell size: the octree depth is the smallest whose cells are this fine over the object (0 = from the cloud: 1.5 x the larger of its point spacing and its noise) [m]. (range [0.0, 1.0])
+      # Reconstruction cell size: the grid's cells, or for 'poisson' the octree's finest (0 = from the cloud: 1.5 x the larger of its point spacing and its noise) [m]. (range [0.0, 1.0])
       resolution: 0.0
-      # Largest screened Poisson octree depth. (range [5, 12])
+      # Largest screened Poisson octree depth; the reconstruction cell is never finer than the object's extent / 2^depth. (range [5, 12])
       poisson_depth: 9
-      # Trim Poisson vertices whose density is below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks the surface guessed behind a single-view scan. (range [0.0, 0.5])
+      # 'poisson': trim the vertices whose density is below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks the surface guessed behind a single-view scan. (range [0.0, 0.5])
       density_quantile: 0.0
       # Points up to this height above the support plane outline the object's footprint, which is filled to close the bottom [m]. (range [0.0, 1.0])
       bottom_band: 0.01

@@ -125,7 +125,7 @@ def test_bottle_from_three_views_is_a_closed_manifold_with_its_neck(bottle, bott
     for step in ("noise", "normals", "smooth", "bottom", "reconstruct", "cut", "decimate",
                  "check", "topology", "observed"):
         assert obj.steps[step] >= 0.0
-    assert obj.method == "poisson"
+    assert obj.method == Params()["perception.method"] == "grid"
 
 
 def test_mug_from_three_views_keeps_its_handle(mug, mug_scan):

@@ -270,20 +270,23 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-5, max=1.0, section="perception"),
     ParamSpec("perception.normal_neighbors", 30, "Normal estimation: at most this many neighbours.",
               min=3, max=1000, section="perception"),
-    ParamSpec("perception.method", "poisson", "Surface reconstruction: 'poisson' (screened "
-              "Poisson, closes unseen sides) or 'ball_pivoting' (only where sampling is dense and "
-              "complete; the holes it leaves are closed with fans).", choices=("poisson", "ball_pivoting"),
+    ParamSpec("perception.method", "grid", "Surface reconstruction: 'grid' (Poisson's "
+              "indicator on a regular grid, its level following the points, marching cubes; "
+              "closes unseen sides), 'poisson' (open3d's screened Poisson on an octree) or "
+              "'ball_pivoting' (only where sampling is dense and complete; the holes it leaves "
+              "are closed with fans).", choices=("grid", "poisson", "ball_pivoting"),
               section="perception"),
     ParamSpec("perception.smooth_neighbors", 20, "Smoothing: each point is moved onto the plane "
               "of this many neighbours whose normals agree (0 = off).", min=0, max=1000,
               section="perception"),
-    ParamSpec("perception.resolution", 0.0, "Screened Poisson target cell size: the octree "
-              "depth is the smallest whose cells are this fine over the object (0 = from the "
-              "cloud: 1.5 x the larger of its point spacing and its noise) [m].",
+    ParamSpec("perception.resolution", 0.0, "Reconstruction cell size: the grid's cells, or "
+              "for 'poisson' the octree's finest (0 = from the cloud: 1.5 x the larger of its "
+              "point spacing and its noise) [m].",
               min=0.0, max=1.0, section="perception"),
-    ParamSpec("perception.poisson_depth", 9, "Largest screened Poisson octree depth.", min=5,
+    ParamSpec("perception.poisson_depth", 9, "Largest screened Poisson octree depth; the "
+              "reconstruction cell is never finer than the object's extent / 2^depth.", min=5,
               max=12, section="perception"),
-    ParamSpec("perception.density_quantile", 0.0, "Trim Poisson vertices whose density is "
+    ParamSpec("perception.density_quantile", 0.0, "'poisson': trim the vertices whose density is "
               "below this quantile (0 = off); the holes left are closed with fans. 0.02 shrinks "
               "the surface guessed behind a single-view scan.", min=0.0, max=0.5,
               section="perception"),

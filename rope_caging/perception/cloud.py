@@ -5,12 +5,14 @@ the point budget (``perception.max_points``: a seeded random subset), statistica
 removal, support plane (RANSAC; its normal, pointing to the side the camera and the objects are
 on, is ``up`` only when the 'up' parameter / the request's up is zero: a given up wins), plane
 removal, Euclidean clustering (DBSCAN); then per object:
-noise and spacing (cloud_noise: they set the reconstruction cell, and from it the Poisson
-octree's depth and cube),
+noise and spacing (cloud_noise: they set the reconstruction cell: the grid's cells, or the
+Poisson octree's depth and cube),
 normals (PCA, oriented towards the camera that saw each point, else along a spanning tree),
 smoothing (each point moved onto the local quadric of its neighbours on the same side of a thin
 wall; two passes, which keeps thin tubes from shrinking), closing the bottom (the footprint on the table, filled where the object covers it, and the
-walls extended a little below it), screened Poisson (or ball pivoting), the cut at the table
+walls extended a little below it), the reconstruction (perception.method: 'grid', Poisson's
+indicator on a regular grid of the reconstruction cell and its level set, perception.implicit;
+'poisson', open3d's screened Poisson on an octree; or ball pivoting), the cut at the table
 plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
 planner's AGD ground), decimation to a face budget, a check that the result is one closed,
 consistently oriented 2-manifold, the removal of tunnels shorter than the noise allows a handle
@@ -41,6 +43,7 @@ from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
 from ..mesh.topology import find_root
 from ..model.params import UNIT_SCALE, Params, as_params
+from . import implicit
 
 if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage and the pipeline
     from ..grasp.grasps import Support
@@ -48,7 +51,8 @@ if TYPE_CHECKING:  # imported on use: perception loads without the grasp stage a
 
 CLOUD_SUFFIXES = (".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 POISSON_SLACK = 0.1  # a Poisson cell up to 10 % over the reconstruction cell saves a level
-# Poisson's cells are the reconstruction cell, by its cube's scale (poisson_scale): at the
+# the reconstruction's cells (the grid's; the octree's finest, by its cube's scale,
+# poisson_scale) are POISSON_CELL x the reconstruction cell. Measured with the octree: at the
 # depth's power of two they were up to 2 x finer. At 0.8 x the cell (before the short tunnels
 # were removed) the fused scans kept genus right in 23 of 24, at 1.0 in 24 of 24 with the same
 # cages matched (bench_cloud.py --scans) and 0.64 x Poisson's nodes; at 1.2 the cup at 3 mm
@@ -853,6 +857,17 @@ def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
     return _largest_manifold_part(mesh)
 
 
+def grid_poisson(points: np.ndarray, normals: np.ndarray, cell: float
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Poisson's indicator on a regular grid of ``cell`` [m] (coarser if the grid would exceed
+    implicit.MAX_NODES) and its level surface (perception.implicit), the largest piece:
+    (vertices, faces, the cell used)."""
+    cell = implicit.fitting_cell(points, cell)
+    values, origin = implicit.indicator(points, normals, cell)
+    v, f = implicit.largest_part(*implicit.level_surface(values, origin, cell, 0.0))
+    return v, f, cell
+
+
 def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
     """The largest connected part of an open3d mesh, welded, with the faces of edges shared by
     more than two faces removed (the holes this leaves are capped later)."""
@@ -1439,14 +1454,20 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
                                               below, min(cell, spacing * 1.5))
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
     method = p["perception.method"]
+    coarsened: list[str] = []
     with _timed(steps, "reconstruct"):
+        seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
+        fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
         if method == "poisson":
             depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
-            # most normals oriented towards a camera (outliers may come without a viewpoint)
-            seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
-            fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
                            poisson_scale(pts, fine * cell, depth))
+        elif method == "grid":
+            v, f, used = grid_poisson(pts, nrm, fine * cell)
+            if used > 1.001 * fine * cell:
+                coarsened.append(f"reconstructed on {1000 * used:.1f} mm cells instead of "
+                                 f"{1000 * fine * cell:.1f} mm: a finer grid would have more than "
+                                 f"{implicit.MAX_NODES} nodes (set a larger perception.resolution)")
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
     fans = 0
@@ -1461,6 +1482,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
             v[near] -= h[near, None] * plane.normal
     with _timed(steps, "check"):
         v, f, notes = closed_manifold(v, f)
+    notes = coarsened + notes
     if fans:
         notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping could "
                      f"not triangulate (degenerate or crossing themselves), with fans")

@@ -1,0 +1,290 @@
+"""Oriented points -> closed surface on a regular grid: Poisson's indicator and its level set.
+
+The indicator chi solves laplace(chi) = div(V) on the nodes of a grid of cubic cells (Kazhdan,
+Bolitho and Hoppe's Poisson reconstruction, on a regular grid rather than an octree). V is the
+points' normals, each weighted by the area its point stands for, splatted trilinearly onto the
+cell faces between nodes: on that staggered grid the divergence and the 7-point Laplacian fit
+each other. With zero flux through the grid's box, the 7-point Laplacian is diagonal in the
+type-II cosine transform, so the solve is two transforms and a division, exact to rounding.
+
+The surface is where chi equals the mean of chi over the points near by (a Gaussian of
+``LEVEL_SIGMA`` cells): one global level, as the octree method takes, moves the surface into
+thin parts (a handle's tube, where the two sides' smoothed jumps overlap and chi's dip is
+shallower) and removes the thinnest; a level that follows the points keeps them, as the screened
+method's pull towards the points does, at the cost of one blur. It is extracted by marching
+cubes with a case table built from its rule (:func:`_cube_table`), a closed 2-manifold where it
+stays inside the grid. Lengths are in metres, grid quantities in cells.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..model.errors import InputError
+
+PAD = 8  # grid cells beyond the points' box on every side
+AREA_RADIUS = 1.5  # [cells] the reach of the density that sets a point's area
+LEVEL_SIGMA = 3.0  # [cells] the reach of the points' mean that sets the level
+MAX_NODES = 2 ** 23  # grid nodes at most, by default (67 MB a value array; 203^3)
+
+
+def fitting_cell(points: np.ndarray, cell: float, pad: int = PAD,
+                 max_nodes: int = MAX_NODES) -> float:
+    """``cell`` [m], or the smallest coarser cell whose grid has at most ``max_nodes`` nodes."""
+    ext = np.ptp(np.asarray(points, np.float64), axis=0)
+    while np.prod(np.array(grid_shape(points, cell, pad)[1], np.float64)) > max_nodes:
+        # the cube root of the excess, a little more: one or two rounds
+        nodes = np.prod(ext / cell + 2 * pad + 2)
+        cell *= max(1.01, 1.01 * (nodes / max_nodes) ** (1.0 / 3.0))
+    return float(cell)
+
+
+def grid_shape(points: np.ndarray, cell: float, pad: int = PAD
+               ) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """(origin [m], node counts) of the grid of ``cell`` [m] reaching ``pad`` cells beyond the
+    points' box."""
+    lo = points.min(axis=0) - pad * cell
+    n = np.ceil((points.max(axis=0) + pad * cell - lo) / cell).astype(np.int64) + 1
+    return lo, (int(n[0]), int(n[1]), int(n[2]))
+
+
+def interpolation(points: np.ndarray, origin: np.ndarray, cell: float,
+                  shape: tuple[int, int, int]) -> Any:
+    """The sparse (points, nodes) matrix of trilinear interpolation on the grid's nodes
+    ``origin + cell * (i, j, k)`` (flattened in C order); its transpose splats. Points outside
+    the grid take the nearest cell's weights, extrapolated."""
+    from scipy.sparse import csr_matrix  # noqa: PLC0415
+
+    g = (np.asarray(points, np.float64) - origin) / cell
+    i0 = np.minimum(np.maximum(np.floor(g).astype(np.int64), 0), np.array(shape) - 2)
+    f = g - i0
+    sy, sz = shape[1] * shape[2], shape[2]
+    base = i0[:, 0] * sy + i0[:, 1] * sz + i0[:, 2]
+    cols, vals = np.empty((len(g), 8), np.int64), np.empty((len(g), 8))
+    for c in range(8):
+        cx, cy, cz = c & 1, c >> 1 & 1, c >> 2 & 1
+        cols[:, c] = base + cx * sy + cy * sz + cz
+        vals[:, c] = ((f[:, 0] if cx else 1.0 - f[:, 0]) * (f[:, 1] if cy else 1.0 - f[:, 1])
+                      * (f[:, 2] if cz else 1.0 - f[:, 2]))
+    return csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, 8 * len(g) + 1, 8)),
+                      shape=(len(g), int(np.prod(shape))))
+
+
+def point_area(points: np.ndarray, normals: np.ndarray, radius: float) -> np.ndarray:
+    """Surface area [m^2] each point stands for: the inverse of the density of the points within
+    ``radius`` [m] that face its way, sum_j K(|p_i - p_j|) max(0, n_i . n_j)^2 with
+    K(d) = (1 - d^2 / r^2)^2 over the kernel's integral on a plane (pi r^2 / 3). Counting only
+    points that face the same way keeps the two sides of a wall thinner than the radius apart
+    (the sparser side, an inner wall seen at a grazing angle, would get too small an area and
+    too small a jump of chi); a kernel of the distances, not of grid positions, gives the same
+    area wherever the surface lies between the grid's nodes."""
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    tree = cKDTree(points)
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d2 = np.einsum("ij,ij->i", points[i] - points[j], points[i] - points[j])
+    k = (1.0 - d2 / radius ** 2) ** 2 * np.maximum(np.einsum("ij,ij->i", normals[i],
+                                                              normals[j]), 0.0) ** 2
+    dens = 1.0 + np.bincount(i, k, len(points)) + np.bincount(j, k, len(points))
+    return np.pi * radius ** 2 / 3.0 / dens
+
+
+def neumann_eigenvalues(shape: tuple[int, int, int]) -> np.ndarray:
+    """The eigenvalues of minus the 7-point Laplacian (cell 1) with zero flux through the box,
+    indexed like the type-II cosine transform's coefficients."""
+    lam = np.zeros(shape)
+    for axis, m in enumerate(shape):
+        e = 2.0 - 2.0 * np.cos(np.pi * np.arange(m) / m)
+        lam = lam + e.reshape([m if a == axis else 1 for a in range(3)])
+    return lam
+
+
+def solve_neumann(rhs: np.ndarray) -> np.ndarray:
+    """x with -laplace(x) = rhs (7 points, cell 1, zero flux through the box) and mean 0;
+    ``rhs`` must sum to zero (the constant is the Laplacian's null space)."""
+    from scipy import fft  # noqa: PLC0415
+
+    r = fft.dctn(rhs, type=2, workers=1)
+    lam = neumann_eigenvalues(rhs.shape)
+    lam[0, 0, 0] = 1.0
+    r /= lam
+    r[0, 0, 0] = 0.0
+    return fft.idctn(r, type=2, workers=1)
+
+
+def indicator(points: np.ndarray, normals: np.ndarray, cell: float, pad: int = PAD,
+              sigma: float = LEVEL_SIGMA) -> tuple[np.ndarray, np.ndarray]:
+    """Poisson's indicator of the solid bounded by oriented ``points`` [m] (unit normals
+    pointing out) on the grid of ``cell`` [m] reaching ``pad`` cells beyond them, minus its
+    level: (values, origin) with the nodes at ``origin + cell * (i, j, k)``, negative inside.
+    The level is the area-weighted mean of chi at the points within a Gaussian of ``sigma``
+    cells (tending to the global mean where no point is near). InputError if the grid would exceed
+    ``MAX_NODES``."""
+    from scipy.ndimage import gaussian_filter  # noqa: PLC0415
+
+    p = np.asarray(points, np.float64)
+    n = np.asarray(normals, np.float64)
+    origin, shape = grid_shape(p, cell, pad)
+    if np.prod(np.array(shape, np.float64)) > MAX_NODES:
+        raise InputError(f"the reconstruction grid would have {shape[0]} x {shape[1]} x "
+                         f"{shape[2]} nodes (cells of {1000 * cell:.2f} mm over an object of "
+                         f"{np.round(1000 * np.ptp(p, axis=0)).astype(int).tolist()} mm), more "
+                         f"than {MAX_NODES}: set a larger perception.resolution")
+    S = interpolation(p, origin, cell, shape)
+    area = point_area(p, n, AREA_RADIUS * cell) / cell ** 2  # [cells^2]
+    div = np.zeros(shape)
+    for axis in range(3):
+        # V's axis component on the faces between nodes i and i + 1 along the axis
+        half = np.zeros(3)
+        half[axis] = 0.5 * cell
+        fshape = tuple(m - 1 if a == axis else m for a, m in enumerate(shape))
+        flux = (interpolation(p, origin + half, cell, fshape).T @ (area * n[:, axis])
+                ).reshape(fshape)
+        lead = tuple(slice(1, None) if a == axis else slice(None) for a in range(3))
+        trail = tuple(slice(None, -1) if a == axis else slice(None) for a in range(3))
+        div[trail] += flux  # node i: what leaves through face i + 1/2
+        div[lead] -= flux  # node i + 1: what enters through it
+    chi = solve_neumann(-div)  # laplace(chi) = div(V): -laplace(chi) = -div
+    at = S @ chi.reshape(-1)
+    num = gaussian_filter((S.T @ (area * at)).reshape(shape), sigma)
+    den = gaussian_filter((S.T @ area).reshape(shape), sigma)
+    # far from every point (den -> 0) the level blends continuously into the global mean
+    eps = 1e-3 * float(den.max())
+    level = (num + eps * float(np.average(at, weights=area))) / (den + eps)
+    return chi - level, origin
+
+
+# a unit cube's corners (bit 0: x, bit 1: y, bit 2: z), its 12 edges (corner pairs, lower corner
+# first: the edge runs along the axis of the bit they differ in) and its 6 faces (corners in a
+# cycle, outward normal)
+_EDGES = [(c, c | 1 << a) for a in range(3) for c in range(8) if not c >> a & 1]
+_FACES = []
+for _a in range(3):
+    _b, _c = (_a + 1) % 3, (_a + 2) % 3
+    for _side in (0, 1):
+        _base = _side << _a
+        _cyc = [_base, _base | 1 << _b, _base | 1 << _b | 1 << _c, _base | 1 << _c]
+        _FACES.append((_cyc, np.eye(3)[_a] * (1.0 if _side else -1.0)))
+
+
+def _corner_xyz(c: int) -> np.ndarray:
+    return np.array([c & 1, c >> 1 & 1, c >> 2 & 1], np.float64)
+
+
+def _cube_table() -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes' triangles for the 256 inside/outside patterns of a cube's corners (bit k:
+    corner k inside), as cube edges: (256, T, 3) and (256,) counts. Built, not tabulated: on
+    each face the level crosses the edges whose corners disagree; a face with two inside
+    corners across a diagonal keeps them apart (a segment cutting off each), so neighbouring
+    cubes agree on every face. Each segment runs with the inside on one fixed hand, the
+    segments chain into closed loops on the cube's boundary, and each loop becomes a fan."""
+    edge_id = {e: k for k, e in enumerate(_EDGES)}
+
+    def edge(p: int, q: int) -> int:
+        return edge_id[(min(p, q), max(p, q))]
+
+    rows = []
+    for case in range(256):
+        ins = [bool(case >> c & 1) for c in range(8)]
+        nxt: dict[int, int] = {}
+        for cyc, normal in _FACES:
+            segs = []
+            crossing = [i for i in range(4) if ins[cyc[i]] != ins[cyc[(i + 1) % 4]]]
+            if len(crossing) == 2:
+                segs.append((edge(cyc[crossing[0]], cyc[(crossing[0] + 1) % 4]),
+                             edge(cyc[crossing[1]], cyc[(crossing[1] + 1) % 4])))
+            elif len(crossing) == 4:
+                for i in range(4):
+                    if ins[cyc[i]]:
+                        segs.append((edge(cyc[i - 1], cyc[i]), edge(cyc[i], cyc[(i + 1) % 4])))
+            for a, b in segs:
+                pa = 0.5 * sum(_corner_xyz(c) for c in _EDGES[a])
+                pb = 0.5 * sum(_corner_xyz(c) for c in _EDGES[b])
+                # an inside corner of this face next to the segment: on the segment's left
+                # (seen from outside the cube) after orienting
+                corner = next(c for c in cyc if ins[c] and (c in _EDGES[a] or c in _EDGES[b]))
+                left = np.dot(np.cross(normal, pb - pa), _corner_xyz(corner) - pa) > 0
+                a, b = (b, a) if left else (a, b)
+                nxt[a] = b
+        tris = []
+        while nxt:
+            start, loop = next(iter(nxt)), []
+            e = start
+            while True:
+                loop.append(e)
+                e = nxt.pop(e)
+                if e == start:
+                    break
+            tris += [(loop[0], loop[i], loop[i + 1]) for i in range(1, len(loop) - 1)]
+        rows.append(tris)
+    width = max(len(r) for r in rows)
+    table = np.zeros((256, max(width, 1), 3), np.int64)
+    count = np.zeros(256, np.int64)
+    for case, tris in enumerate(rows):
+        count[case] = len(tris)
+        if tris:
+            table[case, :len(tris)] = tris
+    return table, count
+
+
+_CUBE_TRI, _CUBE_COUNT = _cube_table()
+
+
+def level_surface(chi: np.ndarray, origin: np.ndarray, cell: float, level: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The level set chi = level as a triangle mesh (vertices [m] on the grid's edges, faces
+    wound with normals towards larger chi) by marching cubes (:func:`_cube_table`)."""
+    values = np.array(chi, np.float64)
+    # no vertex exactly on a node (two edges' vertices would coincide)
+    values[values == level] = level + 1e-9 * max(float(np.max(np.abs(values - level))), 1e-300)
+    shape = values.shape
+    ins = values < level
+    sy, sz = shape[1] * shape[2], shape[2]
+    case = np.zeros((shape[0] - 1, shape[1] - 1, shape[2] - 1), np.int64)
+    for c in range(8):
+        case |= ins[c & 1:shape[0] - 1 + (c & 1), c >> 1 & 1:shape[1] - 1 + (c >> 1 & 1),
+                    c >> 2 & 1:shape[2] - 1 + (c >> 2 & 1)].astype(np.int64) << c
+    ci, cj, ck = np.nonzero((case > 0) & (case < 255))
+    case = case[ci, cj, ck]
+    base = ci * sy + cj * sz + ck
+    offset = np.array([(c & 1) * sy + (c >> 1 & 1) * sz + (c >> 2 & 1) for c in range(8)])
+    # a grid edge is (its lower node, its axis): key 3 node + axis
+    edge_key = np.array([3 * offset[lo] + (hi ^ lo).bit_length() - 1 for lo, hi in _EDGES])
+    keys = []
+    for t in range(_CUBE_TRI.shape[1]):
+        sel = np.nonzero(_CUBE_COUNT[case] > t)[0]
+        if len(sel):
+            keys.append(3 * base[sel, None] + edge_key[_CUBE_TRI[case[sel], t]])
+    if not keys:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    uniq, faces = np.unique(np.concatenate(keys).reshape(-1), return_inverse=True)
+    faces = faces.reshape(-1, 3)
+    node, axis = uniq // 3, uniq % 3
+    step = np.array([sy, sz, 1])[axis]
+    flat = values.reshape(-1)
+    t = (level - flat[node]) / (flat[node + step] - flat[node])
+    ijk = np.stack([node // sy, node // sz % shape[1], node % sz], axis=1).astype(np.float64)
+    ijk[np.arange(len(node)), axis] += t
+    return origin + cell * ijk, faces
+
+
+def largest_part(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The component of a manifold mesh with the most faces, its vertices renumbered."""
+    from scipy.sparse import coo_matrix  # noqa: PLC0415
+    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
+
+    if len(faces) == 0:
+        return vertices, faces
+    nv = len(vertices)
+    a, b = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
+    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(nv, nv)),
+                                    directed=False)
+    face_label = label[faces[:, 0]]
+    keep = face_label == np.argmax(np.bincount(face_label))
+    f = faces[keep]
+    used = np.zeros(nv, bool)
+    used[f.reshape(-1)] = True
+    new = np.cumsum(used) - 1
+    return vertices[used], new[f]

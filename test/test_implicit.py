@@ -63,20 +63,43 @@ def test_the_neumann_solve_satisfies_the_discrete_equation():
 
 @pytest.mark.parametrize("case", range(256))
 def test_every_cube_case_gives_a_closed_consistently_wound_surface(case):
-    # the cube's corners at the centre of a 4^3 grid of outside nodes; inside corners enclosed
-    values = np.ones((4, 4, 4))
-    for c in range(8):
-        values[1 + (c & 1), 1 + (c >> 1 & 1), 1 + (c >> 2 & 1)] = -1.0 if case >> c & 1 else 1.0
-    v, f = I.level_surface(values, np.zeros(3), 1.0, 0.0)
-    if case == 0:
-        assert len(f) == 0
-        return
-    closed, fans = edge_and_vertex_manifold(f)
-    assert closed and fans
-    assert volume(v, f) > 0  # wound with normals towards larger values: the inside enclosed
-    # each vertex on a grid edge where the values change sign, at the linear crossing (0.5)
-    frac = v - np.floor(v)
-    assert np.all(np.sum(np.isclose(frac, 0.0) | np.isclose(frac, 1.0), axis=1) >= 2)
+    # the cube's corners at the centre of a 4^3 grid of outside nodes, inside corners enclosed;
+    # magnitudes drawn at random, so that ambiguous faces' saddles fall on either side
+    rng = np.random.default_rng(case)
+    for _ in range(6):
+        values = np.ones((4, 4, 4))
+        for c in range(8):
+            m = rng.uniform(0.1, 1.0)
+            values[1 + (c & 1), 1 + (c >> 1 & 1), 1 + (c >> 2 & 1)] = -m if case >> c & 1 else m
+        v, f = I.level_surface(values, np.zeros(3), 1.0, 0.0)
+        if case == 0:
+            assert len(f) == 0
+            return
+        closed, fans = edge_and_vertex_manifold(f)
+        assert closed and fans
+        assert volume(v, f) > 0  # wound with normals towards larger values: the inside enclosed
+        # each vertex on a grid edge (two coordinates whole numbers) where the values change sign
+        whole = np.isclose(v, np.round(v))
+        assert np.all(whole.sum(axis=1) >= 2)
+        ijk = np.floor(v + 1e-12).astype(int)
+        axis = np.argmin(whole, axis=1)
+        lo = values[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+        hi_idx = ijk.copy()
+        hi_idx[np.arange(len(v)), axis] += 1
+        hi = values[hi_idx[:, 0], hi_idx[:, 1], hi_idx[:, 2]]
+        assert np.all(lo * hi < 0)
+
+
+def test_an_ambiguous_face_follows_its_saddle():
+    # two inside corners across a face's diagonal: joined when the bilinear saddle is inside
+    for join in (False, True):
+        values = np.ones((4, 4, 3))
+        a = 0.2 if join else 1.0  # outside corners: small when the insides should join
+        values[1, 1, 1], values[2, 2, 1] = -1.0, -1.0
+        values[1, 2, 1], values[2, 1, 1] = a, a
+        v, f = I.level_surface(values, np.zeros(3), 1.0, 0.0)
+        parts = I.largest_part(v, f)[1]
+        assert (len(parts) == len(f)) == join  # one piece when joined, two otherwise
 
 
 def test_random_fields_give_closed_manifold_level_sets():

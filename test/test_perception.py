@@ -125,7 +125,7 @@ def test_bottle_from_three_views_is_a_closed_manifold_with_its_neck(bottle, bott
     for step in ("noise", "normals", "smooth", "bottom", "reconstruct", "cut", "decimate",
                  "check", "topology", "observed"):
         assert obj.steps[step] >= 0.0
-    assert obj.method == Params()["perception.method"] == "grid"
+    assert obj.method == Params()["perception.method"] == "poisson"
 
 
 def test_mug_from_three_views_keeps_its_handle(mug, mug_scan):
@@ -365,10 +365,13 @@ def fused_scans():
     return {name: scan_object(mesh, 3, noise=0.002, seed=11) for name, mesh in OBJECTS.items()}
 
 
+@pytest.mark.parametrize("method", ["poisson", "grid"])
 @pytest.mark.parametrize("name", sorted(OBJECTS))
-def test_fused_scan_at_2mm_meshes_with_the_true_genus(name, fused_scans):
+def test_fused_scan_at_2mm_meshes_with_the_true_genus(name, method, fused_scans):
     scan = fused_scans[name]
-    res = P.cloud_to_meshes(scan.points, camera=scan.viewpoints, all_objects=False)
+    res = P.cloud_to_meshes(scan.points, {"perception.method": method}, camera=scan.viewpoints,
+                            all_objects=False)
+    assert res.objects[0].method == method
     obj = res.objects[0]
     check_closed_manifold(obj)
     assert euler_genus(obj.vertices, obj.faces) == OBJECTS[name].metadata["genus"]
@@ -431,12 +434,14 @@ def cage_list(plan) -> list[tuple[str, float]]:
             if r.cage is not None and r.cage.kind != "none"]
 
 
+@pytest.mark.parametrize("method", ["poisson", "grid"])
 @pytest.mark.parametrize("name", ["bottle", "mug"])
-def test_scan_plan_finds_the_mesh_plans_cages(name, fused_scans):
+def test_scan_plan_finds_the_mesh_plans_cages(name, method, fused_scans):
     mesh = OBJECTS[name]
     want = cage_list(plan_mesh(mesh.vertices, mesh.faces, grasps=False))
     scan = fused_scans[name]
-    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints, grasps=False)
+    (plan,) = P.plan_cloud(scan.points, {"perception.method": method}, camera=scan.viewpoints,
+                           grasps=False)
     got = cage_list(plan)
     assert want
     for kind, length in want:  # every cage of the mesh plan, same kind, length within 5 %
@@ -467,10 +472,12 @@ def test_scan_plan_grasps_where_the_mesh_plan_does(name, fused_scans):
             assert any(abs(gauss_linking(g.ring_points, c)) > 0.5 for c in core_loops(mesh.metadata))
 
 
+@pytest.mark.parametrize("method", ["poisson", "grid"])
 @pytest.mark.parametrize("name", ["bottle", "flat_bottle"])
-def test_a_genus_0_object_gets_no_topological_cage(name, fused_scans):
+def test_a_genus_0_object_gets_no_topological_cage(name, method, fused_scans):
     scan = fused_scans[name]
-    (plan,) = P.plan_cloud(scan.points, camera=scan.viewpoints, grasps=False)
+    (plan,) = P.plan_cloud(scan.points, {"perception.method": method}, camera=scan.viewpoints,
+                           grasps=False)
     assert all(r.cage is None or r.cage.kind != "topological" for r in plan.rings)
     assert plan.mesh.genus == 0
 

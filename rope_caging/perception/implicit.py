@@ -166,81 +166,115 @@ for _a in range(3):
     for _side in (0, 1):
         _base = _side << _a
         _cyc = [_base, _base | 1 << _b, _base | 1 << _b | 1 << _c, _base | 1 << _c]
-        _FACES.append((_cyc, np.eye(3)[_a] * (1.0 if _side else -1.0)))
+        _FACES.append((_cyc, tuple((1.0 if _side else -1.0) * (k == _a) for k in range(3))))
 
 
-def _corner_xyz(c: int) -> np.ndarray:
-    return np.array([c & 1, c >> 1 & 1, c >> 2 & 1], np.float64)
+_XYZ = [(c & 1, c >> 1 & 1, c >> 2 & 1) for c in range(8)]
+_MID = [tuple(0.5 * (_XYZ[p][k] + _XYZ[q][k]) for k in range(3)) for p, q in _EDGES]
 
 
-def _cube_table() -> tuple[np.ndarray, np.ndarray]:
-    """Marching cubes' triangles for the 256 inside/outside patterns of a cube's corners (bit k:
-    corner k inside), as cube edges: (256, T, 3) and (256,) counts. Built, not tabulated: on
-    each face the level crosses the edges whose corners disagree; a face with two inside
-    corners across a diagonal keeps them apart (a segment cutting off each), so neighbouring
-    cubes agree on every face. Each segment runs with the inside on one fixed hand, the
-    segments chain into closed loops on the cube's boundary, and each loop becomes a fan."""
-    edge_id = {e: k for k, e in enumerate(_EDGES)}
+def _cube_loops(case: int, joined: int, edge_id: dict[tuple[int, int], int]) -> list[tuple]:
+    """Triangles (cube edges) of one pattern: ``case`` bit k = corner k inside, ``joined`` bit
+    f = on face f, if its inside corners are diagonal, the level joins them."""
+    ins = [bool(case >> c & 1) for c in range(8)]
 
     def edge(p: int, q: int) -> int:
         return edge_id[(min(p, q), max(p, q))]
 
-    rows = []
+    nxt: dict[int, int] = {}
+    for f, (cyc, normal) in enumerate(_FACES):
+        segs = []
+        crossing = [i for i in range(4) if ins[cyc[i]] != ins[cyc[(i + 1) % 4]]]
+        if len(crossing) == 2:
+            segs.append((edge(cyc[crossing[0]], cyc[(crossing[0] + 1) % 4]),
+                         edge(cyc[crossing[1]], cyc[(crossing[1] + 1) % 4])))
+        elif len(crossing) == 4:  # cut off each corner on the side the saddle is not on
+            cut = (lambda c: not ins[c]) if joined >> f & 1 else (lambda c: ins[c])
+            for i in range(4):
+                if cut(cyc[i]):
+                    segs.append((edge(cyc[i - 1], cyc[i]), edge(cyc[i], cyc[(i + 1) % 4])))
+        for a, b in segs:
+            pa, pb = _MID[a], _MID[b]
+            # an inside corner on the segment's edges: the segment runs with it on the right
+            # (seen from outside the cube), so the loops' fans face the outside
+            corner = _XYZ[next(c for c in _EDGES[a] + _EDGES[b] if ins[c])]
+            d = [pb[k] - pa[k] for k in range(3)]
+            side = sum((normal[(k + 1) % 3] * d[(k + 2) % 3] - normal[(k + 2) % 3]
+                        * d[(k + 1) % 3]) * (corner[k] - pa[k]) for k in range(3))
+            a, b = (b, a) if side > 0 else (a, b)
+            nxt[a] = b
+    tris = []
+    while nxt:
+        start, loop = next(iter(nxt)), []
+        e = start
+        while True:
+            loop.append(e)
+            e = nxt.pop(e)
+            if e == start:
+                break
+        tris += [(loop[0], loop[i], loop[i + 1]) for i in range(1, len(loop) - 1)]
+    return tris
+
+
+def _ambiguous_faces(case: int) -> int:
+    """Bit f set where face f of pattern ``case`` has its inside corners on a diagonal."""
+    bits = 0
+    for f, (cyc, _) in enumerate(_FACES):
+        s = [case >> c & 1 for c in cyc]
+        bits |= (s[0] == s[2] != s[1] == s[3]) << f
+    return bits
+
+
+def _cube_table() -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes' triangles for the 256 inside/outside patterns of a cube's corners (bit k:
+    corner k inside) and, on faces whose inside corners are diagonal, whether the level joins
+    them: row 64 case + joined bits, as cube edges, (16384, T, 3) and counts (16384,). Built,
+    not tabulated: on each face the level crosses the edges whose corners disagree; on an
+    ambiguous face it cuts off the two corners on the side the bilinear saddle is not on (the
+    asymptotic decider: neighbouring cubes see the same face values, so they agree). Each
+    segment runs with the inside on one fixed hand, the segments chain into closed loops on the
+    cube's boundary, and each loop becomes a fan."""
+    edge_id = {e: k for k, e in enumerate(_EDGES)}
+    rows: dict[int, list[tuple]] = {}
     for case in range(256):
-        ins = [bool(case >> c & 1) for c in range(8)]
-        nxt: dict[int, int] = {}
-        for cyc, normal in _FACES:
-            segs = []
-            crossing = [i for i in range(4) if ins[cyc[i]] != ins[cyc[(i + 1) % 4]]]
-            if len(crossing) == 2:
-                segs.append((edge(cyc[crossing[0]], cyc[(crossing[0] + 1) % 4]),
-                             edge(cyc[crossing[1]], cyc[(crossing[1] + 1) % 4])))
-            elif len(crossing) == 4:
-                for i in range(4):
-                    if ins[cyc[i]]:
-                        segs.append((edge(cyc[i - 1], cyc[i]), edge(cyc[i], cyc[(i + 1) % 4])))
-            for a, b in segs:
-                pa = 0.5 * sum(_corner_xyz(c) for c in _EDGES[a])
-                pb = 0.5 * sum(_corner_xyz(c) for c in _EDGES[b])
-                # an inside corner of this face next to the segment: on the segment's left
-                # (seen from outside the cube) after orienting
-                corner = next(c for c in cyc if ins[c] and (c in _EDGES[a] or c in _EDGES[b]))
-                left = np.dot(np.cross(normal, pb - pa), _corner_xyz(corner) - pa) > 0
-                a, b = (b, a) if left else (a, b)
-                nxt[a] = b
-        tris = []
-        while nxt:
-            start, loop = next(iter(nxt)), []
-            e = start
-            while True:
-                loop.append(e)
-                e = nxt.pop(e)
-                if e == start:
-                    break
-            tris += [(loop[0], loop[i], loop[i + 1]) for i in range(1, len(loop) - 1)]
-        rows.append(tris)
-    width = max(len(r) for r in rows)
-    table = np.zeros((256, max(width, 1), 3), np.int64)
-    count = np.zeros(256, np.int64)
-    for case, tris in enumerate(rows):
-        count[case] = len(tris)
-        if tris:
-            table[case, :len(tris)] = tris
+        amb = _ambiguous_faces(case)
+        for joined in range(64):
+            if joined & ~amb:
+                continue
+            rows[64 * case + joined] = _cube_loops(case, joined, edge_id)
+    width = max(len(r) for r in rows.values())
+    table = np.zeros((256 * 64, width, 3), np.int64)
+    count = np.zeros(256 * 64, np.int64)
+    for case in range(256):
+        amb = _ambiguous_faces(case)
+        for joined in range(64):
+            tris = rows[64 * case + (joined & amb)]
+            count[64 * case + joined] = len(tris)
+            if tris:
+                table[64 * case + joined, :len(tris)] = tris
     return table, count
 
 
-_CUBE_TRI, _CUBE_COUNT = _cube_table()
+_TABLE: list[tuple[np.ndarray, np.ndarray]] = []  # built on first use
+
+
+def cube_table() -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_cube_table`, built once per process."""
+    if not _TABLE:
+        _TABLE.append(_cube_table())
+    return _TABLE[0]
 
 
 def level_surface(chi: np.ndarray, origin: np.ndarray, cell: float, level: float
                   ) -> tuple[np.ndarray, np.ndarray]:
     """The level set chi = level as a triangle mesh (vertices [m] on the grid's edges, faces
-    wound with normals towards larger chi) by marching cubes (:func:`_cube_table`)."""
-    values = np.array(chi, np.float64)
+    wound with normals towards larger chi) by marching cubes (:func:`_cube_table`; a face's
+    ambiguity decided by its bilinear interpolant's saddle)."""
+    values = np.array(chi, np.float64) - level
     # no vertex exactly on a node (two edges' vertices would coincide)
-    values[values == level] = level + 1e-9 * max(float(np.max(np.abs(values - level))), 1e-300)
+    values[values == 0.0] = 1e-9 * max(float(np.max(np.abs(values))), 1e-300)
     shape = values.shape
-    ins = values < level
+    ins = values < 0.0
     sy, sz = shape[1] * shape[2], shape[2]
     case = np.zeros((shape[0] - 1, shape[1] - 1, shape[2] - 1), np.int64)
     for c in range(8):
@@ -250,21 +284,31 @@ def level_surface(chi: np.ndarray, origin: np.ndarray, cell: float, level: float
     case = case[ci, cj, ck]
     base = ci * sy + cj * sz + ck
     offset = np.array([(c & 1) * sy + (c >> 1 & 1) * sz + (c >> 2 & 1) for c in range(8)])
+    flat = values.reshape(-1)
+    row = 64 * case
+    for f, (cyc, _) in enumerate(_FACES):
+        q = [flat[base + offset[c]] for c in cyc]
+        diag = ((q[0] < 0) == (q[2] < 0)) & ((q[1] < 0) == (q[3] < 0)) & \
+               ((q[0] < 0) != (q[1] < 0))
+        den = np.where(diag, q[0] + q[2] - q[1] - q[3], 1.0)
+        # the bilinear interpolant's saddle value; on the inside: the level joins the insides
+        saddle = (q[0] * q[2] - q[1] * q[3]) / den
+        row |= (diag & (saddle < 0.0)).astype(np.int64) << f
     # a grid edge is (its lower node, its axis): key 3 node + axis
     edge_key = np.array([3 * offset[lo] + (hi ^ lo).bit_length() - 1 for lo, hi in _EDGES])
+    table, count = cube_table()
     keys = []
-    for t in range(_CUBE_TRI.shape[1]):
-        sel = np.nonzero(_CUBE_COUNT[case] > t)[0]
+    for t in range(table.shape[1]):
+        sel = np.nonzero(count[row] > t)[0]
         if len(sel):
-            keys.append(3 * base[sel, None] + edge_key[_CUBE_TRI[case[sel], t]])
+            keys.append(3 * base[sel, None] + edge_key[table[row[sel], t]])
     if not keys:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     uniq, faces = np.unique(np.concatenate(keys).reshape(-1), return_inverse=True)
     faces = faces.reshape(-1, 3)
     node, axis = uniq // 3, uniq % 3
     step = np.array([sy, sz, 1])[axis]
-    flat = values.reshape(-1)
-    t = (level - flat[node]) / (flat[node + step] - flat[node])
+    t = -flat[node] / (flat[node + step] - flat[node])
     ijk = np.stack([node // sy, node // sz % shape[1], node % sz], axis=1).astype(np.float64)
     ijk[np.arange(len(node)), axis] += t
     return origin + cell * ijk, faces

@@ -115,12 +115,12 @@ def solve_neumann(rhs: np.ndarray) -> np.ndarray:
 
 
 def indicator(points: np.ndarray, normals: np.ndarray, cell: float, pad: int = PAD,
-              sigma: float = LEVEL_SIGMA) -> tuple[np.ndarray, np.ndarray]:
+              sigma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Poisson's indicator of the solid bounded by oriented ``points`` [m] (unit normals
     pointing out) on the grid of ``cell`` [m] reaching ``pad`` cells beyond them, minus its
     level: (values, origin) with the nodes at ``origin + cell * (i, j, k)``, negative inside.
     The level is the area-weighted mean of chi at the points within a Gaussian of ``sigma``
-    cells (tending to the global mean where no point is near). InputError if the grid would exceed
+    cells (default LEVEL_SIGMA; tending to the global mean where no point is near). InputError if the grid would exceed
     ``MAX_NODES``."""
     from scipy.ndimage import gaussian_filter  # noqa: PLC0415
 
@@ -148,11 +148,13 @@ def indicator(points: np.ndarray, normals: np.ndarray, cell: float, pad: int = P
         div[lead] -= flux  # node i + 1: what enters through it
     chi = solve_neumann(-div)  # laplace(chi) = div(V): -laplace(chi) = -div
     at = S @ chi.reshape(-1)
+    sigma = LEVEL_SIGMA if sigma is None else sigma
     num = gaussian_filter((S.T @ (area * at)).reshape(shape), sigma)
     den = gaussian_filter((S.T @ area).reshape(shape), sigma)
+    glob = float(np.average(at, weights=area))
     # far from every point (den -> 0) the level blends continuously into the global mean
     eps = 1e-3 * float(den.max())
-    level = (num + eps * float(np.average(at, weights=area))) / (den + eps)
+    level = (num + eps * glob) / (den + eps)
     return chi - level, origin
 
 

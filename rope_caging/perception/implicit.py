@@ -8,10 +8,9 @@ each other. With zero flux through the grid's box, the 7-point Laplacian is diag
 type-II cosine transform, so the solve is two transforms and a division, exact to rounding.
 
 The surface is where chi equals the mean of chi over the points near by (a Gaussian of
-``LEVEL_SIGMA`` cells): one global level, as the octree method takes, moves the surface into
-thin parts (a handle's tube, where the two sides' smoothed jumps overlap and chi's dip is
-shallower) and removes the thinnest; a level that follows the points keeps them, as the screened
-method's pull towards the points does, at the cost of one blur. It is extracted by marching
+``LEVEL_SIGMA`` cells): with one global level, as the octree method takes, noisy scans lose thin
+parts (the scanned cup its handle, at 1 and 2 mm noise); a level that follows the points keeps
+them, as the screened method's pull towards the points does, at the cost of one blur. It is extracted by marching
 cubes with a case table built from its rule (:func:`_cube_table`), a closed 2-manifold where it
 stays inside the grid. Lengths are in metres, grid quantities in cells.
 """

@@ -125,13 +125,16 @@ def test_bottle_from_three_views_is_a_closed_manifold_with_its_neck(bottle, bott
     for step in ("noise", "normals", "smooth", "bottom", "reconstruct", "cut", "decimate",
                  "check", "topology", "observed"):
         assert obj.steps[step] >= 0.0
-    assert obj.method == Params()["perception.method"] == "poisson"
+    assert Params()["perception.method"] == "auto"
+    assert obj.method == "grid"  # no handle: the grid's surface stands
 
 
 def test_mug_from_three_views_keeps_its_handle(mug, mug_scan):
     res = P.cloud_to_meshes(mug_scan.points, camera=mug_scan.viewpoints)
     m = check_closed_manifold(res.objects[0])
     assert genus(m) == 1
+    assert res.objects[0].method == "poisson"  # 'auto': a handle, so the octree's surface
+    assert any("after the grid" in note for note in res.objects[0].messages)
 
 
 @pytest.mark.parametrize("name", ["bottle", "mug"])

@@ -270,12 +270,14 @@ SPECS: tuple[ParamSpec, ...] = (
               min=1e-5, max=1.0, section="perception"),
     ParamSpec("perception.normal_neighbors", 30, "Normal estimation: at most this many neighbours.",
               min=3, max=1000, section="perception"),
-    ParamSpec("perception.method", "poisson", "Surface reconstruction: 'poisson' (open3d's "
-              "screened Poisson on an octree; closes unseen sides), 'grid' (Poisson's indicator "
-              "on a regular grid, its level following the points, marching cubes: about half "
-              "the time, more spurious tunnels at 3 mm noise and in single views) or "
-              "'ball_pivoting' (only where sampling is dense and complete; the holes it leaves "
-              "are closed with fans).", choices=("poisson", "grid", "ball_pivoting"),
+    ParamSpec("perception.method", "auto", "Surface reconstruction: 'grid' (Poisson's "
+              "indicator on a regular grid, its level following the points, marching cubes: a "
+              "fifth of the octree's time, but more spurious tunnels at 3 mm noise and in single "
+              "views), 'poisson' (open3d's screened Poisson on an octree), 'auto' (the grid, "
+              "and 'poisson' again where the grid's surface keeps a handle) or 'ball_pivoting' "
+              "(only where sampling is dense and complete; the holes it leaves are closed with "
+              "fans). All but ball pivoting close unseen sides.",
+              choices=("auto", "grid", "poisson", "ball_pivoting"),
               section="perception"),
     ParamSpec("perception.smooth_neighbors", 20, "Smoothing: each point is moved onto the plane "
               "of this many neighbours whose normals agree (0 = off).", min=0, max=1000,

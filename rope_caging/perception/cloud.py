@@ -106,7 +106,7 @@ class MeshedObject:
     n_points: int
     centroid: np.ndarray  # (3,) of the object's points [m]
     steps: dict[str, float]  # per-object step -> seconds
-    method: str  # "poisson" | "ball_pivoting"
+    method: str  # the reconstruction used: "grid" | "poisson" | "ball_pivoting"
     points: np.ndarray | None = None  # (n, 3) the object's points, for pictures
     messages: list[str] = field(default_factory=list)
     noise: float = 0.0  # [m] estimated depth noise of the points (cloud_noise)
@@ -1430,6 +1430,50 @@ def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
             "tolerance": observed.tolerance, "parts": parts[:5]}
 
 
+def _closed_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fine: float,
+                    spacing: float, plane: Plane | None, p: Params, observed: "Observed",
+                    noise_loop: float, steps: dict[str, float]
+                    ) -> tuple[np.ndarray, np.ndarray, list[str], list["Handle"]]:
+    """Reconstruct by ``method``, cut at the table, decimate, check and remove the short tunnels
+    (mesh_object's steps 'reconstruct' to 'topology', timed into ``steps``): vertices, faces,
+    notes and the handles found."""
+    notes: list[str] = []
+    with _timed(steps, "reconstruct"):
+        if method == "poisson":
+            depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
+            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
+                           poisson_scale(pts, fine * cell, depth))
+        elif method == "grid":
+            v, f, used = grid_poisson(pts, nrm, fine * cell)
+            if used > 1.001 * fine * cell:
+                notes.append(f"reconstructed on {1000 * used:.1f} mm cells instead of "
+                             f"{1000 * fine * cell:.1f} mm: a finer grid would have more than "
+                             f"{implicit.MAX_NODES} nodes (set a larger perception.resolution)")
+        else:
+            v, f = ball_pivoting(pts, nrm, spacing)
+    fans = 0
+    if plane is not None:
+        with _timed(steps, "cut"):
+            v, f, fans = cut_at_plane(v, f, plane)
+    with _timed(steps, "decimate"):
+        v, f = decimate(v, f, p["perception.max_faces"])
+        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
+            h = plane.height(v)
+            near = np.abs(h) < 0.25 * cell
+            v[near] -= h[near, None] * plane.normal
+    with _timed(steps, "check"):
+        v, f, checked = closed_manifold(v, f)
+    notes += checked
+    if fans:
+        notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping could "
+                     f"not triangulate (degenerate or crossing themselves), with fans")
+    handles: list[Handle] = []
+    with _timed(steps, "topology"):
+        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
+            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
+    return v, f, notes, handles
+
+
 def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
                 groups: np.ndarray | None = None, views: np.ndarray | None = None
                 ) -> MeshedObject:
@@ -1453,46 +1497,31 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
             extra_p, extra_n = bottom_closure(pts, normals, plane, p["perception.bottom_band"],
                                               below, min(cell, spacing * 1.5))
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
-    method = p["perception.method"]
-    coarsened: list[str] = []
-    with _timed(steps, "reconstruct"):
-        seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
-        fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
-        if method == "poisson":
-            depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
-            v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
-                           poisson_scale(pts, fine * cell, depth))
-        elif method == "grid":
-            v, f, used = grid_poisson(pts, nrm, fine * cell)
-            if used > 1.001 * fine * cell:
-                coarsened.append(f"reconstructed on {1000 * used:.1f} mm cells instead of "
-                                 f"{1000 * fine * cell:.1f} mm: a finer grid would have more than "
-                                 f"{implicit.MAX_NODES} nodes (set a larger perception.resolution)")
-        else:
-            v, f = ball_pivoting(pts, nrm, spacing)
-    fans = 0
-    if plane is not None:
-        with _timed(steps, "cut"):
-            v, f, fans = cut_at_plane(v, f, plane)
-    with _timed(steps, "decimate"):
-        v, f = decimate(v, f, p["perception.max_faces"])
-        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
-            h = plane.height(v)
-            near = np.abs(h) < 0.25 * cell
-            v[near] -= h[near, None] * plane.normal
-    with _timed(steps, "check"):
-        v, f, notes = closed_manifold(v, f)
-    notes = coarsened + notes
-    if fans:
-        notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping could "
-                     f"not triangulate (degenerate or crossing themselves), with fans")
+    seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
+    fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
     observed = Observed(points, p["perception.observed_distance"] or
                         max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
-    with _timed(steps, "topology"):
-        noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
-        handles: list[Handle] = []
-        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
-            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
+    noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
+    method = p["perception.method"]
+    tried = "grid" if method == "auto" else method
+    try:
+        v, f, notes, handles = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p,
+                                               observed, noise_loop, steps)
+        again = method == "auto" and any(h.status != "removed" for h in handles)
+        why = "its surface has handles"
+    except RopeCagingError as exc:
+        if method != "auto":
+            raise
+        again, why = True, f"it failed ({exc})"
+    if again:
+        # the grid's tunnels are confirmed or not by the screened octree, whose topology is the
+        # more reliable at higher noise (bench_cloud.py --scans); a grid surface with no tunnel
+        # stands (the grid was never seen to lose a handle the octree kept)
+        tried = "poisson"
+        v, f, notes, handles = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p,
+                                               observed, noise_loop, steps)
+        notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
+                        f"auto): {why}")
     removed = [h for h in handles if h.status == "removed"]
     if removed:
         notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "
@@ -1510,7 +1539,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
                      f"{1000 * observed.tolerance:.0f} mm from every point; largest part around "
                      f"{np.round(unseen['parts'][0]['centre'], 3).tolist()} m): no ring through "
                      f"it is certified")
-    return MeshedObject(v, f, len(points), points.mean(axis=0), steps, method, points, notes,
+    return MeshedObject(v, f, len(points), points.mean(axis=0), steps, tried, points, notes,
                         noise, spacing, cell, handles, unseen, observed)
 
 

@@ -247,7 +247,7 @@ def main() -> int:
     ap.add_argument("--mesh-only", action="store_true", help="skip the planner")
     ap.add_argument("--methods", action="store_true", help="compare Poisson and ball pivoting")
     ap.add_argument("--method", nargs="+", default=[Params()["perception.method"]],
-                    choices=["grid", "poisson", "ball_pivoting"],
+                    choices=["auto", "grid", "poisson", "ball_pivoting"],
                     help="perception.method: the reconstruction (several: side by side)")
     ap.add_argument("--cpu", action="store_true",
                     help="time the perception steps in CPU seconds (process time), not wall")

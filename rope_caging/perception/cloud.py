@@ -1432,11 +1432,12 @@ def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
 
 def _closed_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fine: float,
                     spacing: float, plane: Plane | None, p: Params, observed: "Observed",
-                    noise_loop: float, steps: dict[str, float]
-                    ) -> tuple[np.ndarray, np.ndarray, list[str], list["Handle"]]:
+                    noise_loop: float, steps: dict[str, float], sphere_only: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray, list[str], list["Handle"]] | None:
     """Reconstruct by ``method``, cut at the table, decimate, check and remove the short tunnels
     (mesh_object's steps 'reconstruct' to 'topology', timed into ``steps``): vertices, faces,
-    notes and the handles found."""
+    notes and the handles found. ``sphere_only``: None as soon as the cut surface is not a
+    closed genus-0 surface (V - F / 2 != 2)."""
     notes: list[str] = []
     with _timed(steps, "reconstruct"):
         if method == "poisson":
@@ -1455,6 +1456,8 @@ def _closed_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, 
     if plane is not None:
         with _timed(steps, "cut"):
             v, f, fans = cut_at_plane(v, f, plane)
+    if sphere_only and len(np.unique(f)) - len(f) // 2 != 2:
+        return None
     with _timed(steps, "decimate"):
         v, f = decimate(v, f, p["perception.max_faces"])
         if plane is not None:  # the cap's vertices, moved off the plane by the decimation
@@ -1505,23 +1508,23 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     method = p["perception.method"]
     tried = "grid" if method == "auto" else method
     try:
-        v, f, notes, handles = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p,
-                                               observed, noise_loop, steps)
-        again = method == "auto" and any(h.status != "removed" for h in handles)
-        why = "its surface has handles"
+        done = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p, observed,
+                               noise_loop, steps, sphere_only=method == "auto")
+        why = "its surface has a tunnel"
     except RopeCagingError as exc:
         if method != "auto":
             raise
-        again, why = True, f"it failed ({exc})"
-    if again:
-        # the grid's tunnels are confirmed or not by the screened octree, whose topology is the
-        # more reliable at higher noise (bench_cloud.py --scans); a grid surface with no tunnel
+        done, why = None, f"it failed ({exc})"
+    if done is None:
+        # where the grid's surface has a tunnel, the screened octree decides the topology (the
+        # more reliable at higher noise: bench_cloud.py --scans); a grid surface of genus 0
         # stands (the grid was never seen to lose a handle the octree kept)
         tried = "poisson"
-        v, f, notes, handles = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p,
-                                               observed, noise_loop, steps)
-        notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
-                        f"auto): {why}")
+        done = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p, observed,
+                               noise_loop, steps)
+        done[2].insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
+                          f"auto): {why}")
+    v, f, notes, handles = done
     removed = [h for h in handles if h.status == "removed"]
     if removed:
         notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "

@@ -12,7 +12,8 @@ smoothing (each point moved onto the local quadric of its neighbours on the same
 wall; two passes, which keeps thin tubes from shrinking), closing the bottom (the footprint on the table, filled where the object covers it, and the
 walls extended a little below it), the reconstruction (perception.method: 'grid', Poisson's
 indicator on a regular grid of the reconstruction cell and its level set, perception.implicit;
-'poisson', open3d's screened Poisson on an octree; or ball pivoting), the cut at the table
+'poisson', open3d's screened Poisson on an octree; 'auto', the default, the grid's surface where
+it has no tunnel, else the octree's; or ball pivoting), the cut at the table
 plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
 planner's AGD ground), decimation to a face budget, a check that the result is one closed,
 consistently oriented 2-manifold, the removal of tunnels shorter than the noise allows a handle
@@ -1500,6 +1501,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
             extra_p, extra_n = bottom_closure(pts, normals, plane, p["perception.bottom_band"],
                                               below, min(cell, spacing * 1.5))
             pts, nrm = np.vstack([pts, extra_p]), np.vstack([normals, extra_n])
+    # most normals oriented towards a camera (outliers may come without a viewpoint)
     seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
     fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
     observed = Observed(points, p["perception.observed_distance"] or

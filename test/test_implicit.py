@@ -198,3 +198,20 @@ def test_a_grid_too_large_is_coarsened_or_refused():
     assert np.prod(I.grid_shape(p, cell / 1.02)[1]) > 100 ** 3 * 0.9  # not needlessly coarse
     with pytest.raises(InputError, match="perception.resolution"):
         I.indicator(p, n, 0.001)
+
+
+def test_a_radius_holding_many_points_gives_the_same_areas_from_a_subset(monkeypatch):
+    rng = np.random.default_rng(8)
+    p = np.column_stack([rng.uniform(0, 1, (6000, 2)), np.zeros(6000)])
+    n = np.tile([0.0, 0.0, 1.0], (6000, 1))
+    inner = np.all((p[:, :2] > 0.15) & (p[:, :2] < 0.85), axis=1)
+    # the exact density by brute force (code of the test's own), about 600 points in the radius
+    r = 0.18
+    d2 = ((p[inner][:, None, :2] - p[None, :, :2]) ** 2).sum(-1)
+    exact = np.pi * r ** 2 / 3.0 / (np.where(d2 < r * r, (1 - d2 / r ** 2) ** 2, 0.0).sum(1))
+    sub = I.point_area(p, n, r)[inner]  # a weighted random subset: about 128 pairs a point
+    assert abs(np.median(sub / exact) - 1) < 0.05  # no bias
+    assert np.median(np.abs(sub / exact - 1)) < 0.15  # the subset's sampling noise
+    assert np.median(exact) == pytest.approx(1.0 / 6000, rel=0.05)  # area per point
+    monkeypatch.setattr(I, "AREA_NEIGHBOURS", 10 ** 6)  # every pair
+    assert np.allclose(I.point_area(p, n, r)[inner], exact, rtol=1e-9)

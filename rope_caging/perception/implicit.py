@@ -24,6 +24,7 @@ from ..model.errors import InputError
 
 PAD = 8  # grid cells beyond the points' box on every side
 AREA_RADIUS = 1.5  # [cells] the reach of the density that sets a point's area
+AREA_NEIGHBOURS = 128  # pairs a point at most, beyond that a weighted random subset
 LEVEL_SIGMA = 3.0  # [cells] the reach of the points' mean that sets the level
 MAX_NODES = 2 ** 23  # grid nodes at most, by default (67 MB a value array; 203^3)
 
@@ -80,13 +81,30 @@ def point_area(points: np.ndarray, normals: np.ndarray, radius: float) -> np.nda
     area wherever the surface lies between the grid's nodes."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
-    tree = cKDTree(points)
-    pairs = tree.query_pairs(radius, output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d2 = np.einsum("ij,ij->i", points[i] - points[j], points[i] - points[j])
+    p = np.asarray(points, np.float64)
+    n = len(p)
+    tree = cKDTree(p)
+    # where the radius holds many points (a coarse cell over a dense cloud), the others are a
+    # random subset weighted up: an unbiased density with about AREA_NEIGHBOURS pairs a point
+    probe = p[np.random.default_rng(0).choice(n, min(n, 200), replace=False)]
+    held = float(np.mean(tree.query_ball_point(probe, radius, return_length=True)))
+    if held <= 2 * AREA_NEIGHBOURS:
+        pairs = tree.query_pairs(radius, output_type="ndarray")
+        i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1],
+                                                                             pairs[:, 0]])
+        scale = 1.0
+    else:
+        m = max(1, int(n * AREA_NEIGHBOURS / held))
+        ref = np.sort(np.random.default_rng(1).choice(n, m, replace=False))
+        near = tree.sparse_distance_matrix(cKDTree(p[ref]), radius, output_type="ndarray")
+        i, j = near["i"], ref[near["j"]]
+        keep = i != j
+        i, j = i[keep], j[keep]
+        scale = (n - 1) / m
+    d2 = np.einsum("ij,ij->i", p[i] - p[j], p[i] - p[j])
     k = (1.0 - d2 / radius ** 2) ** 2 * np.maximum(np.einsum("ij,ij->i", normals[i],
                                                               normals[j]), 0.0) ** 2
-    dens = 1.0 + np.bincount(i, k, len(points)) + np.bincount(j, k, len(points))
+    dens = 1.0 + scale * np.bincount(i, k, n)
     return np.pi * radius ** 2 / 3.0 / dens
 
 

@@ -9,11 +9,12 @@
 
 Timing clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 virtual depth cameras
 with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
-are passed, as a calibrated multi-camera rig would. ``--methods`` also compares the grid Poisson,
-open3d's screened Poisson and ball pivoting on the same object points (time, faces, open edges);
-``--method grid poisson`` plans with each reconstruction, their runs alternating. Target: 20k points ->
-grasps in <= 1 s, a table scan in <= 2 s, one core (the default: NUMBA_NUM_THREADS,
-OMP_NUM_THREADS and open3d's thread count set to 1; ``--all-cores`` lifts that). The machine
+are passed, as a calibrated multi-camera rig would. ``--methods`` also compares the grid
+Poisson, open3d's screened Poisson and ball pivoting on the same object points (time, faces,
+open edges); ``--method auto poisson`` plans with each reconstruction, their runs alternating.
+Target: 20k points -> grasps in <= 1 s, a table scan in <= 2 s, one core (the default:
+NUMBA_NUM_THREADS, OMP_NUM_THREADS and open3d's thread count set to 1; ``--all-cores`` lifts
+that). The machine
 may be shared: CPU time is the steadier figure, and a change is best judged by its ratio to a
 baseline run in the same session; the machine reference printed before and after the runs
 (``benchmark.machine_reference``: bench_plan's Dijkstra baseline on the generated 5k bottle)
@@ -228,8 +229,8 @@ def scans(objects: list[str], noises: list[float], views: list[int], method: str
                       f"{f'{m}/{len(want)}':>5s} {len(plan.grasps):6d} "
                       f"{plan.input['unobserved']['fraction']:6.2f} {wall:6.2f} {cpu:6.2f}",
                       flush=True)
-    print(f"{method}: fused scans: genus right {totals['genus']}/{totals['fused']}, mesh-plan cages matched "
-          f"{totals['matched']}/{totals['want']}; topological cages on genus-0 objects: "
+    print(f"{method}: fused scans: genus right {totals['genus']}/{totals['fused']}, mesh-plan "
+          f"cages matched {totals['matched']}/{totals['want']}; topological cages on genus-0 objects: "
           f"{totals['topo0']}; failed to mesh or plan: {totals['failed']}")
 
 

@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rope_caging.mesh.prepare import face_components, largest_component
 from rope_caging.model.errors import InputError
 from rope_caging.perception import implicit as I
+
+
+def largest(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return largest_component(v, f, face_components(f, len(v))[1])
 
 
 def neg_laplacian(x: np.ndarray) -> np.ndarray:
@@ -98,8 +103,8 @@ def test_an_ambiguous_face_follows_its_saddle():
         values[1, 1, 1], values[2, 2, 1] = -1.0, -1.0
         values[1, 2, 1], values[2, 1, 1] = a, a
         v, f = I.level_surface(values, np.zeros(3), 1.0, 0.0)
-        parts = I.largest_part(v, f)[1]
-        assert (len(parts) == len(f)) == join  # one piece when joined, two otherwise
+        pieces = face_components(f, len(v))[0]
+        assert pieces == (1 if join else 2)  # one piece when joined, two otherwise
 
 
 def test_random_fields_give_closed_manifold_level_sets():
@@ -145,7 +150,7 @@ def test_oriented_sphere_points_give_the_sphere():
     # negative inside, positive outside (checked at the centre and well outside)
     centre = np.round((np.array([0.3, -0.2, 0.1]) - origin) / cell).astype(int)
     assert values[tuple(centre)] < 0 and values[0, 0, 0] > 0
-    v, f = I.largest_part(*I.level_surface(values, origin, cell, 0.0))
+    v, f = largest(*I.level_surface(values, origin, cell, 0.0))
     assert euler(v, f) == 2 and all(edge_and_vertex_manifold(f))
     radius = np.linalg.norm(v - [0.3, -0.2, 0.1], axis=1)
     assert abs(np.median(radius) - 0.05) < 0.15 * cell  # the level follows the points
@@ -157,7 +162,7 @@ def test_a_thin_tube_keeps_its_radius_and_the_torus_its_hole():
     cell = 0.002
     p, n = torus_points(20000, 0.03, 1.5 * cell)
     values, origin = I.indicator(p, n, cell)
-    v, f = I.largest_part(*I.level_surface(values, origin, cell, 0.0))
+    v, f = largest(*I.level_surface(values, origin, cell, 0.0))
     assert euler(v, f) == 0 and all(edge_and_vertex_manifold(f))
     ring = np.linalg.norm(v[:, :2], axis=1)
     tube = np.hypot(ring - 0.03, v[:, 2])

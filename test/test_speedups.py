@@ -1371,7 +1371,7 @@ def test_prepare_edge_table_paths_are_the_reference(reference):
                  "doubled"):
         V_, F_ = cases[name][0], np.asarray(cases[name][1], np.int64)
         nv = len(V_)
-        for fn in (pm._face_components, pm._euler):
+        for fn in (pm.face_components, pm._euler):
             a, b = fn(F_, nv), reference(fn, F_, nv)
             assert all(np.array_equal(x, y) for x, y in zip(a, b)) if isinstance(a, tuple) else a == b
         if name != "doubled":  # (closed and wound consistently: _fan_count's precondition)

@@ -124,12 +124,12 @@ def _clean(V: np.ndarray, F: np.ndarray, diag: float, params: Params, repairs: d
     if len(F) == 0:
         raise MeshError("no faces left after removing degenerate ones")
 
-    n_comp, labels = _face_components(F, len(V))
+    n_comp, labels = face_components(F, len(V))
     if n_comp > 1:
         if params["component"] == "error":
             raise MeshError(f"mesh has {n_comp} connected components; plan one object at a time")
         repairs["dropped_components"] = n_comp - 1
-    V, F = _largest(V, F, labels)
+    V, F = largest_component(V, F, labels)
     return V, F, n_comp
 
 
@@ -138,12 +138,12 @@ def _split_and_keep_one(V: np.ndarray, F: np.ndarray, params: Params, repairs: d
     """Split pinch vertices; parts that only touched there are then separate components."""
     V, F = _split_pinched_vertices(V, F, repairs)
     if repairs.get("split_vertices"):  # parts that only touched at a vertex are apart now
-        n_split, labels = _face_components(F, len(V))
+        n_split, labels = face_components(F, len(V))
         if n_split > 1:
             if params["component"] == "error":
                 raise MeshError(f"mesh has {n_split} parts touching at single vertices; plan one "
                                 f"object at a time")
-            V, F = _largest(V, F, labels)
+            V, F = largest_component(V, F, labels)
             n_comp += n_split - 1
             repairs["dropped_components"] = repairs.get("dropped_components", 0) + n_split - 1
     return V, F, n_comp
@@ -187,10 +187,10 @@ def _checked_candidate(v: np.ndarray, f: np.ndarray, chi: int, params: Params
     f = f[_unique_faces(f, len(v))]
     if len(f) == 0:
         return None
-    n_comp, labels = _face_components(f, len(v))
+    n_comp, labels = face_components(f, len(v))
     if n_comp != 1:
         return None
-    v, f = _largest(v, f, labels)  # renumbers away unused vertices
+    v, f = largest_component(v, f, labels)  # renumbers away unused vertices
     if _euler(f, len(v)) != chi:
         return None
     rep: dict[str, int] = {}
@@ -291,7 +291,7 @@ def _euler(F: np.ndarray, nv: int) -> int:
     return used - n_edges + len(F)
 
 
-def _largest(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def largest_component(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The component with the largest area, with its vertices renumbered."""
     if not labels.any() and len(F) and F.max() == len(V) - 1 and \
             np.bincount(F.reshape(-1), minlength=len(V)).all():
@@ -439,7 +439,7 @@ def _check_size(diag: float, params: Params) -> None:
                         f"is the mesh in another unit? set --units, or lower min_object_size")
 
 
-def _face_components(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
+def face_components(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
     """Connected components of faces joined through shared vertices (components of the
     vertex graph of the face edges, numbered 0.. in order of their smallest vertex)."""
     if stretch.FAST:

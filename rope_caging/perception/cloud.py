@@ -861,11 +861,15 @@ def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
 def grid_poisson(points: np.ndarray, normals: np.ndarray, cell: float
                  ) -> tuple[np.ndarray, np.ndarray, float]:
     """Poisson's indicator on a regular grid of ``cell`` [m] (coarser if the grid would exceed
-    implicit.MAX_NODES) and its level surface (perception.implicit), the largest piece:
+    implicit.MAX_NODES) and its level surface (perception.implicit), the piece of largest area:
     (vertices, faces, the cell used)."""
+    from ..mesh.prepare import face_components, largest_component  # noqa: PLC0415
+
     cell = implicit.fitting_cell(points, cell)
     values, origin = implicit.indicator(points, normals, cell)
-    v, f = implicit.largest_part(*implicit.level_surface(values, origin, cell, 0.0))
+    v, f = implicit.level_surface(values, origin, cell, 0.0)
+    if len(f):
+        v, f = largest_component(v, f, face_components(f, len(v))[1])
     return v, f, cell
 
 
@@ -1431,14 +1435,11 @@ def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
             "tolerance": observed.tolerance, "parts": parts[:5]}
 
 
-def _closed_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fine: float,
-                    spacing: float, plane: Plane | None, p: Params, observed: "Observed",
-                    noise_loop: float, steps: dict[str, float], sphere_only: bool = False
-                    ) -> tuple[np.ndarray, np.ndarray, list[str], list["Handle"]] | None:
-    """Reconstruct by ``method``, cut at the table, decimate, check and remove the short tunnels
-    (mesh_object's steps 'reconstruct' to 'topology', timed into ``steps``): vertices, faces,
-    notes and the handles found. ``sphere_only``: None as soon as the cut surface is not a
-    closed genus-0 surface (V - F / 2 != 2)."""
+def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fine: float,
+                 spacing: float, plane: Plane | None, p: Params, steps: dict[str, float]
+                 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The surface reconstructed by ``method`` and cut at the table (mesh_object's steps
+    'reconstruct' and 'cut', timed into ``steps``): vertices, faces and notes."""
     notes: list[str] = []
     with _timed(steps, "reconstruct"):
         if method == "poisson":
@@ -1453,29 +1454,13 @@ def _closed_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, 
                              f"{implicit.MAX_NODES} nodes (set a larger perception.resolution)")
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
-    fans = 0
     if plane is not None:
         with _timed(steps, "cut"):
             v, f, fans = cut_at_plane(v, f, plane)
-    if sphere_only and len(np.unique(f)) - len(f) // 2 != 2:
-        return None
-    with _timed(steps, "decimate"):
-        v, f = decimate(v, f, p["perception.max_faces"])
-        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
-            h = plane.height(v)
-            near = np.abs(h) < 0.25 * cell
-            v[near] -= h[near, None] * plane.normal
-    with _timed(steps, "check"):
-        v, f, checked = closed_manifold(v, f)
-    notes += checked
-    if fans:
-        notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping could "
-                     f"not triangulate (degenerate or crossing themselves), with fans")
-    handles: list[Handle] = []
-    with _timed(steps, "topology"):
-        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
-            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
-    return v, f, notes, handles
+        if fans:
+            notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping "
+                         f"could not triangulate (degenerate or crossing themselves), with fans")
+    return v, f, notes
 
 
 def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
@@ -1504,29 +1489,41 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     # most normals oriented towards a camera (outliers may come without a viewpoint)
     seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
     fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
-    observed = Observed(points, p["perception.observed_distance"] or
-                        max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
-    noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
     method = p["perception.method"]
     tried = "grid" if method == "auto" else method
     try:
-        done = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p, observed,
-                               noise_loop, steps, sphere_only=method == "auto")
+        v, f, notes = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
         why = "its surface has a tunnel"
+        again = method == "auto" and len(np.unique(f)) - len(f) // 2 != 2  # not a sphere
     except RopeCagingError as exc:
         if method != "auto":
             raise
-        done, why = None, f"it failed ({exc})"
-    if done is None:
-        # where the grid's surface has a tunnel, the screened octree decides the topology (the
-        # more reliable at higher noise: bench_cloud.py --scans); a grid surface of genus 0
-        # stands (the grid was never seen to lose a handle the octree kept)
+        again, why = True, f"it failed ({exc})"
+    if again:
+        # where the grid's surface has a tunnel (even one the short-tunnel removal would take
+        # out), the screened octree decides the topology: the more reliable at higher noise
+        # (bench_cloud.py --scans); a grid surface of genus 0 stands (the grid was never seen
+        # to lose a handle the octree kept)
         tried = "poisson"
-        done = _closed_surface(tried, pts, nrm, cell, fine, spacing, plane, p, observed,
-                               noise_loop, steps)
-        done[2].insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
-                          f"auto): {why}")
-    v, f, notes, handles = done
+        v, f, notes = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
+        notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
+                        f"auto): {why}")
+    with _timed(steps, "decimate"):
+        v, f = decimate(v, f, p["perception.max_faces"])
+        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
+            h = plane.height(v)
+            near = np.abs(h) < 0.25 * cell
+            v[near] -= h[near, None] * plane.normal
+    with _timed(steps, "check"):
+        v, f, checked = closed_manifold(v, f)
+    notes += checked
+    observed = Observed(points, p["perception.observed_distance"] or
+                        max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
+    noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
+    handles: list[Handle] = []
+    with _timed(steps, "topology"):
+        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
+            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
     removed = [h for h in handles if h.status == "removed"]
     if removed:
         notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "

@@ -10,9 +10,10 @@ type-II cosine transform, so the solve is two transforms and a division, exact t
 The surface is where chi equals the mean of chi over the points near by (a Gaussian of
 ``LEVEL_SIGMA`` cells): with one global level, as the octree method takes, noisy scans lose thin
 parts (the scanned cup its handle, at 1 and 2 mm noise); a level that follows the points keeps
-them, as the screened method's pull towards the points does, at the cost of one blur. It is extracted by marching
-cubes with a case table built from its rule (:func:`_cube_table`), a closed 2-manifold where it
-stays inside the grid. Lengths are in metres, grid quantities in cells.
+them, as the screened method's pull towards the points does, at the cost of one blur. It is
+extracted by marching cubes with a case table built from its rule (:func:`_cube_table`), a
+closed 2-manifold where it stays inside the grid. Lengths are in metres, grid quantities in
+cells.
 """
 from __future__ import annotations
 
@@ -137,8 +138,8 @@ def indicator(points: np.ndarray, normals: np.ndarray, cell: float, pad: int = P
     pointing out) on the grid of ``cell`` [m] reaching ``pad`` cells beyond them, minus its
     level: (values, origin) with the nodes at ``origin + cell * (i, j, k)``, negative inside.
     The level is the area-weighted mean of chi at the points within a Gaussian of ``sigma``
-    cells (default LEVEL_SIGMA; tending to the global mean where no point is near). InputError if the grid would exceed
-    ``MAX_NODES``."""
+    cells (default LEVEL_SIGMA; tending to the global mean where no point is near). InputError
+    if the grid would exceed ``MAX_NODES`` (:func:`fitting_cell` finds a cell that fits)."""
     from scipy.ndimage import gaussian_filter  # noqa: PLC0415
 
     p = np.asarray(points, np.float64)
@@ -254,23 +255,17 @@ def _cube_table() -> tuple[np.ndarray, np.ndarray]:
     segment runs with the inside on one fixed hand, the segments chain into closed loops on the
     cube's boundary, and each loop becomes a fan."""
     edge_id = {e: k for k, e in enumerate(_EDGES)}
-    rows: dict[int, list[tuple]] = {}
+    rows = []
     for case in range(256):
         amb = _ambiguous_faces(case)
-        for joined in range(64):
-            if joined & ~amb:
-                continue
-            rows[64 * case + joined] = _cube_loops(case, joined, edge_id)
-    width = max(len(r) for r in rows.values())
-    table = np.zeros((256 * 64, width, 3), np.int64)
-    count = np.zeros(256 * 64, np.int64)
-    for case in range(256):
-        amb = _ambiguous_faces(case)
-        for joined in range(64):
-            tris = rows[64 * case + (joined & amb)]
-            count[64 * case + joined] = len(tris)
-            if tris:
-                table[64 * case + joined, :len(tris)] = tris
+        # only the ambiguous faces' bits matter: each distinct pattern is built once
+        built = {j: _cube_loops(case, j, edge_id) for j in range(64) if not j & ~amb}
+        rows += [built[joined & amb] for joined in range(64)]
+    table = np.zeros((len(rows), max(len(r) for r in rows), 3), np.int64)
+    count = np.array([len(r) for r in rows], np.int64)
+    for k, tris in enumerate(rows):
+        if tris:
+            table[k, :len(tris)] = tris
     return table, count
 
 
@@ -332,22 +327,3 @@ def level_surface(chi: np.ndarray, origin: np.ndarray, cell: float, level: float
     ijk[np.arange(len(node)), axis] += t
     return origin + cell * ijk, faces
 
-
-def largest_part(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The component of a manifold mesh with the most faces, its vertices renumbered."""
-    from scipy.sparse import coo_matrix  # noqa: PLC0415
-    from scipy.sparse.csgraph import connected_components  # noqa: PLC0415
-
-    if len(faces) == 0:
-        return vertices, faces
-    nv = len(vertices)
-    a, b = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
-    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(nv, nv)),
-                                    directed=False)
-    face_label = label[faces[:, 0]]
-    keep = face_label == np.argmax(np.bincount(face_label))
-    f = faces[keep]
-    used = np.zeros(nv, bool)
-    used[f.reshape(-1)] = True
-    new = np.cumsum(used) - 1
-    return vertices[used], new[f]

@@ -155,7 +155,7 @@ def compare_methods(points: np.ndarray, views: np.ndarray, params: Params) -> No
     for name in ("grid", "poisson", "ball_pivoting"):
         t0 = time.perf_counter()
         if name == "grid":
-            vv, ff, _ = P.grid_poisson(pts, normals, cell)
+            vv, ff, _, _ = P.grid_poisson(pts, normals, cell)
         elif name == "poisson":
             depth = P.poisson_depth(pts, cell, params["perception.poisson_depth"])
             vv, ff = P.poisson(pts, normals, depth)

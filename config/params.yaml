@@ -129,7 +129,7 @@ rope_caging_node:
       normal_radius: 0.01
       # Normal estimation: at most this many neighbours. (range [3, 1000])
       normal_neighbors: 30
-      # Surface reconstruction: 'grid' (Poisson's indicator on a regular grid, its level following the points, marching cubes: a fifth of the octree's time, but more spurious tunnels at 3 mm noise and in single views), 'poisson' (open3d's screened Poisson on an octree), 'auto' (the grid, and 'poisson' again where the grid's surface has a tunnel) or 'ball_pivoting' (only where sampling is dense and complete; the holes it leaves are closed with fans). All but ball pivoting close unseen sides. (one of auto, grid, poisson, ball_pivoting)
+      # Surface reconstruction: 'grid' (Poisson's indicator on a regular grid, its level following the points, marching cubes: a fifth of the octree's time, but more spurious tunnels at 3 mm noise and in single views), 'poisson' (open3d's screened Poisson on an octree), 'auto' (the grid, and 'poisson' again where the grid's surface is open or its tunnels change when its solid is thickened) or 'ball_pivoting' (only where sampling is dense and complete; the holes it leaves are closed with fans). All but ball pivoting close unseen sides. (one of auto, grid, poisson, ball_pivoting)
       method: auto
       # Smoothing: each point is moved onto the plane of this many neighbours whose normals agree (0 = off). (range [0, 1000])
       smooth_neighbors: 20

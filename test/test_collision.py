@@ -391,10 +391,10 @@ def _two_colliders(name: str):
 
 
 @pytest.mark.parametrize("name", sorted(MESHES))
-def test_collides_within_gives_fcls_whole_mesh_verdict(name: str) -> None:
-    """MeshCollider.collides_within (fcl on a BVH of only the faces meeting the query's world
-    box) gives fcl's verdict on the whole mesh, for random boxes near the surface (cutting it,
-    grazing it, clear of it) with their world boxes from their corners, and finds contacts."""
+def test_collides_near_gives_fcls_whole_mesh_verdict(name: str) -> None:
+    """MeshCollider.collides_near (fcl on a BVH of only the faces whose box in the query box's
+    frame comes within FAR_PAD of it) gives fcl's verdict on the whole mesh, for random boxes
+    near the surface (cutting it, grazing it, clear of it), and finds contacts."""
     V, F, col, whole, size = _two_colliders(name)
     rng = np.random.default_rng(6)
     seen = set()
@@ -407,11 +407,9 @@ def test_collides_within_gives_fcls_whole_mesh_verdict(name: str) -> None:
         half = rng.uniform(0.001, 0.02, 3) * size / 0.1
         reach = float(np.abs(R.T @ normal) @ half)  # the box's extent along the face normal
         centre = w @ V[f] + normal * reach * rng.choice([0.5, 0.999, 1.0, 1.001, 1.5])
-        corners = centre + (np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1)
-                                      for c in (-1, 1)]) * half) @ R.T
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre))
         want = fcl.collide(box, whole.object, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
-        assert col.collides_within(box, corners.min(axis=0), corners.max(axis=0)) == want, trial
+        assert col.collides_near(box, centre, R, half) == want, trial
         seen.add(want)
     assert seen == {True, False}
 

@@ -133,8 +133,9 @@ def test_mug_from_three_views_keeps_its_handle(mug, mug_scan):
     res = P.cloud_to_meshes(mug_scan.points, camera=mug_scan.viewpoints)
     m = check_closed_manifold(res.objects[0])
     assert genus(m) == 1
-    assert res.objects[0].method == "poisson"  # 'auto': a handle, so the octree's surface
-    assert any("after the grid" in note for note in res.objects[0].messages)
+    # 'auto': the handle is there too when the grid's solid is thickened, so the grid's surface
+    assert res.objects[0].method == "grid"
+    assert not any("after the grid" in note for note in res.objects[0].messages)
 
 
 @pytest.mark.parametrize("name", ["bottle", "mug"])
@@ -391,6 +392,51 @@ def test_single_view_scan_meshes_and_says_what_it_did_not_see(name):
     check_closed_manifold(obj)
     assert obj.unobserved["fraction"] > 0.3  # about half an object is behind it
     assert any("not observed" in m for m in obj.messages)
+
+
+def test_auto_refuses_a_grid_surface_whose_tunnels_change_when_thickened():
+    """The mug's fused scan at 3 mm: the grid opens a tunnel through a thin wall, longer than the
+    short-tunnel removal takes out (genus 2), which closes when the solid is thickened; 'auto'
+    reconstructs it with the octree instead, with the true genus, and says why."""
+    scan = scan_object(OBJECTS["mug"], 3, noise=0.003, seed=7)
+    got = {}
+    for method in ("grid", "auto"):
+        res = P.cloud_to_meshes(scan.points, {"perception.method": method},
+                                camera=scan.viewpoints, all_objects=False)
+        obj = res.objects[0]
+        check_closed_manifold(obj)
+        got[method] = (obj.method, euler_genus(obj.vertices, obj.faces), obj.messages)
+    assert got["grid"][:2] == ("grid", 2)  # the case this test is about
+    method, g, messages = got["auto"]
+    assert (method, g) == ("poisson", 1)
+    assert any("after the grid" in m and "not stable" in m for m in messages)
+
+
+def test_the_grids_thickened_surface_encloses_its_surface():
+    rng = np.random.default_rng(3)
+    u, w = rng.uniform(0, 2 * np.pi, (2, 20000))
+    c = np.stack([np.cos(u), np.sin(u), np.zeros_like(u)], 1)
+    n = np.cos(w)[:, None] * c + np.sin(w)[:, None] * np.array([0.0, 0.0, 1.0])
+    p = 0.03 * c + 0.008 * n
+    v, f, cell, thick = P.grid_poisson(p, n, 0.002, thicken=0.1)
+    assert cell == 0.002 and P.closed_genus(f) == 1 and P.closed_genus(thick[1]) == 1
+    surface, thickened = trimesh.Trimesh(v, f), trimesh.Trimesh(*thick)
+    assert thickened.volume > 1.05 * surface.volume
+    # the surface's vertices lie inside the thickened solid: its winding number there is 1
+    # (solid angles, van Oosterom and Strackee)
+    q = v[np.random.default_rng(4).choice(len(v), 300, replace=False)]
+    a, b, c = (thick[0][thick[1][:, k]][None] - q[:, None] for k in range(3))
+    la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+    num = np.einsum("pfk,pfk->pf", a, np.cross(b, c))
+    den = (la * lb * lc + np.einsum("pfk,pfk->pf", a, b) * lc
+           + np.einsum("pfk,pfk->pf", b, c) * la + np.einsum("pfk,pfk->pf", c, a) * lb)
+    winding = 2.0 * np.arctan2(num, den).sum(axis=1) / (4.0 * np.pi)
+    assert np.mean(np.abs(winding - 1.0) < 0.01) > 0.99
+    tube = np.linalg.norm(np.column_stack([np.linalg.norm(thick[0][:, :2], axis=1) - 0.03,
+                                           thick[0][:, 2]]), axis=1)
+    assert 0.008 < np.median(tube) < 0.008 + 2 * cell  # thicker, by a fraction of the jump
+    assert P.grid_poisson(p, n, 0.002)[3] is None
+    assert P.closed_genus(f[:-1]) is None  # open: no genus
 
 
 def test_a_tiny_tunnel_is_removed_and_a_real_handle_kept():

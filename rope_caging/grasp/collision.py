@@ -326,13 +326,19 @@ class MeshCollider:
                 obj, self._local_bvh(), self._request, fcl.CollisionResult()) > 0
         return fcl.collide(obj, self.object, self._request, fcl.CollisionResult()) > 0
 
-    def collides_within(self, obj: fcl.CollisionObject, lo: np.ndarray, hi: np.ndarray) -> bool:
-        """``collides`` for an object inside the world box [lo, hi]: fcl against a BVH of only
-        the faces whose boxes meet that box (grown by the surface tolerance), which holds every
-        face the object can touch. For the few queries no cheaper bound decides (``_collides``
-        of grasps.py): a BVH of tens of faces, not of the whole region."""
-        grow = 1e3 * self._tol
-        sel = self.faces_meeting(np.asarray(lo, float) - grow, np.asarray(hi, float) + grow)
+    def collides_near(self, obj: fcl.CollisionObject, centre: np.ndarray, R: np.ndarray,
+                      half: np.ndarray) -> bool:
+        """``collides`` for an fcl box ``obj`` that is the oriented box (``centre``, rotation
+        ``R`` whose columns are its axes, half-extents ``half``): fcl against a BVH of only the
+        faces whose box in the box's frame comes within ``FAR_PAD`` of it (``_near_kernel``).
+        fcl's verdict is whether some face touches the box, and every other face is provably
+        farther than that, so the verdict is the whole mesh's. For the few queries no cheaper
+        bound decides (``_collides`` of grasps.py): a BVH of the faces the box grazes, not of
+        its world box (about a thousand of a 6k-face cup's faces for a tilted palm)."""
+        centre, R, half = _box_arrays(centre, R, half)
+        flo, fhi = self.face_bounds()
+        sel = _near_kernel(self.vertices, self.faces, flo, fhi, centre, R, half,
+                           np.abs(R) @ half + FAR_PAD, FAR_PAD ** 2)
         return bool(len(sel)) and fcl.collide(obj, _bvh_object(self.vertices, self.faces[sel]),
                                               self._request, fcl.CollisionResult()) > 0
 
@@ -501,6 +507,20 @@ def _farther_kernel(V, F, flo, fhi, centre, R, half, grow, reach2):
         if _meets(flo, fhi, f, centre, grow) and _face_gap2(V, F, f, centre, R, half) <= reach2:
             return False
     return True
+
+
+@njit(cache=True)
+def _near_kernel(V, F, flo, fhi, centre, R, half, grow, reach2):
+    """``MeshCollider.collides_near``'s faces: those whose world box meets the box ``centre``
+    +- ``grow`` and whose box in the frame ``R`` comes within sqrt(``reach2``) of [-half, half]
+    (the faces ``_farther_kernel`` stops at)."""
+    out = np.empty(F.shape[0], dtype=np.int64)
+    k = 0
+    for f in range(F.shape[0]):
+        if _meets(flo, fhi, f, centre, grow) and _face_gap2(V, F, f, centre, R, half) <= reach2:
+            out[k] = f
+            k += 1
+    return out[:k]
 
 
 @njit(cache=True)

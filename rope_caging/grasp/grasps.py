@@ -766,8 +766,7 @@ def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, 
             return False
         if collider.holds_a_vertex(*box):
             return True
-        obj, (wlo, whi) = _box_object(slot, pg, R, lo, hi)
-        return collider.collides_within(obj, wlo, whi)
+        return collider.collides_near(_box_object(slot, pg, R, lo, hi)[0], *box)
     return collider.collides(*_box_object(slot, pg, R, lo, hi))
 
 

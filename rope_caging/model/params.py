@@ -274,7 +274,8 @@ SPECS: tuple[ParamSpec, ...] = (
               "indicator on a regular grid, its level following the points, marching cubes: a "
               "fifth of the octree's time, but more spurious tunnels at 3 mm noise and in single "
               "views), 'poisson' (open3d's screened Poisson on an octree), 'auto' (the grid, "
-              "and 'poisson' again where the grid's surface has a tunnel) or 'ball_pivoting' "
+              "and 'poisson' again where the grid's surface is open or its tunnels change when "
+              "its solid is thickened) or 'ball_pivoting' "
               "(only where sampling is dense and complete; the holes it leaves are closed with "
               "fans). All but ball pivoting close unseen sides.",
               choices=("auto", "grid", "poisson", "ball_pivoting"),

@@ -13,7 +13,8 @@ wall; two passes, which keeps thin tubes from shrinking), closing the bottom (th
 walls extended a little below it), the reconstruction (perception.method: 'grid', Poisson's
 indicator on a regular grid of the reconstruction cell and its level set, perception.implicit;
 'poisson', open3d's screened Poisson on an octree; 'auto', the default, the grid's surface where
-it has no tunnel, else the octree's; or ball pivoting), the cut at the table
+it is closed and its genus, after the short tunnels' removal, is 0 or that of the grid's solid
+thickened (AUTO_THICKEN), else the octree's; or ball pivoting), the cut at the table
 plane with a flat cap (bridged holes; a fan where ear clipping refuses; that contact is the
 planner's AGD ground), decimation to a face budget, a check that the result is one closed,
 consistently oriented 2-manifold, the removal of tunnels shorter than the noise allows a handle
@@ -63,6 +64,14 @@ POISSON_CELL = 1.0
 # tree, smoothed across views) keep cells of 0.8 x the cell: at 1.0 the bottle scanned without cameras loses its neck cage
 # (the waist's margin falls below cage.min_margin)
 POISSON_CELL_NO_VIEW = 0.8
+# perception.method auto keeps the grid's surface of genus g > 0 only where the same indicator's
+# level surface AUTO_THICKEN of its jump further out (the solid thickened) has genus g too: a
+# tunnel the grid opens through a thin, partly seen wall, where the indicator barely falls below
+# its level, closes there; a real handle's hole, where the indicator is near its outside value,
+# stays. On the fused scans of bench_cloud.py --scans at 1-3 mm, 0.1 kept every grid surface of
+# the right genus and refused the two of the wrong genus (the mug at 3 mm: genus 2, thickened 4;
+# the pitcher at 3 mm: 15, thickened 3); at 0.15 the cup at 3 mm, thickened, had 3 tunnels
+AUTO_THICKEN = 0.1
 
 
 def import_open3d() -> Any:
@@ -858,19 +867,24 @@ def poisson(points: np.ndarray, normals: np.ndarray, depth: int,
     return _largest_manifold_part(mesh)
 
 
-def grid_poisson(points: np.ndarray, normals: np.ndarray, cell: float
-                 ) -> tuple[np.ndarray, np.ndarray, float]:
+def grid_poisson(points: np.ndarray, normals: np.ndarray, cell: float, thicken: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, float, tuple[np.ndarray, np.ndarray] | None]:
     """Poisson's indicator on a regular grid of ``cell`` [m] (coarser if the grid would exceed
     implicit.MAX_NODES) and its level surface (perception.implicit), the piece of largest area:
-    (vertices, faces, the cell used)."""
+    (vertices, faces, the cell used, the thickened surface). With ``thicken`` > 0 the last is
+    the level surface of the same indicator ``thicken`` (in units of its jump across the
+    surface) further out, the solid thickened (its largest piece); else None."""
     from ..mesh.prepare import face_components, largest_component  # noqa: PLC0415
 
     cell = implicit.fitting_cell(points, cell)
     values, origin = implicit.indicator(points, normals, cell)
-    v, f = implicit.level_surface(values, origin, cell, 0.0)
-    if len(f):
-        v, f = largest_component(v, f, face_components(f, len(v))[1])
-    return v, f, cell
+    out = []
+    for level in (0.0, thicken) if thicken > 0 else (0.0,):
+        v, f = implicit.level_surface(values, origin, cell, level)
+        if len(f):
+            v, f = largest_component(v, f, face_components(f, len(v))[1])
+        out.append((v, f))
+    return out[0][0], out[0][1], cell, out[1] if thicken > 0 else None
 
 
 def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -1302,10 +1316,14 @@ def cut_and_fill(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray,
     join them again)."""
     n = len(vertices)
     loop = np.asarray(loop, np.int64)
-    he_face = {}
-    for k in range(3):
-        for f, (a, b) in enumerate(zip(faces[:, k].tolist(), faces[:, (k + 1) % 3].tolist())):
-            he_face[(a, b)] = f
+    # the half-edges leaving the loop's vertices, and the faces round each: all the walk needs
+    he_face: dict[tuple[int, int], int] = {}
+    fan: dict[int, list[int]] = {}
+    rows, cols = np.nonzero(np.isin(faces, loop))
+    for f, a, b in zip(rows.tolist(), faces[rows, cols].tolist(),
+                       faces[rows, (cols + 1) % 3].tolist()):
+        he_face[(a, b)] = f
+        fan.setdefault(a, []).append(f)
     new_faces = faces.copy()
     v = np.vstack([vertices, vertices[loop]])
     centres = vertices[faces].mean(axis=1)
@@ -1323,8 +1341,7 @@ def cut_and_fill(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray,
             if incoming == prev:
                 break
             f = he_face[(cur, incoming)]
-        around = np.flatnonzero((faces == cur).any(axis=1))
-        right = np.setdiff1d(around, left)
+        right = np.setdiff1d(np.array(fan[cur], np.int64), left)
         v[n + i] += shift * (centres[left].mean(axis=0) - vertices[cur])
         v[cur] += shift * (centres[right].mean(axis=0) - vertices[cur])
     return fan_caps(v, new_faces, boundary_loops(new_faces))
@@ -1435,32 +1452,78 @@ def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
             "tolerance": observed.tolerance, "parts": parts[:5]}
 
 
+def closed_genus(faces: np.ndarray) -> int | None:
+    """The genus of ``faces`` when they form one closed, consistently oriented 2-manifold
+    (V - E + F = 2 - 2 g with E = 3 F / 2), else None."""
+    f = np.asarray(faces, np.int64)
+    if len(f) == 0 or not _closed_and_oriented(f):
+        return None
+    return (2 - (len(np.unique(f)) - len(f) // 2)) // 2
+
+
 def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fine: float,
-                 spacing: float, plane: Plane | None, p: Params, steps: dict[str, float]
-                 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+                 spacing: float, plane: Plane | None, p: Params, steps: dict[str, float],
+                 thicken: float = 0.0) -> tuple[np.ndarray, np.ndarray, list[str], int | None]:
     """The surface reconstructed by ``method`` and cut at the table (mesh_object's steps
-    'reconstruct' and 'cut', timed into ``steps``): vertices, faces and notes."""
+    'reconstruct' and 'cut', timed into ``steps``): vertices, faces, notes, and for the grid
+    with ``thicken`` > 0 the genus of its thickened surface cut the same way (grid_poisson;
+    None where that is not closed or not asked for)."""
     notes: list[str] = []
+    thick = None
     with _timed(steps, "reconstruct"):
         if method == "poisson":
             depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
                            poisson_scale(pts, fine * cell, depth))
         elif method == "grid":
-            v, f, used = grid_poisson(pts, nrm, fine * cell)
+            v, f, used, thick = grid_poisson(pts, nrm, fine * cell, thicken)
             if used > 1.001 * fine * cell:
                 notes.append(f"reconstructed on {1000 * used:.1f} mm cells instead of "
                              f"{1000 * fine * cell:.1f} mm: a finer grid would have more than "
                              f"{implicit.MAX_NODES} nodes (set a larger perception.resolution)")
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
-    if plane is not None:
-        with _timed(steps, "cut"):
+    thick_genus = None
+    with _timed(steps, "cut"):
+        if plane is not None:
             v, f, fans = cut_at_plane(v, f, plane)
-        if fans:
-            notes.append(f"closed {fans} outlines of the cut at the table, which ear clipping "
-                         f"could not triangulate (degenerate or crossing themselves), with fans")
-    return v, f, notes
+            if fans:
+                notes.append(f"closed {fans} outlines of the cut at the table, which ear "
+                             f"clipping could not triangulate (degenerate or crossing "
+                             f"themselves), with fans")
+        if thick is not None and len(thick[1]):
+            try:
+                tf = cut_at_plane(*thick, plane)[1] if plane is not None else thick[1]
+                thick_genus = closed_genus(tf)
+            except RopeCagingError:  # the thickened surface only ever confirms: no answer
+                thick_genus = None
+    return v, f, notes, thick_genus
+
+
+def _finish(v: np.ndarray, f: np.ndarray, cell: float, noise: float, noise_loop: float,
+            plane: Plane | None, observed: Observed, p: Params, steps: dict[str, float]
+            ) -> tuple[np.ndarray, np.ndarray, list[str], list[Handle]]:
+    """mesh_object's steps after the cut: decimation, the manifold check and the removal of
+    short tunnels (timed into ``steps``): vertices, faces, notes and handles."""
+    with _timed(steps, "decimate"):
+        v, f = decimate(v, f, p["perception.max_faces"])
+        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
+            h = plane.height(v)
+            near = np.abs(h) < 0.25 * cell
+            v[near] -= h[near, None] * plane.normal
+    with _timed(steps, "check"):
+        v, f, notes = closed_manifold(v, f)
+    handles: list[Handle] = []
+    with _timed(steps, "topology"):
+        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
+            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
+    removed = [h for h in handles if h.status == "removed"]
+    if removed:
+        notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "
+                     f"({', '.join(f'{1000 * h.length:.0f}' for h in removed)} mm) is shorter than "
+                     f"the {1000 * noise_loop:.0f} mm a real handle needs at "
+                     f"{1000 * noise:.1f} mm noise (perception.min_handle_loop)")
+    return v, f, notes, handles
 
 
 def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
@@ -1489,47 +1552,44 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     # most normals oriented towards a camera (outliers may come without a viewpoint)
     seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
     fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
-    method = p["perception.method"]
-    tried = "grid" if method == "auto" else method
-    try:
-        v, f, notes = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
-        why = "its surface has a tunnel"
-        again = method == "auto" and len(np.unique(f)) - len(f) // 2 != 2  # not a sphere
-    except RopeCagingError as exc:
-        if method != "auto":
-            raise
-        again, why = True, f"it failed ({exc})"
-    if again:
-        # where the grid's surface has a tunnel (even one the short-tunnel removal would take
-        # out), the screened octree decides the topology: the more reliable at higher noise
-        # (bench_cloud.py --scans); a grid surface of genus 0 stands (the grid was never seen
-        # to lose a handle the octree kept)
-        tried = "poisson"
-        v, f, notes = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
-        notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
-                        f"auto): {why}")
-    with _timed(steps, "decimate"):
-        v, f = decimate(v, f, p["perception.max_faces"])
-        if plane is not None:  # the cap's vertices, moved off the plane by the decimation
-            h = plane.height(v)
-            near = np.abs(h) < 0.25 * cell
-            v[near] -= h[near, None] * plane.normal
-    with _timed(steps, "check"):
-        v, f, checked = closed_manifold(v, f)
-    notes += checked
     observed = Observed(points, p["perception.observed_distance"] or
                         max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
     noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
-    handles: list[Handle] = []
-    with _timed(steps, "topology"):
-        if len(v) - len(f) // 2 != 2:  # V - E + F = V - F / 2 on a closed mesh: genus > 0
-            v, f, handles = short_handles(as_surface(v, f), noise_loop, observed)
-    removed = [h for h in handles if h.status == "removed"]
-    if removed:
-        notes.append(f"removed {len(removed)} tunnels of the reconstruction whose shortest loop "
-                     f"({', '.join(f'{1000 * h.length:.0f}' for h in removed)} mm) is shorter than "
-                     f"the {1000 * noise_loop:.0f} mm a real handle needs at "
-                     f"{1000 * noise:.1f} mm noise (perception.min_handle_loop)")
+    method = p["perception.method"]
+    tried = "grid" if method == "auto" else method
+    done = None
+    why = ""
+    try:
+        v, f, notes, thick_genus = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p,
+                                                steps, AUTO_THICKEN if method == "auto" else 0.0)
+        if method != "auto":
+            done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
+        else:
+            raw = closed_genus(f)
+            if raw is None:
+                why = "its surface is not closed (it reaches the grid's box)"
+            elif raw == 0 or thick_genus is not None:
+                done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
+                genus = (2 - (len(done[0]) - len(done[1]) // 2)) // 2
+                if genus != 0 and genus != thick_genus:
+                    why = (f"its handles are not stable (genus {genus} after removing short "
+                           f"tunnels, {thick_genus} with the solid thickened by "
+                           f"{AUTO_THICKEN} of the indicator's jump)")
+                    done = None
+            else:
+                why = (f"its surface has {raw} tunnels and the thickened one is not closed")
+    except RopeCagingError as exc:
+        if method != "auto":
+            raise
+        why = f"it failed ({exc})"
+    if done is None:
+        tried = "poisson"
+        v, f, notes, _ = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
+        done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
+        notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
+                        f"auto): {why}")
+    v, f, finished, handles = done
+    notes += finished
     unresolved = [h for h in handles if h.status == "unresolved"]
     if unresolved:
         notes.append(f"{len(unresolved)} handles of the reconstruction are unresolved (their "

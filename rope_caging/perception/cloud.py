@@ -874,17 +874,31 @@ def grid_poisson(points: np.ndarray, normals: np.ndarray, cell: float, thicken: 
     (vertices, faces, the cell used, the thickened surface). With ``thicken`` > 0 the last is
     the level surface of the same indicator ``thicken`` (in units of its jump across the
     surface) further out, the solid thickened (its largest piece); else None."""
-    from ..mesh.prepare import face_components, largest_component  # noqa: PLC0415
+    values, origin, cell = grid_indicator(points, normals, cell)
+    v, f = grid_surface(values, origin, cell)
+    return v, f, cell, grid_surface(values, origin, cell, thicken) if thicken > 0 else None
 
+
+def grid_indicator(points: np.ndarray, normals: np.ndarray, cell: float
+                   ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Poisson's indicator minus its level (implicit.indicator) on a regular grid of ``cell``
+    [m], coarser if the grid would exceed implicit.MAX_NODES: (values, origin [m], the cell
+    used [m])."""
     cell = implicit.fitting_cell(points, cell)
     values, origin = implicit.indicator(points, normals, cell)
-    out = []
-    for level in (0.0, thicken) if thicken > 0 else (0.0,):
-        v, f = implicit.level_surface(values, origin, cell, level)
-        if len(f):
-            v, f = largest_component(v, f, face_components(f, len(v))[1])
-        out.append((v, f))
-    return out[0][0], out[0][1], cell, out[1] if thicken > 0 else None
+    return values, origin, cell
+
+
+def grid_surface(values: np.ndarray, origin: np.ndarray, cell: float, level: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The piece of largest area of the level set ``values`` = ``level`` (grid_indicator's
+    output; a positive level thickens the solid): vertices [m], faces."""
+    from ..mesh.prepare import face_components, largest_component  # noqa: PLC0415
+
+    v, f = implicit.level_surface(values, origin, cell, level)
+    if len(f):
+        v, f = largest_component(v, f, face_components(f, len(v))[1])
+    return v, f
 
 
 def _largest_manifold_part(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -1466,24 +1480,25 @@ def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fin
                  thicken: float = 0.0) -> tuple[np.ndarray, np.ndarray, list[str], int | None]:
     """The surface reconstructed by ``method`` and cut at the table (mesh_object's steps
     'reconstruct' and 'cut', timed into ``steps``): vertices, faces, notes, and for the grid
-    with ``thicken`` > 0 the genus of its thickened surface cut the same way (grid_poisson;
-    None where that is not closed or not asked for)."""
+    with ``thicken`` > 0, where the cut surface is closed with genus > 0, the genus of its
+    thickened surface (grid_surface) cut the same way (None where that is not closed or not
+    computed)."""
     notes: list[str] = []
-    thick = None
+    values = None
     with _timed(steps, "reconstruct"):
         if method == "poisson":
             depth = poisson_depth(pts, cell, p["perception.poisson_depth"], POISSON_SLACK)
             v, f = poisson(pts, nrm, depth, p["perception.density_quantile"],
                            poisson_scale(pts, fine * cell, depth))
         elif method == "grid":
-            v, f, used, thick = grid_poisson(pts, nrm, fine * cell, thicken)
+            values, origin, used = grid_indicator(pts, nrm, fine * cell)
+            v, f = grid_surface(values, origin, used)
             if used > 1.001 * fine * cell:
                 notes.append(f"reconstructed on {1000 * used:.1f} mm cells instead of "
                              f"{1000 * fine * cell:.1f} mm: a finer grid would have more than "
                              f"{implicit.MAX_NODES} nodes (set a larger perception.resolution)")
         else:
             v, f = ball_pivoting(pts, nrm, spacing)
-    thick_genus = None
     with _timed(steps, "cut"):
         if plane is not None:
             v, f, fans = cut_at_plane(v, f, plane)
@@ -1491,9 +1506,13 @@ def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fin
                 notes.append(f"closed {fans} outlines of the cut at the table, which ear "
                              f"clipping could not triangulate (degenerate or crossing "
                              f"themselves), with fans")
-        if thick is not None and len(thick[1]):
+    thick_genus = None
+    if values is not None and thicken > 0 and closed_genus(f) not in (None, 0):
+        with _timed(steps, "thicken"):
+            tv, tf = grid_surface(values, origin, used, thicken)
             try:
-                tf = cut_at_plane(*thick, plane)[1] if plane is not None else thick[1]
+                if plane is not None and len(tf):
+                    tf = cut_at_plane(tv, tf, plane)[1]
                 thick_genus = closed_genus(tf)
             except RopeCagingError:  # the thickened surface only ever confirms: no answer
                 thick_genus = None

@@ -6,6 +6,8 @@
     python bench/bench_cloud.py --scans         # every test object, 1/2/3 mm, fused and one view
     python bench/bench_cloud.py --scans --objects mug cup --noise 0.002 --views 3
     python bench/bench_cloud.py --table --runs 3  # table scans, ~20k object points, tilted frame
+    python bench/bench_cloud.py --genus --noise 0.0015 0.0025 0.0035 --views 2 3 4 --seeds 1 2 3 \
+        --objects bottle flat_bottle mug cup pitcher torus --method auto poisson
 
 Timing clouds: a shape from rope_caging.objects.shapes on a table, scanned by 3 virtual depth cameras
 with 2 mm depth noise and 1 % outliers, subsampled to the requested size; per-point viewpoints
@@ -26,6 +28,10 @@ fused, or 1) at each noise level, planned from the cloud and compared with the p
 object's own mesh: reconstructed genus against the true one, handles removed / kept /
 unresolved, cages (kind and length [mm]; a mesh cage is matched by a scan cage of the same kind
 within 5 %), grasps, the fraction of the surface not observed, wall and CPU time [s].
+
+``--genus``: the reconstruction alone over many scans (every --noise, --views and --seeds), each
+--method on the same scan: per scan the genus, the surface used and the handles kept; per method
+how many scans got the true genus, more handles or fewer.
 
 ``--table``: table scans like a fused real one: each test object (``--objects``) ray-cast by 3
 cameras 30 degrees up at a resolution that puts about 20k points on the object, 2 mm depth
@@ -234,12 +240,57 @@ def scans(objects: list[str], noises: list[float], views: list[int], method: str
           f"{totals['topo0']}; failed to mesh or plan: {totals['failed']}")
 
 
+def genus_sweep(objects: list[str], noises: list[float], views: list[int], seeds: list[int],
+                methods: list[str]) -> None:
+    """Reconstruct (no plan) every object's scan for each noise, view count and seed with each
+    method and compare the genus with the true one (see --genus)."""
+    from rope_caging.objects.synthetic import household_objects, scan_object
+
+    table = household_objects()
+    tally = {m: {"right": 0, "extra": 0, "missing": 0, "failed": 0} for m in methods}
+    surfaces = {m: {} for m in methods}
+    print(f"{'object':12s} {'g':>2s} {'seed':>4s} {'noise':>5s} {'views':>5s}  " +
+          "  ".join(f"{m + ' (g, surface, kept)':28s}" for m in methods))
+    for name in objects:
+        true_g = table[name].metadata["genus"]
+        for seed in seeds:
+            for noise in noises:
+                for nv in views:
+                    scan = scan_object(table[name], nv, noise=noise, seed=seed)
+                    camera = scan.viewpoints if nv > 1 else scan.cameras[0].eye
+                    cols = []
+                    for m in methods:
+                        try:
+                            obj = P.cloud_to_meshes(scan.points, {"perception.method": m},
+                                                    camera=camera, all_objects=False).objects[0]
+                        except Exception as exc:  # a bench reports every failure and goes on
+                            tally[m]["failed"] += 1
+                            cols.append(f"failed: {str(exc)[:20]}")
+                            continue
+                        g = (2 - (len(np.unique(obj.faces)) - len(obj.faces) // 2)) // 2
+                        kept = sum(h.status == "kept" for h in obj.handles)
+                        tally[m]["right" if g == true_g else "extra" if g > true_g else "missing"] += 1
+                        surfaces[m][obj.method] = surfaces[m].get(obj.method, 0) + 1
+                        cols.append(f"{g}, {obj.method}, {kept}")
+                    print(f"{name:12s} {true_g:2d} {seed:4d} {1000 * noise:5.1f} {nv:5d}  " +
+                          "  ".join(f"{c:28s}" for c in cols), flush=True)
+    for m in methods:
+        t = tally[m]
+        print(f"{m}: genus right {t['right']}, more handles {t['extra']}, fewer {t['missing']}, "
+              f"failed {t['failed']}; surfaces used {surfaces[m]}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scans", action="store_true", help="scan and plan the test objects")
     ap.add_argument("--table", action="store_true",
                     help="time table scans of the test objects (~20k object points, tilted frame)")
-    ap.add_argument("--objects", nargs="+", default=None, help="--scans: these objects only")
+    ap.add_argument("--genus", action="store_true",
+                    help="reconstruct the test objects' scans over --noise, --views and --seeds "
+                         "with each --method and count the genus right, too high, too low")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[7], help="--genus: scan seeds")
+    ap.add_argument("--objects", nargs="+", default=None,
+                    help="--scans, --genus, --table: these objects only")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.001, 0.002, 0.003])
     ap.add_argument("--views", type=int, nargs="+", default=[3, 1])
     ap.add_argument("--points", type=int, nargs="+", default=[20000, 100000])
@@ -277,6 +328,11 @@ def _run(args: argparse.Namespace) -> int:
         warm, warm_views = make_cloud("bottle", 5000, seed=99)
         P.plan_cloud(warm, camera=warm_views)  # warm-up: imports and numba's compile
         table_scans(args.objects or ["bottle", "mug", "cup", "pitcher"], args.runs, args.method)
+        return 0
+    if args.genus:
+        from rope_caging.objects.synthetic import household_objects
+        genus_sweep(args.objects or list(household_objects()), args.noise, args.views,
+                    args.seeds, args.method)
         return 0
     if args.scans:
         from rope_caging.objects.synthetic import household_objects

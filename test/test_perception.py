@@ -392,6 +392,9 @@ def test_single_view_scan_meshes_and_says_what_it_did_not_see(name):
     check_closed_manifold(obj)
     assert obj.unobserved["fraction"] > 0.3  # about half an object is behind it
     assert any("not observed" in m for m in obj.messages)
+    # 'auto': these views' grid surfaces are open or have a tunnel that is not confirmed
+    assert obj.method == "poisson"
+    assert any("after the grid" in m for m in obj.messages)
 
 
 def test_auto_refuses_a_grid_surface_whose_tunnels_change_when_thickened():

@@ -1586,17 +1586,19 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
         else:
             raw = closed_genus(f)
             if raw is None:
-                why = "its surface is not closed (it reaches the grid's box)"
+                why = ("its surface, cut at the table, is not one closed oriented piece (as "
+                       "where a single view's unseen side reaches the grid's box)")
             elif raw == 0 or thick_genus is not None:
                 done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
-                genus = (2 - (len(done[0]) - len(done[1]) // 2)) // 2
+                genus = (2 - (len(np.unique(done[1])) - len(done[1]) // 2)) // 2
                 if genus != 0 and genus != thick_genus:
                     why = (f"its handles are not stable (genus {genus} after removing short "
                            f"tunnels, {thick_genus} with the solid thickened by "
                            f"{AUTO_THICKEN} of the indicator's jump)")
                     done = None
             else:
-                why = (f"its surface has {raw} tunnels and the thickened one is not closed")
+                why = (f"its surface has {raw} tunnel{'s' if raw > 1 else ''} and the "
+                       f"thickened one is not closed")
     except RopeCagingError as exc:
         if method != "auto":
             raise

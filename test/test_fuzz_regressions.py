@@ -176,6 +176,26 @@ def test_damaged_mcap_that_repeats_a_channel_replays(tmp_path):
     assert not any(t.message.startswith("internal error") for t in report.timings)
 
 
+def test_damaged_mcap_with_a_time_beyond_int32_seconds_replays(tmp_path):
+    # bench/fuzz.py bag:2114006406 (an mcap cut short and overwritten): a bare Mesh message at a
+    # bag time of 1.2e19 ns took that time as its outputs' header stamp, and serialising the
+    # PoseArray raised struct.error (sec is an int32)
+    from rope_caging.service.replay import BagError, bag_stamp, replay
+
+    assert bag_stamp(12_164_790_675 * 10 ** 9 + 5) == (0, 0)
+    assert bag_stamp(-1) == (0, 0)
+    assert bag_stamp(1_700_000_000 * 10 ** 9 + 5) == (1_700_000_000, 5)
+    assert bag_stamp((2 ** 31 - 1) * 10 ** 9) == (2 ** 31 - 1, 0)
+    case = S.bag_case(S.RandomDraw(2114006406))
+    src = S.write_bag_case(case, tmp_path)
+    # the cut-off end is reported as such, with what was planned before it
+    with pytest.raises(BagError, match="truncated or damaged") as err:
+        replay(src, tmp_path / "out", planners=S.StandInPlanners().planners(), progress=False)
+    report = err.value.report
+    assert report.timings and report.written
+    assert not any(t.message.startswith("internal error") for t in report.timings)
+
+
 def test_wait_idle_does_not_return_while_an_item_is_handed_over():
     # the soak counted a topic plan as unpublished: wait_idle returned in the gap between the
     # queue giving the item away (not pending) and the worker setting busy

@@ -507,6 +507,14 @@ def _run(source: BagSource, conns: list[SourceConnection], chosen: list[SourceCo
         writer.close()  # index and metadata.yaml: what was written stays readable
 
 
+def bag_stamp(t: int) -> tuple[int, int]:
+    """The header stamp (sec, nanosec) of bag time ``t`` [ns] for an input without a header; (0,
+    0) where its seconds do not fit builtin_interfaces/Time's int32 (a damaged bag's time: the
+    outputs could not be serialised)."""
+    sec, nanosec = divmod(int(t), 1_000_000_000)
+    return (sec, nanosec) if 0 <= sec <= 2 ** 31 - 1 else (0, 0)
+
+
 def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: Any,
               types: Any, logic: Any, planners: Planners) -> tuple[MessageTiming, dict[str, Any]]:
     """Plan one input message; returns its timing and the output messages (empty ones with the
@@ -514,8 +522,7 @@ def _plan_one(conn: SourceConnection, t: int, raw: bytes, p: Params, typestore: 
     from ..ros import conversions as conv  # noqa: PLC0415
 
     kind = PLANNABLE[conn.msgtype]
-    bag_stamp = (t // 1_000_000_000, t % 1_000_000_000)
-    frame, stamp = str(p["mesh_frame_id"]), bag_stamp
+    frame, stamp = str(p["mesh_frame_id"]), bag_stamp(t)
     t0 = time.perf_counter()
     try:
         msg = typestore.deserialize_cdr(raw, conn.msgtype)

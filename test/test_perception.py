@@ -415,6 +415,20 @@ def test_auto_refuses_a_grid_surface_whose_tunnels_change_when_thickened():
     assert any("after the grid" in m and "not stable" in m for m in messages)
 
 
+def test_ropes_whose_newton_stalls_stop_unconverged_before_the_round_limit():
+    """The cup seen from one camera: about ten rings round its body run through many vertices of
+    the reconstruction's guess at its back, crossings a micrometre from them. Newton used its
+    whole budget every round and the ropes shortened by microns a round until
+    max_stretch_rounds (2000 each: 22k rounds, 14 s); they stop after tolerances.CAPPED such
+    rounds in a row now, unconverged as before."""
+    scan = scan_object(OBJECTS["cup"], 1, noise=0.002, seed=7)
+    obj = P.cloud_to_meshes(scan.points, camera=scan.cameras[0].eye,
+                            all_objects=False).objects[0]
+    stats = plan_mesh(obj.vertices, obj.faces, grasps=False).stats
+    assert stats["unconverged"] >= 5  # the case this test is about
+    assert stats["rounds"] < 0.5 * Params()["max_stretch_rounds"] * stats["unconverged"]
+
+
 def test_the_grids_thickened_surface_encloses_its_surface():
     rng = np.random.default_rng(3)
     u, w = rng.uniform(0, 2 * np.pi, (2, 20000))

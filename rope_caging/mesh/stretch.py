@@ -32,15 +32,15 @@ import numpy as np
 import numba
 from numba import njit, prange
 
-from ..model.tolerances import (ACTIVE, ANGLE_EPS, CERTIFICATE_TOL, SNAP, STALL, TOL,  # noqa: E402
-                                 VTOL)  # (the one tolerance table)
+from ..model.tolerances import (ACTIVE, ANGLE_EPS, CAPPED, CERTIFICATE_TOL, NEWTON_ROUND,  # noqa: E402
+                                 SNAP, STALL, TOL, VTOL)  # (the one tolerance table)
 
 class Status(IntEnum):
     """What stretching a ring ended in (the kernels return the plain ints below)."""
 
     CONVERGED = 0  # a locally shortest loop that passes the certificate
     COLLAPSED = 1  # shrank onto a vertex, into one triangle or back along itself: no cage
-    MAX_ROUNDS = 2  # did not converge (or stopped short of its certificate)
+    MAX_ROUNDS = 2  # did not converge (stopped short of its certificate, or Newton stalled)
     OVERFLOW = 3  # stretch_many only: the result did not fit its slot
 
 
@@ -914,7 +914,8 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                    se, st, sf, max_rounds, gtol, fast=True):
     """Stretch one ring to a locally shortest loop: rounds of (cut back-tracks, collapse checks,
     Newton on the crossing parameters, clamp to vertices, resolve pinches, node operator) until
-    the rope stops getting shorter.
+    the rope stops getting shorter (MAX_ROUNDS after ``max_rounds``, or once Newton has used
+    its whole budget on an unchanged sleeve more than CAPPED rounds in a row).
 
     Returns (status, se, st, sf, rounds, Newton iterations, Newton work = sum of iterations * n)."""
     se = se.copy()
@@ -928,6 +929,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
     iters = 0
     work = 0
     rerouting = False
+    capped = 0  # rounds in a row whose Newton used its whole budget on a sleeve left unchanged
     best_L = np.inf
     stall = 0
     retries = 0
@@ -957,11 +959,20 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         was_rerouting = rerouting
         if fast:
             W = _room(W, n)
-            L, conv, it = _newton_fast(V, edges, se, st, n, gtol, 2 if rerouting else 100, W)
+            L, conv, it = _newton_fast(V, edges, se, st, n, gtol, 2 if rerouting else NEWTON_ROUND,
+                                       W)
         else:
-            L, conv, it = newton_sleeve(V, edges, se, st, n, gtol, 2 if rerouting else 100, False)
+            L, conv, it = newton_sleeve(V, edges, se, st, n, gtol,
+                                        2 if rerouting else NEWTON_ROUND, False)
         iters += it
         work += it * n
+        if not was_rerouting and not conv and it >= NEWTON_ROUND:
+            capped += 1
+            if capped > CAPPED:  # Newton stalls on this sleeve: it will not converge
+                status = MAX_ROUNDS
+                break
+        else:
+            capped = 0
         # the node operator only acts where it shortens the rope; if nothing got shorter for
         # STALL rounds the changes are below round-off: the rope is as short as it can be made
         if L < best_L - 1e-13 * L:
@@ -986,6 +997,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
         pinched, se, st, sf = _resolve_pinch(edges, face_edges, fan_ptr, fan_faces, se, st, sf, cv)
         if pinched:
             rerouting = True
+            capped = 0
             continue
         if bound == n:  # no crossing at a vertex: the node operator has nothing to do
             changed = False
@@ -1012,6 +1024,7 @@ def stretch_sleeve(V, edges, faces, face_edges, corner, angle_sum, fan_ptr, fan_
                                                     cv, bound, pa, pb)
         rerouting = changed
         if changed:
+            capped = 0
             if len(nse) < 3:
                 status = COLLAPSED
                 break

@@ -18,6 +18,14 @@ TOL: dict[str, float] = {
     "angle": 1e-5,
     "newton_gradient": 1e-11,  # x h: Newton stops when every crossing's gradient is below this
     "stall_rounds": 30,  # rounds without any shortening after which a rope counts as converged
+    # rounds in a row in which Newton spends its whole budget on a sleeve that then does not
+    # change, after which the rope does not converge: a rope run through many vertices whose
+    # crossings creep a micrometre from them (a single view's guessed surface) shortens by
+    # microns a round until max_stretch_rounds. On the bench's 13 models, 6 generated solids,
+    # 8 household meshes and their 48 scans no ring that converged had more than 5 such rounds
+    # in a row; the stalled ones had 1554-1996.
+    "capped_rounds": 50,
+    "newton_round": 100,  # Newton's iterations a round once the sleeve has settled
     # rank
     "certificate": 1e-4,  # [rad] DESIGN §1: equal-angle / vertex-angle condition at convergence
     # cage
@@ -30,4 +38,6 @@ VTOL = TOL["vertex"]
 ACTIVE = TOL["active"]
 ANGLE_EPS = TOL["angle"]
 STALL = int(TOL["stall_rounds"])
+CAPPED = int(TOL["capped_rounds"])
+NEWTON_ROUND = int(TOL["newton_round"])
 CERTIFICATE_TOL = TOL["certificate"]

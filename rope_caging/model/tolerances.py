@@ -21,9 +21,9 @@ TOL: dict[str, float] = {
     # rounds in a row in which Newton spends its whole budget on a sleeve that then does not
     # change, after which the rope does not converge: a rope run through many vertices whose
     # crossings creep a micrometre from them (a single view's guessed surface) shortens by
-    # microns a round until max_stretch_rounds. On the bench's 13 models, 6 generated solids,
-    # 8 household meshes and their 48 scans no ring that converged had more than 5 such rounds
-    # in a row; the stalled ones had 1554-1996.
+    # microns a round until max_stretch_rounds. On 12 of the bench's 13 models, 6 generated
+    # solids, 8 household meshes and their 48 scans no ring that converged had more than 5 such
+    # rounds in a row; the stalled ones had 1554-1996.
     "capped_rounds": 50,
     "newton_round": 100,  # Newton's iterations a round once the sleeve has settled
     # rank

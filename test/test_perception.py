@@ -436,8 +436,12 @@ def test_the_grids_thickened_surface_encloses_its_surface():
     n = np.cos(w)[:, None] * c + np.sin(w)[:, None] * np.array([0.0, 0.0, 1.0])
     p = 0.03 * c + 0.008 * n
     v, f, cell, thick = P.grid_poisson(p, n, 0.002, thicken=0.1)
-    assert cell == 0.002 and P.closed_genus(f) == 1 and P.closed_genus(thick[1]) == 1
+    assert cell == 0.002
     surface, thickened = trimesh.Trimesh(v, f), trimesh.Trimesh(*thick)
+    for m in (surface, thickened):
+        assert m.is_watertight and m.is_winding_consistent and m.body_count == 1
+        assert euler_genus(m.vertices, m.faces) == 1
+    assert P.closed_genus(f) == 1 and P.closed_genus(thick[1]) == 1  # agrees with the count
     assert thickened.volume > 1.05 * surface.volume
     # the surface's vertices lie inside the thickened solid: its winding number there is 1
     # (solid angles, van Oosterom and Strackee)

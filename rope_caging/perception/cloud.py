@@ -1466,22 +1466,28 @@ def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
             "tolerance": observed.tolerance, "parts": parts[:5]}
 
 
+def _genus(faces: np.ndarray) -> int:
+    """The genus of a closed 2-manifold's ``faces``: V - E + F = 2 - 2 g with E = 3 F / 2."""
+    return (2 - (len(np.unique(faces)) - len(faces) // 2)) // 2
+
+
 def closed_genus(faces: np.ndarray) -> int | None:
-    """The genus of ``faces`` when they form one closed, consistently oriented 2-manifold
-    (V - E + F = 2 - 2 g with E = 3 F / 2), else None."""
+    """The genus of ``faces`` when they form one closed, consistently oriented 2-manifold, else
+    None."""
     f = np.asarray(faces, np.int64)
     if len(f) == 0 or not _closed_and_oriented(f):
         return None
-    return (2 - (len(np.unique(f)) - len(f) // 2)) // 2
+    return _genus(f)
 
 
 def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fine: float,
                  spacing: float, plane: Plane | None, p: Params, steps: dict[str, float],
-                 thicken: float = 0.0) -> tuple[np.ndarray, np.ndarray, list[str], int | None]:
+                 thicken: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, list[str], int | None, int | None]:
     """The surface reconstructed by ``method`` and cut at the table (mesh_object's steps
     'reconstruct' and 'cut', timed into ``steps``): vertices, faces, notes, and for the grid
-    with ``thicken`` > 0, where the cut surface is closed with genus > 0, the genus of its
-    thickened surface (grid_surface) cut the same way (None where that is not closed or not
+    with ``thicken`` > 0 the cut surface's closed_genus and, where that is > 0, the closed_genus
+    of its thickened surface (grid_surface) cut the same way (each None where not closed or not
     computed)."""
     notes: list[str] = []
     values = None
@@ -1506,8 +1512,10 @@ def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fin
                 notes.append(f"closed {fans} outlines of the cut at the table, which ear "
                              f"clipping could not triangulate (degenerate or crossing "
                              f"themselves), with fans")
-    thick_genus = None
-    if values is not None and thicken > 0 and closed_genus(f) not in (None, 0):
+    genus = thick_genus = None
+    if values is not None and thicken > 0:
+        genus = closed_genus(f)
+    if genus:
         with _timed(steps, "thicken"):
             tv, tf = grid_surface(values, origin, used, thicken)
             try:
@@ -1516,7 +1524,7 @@ def _cut_surface(method: str, pts: np.ndarray, nrm: np.ndarray, cell: float, fin
                 thick_genus = closed_genus(tf)
             except RopeCagingError:  # the thickened surface only ever confirms: no answer
                 thick_genus = None
-    return v, f, notes, thick_genus
+    return v, f, notes, genus, thick_genus
 
 
 def _finish(v: np.ndarray, f: np.ndarray, cell: float, noise: float, noise_loop: float,
@@ -1579,33 +1587,33 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     done = None
     why = ""
     try:
-        v, f, notes, thick_genus = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p,
-                                                steps, AUTO_THICKEN if method == "auto" else 0.0)
+        v, f, notes, raw, thick_genus = _cut_surface(
+            tried, pts, nrm, cell, fine, spacing, plane, p, steps,
+            AUTO_THICKEN if method == "auto" else 0.0)
         if method != "auto":
             done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
+        elif raw is None:
+            why = ("its surface, cut at the table, is not one closed oriented piece (as where a "
+                   "single view's unseen side reaches the grid's box)")
+        elif raw > 0 and thick_genus is None:
+            why = (f"its surface has {raw} tunnel{'s' if raw > 1 else ''} and the thickened one "
+                   f"is not closed")
         else:
-            raw = closed_genus(f)
-            if raw is None:
-                why = ("its surface, cut at the table, is not one closed oriented piece (as "
-                       "where a single view's unseen side reaches the grid's box)")
-            elif raw == 0 or thick_genus is not None:
-                done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
-                genus = (2 - (len(np.unique(done[1])) - len(done[1]) // 2)) // 2
-                if genus != 0 and genus != thick_genus:
-                    why = (f"its handles are not stable (genus {genus} after removing short "
-                           f"tunnels, {thick_genus} with the solid thickened by "
-                           f"{AUTO_THICKEN} of the indicator's jump)")
-                    done = None
-            else:
-                why = (f"its surface has {raw} tunnel{'s' if raw > 1 else ''} and the "
-                       f"thickened one is not closed")
+            done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
+            genus = _genus(done[1])
+            if genus != 0 and genus != thick_genus:
+                why = (f"its handles are not stable (genus {genus} after removing short tunnels, "
+                       f"{thick_genus} with the solid thickened by {AUTO_THICKEN} of the "
+                       f"indicator's jump)" if thick_genus is not None else
+                       f"its decimated surface has {genus} tunnels the cut surface did not have")
+                done = None
     except RopeCagingError as exc:
         if method != "auto":
             raise
         why = f"it failed ({exc})"
     if done is None:
         tried = "poisson"
-        v, f, notes, _ = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
+        v, f, notes, _, _ = _cut_surface(tried, pts, nrm, cell, fine, spacing, plane, p, steps)
         done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
         notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
                         f"auto): {why}")

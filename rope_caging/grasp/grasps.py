@@ -741,11 +741,15 @@ def _world_aabb(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
     return c.min(axis=0), c.max(axis=0)
 
 
-def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """A reusable fcl box of the hand-coordinate box [lo, hi], and its world AABB."""
+def _fcl_box(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """A reusable fcl box of the hand-coordinate box [lo, hi] of the hand at (pg, R)."""
     centre = _oriented(pg, R, lo, hi)[0]
-    obj = shapes_pool().get(slot, "box", tuple(float(v) for v in hi - lo), R, centre)
-    return obj, _world_aabb(pg, R, lo, hi)
+    return shapes_pool().get(slot, "box", tuple(float(v) for v in hi - lo), R, centre)
+
+
+def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """``_fcl_box``, and its world AABB (for ``MeshCollider``'s region-restricted queries)."""
+    return _fcl_box(slot, pg, R, lo, hi), _world_aabb(pg, R, lo, hi)
 
 
 def _oriented(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -766,7 +770,7 @@ def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, 
             return False
         if collider.holds_a_vertex(*box):
             return True
-        return collider.collides_near(_box_object(slot, pg, R, lo, hi)[0], *box)
+        return collider.collides_near(_fcl_box(slot, pg, R, lo, hi), *box)
     return collider.collides(*_box_object(slot, pg, R, lo, hi))
 
 
@@ -774,7 +778,7 @@ def _distance(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, 
               hi: np.ndarray) -> float:
     """fcl's distance [m] of the hand-coordinate box [lo, hi] of the hand at (pg, R) from the
     mesh, from a BVH of only the faces that may be its nearest (``box_distance``)."""
-    return collider.box_distance(_box_object(slot, pg, R, lo, hi)[0], *_oriented(pg, R, lo, hi))
+    return collider.box_distance(_fcl_box(slot, pg, R, lo, hi), *_oriented(pg, R, lo, hi))
 
 
 class _FingerFaces:

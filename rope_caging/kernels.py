@@ -100,8 +100,8 @@ def warmup_cloud_steps() -> None:
 
 def warmup_collision_steps() -> None:
     """Run the soft hand's box checks (``MeshCollider.farther_than``, ``holds_a_vertex``,
-    ``collides_near``, ``box_distance``) on the warm-up bottle: a plan calls each only where the cheaper ones
-    before it did not decide."""
+    ``boxes_decided``, ``collides_near``, ``box_distance``) on the warm-up bottle: a plan calls
+    each only where the cheaper ones before it did not decide."""
     import fcl
 
     from .grasp.collision import MeshCollider
@@ -111,6 +111,7 @@ def warmup_collision_steps() -> None:
     centre, R, half = v.mean(axis=0), np.eye(3), np.full(3, 0.01)
     col.farther_than(centre, R, half, 0.0)
     col.holds_a_vertex(centre, R, half)
+    col.boxes_decided(centre[None], R[None], half)
     col.collides_near(fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre)),
                       centre, R, half)
     col.box_distance(fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, centre)),

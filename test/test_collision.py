@@ -439,3 +439,29 @@ def test_box_distance_and_holds_a_vertex_give_fcls_whole_mesh_answers(name: str)
         half = rng.uniform(2e-3, 4e-3, 3)
         assert col.holds_a_vertex(centre, R, half)
         assert not col.holds_a_vertex(centre + 3.0 * size, R, half)  # moved away from the mesh
+
+
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_boxes_decided_claims_only_what_fcl_finds(name: str) -> None:
+    """MeshCollider.boxes_decided over many boxes of one size: 0 (clear) only where fcl finds
+    no contact with the whole mesh, 1 (touching) only where it finds one, and some boxes of
+    each kind (boxes near faces at random offsets along their normals, and far away)."""
+    V, F, col, whole, size = _two_colliders(name)
+    rng = np.random.default_rng(8)
+    n = 120
+    half = np.array([0.01, 0.004, 0.02]) * size / 0.1
+    f = F[rng.integers(len(F), size=n)]
+    w = rng.dirichlet(np.ones(3), size=n)
+    centres = np.einsum("nk,nkd->nd", w, V[f])
+    normal = np.cross(V[f[:, 1]] - V[f[:, 0]], V[f[:, 2]] - V[f[:, 0]])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    centres += normal * size * rng.choice([0.0, 0.02, 0.1, 0.5], size=n)[:, None]
+    Rs = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n)])
+    verdict = col.boxes_decided(centres, Rs, half)
+    assert verdict.shape == (n,) and set(verdict.tolist()) == {-1, 0, 1}
+    for c, R, v in zip(centres, Rs, verdict):
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(R, c))
+        touches = fcl.collide(box, whole.object, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+        if v >= 0:
+            assert touches == bool(v)
+    assert col.boxes_decided(np.zeros((0, 3)), np.zeros((0, 3, 3)), half).shape == (0,)

@@ -1184,7 +1184,15 @@ def test_face_kernel_gives_the_per_point_scans_clearance_and_verdicts():
 
 
 def _grasp_fields(res):
-    out = [sorted(res.rejections.items()), res.rejected]
+    """What the grasp stage gives, to compare bit for bit. Rejections: each shape reason's
+    count, and the sum of the others (``TILT_FIXABLE``: under stretch.FAST the closing fingers'
+    table test runs after the collision tests, so a candidate failing both is counted under
+    the collision; which reasons fail is unchanged, and so are the tilts and sections tried)."""
+    from rope_caging.grasp.grasps import TILT_FIXABLE
+
+    shape = sorted((k, v) for k, v in res.rejections.items() if k not in TILT_FIXABLE)
+    fixable = sum(v for k, v in res.rejections.items() if k in TILT_FIXABLE)
+    out = [shape, fixable, res.rejected]
     for g in res.grasps:
         out.append((g.ring_id, g.score, g.position.tobytes(), g.fingertips.tobytes(),
                     g.rotation.tobytes(), g.orientation.tobytes(), sorted(g.margins.items()),
@@ -1202,7 +1210,7 @@ def _grasp_fields(res):
 def test_grasp_stage_gives_the_same_grasps_bit_for_bit(make, changes, reference, monkeypatch):
     """The grasp stage of a plan (what the pipeline hands it: rings, families, surface) with
     stretch.FAST on and off: the same grasps (every pose, tip, margin, stroke and score, bit for
-    bit), in the same order, and the same rejection counts."""
+    bit), in the same order, and the same rejection counts (``_grasp_fields``)."""
     from rope_caging.grasp import grasps as G
 
     calls = []

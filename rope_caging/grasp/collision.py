@@ -295,6 +295,21 @@ class MeshCollider:
             return False
         return bool(_inside_kernel(self.vertices, centre, R, inner, np.abs(R) @ inner))
 
+    def boxes_decided(self, centres: np.ndarray, Rs: np.ndarray, half: np.ndarray
+                      ) -> np.ndarray:
+        """(n,) int8 verdicts of n oriented boxes (``centres`` (n, 3), rotations ``Rs``
+        (n, 3, 3) whose columns are their axes, one ``half`` (3,) for all): 0 where
+        ``farther_than(box, 0)`` (clear of the surface), 1 where ``holds_a_vertex(box)``
+        (touching it), -1 where neither decides (fcl must: ``collides_near``). The same scans
+        as those two, in one compiled call (``_decide_kernel``)."""
+        C = np.ascontiguousarray(np.asarray(centres, np.float64).reshape(-1, 3))
+        Rs = np.ascontiguousarray(np.asarray(Rs, np.float64).reshape(-1, 3, 3))
+        half = np.ascontiguousarray(half, dtype=np.float64)
+        flo, fhi = self.face_bounds()
+        inner = half - FAR_PAD
+        return _decide_kernel(self.vertices, self.faces, flo, fhi, C, Rs, half, FAR_PAD,
+                              inner, bool(np.all(inner > 0.0)))
+
     def box_distance(self, obj: fcl.CollisionObject, centre: np.ndarray, R: np.ndarray,
                      half: np.ndarray) -> float:
         """``distance`` [m] for an fcl box ``obj`` that is the oriented box (``centre``,
@@ -539,6 +554,28 @@ def _inside_kernel(V, centre, R, inner, grow):
         if inside:
             return True
     return False
+
+
+@njit(cache=True)
+def _decide_kernel(V, F, flo, fhi, C, Rs, half, pad, inner, shrinkable):
+    """``MeshCollider.boxes_decided``: per box, ``_farther_kernel`` at distance 0 (grown by
+    ``pad``), else ``_inside_kernel`` with the box shrunk to ``inner`` (when ``shrinkable``: every
+    inner half-extent positive), with the grow vectors those methods compute."""
+    n = C.shape[0]
+    out = np.full(n, -1, dtype=np.int8)
+    grow = np.empty(3)
+    igrow = np.empty(3)
+    for b in range(n):
+        R = Rs[b]
+        for a in range(3):
+            grow[a] = (abs(R[a, 0]) * half[0] + abs(R[a, 1]) * half[1] + abs(R[a, 2]) * half[2]
+                       + pad)
+            igrow[a] = abs(R[a, 0]) * inner[0] + abs(R[a, 1]) * inner[1] + abs(R[a, 2]) * inner[2]
+        if _farther_kernel(V, F, flo, fhi, C[b], R, half, grow, pad * pad):
+            out[b] = 0
+        elif shrinkable and _inside_kernel(V, C[b], R, inner, igrow):
+            out[b] = 1
+    return out
 
 
 @njit(cache=True)

@@ -531,6 +531,14 @@ class _SoftBatch:
     hole: np.ndarray  # (n,) upper bound of the hole's smallest width [m]
     tilt: float
     member: int
+    # stretch.FAST: the grasp curls and the closing fingers' table test wait for the candidates
+    # that pass the collision tests (``_closing_table``); until then k_grasp is zero and
+    # margins["table"] the open approach's. q (n, m, 2): the ring in each hand's plane; low
+    # (n,): the open approach's lowest height along the support normal [m]; closing: (support
+    # or None, table_clearance).
+    q: np.ndarray | None = None
+    low: np.ndarray | None = None
+    closing: tuple[Support | None, float] | None = None
 
 
 def _tilted(R: np.ndarray, tilt: float) -> np.ndarray:
@@ -561,7 +569,9 @@ def _split(b: _SoftBatch, lo: int, hi: int, tilt: float) -> _SoftBatch:
     return _SoftBatch(ring=b.ring, points=b.points, samples=b.samples[s], position=b.position[s],
                       rotation=b.rotation[s], tool=b.tool, width=b.width[s], conf=conf,
                       reasons=b.reasons[s], margins={k: v[s] for k, v in b.margins.items()},
-                      loop=b.loop[s], hole=b.hole[s], tilt=tilt, member=b.member)
+                      loop=b.loop[s], hole=b.hole[s], tilt=tilt, member=b.member,
+                      q=None if b.q is None else b.q[s], low=None if b.low is None else b.low[s],
+                      closing=b.closing)
 
 
 def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: soft.SoftGeometry,
@@ -658,9 +668,12 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
         hole[i] = _soft_hole(conf.hole[i], geom)
         if loop[i] >= cage.escape_length and (cage.escape_width is None or hole[i] >= cage.escape_width):
             reasons[i] = "loop_too_long"
-    if staged:
-        soft.configure_grasp(geom, conf, q, np.flatnonzero(reasons == None))  # noqa: E711
-    if support is not None:
+    deferred: dict[str, Any] = {}
+    if staged:  # the grasp curls and the closing fingers' table test: in _closing_table
+        if support is not None:
+            margins["table"] = low - support.height - table_clearance
+        deferred = {"q": q, "low": low, "closing": (support, table_clearance)}
+    elif support is not None:
         live = np.flatnonzero(reasons == None)  # noqa: E711
         if len(live):  # the closing and wrapping fingers
             outline = soft.to_world(pg[live], R[live], soft.curl_outline(geom, conf.k_grasp[live]))
@@ -669,8 +682,31 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
         reasons[(reasons == None) & (margins["table"] < 0.0)] = "table"  # noqa: E711
     b = _SoftBatch(ring=ring, points=pts, samples=pr, position=pg, rotation=R, tool=tool,
                    width=width, conf=conf, reasons=list(reasons), margins=margins, loop=loop,
-                   hole=hole, tilt=0.0, member=member)
+                   hole=hole, tilt=0.0, member=member, **deferred)
     return [_split(b, k * per, (k + 1) * per, t) for k, t in enumerate(tilts)]
+
+
+def _closing_table(b: _SoftBatch, geom: soft.SoftGeometry, idx: list[int]) -> list[int]:
+    """The deferred last stage of ``_soft_batches`` (stretch.FAST) for the candidates ``idx``
+    (``b.closing`` set): their grasp curls, and with a support, their closing and wrapping
+    fingers' lowest point and table margins, in place (the numbers the batch gives without
+    FAST). Returns the candidates whose fingers come too near the table.
+
+    The collision tests run before it: none depends on the grasp curls, and every rejection of
+    either kind is one another approach may avoid (``TILT_FIXABLE``), so which grasps are found
+    and which sections are tilted do not depend on the order; only the rejection counts do."""
+    if b.closing is None or not idx:
+        return []
+    sel = np.asarray(idx, np.int64)
+    soft.configure_grasp(geom, b.conf, b.q, sel)
+    support, clearance = b.closing
+    if support is None:
+        return []
+    outline = soft.to_world(b.position[sel], b.rotation[sel],
+                            soft.curl_outline(geom, b.conf.k_grasp[sel]))
+    low = np.minimum(b.low[sel], (outline @ support.normal).min(axis=1) - geom.body)
+    b.margins["table"][sel] = low - support.height - clearance
+    return [int(i) for i in sel[b.margins["table"][sel] < 0.0]]
 
 
 def _hole_sag(geom: soft.SoftGeometry) -> float:
@@ -774,6 +810,20 @@ def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, 
     return collider.collides(*_box_object(slot, pg, R, lo, hi))
 
 
+def _collides_all(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray,
+                  lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n,) ``_collides`` under stretch.FAST of the box [lo, hi] of n hands (pg (n, 3), R
+    (n, 3, 3)): the bounds of every box in one call (``MeshCollider.boxes_decided``), fcl for
+    the boxes they leave open."""
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    verdict = collider.boxes_decided(pg + np.einsum("nij,j->ni", R, mid), R, half)
+    out = verdict == 1
+    for i in np.flatnonzero(verdict < 0):
+        out[i] = collider.collides_near(_fcl_box(slot, pg[i], R[i], lo, hi),
+                                        *_oriented(pg[i], R[i], lo, hi))
+    return out
+
+
 def _distance(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> float:
     """fcl's distance [m] of the hand-coordinate box [lo, hi] of the hand at (pg, R) from the
@@ -806,7 +856,17 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     plo, phi = soft.palm_box(geom)
     sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
     todo = []
-    for i in idx:
+    if stretch.FAST:  # each box for every candidate still open, in one call per box
+        left = np.asarray(idx, np.int64)
+        for slot, (lo, hi), reason in (("soft_palm", (plo, phi), "palm_collision"),
+                                       ("soft_sweep0", sweeps[0], "approach_collision"),
+                                       ("soft_sweep1", sweeps[1], "approach_collision")):
+            hit = _collides_all(collider, slot, b.position[left], b.rotation[left], lo, hi)
+            for i in left[hit]:
+                out[int(i)] = (reason, {})
+            left = left[~hit]
+        todo = [int(i) for i in left]
+    for i in idx if not stretch.FAST else ():
         pg, R = b.position[i], b.rotation[i]
         if _collides(collider, "soft_palm", pg, R, plo, phi):
             out[i] = ("palm_collision", {})
@@ -830,6 +890,12 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     for i, bad in zip(todo, inside):
         if bad:
             out[i] = ("inside", {})
+    low = set(_closing_table(b, geom, [i for i in todo if i not in out]))
+    for i in todo:
+        if i in out:
+            continue
+        if i in low:
+            out[i] = ("table", {})
             continue
         pg, R = b.position[i], b.rotation[i]
         cache, near = samples

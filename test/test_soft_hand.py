@@ -491,3 +491,34 @@ def test_longer_fingers_from_config_grasp_a_thick_neck(monkeypatch):
         ring = rings[g.ring_id]
         points = g.ring_points if g.ring_points is not None else ring.points
         assert violations(mesh, tree, g, points, ring.cage, float(mesh.vertices[:, 2].min())) == []
+
+
+def test_slab_faces_kernel_keeps_exactly_the_faces_whose_hand_box_meets_the_slab() -> None:
+    """soft_kernels.slab_faces_kernel against its definition in numpy, for random hand frames
+    round a mug: the faces (in the order given) whose ball can reach the slab's centre and whose
+    corners' box in the hand frame meets the slab, with their corners in hand coordinates; and
+    the ball test never drops a face whose box meets the slab."""
+    from rope_caging.grasp.soft_kernels import slab_faces_kernel
+
+    mesh = shapes.mug(faces_hint=3000)
+    tri = np.ascontiguousarray(np.asarray(mesh.vertices, float)[np.asarray(mesh.faces)])
+    centre = tri.mean(axis=1)
+    reach = math.sqrt(3.0) * np.linalg.norm(tri - centre[:, None], axis=2).max(axis=1)
+    rng = np.random.default_rng(3)
+    slo, shi = np.array([-0.01, -0.06, -0.008]), np.array([0.07, 0.06, 0.008])
+    mid = 0.5 * (slo + shi)
+    half = 0.5 * float(np.linalg.norm(shi - slo))
+    kept = 0
+    for _ in range(40):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        pg = centre[rng.integers(len(tri))] + rng.normal(0.0, 0.03, 3)
+        near = np.sort(rng.choice(len(tri), len(tri) // 2, replace=False)).astype(np.int64)
+        got, ids = slab_faces_kernel(tri, centre, reach, near, pg, R, pg + R @ mid, half, slo, shi)
+        loc = np.einsum("fkj,ja->fka", tri[near] - pg, R)
+        meets = np.all((loc.min(axis=1) <= shi) & (loc.max(axis=1) >= slo), axis=1)
+        ball = np.linalg.norm(centre[near] - (pg + R @ mid), axis=1) <= reach[near] + half
+        assert not np.any(meets & ~ball)  # the ball test is only a shortcut
+        assert np.array_equal(ids, near[meets & ball])
+        assert np.allclose(got, loc[meets & ball], rtol=0.0, atol=1e-15)
+        kept += len(ids)
+    assert kept > 0

@@ -63,6 +63,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import soft_hand as soft
+from .soft_kernels import slab_faces_kernel
 from ..cage.classify import hull_min_width
 from ..cage.routes import DIRS, PERIM_LOW, width_low
 from ..cage.slide import STEPS_PER_LENGTH, Section, handle_sections
@@ -899,22 +900,16 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
             continue
         pg, R = b.position[i], b.rotation[i]
         cache, near = samples
-        # the faces meeting the fingers' box, their samples in hand coordinates
-        # (the faces too far from the box's centre for their boxes to meet it skipped first)
-        close = near[np.linalg.norm(cache.centre[near] - (pg + R @ mid), axis=1)
-                     <= cache.reach[near] + half]
-        # one (3F, 3) product, not F stacked 3 x 3 ones, and the corners' extremes pairwise:
-        # the same numbers, about 3 x faster than the stacked matmul and axis-1 reductions
-        tri = ((cache.tri[close] - pg).reshape(-1, 3) @ R).reshape(-1, 3, 3)
-        tlo = np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2])
-        thi = np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2])
-        hit = np.all((tlo <= shi) & (thi >= slo), axis=1)
+        # the faces meeting the fingers' box, in hand coordinates (the faces too far from the
+        # box's centre for their boxes to meet it skipped first), in one compiled pass
+        tri, hit = slab_faces_kernel(cache.tri, cache.centre, cache.reach, near, pg, R,
+                                     pg + R @ mid, half, slo, shi)
         # every surface point is within h of a sample: clearances less h are lower bounds
         if stretch.FAST:  # the samples made as needed, each face bounded as a whole first
-            cage_d, swept = soft.face_clearance(geom, b.conf.k_cage[i], tri[hit],
-                                                cache.steps[close[hit]], h, early=True)
+            cage_d, swept = soft.face_clearance(geom, b.conf.k_cage[i], tri,
+                                                cache.steps[hit], h, early=True)
         else:
-            local = soft.triangle_samples(tri[hit], cache.steps[close[hit]])
+            local = soft.triangle_samples(tri, cache.steps[hit])
             cage_d, swept = soft.finger_clearance(geom, b.conf.k_cage[i], local, h, early=True)
         cage_d = (cage_d - h) - geom.body  # surface clearance
         if cage_d < 0.0:

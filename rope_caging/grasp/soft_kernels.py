@@ -508,3 +508,40 @@ def all_inside_kernel(q: np.ndarray, poly: np.ndarray) -> bool:
         if crossings % 2 == 0:
             return False
     return True
+
+
+@njit(cache=True)
+def slab_faces_kernel(tri: np.ndarray, centre: np.ndarray, reach: np.ndarray, near: np.ndarray,
+                      pg: np.ndarray, R: np.ndarray, c: np.ndarray, half: float,
+                      slo: np.ndarray, shi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faces of ``near`` (indices into the world triangles ``tri`` (F, 3, 3)) whose box in
+    the hand frame (origin ``pg``, axes the columns of ``R``) meets the slab [slo, shi], in the
+    order of ``near``: (their triangles in hand coordinates (H, 3, 3), their indices (H,)).
+    A face whose ball (``centre``, ``reach``: its box lies within it in any frame) is more than
+    ``half`` from ``c`` (the slab's centre in the world) is skipped unseen."""
+    out = np.empty((near.shape[0], 3, 3))
+    ids = np.empty(near.shape[0], dtype=np.int64)
+    h = 0
+    loc = np.empty((3, 3))
+    for m in range(near.shape[0]):
+        f = near[m]
+        dx, dy, dz = centre[f, 0] - c[0], centre[f, 1] - c[1], centre[f, 2] - c[2]
+        if not math.sqrt(dx * dx + dy * dy + dz * dz) <= reach[f] + half:
+            continue
+        meets = True
+        for a in range(3):
+            lo, hi = np.inf, -np.inf
+            for k in range(3):
+                x = ((tri[f, k, 0] - pg[0]) * R[0, a] + (tri[f, k, 1] - pg[1]) * R[1, a]
+                     + (tri[f, k, 2] - pg[2]) * R[2, a])
+                loc[k, a] = x
+                lo = min(lo, x)
+                hi = max(hi, x)
+            if lo > shi[a] or hi < slo[a]:
+                meets = False
+                break
+        if meets:
+            out[h] = loc
+            ids[h] = f
+            h += 1
+    return out[:h], ids[:h]

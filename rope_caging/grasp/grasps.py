@@ -604,7 +604,8 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
     n = len(pr)
     x = R[:, :, 0]
     pg = pr - geom.tau_g * x
-    q = np.einsum("nmk,nkj->nmj", pts[None] - pg[:, None], R[:, :, :2])  # (n, m, 2) hand plane
+    # (n, m, 2) hand plane; a stacked matmul (einsum's loop over this product was 10 x slower)
+    q = np.matmul(pts[None] - pg[:, None], R[:, :, :2])
     width = q[:, :, 1].max(axis=1) - q[:, :, 1].min(axis=1)
     reasons = np.array([None] * n, dtype=object)
     reasons[~ok] = "degenerate_frame"
@@ -769,7 +770,7 @@ def _perimeter_low(q: np.ndarray) -> np.ndarray:
 def to_world_box(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(n, 8, 3) world corners of the hand-coordinate box [lo, hi] of each hand."""
     corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
-    return pg[:, None, :] + np.einsum("nij,kj->nki", R, corners)
+    return pg[:, None, :] + np.matmul(corners, R.transpose(0, 2, 1))
 
 
 def _world_aabb(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray

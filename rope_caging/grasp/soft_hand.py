@@ -536,7 +536,7 @@ def to_world(pg: np.ndarray, R: np.ndarray, local: np.ndarray) -> np.ndarray:
     local = np.asarray(local, float)
     if local.shape[-1] == 2:
         local = np.concatenate([local, np.zeros(local.shape[:-1] + (1,))], axis=-1)
-    return pg[:, None, :] + np.einsum("nij,npj->npi", R, local)
+    return pg[:, None, :] + np.matmul(local, R.transpose(0, 2, 1))
 
 
 def inside_polygon(q: np.ndarray, poly: np.ndarray) -> np.ndarray:

@@ -1206,7 +1206,9 @@ def _grasp_fields(res):
     # no grasp: the handles' families, the tilts and the handle sections are all tried
     (lambda: shapes.torus(faces_hint=1200), {}),
     (lambda: shapes.genus2(faces_hint=2000), {"gripper.soft.finger_length": 0.04}),
-], ids=["genus2", "mug", "torus", "genus2-short-fingers"])
+    # no support: the deferred stage computes the grasp curls and no table margin
+    (lambda: shapes.mug(faces_hint=2000), {"support_plane": "none"}),
+], ids=["genus2", "mug", "torus", "genus2-short-fingers", "mug-no-support"])
 def test_grasp_stage_gives_the_same_grasps_bit_for_bit(make, changes, reference, monkeypatch):
     """The grasp stage of a plan (what the pipeline hands it: rings, families, surface) with
     stretch.FAST on and off: the same grasps (every pose, tip, margin, stroke and score, bit for

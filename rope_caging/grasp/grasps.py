@@ -850,8 +850,9 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
                  samples: tuple[_FingerFaces, np.ndarray], approach_distance: float
                  ) -> dict[int, tuple[str | None, dict[str, float]]]:
     """Collision verdicts of the candidates ``idx`` and their clearances, cheap tests first:
-    palm and the open hand's approach (fcl boxes), containment (one ray test for all), then the
-    cage fingers and their closing sweep (the exact swept region against surface samples of the
+    palm and the open hand's approach (fcl boxes), containment (one ray test for all), the
+    batch's deferred grasp curls and closing-finger table test (``_closing_table``, stretch.FAST),
+    then the cage fingers and their closing sweep (the exact swept region against surface samples of the
     faces ``samples`` = (the collider's faces, ``_FingerFaces``; the indices of the faces near
     the candidates))."""
     out: dict[int, tuple[str | None, dict[str, float]]] = {}
@@ -868,15 +869,16 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
                 out[int(i)] = (reason, {})
             left = left[~hit]
         todo = [int(i) for i in left]
-    for i in idx if not stretch.FAST else ():
-        pg, R = b.position[i], b.rotation[i]
-        if _collides(collider, "soft_palm", pg, R, plo, phi):
-            out[i] = ("palm_collision", {})
-        elif any(_collides(collider, f"soft_sweep{k}", pg, R, lo, hi)
-                 for k, (lo, hi) in enumerate(sweeps)):
-            out[i] = ("approach_collision", {})
-        else:
-            todo.append(i)
+    else:
+        for i in idx:
+            pg, R = b.position[i], b.rotation[i]
+            if _collides(collider, "soft_palm", pg, R, plo, phi):
+                out[i] = ("palm_collision", {})
+            elif any(_collides(collider, f"soft_sweep{k}", pg, R, lo, hi)
+                     for k, (lo, hi) in enumerate(sweeps)):
+                out[i] = ("approach_collision", {})
+            else:
+                todo.append(i)
     if not todo:
         return out
     t = np.linspace(0.0, geom.finger_length, 8)

@@ -267,7 +267,7 @@ def genus_sweep(objects: list[str], noises: list[float], views: list[int], seeds
                             tally[m]["failed"] += 1
                             cols.append(f"failed: {str(exc)[:20]}")
                             continue
-                        g = (2 - (len(np.unique(obj.faces)) - len(obj.faces) // 2)) // 2
+                        g = P.closed_genus(obj.faces)  # the meshes are closed (mesh_object)
                         kept = sum(h.status == "kept" for h in obj.handles)
                         tally[m]["right" if g == true_g else "extra" if g > true_g else "missing"] += 1
                         surfaces[m][obj.method] = surfaces[m].get(obj.method, 0) + 1

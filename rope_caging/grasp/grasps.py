@@ -793,30 +793,20 @@ def _box_object(slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np
 def _oriented(pg: np.ndarray, R: np.ndarray, lo: np.ndarray, hi: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(world centre, rotation, half-extents) of the hand-coordinate box [lo, hi] of the hand at
-    (pg, R): the box ``_box_object`` gives fcl."""
+    (pg, R): the box ``_fcl_box`` gives fcl."""
     return pg + R @ (0.5 * (lo + hi)), R, 0.5 * (hi - lo)
 
 
-def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray, lo: np.ndarray,
-              hi: np.ndarray) -> bool:
-    """Whether the hand-coordinate box [lo, hi] of the hand at (pg, R) touches the mesh; under
-    stretch.FAST fcl only where no face is provably clear of the box (``FAR_PAD`` away) and no
-    vertex inside it, against a BVH of the faces near the box (the same verdicts)."""
-    if stretch.FAST:
-        box = _oriented(pg, R, lo, hi)
-        if collider.farther_than(*box, 0.0):
-            return False
-        if collider.holds_a_vertex(*box):
-            return True
-        return collider.collides_near(_fcl_box(slot, pg, R, lo, hi), *box)
-    return collider.collides(*_box_object(slot, pg, R, lo, hi))
-
-
-def _collides_all(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray,
-                  lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(n,) ``_collides`` under stretch.FAST of the box [lo, hi] of n hands (pg (n, 3), R
-    (n, 3, 3)): the bounds of every box in one call (``MeshCollider.boxes_decided``), fcl for
-    the boxes they leave open."""
+def _collides(collider: MeshCollider, slot: str, pg: np.ndarray, R: np.ndarray,
+              lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n,) whether the hand-coordinate box [lo, hi] of each of n hands (pg (n, 3), R
+    (n, 3, 3)) touches the mesh. Under stretch.FAST the bounds of every box in one call
+    (``MeshCollider.boxes_decided``: clear where no face comes within ``FAR_PAD``, touching
+    where a vertex lies inside), and fcl, against a BVH of the faces near the box, only for
+    the boxes they leave open (the same verdicts); otherwise fcl on each box."""
+    if not stretch.FAST:
+        return np.array([collider.collides(*_box_object(slot, pg[i], R[i], lo, hi))
+                         for i in range(len(pg))], dtype=bool)
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     verdict = collider.boxes_decided(pg + np.einsum("nij,j->ni", R, mid), R, half)
     out = verdict == 1
@@ -858,27 +848,16 @@ def _soft_checks(collider: MeshCollider, geom: soft.SoftGeometry, b: _SoftBatch,
     out: dict[int, tuple[str | None, dict[str, float]]] = {}
     plo, phi = soft.palm_box(geom)
     sweeps = (soft.palm_box(geom, approach_distance), soft.open_finger_box(geom, approach_distance))
-    todo = []
-    if stretch.FAST:  # each box for every candidate still open, in one call per box
-        left = np.asarray(idx, np.int64)
-        for slot, (lo, hi), reason in (("soft_palm", (plo, phi), "palm_collision"),
-                                       ("soft_sweep0", sweeps[0], "approach_collision"),
-                                       ("soft_sweep1", sweeps[1], "approach_collision")):
-            hit = _collides_all(collider, slot, b.position[left], b.rotation[left], lo, hi)
-            for i in left[hit]:
-                out[int(i)] = (reason, {})
-            left = left[~hit]
-        todo = [int(i) for i in left]
-    else:
-        for i in idx:
-            pg, R = b.position[i], b.rotation[i]
-            if _collides(collider, "soft_palm", pg, R, plo, phi):
-                out[i] = ("palm_collision", {})
-            elif any(_collides(collider, f"soft_sweep{k}", pg, R, lo, hi)
-                     for k, (lo, hi) in enumerate(sweeps)):
-                out[i] = ("approach_collision", {})
-            else:
-                todo.append(i)
+    # the palm, then each approach box, for the candidates still open: one call per box
+    left = np.asarray(idx, np.int64)
+    for slot, (lo, hi), reason in (("soft_palm", (plo, phi), "palm_collision"),
+                                   ("soft_sweep0", sweeps[0], "approach_collision"),
+                                   ("soft_sweep1", sweeps[1], "approach_collision")):
+        hit = _collides(collider, slot, b.position[left], b.rotation[left], lo, hi)
+        for i in left[hit]:
+            out[int(i)] = (reason, {})
+        left = left[~hit]
+    todo = [int(i) for i in left]
     if not todo:
         return out
     t = np.linspace(0.0, geom.finger_length, 8)

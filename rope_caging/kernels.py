@@ -26,7 +26,7 @@ KERNEL_MODULES = (
     "rope_caging.mesh.topology", "rope_caging.cage.classify", "rope_caging.cage.homology",
     "rope_caging.cage.linking", "rope_caging.cage.rank", "rope_caging.cage.routes",
     "rope_caging.cage.thickness", "rope_caging.grasp.collision", "rope_caging.grasp.soft_kernels",
-    "rope_caging.perception.cloud",
+    "rope_caging.perception.cloud", "rope_caging.perception.implicit",
 )
 """The modules that define numba kernels (a test checks that no other module does)."""
 
@@ -82,11 +82,16 @@ def warmup_objects() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
 
 
 def warmup_cloud_steps() -> None:
-    """Run the point-cloud path's own kernels (clustering, smoothing, ear clipping) on the
-    warm-up bottle's vertices and a hexagon: numpy and scipy only, no open3d."""
-    from .perception.cloud import cluster_labels, ear_clip, smooth_points
+    """Run the point-cloud path's own kernels (down-sampling, the plane's scores, clustering,
+    smoothing, the points' areas, ear clipping, the short loops' codes) on the warm-up bottle's
+    vertices, a hexagon and the warm-up torus: numpy and scipy only, no open3d."""
+    from .perception.cloud import (as_surface, cluster_labels, ear_clip, ransac_plane,
+                                   shortest_loops, smooth_points, voxel_downsample)
+    from .perception.implicit import point_area
 
     v, _ = warmup_bottle()
+    voxel_downsample(v, 0.01, np.zeros(len(v), np.int64))
+    ransac_plane(v, 0.005, 8, 0)
     cluster_labels(v, 0.01, 4)
     axis = v.copy()
     axis[:, :2] = 0.0
@@ -94,8 +99,10 @@ def warmup_cloud_steps() -> None:
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     normals[np.linalg.norm(v[:, :2], axis=1) < 1e-9] = (0.0, 0.0, 1.0)
     smooth_points(v, normals, 12)
+    point_area(v, normals, 0.02)
     a = np.arange(6) * np.pi / 3
     ear_clip(np.column_stack([np.cos(a), np.sin(a)]))
+    shortest_loops(as_surface(*warmup_mesh()), roots=2)
 
 
 def warmup_collision_steps() -> None:

@@ -220,3 +220,17 @@ def test_a_radius_holding_many_points_gives_the_same_areas_from_a_subset(monkeyp
     assert np.median(exact) == pytest.approx(1.0 / 6000, rel=0.05)  # area per point
     monkeypatch.setattr(I, "AREA_NEIGHBOURS", 10 ** 6)  # every pair
     assert np.allclose(I.point_area(p, n, r)[inner], exact, rtol=1e-9)
+
+
+def test_the_points_areas_are_their_numpy_definition():
+    """point_area's compiled pair sums against the gathered numpy formula (rounding apart)."""
+    from scipy.spatial import cKDTree
+
+    p, n = torus_points(6000, 0.05, 0.012, seed=3)
+    r = 0.004
+    pairs = cKDTree(p).query_pairs(r, output_type="ndarray")
+    i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+    d2 = np.sum((p[i] - p[j]) ** 2, axis=1)
+    k = (1.0 - d2 / r ** 2) ** 2 * np.maximum(np.sum(n[i] * n[j], axis=1), 0.0) ** 2
+    want = np.pi * r ** 2 / 3.0 / (1.0 + np.bincount(i, k, len(p)))
+    assert np.allclose(I.point_area(p, n, r), want, rtol=1e-13, atol=0)

@@ -225,6 +225,77 @@ def test_voxel_downsample_keeps_views_apart():
     assert np.allclose(sorted(out[:, 0]), [0.00015, 0.0003, 0.5])
 
 
+def test_voxel_downsample_is_the_numpy_definition_to_the_bit():
+    """The compiled keys and means against np.unique and np.bincount (each voxel's mean in the
+    points' order), with views, a negative group and a scan-like run order."""
+    rng = np.random.default_rng(5)
+    for n, size in ((5000, 0.004), (20000, 0.002), (300, 0.05)):
+        pts = rng.normal(size=(n, 3)) * [0.1, 0.05, 0.2]
+        pts[: n // 2] = np.sort(pts[: n // 2], axis=0)  # long runs of near points
+        g = rng.integers(-1, 3, n)
+        ijk = np.floor((pts - pts.min(axis=0)) / size).astype(np.int64)
+        dims = ijk.max(axis=0) + 1
+        key = (((g + 1) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+        cells, inv = np.unique(key, return_inverse=True)
+        mean = np.stack([np.bincount(inv, weights=pts[:, k]) for k in range(3)], axis=1)
+        mean /= np.bincount(inv)[:, None]
+        out, groups = P.voxel_downsample(pts, size, g)
+        assert np.array_equal(out, mean) and np.array_equal(groups, cells // dims.prod() - 1)
+
+
+def test_the_planes_scores_count_the_points_within_the_distance():
+    rng = np.random.default_rng(6)
+    p = rng.normal(size=(3000, 3))
+    n = rng.normal(size=(200, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    off = rng.normal(size=200) * 0.3
+    want = (np.abs(p @ n.T + off) <= 0.05).sum(axis=0)
+    assert np.array_equal(P._plane_scores(p, n, off, 0.05), want)
+    # a table under noise: the refit's plane is the least-squares one (svd's)
+    table = np.column_stack([rng.uniform(-0.4, 0.4, (2, 6000)).T, 0.001 * rng.normal(size=6000)])
+    tilt = trimesh.transformations.rotation_matrix(0.3, [1, 2, 0])[:3, :3]
+    pts = np.vstack([table @ tilt.T + [0.1, 0.2, 0.3], rng.uniform(-0.4, 0.4, (1500, 3))])
+    normal, d, count = P.ransac_plane(pts, 0.004, 200, 0)
+    inl = np.abs(pts @ normal + d) <= 0.004
+    q = pts[inl] - pts[inl].mean(axis=0)
+    ref = np.linalg.svd(q, full_matrices=False)[2][2]
+    assert count == inl.sum() >= 5900 and abs(abs(ref @ normal) - 1.0) < 1e-12
+
+
+def test_shortest_loops_are_the_per_root_tree_cotree_definition():
+    """One decomposition's dual loops for every root give each root the same shortest
+    non-separating lasso as that root's own tree-cotree decomposition (homology.tree_cotree)."""
+    from rope_caging.cage.homology import simple_cycle, tree_cotree
+
+    def per_root(surface, roots):
+        V, E = surface.vertices, surface.edges
+        w = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+        far = np.full(len(V), np.inf)
+        root = int(np.argmax(np.linalg.norm(V - V.mean(axis=0), axis=1)))
+        found = {}
+        for _ in range(min(roots, len(V))):
+            tc = tree_cotree(surface, root)
+            cand = np.flatnonzero(tc.code.any(axis=1))
+            e = int(cand[np.argmin(tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand])])
+            cyc = np.asarray(simple_cycle(tc.pred, int(E[e, 0]), int(E[e, 1])), np.int64)
+            length = float(np.linalg.norm(V[cyc] - V[np.roll(cyc, -1)], axis=1).sum())
+            found.setdefault(np.sort(cyc).tobytes(), (length, cyc))
+            far = np.minimum(far, np.linalg.norm(V - V[root], axis=1))
+            root = int(np.argmax(far))
+        return sorted(found.values(), key=lambda t: t[0])
+
+    meshes = [shapes.genus2(4000), shapes.genus3(4000), shapes.torus(faces_hint=2000)]
+    for m in meshes:
+        surface = P.as_surface(np.asarray(m.vertices, float), np.asarray(m.faces, np.int64))
+        assert surface.genus >= 1
+        got, want = P.shortest_loops(surface, 12), per_root(surface, 12)
+        assert len(got) == len(want) >= 2
+        for (la, ca), (lb, cb) in zip(got, want):
+            assert la == lb and np.array_equal(ca, cb)
+    sphere = trimesh.creation.icosphere(2)
+    assert P.shortest_loops(P.as_surface(sphere.vertices, sphere.faces.astype(np.int64))) == []
+
+
 def test_cloud_files_and_mesh_files_are_told_apart(tmp_path, bottle_scan, bottle):
     pts = bottle_scan.points[:2000]
     for name in ("cloud.ply", "cloud.pcd"):
@@ -420,12 +491,18 @@ def test_ropes_whose_newton_stalls_stop_unconverged_before_the_round_limit():
     the reconstruction's guess at its back, crossings a micrometre from them. Newton used its
     whole budget every round and the ropes shortened by microns a round until
     max_stretch_rounds (2000 each: 22k rounds, 14 s); they stop after tolerances.CAPPED such
-    rounds in a row now, unconverged as before."""
+    rounds in a row now, unconverged as before.
+
+    Whether Newton stalls there depends on the mesh's last bits: a perception change that only
+    moves the reconstruction by rounding can make the case vanish (it did when the support plane
+    and the points' areas changed their arithmetic). The seeded 1 nm jitter below picks, of 30
+    tried, the mesh on which it occurs; if the first assertion fails, find another seed."""
     scan = scan_object(OBJECTS["cup"], 1, noise=0.002, seed=7)
     obj = P.cloud_to_meshes(scan.points, camera=scan.cameras[0].eye,
                             all_objects=False).objects[0]
-    stats = plan_mesh(obj.vertices, obj.faces, grasps=False).stats
-    assert stats["unconverged"] >= 5  # the case this test is about
+    v = obj.vertices + 1e-9 * np.random.default_rng(14).normal(size=obj.vertices.shape)
+    stats = plan_mesh(v, obj.faces, grasps=False).stats
+    assert stats["unconverged"] >= 5, "the case this test is about: re-seed the jitter"
     assert stats["rounds"] < 0.5 * Params()["max_stretch_rounds"] * stats["unconverged"]
 
 

@@ -178,7 +178,7 @@ def finite_points(points: Any) -> np.ndarray:
         raise InputError(f"point cloud must be an (N, 3) array, got shape {p.shape}")
     if len(p) == 0:
         raise InputError("point cloud is empty (0 points)")
-    mask = np.isfinite(p[:, :3]).all(axis=1)
+    mask = all_finite_rows(p[:, :3])
     if not mask.any():
         raise InputError(f"point cloud has no finite points (all {len(p)} are NaN or infinite)")
     return mask
@@ -197,13 +197,14 @@ def view_groups(camera: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
     if c.shape != (n, 3):
         raise InputError(f"camera must be a position (3,) or one viewpoint per point ({n}, 3); "
                          f"got shape {c.shape}")
-    known = np.isfinite(c).all(axis=1)
+    known = all_finite_rows(c)
     groups = np.full(n, -1, np.int64)
-    ck = c if known.all() else c[known]
+    ck = c if known.all() else np.compress(known, c, axis=0)  # a[mask]: 4 x slower
     if len(ck) == 0:
         return groups, np.zeros((0, 3))
     # a camera's points usually come in runs: the distinct viewpoints of the runs' first rows
-    run = np.concatenate([[True], np.any(ck[1:] != ck[:-1], axis=1)])
+    run = np.ones(len(ck), bool)
+    run[1:] = (ck[1:, 0] != ck[:-1, 0]) | (ck[1:, 1] != ck[:-1, 1]) | (ck[1:, 2] != ck[:-1, 2])
     heads = np.ascontiguousarray(ck[run])
     rows = heads.view(np.dtype((np.void, 24))).reshape(-1)
     _, first, inv = np.unique(rows, return_index=True, return_inverse=True)  # 1-D: fast
@@ -231,26 +232,96 @@ def point_budget(n: int, budget: int, seed: int = 0) -> np.ndarray:
 
 def crop_box(points: np.ndarray, lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:
     """Boolean mask of the points inside the axis-aligned box [lo, hi] [m]."""
-    return np.all((points >= np.asarray(lo, float)) & (points <= np.asarray(hi, float)), axis=1)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    inside = (points[:, 0] >= lo[0]) & (points[:, 0] <= hi[0])
+    for c in (1, 2):
+        inside &= (points[:, c] >= lo[c]) & (points[:, c] <= hi[c])
+    return inside
 
 
 def voxel_downsample(points: np.ndarray, size: float,
                      groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The mean point of each occupied voxel of edge ``size`` [m], separately per group (view);
-    returns (points, groups). Unchanged if size <= 0."""
+    """The mean point of each occupied voxel of edge ``size`` [m], separately per group (view),
+    in the order of the voxels' keys (group, i, j, k); returns (points, groups). Unchanged if
+    size <= 0."""
     g = np.zeros(len(points), np.int64) if groups is None else np.asarray(groups, np.int64)
     if size <= 0 or len(points) == 0:
         return points, g
-    ijk = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
-    dims = ijk.max(axis=0) + 1
-    g0 = g.min()
-    key = ((g - g0) * dims[0] + ijk[:, 0]) * dims[1] + ijk[:, 1]
-    key = key * dims[2] + ijk[:, 2]
-    cells, inv = np.unique(key, return_inverse=True)  # no first index: the key holds the group
-    inv = inv.reshape(-1)
-    count = np.bincount(inv).astype(np.float64)
-    mean = np.stack([np.bincount(inv, weights=points[:, k]) for k in range(3)], axis=1)
-    return mean / count[:, None], cells // (dims[0] * dims[1] * dims[2]) + g0
+    p = np.ascontiguousarray(points, np.float64)
+    g0 = int(g.min())
+    key, span = _voxel_keys(p, column_min(p), float(size), g, g0)
+    order = np.argsort(key, kind="stable")  # timsort: fast on a scan's runs of near points
+    mean, cells = _voxel_means(p, key, order)
+    return mean, cells // span + g0
+
+
+def column_min(a: np.ndarray) -> np.ndarray:
+    """a.min(axis=0) of an (N, k) array, column by column (numpy's axis-0 reduction of narrow
+    rows is about 10 x slower); exact."""
+    return np.array([a[:, c].min() for c in range(a.shape[1])])
+
+
+def column_max(a: np.ndarray) -> np.ndarray:
+    """a.max(axis=0) of an (N, k) array, column by column; exact."""
+    return np.array([a[:, c].max() for c in range(a.shape[1])])
+
+
+def all_finite_rows(a: np.ndarray) -> np.ndarray:
+    """np.isfinite(a).all(axis=1) of an (N, k) array, column by column."""
+    ok = np.isfinite(a[:, 0])
+    for c in range(1, a.shape[1]):
+        ok &= np.isfinite(a[:, c])
+    return ok
+
+
+@njit(cache=True)
+def _voxel_keys(p: np.ndarray, lo: np.ndarray, size: float, g: np.ndarray, g0: int
+                ) -> tuple[np.ndarray, int]:
+    """Each point's voxel key ((g - g0) * X + i) * Y + j) * Z + k, with (i, j, k) =
+    floor((p - lo) / size) and X, Y, Z the largest index + 1 on each axis, and X * Y * Z."""
+    n = len(p)
+    ijk = np.empty((n, 3), np.int64)
+    dims = np.ones(3, np.int64)
+    for t in range(n):
+        for c in range(3):
+            v = np.int64(np.floor((p[t, c] - lo[c]) / size))
+            ijk[t, c] = v
+            if v + 1 > dims[c]:
+                dims[c] = v + 1
+    key = np.empty(n, np.int64)
+    for t in range(n):
+        key[t] = (((g[t] - g0) * dims[0] + ijk[t, 0]) * dims[1] + ijk[t, 1]) * dims[2] \
+            + ijk[t, 2]
+    return key, dims[0] * dims[1] * dims[2]
+
+
+@njit(cache=True)
+def _voxel_means(p: np.ndarray, key: np.ndarray, order: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The mean of the points of each distinct key (ascending; ``order`` sorts ``key``) and the
+    keys: each sum in the points' own order (np.bincount's), divided by the count."""
+    n = len(p)
+    rank = np.empty(n, np.int64)
+    cells = np.empty(n, np.int64)
+    m = -1
+    for t in range(n):
+        k = key[order[t]]
+        if m < 0 or k != cells[m]:
+            m += 1
+            cells[m] = k
+        rank[order[t]] = m
+    m += 1
+    total = np.zeros((m, 3))
+    count = np.zeros(m)
+    for t in range(n):
+        r = rank[t]
+        count[r] += 1.0
+        for c in range(3):
+            total[r, c] += p[t, c]
+    for r in range(m):
+        for c in range(3):
+            total[r, c] /= count[r]
+    return total, cells[:m].copy()
 
 
 def _pcd(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
@@ -312,29 +383,45 @@ def ransac_plane(points: np.ndarray, distance: float, iterations: int, seed: int
     tri = P[rng.integers(0, len(P), size=(max(int(iterations), 1), 3))]
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     size = np.linalg.norm(nrm, axis=1)
-    ok = size > 1e-12 * max(float(np.max(np.ptp(P, axis=0))), 1e-12) ** 2
+    ok = size > 1e-12 * max(float(np.max(column_max(P) - column_min(P))), 1e-12) ** 2
     if not ok.any():
         raise InputError(f"no support plane: the {len(P)} points are (nearly) collinear")
     nrm = nrm[ok] / size[ok, None]
     off = -np.einsum("ij,ij->i", nrm, tri[ok, 0])
     sub = P if len(P) <= RANSAC_SCORE_POINTS else P[np.sort(rng.choice(
         len(P), RANSAC_SCORE_POINTS, replace=False))]
-    score = np.concatenate([(np.abs(sub @ nrm[k:k + 256].T + off[k:k + 256]) <= distance).sum(0)
-                            for k in range(0, len(nrm), 256)])
+    score = _plane_scores(np.ascontiguousarray(sub), nrm, off, float(distance))
     best = int(np.argmax(score))
     n, d = nrm[best], float(off[best])
     inl = np.abs(P @ n + d) <= distance
     for _ in range(2):  # a plane through three noisy points is tilted by noise / their spread
-        q = P[inl]
+        q = np.compress(inl, P, axis=0)
         if len(q) < 3:
             break
-        c = q.mean(axis=0)
-        n2 = np.linalg.svd(q - c, full_matrices=False)[2][2]
+        c = np.array([q[:, k].mean() for k in range(3)])
+        x = q - c
+        n2 = np.linalg.eigh(x.T @ x)[1][:, 0]  # the scatter's least axis (as svd's, 10 x faster)
         inl2 = np.abs(P @ n2 - float(n2 @ c)) <= distance
         if inl2.sum() < 3:
             break
         n, d, inl = n2, -float(n2 @ c), inl2
     return n, d, int(inl.sum())
+
+
+@njit(cache=True)
+def _plane_scores(p: np.ndarray, nrm: np.ndarray, off: np.ndarray, distance: float
+                  ) -> np.ndarray:
+    """For each plane n·x + d = 0 (rows of ``nrm``, ``off``), how many points of ``p`` lie within
+    ``distance`` [m] of it."""
+    score = np.zeros(len(nrm), np.int64)
+    for k in range(len(nrm)):
+        a, b, c, d = nrm[k, 0], nrm[k, 1], nrm[k, 2], off[k]
+        m = 0
+        for t in range(len(p)):
+            if abs(p[t, 0] * a + p[t, 1] * b + p[t, 2] * c + d) <= distance:
+                m += 1
+        score[k] = m
+    return score
 
 
 def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
@@ -345,8 +432,8 @@ def cluster_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarra
     if len(points) == 0:
         return np.zeros(0, np.int64)
     p = np.ascontiguousarray(points, np.float64)
-    ijk = np.floor((p - p.min(axis=0)) / float(eps)).astype(np.int64)
-    dims = ijk.max(axis=0) + 3  # a margin of one cell on each side: neighbours never wrap
+    ijk = np.floor((p - column_min(p)) / float(eps)).astype(np.int64)
+    dims = column_max(ijk) + 3  # a margin of one cell on each side: neighbours never wrap
     if float(np.prod(dims.astype(np.float64))) > 2.0 ** 62:
         raise InputError(f"the cloud spans {np.ptp(p, axis=0).round(3).tolist()} m, too many "
                          f"cells of perception.cluster_eps = {eps} m to cluster: crop it "
@@ -1365,28 +1452,84 @@ def shortest_loops(surface: Any, roots: int = 16) -> list[tuple[float, np.ndarra
     """Short non-separating edge loops (length [m], vertex ids), shortest first, at most one per
     root: through each of ``roots`` vertices spread over the surface (farthest-point sampling),
     the shortest loop of non-zero class in H1(surface; Z2), i.e. the shortest lasso
-    root ~> u -> v ~> root over the edges uv outside homology.tree_cotree's shortest-path tree
-    that cross one of its dual loops (after Erickson & Har-Peled), with its tail dropped."""
+    root ~> u -> v ~> root over the edges uv outside the root's shortest-path tree whose lasso
+    crosses the dual loops of one tree-cotree decomposition (homology.tree_cotree, after
+    Erickson & Har-Peled) an odd number of times, with its tail dropped. One decomposition's
+    dual loops serve every root: a closed path's crossing parities with them are its class."""
+    from scipy.sparse.csgraph import dijkstra  # noqa: PLC0415
+
     from ..cage.homology import simple_cycle, tree_cotree  # noqa: PLC0415
 
     V, E = surface.vertices, surface.edges
     w = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    # the roots: Euclidean farthest-point sampling from the vertex farthest from the centroid
+    picks = [int(np.argmax(np.linalg.norm(V - V.mean(axis=0), axis=1)))]
     far = np.full(len(V), np.inf)
-    root = int(np.argmax(np.linalg.norm(V - V.mean(axis=0), axis=1)))
+    for _ in range(min(roots, len(V)) - 1):
+        far = np.minimum(far, np.linalg.norm(V - V[picks[-1]], axis=1))
+        picks.append(int(np.argmax(far)))
+    base = tree_cotree(surface, picks[0])
+    if len(base.leftover) == 0:
+        return []
+    graph = _edge_graph(surface)
+    dist, pred = dijkstra(graph, directed=False, indices=picks, return_predecessors=True)
+    pred = pred.astype(np.int64)
+    pred[pred < 0] = -1
     found: dict[bytes, tuple[float, np.ndarray]] = {}
-    for _ in range(min(roots, len(V))):
-        tc = tree_cotree(surface, root)
-        cand = np.flatnonzero(tc.code.any(axis=1))
-        if len(cand) == 0:
-            break
-        e = int(cand[np.argmin(tc.dist[E[cand, 0]] + tc.dist[E[cand, 1]] + w[cand])])
-        cyc = np.asarray(simple_cycle(tc.pred, int(E[e, 0]), int(E[e, 1])), np.int64)
+    for k, root in enumerate(picks):
+        d, pr = dist[k], pred[k]
+        if k == 0:  # the decomposition's own tree: its edges cross no dual loop
+            code = base.code
+        else:  # a lasso's class: the codes along root ~> u, of uv, and along v ~> root
+            up = _tree_codes(pr, _parent_edges(surface, pr), base.code, root)
+            code = up[E[:, 0]] ^ up[E[:, 1]] ^ base.code
+        cand = np.flatnonzero(code.any(axis=1))
+        e = int(cand[np.argmin(d[E[cand, 0]] + d[E[cand, 1]] + w[cand])])
+        cyc = np.asarray(simple_cycle(pr, int(E[e, 0]), int(E[e, 1])), np.int64)
         length = float(np.linalg.norm(V[cyc] - V[np.roll(cyc, -1)], axis=1).sum())
-        key = np.sort(cyc).tobytes()
-        found.setdefault(key, (length, cyc))
-        far = np.minimum(far, np.linalg.norm(V - V[root], axis=1))
-        root = int(np.argmax(far))
+        found.setdefault(np.sort(cyc).tobytes(), (length, cyc))
     return sorted(found.values(), key=lambda t: t[0])
+
+
+def _edge_graph(surface: Any) -> Any:
+    """The surface's edge graph weighted by edge length [m] (homology.tree_cotree's graph)."""
+    from scipy.sparse import csr_matrix  # noqa: PLC0415
+
+    E, nv = surface.edges, surface.n_vertices
+    return csr_matrix((surface.edge_lengths, (E[:, 0], E[:, 1])), shape=(nv, nv))
+
+
+def _parent_edges(surface: Any, pred: np.ndarray) -> np.ndarray:
+    """Per vertex the edge id to its parent ``pred`` in a shortest-path tree (-1 at the root)."""
+    out = np.full(len(pred), -1, np.int64)
+    has = np.flatnonzero(pred >= 0)
+    out[has] = surface.edge_ids(has, pred[has])
+    return out
+
+
+@njit(cache=True)
+def _tree_codes(pred: np.ndarray, parent_edge: np.ndarray, code: np.ndarray, root: int
+                ) -> np.ndarray:
+    """Per vertex the XOR of ``code`` over the tree path from ``root`` to it (``pred``: parents,
+    -1 at the root; ``parent_edge``: the edge to the parent)."""
+    nv, words = len(pred), code.shape[1]
+    out = np.zeros((nv, words), np.uint64)
+    done = np.zeros(nv, np.bool_)
+    done[root] = True
+    stack = np.empty(nv, np.int64)
+    for v in range(nv):
+        m = 0
+        u = v
+        while not done[u]:
+            stack[m] = u
+            m += 1
+            u = pred[u]
+        for s in range(m - 1, -1, -1):
+            x = stack[s]
+            for j in range(words):
+                out[x, j] = out[pred[x], j] ^ code[parent_edge[x], j]
+            done[x] = True
+    return out
 
 
 def short_handles(surface: Any, noise_loop: float, observed: Any, roots: int = 16
@@ -1567,7 +1710,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
                                    p["perception.normal_neighbors"], groups, views)
     with _timed(steps, "smooth"):
         pts = smooth_points(points, normals, p["perception.smooth_neighbors"])
-    extent = float(np.max(np.ptp(points, axis=0)))
+    extent = float(np.max(column_max(points) - column_min(points)))
     cell = reconstruction_cell(noise, spacing, extent, p)
     nrm = normals
     if plane is not None:
@@ -1650,7 +1793,7 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
         keep = finite_points(points)
         every = bool(keep.all())  # the usual case: no copies by a mask
         pts = np.asarray(points, np.float64)[:, :3] if every else \
-            np.asarray(points, np.float64)[keep, :3]
+            np.compress(keep, np.asarray(points, np.float64)[:, :3], axis=0)
         pts = pts * scale
         groups, views = view_groups(camera, len(keep))
         groups = groups if every else groups[keep]
@@ -1661,7 +1804,7 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
     with _timed(steps, "crop"):
         inside = crop_box(pts, p["perception.crop_min"], p["perception.crop_max"])
         if not inside.all():
-            pts, groups = pts[inside], groups[inside]
+            pts, groups = np.compress(inside, pts, axis=0), groups[inside]
     if len(pts) == 0:
         raise InputError(f"no points inside the workspace box perception.crop_min "
                          f"{p['perception.crop_min']} .. crop_max {p['perception.crop_max']}")
@@ -1682,12 +1825,12 @@ def cloud_to_meshes(points: Any, params: Params | Mapping[str, Any] | None = Non
             messages += notes
             # the table, and whatever is under it (noise, the floor seen past the table's edge)
             above = plane.height(pts) > p["perception.plane_distance"]
-            pts, groups = pts[above], groups[above]
+            pts, groups = np.compress(above, pts, axis=0), groups[above]
     up = cloud_up(p["up"], plane)  # a given up wins; the table's normal stands in for none
     with _timed(steps, "outliers"):
         inl = statistical_inliers(pts, p["perception.outlier_neighbors"],
                                   p["perception.outlier_std"])
-        pts, groups = pts[inl], groups[inl]
+        pts, groups = np.compress(inl, pts, axis=0), groups[inl]
     n_used = len(pts)
     with _timed(steps, "cluster"):
         labels = cluster_labels(pts, p["perception.cluster_eps"],

@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from ..model.errors import InputError
 
@@ -102,11 +103,30 @@ def point_area(points: np.ndarray, normals: np.ndarray, radius: float) -> np.nda
         keep = i != j
         i, j = i[keep], j[keep]
         scale = (n - 1) / m
-    d2 = np.einsum("ij,ij->i", p[i] - p[j], p[i] - p[j])
-    k = (1.0 - d2 / radius ** 2) ** 2 * np.maximum(np.einsum("ij,ij->i", normals[i],
-                                                              normals[j]), 0.0) ** 2
-    dens = 1.0 + scale * np.bincount(i, k, n)
+    dens = 1.0 + scale * _pair_density(np.ascontiguousarray(p),
+                                       np.ascontiguousarray(normals, np.float64),
+                                       i.astype(np.int64), j.astype(np.int64), radius ** 2)
     return np.pi * radius ** 2 / 3.0 / dens
+
+
+@njit(cache=True)
+def _pair_density(p: np.ndarray, normals: np.ndarray, i: np.ndarray, j: np.ndarray,
+                  r2: float) -> np.ndarray:
+    """sum over the pairs t of K(|p_i - p_j|) max(0, n_i . n_j)^2 into i[t] (point_area's
+    density without its 1 +), in the pairs' order: the sums of the numpy definition (gathered
+    differences, dot products over the three coordinates in order, np.bincount) to the bit,
+    without its four (pairs, 3) copies."""
+    out = np.zeros(len(p))
+    for t in range(len(i)):
+        a, b = i[t], j[t]
+        d0, d1, d2 = p[a, 0] - p[b, 0], p[a, 1] - p[b, 1], p[a, 2] - p[b, 2]
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        c = normals[a, 0] * normals[b, 0] + normals[a, 1] * normals[b, 1] \
+            + normals[a, 2] * normals[b, 2]
+        c = max(c, 0.0)
+        q = 1.0 - dd / r2
+        out[a] += q * q * (c * c)
+    return out
 
 
 def neumann_eigenvalues(shape: tuple[int, int, int]) -> np.ndarray:

@@ -509,16 +509,28 @@ def _grid_dbscan(p: np.ndarray, cells: np.ndarray, start: np.ndarray,
     attach = np.full(n, -1, np.int64)
     for ci in range(len(cells)):
         for i in range(start[ci], start[ci + 1]):
-            for j in found[:_within(p, near[ci], start, i, eps2, found, n)]:
-                if not core[j] or (core[i] and j <= i):
-                    continue
-                if not core[i]:
-                    if attach[i] < 0:
+            if not core[i]:  # the first core within eps, in the cells' order
+                for j in found[:_within(p, near[ci], start, i, eps2, found, n)]:
+                    if core[j]:
                         attach[i] = j
+                        break
+                continue
+            # union with the cores j > i within eps: they lie in the cell's own points after i
+            # or in the later half of its neighbour cells (sorted keys: j > i exactly there)
+            for m in range(27):
+                cj = near[ci, m]
+                if cj < 0:
+                    break
+                if cj < ci:
                     continue
-                ra, rb = find_root(parent, i), find_root(parent, j)  # union of two cores
-                if ra != rb:
-                    parent[max(ra, rb)] = min(ra, rb)
+                for j in range(i + 1 if cj == ci else start[cj], start[cj + 1]):
+                    if not core[j]:
+                        continue
+                    d0, d1, d2 = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1], p[j, 2] - p[i, 2]
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= eps2:
+                        ra, rb = find_root(parent, i), find_root(parent, j)
+                        if ra != rb:
+                            parent[max(ra, rb)] = min(ra, rb)
     labels = np.full(n, -1, np.int64)
     ids = np.full(n, -1, np.int64)
     next_id = 0

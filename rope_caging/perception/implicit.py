@@ -45,10 +45,14 @@ def fitting_cell(points: np.ndarray, cell: float, pad: int = PAD,
 def grid_shape(points: np.ndarray, cell: float, pad: int = PAD
                ) -> tuple[np.ndarray, tuple[int, int, int]]:
     """(origin [m], node counts) of the grid of ``cell`` [m] reaching ``pad`` cells beyond the
-    points' box."""
+    points' box, each count raised to the next with no prime factor above 5 (a few more cells
+    of padding on the high side): the cosine transforms of solve_neumann on 103 nodes took 2.5 x
+    as long as on 108."""
+    from scipy.fft import next_fast_len  # noqa: PLC0415
+
     lo = points.min(axis=0) - pad * cell
     n = np.ceil((points.max(axis=0) + pad * cell - lo) / cell).astype(np.int64) + 1
-    return lo, (int(n[0]), int(n[1]), int(n[2]))
+    return lo, tuple(int(next_fast_len(int(k), real=True)) for k in n)
 
 
 def interpolation(points: np.ndarray, origin: np.ndarray, cell: float,

@@ -243,6 +243,16 @@ def test_voxel_downsample_is_the_numpy_definition_to_the_bit():
         assert np.array_equal(out, mean) and np.array_equal(groups, cells // dims.prod() - 1)
 
 
+def test_a_cloud_with_more_voxels_than_keys_is_refused_by_name():
+    """Voxel keys are int64: a cloud 1800 km across at 1 mm voxels once wrapped them silently,
+    mixed the views' groups and failed later with an IndexError; now it is an InputError."""
+    pts = np.random.default_rng(0).normal(size=(3000, 3)) * 0.05
+    pts[:10], pts[10:20] = 9e5, -9e5
+    with pytest.raises(InputError, match="perception.voxel_size"):
+        P.cloud_to_meshes(pts, {"perception.crop_min": [-1e6] * 3,
+                                "perception.crop_max": [1e6] * 3, "perception.voxel_size": 1e-3})
+
+
 def test_the_planes_scores_count_the_points_within_the_distance():
     rng = np.random.default_rng(6)
     p = rng.normal(size=(3000, 3))

@@ -249,7 +249,12 @@ def voxel_downsample(points: np.ndarray, size: float,
         return points, g
     p = np.ascontiguousarray(points, np.float64)
     g0 = int(g.min())
-    key, span = _voxel_keys(p, column_min(p), float(size), g, g0)
+    lo, hi = column_min(p), column_max(p)
+    if float(np.prod(np.floor((hi - lo) / size) + 1.0)) * (int(g.max()) - g0 + 1) > 2.0 ** 62:
+        raise InputError(f"the cloud spans {np.round(hi - lo, 3).tolist()} m, too many voxels of "
+                         f"perception.voxel_size = {size} m to down-sample: crop it "
+                         f"(perception.crop_min/max) or raise voxel_size")
+    key, span = _voxel_keys(p, lo, float(size), g, g0)
     order = np.argsort(key, kind="stable")  # timsort: fast on a scan's runs of near points
     mean, cells = _voxel_means(p, key, order)
     return mean, cells // span + g0

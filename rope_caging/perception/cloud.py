@@ -1337,7 +1337,7 @@ def _closed_and_oriented(faces: np.ndarray) -> bool:
     if not np.all(key[np.minimum(np.searchsorted(key, twin), len(key) - 1)] == twin):
         return False
     g = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
-    used = np.unique(a)
+    used = np.flatnonzero(np.bincount(a, minlength=n))  # np.unique(a), without a sort
     count, label = connected_components(g, directed=False)
     return len(np.unique(label[used])) == 1
 
@@ -1628,7 +1628,8 @@ def unobserved_parts(vertices: np.ndarray, faces: np.ndarray, observed: Observed
 
 def _genus(faces: np.ndarray) -> int:
     """The genus of a closed 2-manifold's ``faces``: V - E + F = 2 - 2 g with E = 3 F / 2."""
-    return (2 - (len(np.unique(faces)) - len(faces) // 2)) // 2
+    used = np.count_nonzero(np.bincount(np.asarray(faces).reshape(-1)))  # len(np.unique(faces))
+    return (2 - (used - len(faces) // 2)) // 2
 
 
 def closed_genus(faces: np.ndarray) -> int | None:

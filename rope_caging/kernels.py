@@ -83,13 +83,16 @@ def warmup_objects() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
 
 def warmup_cloud_steps() -> None:
     """Run the point-cloud path's own kernels (down-sampling, the plane's scores, clustering,
-    smoothing, the points' areas, ear clipping, the short loops' codes) on the warm-up bottle's
-    vertices, a hexagon and the warm-up torus: numpy and scipy only, no open3d."""
-    from .perception.cloud import (as_surface, cluster_labels, ear_clip, ransac_plane,
-                                   shortest_loops, smooth_points, voxel_downsample)
+    smoothing, the points' areas, the half-edge counts, ear clipping, the short loops' codes) on
+    the warm-up bottle, a hexagon and the warm-up torus: numpy and scipy only, no open3d."""
+    from .perception.cloud import (as_surface, closed_genus, cluster_labels, ear_clip,
+                                   open_half_edges, ransac_plane, shortest_loops, smooth_points,
+                                   voxel_downsample)
     from .perception.implicit import point_area
 
-    v, _ = warmup_bottle()
+    v, f = warmup_bottle()
+    closed_genus(f)
+    open_half_edges(f[1:])
     voxel_downsample(v, 0.01, np.zeros(len(v), np.int64))
     ransac_plane(v, 0.005, 8, 0)
     cluster_labels(v, 0.01, 4)

@@ -253,6 +253,26 @@ def test_a_cloud_with_more_voxels_than_keys_is_refused_by_name():
                                 "perception.crop_max": [1e6] * 3, "perception.voxel_size": 1e-3})
 
 
+def test_half_edge_counts_are_the_sorted_keys_definition():
+    """open_half_edges and the closed-and-oriented check (counts from half-edges bucketed by
+    vertex) against pair keys sorted and searched, on closed meshes, holes, a repeated face, a
+    flipped face and two pieces."""
+    rng = np.random.default_rng(7)
+    for m in (trimesh.creation.icosphere(3), trimesh.creation.torus(0.05, 0.01, 30, 12)):
+        f = np.asarray(m.faces, np.int64)
+        for c in (f, f[5:], np.vstack([f, f[:3]]), np.vstack([f[:-1], f[-1:, ::-1]]),
+                  f[rng.random(len(f)) < 0.9], np.vstack([f, f + f.max() + 1])):
+            he = np.concatenate([c[:, [0, 1]], c[:, [1, 2]], c[:, [2, 0]]])
+            n = int(c.max()) + 1
+            keys = np.sort(he[:, 0] * n + he[:, 1])
+            twin = he[:, 1] * n + he[:, 0]
+            has = keys[np.minimum(np.searchsorted(keys, twin), len(keys) - 1)] == twin
+            assert np.array_equal(P.open_half_edges(c), he[~has])
+            oriented = not np.any(keys[1:] == keys[:-1]) and has.all()
+            one = trimesh.Trimesh(np.zeros((n, 3)), c, process=False).body_count == 1
+            assert P._closed_and_oriented(c) == (oriented and one)
+
+
 def test_the_planes_scores_count_the_points_within_the_distance():
     rng = np.random.default_rng(6)
     p = rng.normal(size=(3000, 3))

@@ -238,3 +238,14 @@ def test_face_budget_plans_the_whole_mesh_when_every_decimation_changes_it(monke
     surf, info = prepare_mesh(m.vertices, m.faces, Params({"max_faces": 1000}))
     assert info.faces == len(m.faces) and info.repairs["decimation_refused"] == 1
     assert "decimated_faces" not in info.repairs and _closed_outward(surf.vertices, surf.faces)
+
+
+def test_unique_inverse_is_numpys():
+    from rope_caging.mesh.prepare import unique_inverse
+
+    rng = np.random.default_rng(3)
+    for a in (rng.integers(0, 50, 1000), np.repeat(rng.integers(-9, 9, 40), 7), np.zeros(0, int),
+              np.arange(100)[::-1]):
+        u, inv = np.unique(a, return_inverse=True)
+        got = unique_inverse(a)
+        assert np.array_equal(got[0], u) and np.array_equal(got[1], inv.reshape(-1))

@@ -298,7 +298,7 @@ def largest_component(V: np.ndarray, F: np.ndarray, labels: np.ndarray) -> tuple
         return V, F  # one component using every vertex: nothing to drop
     areas = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
     F = F[labels == int(np.argmax(np.bincount(labels, weights=areas)))]
-    used = np.unique(F)
+    used = np.flatnonzero(np.bincount(F.reshape(-1), minlength=len(V)))  # np.unique(F) without a sort
     remap = np.full(len(V), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return V[used], remap[F]
@@ -449,8 +449,22 @@ def face_components(F: np.ndarray, nv: int) -> tuple[int, np.ndarray]:
         b = F[:, [1, 2, 0]].reshape(-1)
         g = sp.coo_matrix((np.ones(len(a), dtype=np.int32), (a, b)), shape=(nv, nv)).tocsr()
         _, vlabel = connected_components(g, directed=False)
-    _, labels = np.unique(vlabel[F[:, 0]], return_inverse=True)
+    _, labels = unique_inverse(vlabel[F[:, 0]])
     return int(labels.max()) + 1, labels.reshape(-1)
+
+
+def unique_inverse(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(a, return_inverse=True) of a 1-D integer array, by a stable sort (timsort on
+    the runs that meshes' and grids' numbering leaves: half the time of numpy's quicksort)."""
+    a = np.asarray(a).reshape(-1)
+    order = np.argsort(a, kind="stable")
+    s = a[order]
+    first = np.empty(len(s), bool)
+    first[:1] = True
+    first[1:] = s[1:] != s[:-1]
+    inv = np.empty(len(a), np.int64)
+    inv[order] = np.cumsum(first) - 1
+    return s[first], inv
 
 
 def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -200,19 +200,6 @@ def indicator(points: np.ndarray, normals: np.ndarray, cell: float, pad: int = P
     return chi - level, origin
 
 
-def unique_inverse(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.unique(a, return_inverse=True) of a 1-D integer array, by a stable sort (timsort on
-    the runs a grid's cells leave in their keys: half the time of numpy's quicksort here)."""
-    order = np.argsort(a, kind="stable")
-    s = a[order]
-    first = np.empty(len(s), bool)
-    first[:1] = True
-    first[1:] = s[1:] != s[:-1]
-    inv = np.empty(len(a), np.int64)
-    inv[order] = np.cumsum(first) - 1
-    return s[first], inv
-
-
 # a unit cube's corners (bit 0: x, bit 1: y, bit 2: z), its 12 edges (corner pairs, lower corner
 # first: the edge runs along the axis of the bit they differ in) and its 6 faces (corners in a
 # cycle, outward normal)
@@ -355,7 +342,9 @@ def level_surface(chi: np.ndarray, origin: np.ndarray, cell: float, level: float
             keys.append(3 * base[sel, None] + edge_key[table[row[sel], t]])
     if not keys:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-    uniq, faces = unique_inverse(np.concatenate(keys).reshape(-1))
+    from ..mesh.prepare import unique_inverse  # noqa: PLC0415
+
+    uniq, faces = unique_inverse(np.concatenate(keys))
     faces = faces.reshape(-1, 3)
     node, axis = uniq // 3, uniq % 3
     step = np.array([sy, sz, 1])[axis]

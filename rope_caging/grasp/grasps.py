@@ -611,8 +611,11 @@ def _soft_batches(ring: Ring, points: np.ndarray, normals: np.ndarray, geom: sof
     reasons[~ok] = "degenerate_frame"
     # a section reaching farther from the roots than the fingers cannot be enclosed
     roots = np.array([geom.root(1.0), geom.root(-1.0)])
-    far = (np.linalg.norm(q[:, :, None, :] - roots, axis=-1).min(axis=-1).max(axis=1)
-           > geom.finger_length + geom.root_spacing)
+    # the largest over the section of the nearer root's distance, squared: sqrt is monotone,
+    # so it is the same comparison as with the distances (without (n, m, 2, 2) temporaries)
+    near2 = np.minimum((q[:, :, 0] - roots[0, 0]) ** 2 + (q[:, :, 1] - roots[0, 1]) ** 2,
+                       (q[:, :, 0] - roots[1, 0]) ** 2 + (q[:, :, 1] - roots[1, 1]) ** 2)
+    far = np.sqrt(near2.max(axis=1)) > geom.finger_length + geom.root_spacing
     reasons[(reasons == None) & far] = "not_enclosing"  # noqa: E711
     margins: dict[str, np.ndarray] = {"enclosure": np.full(n, np.nan)}
     low = np.full(n, np.inf)

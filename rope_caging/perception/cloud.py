@@ -244,7 +244,8 @@ def voxel_downsample(points: np.ndarray, size: float,
     """The mean point of each occupied voxel of edge ``size`` [m], separately per group (view),
     in the order of the voxels' keys (group, i, j, k); returns (points, groups). Unchanged if
     size <= 0."""
-    g = np.zeros(len(points), np.int64) if groups is None else np.asarray(groups, np.int64)
+    g = np.zeros(len(points), np.int64) if groups is None else \
+        np.ascontiguousarray(groups, np.int64)  # (one kernel specialisation: C order)
     if size <= 0 or len(points) == 0:
         return points, g
     p = np.ascontiguousarray(points, np.float64)

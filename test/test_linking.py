@@ -177,3 +177,64 @@ def test_without_a_valid_push_nothing_is_called_linked(monkeypatch):
     assert all(r.cage.reason in ("unclassified", "duplicate_family")
                for r in plan.rings if not r.separating)
     assert not plan_mesh(m.vertices, m.faces, up=[1.0, 0.0, 0.0], grasps=False).rings
+
+
+def _push_reference(V, F, g, base, direc, cap, face, rounds):
+    """linking._push_polyline as first written: every segment tested in every round."""
+    from rope_caging.cage.linking import _first_hit
+
+    k = len(base)
+    d = cap.astype(float).copy()
+    for i in range(k):
+        if face[i] >= 0:
+            reach = 2.5 * cap[i]
+            t = _first_hit(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids, base[i].copy(),
+                           base[i] - reach * direc[i], face[i])
+            d[i] = min(cap[i], 0.4 * t * reach)
+            if d[i] <= 0.0:
+                return None, False
+    for i in range(k):
+        if face[i] < 0:
+            d[i] = min(d[i], d[(i - 1) % k], d[(i + 1) % k])
+    for _ in range(rounds):
+        P = base - d[:, None] * direc
+        bad = np.zeros(k, bool)
+        for i in range(k):
+            j = (i + 1) % k
+            if _first_hit(V, F, g.origin, g.cell, g.dims, g.ptr, g.ids, P[i], P[j], -1) <= 1.0:
+                bad[i] = bad[j] = True
+        if not bad.any():
+            return P, True
+        d[bad] *= 0.5
+    return P, False
+
+
+def test_pushes_retest_only_moved_segments_and_agree_with_testing_all():
+    """_push_polyline tests again only the segments with a halved end; its points and verdicts
+    equal the every-segment-every-round definition, on loops that push and loops that do not
+    (a deep push fraction makes segments cross)."""
+    from rope_caging.cage.homology import homology_loops
+    from rope_caging.cage import linking as LK
+
+    surface, _ = prepare_mesh(*(lambda m: (m.vertices, m.faces))(genus3()))
+    loops = [lp.vertices for lp in homology_loops(surface)]
+    g = surface.face_grid
+    seen = set()
+    for loop in loops:
+        for fraction in (0.25, 3.0, 12.0):
+            base, direc, face, edges = LK._route(surface, loop)
+            tri = surface.vertices[surface.faces]
+            fmin = np.linalg.norm(tri - np.roll(tri, -1, axis=1), axis=2).min(axis=1)
+            ef = surface.edge_faces[np.maximum(edges, 0)]
+            cap = np.where(face >= 0, fraction * fmin[np.maximum(face, 0)],
+                           fraction * np.minimum(fmin[ef[:, 0]], fmin[ef[:, 1]]))
+            for rounds in (1, 3, 14):
+                P, d, ok = LK._push_polyline(surface.vertices, surface.faces, g.origin, g.cell,
+                                             g.dims, g.ptr, g.ids, base, direc, cap, face, rounds)
+                want, ok_want = _push_reference(surface.vertices, surface.faces, g, base, direc,
+                                                cap, face, rounds)
+                assert ok == ok_want
+                if want is not None:
+                    assert np.array_equal(P, want)
+                seen.add(ok)
+    assert seen == {True, False}

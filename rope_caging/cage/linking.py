@@ -166,6 +166,10 @@ def _push_polyline(V, F, origin, cell, dims, ptr, ids, base, direc, cap, face, r
         if face[i] < 0:
             d[i] = min(d[i], d[(i - 1) % k], d[(i + 1) % k])
     bad = np.zeros(k, dtype=np.bool_)
+    # a segment found crossing-free keeps its verdict while neither end moves: only segments
+    # with a halved end are tested again (the same verdicts as testing every segment each round)
+    clear = np.zeros(k, dtype=np.bool_)
+    moved = np.ones(k, dtype=np.bool_)
     for _ in range(rounds):
         for i in range(k):
             for j in range(3):
@@ -175,13 +179,17 @@ def _push_polyline(V, F, origin, cell, dims, ptr, ids, base, direc, cap, face, r
             bad[i] = False
         for i in range(k):
             j = (i + 1) % k
-            if _first_hit(V, F, origin, cell, dims, ptr, ids, P[i], P[j], -1) <= 1.0:
+            if clear[i] and not moved[i] and not moved[j]:
+                continue
+            clear[i] = _first_hit(V, F, origin, cell, dims, ptr, ids, P[i], P[j], -1) > 1.0
+            if not clear[i]:
                 bad[i] = True
                 bad[j] = True
                 nbad += 1
         if nbad == 0:
             return P, d, True
         for i in range(k):
+            moved[i] = bad[i]
             if bad[i]:
                 d[i] *= 0.5
     return P, d, False

@@ -195,14 +195,61 @@ def _push_polyline(V, F, origin, cell, dims, ptr, ids, base, direc, cap, face, r
     return P, d, False
 
 
-def _left_face(F: np.ndarray, edge_faces: np.ndarray, e: int, a: int, b: int) -> int:
-    """The face holding the half-edge a -> b (counter-clockwise seen from outside)."""
-    for f in edge_faces[e]:
-        t = F[f].tolist()
-        k = t.index(a)
-        if t[(k + 1) % 3] == b:
-            return int(f)
-    raise ValueError("edge not in its faces")
+@njit(cache=True)
+def _left_face(F, edge_faces, e, a, b):
+    """The face holding the half-edge a -> b (counter-clockwise seen from outside), -1 if
+    neither of edge e's faces does."""
+    for s in range(2):
+        f = edge_faces[e, s]
+        for c in range(3):
+            if F[f, c] == a and F[f, (c + 1) % 3] == b:
+                return f
+    return -1
+
+
+@njit(cache=True)
+def _route_kernel(F, edge_faces, face_edges, loop, eid, fan_ptr):
+    """``_route``'s walk: (face ids, edge ids) of the route's points, and whether it worked (a
+    half-edge of the loop in neither of its edge's faces, or a fan walk that does not reach the
+    outgoing face within the vertex's fan (``fan_ptr``: each vertex's fan size), does not)."""
+    k = len(loop)
+    cap = 0
+    for i in range(k):
+        v = loop[(i + 1) % k]
+        cap += 2 * (fan_ptr[v + 1] - fan_ptr[v]) + 1
+    face = np.empty(cap, np.int64)
+    edges = np.empty(cap, np.int64)
+    m = 0
+    for i in range(k):
+        u, v, x = loop[i], loop[(i + 1) % k], loop[(i + 2) % k]
+        e_in, e_out = eid[i], eid[(i + 1) % k]
+        face[m], edges[m] = -1, e_in
+        m += 1
+        f = _left_face(F, edge_faces, e_in, u, v)
+        f_out = _left_face(F, edge_faces, e_out, v, x)
+        if f < 0 or f_out < 0:
+            return face[:0], edges[:0], False
+        reached = False
+        for _ in range(fan_ptr[v + 1] - fan_ptr[v]):
+            face[m], edges[m] = f, -1
+            m += 1
+            if f == f_out:
+                reached = True
+                break
+            # across the spoke we did not come in through: f is (v, w, w') counter-clockwise,
+            # entered across (v, w') (the left face of u -> v is (v, y, u): entered across u)
+            kv = 0
+            while kv < 3 and F[f, kv] != v:
+                kv += 1
+            if kv == 3:
+                return face[:0], edges[:0], False
+            e = face_edges[f, kv]  # joins F[f, kv] = v and F[f, kv + 1] = w
+            face[m], edges[m] = -1, e
+            m += 1
+            f = edge_faces[e, 0] if edge_faces[e, 1] == f else edge_faces[e, 1]
+        if not reached:  # (on a closed manifold the fan always leads round to it)
+            return face[:0], edges[:0], False
+    return face[:m], edges[:m], True
 
 
 def _route(surface: Surface, loop: np.ndarray):
@@ -210,37 +257,16 @@ def _route(surface: Surface, loop: np.ndarray):
     points) of the route under the loop: per loop vertex v (entered from u, left to x), the point
     under edge uv, then the faces on the loop's left side around v from uv to vx, each followed
     by the spoke edge to the next one (a concave crease or saddle at v is walked around, not cut
-    through)."""
+    through). ValueError where the loop's edges do not lie in their faces that way."""
 
     F, V = surface.faces, surface.vertices
     fn, ef, fe = surface.face_normals, surface.edge_faces, surface.face_edges
-    a = np.asarray(loop, dtype=np.int64)
-    k = len(a)
-    eid = surface.edge_ids(a, np.roll(a, -1)).tolist()
-    al = a.tolist()
-    face: list[int] = []
-    edges: list[int] = []
-    for i in range(k):
-        u, v, x = al[i], al[(i + 1) % k], al[(i + 2) % k]
-        e_in, e_out = eid[i], eid[(i + 1) % k]
-        face.append(-1)
-        edges.append(e_in)
-        f = _left_face(F, ef, e_in, u, v)
-        f_out = _left_face(F, ef, e_out, v, x)
-        for _ in range(len(surface.fan_faces)):
-            face.append(f)
-            edges.append(-1)
-            if f == f_out:
-                break
-            # across the spoke we did not come in through: f is (v, w, w') counter-clockwise,
-            # entered across (v, w') (the left face of u -> v is (v, y, u): entered across u)
-            kv = F[f].tolist().index(v)
-            e = int(fe[f, kv])  # joins faces[f, kv] = v and faces[f, kv + 1] = w
-            face.append(-1)
-            edges.append(e)
-            f = int(ef[e, 0] if ef[e, 1] == f else ef[e, 1])
-    face_a = np.array(face, dtype=np.int64)
-    edge_a = np.array(edges, dtype=np.int64)
+    a = np.ascontiguousarray(loop, dtype=np.int64)
+    eid = np.ascontiguousarray(surface.edge_ids(a, np.roll(a, -1)), dtype=np.int64)
+    face, edges, ok = _route_kernel(F, ef, fe, a, eid, surface.fan_ptr)
+    if not ok:
+        raise ValueError("edge not in its faces")
+    face_a, edge_a = face, edges
     isf = face_a >= 0
     fi, ei = face_a[isf], edge_a[~isf]
     base = np.empty((len(face_a), 3))

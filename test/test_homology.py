@@ -195,3 +195,37 @@ def test_genus4_gets_a_ring_around_each_of_its_four_handles(up):
     basis = solid_basis(surf)
     for r, want in zip(plan.rings, linked):
         assert is_linked(ring_linking(surf, r.points, r.normals, basis)) == bool(want)
+
+
+def test_lasso_classes_from_one_decomposition_match_each_roots_own():
+    """homology.lasso_codes: a lasso's class from one tree-cotree decomposition's dual loops is
+    zero exactly where the lasso's class from the root's own decomposition is (the two bases
+    differ, the trivial classes do not), and it is that decomposition's code for its own root.
+    A lasso that cuts the surface (a zero class) must separate it: checked by removing the
+    lasso's edges from the dual graph and counting the face components."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from rope_caging.cage.homology import lasso_codes, simple_cycle, tree_cotree
+    from rope_caging.objects.shapes import genus2
+
+    m = genus2(3000)
+    surface, _ = prepare_mesh(m.vertices, m.faces)
+    base = tree_cotree(surface, 0)
+    assert np.array_equal(lasso_codes(surface, base, 0, base.pred), base.code)
+    E, ef = surface.edges, surface.edge_faces
+    rng = np.random.default_rng(2)
+    for root in rng.choice(surface.n_vertices, 4, replace=False):
+        own = tree_cotree(surface, int(root))
+        shared = lasso_codes(surface, base, int(root), own.pred)
+        assert np.array_equal(shared.any(axis=1), own.code.any(axis=1))
+        for e in rng.choice(len(E), 6, replace=False):  # independent check of a few lassos
+            cyc = simple_cycle(own.pred, int(E[e, 0]), int(E[e, 1]))
+            if len(cyc) < 3:
+                continue
+            cut = set(surface.edge_ids(np.array(cyc), np.roll(np.array(cyc), -1)).tolist())
+            keep = np.array([k for k in range(len(E)) if k not in cut])
+            g = coo_matrix((np.ones(len(keep)), (ef[keep, 0], ef[keep, 1])),
+                           shape=(len(surface.faces),) * 2)
+            separates = connected_components(g, directed=False)[0] > 1
+            assert separates == (not shared[e].any()), (root, e)

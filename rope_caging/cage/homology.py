@@ -129,11 +129,9 @@ def tree_cotree(surface: Surface, root: int | None = None, avoid: np.ndarray | N
     ``root`` (default: the vertex farthest from the centroid, not avoided), BFS spanning tree of
     the dual across the other edges, and the dual loops' codes."""
     E = surface.edges
-    nv = surface.n_vertices
     g2 = 2 * surface.genus
     words = max(1, -(-g2 // 64))
-    w = _weights(surface, avoid)
-    graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(nv, nv))
+    graph = edge_graph(surface, _weights(surface, avoid))
     if root is None:
         c = surface.vertices.mean(axis=0)
         far = np.linalg.norm(surface.vertices - c, axis=1)
@@ -145,9 +143,9 @@ def tree_cotree(surface: Surface, root: int | None = None, avoid: np.ndarray | N
         raise ValueError("surface is not connected")
     pred = pred.astype(np.int64)
     pred[pred < 0] = -1
-    has = pred >= 0
+    up = parent_edges(surface, pred)
     tree = np.zeros(len(E), dtype=bool)
-    tree[surface.edge_ids(np.flatnonzero(has), pred[has])] = True
+    tree[up[up >= 0]] = True
     parent, via, depth, cotree = _dual_tree(surface.face_edges, surface.edge_faces, tree)
     leftover = np.flatnonzero(~tree & ~cotree)
     if len(leftover) != g2 or np.any(depth < 0):
@@ -155,6 +153,57 @@ def tree_cotree(surface: Surface, root: int | None = None, avoid: np.ndarray | N
     code = _cocycle_codes(leftover.astype(np.int64), surface.edge_faces, parent, via, depth,
                           len(E), words)
     return TreeCotree(int(root), d, pred, code, leftover)
+
+
+def edge_graph(surface: Surface, weights: np.ndarray | None = None) -> sp.csr_matrix:
+    """The surface's edge graph for scipy's shortest paths, weighted by ``weights`` (default:
+    the edge lengths [m])."""
+    E, nv = surface.edges, surface.n_vertices
+    w = surface.edge_lengths if weights is None else weights
+    return sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(nv, nv))
+
+
+def parent_edges(surface: Surface, pred: np.ndarray) -> np.ndarray:
+    """Per vertex the id of the edge to its parent in the shortest-path tree ``pred`` (-1 at
+    the root)."""
+    out = np.full(len(pred), -1, np.int64)
+    has = np.flatnonzero(pred >= 0)
+    out[has] = surface.edge_ids(has, pred[has])
+    return out
+
+
+def lasso_codes(surface: Surface, tc: TreeCotree, root: int, pred: np.ndarray) -> np.ndarray:
+    """(E, words) class in H1(surface; Z2) of each edge uv's lasso root ~> u -> v ~> root in the
+    shortest-path tree ``pred`` from ``root``, as crossing parities with ``tc``'s dual loops:
+    the codes along the two tree paths and of uv, XORed (zero on the tree's own edges). For
+    ``tc``'s own root and tree this is ``tc.code``."""
+    up = _tree_codes(pred, parent_edges(surface, pred), tc.code, int(root))
+    E = surface.edges
+    return up[E[:, 0]] ^ up[E[:, 1]] ^ tc.code
+
+
+@njit(cache=True)
+def _tree_codes(pred, parent_edge, code, root):
+    """Per vertex the XOR of ``code`` over the tree path from ``root`` to it (``pred``: parents,
+    -1 at the root; ``parent_edge``: the edge to the parent)."""
+    nv, words = len(pred), code.shape[1]
+    out = np.zeros((nv, words), np.uint64)
+    done = np.zeros(nv, np.bool_)
+    done[root] = True
+    stack = np.empty(nv, np.int64)
+    for v in range(nv):
+        m = 0
+        u = v
+        while not done[u]:
+            stack[m] = u
+            m += 1
+            u = pred[u]
+        for s in range(m - 1, -1, -1):
+            x = stack[s]
+            for j in range(words):
+                out[x, j] = out[pred[x], j] ^ code[parent_edge[x], j]
+            done[x] = True
+    return out
 
 
 MAX_REFUSED = 6  # candidates of one class tried when ``accept`` refuses them

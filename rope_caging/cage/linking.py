@@ -263,10 +263,9 @@ def _route(surface: Surface, loop: np.ndarray):
     fn, ef, fe = surface.face_normals, surface.edge_faces, surface.face_edges
     a = np.ascontiguousarray(loop, dtype=np.int64)
     eid = np.ascontiguousarray(surface.edge_ids(a, np.roll(a, -1)), dtype=np.int64)
-    face, edges, ok = _route_kernel(F, ef, fe, a, eid, surface.fan_ptr)
+    face_a, edge_a, ok = _route_kernel(F, ef, fe, a, eid, surface.fan_ptr)
     if not ok:
         raise ValueError("edge not in its faces")
-    face_a, edge_a = face, edges
     isf = face_a >= 0
     fi, ei = face_a[isf], edge_a[~isf]
     base = np.empty((len(face_a), 3))

@@ -43,6 +43,7 @@ from numba import njit
 
 from ..model.errors import InputError, RopeCagingError
 from ..mesh.field import unit
+from ..mesh.prepare import unique_inverse
 from ..mesh.topology import find_root
 from ..model.params import UNIT_SCALE, Params, as_params
 from . import implicit
@@ -256,9 +257,8 @@ def voxel_downsample(points: np.ndarray, size: float,
                          f"perception.voxel_size = {size} m to down-sample: crop it "
                          f"(perception.crop_min/max) or raise voxel_size")
     key, span = _voxel_keys(p, lo, float(size), g, g0)
-    order = np.argsort(key, kind="stable")  # timsort: fast on a scan's runs of near points
-    mean, cells = _voxel_means(p, key, order)
-    return mean, cells // span + g0
+    cells, inv = unique_inverse(key)  # a stable sort: fast on a scan's runs of near points
+    return _group_means(p, inv, len(cells)), cells // span + g0
 
 
 def column_min(a: np.ndarray) -> np.ndarray:
@@ -302,32 +302,20 @@ def _voxel_keys(p: np.ndarray, lo: np.ndarray, size: float, g: np.ndarray, g0: i
 
 
 @njit(cache=True)
-def _voxel_means(p: np.ndarray, key: np.ndarray, order: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """The mean of the points of each distinct key (ascending; ``order`` sorts ``key``) and the
-    keys: each sum in the points' own order (np.bincount's), divided by the count."""
-    n = len(p)
-    rank = np.empty(n, np.int64)
-    cells = np.empty(n, np.int64)
-    m = -1
-    for t in range(n):
-        k = key[order[t]]
-        if m < 0 or k != cells[m]:
-            m += 1
-            cells[m] = k
-        rank[order[t]] = m
-    m += 1
+def _group_means(p: np.ndarray, group: np.ndarray, m: int) -> np.ndarray:
+    """(m, 3) mean of the points of each group 0..m-1, each sum in the points' own order (as
+    np.bincount's, in one pass instead of four)."""
     total = np.zeros((m, 3))
     count = np.zeros(m)
-    for t in range(n):
-        r = rank[t]
+    for t in range(len(p)):
+        r = group[t]
         count[r] += 1.0
         for c in range(3):
             total[r, c] += p[t, c]
     for r in range(m):
         for c in range(3):
             total[r, c] /= count[r]
-    return total, cells[:m].copy()
+    return total
 
 
 def _pcd(points: np.ndarray, normals: np.ndarray | None = None) -> Any:
@@ -1499,7 +1487,8 @@ def shortest_loops(surface: Any, roots: int = 16) -> list[tuple[float, np.ndarra
     dual loops serve every root: a closed path's crossing parities with them are its class."""
     from scipy.sparse.csgraph import dijkstra  # noqa: PLC0415
 
-    from ..cage.homology import simple_cycle, tree_cotree  # noqa: PLC0415
+    from ..cage.homology import (edge_graph, lasso_codes, simple_cycle,  # noqa: PLC0415
+                                 tree_cotree)
 
     V, E = surface.vertices, surface.edges
     w = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
@@ -1512,65 +1501,21 @@ def shortest_loops(surface: Any, roots: int = 16) -> list[tuple[float, np.ndarra
     base = tree_cotree(surface, picks[0])
     if len(base.leftover) == 0:
         return []
-    graph = _edge_graph(surface)
-    dist, pred = dijkstra(graph, directed=False, indices=picks, return_predecessors=True)
+    dist, pred = dijkstra(edge_graph(surface), directed=False, indices=picks,
+                          return_predecessors=True)
     pred = pred.astype(np.int64)
     pred[pred < 0] = -1
     found: dict[bytes, tuple[float, np.ndarray]] = {}
     for k, root in enumerate(picks):
         d, pr = dist[k], pred[k]
-        if k == 0:  # the decomposition's own tree: its edges cross no dual loop
-            code = base.code
-        else:  # a lasso's class: the codes along root ~> u, of uv, and along v ~> root
-            up = _tree_codes(pr, _parent_edges(surface, pr), base.code, root)
-            code = up[E[:, 0]] ^ up[E[:, 1]] ^ base.code
+        # the decomposition's own tree (k = 0): its edges cross no dual loop
+        code = base.code if k == 0 else lasso_codes(surface, base, root, pr)
         cand = np.flatnonzero(code.any(axis=1))
         e = int(cand[np.argmin(d[E[cand, 0]] + d[E[cand, 1]] + w[cand])])
         cyc = np.asarray(simple_cycle(pr, int(E[e, 0]), int(E[e, 1])), np.int64)
         length = float(np.linalg.norm(V[cyc] - V[np.roll(cyc, -1)], axis=1).sum())
         found.setdefault(np.sort(cyc).tobytes(), (length, cyc))
     return sorted(found.values(), key=lambda t: t[0])
-
-
-def _edge_graph(surface: Any) -> Any:
-    """The surface's edge graph weighted by edge length [m] (homology.tree_cotree's graph)."""
-    from scipy.sparse import csr_matrix  # noqa: PLC0415
-
-    E, nv = surface.edges, surface.n_vertices
-    return csr_matrix((surface.edge_lengths, (E[:, 0], E[:, 1])), shape=(nv, nv))
-
-
-def _parent_edges(surface: Any, pred: np.ndarray) -> np.ndarray:
-    """Per vertex the edge id to its parent ``pred`` in a shortest-path tree (-1 at the root)."""
-    out = np.full(len(pred), -1, np.int64)
-    has = np.flatnonzero(pred >= 0)
-    out[has] = surface.edge_ids(has, pred[has])
-    return out
-
-
-@njit(cache=True)
-def _tree_codes(pred: np.ndarray, parent_edge: np.ndarray, code: np.ndarray, root: int
-                ) -> np.ndarray:
-    """Per vertex the XOR of ``code`` over the tree path from ``root`` to it (``pred``: parents,
-    -1 at the root; ``parent_edge``: the edge to the parent)."""
-    nv, words = len(pred), code.shape[1]
-    out = np.zeros((nv, words), np.uint64)
-    done = np.zeros(nv, np.bool_)
-    done[root] = True
-    stack = np.empty(nv, np.int64)
-    for v in range(nv):
-        m = 0
-        u = v
-        while not done[u]:
-            stack[m] = u
-            m += 1
-            u = pred[u]
-        for s in range(m - 1, -1, -1):
-            x = stack[s]
-            for j in range(words):
-                out[x, j] = out[pred[x], j] ^ code[parent_edge[x], j]
-            done[x] = True
-    return out
 
 
 def short_handles(surface: Any, noise_loop: float, observed: Any, roots: int = 16

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ..mesh.prepare import unique_inverse
 from ..model.errors import InputError
 
 PAD = 8  # grid cells beyond the points' box on every side
@@ -117,9 +118,9 @@ def point_area(points: np.ndarray, normals: np.ndarray, radius: float) -> np.nda
 def _pair_density(p: np.ndarray, normals: np.ndarray, i: np.ndarray, j: np.ndarray,
                   r2: float) -> np.ndarray:
     """sum over the pairs t of K(|p_i - p_j|) max(0, n_i . n_j)^2 into i[t] (point_area's
-    density without its 1 +), in the pairs' order: the sums of the numpy definition (gathered
-    differences, dot products over the three coordinates in order, np.bincount) to the bit,
-    without its four (pairs, 3) copies."""
+    density without its 1 +), in the pairs' order as np.bincount sums, without the four
+    gathered (pairs, 3) copies of the numpy formula. The dot products add the coordinates in
+    order; numpy's einsum (SIMD) added x0 y0 + x2 y2 first: the two differ by rounding."""
     out = np.zeros(len(p))
     for t in range(len(i)):
         a, b = i[t], j[t]
@@ -342,8 +343,6 @@ def level_surface(chi: np.ndarray, origin: np.ndarray, cell: float, level: float
             keys.append(3 * base[sel, None] + edge_key[table[row[sel], t]])
     if not keys:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
-    from ..mesh.prepare import unique_inverse  # noqa: PLC0415
-
     uniq, faces = unique_inverse(np.concatenate(keys))
     faces = faces.reshape(-1, 3)
     node, axis = uniq // 3, uniq % 3

@@ -340,6 +340,31 @@ def test_compiled_curls_and_separation_equal_the_vectorised_definitions():
                               soft.separate(geom, k, 2.0 * geom.body, compiled=False))
 
 
+def test_compiled_arc_points_equal_the_vectorised_definition():
+    """The compiled centre-line points (the default) are the vectorised definition's, to the
+    bit, for curvatures of any shape: straight fingers, nearly straight ones (the series
+    branch), curled ones up to k_max, on both sides and at any number of arc lengths."""
+    from rope_caging.grasp import soft_hand as soft
+
+    geom = soft.SoftGeometry.from_params(P)
+    rng = np.random.default_rng(19)
+    for shape in [(0,), (1,), (5,), (3, 4), (2, 3, 2)]:
+        for scale in (1.0, 1e-7, 0.0):
+            k = rng.uniform(0.0, geom.k_max, size=shape) * scale
+            for T in (1, 8, 48):
+                t = np.linspace(0.0, geom.finger_length, T)
+                for side in (1.0, -1.0):
+                    fast = soft.arc_points(geom, side, k, t)
+                    slow = soft.arc_points(geom, side, k, t, compiled=False)
+                    assert fast.shape == slow.shape == shape + (T, 2)
+                    assert np.array_equal(fast, slow)
+    # the series branch really is taken (|k t| < 1e-6) and still a point of the arc's circle
+    k = np.array([1e-7])
+    p = soft.arc_points(geom, 1.0, k, np.array([geom.finger_length]))[0, 0]
+    centre = geom.root(1.0) + geom.frame(1.0)[1] / k[0]
+    assert abs(np.linalg.norm(p - centre) - 1.0 / k[0]) < 1e-6 / k[0]
+
+
 def test_width_bounds_bracket_the_hull_width():
     """The bounds that spare the exact hull width and perimeter in the tip_gap, escape-length
     and escape-width tests hold on random point sets, thin ones too (the hull's width across

@@ -354,6 +354,29 @@ def _arc_xy(rx: float, ry: float, ex: float, ey: float, nx: float, ny: float, k:
 
 
 @njit(cache=True)
+def arc_points_kernel(root: np.ndarray, e: np.ndarray, n: np.ndarray, k: np.ndarray,
+                      t: np.ndarray, t2: np.ndarray, t3: np.ndarray) -> np.ndarray:
+    """``soft_hand.arc_points`` of the curvatures k (N,) at arc lengths t (T,) (t2, t3: numpy's
+    t ** 2 and t ** 3, which the series of a nearly straight finger uses): (N, T, 2), each
+    number by the same operations in the same order."""
+    N, T = k.shape[0], t.shape[0]
+    out = np.empty((N, T, 2))
+    for i in range(N):
+        ki = k[i]
+        for j in range(T):
+            kt = ki * t[j]
+            if abs(kt) < 1e-6:
+                s = t[j] - ki * t3[j] / 6.0
+                c = ki * t2[j] / 2.0
+            else:
+                s = math.sin(kt) / ki
+                c = (1.0 - math.cos(kt)) / ki
+            out[i, j, 0] = root[0] + s * e[0] + c * n[0]
+            out[i, j, 1] = root[1] + s * e[1] + c * n[1]
+    return out
+
+
+@njit(cache=True)
 def _section_distance(q: np.ndarray, rx: float, ry: float, ex: float, ey: float, nx: float,
                       ny: float, k: float, L: float, cut: float, lip: float, far: float,
                       known: np.ndarray, at: np.ndarray) -> float:
@@ -449,11 +472,17 @@ def curls_kernel(q: np.ndarray, root: np.ndarray, e: np.ndarray, n: np.ndarray, 
 
 
 @njit(cache=True)
-def _gap(k0: float, k1: float, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
-         t: np.ndarray, skip: np.ndarray) -> float:
-    """``soft_hand.finger_gap`` of one candidate (curvatures k0, k1)."""
+def _gap_below(k0: float, k1: float, roots: np.ndarray, es: np.ndarray, ns: np.ndarray,
+               t: np.ndarray, skip: np.ndarray, gap: float) -> bool:
+    """Whether ``soft_hand.finger_gap`` of one candidate (curvatures k0, k1) is below ``gap``.
+
+    The same verdict as comparing the minimum distance with ``gap``: sqrt is correctly rounded
+    and monotone, so the minimum of the square roots is the square root of the smallest sum of
+    squares, which is taken once at the end; a pair whose sum of squares is below (gap (1 -
+    1e-12))^2 has a distance below gap whatever the rounding, and ends the scan."""
     T = t.shape[0]
     p0 = np.empty((T, 2))
+    sure = (gap * (1.0 - 1e-12)) ** 2 if gap > 0.0 else -1.0
     best = np.inf
     for a in range(T):
         p0[a, 0], p0[a, 1] = _arc_xy(roots[0, 0], roots[0, 1], es[0, 0], es[0, 1], ns[0, 0],
@@ -463,8 +492,12 @@ def _gap(k0: float, k1: float, roots: np.ndarray, es: np.ndarray, ns: np.ndarray
         for a in range(T):
             if not skip[a, b]:
                 dx, dy = p0[a, 0] - x1, p0[a, 1] - y1
-                best = min(best, math.sqrt(dx * dx + dy * dy))
-    return best
+                s = dx * dx + dy * dy
+                if s < best:
+                    best = s
+                    if s < sure:
+                        return True
+    return not math.sqrt(best) >= gap
 
 
 @njit(cache=True)
@@ -474,12 +507,12 @@ def separate_kernel(k: np.ndarray, roots: np.ndarray, es: np.ndarray, ns: np.nda
     factor in [0, 1] until the fingers keep ``gap`` (skip: (T, T) pairs near the mount)."""
     out = k.copy()
     for i in range(k.shape[0]):
-        if _gap(k[i, 0], k[i, 1], roots, es, ns, t, skip) >= gap:
+        if not _gap_below(k[i, 0], k[i, 1], roots, es, ns, t, skip, gap):
             continue
         lo, hi = 0.0, 1.0
         for _ in range(steps):
             mid = 0.5 * (lo + hi)
-            if _gap(k[i, 0] * mid, k[i, 1] * mid, roots, es, ns, t, skip) >= gap:
+            if not _gap_below(k[i, 0] * mid, k[i, 1] * mid, roots, es, ns, t, skip, gap):
                 lo = mid
             else:
                 hi = mid

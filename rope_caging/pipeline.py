@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -16,7 +16,7 @@ from .mesh.field import compute_field, up_or_z
 from .cage.linking import handle_coverage, homology_seeds, solid_basis
 from .model.params import Params, as_params
 from .mesh.prepare import load_mesh, prepare_mesh
-from .cage.classify import classify
+from .cage.classify import UNSUPPORTED, classify
 from .cage.rank import finish_rings, rank_rings
 from .model.results import MeshInfo, Plan, Ring
 from .mesh.rings import initial_rings
@@ -38,13 +38,17 @@ def mesh_up(params: Params) -> np.ndarray:
 def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[str, Any] | None = None,
               up: Sequence[float] | np.ndarray | None = None, *, grasps: bool = True,
               input_info: dict[str, Any] | None = None, deadline: float | None = None,
-              support: Support | None = None) -> Plan:
+              support: Support | None = None,
+              unsupported: Callable[[np.ndarray], np.ndarray] | None = None) -> Plan:
     """Plan caging rings (and grasps) on one mesh given as arrays in the input frame.
 
     ``up`` overrides ``params['up']``; the unit up direction is made here, once, and handed to
     every stage (the field, the grasps and their support plane). ``deadline`` (a ``time.monotonic()`` value) makes the
     plan anytime: see :func:`plan_surface`. ``support`` (a ``grasps.Support``, e.g. the
-    cloud's table plane) replaces the lowest point along up as the obstacle under the object. Raises a RopeCagingError subclass on bad input."""
+    cloud's table plane) replaces the lowest point along up as the obstacle under the object.
+    ``unsupported`` (points (n, 3) -> (n,) bool, e.g. a scan's: where no cloud point supports its
+    reconstruction): those vertices of the prepared surface hold no rope in the escape-length
+    estimate (``cage.classify.escape_length``). Raises a RopeCagingError subclass on bad input."""
     params = as_params(params)
     if up is not None:
         params = params.replace(up=[float(x) for x in np.asarray(up, dtype=float).reshape(-1)])
@@ -54,6 +58,9 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
 
     t = time.perf_counter()
     surface, info = prepare_mesh(vertices, faces, params)
+    if unsupported is not None:  # on the prepared vertices (prepare may merge or reorder them)
+        mask = np.asarray(unsupported(surface.vertices), dtype=bool).reshape(-1)
+        surface.cached(UNSUPPORTED, lambda s: mask)
     timing["prepare"] = time.perf_counter() - t
 
     plan = plan_surface(surface, info, params, up_v, timing, grasps=grasps, deadline=deadline,

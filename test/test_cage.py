@@ -184,6 +184,36 @@ def test_min_margin_decides_and_keep_all_returns_the_rest(bottle_with_lip):
     assert deep.rings == [] and deep.cage_stats["no_margin"] == 1
 
 
+def _supported_part(mesh, unsupported):
+    """The mesh's faces whose three vertices are supported (this test's own mask)."""
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    keep = ~unsupported(V)
+    return type("Part", (), {"vertices": V, "faces": F[keep[F].all(axis=1)]})
+
+
+def test_unsupported_geometry_holds_no_rope(bottle_with_lip):
+    """Vertices a scan's cloud does not support (``plan_mesh(unsupported=...)``, the cloud
+    path's guesses such as the bottom it closed against the table) hold no rope: with the lip
+    above the neck unsupported, the neck is no cage, and this test's own sweep over the
+    supported part above the neck finds no barrier beyond the ring's length plus the margin;
+    with only the bottom unsupported (a bottle on a table) the neck keeps its cage and escape
+    length, which the lip decides."""
+    mesh, full = bottle_with_lip
+    z_neck = mesh.metadata["neck_z"]
+    neck = [r for r in full.rings if r.cage.kind == "geometric"][0]
+    lip = lambda q: np.asarray(q)[:, 2] > z_neck + 0.002  # noqa: E731
+    masked = plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=lip)
+    near = [r for r in masked.rings if abs(r.points[:, 2].mean() - z_neck) < 0.01]
+    assert not near, [(r.cage.kind, r.length) for r in near]
+    own = route_barrier(_supported_part(mesh, lip), neck.points, True, [0, 0, 1])
+    assert own < neck.length + 0.006  # cage.min_margin: the supported part holds nothing
+    bottom = lambda q: np.asarray(q)[:, 2] < 0.01  # noqa: E731
+    table = plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=bottom)
+    kept = [r for r in table.rings if r.cage.kind == "geometric"]
+    assert len(kept) == 1 and kept[0].length == pytest.approx(neck.length, rel=1e-9)
+    assert kept[0].cage.escape_length == pytest.approx(neck.cage.escape_length, rel=1e-6)
+
+
 def test_a_waist_without_stability_evidence_is_no_cage(bottle_with_lip, monkeypatch):
     """No perturbation came back (no offset loop, nothing converged): the neck is not certified."""
     import rope_caging.cage.classify as cage

@@ -711,6 +711,39 @@ def test_withdrawal_of_cages_through_unobserved_parts():
     assert len(whole.grasps) == n and [r.cage.kind for r in whole.rings if r.cage] == kinds
 
 
+def test_the_scan_plan_holds_no_rope_on_geometry_the_cloud_does_not_support(monkeypatch):
+    """plan_cloud hands each object's unsupported test to the plan (the reconstruction where no
+    cloud point lies within 2 x (noise + spacing)): on a fused bottle scan that is the bottom it
+    closed against the table and nothing the cameras saw; the bottle keeps its neck cage."""
+    import rope_caging.pipeline as PL
+
+    seen = {}
+    real = PL.plan_mesh
+
+    def spy(*a, **k):
+        seen["unsupported"] = k.get("unsupported")
+        return real(*a, **k)
+
+    monkeypatch.setattr(PL, "plan_mesh", spy)
+    scan = scan_object(OBJECTS["bottle"], 3, noise=0.002, seed=3)
+    obj_points = scan.points[scan.labels == 0]
+    (plan,) = P.plan_cloud(scan.points, {}, camera=scan.viewpoints, grasps=False)
+    test = seen["unsupported"]
+    assert callable(test)
+    V = np.asarray(plan.vertices)
+    mask = test(V)
+    # the object's points above the table band (those within perception.plane_distance of
+    # the table go with the table): what is unsupported lies in the bottom the table hides,
+    # farther from them than the vertices the cameras saw
+    above = obj_points[obj_points[:, 2] > 0.006]
+    d, _ = cKDTree(above).query(V)
+    assert d[mask].min() > np.median(d[~mask])
+    low = V[:, 2] - V[:, 2].min() < 0.012
+    assert mask.any() and np.all(low[mask])
+    assert not test(above[above[:, 2] > 0.02]).any()  # the body the cameras saw supports itself
+    assert any(r.cage is not None and r.cage.kind == "geometric" for r in plan.rings)
+
+
 def test_a_cut_with_a_hole_is_capped_as_an_annulus():
     # a flat torus cut 5 mm above its bottom: the section is an annulus (outer and inner loop)
     m = shapes.torus()

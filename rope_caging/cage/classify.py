@@ -400,6 +400,16 @@ def _sweep_chunked(hv, x, y, ES, hr, rx, ry, ring_pairs, levels, stop_above, sto
     return running, running_w, widest
 
 
+UNSUPPORTED = "unsupported_vertices"
+"""``Surface.cached`` key of a (V,) bool mask of the vertices no input data supports (set by
+``pipeline.plan_mesh`` from its ``unsupported`` argument; absent on a mesh plan)."""
+
+
+def unsupported_vertices(surface: Surface) -> np.ndarray | None:
+    """The surface's unsupported-vertex mask (``UNSUPPORTED``), or None when it has none."""
+    return surface.cached(UNSUPPORTED, lambda s: None)
+
+
 def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray, length: float,
                   give_up_below: float = 0.0) -> tuple[float, dict, int, float]:
     """(escape length [m], escape route, routes swept, escape width [m]) of a separating ring
@@ -410,7 +420,13 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     perimeter: a rigid planar hole narrower than it cannot slide off the object along these
     routes (a closed hand is such a hole; ``grasps`` uses it beside the escape length).
     The search stops early once a route's barrier is within ``give_up_below`` of the ring's length
-    (the ring cannot be a cage): the returned values are then upper bounds."""
+    (the ring cannot be a cage): the returned values are then upper bounds.
+
+    Vertices marked unsupported (``unsupported_vertices``: a scan's reconstruction where no cloud
+    point supports it, such as the bottom it closed against the table) are left out of both
+    sides: every section is then a subset of the surface's, its hull no longer, so the barriers
+    are lower bounds of those over the whole surface, and geometry the cloud did not see holds
+    no rope."""
     V, E = surface.vertices, surface.edges
     c, axes = _frame(ring_points)
     normal, u, w = axes[2], axes[0], axes[1]
@@ -421,6 +437,11 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         cut = E[le0 != le1]
     else:
         cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
+    dropped = unsupported_vertices(surface)
+    if dropped is not None and dropped.any():
+        labels = np.where(dropped, -1, labels)  # in neither side
+        if routes.FAST:
+            le0, le1 = labels[E[:, 0]], labels[E[:, 1]]
     h_mean = surface.mean_edge_length
 
     def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
@@ -441,7 +462,8 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         if best <= length + give_up_below:
             continue
         # routes that follow the side's shape: the Reeb branches of the distance from the ring
-        boundary = local[np.unique(np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1]))]
+        ends = np.where(inside[cut[:, 0]], cut[:, 0], cut[:, 1])
+        boundary = local[np.unique(ends[inside[ends]])]  # (all of them without unsupported ones)
         graph = None
         if routes.FAST:  # the side's graph cut from the surface's: no sort per side
             lengths = surface.cached("cage_edge_norms", lambda s: routes.edge_norms(s.vertices, s.edges))

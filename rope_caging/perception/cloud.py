@@ -1547,14 +1547,27 @@ class Observed:
     """Which places the cloud saw: a point is observed when an object point lies within
     ``tolerance`` [m] of it (a reconstruction's guess over an unseen side lies farther), or when
     it lies within ``tolerance`` of the support ``plane`` (the bottom the object stands on: the
-    table hides it, and the table is where it is)."""
+    table hides it, and the table is where it is).
 
-    def __init__(self, points: np.ndarray, tolerance: float, plane: Plane | None = None) -> None:
+    Stricter, for what a rope may rest against: a point is *unsupported* when no object point
+    lies within ``support`` [m] of it (``unsupported``): the reconstruction's own guess, such as
+    the walls and the cap that close the bottom against the table below the lowest points seen,
+    which stand straight down where a rounded or tilted object curves away."""
+
+    def __init__(self, points: np.ndarray, tolerance: float, plane: Plane | None = None,
+                 support: float | None = None) -> None:
         from scipy.spatial import cKDTree  # noqa: PLC0415
 
         self.tree = cKDTree(points)
         self.tolerance = float(tolerance)
         self.plane = plane
+        self.support = float(tolerance if support is None else support)
+
+    def unsupported(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: the points farther than ``support`` from every object point."""
+        q = np.asarray(points, np.float64).reshape(-1, 3)
+        d, _ = self.tree.query(q, distance_upper_bound=self.support)
+        return ~np.isfinite(d)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         q = np.asarray(points, np.float64).reshape(-1, 3)
@@ -1710,7 +1723,8 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     seen_from = groups is not None and float(np.mean(np.asarray(groups) >= 0)) >= 0.5
     fine = POISSON_CELL if seen_from else POISSON_CELL_NO_VIEW
     observed = Observed(points, p["perception.observed_distance"] or
-                        max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane)
+                        max(5.0 * spacing, 3.0 * (noise + spacing), 1.5 * cell), plane,
+                        support=2.0 * (noise + spacing))
     noise_loop = p["perception.min_handle_loop"] or 2.0 * math.pi * max(1.5 * noise, cell)
     method = p["perception.method"]
     tried = "grid" if method == "auto" else method
@@ -1872,7 +1886,8 @@ def plan_cloud(points: Any, params: Params | Mapping[str, Any] | None = None,
     for i, obj in enumerate(res.objects):
         try:
             plan = plan_mesh(obj.vertices, obj.faces, mesh_params, up=res.up, grasps=grasps,
-                             deadline=deadline, support=_table_support(res.plane))
+                             deadline=deadline, support=_table_support(res.plane),
+                             unsupported=None if obj.observed is None else obj.observed.unsupported)
         except RopeCagingError as exc:
             if len(res.objects) == 1:
                 raise

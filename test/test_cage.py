@@ -207,6 +207,12 @@ def test_unsupported_geometry_holds_no_rope(bottle_with_lip):
     assert not near, [(r.cage.kind, r.length) for r in near]
     own = route_barrier(_supported_part(mesh, lip), neck.points, True, [0, 0, 1])
     assert own < neck.length + 0.006  # cage.min_margin: the supported part holds nothing
+    # a side the input does not support at all (a scan's closed bottom inside a small ring):
+    # nothing holds the rope there, however wide the other side is
+    low = neck.points[:, 2].min() - 1e-4
+    above = lambda q: np.asarray(q)[:, 2] > low  # noqa: E731
+    bare = plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=above)
+    assert not [r for r in bare.rings if abs(r.points[:, 2].mean() - z_neck) < 0.01]
     bottom = lambda q: np.asarray(q)[:, 2] < 0.01  # noqa: E731
     table = plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=bottom)
     kept = [r for r in table.rings if r.cage.kind == "geometric"]

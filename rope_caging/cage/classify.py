@@ -438,10 +438,13 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
     else:
         cut = E[labels[E[:, 0]] != labels[E[:, 1]]]
     dropped = unsupported_vertices(surface)
+    whole = labels  # the sides before the unsupported vertices leave them
     if dropped is not None and dropped.any():
         labels = np.where(dropped, -1, labels)  # in neither side
         if routes.FAST:
             le0, le1 = labels[E[:, 0]], labels[E[:, 1]]
+    else:
+        dropped = None
     h_mean = surface.mean_edge_length
 
     def sweep(vs, es, ring, d, stop, stop_w):  # a plane sweep started from a level
@@ -456,6 +459,12 @@ def escape_length(surface: Surface, ring_points: np.ndarray, labels: np.ndarray,
         local = np.cumsum(inside) - 1
         ES = routes.local_edges(E, both, local) if routes.FAST else local[E[both]]
         if not len(ES):
+            if dropped is not None and np.any(whole == side):
+                # a side with nothing the input supports holds nothing: the rope slides over it
+                if length < best:
+                    best, route = length, {"how": "unsupported_side",
+                                           "side_vertices": int(np.count_nonzero(whole == side))}
+                best_w = 0.0
             continue
         VS = V[inside]
         sides.append((VS, ES))

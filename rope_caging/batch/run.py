@@ -15,12 +15,14 @@ import datetime as dt
 import json
 import os
 import shutil
+import signal
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence, TextIO
+from typing import Any, Iterator, Sequence, TextIO
 
 from .. import __version__
 from ..model.errors import InputError, RopeCagingError
@@ -146,12 +148,14 @@ def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | No
     engine = None
     progress = Progress(len(todo), stream, tty)
     try:
-        if todo:
-            engine = Engine(workers=workers, address=address)
-            result.workers = engine.n_workers()
-            print(f"batch: {len(todo)} inputs on {result.workers} Dask worker(s) "
-                  f"({address or 'embedded local cluster'})", file=stream, flush=True)
-            _drive(engine, todo, base, grasps, pictures, warm, out, rows, progress, result)
+        with _ctrl_c() as pressed:
+            if todo:
+                engine = Engine(workers=workers, address=address)
+                result.workers = engine.n_workers()
+                print(f"batch: {len(todo)} inputs on {result.workers} Dask worker(s) "
+                      f"({address or 'embedded local cluster'})", file=stream, flush=True)
+                _drive(engine, todo, base, grasps, pictures, warm, out, rows, progress, result,
+                       pressed)
     except KeyboardInterrupt:
         result.interrupted = True
         print(f"\nbatch: interrupted; {progress.done} of {len(todo)} finished this run and are "
@@ -169,9 +173,32 @@ def run_batch(inputs: Sequence[str | Path], out: str | Path, params: Params | No
     return result
 
 
+@contextmanager
+def _ctrl_c() -> Iterator[threading.Event]:
+    """An event set by Ctrl-C (SIGINT) while the block runs, in the main thread; elsewhere one
+    that is never set. The handler only sets it (a second Ctrl-C raises KeyboardInterrupt as
+    usual): raised inside the engine's client calls, a KeyboardInterrupt can be swallowed there,
+    and the batch would run on until its timeouts; the driver raises it itself instead."""
+    pressed = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield pressed
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if pressed.is_set():
+            raise KeyboardInterrupt
+        pressed.set()
+
+    before = signal.signal(signal.SIGINT, handler)
+    try:
+        yield pressed
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base: dict[str, Any],
            grasps: bool, pictures: bool, warm: bool, out: Path, rows: dict[str, dict[str, Any]],
-           progress: Progress, result: BatchResult) -> None:
+           progress: Progress, result: BatchResult, pressed: threading.Event | None = None) -> None:
     from .task import run_task
 
     pending: dict[Any, tuple[InputItem, str, float | None]] = {}
@@ -207,6 +234,8 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
     assigned: dict[str, float] = {}  # task key -> when the scheduler was first seen running it
     last_look = 0.0
     while pending:
+        if pressed is not None and pressed.is_set():
+            raise KeyboardInterrupt
         now = time.monotonic()
         if now - last_look > 2.0:  # a worker that hangs while starting up never announces
             last_look = now

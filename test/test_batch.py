@@ -393,3 +393,32 @@ def test_ctrl_c_keeps_what_finished_and_the_rerun_resumes(batch, tmp_path):
                     warm=False)
     assert (res.ran, res.skipped) == (0, 1)
     assert {r["name"]: r["status"] for r in res.rows} == {"torus.ply": "ok"}
+
+
+def test_ctrl_c_only_sets_the_drivers_flag_and_a_second_one_raises():
+    """The batch's SIGINT handler (main thread): the first Ctrl-C sets the event the driver
+    polls and raises nothing where it lands (inside an engine call it could be swallowed), a
+    second one raises KeyboardInterrupt, and the handler before is back afterwards."""
+    from rope_caging.batch.run import _ctrl_c
+
+    before = signal.getsignal(signal.SIGINT)
+    with _ctrl_c() as pressed:
+        assert not pressed.is_set()
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler runs in this (the main) thread
+        assert pressed.is_set()
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)
+    assert signal.getsignal(signal.SIGINT) is before
+    # off the main thread there is no handler to install: an event that stays clear
+    seen = {}
+
+    def off_main() -> None:
+        with _ctrl_c() as ev:
+            seen["set"] = ev.is_set()
+
+    t = threading.Thread(target=off_main)
+    t.start()
+    t.join()
+    assert seen == {"set": False} and signal.getsignal(signal.SIGINT) is before

@@ -14,6 +14,7 @@ import numpy as np
 
 from .mesh.field import compute_field, up_or_z
 from .cage.linking import handle_coverage, homology_seeds, solid_basis
+from .model.errors import InputError
 from .model.params import Params, as_params
 from .mesh.prepare import load_mesh, prepare_mesh
 from .cage.classify import UNSUPPORTED, classify
@@ -59,7 +60,10 @@ def plan_mesh(vertices: np.ndarray, faces: np.ndarray, params: Params | Mapping[
     t = time.perf_counter()
     surface, info = prepare_mesh(vertices, faces, params)
     if unsupported is not None:  # on the prepared vertices (prepare may merge or reorder them)
-        mask = np.asarray(unsupported(surface.vertices), dtype=bool).reshape(-1)
+        mask = np.asarray(unsupported(surface.vertices), dtype=bool)
+        if mask.shape != (surface.n_vertices,):
+            raise InputError(f"unsupported(points) must give one bool per point: got shape "
+                             f"{mask.shape} for {surface.n_vertices} points")
         surface.cached(UNSUPPORTED, lambda s: mask)
     timing["prepare"] = time.perf_counter() - t
 

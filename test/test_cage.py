@@ -213,6 +213,9 @@ def test_unsupported_geometry_holds_no_rope(bottle_with_lip):
     above = lambda q: np.asarray(q)[:, 2] > low  # noqa: E731
     bare = plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=above)
     assert not [r for r in bare.rings if abs(r.points[:, 2].mean() - z_neck) < 0.01]
+    from rope_caging.model.errors import InputError
+    with pytest.raises(InputError, match="one bool per point"):
+        plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=lambda q: [True])
     bottom = lambda q: np.asarray(q)[:, 2] < 0.01  # noqa: E731
     table = plan_mesh(mesh.vertices, mesh.faces, {}, grasps=False, unsupported=bottom)
     kept = [r for r in table.rings if r.cage.kind == "geometric"]

@@ -873,3 +873,34 @@ def test_one_clean_piece_is_told_from_what_open3ds_clean_up_would_change():
     assert P._one_clean_piece(np.vstack([tet, tet[:1]])) is None
     assert P._one_clean_piece(np.vstack([tet, tet[:1, ::-1]])) is None
     assert P._one_clean_piece(np.vstack([tet, [[0, 1, 1]]])) is None
+
+
+def test_handles_the_reconstructions_disagree_on_certify_no_cage():
+    """A pitcher with a bottle 3 cm away: the bottle hides part of the pitcher from one camera,
+    and the grid's two surfaces (1 and 2 handles) and the octree's (2) disagree. A topological
+    cage must be linked with a handle the object has: by this test's own Gauss linking with the
+    pitcher's analytic handle core, every topological ring of the plan is; and where the
+    octree's surface has more handles than the object, none is certified (the extra one made a
+    66 mm ring at the rim a 'topological cage' linked with nothing real)."""
+    table = household_objects()
+    pitcher, bottle = table["pitcher"], table["bottle"]
+    cp = np.asarray(pitcher.vertices)[:, :2].mean(axis=0)
+    cb = np.asarray(bottle.vertices)[:, :2].mean(axis=0)
+    a = place(pitcher, -cp)
+    b0 = place(bottle, -cb)
+    dx = float(np.asarray(a.vertices)[:, 0].max() - np.asarray(b0.vertices)[:, 0].min()) + 0.03
+    b = place(b0, (dx, 0.0))
+    top = float(max(np.asarray(a.vertices)[:, 2].max(), np.asarray(b.vertices)[:, 2].max()))
+    cams = ring_cameras(3, distance=0.7, target=(0.5 * dx, 0.0, 0.5 * top), width=400, height=300)
+    scan = scan_full([a, b], cams, noise=0.002, seed=3)
+    plans = P.plan_cloud(scan.points, {}, camera=scan.viewpoints, all_objects=True, grasps=False)
+    core = [L + np.array([-cp[0], -cp[1], 0.0]) for L in core_loops(pitcher.metadata)]
+    near = [pl for pl in plans if np.linalg.norm(np.asarray(pl.vertices)[:, :2].mean(axis=0)) < 0.05]
+    assert len(near) == 1
+    plan = near[0]
+    for r in plan.rings:
+        if r.cage is not None and r.cage.kind == "topological":
+            assert any(abs(gauss_linking(r.points, L)) > 0.5 for L in core), r.length
+    if plan.mesh.genus > 1:
+        assert not any(r.cage is not None and r.cage.kind == "topological" for r in plan.rings)
+        assert any("not resolved by the cloud" in m for m in plan.messages)

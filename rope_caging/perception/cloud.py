@@ -1730,6 +1730,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     tried = "grid" if method == "auto" else method
     done = None
     why = ""
+    fewest = None  # the fewest handles of the grid's two surfaces, where they disagreed
     try:
         v, f, notes, raw, thick_genus = _cut_surface(
             tried, pts, nrm, cell, fine, spacing, plane, p, steps,
@@ -1746,6 +1747,8 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
             done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
             genus = _genus(done[1])
             if genus != 0 and genus != thick_genus:
+                if thick_genus is not None:
+                    fewest = min(genus, thick_genus)
                 why = (f"its handles are not stable (genus {genus} after removing short tunnels, "
                        f"{thick_genus} with the solid thickened by {AUTO_THICKEN} of the "
                        f"indicator's jump)" if thick_genus is not None else
@@ -1761,6 +1764,15 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
         done = _finish(v, f, cell, noise, noise_loop, plane, observed, p, steps)
         notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
                         f"auto): {why}")
+        extra = _genus(done[1]) - fewest if fewest is not None else 0
+        if extra > 0:
+            # three surfaces of one cloud, three answers: which handles are real the cloud does
+            # not say, so none of them is (a cage linked with a phantom one is no cage)
+            done = (done[0], done[1], done[2] + [
+                f"the octree's surface has {extra} more handle{'s' if extra > 1 else ''} than the "
+                f"grid's with the fewer ({fewest}): its handles are not resolved by the cloud"],
+                [Handle(h.length, h.centre, "unresolved") if h.status == "kept" else h
+                 for h in done[3]])
     v, f, finished, handles = done
     notes += finished
     unresolved = [h for h in handles if h.status == "unresolved"]

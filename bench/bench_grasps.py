@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging.benchmark import SHARED  # noqa: E402
+from rope_caging.benchmark import SHARED, mesh_params  # noqa: E402
 from rope_caging.grasp.grasps import plan_grasps  # noqa: E402
 from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
@@ -168,9 +168,7 @@ def main() -> int:
     print(f"grasp stage, median of {args.repeat} runs [ms]" + (", baseline " + str(args.baseline) if base else ""))
     for p in paths:
         V, F = load_mesh(p)
-        params = Params()
-        if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
-            params = params.replace(mesh_units="mm")
+        params = mesh_params(V)
         cached = args.cache / (p.name + ".pkl") if args.cache else None
         if cached is not None and cached.exists():
             plan = pickle.loads(cached.read_bytes())

@@ -34,16 +34,12 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 # this checkout's package, not whichever one is installed (an editable install of another tree)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging.benchmark import SHARED  # noqa: E402
+from rope_caging.benchmark import SHARED, initial_sleeves  # noqa: E402
 from rope_caging.cage.rank import dense, hausdorff  # noqa: E402
 from rope_caging.mesh import stretch  # noqa: E402
-from rope_caging.mesh.field import compute_field  # noqa: E402
-from rope_caging.mesh.prepare import load_mesh, prepare_mesh  # noqa: E402
-from rope_caging.mesh.rings import Sleeve, initial_rings  # noqa: E402
-from rope_caging.mesh.topology import critical_points  # noqa: E402
-from rope_caging.model.params import Params  # noqa: E402
+from rope_caging.mesh.prepare import load_mesh  # noqa: E402
+from rope_caging.mesh.rings import Sleeve  # noqa: E402
 from rope_caging.objects import shapes  # noqa: E402
-from rope_caging.pipeline import mesh_up  # noqa: E402
 
 REAL = ("armadillo.obj", "horse.ply", "feline.off", "venus-original.off")
 
@@ -171,13 +167,7 @@ def main(argv=None) -> int:
     print(f"{'mesh':22s} {'genus':>5s} {'rings':>5s} {'loops':>5s} {'rounds':>7s} {'on found':>9s}"
           f" {'sandwiched':>16s} {'elsewhere':>9s} {'lost':>9s}")
     for name, (V, F) in todo:
-        params = Params()
-        if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
-            params = params.replace(mesh_units="mm")
-        surface, _ = prepare_mesh(V, F, params)
-        field = compute_field(surface, mesh_up(params), params["ground_tolerance"])
-        sleeves = initial_rings(surface, field.values, critical_points(surface, field),
-                                params["num_isovalues"])
+        params, surface, field, sleeves = initial_sleeves(V, F)
         labels, rounds = stretched_loops(surface, sleeves, params)
         loops = sorted({x for x in labels if x.startswith("L")})
         seen: set[str] = set()

@@ -20,10 +20,9 @@ import numpy as np
 # this checkout's package, not whichever one is installed (an editable install of another tree)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging.benchmark import SHARED
+from rope_caging.benchmark import SHARED, mesh_params
 from rope_caging.mesh import stretch
 from rope_caging.mesh.prepare import load_mesh
-from rope_caging.model.params import Params
 from rope_caging.pipeline import plan_mesh
 
 SWITCHES = {"fast": ("FAST",)}
@@ -95,9 +94,7 @@ def main(argv=None) -> int:
     print(f"switch {a.switch} ({', '.join(names)}): process CPU s, median of {a.repeat}; "
           f"stretch stage wall s in brackets")
     for name, V, F in cases:
-        params = Params()
-        if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
-            params = params.replace(mesh_units="mm")
+        params = mesh_params(V)
         cpu = {True: [], False: []}
         st = {True: [], False: []}
         plans = {}

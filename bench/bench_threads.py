@@ -17,13 +17,9 @@ import numpy as np
 # this checkout's package, not whichever one is installed (an editable install of another tree)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from rope_caging.benchmark import initial_sleeves
 from rope_caging.mesh import stretch
-from rope_caging.mesh.field import compute_field
-from rope_caging.mesh.prepare import load_mesh, prepare_mesh
-from rope_caging.mesh.rings import initial_rings
-from rope_caging.mesh.topology import critical_points
-from rope_caging.model.params import Params
-from rope_caging.pipeline import mesh_up
+from rope_caging.mesh.prepare import load_mesh
 
 
 def main(argv=None) -> int:
@@ -37,14 +33,7 @@ def main(argv=None) -> int:
         return 1
     print(f"stretch_all on every initial ring: median of {a.repeat}, wall / CPU seconds")
     for path in a.meshes:
-        V, F = load_mesh(path)
-        params = Params()
-        if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
-            params = params.replace(mesh_units="mm")
-        surface, _ = prepare_mesh(V, F, params)
-        field = compute_field(surface, mesh_up(params), params["ground_tolerance"])
-        sleeves = initial_rings(surface, field.values, critical_points(surface, field),
-                                params["num_isovalues"])
+        params, surface, _, sleeves = initial_sleeves(*load_mesh(path))
         wall: dict[int, list[float]] = {1: [], most: []}
         cpu: dict[int, list[float]] = {1: [], most: []}
         out = {}

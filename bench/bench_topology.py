@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rope_caging.benchmark import SHARED  # noqa: E402
+from rope_caging.benchmark import SHARED, mesh_params  # noqa: E402
 from rope_caging.cage.linking import homology_seeds, is_linked, ring_linking, solid_basis  # noqa: E402
 from rope_caging.model.params import Params  # noqa: E402
 from rope_caging.pipeline import plan_mesh  # noqa: E402
@@ -75,9 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         V, F = load_mesh(path)
         if len(F) < 0.5 * a.size:
             continue
-        params = Params()
-        if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
-            params = params.replace(mesh_units="mm")
+        params = mesh_params(V)
         bench(path.name, V, F, params, a.repeat)
     return 0
 

@@ -37,6 +37,31 @@ def shared_meshes() -> Path:
 SHARED = shared_meshes()
 
 
+def mesh_params(vertices: np.ndarray) -> Params:
+    """Default parameters for a bench mesh, in millimetres when it is larger than
+    ``max_object_size`` metres (the bench models come in either unit)."""
+    params = Params()
+    V = np.asarray(vertices, float)
+    if float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) > params["max_object_size"]:
+        params = params.replace(mesh_units="mm")
+    return params
+
+
+def initial_sleeves(vertices: np.ndarray, faces: np.ndarray):
+    """(params, prepared Surface, field, the plan's initial isocurve sleeves) of a bench mesh:
+    the stages before 'stretch' as ``pipeline.plan_surface`` runs them (no homology seeds)."""
+    from .mesh.field import compute_field
+    from .mesh.rings import initial_rings
+    from .mesh.topology import critical_points
+
+    params = mesh_params(vertices)
+    surface, _ = prepare_mesh(vertices, faces, params)
+    field = compute_field(surface, mesh_up(params), params["ground_tolerance"])
+    sleeves = initial_rings(surface, field.values, critical_points(surface, field),
+                            params["num_isovalues"])
+    return params, surface, field, sleeves
+
+
 def _baseline_problem(vertices: np.ndarray, faces: np.ndarray, params: Params):
     """The baseline's input: the prepared mesh's edge graph and its ground vertices."""
     surf, _ = prepare_mesh(vertices, faces, params)
@@ -139,10 +164,7 @@ def run(sizes: Sequence[int] = (5000, 20000, 100000), repeat: int = 5,
         if p.suffix.lower() not in (".obj", ".ply", ".off", ".stl"):
             continue
         V, F = load_mesh(p)
-        params = Params()
-        diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-        if diag > params["max_object_size"]:
-            params = params.replace(mesh_units="mm")
+        params = mesh_params(V)
         try:
             bench_mesh(p.name, V, F, repeat, params, reference=reference)
         except Exception as exc:  # report and go on: a benchmark covers what it can

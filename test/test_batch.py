@@ -209,7 +209,8 @@ def test_a_result_lost_with_its_worker_is_planned_again(tmp_path):
     rows: dict = {}
     result = BatchResult([])
     _drive(engine, [(it, f"key-{it.name}", None) for it in items], {}, True, False, False,
-           tmp_path, rows, Progress(len(items), io.StringIO(), tty=False), result)
+           tmp_path, rows, Progress(len(items), io.StringIO(), tty=False), result,
+           threading.Event())
     assert sorted(engine.submitted) == ["a", "a", "b", "b", "c", "c", "d", "e"]
     assert {n: r["status"] for n, r in rows.items()} == {
         "a": "ok", "b": "ok", "c": "error", "d": "error", "e": "ok"}

@@ -198,7 +198,7 @@ def _ctrl_c() -> Iterator[threading.Event]:
 
 def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base: dict[str, Any],
            grasps: bool, pictures: bool, warm: bool, out: Path, rows: dict[str, dict[str, Any]],
-           progress: Progress, result: BatchResult, pressed: threading.Event | None = None) -> None:
+           progress: Progress, result: BatchResult, pressed: threading.Event) -> None:
     from .task import run_task
 
     pending: dict[Any, tuple[InputItem, str, float | None]] = {}
@@ -234,7 +234,7 @@ def _drive(engine: Engine, todo: list[tuple[InputItem, str, float | None]], base
     assigned: dict[str, float] = {}  # task key -> when the scheduler was first seen running it
     last_look = 0.0
     while pending:
-        if pressed is not None and pressed.is_set():
+        if pressed.is_set():  # Ctrl-C (_ctrl_c)
             raise KeyboardInterrupt
         now = time.monotonic()
         if now - last_look > 2.0:  # a worker that hangs while starting up never announces

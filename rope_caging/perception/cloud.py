@@ -1731,6 +1731,7 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
     done = None
     why = ""
     fewest = None  # the fewest handles of the grid's two surfaces, where they disagreed
+    extra = 0  # handles the octree's fallback has beyond those
     try:
         v, f, notes, raw, thick_genus = _cut_surface(
             tried, pts, nrm, cell, fine, spacing, plane, p, steps,
@@ -1765,16 +1766,16 @@ def mesh_object(points: np.ndarray, plane: Plane | None, params: Params,
         notes.insert(0, f"reconstructed by screened Poisson after the grid (perception.method "
                         f"auto): {why}")
         extra = _genus(done[1]) - fewest if fewest is not None else 0
-        if extra > 0:
-            # three surfaces of one cloud, three answers: which handles are real the cloud does
-            # not say, so none of them is (a cage linked with a phantom one is no cage)
-            done = (done[0], done[1], done[2] + [
-                f"the octree's surface has {extra} more handle{'s' if extra > 1 else ''} than the "
-                f"grid's with the fewer ({fewest}): its handles are not resolved by the cloud"],
-                [Handle(h.length, h.centre, "unresolved") if h.status == "kept" else h
-                 for h in done[3]])
     v, f, finished, handles = done
     notes += finished
+    if extra > 0:
+        # three surfaces of one cloud, three answers: which handles are real the cloud does not
+        # say, so none of them is (a cage linked with a phantom one is no cage)
+        notes.append(f"the octree's surface has {extra} more handle{'s' if extra > 1 else ''} "
+                     f"than the grid's with the fewer ({fewest}): its handles are not resolved "
+                     f"by the cloud")
+        handles = [Handle(h.length, h.centre, "unresolved") if h.status == "kept" else h
+                   for h in handles]
     unresolved = [h for h in handles if h.status == "unresolved"]
     if unresolved:
         notes.append(f"{len(unresolved)} handles of the reconstruction are unresolved (their "
